@@ -1,0 +1,1 @@
+"""The ``mts`` subcommands: one module each, with ``add_parser(subparsers)`` and ``main(args)``."""

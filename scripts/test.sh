@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Create the environment (.venv) and run the whole test suite. This is the README's test command.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e ".[test]"
+export MTS_CACHE_DIR="${MTS_CACHE_DIR:-$PWD/.cache/mts}"
+.venv/bin/python -m pytest -q "$@"
