@@ -24,7 +24,7 @@ def entropy(p: np.ndarray | float) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         a = np.where(p > 0.0, p * np.log2(np.where(p > 0.0, p, 1.0)), 0.0)
         b = np.where(q > 0.0, q * np.log2(np.where(q > 0.0, q, 1.0)), 0.0)
-    return -(a + b)
+    return 0.0 - (a + b)  # not -(a + b): that is -0.0 at p = 0 and 1 (printed "-0.0"); equal elsewhere
 
 
 def kl_bernoulli(p: np.ndarray | float, q: float) -> np.ndarray:

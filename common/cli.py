@@ -17,8 +17,15 @@ from common.errors import MtsError
 COMMANDS = ("sim", "train_target", "detectability")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose refusals are one line on stderr (exit code 2), like every other error."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mts", description="Multi-robot search for an evasive target under imperfect perception."
     )
     parser.add_argument("--version", action="version", version=f"mts {__version__}")

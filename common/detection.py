@@ -12,6 +12,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from common.belief import entropy
+from common.errors import ModelError
 from common.geometry import coverage_mask
 
 
@@ -35,9 +36,14 @@ def peak_cell(posterior: np.ndarray) -> tuple[int, int] | None:
 
 
 def delta_for_alpha(alpha: float) -> float:
-    """``delta`` in (0, 0.5] with ``h(delta) = alpha`` (bisection to machine precision)."""
+    """``delta`` in (0, 0.5] with ``h(delta) = alpha`` (bisection until the interval stops shrinking).
+
+    ``h(delta)`` then equals ``alpha`` to rounding; ``delta`` itself is only as
+    accurate as the inverse of ``h`` is conditioned: near ``alpha = 1`` (``h`` is
+    flat at 0.5) to about ``1e-8``.
+    """
     if not 0.0 < alpha <= 1.0:
-        raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+        raise ModelError(f"alpha must be in (0, 1], got {alpha}")
     lo, hi = 0.0, 0.5
     for _ in range(200):
         mid = 0.5 * (lo + hi)

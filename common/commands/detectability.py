@@ -22,10 +22,12 @@ def add_parser(subparsers) -> None:
 
 
 def _check(args) -> None:
-    for name in ("pd", "pf", "rho"):
+    for name in ("pd", "pf"):
         value = getattr(args, name)
         if not 0.0 <= value <= 1.0:
             raise ConfigError(f"invalid --{name} {value}: must be in [0, 1]")
+    if not 0.0 < args.rho <= 1.0:  # Assumption homogeneous: P(target covered) >= rho > 0
+        raise ConfigError(f"invalid --rho {args.rho}: must be in (0, 1]")
     if not args.pf < args.pd:
         raise ConfigError(f"invalid --pf {args.pf}: must be below --pd ({args.pd})")
     if args.lam < 1:
