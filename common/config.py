@@ -188,7 +188,7 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
                 raise _fail(f"{key}.{bad[0]}", given[bad[0]], f"unknown key; allowed: {', '.join(sorted(default))}")
             cfg[key] = {**default, **given}
         elif key != "searchers":
-            cfg[key] = raw.get(key, default)
+            cfg[key] = raw[key] if key in raw else copy.deepcopy(default)  # never alias DEFAULTS
 
     grid = cfg["grid"]
     if not (isinstance(grid, list) and len(grid) == 2 and all(_is_int(g) and g >= 1 for g in grid)):

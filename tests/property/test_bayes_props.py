@@ -10,21 +10,27 @@ from hypothesis import strategies as st
 
 from common.belief import bayes_counts, bayes_update, fuse_report, posterior
 
-unit = st.floats(0.0, 1.0, allow_nan=False)
+@st.composite
+def belief_value(draw):
+    """A cell belief: exactly 0 or 1, or at least 1e-3 away from both (see :func:`sensor`)."""
+    return draw(st.one_of(st.sampled_from([0.0, 1.0]), st.floats(1e-3, 1.0 - 1e-3)))
 
 
 @st.composite
 def sensor(draw):
     """``(p_d, p_f)`` with ``0 <= p_f < p_d <= 1`` (Assumption), including the edge values 0 and 1.
 
-    ``p_f`` and ``1 - p_d`` are either exactly 0 or at least 1e-6: with a
-    sensor within 1e-16 of perfect, one report rounds a belief to exactly 0 or
-    1 and a later contradicting report can no longer move it (0/0), while the
-    count form, which multiplies the likelihoods first, still can. That is
-    floating point, not the model, and no real sensor is that good.
+    Floating point, not the model, limits what the one-report-at-a-time form can
+    match: once a run of reports rounds a belief to exactly 1.0 (or 0.0), a later
+    *conclusive* report (a negative with p_d = 1, a positive with p_f = 0) is a
+    0/0 and leaves it there, while the count form, which multiplies the
+    likelihoods first, moves it to 0 (or 1). So a sensor is either exact at an
+    edge (p_f = 0, p_d = 1) or at most a factor 100 informative per report
+    (0.01 <= p_f, p_d <= 0.99), and beliefs keep 1e-3 from the edges: six reports
+    then keep ``1 - b`` above 1e-15, clear of rounding.
     """
-    pf = draw(st.one_of(st.just(0.0), st.floats(1e-6, 0.99)))
-    pd = draw(st.one_of(st.just(1.0), st.floats(pf, 1.0 - 1e-6, exclude_min=True)))
+    pf = draw(st.one_of(st.just(0.0), st.floats(0.01, 0.98)))
+    pd = draw(st.one_of(st.just(1.0), st.floats(max(pf, 0.01), 0.99, exclude_min=True)))
     assume(pf < pd)
     return pd, pf
 
@@ -33,7 +39,7 @@ def close(a: float, b: float) -> bool:
     return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
 
 
-@given(b=unit, s=sensor(), lam=st.integers(0, 6), data=st.data())
+@given(b=belief_value(), s=sensor(), lam=st.integers(0, 6), data=st.data())
 def test_count_form_equals_reports_one_by_one(b, s, lam, data):
     pd, pf = s
     k = data.draw(st.integers(0, lam))
@@ -50,7 +56,7 @@ def test_count_form_equals_reports_one_by_one(b, s, lam, data):
     assert close(float(bayes_counts(b, k, lam, pd=pd, pf=pf)), float(seq))
 
 
-@given(b=unit, reports=st.lists(st.tuples(sensor(), st.integers(0, 1)), min_size=1, max_size=5), data=st.data())
+@given(b=belief_value(), reports=st.lists(st.tuples(sensor(), st.integers(0, 1)), min_size=1, max_size=5), data=st.data())
 def test_heterogeneous_reports_multiply_likelihoods(b, reports, data):
     l1 = math.prod(pd if o else 1 - pd for (pd, _), o in reports)
     l0 = math.prod(pf if o else 1 - pf for (_, pf), o in reports)
@@ -69,7 +75,7 @@ def test_heterogeneous_reports_multiply_likelihoods(b, reports, data):
 )
 def test_fusing_searcher_reports_is_order_independent(shape, n_reports, data):
     rows, cols = shape
-    belief = np.array(data.draw(st.lists(unit, min_size=rows * cols, max_size=rows * cols))).reshape(shape)
+    belief = np.array(data.draw(st.lists(belief_value(), min_size=rows * cols, max_size=rows * cols))).reshape(shape)
     all_cells = [(r, c) for r in range(rows) for c in range(cols)]
     reports = []
     for _ in range(n_reports):
