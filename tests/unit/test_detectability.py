@@ -158,3 +158,18 @@ def test_cli_bad_input(cli, change, name):
 def test_cli_missing_argument(cli):
     code, out, err = cli("detectability", "--pd", "0.9")
     assert code == 2 and err.count("\n") == 1 and "--pf" in err
+
+
+def test_empirical_rho_from_steps():
+    from common.detection import empirical_rho
+
+    steps = [
+        # r_s = 1 on 4 x 4: (0, 0) covers 4 cells, (0, 1) covers 6 including those 4.
+        {"searchers": [{"pos": [0, 0]}, {"pos": [0, 1]}], "target": [1, 1]},  # covered; 6 cells, lambda 10/6
+        {"searchers": [{"pos": [0, 0]}, {"pos": [3, 3]}], "target": [2, 1]},  # not covered; 8 cells, lambda 1
+    ]
+    r = empirical_rho(steps, sensing_radius=1, shape=(4, 4))
+    assert r["rho"] == 0.5 and r["steps"] == 2
+    assert r["cells"] == pytest.approx((6 + 8) / 2)
+    assert r["lam"] == pytest.approx((10 / 6 + 1) / 2)
+    assert empirical_rho([], sensing_radius=1, shape=(4, 4))["rho"] == 0.0

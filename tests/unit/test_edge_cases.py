@@ -31,6 +31,11 @@ CASES = {
     "perfect sensor, lookahead": ["grid=[4,4]", "searchers.pd=1.0", "searchers.pf=0.0",
                                   'searcher_policy="lookahead"', "max_steps=5"],
     "certain belief, lookahead": ["grid=[3,3]", "initial_belief=1.0", 'searcher_policy="lookahead"', "max_steps=5"],
+    "one step": ["max_steps=1"],
+    "negotiation rounds": ["negotiation_rounds=2", 'searcher_policy="lookahead"', "max_steps=4"],
+    "Monte Carlo lookahead": ['searcher_policy="lookahead"', "lookahead.max_outcomes=1", "lookahead.mc_samples=4",
+                              "max_steps=4"],
+    "no inertia, full exploration": ['searcher_policy="lookahead"', "beta=0", "epsilon=1", "max_steps=4"],
     "heterogeneous with a perfect sensor": [
         "grid=[4,4]", "searchers.each=[{id=0,pd=1.0,pf=0.0},{id=4,pd=0.6,pf=0.3}]", 'searcher_policy="lookahead"',
         "max_steps=5",

@@ -144,3 +144,15 @@ def test_lookahead_avoids_a_neighbours_coverage():
     )
     moves = feasible_moves((3, 3), 1, (7, 7))
     assert moves[int(np.argmin(values))][1] == 2
+
+
+@pytest.mark.parametrize("xi", [0.0, 0.5])
+@pytest.mark.parametrize(("corner", "inward"), [((0, 0), (1, 1)), ((6, 6), (5, 5)), ((0, 6), (1, 5))])
+def test_lookahead_leaves_a_corner_on_a_flat_belief(xi, corner, inward):
+    # From a corner only the diagonal move covers a full 3 x 3 square of uncertain cells.
+    team = Team.from_sensors({0: (0.8, 0.1)})
+    values, _ = lookahead_values(
+        prior=np.full((7, 7), 0.5), pi=uniform_strategy(1), position=corner, own_type=0, others=[], team=team,
+        geo=GEO7, xi=xi, max_outcomes=4096, mc_samples=64, rng=np.random.default_rng(0),
+    )
+    assert feasible_moves(corner, 1, (7, 7))[int(np.argmin(values))] == inward

@@ -143,3 +143,12 @@ def test_read_trace_refuses_garbage(tmp_path):
     path.write_text('{"type":"header","version":1,"config":{}}\n{"type":"step","t":0')  # a partial last line
     header, steps, end = read_trace(path)
     assert header["version"] == 1 and steps == [] and end is None
+
+
+def test_summary_records_how_the_lookahead_expectation_was_taken(tiny_config, tmp_path):
+    for bound, expected in ((1, "monte_carlo"), (4096, "exact")):
+        cfg = tiny_config('searcher_policy="lookahead"', f"lookahead.max_outcomes={bound}", "lookahead.mc_samples=4",
+                          "max_steps=3", "grid=[4,4]", "searchers.count=1", "beta=0", "epsilon=0")
+        out = tmp_path / str(bound)
+        out.mkdir()
+        assert run_sim(cfg, out)["lookahead_expectation"] == expected
