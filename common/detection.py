@@ -70,11 +70,15 @@ def detectability(*, pd: float, pf: float, lam: int, cells: int, rho: float, alp
     holds = bool(lower <= ratio <= upper)
     h_ratio = float(entropy(ratio))
     alpha_ok = bool(alpha >= h_ratio)
-    corollary = bool(pf == 0.0 and cells > 1 and alpha > h_ratio)
+    # Both results assume (Assumption homogeneous) P(target covered) >= rho > 0; with
+    # rho = 0 (e.g. an empirical rho from a run that never covered the target)
+    # eq_supermartingale can hold trivially (p_f = 0: 0 <= 0 <= 0), yet nothing follows.
+    covered = rho > 0.0
+    corollary = bool(covered and pf == 0.0 and cells > 1 and alpha > h_ratio)
     return {
         "delta": delta, "lower": lower, "ratio": ratio, "upper": upper, "holds": holds,
         "alpha_ok": alpha_ok, "h_ratio": h_ratio, "corollary": corollary,
-        "detectable": bool((holds and alpha_ok) or corollary),
+        "detectable": bool(covered and ((holds and alpha_ok) or corollary)),
     }
 
 

@@ -173,3 +173,10 @@ def test_empirical_rho_from_steps():
     assert r["cells"] == pytest.approx((6 + 8) / 2)
     assert r["lam"] == pytest.approx((10 / 6 + 1) / 2)
     assert empirical_rho([], sensing_radius=1, shape=(4, 4))["rho"] == 0.0
+
+
+def test_rho_zero_claims_nothing():
+    # With p_f = 0 and rho = 0 both sides of eq_supermartingale are 0, so it "holds",
+    # but Assumption homogeneous (rho > 0) fails and no detectability follows.
+    r = detectability(pd=0.9, pf=0.0, lam=1, cells=4, rho=0.0, alpha=0.5)
+    assert r["holds"] is True and r["corollary"] is False and r["detectable"] is False

@@ -76,11 +76,14 @@ def test_1x1_grid_detects_the_only_cell(tiny_config, value_for):
 
 
 def test_perfect_sensor_never_detects_a_wrong_cell(tiny_config, value_for):
+    ends = []
     for seed in range(4):
         cfg = tiny_config("searchers.pd=1.0", "searchers.pf=0.0", "max_steps=40", seed=seed)
-        *steps, end = Simulation(cfg, value_for(cfg)).records()
-        if end["detected_at"] is not None:
-            assert end["correct"] is True
+        *_, end = Simulation(cfg, value_for(cfg)).records()
+        ends.append(end)
+    detected = [e for e in ends if e["detected_at"] is not None]
+    assert detected, "a perfect team should find the target on 5 x 5 within 40 steps"
+    assert all(e["correct"] is True for e in detected)
 
 
 def test_certain_empty_belief_is_never_detected(tiny_config, value_for):
