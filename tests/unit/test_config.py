@@ -186,3 +186,12 @@ def test_cli_set_grid_and_count(cli, tmp_path):
     header, steps, _ = read_trace(out / "trace.jsonl")
     assert header["config"]["grid"] == [5, 5] and len(header["config"]["searchers"]) == 4
     assert len(steps[0]["searchers"]) == 4
+
+
+def test_toml_file_with_duplicate_searcher_ids(cli, tmp_path):
+    path = tmp_path / "dup.toml"
+    path.write_text("[[searchers.each]]\nid = 1\npd = 0.9\npf = 0.1\n\n[[searchers.each]]\nid = 1\npd = 0.8\npf = 0.2\n")
+    with pytest.raises(ConfigError, match=r"searchers\.each\[1\]\.id"):
+        load(path)
+    code, _, err = cli("sim", "--config", str(path))
+    assert code == 2 and err.count("\n") == 1 and "searchers.each[1].id" in err
