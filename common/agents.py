@@ -12,6 +12,7 @@ import numpy as np
 
 from common.belief import entropy, fuse_report, transition
 from common.detection import argmax_cell, detection, peak_cell
+from common.errors import ModelError
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions, window
 from common.policies import (
     SearchGeometry,
@@ -153,7 +154,7 @@ class TargetModel:
         self.geo = geometry_of(config)
         self.policy = config["target_policy"]
         if self.policy == "learned" and value is None:
-            raise ValueError("the learned target needs the Phase 1 value table")
+            raise ModelError("the learned target needs the Phase 1 value table")
         self.value = value
         rows, cols = self.geo.shape
         self.position: Position = tuple(int(x) for x in divmod(int(start_rng.integers(rows * cols)), cols))

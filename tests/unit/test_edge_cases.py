@@ -91,3 +91,13 @@ def test_certain_empty_belief_is_never_detected(tiny_config, value_for):
     cfg = tiny_config("initial_belief=0.0", "max_steps=8")
     *steps, end = Simulation(cfg, value_for(cfg)).records()
     assert end["detected_at"] is None and all(not np.any(np.array(s["posterior"])) for s in steps)
+
+
+def test_learned_target_without_a_table_is_a_model_error(tiny_config):
+    from common.agents import TargetModel
+    from common.errors import MtsError
+
+    cfg = tiny_config()
+    rng = np.random.default_rng(0)
+    with pytest.raises(MtsError, match="value table"):
+        TargetModel(config=cfg, start_rng=rng, policy_rng=rng, value=None)
