@@ -12,6 +12,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from common.belief import entropy
+from common.errors import ModelError
 from common.geometry import coverage_mask
 
 
@@ -35,9 +36,14 @@ def peak_cell(posterior: np.ndarray) -> tuple[int, int] | None:
 
 
 def delta_for_alpha(alpha: float) -> float:
-    """``delta`` in (0, 0.5] with ``h(delta) = alpha`` (bisection to machine precision)."""
+    """``delta`` in (0, 0.5] with ``h(delta) = alpha`` (bisection until the interval stops shrinking).
+
+    ``h(delta)`` then equals ``alpha`` to rounding; ``delta`` itself is only as
+    accurate as the inverse of ``h`` is conditioned: near ``alpha = 1`` (``h`` is
+    flat at 0.5) to about ``1e-8``.
+    """
     if not 0.0 < alpha <= 1.0:
-        raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+        raise ModelError(f"alpha must be in (0, 1], got {alpha}")
     lo, hi = 0.0, 0.5
     for _ in range(200):
         mid = 0.5 * (lo + hi)
@@ -64,11 +70,15 @@ def detectability(*, pd: float, pf: float, lam: int, cells: int, rho: float, alp
     holds = bool(lower <= ratio <= upper)
     h_ratio = float(entropy(ratio))
     alpha_ok = bool(alpha >= h_ratio)
-    corollary = bool(pf == 0.0 and cells > 1 and alpha > h_ratio)
+    # Both results assume (Assumption homogeneous) P(target covered) >= rho > 0; with
+    # rho = 0 (e.g. an empirical rho from a run that never covered the target)
+    # eq_supermartingale can hold trivially (p_f = 0: 0 <= 0 <= 0), yet nothing follows.
+    covered = rho > 0.0
+    corollary = bool(covered and pf == 0.0 and cells > 1 and alpha > h_ratio)
     return {
         "delta": delta, "lower": lower, "ratio": ratio, "upper": upper, "holds": holds,
         "alpha_ok": alpha_ok, "h_ratio": h_ratio, "corollary": corollary,
-        "detectable": bool((holds and alpha_ok) or corollary),
+        "detectable": bool(covered and ((holds and alpha_ok) or corollary)),
     }
 
 
