@@ -38,6 +38,9 @@ from common.geometry import Position, coverage_cells, feasible_moves, start_posi
 from common.policies import SearchGeometry, Team, immediate_values, inertia_mode
 from common.strategies import sample_move, strategy_family
 
+# Bump when the training procedure changes, so tables cached by an older build are not reused.
+TRAINING_VERSION = 1
+
 TRAINING_KEYS = (
     "grid", "sensing_radius", "searcher_mobility", "target_mobility", "searchers",
     "beta", "epsilon", "xi", "training",
@@ -48,6 +51,7 @@ def training_hash(config: dict) -> str:
     """Hash of the resolved config keys Phase 1 depends on (the cache key of the table)."""
     relevant = {key: config[key] for key in TRAINING_KEYS}
     relevant["searchers"] = [[s["pd"], s["pf"]] for s in config["searchers"]]
+    relevant["training_version"] = TRAINING_VERSION
     blob = json.dumps(relevant, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -85,3 +85,10 @@ def write_json(path: Path, obj) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2) + "\n", encoding="utf-8")
     os.replace(tmp, path)
+
+
+def expectation_rule(config: dict) -> str:
+    """How the lookahead takes its expectation, for the trace header (DESIGN.md section 3)."""
+    la = config["lookahead"]
+    return (f"exact enumeration while joint outcomes <= {la['max_outcomes']}, "
+            f"else Monte Carlo with {la['mc_samples']} samples from the searcher's policy stream")

@@ -6,7 +6,9 @@ import argparse
 import os
 import time
 
-from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
+from common.commands._shared import (
+    add_config_args, expectation_rule, new_run_dir, resolve_config, target_value, write_json,
+)
 from common.sim import Simulation
 from common.trace import TraceWriter, header_record
 
@@ -24,7 +26,8 @@ def run_sim(config: dict, out, *, quiet: bool = True) -> dict:
     value = target_value(config, quiet=quiet)
     sim = Simulation(config, value)
     with TraceWriter(out / "trace.jsonl") as trace:
-        trace.write(header_record(config, mode="sim", target_table=value.config_hash))
+        trace.write(header_record(config, mode="sim", target_table=value.config_hash,
+                                  lookahead_expectation=expectation_rule(config)))
         start = time.perf_counter()
         for record in sim.records():
             if record["type"] == "end":
