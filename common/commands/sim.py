@@ -6,6 +6,7 @@ import argparse
 import os
 import time
 
+from common import recording
 from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
 from common.sim import Simulation
 from common.trace import TraceWriter, header_record
@@ -16,21 +17,36 @@ def add_parser(subparsers) -> None:
     add_config_args(parser)
     parser.add_argument("--out", metavar="DIR", help="run directory (default: a new folder under runs/)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.add_argument("--no-record", dest="record", action="store_false",
+                        help=f"write no Rerun recording (default: DIR/{recording.RECORDING_FILE})")
     parser.set_defaults(handler=main)
 
 
-def run_sim(config: dict, out, *, quiet: bool = True) -> dict:
-    """Run one simulation into the folder ``out``; returns the summary."""
+def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> dict:
+    """Run one simulation into the folder ``out``; returns the summary.
+
+    With ``record`` (the CLI default; off for programmatic callers), also streams the Rerun recording ``out/recording.rrd``
+    (all roles' parts, logged by this one process, flushed every step).
+    """
     value = target_value(config, quiet=quiet)
     sim = Simulation(config, value)
-    with TraceWriter(out / "trace.jsonl") as trace:
-        trace.write(header_record(config, mode="sim", target_table=value.config_hash))
-        start = time.perf_counter()
-        for record in sim.records():
-            if record["type"] == "end":
-                wall_s = time.perf_counter() - start
-                end = record
-            trace.write(record)
+    rec = None
+    if record:
+        rec = recording.Recorder(recording.part_path(out, "sim"), recording_id=recording.new_recording_id(),
+                                 role="sim", config=config)
+    try:
+        with TraceWriter(out / "trace.jsonl") as trace:
+            trace.write(header_record(config, mode="sim", target_table=value.config_hash))
+            start = time.perf_counter()
+            for step in _recorded(sim, rec):
+                if step["type"] == "end":
+                    wall_s = time.perf_counter() - start
+                    end = step
+                trace.write(step)
+    finally:
+        if rec is not None:  # also after an error or Ctrl-C: the steps so far are worth a recording
+            rec.close()
+            recording.merge_recordings([rec.path], out / recording.RECORDING_FILE, remove_parts=True)
     monte_carlo = any(s.used_monte_carlo for s in sim.searchers.values())
     summary = {
         **{k: v for k, v in end.items() if k != "type"},
@@ -43,10 +59,30 @@ def run_sim(config: dict, out, *, quiet: bool = True) -> dict:
     return summary
 
 
+def _recorded(sim: Simulation, rec: recording.Recorder | None):
+    """``sim.records()``, logging each step to ``rec`` (when given) before it is yielded."""
+    if rec is None:
+        yield from sim.records()
+        return
+    # lookahead values are fresh for a step only if propose() computed a new array in its move
+    seen = {sid: s.last_values for sid, s in sim.searchers.items()}
+    prev = {sid: s.position for sid, s in sim.searchers.items()}
+    for step in sim.records():
+        if step["type"] == "step":
+            values = {}
+            for sid, s in sim.searchers.items():
+                fresh = s.last_values is not None and s.last_values is not seen[sid]
+                values[sid] = recording.move_values(prev[sid], s.last_values, config=sim.config) if fresh else None
+                seen[sid], prev[sid] = s.last_values, s.position
+            rec.sim_step(step, values=values)
+            rec.flush()
+        yield step
+
+
 def main(args: argparse.Namespace) -> int:
     config = resolve_config(args)
     out = new_run_dir(args.out)
-    summary = run_sim(config, out, quiet=args.quiet)
+    summary = run_sim(config, out, quiet=args.quiet, record=args.record)
     if not args.quiet:
         if summary["detected_at"] is None:
             verdict = f"not detected within {summary['steps']} steps"

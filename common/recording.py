@@ -1,0 +1,422 @@
+"""Rerun recordings of a run (DESIGN.md section 8): an edge module, the only one that imports rerun.
+
+Each process of a run owns one :class:`Recorder`, which streams what that
+process knows into its own ``.rrd`` file (no whole-run buffer: memory stays
+bounded), under the run's shared recording id, so that the viewer, or
+``rerun rrd merge``, shows all parts as one recording.
+
+Entity paths, all on the sequence timeline ``step``:
+
+| path | logged by | archetype |
+|---|---|---|
+| ``world/belief/prior``, ``world/belief/posterior`` | server | uint8 ``DepthImage`` with a colormap (value = round(255 b)) |
+| ``world/belief/argmax`` | server | the posterior's argmax cell (``Points2D``) |
+| ``metrics/entropy``, ``metrics/max_cell_entropy``, ``metrics/alpha`` | server | ``Scalars`` |
+| ``metrics/argmax_is_target`` | server | ``Scalars`` = the entropy, only at steps where argmax == truth (markers on the entropy curve) |
+| ``events/detection`` | server | ``TextLog`` at the detection step |
+| ``world/searchers/<id>`` | searcher | ``Points2D`` with the id as label |
+| ``world/searchers/<id>/track`` | searcher | ``LineStrips2D``: the segment from the previous cell, one per step |
+| ``world/searchers/<id>/coverage`` | searcher | ``Boxes2D``: the sensed square, clipped to the grid |
+| ``searchers/<id>/values`` | searcher | ``Tensor`` (2 r_ms + 1)^2 of lookahead values by displacement (dr, dc), NaN = infeasible |
+| ``searchers/<id>/value`` | searcher | ``Scalars``: the smallest lookahead value (the chosen move unless inertia/exploration) |
+| ``world/target``, ``world/target/track`` | target | ``Points2D`` (red, larger), ``LineStrips2D`` segments |
+
+Cell (r, c) is drawn at x = c + 0.5, y = r + 0.5, the centre of pixel (r, c) of
+the belief images. Tracks are logged as one segment per step (constant size
+per step, so files grow linearly); the default blueprint gives the track
+entities the visible time range "everything up to the cursor", so the viewer
+draws the whole track so far while the belief shows the current step.
+
+Only the ``sim`` and ``server`` roles embed the default blueprint and send
+the recording name and config property (one copy per merged recording).
+
+How a process uses it (``mts run``), a few lines per role::
+
+    from common import recording
+    rid = ...  # one id per run: recording.new_recording_id() in the launcher, passed to every
+               # process by argv or by the environment variable recording.RECORDING_ID_ENV
+    rec = recording.Recorder(recording.part_path(run_dir, "server"), recording_id=rid,
+                             role="server", config=config)
+    rec.server_step(record)          # server: the step record it writes to the trace
+    rec = recording.Recorder(recording.part_path(run_dir, "searcher", sid), recording_id=rid,
+                             role="searcher", role_id=sid, config=config)
+    prev = model.position            # searcher, before the move of step t
+    ...                              # begin_step / propose / commit
+    rec.searcher_step(t, searcher_id=sid, position=model.position,
+                      values=recording.move_values(prev, model.last_values, config=config))
+    rec = recording.Recorder(recording.part_path(run_dir, "target"), recording_id=rid,
+                             role="target", config=config)
+    rec.target_step(t, position=model.position)       # target
+    rec.flush()                      # every role, at every checkpoint
+    rec.close()                      # at the end (also safe after an error)
+    recording.merge_recordings(sorted((run_dir / "recording").glob("*.rrd")),
+                               run_dir / "recording.rrd")   # launcher, after all roles ended
+
+Part files have no RRD footer (bounded memory, see the note at the imports):
+read them with ``RrdReader(path).stream()``, or open them in the viewer as
+they are. A killed process's part merges with everything it flushed. A
+restarted process gets a fresh part file from :func:`part_path` (the old one
+is kept and merged too). ``mts sim`` streams ``DIR/recording/sim.rrd`` and
+merges it into ``DIR/recording.rrd`` at the end (removing the part).
+
+Log from one thread only: ``set_time`` is thread-local in rerun.
+
+The rerun CLI is started with ``CI=1`` in its environment: rerun 0.41 has no
+environment switch for its usage analytics other than ``CI`` (which turns them
+off) besides the user's ``rerun analytics disable``, and mts's non-interactive
+calls should never phone home.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import uuid
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+# Part files are written without an RRD footer (see Recorder): with a footer, rerun keeps every chunk's
+# metadata in memory for the life of the sink (measured: +45 MB per 1000 steps of a 10x10 run), so
+# memory would grow with the run. rerun warns about footer-less sinks on every file; this silences
+# only that logger, unless the user set RUST_LOG. It must be set before rerun is first imported.
+os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
+from common.errors import RunError
+from common.geometry import feasible_moves
+
+APPLICATION_ID = "mts"
+RECORDING_ID_ENV = "MTS_RECORDING_ID"
+TIMELINE = "step"
+PARTS_DIR = "recording"
+RECORDING_FILE = "recording.rrd"
+ROLES = ("sim", "server", "searcher", "target")
+BELIEF_COLORMAP = "Viridis"
+BELIEF_LEVELS = 255  # uint8 quantisation: b is logged as round(255 b); decoded within 0.5 / 255
+
+TARGET_COLOR = (230, 30, 30)
+# searcher colours (no red, readable on viridis), cycled by id
+SEARCHER_COLORS = (
+    (255, 255, 255), (0, 220, 255), (255, 140, 0), (255, 0, 200), (160, 255, 60),
+    (255, 230, 0), (120, 120, 255), (0, 255, 160),
+)
+
+
+def new_recording_id() -> str:
+    """A fresh recording id for one run (shared by all its processes)."""
+    return str(uuid.uuid4())
+
+
+def part_path(run_dir: str | Path, role: str, role_id: int | None = None) -> Path:
+    """``DIR/recording/<role>-<id>.rrd`` (``<role>.rrd`` without an id), creating the folder.
+
+    If that file exists (a restarted process), the next free ``<name>.<k>.rrd``,
+    so a restart never overwrites what the previous incarnation recorded.
+    """
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r}; expected one of {ROLES}")
+    folder = Path(run_dir) / PARTS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = role if role_id is None else f"{role}-{role_id}"
+    path, k = folder / f"{stem}.rrd", 0
+    while path.exists():
+        k += 1
+        path = folder / f"{stem}.{k}.rrd"
+    return path
+
+
+def cell_xy(cell: Sequence[int]) -> list[float]:
+    """Viewer coordinates of cell (r, c): the centre of pixel (r, c), x = c + 0.5, y = r + 0.5."""
+    return [float(cell[1]) + 0.5, float(cell[0]) + 0.5]
+
+
+def quantise_belief(belief: np.ndarray) -> np.ndarray:
+    """``round(255 b)`` as uint8 (b clipped to [0, 1]); :func:`dequantise_belief` inverts it to 0.5/255."""
+    return np.rint(np.clip(np.asarray(belief, dtype=np.float64), 0.0, 1.0) * BELIEF_LEVELS).astype(np.uint8)
+
+
+def dequantise_belief(levels: np.ndarray) -> np.ndarray:
+    return np.asarray(levels, dtype=np.float64) / BELIEF_LEVELS
+
+
+def move_values(previous: Sequence[int], values: np.ndarray | None, *, config: dict) -> dict | None:
+    """Lookahead values by displacement: ``{(dr, dc): value}`` for the feasible moves from ``previous``.
+
+    ``values`` is :attr:`SearcherModel.last_values`, aligned with
+    ``feasible_moves(previous, ...)`` (the fixed move order); None stays None.
+    """
+    if values is None:
+        return None
+    moves = feasible_moves(tuple(previous), config["searcher_mobility"], tuple(config["grid"]))
+    if len(moves) != len(values):
+        raise ValueError(f"{len(values)} values for {len(moves)} feasible moves from {tuple(previous)}")
+    return {(m[0] - previous[0], m[1] - previous[1]): float(v) for m, v in zip(moves, values)}
+
+
+def blueprint(config: dict) -> rrb.Blueprint:
+    """The default layout: posterior and prior heatmaps with the agents, entropy plots below."""
+    rows, cols = config["grid"]
+    ids = sorted(s["id"] for s in config["searchers"])
+    upto_cursor = rrb.VisibleTimeRanges(
+        timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative(seq=0)
+    )
+    tracks = [f"/world/searchers/{sid}/track" for sid in ids] + ["/world/target/track"]
+
+    def world(name: str, hide: str) -> rrb.Spatial2DView:
+        return rrb.Spatial2DView(
+            name=name, origin="/world", contents=["+ /world/**", f"- /world/belief/{hide}"],
+            visual_bounds=rrb.VisualBounds2D(x_range=[0, cols], y_range=[0, rows]),
+            overrides={path: upto_cursor for path in tracks},
+        )
+
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(world("posterior b~(t) and agents", "prior"), world("prior b(t) and agents", "posterior")),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(
+                    name="entropy (markers: argmax = target)", origin="/metrics",
+                    contents=["+ /metrics/entropy", "+ /metrics/argmax_is_target"],
+                ),
+                rrb.TimeSeriesView(
+                    name="max cell entropy vs alpha", origin="/metrics",
+                    contents=["+ /metrics/max_cell_entropy", "+ /metrics/alpha"],
+                ),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(name="searcher lookahead values", origin="/searchers"),
+                    rrb.TextLogView(name="events", origin="/events"),
+                ),
+            ),
+            row_shares=[3, 2],
+        ),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="expanded"),
+    )
+
+
+class Recorder:
+    """One process's part of a run's recording, streamed to ``path`` (file sink set before logging).
+
+    ``role`` is ``sim`` (logs every role's part itself), ``server``,
+    ``searcher`` or ``target``. Log from one thread; :meth:`flush` at every
+    checkpoint; :meth:`close` at the end.
+    """
+
+    def __init__(self, path: str | Path, *, recording_id: str, application_id: str = APPLICATION_ID,
+                 role: str, role_id: int | None = None, config: dict):
+        if role not in ROLES:
+            raise ValueError(f"unknown role {role!r}; expected one of {ROLES}")
+        self.path = Path(path)
+        self.role, self.role_id = role, role_id
+        self.shape = tuple(int(x) for x in config["grid"])
+        self.sensing_radius = int(config["sensing_radius"])
+        self.mobility = int(config["searcher_mobility"])
+        self.alpha = float(config["alpha"])
+        self._last: dict[str, list[float]] = {}  # entity -> last logged cell centre (for track segments)
+        self._closed = False
+        self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
+        primary = role in ("sim", "server")
+        # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
+        # with the run (the merged file gets one from merge_recordings)
+        self.stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
+        if primary:
+            self.stream.send_recording_name(f"mts seed {config['seed']} grid {self.shape[0]}x{self.shape[1]}")
+            self.stream.send_property("config", rr.AnyValues(json=json.dumps(config, sort_keys=True)))
+            self.stream.log("metrics/entropy", rr.SeriesLines(names=["entropy (bits)"], colors=[(255, 160, 0)]),
+                            static=True)
+            self.stream.log("metrics/argmax_is_target",
+                            rr.SeriesPoints(names=["argmax = target"], colors=[TARGET_COLOR], markers=["diamond"],
+                                            marker_sizes=[4.0]), static=True)
+            self.stream.log("metrics/max_cell_entropy",
+                            rr.SeriesLines(names=["max cell entropy"], colors=[(0, 200, 255)]), static=True)
+            self.stream.log("metrics/alpha", rr.SeriesLines(names=["alpha"], colors=[(150, 150, 150)]), static=True)
+
+    # -- time ---------------------------------------------------------------------------------------
+
+    def _at(self, t: int) -> None:
+        self.stream.set_time(TIMELINE, sequence=int(t))
+
+    # -- server -------------------------------------------------------------------------------------
+
+    def server_step(self, record: dict) -> None:
+        """The server's view of step ``t`` from its trace step record (DESIGN.md section 5)."""
+        self._at(record["t"])
+        log = self.stream.log
+        for name in ("prior", "posterior"):
+            log(f"world/belief/{name}", rr.DepthImage(
+                quantise_belief(np.asarray(record[name])), meter=float(BELIEF_LEVELS), colormap=BELIEF_COLORMAP,
+                depth_range=[0.0, float(BELIEF_LEVELS)],
+            ))
+        log("metrics/entropy", rr.Scalars(record["entropy"]))
+        log("metrics/max_cell_entropy", rr.Scalars(record["max_cell_entropy"]))
+        log("metrics/alpha", rr.Scalars(self.alpha))
+        argmax = record.get("argmax")
+        if argmax is not None:
+            log("world/belief/argmax", rr.Points2D([cell_xy(argmax)], radii=0.45, colors=[(255, 255, 255, 90)]))
+            if record.get("target") is not None and list(argmax) == list(record["target"]):
+                log("metrics/argmax_is_target", rr.Scalars(record["entropy"]))
+        if record["detected"]:
+            peak = record["peak"]
+            correct = record.get("target") is not None and list(peak) == list(record["target"])
+            log("events/detection", rr.TextLog(
+                f"detected at step {record['t']}: cell ({peak[0]}, {peak[1]}), "
+                f"{'the target cell' if correct else 'NOT the target cell'}",
+                level="INFO" if correct else "WARN",
+            ))
+
+    # -- searcher -----------------------------------------------------------------------------------
+
+    def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
+                      values: dict | None = None) -> None:
+        """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
+        self._at(t)
+        color = SEARCHER_COLORS[int(searcher_id) % len(SEARCHER_COLORS)]
+        base = f"world/searchers/{searcher_id}"
+        xy = cell_xy(position)
+        log = self.stream.log
+        log(base, rr.Points2D([xy], radii=0.3, colors=[color], labels=[f"s{searcher_id}"], show_labels=True))
+        self._segment(base, xy, color=color, width=0.06)
+        r, c = int(position[0]), int(position[1])
+        rs, (rows, cols) = self.sensing_radius, self.shape
+        lo = (max(c - rs, 0), max(r - rs, 0))
+        hi = (min(c + rs + 1, cols), min(r + rs + 1, rows))
+        log(f"{base}/coverage", rr.Boxes2D(mins=[lo], sizes=[(hi[0] - lo[0], hi[1] - lo[1])], radii=0.04,
+                                           colors=[(*color, 160)]))
+        if values:
+            m = self.mobility
+            square = np.full((2 * m + 1, 2 * m + 1), np.nan, dtype=np.float32)
+            for (dr, dc), v in values.items():
+                square[dr + m, dc + m] = v
+            log(f"searchers/{searcher_id}/values", rr.Tensor(square, dim_names=["dr", "dc"]))
+            log(f"searchers/{searcher_id}/value", rr.Scalars(min(values.values())))
+
+    # -- target -------------------------------------------------------------------------------------
+
+    def target_step(self, t: int, *, position: Sequence[int]) -> None:
+        """The true target position at step ``t`` (distinct style: red, larger)."""
+        self._at(t)
+        xy = cell_xy(position)
+        self.stream.log("world/target", rr.Points2D([xy], radii=0.4, colors=[TARGET_COLOR], labels=["target"],
+                                                    show_labels=True))
+        self._segment("world/target", xy, color=TARGET_COLOR, width=0.08)
+
+    def _segment(self, base: str, xy: list[float], *, color, width: float) -> None:
+        prev = self._last.get(base)
+        if prev is not None:
+            self.stream.log(f"{base}/track", rr.LineStrips2D([[prev, xy]], radii=width / 2, colors=[color]))
+        self._last[base] = xy
+
+    # -- sim: every role from one step record -----------------------------------------------------
+
+    def sim_step(self, record: dict, *, values: dict[int, dict | None] | None = None) -> None:
+        """All roles' parts of one step of ``mts sim`` (one process logs them all)."""
+        self.server_step(record)
+        for s in record["searchers"]:
+            self.searcher_step(record["t"], searcher_id=s["id"], position=s["pos"],
+                               values=(values or {}).get(s["id"]))
+        self.target_step(record["t"], position=record["target"])
+
+    # -- lifecycle ----------------------------------------------------------------------------------
+
+    def flush(self, *, timeout_s: float = 10.0) -> None:
+        """Push everything logged so far to the file (blocking): call at every checkpoint."""
+        self.stream.flush(timeout_sec=timeout_s)
+
+    def close(self) -> None:
+        """Flush, write the footer and close the file sink (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self.stream.disconnect()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def rerun_cli() -> str:
+    """The ``rerun`` CLI of the installed rerun-sdk.
+
+    ``rerun`` next to ``sys.executable`` is a Python wrapper that runs the
+    real binary (``rerun_cli/rerun`` in site-packages) as a child; the binary
+    itself is used when present, so that signals reach the program that
+    listens (and a Python start-up is saved). Then the wrapper, then PATH.
+    """
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        binary = Path(spec.origin).parent / "rerun"
+        if os.access(binary, os.X_OK):
+            return str(binary)
+    wrapper = Path(sys.executable).parent / "rerun"
+    if wrapper.exists():
+        return str(wrapper)
+    found = shutil.which("rerun")
+    if found is None:
+        raise RunError(f"the rerun CLI was found neither at {wrapper} nor on PATH (it comes with rerun-sdk)")
+    return found
+
+
+def rerun_env() -> dict:
+    """The environment for the rerun CLI: this one plus ``CI=1`` (analytics off, see the module docstring)."""
+    return {**os.environ, "CI": "1"}
+
+
+def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_parts: bool = False) -> Path:
+    """Merge the part files of a run into ``out`` (one recording, compacted, with a footer).
+
+    Runs ``rerun rrd optimize parts... -o out``: ``rrd optimize`` is ``rrd
+    merge`` plus chunk compaction. Parts are flushed every step, so they hold
+    many one-row chunks whose Arrow schemas dominate their size; compaction
+    makes the merged file about 13 times smaller than plain ``rrd merge``
+    (measured on E1: 3.95 MB -> 0.29 MB). The part of a killed process, which
+    can end in a partly written message, merges with everything before that
+    (tested on truncations at arbitrary bytes); a file that is not an RRD
+    stream fails the merge with rerun's reason. Empty parts (a process killed
+    before its first flush) are skipped. ``out`` is written under a temporary
+    name and renamed, so it is never half-written. With ``remove_parts``, the
+    parts (and their folder, if then empty) are deleted after a successful merge.
+    """
+    parts = [Path(p) for p in parts]
+    missing = [str(p) for p in parts if not p.exists()]
+    if missing:
+        raise RunError(f"recording parts not found: {', '.join(missing)}")
+    nonempty = [p for p in parts if p.stat().st_size > 0]
+    if not nonempty:
+        raise RunError(f"no recording data to merge: {len(parts)} part file(s), all empty")
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    cmd = [rerun_cli(), "rrd", "optimize", *map(str, nonempty), "-o", str(tmp)]
+    proc = subprocess.run(cmd, env=rerun_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    if proc.returncode != 0 or not tmp.exists():
+        tmp.unlink(missing_ok=True)
+        raise RunError(f"merging the recording failed (rerun rrd optimize exit {proc.returncode}): "
+                       f"{_reason(proc.stderr or proc.stdout)}")
+    os.replace(tmp, out)
+    if remove_parts:
+        for p in parts:
+            p.unlink()
+        folders = {p.parent for p in parts}
+        for folder in folders:
+            if folder.name == PARTS_DIR and not any(folder.iterdir()):
+                folder.rmdir()
+    return out
+
+
+def _reason(output: str) -> str:
+    """The most telling line of rerun CLI output (ANSI colours stripped): the first error, else the last line."""
+    lines = [re.sub(r"\x1b\[[0-9;]*m", "", line).strip() for line in output.splitlines()]
+    lines = [line for line in lines if line]
+    for line in lines:
+        if "ERROR" in line or "couldn't" in line:
+            return line
+    return lines[-1] if lines else "no output"

@@ -1,0 +1,157 @@
+"""``mts sim`` recordings read back: entity paths, one row per step, and values equal to the trace's."""
+
+import math
+
+import numpy as np
+
+from common.geometry import feasible_moves
+from common.recording import BELIEF_LEVELS
+from rec_helpers import Recording, config_json, mts
+
+XY_TOL = 1e-6  # positions are stored as float32
+
+
+def cell_xy(cell):
+    """Where cell (r, c) must be drawn: the centre of belief-image pixel (r, c)."""
+    return [cell[1] + 0.5, cell[0] + 0.5]
+
+
+def test_one_recording_with_its_config_and_a_blueprint(greedy_run):
+    out, header, steps, end = greedy_run
+    rec = Recording(out / "recording.rrd")
+    (store,) = rec.recordings()
+    assert store.application_id == "mts"
+    assert len(rec.reader.blueprints()) == 1
+    assert config_json(rec) == header["config"]
+    ids = [s["id"] for s in header["config"]["searchers"]]
+    expected = {"/world/belief/prior", "/world/belief/posterior", "/world/belief/argmax", "/metrics/entropy",
+                "/metrics/max_cell_entropy", "/metrics/alpha", "/world/target", "/world/target/track"}
+    for sid in ids:
+        expected |= {f"/world/searchers/{sid}", f"/world/searchers/{sid}/track", f"/world/searchers/{sid}/coverage"}
+    assert expected <= rec.entities()
+    assert not (out / "recording").exists(), "the sim's part file is removed once merged"
+    rec.reader.store()  # the merged file has a footer (store() refuses files without one)
+
+
+def test_metrics_one_row_per_step_equal_to_the_trace(greedy_run):
+    out, header, steps, end = greedy_run
+    rec = Recording(out / "recording.rrd")
+    for key in ("entropy", "max_cell_entropy"):
+        rows = rec.temporal(f"/metrics/{key}", "Scalars:scalars")
+        assert sorted(rows) == [s["t"] for s in steps] == list(range(end["steps"]))
+        assert [rows[s["t"]][0] for s in steps] == [s[key] for s in steps]
+    alpha = rec.temporal("/metrics/alpha", "Scalars:scalars")
+    assert {v[0] for v in alpha.values()} == {header["config"]["alpha"]}
+
+
+def test_positions_and_tracks_equal_to_the_trace(greedy_run):
+    out, header, steps, end = greedy_run
+    rec = Recording(out / "recording.rrd")
+    paths = {f"/world/searchers/{s['id']}": [] for s in steps[0]["searchers"]}
+    paths["/world/target"] = []
+    for s in steps:
+        for entry in s["searchers"]:
+            paths[f"/world/searchers/{entry['id']}"].append(entry["pos"])
+        paths["/world/target"].append(s["target"])
+    for entity, cells in paths.items():
+        points = rec.temporal(entity, "Points2D:positions")
+        assert sorted(points) == list(range(len(steps)))
+        for t, cell in enumerate(cells):
+            np.testing.assert_allclose(points[t], [cell_xy(cell)], atol=XY_TOL)
+        strips = rec.temporal(f"{entity}/track", "LineStrips2D:strips")
+        assert sorted(strips) == list(range(1, len(steps)))  # one segment per move
+        for t in range(1, len(steps)):
+            np.testing.assert_allclose(strips[t], [[cell_xy(cells[t - 1]), cell_xy(cells[t])]], atol=XY_TOL)
+
+
+def test_coverage_squares_are_the_sensed_cells(greedy_run):
+    out, header, steps, end = greedy_run
+    rec = Recording(out / "recording.rrd")
+    rows, cols = header["config"]["grid"]
+    for entry_index, entry in enumerate(steps[0]["searchers"]):
+        boxes = rec.temporal(f"/world/searchers/{entry['id']}/coverage", "Boxes2D:centers")
+        halves = rec.temporal(f"/world/searchers/{entry['id']}/coverage", "Boxes2D:half_sizes")
+        for s in steps:
+            cells = [(r, c) for r, c, _ in s["searchers"][entry_index]["obs"]]
+            (cx, cy), (hx, hy) = boxes[s["t"]][0], halves[s["t"]][0]
+            # the box spans exactly the observed cells: x in [c_min, c_max + 1], y in [r_min, r_max + 1]
+            assert math.isclose(cx - hx, min(c for _, c in cells)) and math.isclose(cx + hx, max(c for _, c in cells) + 1)
+            assert math.isclose(cy - hy, min(r for r, _ in cells)) and math.isclose(cy + hy, max(r for r, _ in cells) + 1)
+            assert 0 <= cx - hx and cx + hx <= cols and 0 <= cy - hy and cy + hy <= rows
+
+
+def test_beliefs_decode_to_the_trace_within_the_quantisation_step(greedy_run):
+    out, header, steps, end = greedy_run
+    rec = Recording(out / "recording.rrd")
+    rows, cols = header["config"]["grid"]
+    for name in ("prior", "posterior"):
+        buffers = rec.temporal(f"/world/belief/{name}", "DepthImage:buffer")
+        formats = rec.temporal(f"/world/belief/{name}", "DepthImage:format")
+        assert sorted(buffers) == list(range(len(steps)))
+        for s in steps:
+            fmt = formats[s["t"]][0]
+            assert (fmt["height"], fmt["width"]) == (rows, cols)
+            decoded = np.asarray(buffers[s["t"]][0], dtype=np.float64).reshape(rows, cols) / BELIEF_LEVELS
+            np.testing.assert_allclose(decoded, np.asarray(s[name]), rtol=0, atol=0.5 / BELIEF_LEVELS + 1e-12)
+
+
+def test_argmax_marks_and_the_detection_event(greedy_run):
+    out, header, steps, end = greedy_run
+    assert end["detected_at"] is not None, "the fixture run should detect (raise max_steps if the model changed)"
+    rec = Recording(out / "recording.rrd")
+    marks = rec.temporal("/metrics/argmax_is_target", "Scalars:scalars")
+    hits = [s for s in steps if s["argmax"] == s["target"]]
+    assert sorted(marks) == [s["t"] for s in hits]
+    assert all(marks[s["t"]][0] == s["entropy"] for s in hits)  # drawn on the entropy curve
+    argmax = rec.temporal("/world/belief/argmax", "Points2D:positions")
+    for s in steps:
+        np.testing.assert_allclose(argmax[s["t"]], [cell_xy(s["argmax"])], atol=XY_TOL)
+    events = rec.temporal("/events/detection", "TextLog:text")
+    assert list(events) == [end["detected_at"]]
+    peak = steps[-1]["peak"]
+    assert f"cell ({peak[0]}, {peak[1]})" in events[end["detected_at"]][0]
+    assert ("NOT the target" in events[end["detected_at"]][0]) == (not end["correct"])
+
+
+def test_greedy_searchers_log_no_decision_values(greedy_run):
+    out, *_ = greedy_run
+    rec = Recording(out / "recording.rrd")
+    assert not any(e.startswith("/searchers/") for e in rec.entities())
+
+
+def test_lookahead_values_are_recorded_and_explain_each_move(lookahead_run):
+    """Values are logged exactly when the searcher computed them (not when inertia kept it still or it
+    explored); then its move is the argmin of the logged values (first in move order on ties)."""
+    out, header, steps, end = lookahead_run
+    config = header["config"]
+    assert len(steps) >= 4
+    rec = Recording(out / "recording.rrd")
+    m = config["searcher_mobility"]
+    computed = 0
+    for sid in [s["id"] for s in config["searchers"]]:
+        tensors = rec.temporal(f"/searchers/{sid}/values", "Tensor:data")
+        scalars = rec.temporal(f"/searchers/{sid}/value", "Scalars:scalars")
+        assert sorted(tensors) == sorted(scalars) and set(tensors) <= set(range(1, len(steps)))
+        computed += len(tensors)
+        for t in tensors:
+            prev = tuple(next(e["pos"] for e in steps[t - 1]["searchers"] if e["id"] == sid))
+            now = tuple(next(e["pos"] for e in steps[t]["searchers"] if e["id"] == sid))
+            square = np.asarray(tensors[t][0]["buffer"], dtype=np.float64).reshape(2 * m + 1, 2 * m + 1)
+            moves = feasible_moves(prev, m, tuple(config["grid"]))
+            feasible = {(r - prev[0] + m, c - prev[1] + m) for r, c in moves}
+            for i in range(2 * m + 1):
+                for j in range(2 * m + 1):
+                    assert np.isnan(square[i, j]) == ((i, j) not in feasible)
+            values = [square[r - prev[0] + m, c - prev[1] + m] for r, c in moves]
+            assert moves[int(np.argmin(values))] == now
+            assert math.isclose(scalars[t][0], float(np.nanmin(square)), rel_tol=1e-6)
+    # P(no lookahead in 3 searchers x 3+ steps) = (1 - 0.8 * 0.95) ** 9 < 1e-5 at the default beta, epsilon
+    assert computed > 0
+
+
+def test_no_record_writes_no_recording(tmp_path):
+    proc = mts("sim", "--out", str(tmp_path), "--quiet", "--no-record", "--set", "grid=[5,5]",
+               "--set", "searcher_policy=greedy", "--set", "max_steps=5")
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "trace.jsonl").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "trace.jsonl"]
