@@ -155,3 +155,31 @@ def test_no_record_writes_no_recording(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "trace.jsonl").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "trace.jsonl"]
+
+
+def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(greedy_run):
+    out, header, steps, end = greedy_run
+    rec = Recording(out / "recording.rrd")
+    (store,) = rec.reader.blueprints()
+    views, queries, overrides = {}, {}, {}
+    for chunk in rec.reader.stream(store=store):
+        rb = chunk.to_record_batch()
+        path = chunk.entity_path
+        if "ViewBlueprint:class_identifier" in rb.schema.names:
+            views[path] = (rb.column("ViewBlueprint:class_identifier").to_pylist()[0][0],
+                           rb.column("ViewBlueprint:space_origin").to_pylist()[0][0])
+        elif "VisibleTimeRanges:ranges" in rb.schema.names:
+            view, _, entity = path.partition("/ViewContents/overrides")
+            overrides.setdefault(view, {})[entity.removesuffix("/visualizers")] = \
+                rb.column("VisibleTimeRanges:ranges").to_pylist()[0]
+        elif "ViewContents:query" in rb.schema.names:
+            queries[path.removesuffix("/ViewContents")] = tuple(rb.column("ViewContents:query").to_pylist()[0])
+    spatial = [v for v, (kind, origin) in views.items() if kind == "2D" and origin == "/world"]
+    assert len(spatial) == 2
+    assert sorted(queries[v] for v in spatial) == [("+ /world/**", "- /world/belief/posterior"), ("+ /world/**", "- /world/belief/prior")]
+    tracks = {f"/world/searchers/{s['id']}/track" for s in header["config"]["searchers"]} | {"/world/target/track"}
+    for v in spatial:
+        assert set(overrides[v]) == tracks
+        for ranges in overrides[v].values():  # everything from the start up to the time cursor
+            assert ranges == [{"timeline": "step", "range": {"start": None, "end": 0}}]
+    assert any(kind == "TimeSeries" and "+ /metrics/entropy" in queries[v] for v, (kind, _) in views.items())

@@ -1,0 +1,135 @@
+"""Several processes, one recording: part files with a shared id, merged, including a SIGKILLed part."""
+
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from common import recording
+from common.errors import RunError
+from rec_helpers import HERE, Recording, mts_env
+from role_proc import belief, position
+
+RID = "run-parts-test-0001"
+
+
+def start_role(run_dir, role, role_id, steps, *extra):
+    env = mts_env(**{recording.RECORDING_ID_ENV: RID})
+    return subprocess.Popen(
+        [sys.executable, str(HERE / "role_proc.py"), str(run_dir), role, str(role_id), str(steps), *extra],
+        env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+        for stream in (p.stdin, p.stdout, p.stderr):
+            stream.close()
+
+
+def wait_for_line(proc, line):
+    """Read the child's stdout until ``line`` (readiness), failing if it exits first."""
+    for got in proc.stdout:
+        if got.strip() == line:
+            return
+    raise AssertionError(f"process ended (exit {proc.wait()}) before printing {line!r}: {proc.stderr.read()}")
+
+
+def test_parts_share_one_id_and_merge_even_after_sigkill(tmp_path, procs):
+    server = start_role(tmp_path, "server", 0, 6)
+    target = start_role(tmp_path, "target", 0, 6)
+    searcher = start_role(tmp_path, "searcher", 1, 100, "--hang-after", "3")
+    procs += [server, target, searcher]
+    wait_for_line(searcher, "flushed 3")
+    os.killpg(searcher.pid, signal.SIGKILL)  # after its flush of step 3: no footer, no close
+    assert searcher.wait() == -signal.SIGKILL
+    for p in (server, target):
+        out, err = p.communicate()
+        assert p.returncode == 0, err
+        assert out.strip().endswith("closed")
+
+    parts = sorted((tmp_path / "recording").glob("*.rrd"))
+    assert [p.name for p in parts] == ["searcher-1.rrd", "server.rrd", "target.rrd"]
+    for part in parts:
+        assert [(s.application_id, s.recording_id) for s in Recording(part).recordings()] == [("mts", RID)]
+
+    merged = recording.merge_recordings(parts, tmp_path / "recording.rrd")
+    rec = Recording(merged)
+    assert [(s.kind, s.recording_id) for s in rec.recordings()] == [("recording", RID)]
+    assert len(rec.reader.blueprints()) == 1  # only the server embeds the layout
+    rec.reader.store()  # the merged file has a footer
+
+    # the killed searcher: exactly the steps it flushed, with its values
+    points = rec.temporal("/world/searchers/1", "Points2D:positions")
+    assert sorted(points) == [0, 1, 2, 3]
+    for t, xy in points.items():
+        r, c = position("searcher", 1, t)
+        np.testing.assert_allclose(xy, [[c + 0.5, r + 0.5]])
+    assert sorted(rec.temporal("/world/searchers/1/track", "LineStrips2D:strips")) == [1, 2, 3]
+    values = rec.temporal("/searchers/1/value", "Scalars:scalars")
+    assert {t: v[0] for t, v in values.items()} == {0: 0.0, 1: 1.0, 2: 2.0, 3: 3.0}
+    # the server and the target: all their steps
+    entropy = rec.temporal("/metrics/entropy", "Scalars:scalars")
+    assert {t: v[0] for t, v in entropy.items()} == {t: 10.0 - t for t in range(6)}
+    posterior = rec.temporal("/world/belief/posterior", "DepthImage:buffer")
+    for t in range(6):
+        decoded = np.asarray(posterior[t][0], dtype=np.float64).reshape(4, 6) / recording.BELIEF_LEVELS
+        np.testing.assert_allclose(decoded, belief(t + 1), atol=0.5 / recording.BELIEF_LEVELS + 1e-12)
+    target = rec.temporal("/world/target", "Points2D:positions")
+    assert sorted(target) == list(range(6))
+    assert "/events/detection" not in rec.entities()
+
+
+def test_part_path_never_overwrites_a_previous_incarnation(tmp_path):
+    first = recording.part_path(tmp_path, "searcher", 2)
+    assert first == tmp_path / "recording" / "searcher-2.rrd"
+    first.write_bytes(b"")
+    second = recording.part_path(tmp_path, "searcher", 2)
+    assert second.name == "searcher-2.1.rrd"
+    assert recording.part_path(tmp_path, "server").name == "server.rrd"
+    with pytest.raises(ValueError):
+        recording.part_path(tmp_path, "intruder")
+
+
+def _one_part(tmp_path, name, steps):
+    config = {"grid": [3, 3], "sensing_radius": 1, "searcher_mobility": 1, "alpha": 0.4, "seed": 0,
+              "searchers": [{"id": 0, "pd": 0.8, "pf": 0.1}]}
+    with recording.Recorder(tmp_path / name, recording_id=RID, role="target", config=config) as rec:
+        for t in range(steps):
+            rec.target_step(t, position=(t % 3, 1))
+    return tmp_path / name
+
+
+def test_merge_skips_empty_parts_and_can_remove_the_parts(tmp_path):
+    (tmp_path / "recording").mkdir()
+    part = _one_part(tmp_path / "recording", "target.rrd", 4)
+    empty = tmp_path / "recording" / "searcher-0.rrd"
+    empty.write_bytes(b"")  # a process killed before it wrote anything
+    out = recording.merge_recordings([part, empty], tmp_path / "recording.rrd", remove_parts=True)
+    assert sorted(Recording(out).temporal("/world/target", "Points2D:positions")) == [0, 1, 2, 3]
+    assert not (tmp_path / "recording").exists()
+
+
+def test_merge_errors_name_the_problem(tmp_path):
+    with pytest.raises(RunError, match="not found"):
+        recording.merge_recordings([tmp_path / "nope.rrd"], tmp_path / "out.rrd")
+    empty = tmp_path / "empty.rrd"
+    empty.write_bytes(b"")
+    with pytest.raises(RunError, match="all empty"):
+        recording.merge_recordings([empty], tmp_path / "out.rrd")
+    garbage = tmp_path / "garbage.rrd"
+    garbage.write_bytes(b"this is not a rerun file" * 8)
+    with pytest.raises(RunError, match="RRD"):
+        recording.merge_recordings([garbage], tmp_path / "out.rrd")
+    assert not (tmp_path / "out.rrd").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left behind
