@@ -3,7 +3,7 @@
 Each process of a run owns one :class:`Recorder`, which streams what that
 process knows into its own ``.rrd`` file (no whole-run buffer: memory stays
 bounded), under the run's shared recording id, so that the viewer, or
-``rerun rrd merge``, shows all parts as one recording.
+:func:`merge_recordings`, makes all parts one recording.
 
 Entity paths, all on the sequence timeline ``step``:
 
@@ -40,10 +40,11 @@ How a process uses it (``mts run``), a few lines per role::
     rec.server_step(record)          # server: the step record it writes to the trace
     rec = recording.Recorder(recording.part_path(run_dir, "searcher", sid), recording_id=rid,
                              role="searcher", role_id=sid, config=config)
-    prev = model.position            # searcher, before the move of step t
-    ...                              # begin_step / propose / commit
+    prev, before = model.position, model.last_values   # searcher, before the move of step t
+    ...                              # begin_step / propose / commit (t = 0: no move)
+    fresh = model.last_values if model.last_values is not before else None  # None: inertia/explore
     rec.searcher_step(t, searcher_id=sid, position=model.position,
-                      values=recording.move_values(prev, model.last_values, config=config))
+                      values=recording.move_values(prev, fresh, config=config))
     rec = recording.Recorder(recording.part_path(run_dir, "target"), recording_id=rid,
                              role="target", config=config)
     rec.target_step(t, position=model.position)       # target
@@ -61,10 +62,11 @@ merges it into ``DIR/recording.rrd`` at the end (removing the part).
 
 Log from one thread only: ``set_time`` is thread-local in rerun.
 
-The rerun CLI is started with ``CI=1`` in its environment: rerun 0.41 has no
-environment switch for its usage analytics other than ``CI`` (which turns them
-off) besides the user's ``rerun analytics disable``, and mts's non-interactive
-calls should never phone home.
+Usage analytics: the rerun CLI and viewer (not the logging SDK) send usage
+events unless ``rerun analytics disable`` was run. rerun 0.41 has no
+``RERUN_ANALYTICS`` variable; besides that setting, the only switch it honours
+is the ``CI`` environment variable (any value turns analytics off). mts starts
+every rerun CLI process (merge, viewer) with ``CI=1``, so it never phones home.
 """
 
 from __future__ import annotations
@@ -84,12 +86,18 @@ import numpy as np
 
 # Part files are written without an RRD footer (see Recorder): with a footer, rerun keeps every chunk's
 # metadata in memory for the life of the sink (measured: +45 MB per 1000 steps of a 10x10 run), so
-# memory would grow with the run. rerun warns about footer-less sinks on every file; this silences
-# only that logger, unless the user set RUST_LOG. It must be set before rerun is first imported.
-os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
-
-import rerun as rr  # noqa: E402
-import rerun.blueprint as rrb  # noqa: E402
+# memory would grow with the run. rerun then warns about each footer-less file on stderr. Its logger
+# reads RUST_LOG once, when rerun is imported: unless the user set RUST_LOG, set it for that import
+# only (silencing just that warning), then remove it so no child process or other library sees it.
+_USER_RUST_LOG = os.environ.get("RUST_LOG")
+if _USER_RUST_LOG is None:
+    os.environ["RUST_LOG"] = "warn,re_log_encoding::rrd::file_sink=error"
+try:
+    import rerun as rr  # noqa: E402
+    import rerun.blueprint as rrb  # noqa: E402
+finally:
+    if _USER_RUST_LOG is None:
+        os.environ.pop("RUST_LOG", None)
 
 from common.errors import RunError
 from common.geometry import feasible_moves

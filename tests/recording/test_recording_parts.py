@@ -133,3 +133,19 @@ def test_merge_errors_name_the_problem(tmp_path):
         recording.merge_recordings([garbage], tmp_path / "out.rrd")
     assert not (tmp_path / "out.rrd").exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left behind
+
+
+def test_importing_the_recorder_leaves_no_rust_log_and_prints_no_footer_warning(tmp_path):
+    env = mts_env()
+    env.pop("RUST_LOG", None)
+    code = (
+        "import os; from common import recording; assert 'RUST_LOG' not in os.environ\n"
+        "cfg = {'grid': [3, 3], 'sensing_radius': 1, 'searcher_mobility': 1, 'alpha': 0.4, 'seed': 0,"
+        " 'searchers': [{'id': 0, 'pd': 0.8, 'pf': 0.1}]}\n"
+        f"rec = recording.Recorder({str(tmp_path / 'p.rrd')!r}, recording_id='x', role='target', config=cfg)\n"
+        "rec.target_step(0, position=(1, 1)); rec.flush(); rec.close()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    assert sorted(Recording(tmp_path / "p.rrd").temporal("/world/target", "Points2D:positions")) == [0]

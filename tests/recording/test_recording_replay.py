@@ -1,5 +1,6 @@
 """``mts replay``: error lines and exit codes, the no-display message, and the web viewer on 127.0.0.1."""
 
+import argparse
 import os
 import shutil
 import signal
@@ -11,6 +12,8 @@ import urllib.request
 
 import pytest
 
+from common import recording
+from common.commands import replay
 from rec_helpers import mts, mts_env
 
 READY_DEADLINE_S = 60  # a bound on waiting for readiness, not a speed assertion
@@ -113,3 +116,49 @@ def test_web_viewer_serves_on_loopback(greedy_run):
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
         proc.stdout.close()
+
+
+class Exec(Exception):
+    """Raised by the stand-in for os.execve: what replay would have become."""
+
+
+def capture_exec(monkeypatch):
+    def fake_execve(path, argv, env):
+        raise Exec(path, list(argv), dict(env))
+    monkeypatch.setattr(replay.os, "execve", fake_execve)
+
+
+def replay_args(run_dir, *extra):
+    parser = argparse.ArgumentParser()
+    replay.add_parser(parser.add_subparsers())
+    return parser.parse_args(["replay", str(run_dir), *extra])
+
+
+def test_with_a_display_it_becomes_the_native_viewer_with_analytics_off(greedy_run, monkeypatch):
+    out, *_ = greedy_run
+    capture_exec(monkeypatch)
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(Exec) as info:
+        replay.main(replay_args(out))
+    path, argv, env = info.value.args
+    assert argv == [recording.rerun_cli(), str(out / "recording.rrd")] and path == argv[0]
+    assert env["CI"] == "1"  # rerun 0.41's only environment switch that turns analytics off
+
+
+def test_web_mode_binds_loopback_only(greedy_run, monkeypatch):
+    out, *_ = greedy_run
+    capture_exec(monkeypatch)
+    with pytest.raises(Exec) as info:
+        replay.main(replay_args(out, "--web", "--port", "18080", "--grpc-port", "18081"))
+    _, argv, env = info.value.args
+    assert argv[argv.index("--bind") + 1] == "127.0.0.1"
+    assert argv[argv.index("--web-viewer-port") + 1] == "18080" and argv[argv.index("--port") + 1] == "18081"
+    assert "--web-viewer" in argv and env["CI"] == "1"
+
+
+def test_bad_port_is_refused(greedy_run):
+    out, *_ = greedy_run
+    proc = mts("replay", str(out), "--web", "--port", "70000", env=headless_env())
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["mts replay: invalid --port 70000: must be a TCP port in 1..65535"]
