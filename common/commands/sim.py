@@ -25,8 +25,11 @@ def add_parser(subparsers) -> None:
 def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> dict:
     """Run one simulation into the folder ``out``; returns the summary.
 
-    With ``record`` (the CLI default; off for programmatic callers), also streams the Rerun recording ``out/recording.rrd``
-    (all roles' parts, logged by this one process, flushed every step).
+    With ``record`` (the CLI's default; off for programmatic callers such as
+    campaigns), this one process also logs every role's part of the Rerun
+    recording to ``out/recording/sim.rrd``, flushed every step, and merges it
+    into ``out/recording.rrd`` at the end. ``wall_s`` then includes the
+    logging (not the final merge).
     """
     value = target_value(config, quiet=quiet)
     sim = Simulation(config, value)
@@ -89,4 +92,6 @@ def main(args: argparse.Namespace) -> int:
         else:
             verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
         print(f"{verdict}; {summary['wall_s']:.2f} s for {summary['steps']} steps; run directory {out}")
+        if args.record:
+            print(f"recording {out / recording.RECORDING_FILE}; view it with: mts replay {out}")
     return 0
