@@ -273,12 +273,12 @@ class Recorder:
             if record.get("target") is not None and list(argmax) == list(record["target"]):
                 log("metrics/argmax_is_target", rr.Scalars(record["entropy"]))
         if record["detected"]:
-            peak = record["peak"]
-            correct = record.get("target") is not None and list(peak) == list(record["target"])
+            peak, truth = record["peak"], record.get("target")
+            verdict = ("the true target cell is unknown here" if truth is None
+                       else "the target cell" if list(peak) == list(truth) else "NOT the target cell")
             log("events/detection", rr.TextLog(
-                f"detected at step {record['t']}: cell ({peak[0]}, {peak[1]}), "
-                f"{'the target cell' if correct else 'NOT the target cell'}",
-                level="INFO" if correct else "WARN",
+                f"detected at step {record['t']}: cell ({peak[0]}, {peak[1]}), {verdict}",
+                level="WARN" if verdict.startswith("NOT") else "INFO",
             ))
 
     # -- searcher -----------------------------------------------------------------------------------
