@@ -11,7 +11,7 @@ Conventions (DESIGN.md section 10):
 - false-detection rate = detections at a cell that is not the target's / detected runs;
 - the *censored median* counts a censored run as "after the limit" (+inf) and
   takes the middle data point (``inverted_cdf``): it is ``None`` (i.e. "beyond
-  the step limit") when half the runs or more never detected. Comparisons
+  the step limit") when more than half the runs never detected. Comparisons
   between policies use it, so a policy that often fails cannot look fast on the
   few runs it detected.
 - entropy curves: a run stops at its detection step (as the paper's plots);
@@ -133,8 +133,8 @@ def entropy_shape(entropy: Sequence[float], hits: Sequence[bool], *, early_steps
 
     ``h0`` = entropy at t = 0; ``early_min`` and ``t_min`` = the lowest entropy in
     the first ``early_steps`` steps and where; ``rebound`` = the highest rise after
-    ``t_min``; ``rises`` = how many times the curve climbs by 5% of ``h0`` or more
-    from a running low (cycles of decline and increase); ``first_persistent_hit``
+    ``t_min``; ``rises`` = how many climbs of 5% of ``h0`` or more from a running low,
+    each ended by a fall of as much (cycles of decline and increase); ``first_persistent_hit``
     = the first t from which the argmax cell is the target for ``persist``
     consecutive steps (None if never).
     """
@@ -145,12 +145,17 @@ def entropy_shape(entropy: Sequence[float], hits: Sequence[bool], *, early_steps
     t_min = int(np.argmin(early))
     rebound = float(np.max(h[t_min:]) - h[t_min])
     step_up = 0.05 * h[0]
-    rises, low = 0, h[0]
+    rises, low, high, rising = 0, h[0], h[0], False
     for value in h[1:]:
-        if value - low >= step_up:
-            rises += 1
-            low = value
-        low = min(low, value)
+        if rising:
+            high = max(high, value)
+            if high - value >= step_up:  # the climb is over: a new decline
+                rising, low = False, value
+        else:
+            low = min(low, value)
+            if value - low >= step_up:
+                rises += 1
+                rising, high = True, value
     first = None
     run = 0
     for t, hit in enumerate(hits):

@@ -99,7 +99,8 @@ def boxplot(path: Path, *, groups: list[dict], title: str, xlabel: str, limit: i
     for k, box in enumerate(parts["boxes"]):
         box.set_facecolor((colors[k] if colors else COLORS[0]) + "66")
     ax.axhline(limit, color="grey", ls=":", lw=1)
-    ax.text(min(positions) - 0.45, limit * 0.995, f"step limit {limit}", va="top", ha="left", fontsize=7, color="grey")
+    ax.annotate(f"step\nlimit\n{limit}", xy=(1.0, limit), xycoords=("axes fraction", "data"), xytext=(3, 0),
+                textcoords="offset points", va="center", ha="left", fontsize=7, color="grey")
     top = limit * 1.16
     for pos, g in zip(positions, groups):
         censored = g["runs"] - len(g["steps"])
@@ -122,7 +123,7 @@ def boxplot(path: Path, *, groups: list[dict], title: str, xlabel: str, limit: i
         from matplotlib.patches import Patch
 
         ax.legend(handles=[Patch(fc=c + "66", ec="black", label=name) for name, c in legend], fontsize=8,
-                  loc="upper left", bbox_to_anchor=(1.0, 1.0))
+                  loc="lower left", bbox_to_anchor=(1.0, 0.0))
     fig.tight_layout()
     return _save(fig, path)
 

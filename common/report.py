@@ -131,7 +131,10 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         if trace.exists():
             _, steps, _ = read_trace(trace)
             last = len(steps) - 1
-            chosen = sorted({min(t, last) for t in exp["heatmap_steps"]} | {last})
+            chosen = sorted({t for t in exp["heatmap_steps"] if t < last} | {last})
+            if len(chosen) < len(exp["heatmap_steps"]) + 1:  # a short run: evenly spaced steps instead
+                n = min(len(exp["heatmap_steps"]) + 1, last + 1)
+                chosen = sorted({round(last * k / max(1, n - 1)) for k in range(n)})
             pngs.append(figures.e1_heatmaps(fig_dir / "E1_heatmaps.png", steps=steps, chosen=chosen,
                                             sensing_radius=cfg["sensing_radius"], title="E1"))
             e1["heatmap_steps"] = chosen
@@ -211,7 +214,7 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
         "- Per table cell: detection rate = detected / runs; the median and quartiles (Q1, Q3, numpy linear "
         "interpolation, as the box plots) of the detection step are over the **detected runs only**; "
         "false-detection rate = detections at a cell that is not the target's / detected runs; the *censored "
-        "median* counts a censored run as later than the limit (shown `> limit` when half the runs or more never "
+        "median* counts a censored run as later than the limit (shown `> limit` when more than half the runs never "
         "detected). Comparisons between policies use the censored median, so a policy that rarely detects "
         "cannot look fast on its few detections.",
         "- Box plots show detected runs only; each box is labelled with detected/runs and the number censored. "
@@ -325,7 +328,7 @@ def _per_experiment(configs, stats, e1, pngs, out: Path) -> list[str]:
                   f"(step {e1['t_min']}); rebound after it {e1['rebound']:.1f} bits; argmax on the target at "
                   f"{e1['hit_steps']} of {e1['steps']} steps. Heatmaps at steps "
                   f"{', '.join(str(t) for t in e1.get('heatmap_steps', []))} (the paper's 10, 30, 40 and the "
-                  "detection step, or the last step, clipped to the run).", ""]
+                  "detection step, or the last step; evenly spaced steps when the run is shorter than 41 steps).", ""]
         L += image("E1_entropy.png", "E1 entropy") + image("E1_heatmaps.png", "E1 heatmaps")
     for exp_id in ("E2", "E3", "E4"):
         if exp_id in configs["experiments"]:

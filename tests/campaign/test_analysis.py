@@ -1,0 +1,99 @@
+"""The campaign's statistics (common.analysis) on hand-made runs."""
+
+from __future__ import annotations
+
+import pytest
+
+from common.analysis import (
+    censored_quantile,
+    curve_band,
+    entropy_shape,
+    evaluate_claims,
+    group_stats,
+    theorem_check,
+)
+from common.detection import detectability
+
+
+def run(detected_at, correct=True, *, steps=None, rho=0.5, cells=20.0, lam=1.2, max_steps=300):
+    return {"detected_at": detected_at, "correct": None if detected_at is None else correct,
+            "steps": steps or (max_steps if detected_at is None else detected_at + 1), "wall_s": 1.0,
+            "max_steps": max_steps, "rho": rho, "mean_cells": cells, "mean_lambda": lam}
+
+
+def test_group_stats_by_hand():
+    rows = [run(10), run(20), run(30, correct=False), run(40), run(None)]
+    s = group_stats(rows)
+    assert (s["runs"], s["detected"], s["censored"]) == (5, 4, 1)
+    assert s["detection_rate"] == pytest.approx(0.8)
+    assert (s["q1"], s["median"], s["q3"]) == (17.5, 25.0, 32.5)  # linear interpolation on 10, 20, 30, 40
+    assert s["false_detections"] == 1 and s["false_detection_rate"] == pytest.approx(0.25)
+    assert s["censored_median"] == 30.0  # 10, 20, 30, 40, inf: the middle one
+
+
+def test_censored_median_is_beyond_the_limit_when_more_than_half_never_detect():
+    assert censored_quantile([5, None, None], 0.5) is None
+    assert censored_quantile([5, None, None, 7], 0.5) == 7.0  # exactly half censored: the middle point
+    assert censored_quantile([5, None, 9], 0.5) == 9.0
+    assert group_stats([run(None), run(None)])["median"] is None
+
+
+def test_theorem_check_uses_pooled_rho_and_rounded_c_and_lambda():
+    rows = [run(None, steps=100, rho=0.2, cells=24.0, lam=1.1), run(49, rho=0.6, cells=26.0, lam=1.5)]
+    th = theorem_check(rows, pd=0.8, pf=0.1, alpha=0.4)
+    rho = (0.2 * 100 + 0.6 * 50) / 150
+    assert th["rho"] == pytest.approx(rho)
+    assert th["mean_cells"] == pytest.approx((24 * 100 + 26 * 50) / 150)
+    assert (th["cells"], th["lam"]) == (25, 1)
+    direct = detectability(pd=0.8, pf=0.1, lam=1, cells=25, rho=rho, alpha=0.4)
+    assert th["lower"] == direct["lower"] and th["upper"] == direct["upper"] and th["holds"] == direct["holds"]
+
+
+def test_curve_band_is_over_runs_still_searching():
+    band = curve_band([[10, 8, 6], [12, 9], [14]], min_active=1)
+    assert band["t"] == [0, 1, 2] and band["active"] == [3, 2, 1]
+    assert band["median"] == [12, 8.5, 6]
+    assert curve_band([[10, 8, 6], [12, 9], [14]], min_active=2)["t"] == [0, 1]
+
+
+def test_entropy_shape_finds_fall_rebound_and_persistent_hits():
+    h = [100, 60, 40, 30, 50, 70, 40, 20]
+    hits = [0, 0, 1, 1, 1, 1, 1, 0]
+    s = entropy_shape(h, hits, early_steps=5, persist=3)
+    assert (s["h0"], s["early_min"], s["t_min"], s["rebound"]) == (100, 30, 3, 40)
+    assert s["rises"] == 1 and s["first_persistent_hit"] == 2 and s["hit_steps"] == 5
+
+
+def _cell(rate, med, iqr=10.0, runs=100):
+    return {"detection_rate": rate, "censored_median": med, "median": med, "iqr": iqr, "q1": None if iqr is None else 1, "q3": None if iqr is None else 1 + iqr,
+            "runs": runs, "detected": int(rate * runs), "max_steps": 300}
+
+
+def _verdicts(stats):
+    return {c["id"]: c["verdict"] for c in evaluate_claims(stats, e1=None, reasons={"E3.sooner": "why"})}
+
+
+def test_claims_agree_disagree_and_undecided():
+    good = {"E3": {"high": _cell(1.0, 40, 5), "moderate": _cell(0.95, 90, 20), "low": _cell(0.1, None)},
+            "E4": {"m2": _cell(0.5, 250), "m3": _cell(0.95, 90, 20), "m4": _cell(1.0, 60, 15)}}
+    v = _verdicts(good)
+    assert v["E3.sooner"] == v["E3.variance"] == v["E3.low_fails"] == "agrees"
+    assert v["E4.m2_fails"] == "agrees" and v["E4.sooner"] == "agrees"
+    assert v["E1.detects"] == v["E2.median"] == "not run"
+    bad = {"E3": {"high": _cell(0.3, None), "moderate": _cell(0.9, 100), "low": _cell(0.95, 50)}}
+    claims = {c["id"]: c for c in evaluate_claims(bad, e1=None, reasons={"E3.sooner": "why"})}
+    assert claims["E3.sooner"]["verdict"] == "disagrees" and claims["E3.sooner"]["reason"] == "why"
+    assert claims["E3.low_fails"]["verdict"] == "disagrees"
+    nothing = {"E3": {k: _cell(0.0, None, None) for k in ("high", "moderate", "low")}}
+    assert _verdicts(nothing)["E3.sooner"] == "undecided"
+
+
+def test_learned_hardest_needs_a_difference_to_decide():
+    def e2(learned, others):
+        return {"E2": {f"{s}-{t}": (learned if t == "learned" else others)
+                       for s in ("lookahead", "greedy", "max_coverage")
+                       for t in ("learned", "random", "max_distance")}}
+
+    assert _verdicts(e2(_cell(0.5, None), _cell(0.9, 80)))["E2.learned_hardest"] == "agrees"
+    assert _verdicts(e2(_cell(0.95, 50), _cell(0.9, 80)))["E2.learned_hardest"] == "disagrees"
+    assert _verdicts(e2(_cell(0.0, None, None), _cell(0.0, None, None)))["E2.learned_hardest"] == "undecided"
