@@ -33,8 +33,10 @@ their trace (E1, or all with ``--traces``), ``figures/*.png`` and ``report.md``.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
+import fcntl
 import hashlib
 import io
 import json
@@ -321,6 +323,12 @@ class Store:
         self.results = self.out / "results.csv"
         self.curves_path = self.out / "curves.jsonl"
         self.configs_path = self.out / "configs.json"
+        self._lock = open(self.out / ".campaign.lock", "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            raise RunError(f"another mts campaign is writing {self.out}; wait for it or use another --out") from None
         for path in (self.results, self.curves_path):
             _drop_partial_line(path)
         header = ",".join(CSV_COLUMNS) + "\n"
@@ -331,6 +339,9 @@ class Store:
                 first = handle.readline()
             if first != header:
                 raise RunError(f"{self.results} has other columns than this version writes; use a new --out folder")
+
+    def close(self) -> None:
+        self._lock.close()  # releases the lock
 
     def rows(self) -> dict[tuple[str, str, int], dict]:
         with open(self.results, encoding="utf-8", newline="") as handle:
@@ -442,62 +453,67 @@ def run_campaign(
                    for e in experiment_ids]
     counts = {e.id: min(e.runs, runs) if runs else e.runs for e in experiments}
     store = Store(out)
-    register(store, experiments, runs=counts, campaign_seed=campaign_seed, keep_traces=keep_traces)
-    done = store.rows()
+    try:
+        register(store, experiments, runs=counts, campaign_seed=campaign_seed, keep_traces=keep_traces)
+        done = store.rows()
 
-    specs = []
-    for exp in experiments:
-        for sc in exp.scenarios:
-            for k in range(counts[exp.id]):
-                if (exp.id, sc.name, k) in done:
-                    continue
-                cfg = dict(sc.config, seed=run_seed(exp.id, k, campaign_seed=campaign_seed))
-                specs.append({"experiment": exp.id, "scenario": sc.name, "run": k, "config": cfg,
-                              "keep_trace": exp.traces or keep_traces})
-    log(f"{len(done)} runs already in {store.results}, {len(specs)} to run on "
-        f"{'the Dask cluster at ' + dask_address if dask_address else f'{jobs} process(es)'}")
+        specs = []
+        for exp in experiments:
+            for sc in exp.scenarios:
+                for k in range(counts[exp.id]):
+                    if (exp.id, sc.name, k) in done:
+                        continue
+                    cfg = dict(sc.config, seed=run_seed(exp.id, k, campaign_seed=campaign_seed))
+                    specs.append({"experiment": exp.id, "scenario": sc.name, "run": k, "config": cfg,
+                                  "keep_trace": exp.traces or keep_traces})
+        # The costly runs first (the lookahead, the longest limits), so the workers finish together.
+        specs.sort(key=lambda sp: (sp["config"]["searcher_policy"] != "lookahead", -sp["config"]["max_steps"]))
+        log(f"{len(done)} runs already in {store.results}, {len(specs)} to run on "
+            f"{'the Dask cluster at ' + dask_address if dask_address else f'{jobs} process(es)'}")
 
-    # Phase 1, once per distinct training config, before any run.
-    needed = {}
-    for spec in specs:
-        needed.setdefault(training_hash(spec["config"]), spec["config"])
-    values: dict[str, TargetValue] = {}
-    to_train = []
-    for key, cfg in needed.items():
-        path = cache_dir() / f"{key}.npz"
-        if path.exists():
-            values[key] = TargetValue.load(path)
-        else:
-            to_train.append((cfg,))
-    if to_train:
-        log(f"training {len(to_train)} target value table(s) (Phase 1), cached in {cache_dir()}")
-        bar = tqdm(total=len(to_train), desc="Phase 1", unit="table", disable=None if progress is None else not progress)
-        with bar:
-            for value in fan_out(train_table, to_train, jobs=jobs, dask_address=dask_address):
-                values[value.config_hash] = value
-                _cache(value)
-                bar.update(1)
+        # Phase 1, once per distinct training config, before any run.
+        needed = {}
+        for spec in specs:
+            needed.setdefault(training_hash(spec["config"]), spec["config"])
+        values: dict[str, TargetValue] = {}
+        to_train = []
+        for key, cfg in needed.items():
+            path = cache_dir() / f"{key}.npz"
+            if path.exists():
+                values[key] = TargetValue.load(path)
+            else:
+                to_train.append((cfg,))
+        if to_train:
+            log(f"training {len(to_train)} target value table(s) (Phase 1), cached in {cache_dir()}")
+            bar = tqdm(total=len(to_train), desc="Phase 1", unit="table", disable=None if progress is None else not progress)
+            with bar, contextlib.closing(fan_out(train_table, to_train, jobs=jobs, dask_address=dask_address)) as results:
+                for value in results:
+                    values[value.config_hash] = value
+                    _cache(value)
+                    bar.update(1)
 
-    ran = 0
-    if specs:
-        bar = tqdm(total=len(specs), desc="runs", unit="run", disable=None if progress is None else not progress,
-                   smoothing=0.05)
-        tasks = [(spec, values[training_hash(spec["config"])]) for spec in specs]
-        with bar:
-            for result in fan_out(execute_run, tasks, jobs=jobs, dask_address=dask_address):
-                store.record(result)
-                ran += 1
-                r = result["row"]
-                bar.set_postfix_str(f"{r['experiment']}/{r['scenario']}#{r['run']}", refresh=False)
-                bar.update(1)
+        ran = 0
+        if specs:
+            bar = tqdm(total=len(specs), desc="runs", unit="run", disable=None if progress is None else not progress,
+                       smoothing=0.05)
+            tasks = [(spec, values[training_hash(spec["config"])]) for spec in specs]
+            with bar, contextlib.closing(fan_out(execute_run, tasks, jobs=jobs, dask_address=dask_address)) as results:
+                for result in results:
+                    store.record(result)
+                    ran += 1
+                    r = result["row"]
+                    bar.set_postfix_str(f"{r['experiment']}/{r['scenario']}#{r['run']}", refresh=False)
+                    bar.update(1)
 
-    report_path, pngs = None, []
-    if figures:
-        from common.report import write_outputs
+        report_path, pngs = None, []
+        if figures:
+            from common.report import write_outputs
 
-        report_path, pngs = write_outputs(store, wall_s=time.monotonic() - start)
-    return CampaignResult(out=store.out, done_before=len(done), ran=ran, trained=len(to_train),
-                          wall_s=time.monotonic() - start, report=report_path, figures=pngs)
+            report_path, pngs = write_outputs(store, wall_s=time.monotonic() - start)
+        return CampaignResult(out=store.out, done_before=len(done), ran=ran, trained=len(to_train),
+                              wall_s=time.monotonic() - start, report=report_path, figures=pngs)
+    finally:
+        store.close()
 
 
 def _cache(value: TargetValue) -> None:

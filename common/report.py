@@ -137,7 +137,8 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
                 chosen = sorted({round(last * k / max(1, n - 1)) for k in range(n)})
             pngs.append(figures.e1_heatmaps(fig_dir / "E1_heatmaps.png", steps=steps, chosen=chosen,
                                             sensing_radius=cfg["sensing_radius"], title="E1"))
-            e1["heatmap_steps"] = chosen
+            if e1:
+                e1["heatmap_steps"] = chosen
         else:
             notes.append(f"E1's trace {trace} is missing: no heatmap figure.")
 

@@ -62,3 +62,16 @@ def test_a_folder_of_another_config_is_refused(tmp_path, cache_dir, tiny, png):
     run_campaign(["E4"], out=out, runs=1, jobs=1, overrides=tiny, progress=False, figures=False)
     with pytest.raises(RunError, match="max_steps: 8 there, 9 now"):
         run_campaign(["E4"], out=out, runs=1, jobs=1, overrides=[*tiny, "max_steps=9"], progress=False)
+
+
+def test_two_campaigns_cannot_write_one_folder_at_once(tmp_path, cache_dir, tiny, png):
+    from common.campaign import Store
+
+    holder = Store(tmp_path / "c")
+    try:
+        with pytest.raises(RunError, match="another mts campaign is writing"):
+            run_campaign(["E4"], out=tmp_path / "c", runs=1, jobs=1, overrides=tiny, progress=False)
+    finally:
+        holder.close()
+    assert run_campaign(["E4"], out=tmp_path / "c", runs=1, jobs=1, overrides=tiny, progress=False,
+                        figures=False).ran == 3
