@@ -247,7 +247,12 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
     e2 = stats.get("E2")
     searchers, targets = ("lookahead", "greedy", "max_coverage"), ("learned", "random", "max_distance")
     if e2 and all(f"{s}-{t}" in e2 for s in searchers for t in targets):
-        limit = e2[f"lookahead-learned"]["max_steps"]
+        limit = e2["lookahead-learned"]["max_steps"]
+        rates = {f"{s}-{t}": e2[f"{s}-{t}"]["detection_rate"] for s in searchers for t in targets}
+        add("E2.detects", "E2", f"every pair detects within {limit} steps (the box plots show detection steps for "
+            "all nine pairs)", "each pair detects in >= 50% of its runs (so its median is a detection step)",
+            "detection rates: " + ", ".join(f"{k} {v:.0%}" for k, v in rates.items()),
+            _verdict(sum(v >= 0.5 for v in rates.values()), 9))
         lows, low_iqr, parts, iqr_parts = 0, 0, [], []
         decided_med = decided_iqr = 0
         for t in targets:

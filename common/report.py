@@ -28,6 +28,16 @@ REASONS = {
     "E1.detects": "One run is one random draw: its detection step (or failure) says little; the E3 'moderate' "
                   "scenario is the same configuration over many runs. The seed is a fixed function of the run "
                   "index and was not chosen to match the paper.",
+    "E2.detects": "With p_f = 0.3 one step's evidence is weak: a cell covered by all three searchers with three "
+                  "positive reports gains a likelihood ratio of (0.8/0.3)^3 = 19, so it passes 1 - delta = 0.92 "
+                  "(h(delta) = alpha = 0.4) only from a prior of at least 0.38; but the server predicts with the "
+                  "learned strategy, which maximises the spread of the belief (Lemma KL): the strategies it picks "
+                  "(uniform walk, lazy walks with stay 0 or 0.25, as the traces' pi_name shows) keep 1/9, 0 or 1/4 "
+                  "of a cell's posterior on that cell. "
+                  "Evidence cannot build up faster than the prediction spreads it, and every other cell must also "
+                  "be below delta. This is the paper's Theorem homogeneous failing (see its table: the lower "
+                  "bound is far above rho/C). The paper does not say how its runs reached detection here; its "
+                  "prediction step or detection test may differ from DESIGN.md's reading.",
     "E2.median": "Our baselines follow DESIGN.md section 3 literally (plain heuristics, no inertia or "
                  "exploration); on a 5x5 grid three 3x3 sensing squares cover most of the grid from almost any "
                  "position, so the choice of policy matters less than the noise (p_f = 0.3), and the paper's "
