@@ -59,14 +59,18 @@ def e1_heatmaps(path: Path, *, steps: list[dict], chosen: list[int], sensing_rad
         step = steps[t]
         post = np.asarray(step["posterior"])
         image = ax.imshow(post, vmin=0.0, vmax=1.0, cmap="viridis", origin="upper")
-        for k, s in enumerate(step["searchers"]):
+        at: dict[tuple[int, int], list[int]] = {}
+        for s in step["searchers"]:
             r, c = s["pos"]
+            at.setdefault((r, c), []).append(s["id"])
             ax.add_patch(Rectangle((c - sensing_radius - 0.5, r - sensing_radius - 0.5), 2 * sensing_radius + 1,
                                    2 * sensing_radius + 1, fill=False, ec="white", lw=1.0, ls="--"))
-            ax.plot(c, r, "o", ms=9, mfc=COLORS[3], mec="white", mew=1.2)
-            ax.text(c, r, str(s["id"]), ha="center", va="center", fontsize=7, color="black")
+        for (r, c), ids in at.items():
+            ax.plot(c, r, "o", ms=13, mfc=COLORS[3], mec="white", mew=1.2)
+            ax.text(c + 0.32, r - 0.32, ",".join(map(str, ids)), ha="left", va="bottom", fontsize=7,
+                    color="white", fontweight="bold")
         tr, tc = step["target"]
-        ax.plot(tc, tr, "*", ms=15, mfc=COLORS[1], mec="white", mew=1.0)
+        ax.plot(tc, tr, "*", ms=13, mfc=COLORS[1], mec="white", mew=0.8)  # on top: visible inside a searcher
         label = f"step {t}"
         if step.get("detected"):
             label += " (detected)"
@@ -74,7 +78,8 @@ def e1_heatmaps(path: Path, *, steps: list[dict], chosen: list[int], sensing_rad
         ax.set_xticks(range(post.shape[1]))
         ax.set_yticks(range(post.shape[0]))
         ax.tick_params(labelsize=6)
-    fig.suptitle(f"{title}: posterior b~(t); circles = searchers (dashed: coverage), star = target", fontsize=10)
+    fig.suptitle(f"{title}: posterior b~(t); orange circles = searchers with their ids (dashed: coverage), "
+                 "red star = target", fontsize=10)
     fig.tight_layout(rect=(0, 0, 0.93, 1))
     cax = fig.add_axes((0.945, 0.15, 0.012, 0.68))
     fig.colorbar(image, cax=cax, label="b~_a(t)")
