@@ -67,6 +67,7 @@ def group_stats(rows: Sequence[dict]) -> dict:
         "censored_median": censored_quantile([r["detected_at"] for r in rows], 0.5),
         "max_steps": max((int(r["max_steps"]) for r in rows), default=None),
         "mean_wall_s": float(np.mean([r["wall_s"] for r in rows])) if rows else None,
+        "mean_cpu_s": float(np.mean([r["cpu_s"] for r in rows])) if rows else None,
         "mean_steps": float(np.mean([r["steps"] for r in rows])) if rows else None,
     }
 

@@ -62,7 +62,7 @@ EXPERIMENT_IDS = ("E1", "E2", "E3", "E4")
 
 CSV_COLUMNS = (
     "experiment", "scenario", "run", "searcher_policy", "target_policy", "pd", "pf", "m", "seed",
-    "detected_at", "correct", "final_entropy", "steps", "wall_s",
+    "detected_at", "correct", "final_entropy", "steps", "wall_s", "cpu_s",
     "max_steps", "rho", "mean_cells", "mean_lambda", "training_hash",
 )
 
@@ -173,7 +173,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
     lines = [dumps(header_record(config, mode="sim", target_table=value.config_hash))] if keep else None
     entropy, max_h, hits, cover = [], [], [], []
     end = None
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()  # this thread's CPU: right in threads too
     for record in sim.records():
         if record["type"] == "end":
             end = record
@@ -185,7 +185,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
             cover.append({"searchers": record["searchers"], "target": record["target"]})
         if keep:
             lines.append(dumps(record))
-    wall_s = time.perf_counter() - start
+    wall_s, cpu_s = time.perf_counter() - start, time.thread_time() - cpu_start
     cov = empirical_rho(cover, sensing_radius=config["sensing_radius"], shape=shape)
     pds = {s["pd"] for s in config["searchers"]}
     pfs = {s["pf"] for s in config["searchers"]}
@@ -196,7 +196,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
         "m": len(config["searchers"]), "seed": config["seed"],
         "detected_at": end["detected_at"], "correct": end["correct"],
         "final_entropy": entropy[-1], "steps": end["steps"], "wall_s": wall_s,
-        "max_steps": config["max_steps"], "rho": cov["rho"], "mean_cells": cov["cells"],
+        "cpu_s": cpu_s, "max_steps": config["max_steps"], "rho": cov["rho"], "mean_cells": cov["cells"],
         "mean_lambda": cov["lam"], "training_hash": value.config_hash,
     }
     curve = {
@@ -294,7 +294,7 @@ def _parse_row(raw: dict) -> dict:
         "detected_at": opt(raw["detected_at"], int),
         "correct": None if raw["correct"] == "" else raw["correct"] == "true",
         "final_entropy": float(raw["final_entropy"]), "steps": int(raw["steps"]), "wall_s": float(raw["wall_s"]),
-        "max_steps": int(raw["max_steps"]), "rho": float(raw["rho"]), "mean_cells": float(raw["mean_cells"]),
+        "cpu_s": float(raw["cpu_s"]), "max_steps": int(raw["max_steps"]), "rho": float(raw["rho"]), "mean_cells": float(raw["mean_cells"]),
         "mean_lambda": float(raw["mean_lambda"]), "training_hash": raw["training_hash"],
     }
 

@@ -210,12 +210,15 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
 def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str]) -> str:
     total = sum(len(v) for exp in selected.values() for v in exp.values())
     run_s = sum(r["wall_s"] for exp in selected.values() for v in exp.values() for r in v)
+    cpu_s = sum(r["cpu_s"] for exp in selected.values() for v in exp.values() for r in v)
     L = [
         "# Campaign report: the paper's numerical simulations",
         "",
         f"Written by `mts campaign` (mts {__version__}) on {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} "
-        f"in `{out}`. {total} runs; {run_s:.0f} s of simulation in total (sum of per-run step time); "
-        f"this invocation took {wall_s:.0f} s of wall time (runs already in the folder were not redone).",
+        f"in `{out}`. {total} runs; {run_s:.0f} s of simulation in total (sum of per-run step time), "
+        f"{cpu_s:.0f} s of CPU time (sum of per-run thread CPU time: what the runs cost on idle cores, "
+        f"e.g. {cpu_s / 2:.0f} s on 2); this invocation took {wall_s:.0f} s of wall time (runs already in the "
+        "folder were not redone; Phase 1 training included).",
         "",
         "## How the numbers are made",
         "",
@@ -259,10 +262,10 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
                 _fmt(s["median"]), f"{_fmt(s['q1'])} – {_fmt(s['q3'])}",
                 "> limit" if s["censored_median"] is None else _fmt(s["censored_median"]),
                 "–" if s["false_detection_rate"] is None else f"{s['false_detections']} ({s['false_detection_rate']:.0%})",
-                _fmt(s["mean_wall_s"]),
+                _fmt(s["mean_cpu_s"]),
             ])
     L += _table(["exp", "scenario", "runs", "detected (rate)", "median step (detected)", "Q1 – Q3 (detected)",
-                 "censored median", "false detections (rate of detected)", "mean s / run"], rows)
+                 "censored median", "false detections (rate of detected)", "mean CPU s / run"], rows)
     L += ["", "## Theorem homogeneous", "",
           "`eq_supermartingale`: lower = (1-d) p_f^l / (d p_d^l + (1-d) p_f^l) <= rho/C <= upper = "
           "rho d (1-p_f)^l / (d (1-p_d)^l + (1-d) (1-p_f)^l), with h(d) = alpha; and alpha >= h(rho/C). "

@@ -17,7 +17,7 @@ from common.detection import detectability
 
 def run(detected_at, correct=True, *, steps=None, rho=0.5, cells=20.0, lam=1.2, max_steps=300):
     return {"detected_at": detected_at, "correct": None if detected_at is None else correct,
-            "steps": steps or (max_steps if detected_at is None else detected_at + 1), "wall_s": 1.0,
+            "steps": steps or (max_steps if detected_at is None else detected_at + 1), "wall_s": 1.0, "cpu_s": 0.9,
             "max_steps": max_steps, "rho": rho, "mean_cells": cells, "mean_lambda": lam}
 
 

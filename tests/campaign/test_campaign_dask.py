@@ -13,7 +13,7 @@ distributed = pytest.importorskip("distributed", reason="the dask extra is part 
 
 def _results(out):
     with open(out / "results.csv", newline="") as handle:
-        return {(r["experiment"], r["scenario"], r["run"]): {k: v for k, v in r.items() if k != "wall_s"}
+        return {(r["experiment"], r["scenario"], r["run"]): {k: v for k, v in r.items() if k not in ("wall_s", "cpu_s")}
                 for r in csv.DictReader(handle)}
 
 

@@ -39,9 +39,9 @@ def test_an_interrupted_folder_is_completed_with_identical_results(tmp_path, cac
     assert after[0] == header and after[1:3] == kept
     assert len(after) == 7 and len(set(after)) == 7
 
-    def key_and_result(line):  # wall_s differs between runs of the same seed; everything else must not
+    def key_and_result(line):  # wall_s, cpu_s differ between runs of the same seed; everything else must not
         cells = line.split(",")
-        return tuple(cells[:13]), tuple(cells[14:])
+        return tuple(cells[:13]), tuple(cells[15:])
 
     assert sorted(map(key_and_result, after[1:])) == sorted(map(key_and_result, rows))
     # every curve line is whole again, and the redone runs' curves are there
