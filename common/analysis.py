@@ -196,7 +196,9 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
     """Each claim of the paper's section Numerical Simulations beside our numbers.
 
     ``stats[experiment][scenario]`` is :func:`group_stats`; ``e1`` holds E1's
-    run (``detected_at``, ``steps``, and :func:`entropy_shape` keys). Returns
+    run (``detected_at``, ``steps``, and :func:`entropy_shape` keys) and
+    optionally ``population``: the fractions of E3 "moderate" runs (E1's config)
+    with a rebound, >= 2 rises, and a persistent argmax hit. Returns
     dicts with ``id``, ``experiment``, ``paper``, ``ours``, ``criterion``,
     ``verdict`` (agrees, partly, disagrees; undecided when our numbers
     cannot tell, e.g. every run censored; not run) and ``reason`` (from
@@ -212,6 +214,12 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
     # E1
     if e1:
         s = e1
+        pop = s.get("population")
+
+        def among(key, what):
+            return (f"; E3 moderate (same config, {pop['runs']} runs): {pop[key]:.0%} of runs {what}"
+                    if pop else "")
+
         falls = s["early_min"] <= 0.75 * s["h0"]
         add("E1.falls", "E1", "total posterior entropy drops sharply from its initial value",
             "lowest entropy within the first 40 steps <= 75% of the entropy at t = 0",
@@ -220,14 +228,17 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
         rebound = s["rebound"] >= 0.10 * s["h0"]
         add("E1.rebounds", "E1", "then rebounds and goes through several cycles of decline and increase",
             "after that low the entropy rises by >= 10% of H(0); cycles = rises of >= 5% of H(0) from a running low",
-            f"rebound {s['rebound']:.1f} bits, {s['rises']} rises",
+            f"rebound {s['rebound']:.1f} bits, {s['rises']} rises"
+            + among("rebound", "rebound by >= 10% of H(0)") + (f", {pop['cycles']:.0%} show >= 2 rises" if pop else ""),
             "agrees" if rebound and s["rises"] >= 2 else ("partly" if rebound or s["rises"] >= 1 else "disagrees"))
         fph = s["first_persistent_hit"]
         add("E1.argmax", "E1", "the argmax cell first persistently sits on the target around step 30, "
             "while entropy is still far above the threshold",
             "first step from which argmax == target for 5 consecutive steps",
-            f"first at step {fph}, argmax on target at {s['hit_steps']} of {s['steps']} steps"
-            if fph is not None else f"never 5 steps in a row (argmax on target at {s['hit_steps']} of {s['steps']} steps)",
+            (f"first at step {fph}, argmax on target at {s['hit_steps']} of {s['steps']} steps"
+             if fph is not None else
+             f"never 5 steps in a row (argmax on target at {s['hit_steps']} of {s['steps']} steps)")
+            + among("persistent_hit", "have 5 such steps in a row"),
             "agrees" if fph is not None and fph < (s["detected_at"] if s["detected_at"] is not None else s["steps"])
             else "disagrees")
         det = s["detected_at"]

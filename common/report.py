@@ -197,6 +197,17 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         pngs.append(figures.entropy_bands(fig_dir / f"{exp_id}_entropy.png", series=series, limit=limit,
                                           title=f"{exp_id}: total posterior entropy by {what}"))
 
+    if e1 and selected.get("E3", {}).get("moderate"):
+        # E3 "moderate" is E1's configuration over many runs: how typical is E1's curve?
+        shapes = [entropy_shape(c["entropy"], [x == "1" for x in c["hit"]]) for c in
+                  (curves.get(("E3", "moderate", r["run"])) for r in selected["E3"]["moderate"]) if c]
+        if shapes:
+            e1["population"] = {
+                "runs": len(shapes),
+                "rebound": sum(sh["rebound"] >= 0.10 * sh["h0"] for sh in shapes) / len(shapes),
+                "cycles": sum(sh["rises"] >= 2 for sh in shapes) / len(shapes),
+                "persistent_hit": sum(sh["first_persistent_hit"] is not None for sh in shapes) / len(shapes),
+            }
     claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
     text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
                   out=store.out, wall_s=wall_s, notes=notes)
@@ -255,7 +266,7 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
         for name, sc in exp["scenarios"].items():
             s = stats[exp_id].get(name)
             if not s:
-                rows.append([exp_id, name, 0, "–", "–", "–", "–", "–", "–"])
+                rows.append([exp_id, sc["label"], 0, "–", "–", "–", "–", "–", "–"])
                 continue
             rows.append([
                 exp_id, sc["label"], s["runs"], f"{s['detected']} ({s['detection_rate']:.0%})",
