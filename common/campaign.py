@@ -63,7 +63,7 @@ EXPERIMENT_IDS = ("E1", "E2", "E3", "E4")
 CSV_COLUMNS = (
     "experiment", "scenario", "run", "searcher_policy", "target_policy", "pd", "pf", "m", "seed",
     "detected_at", "correct", "final_entropy", "steps", "wall_s", "cpu_s",
-    "max_steps", "rho", "mean_cells", "mean_lambda", "training_hash",
+    "max_steps", "rho", "mean_cells", "mean_lambda", "training_hash", "monte_carlo",
 )
 
 _EXPERIMENT_KEYS = {"id", "title", "runs", "traces", "claim", "heatmap_steps"}
@@ -198,6 +198,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
         "final_entropy": entropy[-1], "steps": end["steps"], "wall_s": wall_s,
         "cpu_s": cpu_s, "max_steps": config["max_steps"], "rho": cov["rho"], "mean_cells": cov["cells"],
         "mean_lambda": cov["lam"], "training_hash": value.config_hash,
+        "monte_carlo": any(s.used_monte_carlo for s in sim.searchers.values()),
     }
     curve = {
         "experiment": spec["experiment"], "scenario": spec["scenario"], "run": spec["run"],
@@ -208,7 +209,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
     if keep:
         summary = {
             **{k: v for k, v in end.items() if k != "type"}, "wall_s": wall_s,
-            "lookahead_expectation": "monte_carlo" if any(s.used_monte_carlo for s in sim.searchers.values()) else "exact",
+            "lookahead_expectation": "monte_carlo" if row["monte_carlo"] else "exact",
             "processes": [{"role": "sim", "id": None, "pid": os.getpid(), "exit_code": 0}],
             "messages": {"sent": 0, "received": 0, "dropped": 0, "rejected": 0, "late": 0},
         }
@@ -296,6 +297,7 @@ def _parse_row(raw: dict) -> dict:
         "final_entropy": float(raw["final_entropy"]), "steps": int(raw["steps"]), "wall_s": float(raw["wall_s"]),
         "cpu_s": float(raw["cpu_s"]), "max_steps": int(raw["max_steps"]), "rho": float(raw["rho"]), "mean_cells": float(raw["mean_cells"]),
         "mean_lambda": float(raw["mean_lambda"]), "training_hash": raw["training_hash"],
+        "monte_carlo": raw["monte_carlo"] == "true",
     }
 
 

@@ -255,8 +255,13 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
         "of covered cells rounded to an integer (at least 1). The theorem assumes |C(t)| = C and a coverage count "
         "of exactly lambda on every covered cell at every step, and rho a uniform lower bound; our runs meet "
         "neither exactly, and an average rho is optimistic.",
-        "",
     ]
+    mc = sum(r["monte_carlo"] for exp in selected.values() for v in exp.values() for r in v)
+    L += [f"- The lookahead's expectation over outcomes was exact in {total - mc} runs and Monte Carlo "
+          f"(`lookahead.mc_samples` draws) in {mc} (column `monte_carlo`; exact while the joint outcomes number at "
+          "most `lookahead.max_outcomes`). The target's strategy family is the fixed 21 of `common/strategies.py` "
+          "(uniform walk; lazy walks staying with probability 0, .25, .5, .75; drifts toward the 8 directions at "
+          "strengths .4 and .8); the Phase 1 table of each scenario is named by its config hash below.", ""]
     L += _parameters(configs)
     L += _per_experiment(configs, stats, e1, pngs, out)
     L += ["## Detection statistics", "",
