@@ -28,6 +28,7 @@ import numpy as np
 from common.detection import detectability
 
 Q = (25.0, 50.0, 75.0)
+MIN_IQR_DETECTED = 5  # claims about spread use an IQR only when at least this many runs detected
 
 
 def quartiles(values: Sequence[float]) -> tuple[float, float, float] | None:
@@ -188,6 +189,10 @@ def _verdict(hits: int, total: int) -> str:
     return "agrees" if hits == total else ("disagrees" if hits == 0 else "partly")
 
 
+def _iqr(cell: dict) -> float | None:
+    return cell["iqr"] if cell["detected"] >= MIN_IQR_DETECTED else None
+
+
 def _all_beyond(values) -> bool:
     return all(v is None for v in values)
 
@@ -275,7 +280,7 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
                 decided_med += 1
                 lows += mine <= best
             parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(med[s], limit=limit)}" for s in searchers))
-            iqr = {s: e2[f"{s}-{t}"]["iqr"] for s in searchers}
+            iqr = {s: _iqr(e2[f"{s}-{t}"]) for s in searchers}
             rate = {s: e2[f"{s}-{t}"]["detection_rate"] for s in searchers}
             ok = iqr["lookahead"] is not None and all(
                 iqr[s] is None or iqr["lookahead"] <= iqr[s] or rate[s] < rate["lookahead"] for s in searchers)
@@ -287,8 +292,8 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
             "per target policy, the proposed searcher's censored median is the lowest of the three searchers",
             "censored medians: " + "; ".join(parts), _verdict(lows, decided_med))
         add("E2.variance", "E2", "... and a relatively low variance",
-            "per target policy, the proposed searcher's IQR (detected runs) is the lowest, or the other searcher "
-            "detects less often", "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
+            "per target policy, the proposed searcher's IQR (detected runs, counted from >= "
+            f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often", "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
         hardest, decided, hparts = 0, 0, []
         for s in searchers:
             cell = {t: e2[f"{s}-{t}"] for t in targets}
@@ -316,10 +321,10 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
             ", ".join(f"{k} {_fmt(e3[k]['censored_median'], limit=limit)}" for k in levels),
             "undecided" if _all_beyond(meds) else
             "agrees" if _order_holds(meds) else ("partly" if _order_holds(meds[:2]) else "disagrees"))
-        iqrs = [e3[k]["iqr"] for k in ("high", "moderate")]
+        iqrs = [_iqr(e3[k]) for k in ("high", "moderate")]
         add("E3.variance", "E3", "... and smaller variance",
-            "IQR of detected runs: high <= moderate (low rarely detects)",
-            ", ".join(f"{k} {_fmt(e3[k]['iqr'])}" for k in levels),
+            f"IQR of detected runs: high <= moderate (an IQR counts only from >= {MIN_IQR_DETECTED} detected runs)",
+            ", ".join(f"{k} {_fmt(e3[k]['iqr'])} ({e3[k]['detected']} detected)" for k in levels),
             "undecided" if None in iqrs else "agrees" if iqrs[0] <= iqrs[1] else "disagrees")
         rates = {k: e3[k]["detection_rate"] for k in levels}
         ok = (rates["low"] < 0.5) + (rates["high"] >= 0.9 and rates["moderate"] >= 0.9)
@@ -345,11 +350,12 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
             ", ".join(f"{k} {_fmt(e4[k]['censored_median'], limit=limit)}" for k in sizes),
             "undecided" if _all_beyond(meds) else "agrees" if _order_holds(meds) else
             ("partly" if _order_holds(meds[:2]) or _order_holds(meds[1:]) else "disagrees"))
-        iqrs = [e4[k]["iqr"] for k in ("m4", "m3", "m2")]
+        iqrs = [_iqr(e4[k]) for k in ("m4", "m3", "m2")]
         known = [x for x in iqrs if x is not None]
         add("E4.variance", "E4", "... and reduces variability",
-            "IQR of detected runs: m = 4 <= m = 3 <= m = 2",
-            ", ".join(f"{k} {_fmt(e4[k]['iqr'])}" for k in sizes),
+            f"IQR of detected runs: m = 4 <= m = 3 <= m = 2 (an IQR counts only from >= {MIN_IQR_DETECTED} "
+            "detected runs)",
+            ", ".join(f"{k} {_fmt(e4[k]['iqr'])} ({e4[k]['detected']} detected)" for k in sizes),
             "undecided" if len(known) < 2 else "agrees" if len(known) == 3 and iqrs[0] <= iqrs[1] <= iqrs[2] else
             ("partly" if known[0] <= known[1] else "disagrees"))
     else:

@@ -100,7 +100,7 @@ def boxplot(path: Path, *, groups: list[dict], title: str, xlabel: str, limit: i
     positions = [g.get("position", i + 1) for i, g in enumerate(groups)]
     data = [g["steps"] if len(g["steps"]) else [np.nan] for g in groups]
     parts = ax.boxplot(data, positions=positions, widths=0.6, patch_artist=True, showfliers=True,
-                       flierprops={"marker": ".", "ms": 4})
+                       flierprops={"marker": ".", "ms": 4}, medianprops={"color": "black", "lw": 1.6})
     for k, box in enumerate(parts["boxes"]):
         box.set_facecolor((colors[k] if colors else COLORS[0]) + "66")
     ax.axhline(limit, color="grey", ls=":", lw=1)

@@ -21,8 +21,13 @@ SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-cover
 REASONS = {
     "E1.falls": "One run is one random draw. Our t = 0 already fuses a full round of reports, and the belief "
                 "outside the coverage only falls as fast as negative evidence accumulates.",
-    "E1.rebounds": "One run is one random draw; whether the target escapes the coverage (the belief-vanishing "
-                   "phase the paper describes) depends on the run.",
+    "E1.rebounds": "Not only this run: see the share of E3 'moderate' runs (same config) beside it. Our total "
+                   "posterior entropy falls almost monotonically: the independent per-cell beliefs away from the "
+                   "searchers decay with every negative report and the prediction keeps the belief sum, so once "
+                   "the sum is low, spreading a lost peak adds little entropy (a 0.9 cell spread over 9 cells "
+                   "adds about 3.7 bits against a starting 94). The paper does not say what restores the belief "
+                   "mass in its rebounds; its prediction or its plotted quantity may differ from DESIGN.md's "
+                   "reading (sum over cells of the binary entropy of the posterior).",
     "E1.argmax": "One run is one random draw; the argmax settles on the target only once it has been covered a "
                  "few times in a row.",
     "E1.detects": "One run is one random draw: its detection step (or failure) says little; the E3 'moderate' "

@@ -69,6 +69,13 @@ def _cell(rate, med, iqr=10.0, runs=100):
             "runs": runs, "detected": int(rate * runs), "max_steps": 300}
 
 
+def test_spread_claims_ignore_an_iqr_of_too_few_detections():
+    stats = {"E4": {"m2": _cell(0.02, None, 0.0), "m3": _cell(0.95, 90, 20), "m4": _cell(1.0, 60, 15)}}
+    assert _verdicts(stats)["E4.variance"] == "partly"  # m2's IQR of 2 runs is not compared
+    stats["E4"]["m4"] = _cell(1.0, 60, 30)
+    assert _verdicts(stats)["E4.variance"] == "disagrees"
+
+
 def _verdicts(stats):
     return {c["id"]: c["verdict"] for c in evaluate_claims(stats, e1=None, reasons={"E3.sooner": "why"})}
 
