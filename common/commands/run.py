@@ -1,0 +1,177 @@
+"""``mts run``: one run as N + 2 OS processes (server, N searchers, target) over zenoh on this machine.
+
+Writes the same run directory as ``mts sim`` (``trace.jsonl``, ``summary.json``)
+plus ``logs/`` (each role's stderr and message counters). With no arguments it
+runs E1 (the defaults) into a new folder under ``runs/``. Exits non-zero if any
+role failed; Ctrl-C or SIGTERM stops every role.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import secrets
+import signal
+import sys
+import time
+from pathlib import Path
+
+from common import config as config_mod
+from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
+from common.errors import DecodeError
+from common.launcher import Launcher
+from common.trace import read_trace
+from common.transport import COUNTERS
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("run", help="one run as N + 2 OS processes over zenoh", description=__doc__)
+    add_config_args(parser)
+    parser.add_argument("--out", metavar="DIR", help="run directory (default: a new folder under runs/)")
+    parser.add_argument("--searchers", type=int, metavar="N", help="number of searchers (overrides searchers.count)")
+    parser.add_argument("--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT",
+                        help="the server (zenoh router) listens here and every role connects here "
+                             f"(default {DEFAULT_LISTEN}: a free loopback port)")
+    parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults (DESIGN 7)")
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.set_defaults(handler=main)
+
+
+class _Signalled(BaseException):
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, _frame) -> None:
+    raise _Signalled(signum)
+
+
+class StatusLine:
+    """One live line on stderr (terminals only): step, entropies, live searchers, messages per second."""
+
+    def __init__(self, launcher: Launcher, total_steps: int, *, enabled: bool):
+        self.launcher, self.total, self.enabled = launcher, total_steps, enabled
+        self.last = (time.monotonic(), 0)
+        self.rate = 0.0
+
+    def __call__(self) -> None:
+        if not self.enabled:
+            return
+        out = self.launcher.server_out
+        with out.lock:
+            status = dict(out.status)
+        if not status:
+            return
+        now, count = time.monotonic(), status["messages"]
+        if now - self.last[0] >= 0.5:
+            self.rate = (count - self.last[1]) / (now - self.last[0])
+            self.last = (now, count)
+        sys.stderr.write(
+            f"\rstep {status['t'] + 1}/{self.total}  entropy {status['entropy']:7.2f}  "
+            f"max cell {status['max_cell_entropy']:.3f}  searchers {status['live']}/{status['searchers']}  "
+            f"{self.rate:6.0f} msg/s "
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.launcher.server_out.status:
+            self()
+            sys.stderr.write("\n")
+
+
+def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
+    """``summary.json``: the server's end keys and ``wall_s``, every process, the summed counters."""
+    server_part: dict = {}
+    try:
+        server_part = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        try:
+            _, steps, end = read_trace(out / "trace.jsonl")
+        except (OSError, DecodeError):
+            steps, end = [], None
+        server_part = {"steps": len(steps), "detected_at": None, "correct": None, "wall_s": None}
+        if end is not None:
+            server_part.update({k: v for k, v in end.items() if k != "type"})
+    messages = dict.fromkeys(COUNTERS, 0)
+    expectation = None
+    for stats in launcher.role_stats():
+        for key in COUNTERS:
+            messages[key] += int(stats.get("messages", {}).get(key, 0))
+        if stats.get("role") == "searcher" and "lookahead_expectation" in stats:
+            if expectation != "monte_carlo":
+                expectation = stats["lookahead_expectation"]
+    so = launcher.server_out
+    summary = {
+        **{k: v for k, v in server_part.items() if k not in ("processes", "messages")},
+        "processes": launcher.processes(),
+        "messages": messages,
+        "startup_s": None if so.first_step_at is None else so.first_step_at - launcher.t_launch,
+        "interrupted": interrupted,
+    }
+    if expectation is not None:
+        summary["lookahead_expectation"] = expectation
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def main(args: argparse.Namespace) -> int:
+    overrides = list(args.overrides)
+    if args.searchers is not None:
+        overrides.append(f"searchers.count={args.searchers}")
+    config = config_mod.load(args.config, overrides=overrides, seed=args.seed)
+    out = new_run_dir(args.out)
+    target_value(config, quiet=args.quiet)  # Phase 1 here, once: no role trains
+    config_argv = (["--config", args.config] if args.config else []) + [
+        item for o in overrides for item in ("--set", o)
+    ] + (["--seed", str(args.seed)] if args.seed is not None else [])
+    launcher = Launcher(
+        out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
+        searcher_ids=[s["id"] for s in config["searchers"]], listen=args.listen, faults=args.faults,
+        join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0, status_line=not args.quiet,
+    )
+    status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    signum = None
+    try:
+        launcher.start()
+        launcher.wait(on_status=status)
+    except _Signalled as exc:
+        signum = exc.signum
+    finally:
+        try:
+            launcher.stop()
+        except _Signalled:
+            launcher.stop(grace_s=0.5)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        status.close()
+    summary = _summary(launcher, out, interrupted=signum is not None)
+    failed = launcher.failed()
+    if not args.quiet or failed or signum is not None:
+        _report(summary, launcher, out, signum=signum)
+    if signum is not None:
+        return 128 + signum
+    return 1 if failed else 0
+
+
+def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None) -> None:
+    if signum is not None:
+        print(f"mts run: stopped by {signal.Signals(signum).name}; every role was stopped", file=sys.stderr)
+    for role in launcher.failed():
+        if signum is None:
+            print(f"mts run: {role.label} exited with code {role.proc.returncode}: {launcher.tail(role)}",
+                  file=sys.stderr)
+    steps = summary.get("steps") or 0
+    if summary.get("detected_at") is not None:
+        verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
+    else:
+        verdict = f"not detected within {steps} steps"
+    wall = summary.get("wall_s")
+    timing = f"; {wall:.2f} s for {steps} steps ({1000 * wall / max(steps, 1):.1f} ms/step)" if wall else ""
+    m = summary["messages"]
+    print(f"{verdict}{timing}; {len(launcher.roles)} processes; messages sent {m['sent']}, received "
+          f"{m['received']}, dropped {m['dropped']}, rejected {m['rejected']}, late {m['late']}")
+    print(f"run directory {out}; replay it with: mts replay {out}")

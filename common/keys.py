@@ -1,0 +1,70 @@
+"""Zenoh key expressions of the wire protocol (DESIGN.md section 6, contract), built only here.
+
+Every key starts with ``mts/v1/<run_id>/``. The run id separates runs that
+share a router; it is one key chunk of letters, digits, ``-`` and ``_``.
+"""
+
+from __future__ import annotations
+
+import re
+
+from common.errors import ConfigError, DecodeError
+
+PREFIX = "mts/v1"
+ROLES = ("server", "searcher", "target")
+_RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+class Keys:
+    """The keys of one run (``Keys("r1").report(2) == "mts/v1/r1/searcher/2/report"``)."""
+
+    def __init__(self, run_id: str):
+        if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
+            raise ConfigError(f"invalid run id {run_id!r}: 1 to 64 letters, digits, '-' or '_'")
+        self.run_id = run_id
+        self.root = f"{PREFIX}/{run_id}"
+        self.belief = f"{self.root}/server/belief"
+        self.coverage_all = f"{self.root}/searcher/*/coverage"
+        self.report_all = f"{self.root}/searcher/*/report"
+        self.sense = f"{self.root}/target/sense"
+        self.truth = f"{self.root}/target/truth"
+        self.join = f"{self.root}/control/join"
+        self.stop = f"{self.root}/control/stop"
+        self.alive_all = f"{self.root}/alive/**"
+
+    def coverage(self, searcher_id: int) -> str:
+        return f"{self.root}/searcher/{int(searcher_id)}/coverage"
+
+    def report(self, searcher_id: int) -> str:
+        return f"{self.root}/searcher/{int(searcher_id)}/report"
+
+    def alive(self, role: str, node_id: int = 0) -> str:
+        """Liveliness token of a process: ``alive/<role>/<id>`` (server and target use id 0)."""
+        if role not in ROLES:
+            raise ValueError(f"unknown role {role!r}")
+        return f"{self.root}/alive/{role}/{int(node_id)}"
+
+    def searcher_id(self, key: str) -> int:
+        """The id chunk of ``.../searcher/<id>/<what>``; :class:`DecodeError` if the key is not one."""
+        parts = str(key).split("/")
+        head = self.root.split("/")
+        if len(parts) != len(head) + 3 or parts[: len(head)] != head or parts[len(head)] != "searcher":
+            raise DecodeError(f"key {key!r} is not a searcher key of run {self.run_id}")
+        return _int_chunk(parts[len(head) + 1], key)
+
+    def parse_alive(self, key: str) -> tuple[str, int]:
+        """``(role, id)`` of a liveliness token key; :class:`DecodeError` if it is not one."""
+        parts = str(key).split("/")
+        head = self.root.split("/")
+        if len(parts) != len(head) + 3 or parts[: len(head)] != head or parts[len(head)] != "alive":
+            raise DecodeError(f"key {key!r} is not a liveliness key of run {self.run_id}")
+        role = parts[len(head) + 1]
+        if role not in ROLES:
+            raise DecodeError(f"liveliness key {key!r} names an unknown role")
+        return role, _int_chunk(parts[len(head) + 2], key)
+
+
+def _int_chunk(chunk: str, key: str) -> int:
+    if not chunk.isdigit() or len(chunk) > 9:
+        raise DecodeError(f"key {key!r}: id {chunk!r} is not a non-negative integer")
+    return int(chunk)

@@ -1,0 +1,231 @@
+"""Process plumbing: ``mts run``'s launcher (server + N searchers + target as OS processes) and the
+small pieces every role process shares (signals, dying with the launcher, exit codes).
+
+Roles are started by command (``python -m server ...``), never by fork, so no
+child inherits a zenoh runtime; ``common`` never imports the role packages.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.errors import MtsError, RunError
+
+PARENT_ENV = "MTS_LAUNCHER_PID"
+STOP_GRACE_S = 10.0
+
+
+# ------------------------------------------------------------------ role side
+
+class Interrupted(BaseException):
+    """Raised in a role's main thread by SIGINT / SIGTERM: unwind, close the session, exit 128 + signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, _frame) -> None:
+    raise Interrupted(signum)
+
+
+def die_with_parent() -> None:
+    """If started by ``mts run``, get SIGTERM when the launcher dies (Linux ``PR_SET_PDEATHSIG``)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if str(os.getppid()) != parent:  # the launcher died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def role_main(name: str, body: Callable[[], int]) -> int:
+    """Run a role's body with the shared exit codes: 0 done, 1 run failure, 2 bad input, 128+n signal n."""
+    signal.signal(signal.SIGTERM, _raise_interrupted)
+    signal.signal(signal.SIGINT, _raise_interrupted)
+    # A CPU-bound main thread holds the GIL for the switch interval (5 ms) while a zenoh
+    # thread waits to hand over a sample: make the hand-over prompt (notes A7/A8).
+    sys.setswitchinterval(0.0005)
+    try:
+        die_with_parent()
+        return int(body() or 0)
+    except Interrupted as exc:
+        print(f"{name}: stopped by {exc}", file=sys.stderr, flush=True)
+        return 128 + exc.signum
+    except RunError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        return 1
+    except MtsError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        return 2
+
+
+# ------------------------------------------------------------------ launcher side
+
+@dataclass
+class Role:
+    role: str
+    id: int | None
+    argv: list[str]
+    log_path: Path
+    stats_path: Path
+    proc: subprocess.Popen | None = None
+    exit_code: int | None = None
+
+    @property
+    def label(self) -> str:
+        return self.role if self.id is None else f"{self.role} {self.id}"
+
+
+@dataclass
+class ServerOutput:
+    """What the server prints on stdout for the launcher: its endpoint, readiness, per-step status."""
+
+    endpoint: str | None = None
+    ready_at: float | None = None
+    first_step_at: float | None = None
+    status: dict = field(default_factory=dict)
+    status_count: int = 0
+    started: threading.Event = field(default_factory=threading.Event)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _read_server(stream, out: ServerOutput) -> None:
+    for line in stream:
+        word, _, rest = line.strip().partition(" ")
+        with out.lock:
+            if word == "listening":
+                out.endpoint = rest.split()[0]
+                out.started.set()
+            elif word == "ready":
+                out.ready_at = time.monotonic()
+            elif word == "status":
+                try:
+                    out.status = json.loads(rest)
+                except json.JSONDecodeError:
+                    continue
+                if out.first_step_at is None:
+                    out.first_step_at = time.monotonic()
+                out.status_count += 1
+    out.started.set()  # the server's stdout closed: stop waiting for it
+
+
+class Launcher:
+    """Start the server, wait for its endpoint, start the target and searchers, wait for all."""
+
+    def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
+                 listen: str, faults: str | None, join_timeout_s: float, status_line: bool):
+        self.out = out
+        self.run_id = run_id
+        self.config_argv = config_argv
+        self.searcher_ids = searcher_ids
+        self.listen = listen
+        self.faults = faults
+        self.join_timeout_s = join_timeout_s
+        self.status_line = status_line
+        self.server_out = ServerOutput()
+        self.roles: list[Role] = []
+        self.t_launch = time.monotonic()
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+
+    def _role(self, role: str, node_id: int | None, module: str, extra: list[str]) -> Role:
+        stem = role if node_id is None else f"{role}-{node_id}"
+        stats = self.out / "logs" / f"{stem}.stats.json"
+        argv = [sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats), *extra]
+        if self.faults:
+            argv += ["--faults", self.faults]
+        return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
+
+    def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL) -> None:
+        env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        with open(role.log_path, "wb") as log:
+            role.proc = subprocess.Popen(role.argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=log,
+                                         env=env, text=stdout is subprocess.PIPE)
+        self.roles.append(role)
+
+    def start(self) -> None:
+        server = self._role("server", None, "server", [
+            "--out", str(self.out), "--listen", self.listen, "--status", *self.config_argv,
+        ])
+        self._spawn(server, stdout=subprocess.PIPE)
+        threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out), daemon=True).start()
+        if not self.server_out.started.wait(self.join_timeout_s) or self.server_out.endpoint is None:
+            raise RunError(f"the server did not start listening ({self._tail(server)})")
+        connect = ["--connect", self.server_out.endpoint]
+        self._spawn(self._role("target", None, "target", connect))
+        for sid in self.searcher_ids:
+            self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))
+
+    def _tail(self, role: Role, lines: int = 3) -> str:
+        try:
+            text = role.log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
+        except OSError:
+            text = []
+        return " | ".join(text[-lines:]) or "no output"
+
+    def wait(self, on_status: Callable[[], None] | None = None) -> None:
+        """Wait for the server; then give the others ``STOP_GRACE_S`` to exit, then stop them."""
+        server = self.roles[0]
+        while server.proc.poll() is None:
+            if on_status is not None:
+                on_status()
+            try:
+                server.proc.wait(timeout=0.25)  # launcher only: refresh the status line
+            except subprocess.TimeoutExpired:
+                pass
+        give_up = time.monotonic() + STOP_GRACE_S
+        for role in self.roles[1:]:
+            try:
+                role.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        self.stop()
+
+    def stop(self, *, grace_s: float = STOP_GRACE_S) -> None:
+        """SIGTERM every role still running, SIGKILL what is left after ``grace_s``; reap all."""
+        for role in self.roles:
+            if role.proc.poll() is None:
+                try:
+                    role.proc.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        give_up = time.monotonic() + grace_s
+        for role in self.roles:
+            try:
+                role.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                role.proc.kill()
+                role.proc.wait()
+            role.exit_code = role.proc.returncode
+
+    def processes(self) -> list[dict]:
+        return [{"role": r.role, "id": r.id, "pid": r.proc.pid, "exit_code": r.proc.poll()} for r in self.roles]
+
+    def failed(self) -> list[Role]:
+        return [r for r in self.roles if r.proc.poll() != 0]
+
+    def tail(self, role: Role) -> str:
+        return self._tail(role)
+
+    def role_stats(self) -> list[dict]:
+        out = []
+        for role in self.roles:
+            try:
+                out.append(json.loads(role.stats_path.read_text(encoding="utf-8")))
+            except (OSError, json.JSONDecodeError):
+                continue
+        return out

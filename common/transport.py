@@ -1,0 +1,255 @@
+"""The zenoh edge shared by every role: session config, publish / subscribe / query, counters.
+
+- Sessions are hermetic: explicit endpoints, multicast scouting off, a short
+  liveliness lease (``LEASE_MS``) so a frozen process is noticed in about a second.
+- Zenoh callbacks only put ``(tag, ...)`` tuples on :attr:`Node.inbox`; each
+  role's main loop drains it (one thread owns all state, no locks). One slow
+  callback would stall the whole session (notes A7), so they do no work.
+- Publications are ``express`` (no batching delay) with ``BLOCK`` congestion
+  control: protocol messages are few and must not be dropped by the transport.
+- Counters (``sent``, ``received``, ``dropped``, ``rejected``, ``late``) are kept
+  per process and end up in ``summary.json``; a rejected message is logged with
+  its reason (rate-limited) and never changes the run.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import time
+from collections.abc import Iterable
+from typing import Any
+
+import zenoh
+
+from common.errors import DecodeError, RunError
+from common.keys import Keys
+from common.messages import JoinReply, JoinRequest, Message
+
+LEASE_MS = 1000
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+COUNTERS = ("sent", "received", "dropped", "rejected", "late")
+
+
+def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                   lease_ms: int = LEASE_MS, adminspace: bool = False) -> zenoh.Config:
+    """A hermetic zenoh config (values are JSON5 text, hence ``json.dumps``)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
+    if adminspace:
+        conf.insert_json5("adminspace/enabled", "true")
+    return conf
+
+
+def open_session(conf: zenoh.Config, *, retry_s: float = 0.0) -> zenoh.Session:
+    """``zenoh.open``; a client retries for ``retry_s`` seconds while its router is not up yet."""
+    give_up = time.monotonic() + retry_s
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as exc:
+            if time.monotonic() >= give_up:
+                raise RunError(f"cannot open a zenoh session: {str(exc).splitlines()[0][:200]}") from None
+            time.sleep(0.1)  # start-up only: the router is still importing
+
+
+def listen_locators(session: zenoh.Session) -> list[str]:
+    """The locators a router actually listens on (after ``tcp/...:0``); needs the admin space."""
+    for reply in session.get(f"@/{session.zid()}/router", timeout=5.0):
+        if reply.ok is not None:
+            return list(json.loads(reply.ok.payload.to_string())["locators"])
+    raise RunError("the router did not report its listen locators")
+
+
+def add_endpoint_args(parser, *, server: bool) -> None:
+    parser.add_argument("--run-id", default="default", help="run id: the key prefix is mts/v1/<run_id>/")
+    if server:
+        parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                            help=f"endpoint this router listens on (default {DEFAULT_ENDPOINT}; port 0: a free one)")
+        parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                            help="other routers to connect to (none by default)")
+    else:
+        parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                            help=f"the server's endpoint (default {DEFAULT_ENDPOINT})")
+        parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                            help="endpoints this client also listens on (none by default)")
+    parser.add_argument("--stats", metavar="FILE.json", help="write this process's message counters here at exit")
+    parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults ([messages.<channel>])")
+
+
+class Node:
+    """One process's view of the run: its session, keys, inbox and counters."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, *, name: str, faults: "MessageFaults | None" = None,
+                 log=None):
+        self.session = session
+        self.keys = keys
+        self.name = name
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.counts = dict.fromkeys(COUNTERS, 0)
+        self.faults = faults
+        self._log = log or sys.stderr
+        self._publishers: dict[str, Any] = {}
+        self._handles: list[Any] = []
+        self._logged = 0
+        self._last_log = 0.0
+        self._suppressed = 0
+
+    # -------------------------------------------------------------- receiving
+    def subscribe(self, key: str, tag: str) -> None:
+        put = self.inbox.put
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: enqueue only
+            put((tag, str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._handles.append(self.session.declare_subscriber(key, on_sample))
+
+    def queryable(self, key: str, tag: str) -> None:
+        put = self.inbox.put
+
+        def on_query(query: zenoh.Query) -> None:  # zenoh thread: enqueue only (replied by the main loop)
+            put((tag, query))
+
+        self._handles.append(self.session.declare_queryable(key, on_query))
+
+    def watch_alive(self, tag: str = "alive") -> None:
+        """Liveliness changes (and the tokens already alive) as ``(tag, key, alive: bool)``."""
+        put = self.inbox.put
+
+        def on_token(sample: zenoh.Sample) -> None:
+            put((tag, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+        self._handles.append(
+            self.session.liveliness().declare_subscriber(self.keys.alive_all, on_token, history=True)
+        )
+
+    def declare_alive(self, role: str, node_id: int = 0) -> None:
+        """Declare this process's liveliness token (after every subscriber: it means 'ready')."""
+        self._handles.append(self.session.liveliness().declare_token(self.keys.alive(role, node_id)))
+
+    def next_event(self, timeout_s: float | None):
+        """The next inbox entry, or None after ``timeout_s`` (None: wait forever)."""
+        if self.faults is not None:
+            self.faults.release_due(self._send_now)
+            wake = self.faults.next_due_s()
+            if wake is not None:
+                timeout_s = wake if timeout_s is None else min(timeout_s, wake)
+        try:
+            if timeout_s is None:
+                return self.inbox.get()
+            return self.inbox.get(timeout=max(timeout_s, 0.0))
+        except queue.Empty:
+            return None
+
+    # -------------------------------------------------------------- sending
+    def publish(self, key: str, message: Message, *, channel: str | None = None) -> None:
+        payload = message.to_msgpack()
+        if self.faults is not None and channel is not None:
+            self.faults.send(channel, key, payload, self._send_now, self.counts)
+            return
+        self._send_now(key, payload)
+
+    def _send_now(self, key: str, payload: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            self._publishers[key] = pub
+        pub.put(payload)
+        self.counts["sent"] += 1
+
+    def query(self, key: str, message: Message, *, timeout_s: float) -> tuple[list[bytes], list[str]]:
+        """``(ok payloads, error texts)`` of the replies to a query (both empty when nobody answers;
+        a timeout is the error text ``Timeout``)."""
+        self.counts["sent"] += 1
+        oks, errors = [], []
+        for reply in self.session.get(key, payload=message.to_msgpack(), timeout=timeout_s):
+            if reply.ok is not None:
+                oks.append(reply.ok.payload.to_bytes())
+            else:
+                errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+        return oks, errors
+
+    def reply(self, query: zenoh.Query, key: str, message: Message) -> None:
+        """Answer a query from the main loop and finalize it at once (else the asker waits its timeout)."""
+        try:
+            query.reply(key, message.to_msgpack())
+            self.counts["sent"] += 1
+        finally:
+            query.drop()
+
+    def reply_error(self, query: zenoh.Query, reason: str) -> None:
+        try:
+            query.reply_err(reason.encode())
+        finally:
+            query.drop()
+
+    # -------------------------------------------------------------- accounting
+    def received(self) -> None:
+        self.counts["received"] += 1
+
+    def reject(self, reason: str) -> None:
+        """Count an invalid message and log why (the first 10, then at most one line a second)."""
+        self.counts["rejected"] += 1
+        now = time.monotonic()
+        if self._logged < 10 or now - self._last_log >= 1.0:
+            more = f" (+{self._suppressed} more since the last line)" if self._suppressed else ""
+            print(f"{self.name}: rejected a message: {reason}{more}", file=self._log, flush=True)
+            self._logged += 1
+            self._last_log = now
+            self._suppressed = 0
+        else:
+            self._suppressed += 1
+
+    def late(self) -> None:
+        self.counts["late"] += 1
+
+    def duplicate(self) -> None:
+        self.counts["dropped"] += 1
+
+    def log(self, text: str) -> None:
+        print(f"{self.name}: {text}", file=self._log, flush=True)
+
+    def write_stats(self, path: str | None, **extra) -> None:
+        if not path:
+            return
+        with open(path, "w", encoding="utf-8") as handle:
+            json.dump({"name": self.name, "messages": self.counts, **extra}, handle)
+
+    # -------------------------------------------------------------- joining
+    def join(self, *, role: str, node_id: int | None, timeout_s: float) -> JoinReply:
+        """Ask the server for the run config (retrying until it answers or ``timeout_s`` passes)."""
+        give_up = time.monotonic() + timeout_s
+        request = JoinRequest(role=role, id=node_id)
+        while True:
+            oks, errors = self.query(self.keys.join, request, timeout_s=max(1.0, min(5.0, timeout_s)))
+            refusals = [e for e in errors if e != "Timeout"]
+            if refusals:
+                raise RunError(f"the server refused to let {role} {node_id} join: {refusals[0][:200]}")
+            for payload in oks:
+                self.received()
+                try:
+                    reply = JoinReply.from_msgpack(payload)
+                except DecodeError as exc:
+                    self.reject(str(exc))
+                    continue
+                if reply.role != role or (node_id is not None and reply.id != node_id):
+                    self.reject(f"join reply for {reply.role} {reply.id}, asked {role} {node_id}")
+                    continue
+                return reply
+            if time.monotonic() >= give_up:
+                raise RunError(f"no answer from the server on {self.keys.join} within {timeout_s:.0f} s")
+            time.sleep(0.1)  # start-up only: the server's queryable is not declared yet
+
+
+def load_faults(path: str | None, *, seed: int, name: str):
+    """The seeded message-fault layer of ``--faults FILE`` (None without a file)."""
+    if not path:
+        return None
+    raise RunError("--faults is not implemented yet")

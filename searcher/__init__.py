@@ -1,0 +1,1 @@
+"""An mts searcher process (see :mod:`searcher.main`)."""

@@ -1,0 +1,5 @@
+import sys
+
+from searcher.main import main
+
+sys.exit(main())

@@ -1,0 +1,283 @@
+"""A searcher process: decides from the belief broadcast and its neighbours' coverage, senses, reports.
+
+A thin shell around :class:`common.agents.SearcherModel`, calling its methods in
+the order of :mod:`common.sim`. Per step ``t`` (on the broadcast ``b(t)``):
+
+1. ``t >= 1``: wait for the neighbours' final coverage of ``t - 1`` (round K),
+   ``begin_step``; then for each round ``r = 0..K``: ``propose`` given the
+   others' latest positions or intents; for ``r < K`` publish the intent as
+   coverage ``(t, round r)`` and wait for the others' round-``r`` intents;
+   ``commit`` the round-K proposal.
+2. Publish the final coverage ``(t, round K)``, query the target's presence
+   answer for the coverage square, draw the noise (``sense``), publish the report.
+
+Neighbours are the members of the broadcast (the searchers the server still
+counts); a neighbour whose liveliness token is gone is not waited for, and a
+message that does not arrive by the deadline is replaced by the last known
+position (or the previous intent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from common.agents import SearcherModel, geometry_of, initial_positions
+from common.config import DEFAULTS
+from common.errors import DecodeError, RunError
+from common.keys import Keys
+from common.launcher import role_main
+from common.messages import (
+    Belief,
+    Coverage,
+    Report,
+    SenseQuery,
+    SenseReply,
+    Stop,
+    check_belief,
+    check_coverage,
+    check_sense_reply,
+)
+from common.rng import streams
+from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session, session_config
+
+
+class _Stopped(Exception):
+    """The server said stop (or went away) in the middle of a step."""
+
+
+class Searcher:
+    def __init__(self, node: Node, config: dict, searcher_id: int):
+        self.node, self.keys = node, node.keys
+        self.config = config
+        self.id = searcher_id
+        self.ids = [s["id"] for s in config["searchers"]]
+        rngs = streams(config["seed"], self.ids)
+        self.model = SearcherModel(config=config, searcher_id=searcher_id,
+                                   policy_rng=rngs.searcher_policy[searcher_id],
+                                   sensor_rng=rngs.searcher_sensor[searcher_id])
+        self.geo = geometry_of(config)
+        self.K = config["negotiation_rounds"]
+        start = initial_positions(config)
+        self.last_final = {j: (0, start[j]) for j in self.ids}  # others' last known (t, position)
+        self.buffer: dict[tuple[int, int, int], tuple[int, int]] = {}  # (t, round, id) -> position
+        self.need_seq = -1  # coverage messages ordered before this one are late
+        self.beliefs: dict[int, Belief] = {}
+        self.peers_gone: set[int] = set()  # peers whose token went (never waited for again)
+        self.server_seen = False
+        self.t = -1
+        self.stop: Stop | None = None
+
+    def _seq(self, t: int, rnd: int) -> int:
+        return t * (self.K + 1) + rnd
+
+    # ------------------------------------------------------------ events
+    def handle(self, event) -> None:
+        tag = event[0]
+        if tag == "coverage":
+            self.on_coverage(event[1], event[2])
+        elif tag == "belief":
+            self.on_belief(event[2])
+        elif tag == "alive":
+            self.on_alive(event[1], event[2])
+        elif tag == "stop":
+            self.on_stop(event[2])
+
+    def on_belief(self, payload: bytes) -> None:
+        node = self.node
+        node.received()
+        try:
+            msg = Belief.from_msgpack(payload)
+            check_belief(msg, shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if msg.t < self.t:
+            node.late()
+        elif msg.t == self.t or msg.t in self.beliefs:
+            node.duplicate()
+        else:
+            self.beliefs[msg.t] = msg
+
+    def on_coverage(self, key: str, payload: bytes) -> None:
+        node = self.node
+        try:
+            key_id = self.keys.searcher_id(key)
+        except DecodeError as exc:
+            node.received()
+            node.reject(str(exc))
+            return
+        if key_id == self.id:
+            return  # our own publication, delivered inside the session
+        node.received()
+        try:
+            msg = Coverage.from_msgpack(payload)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if self._seq(msg.t, min(msg.round, self.K)) < self.need_seq:
+            node.late()
+            return
+        try:
+            check_coverage(msg, key_id=key_id, ids=self.ids, shape=self.geo.shape,
+                           mobility=self.geo.searcher_mobility, rounds=self.K, last=self.last_final.get(msg.id))
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        slot = (msg.t, msg.round, msg.id)
+        if slot in self.buffer:
+            node.duplicate()
+            return
+        self.buffer[slot] = msg.pos
+        if msg.round == self.K and msg.t > self.last_final[msg.id][0]:
+            self.last_final[msg.id] = (msg.t, msg.pos)
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        try:
+            role, node_id = self.keys.parse_alive(key)
+        except DecodeError as exc:
+            self.node.reject(str(exc))
+            return
+        if role == "server":
+            if alive:
+                self.server_seen = True
+            else:
+                raise RunError("the server is gone (its liveliness token was lost)")
+        elif role == "searcher" and node_id != self.id and not alive:
+            self.peers_gone.add(node_id)
+
+    def on_stop(self, payload: bytes) -> None:
+        self.node.received()
+        try:
+            self.stop = Stop.from_msgpack(payload)
+        except DecodeError as exc:
+            self.node.reject(str(exc))
+
+    def pump(self, timeout_s: float | None) -> None:
+        event = self.node.next_event(timeout_s)
+        if event is not None:
+            self.handle(event)
+        if self.stop is not None:
+            raise _Stopped()
+
+    # ------------------------------------------------------------ the step
+    def wait_coverage(self, t: int, rnd: int, peers: list[int], fallback: dict, deadline: float) -> dict:
+        """The peers' coverage ``(t, rnd)``: waits until each is in, its sender gone, or the deadline."""
+        while True:
+            missing = [j for j in peers if (t, rnd, j) not in self.buffer and j not in self.peers_gone]
+            if not missing:
+                break
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.node.log(f"step {t} round {rnd}: no coverage from {missing} by the deadline")
+                break
+            self.pump(remaining)
+        self.need_seq = self._seq(t, rnd) + 1
+        return {j: self.buffer.get((t, rnd, j), fallback[j]) for j in peers}
+
+    def sense(self, t: int, cells, deadline: float) -> list[int] | None:
+        """The target's presence answer for ``cells`` at ``t`` (None if it never comes)."""
+        query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells))
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return None
+        oks, errors = self.node.query(self.keys.sense, query, timeout_s=remaining)
+        for payload in oks:
+            self.node.received()
+            try:
+                reply = SenseReply.from_msgpack(payload)
+                check_sense_reply(reply, t=t, searcher_id=self.id, n_cells=len(cells))
+            except DecodeError as exc:
+                self.node.reject(str(exc))
+                continue
+            return list(reply.presence)
+        self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
+        return None
+
+    def step(self, belief: Belief) -> None:
+        t, model, K = belief.t, self.model, self.K
+        self.t = t
+        deadline = time.monotonic() + belief.deadline_ms / 1000.0
+        if self.id not in belief.members:
+            self.node.log(f"step {t}: the server does not count this searcher any more")
+            return
+        peers = [j for j in belief.members if j != self.id]
+        if t > 0:
+            prev = self.wait_coverage(t - 1, K, peers, {j: self.last_final[j][1] for j in peers}, deadline)
+            model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
+            intent = prev
+            for rnd in range(K + 1):
+                mine = model.propose(intent)
+                if rnd < K:
+                    self.node.publish(self.keys.coverage(self.id),
+                                      Coverage(t=t, id=self.id, round=rnd, pos=mine), channel="coverage")
+                    intent = self.wait_coverage(t, rnd, peers, intent, deadline)
+            model.commit(mine)
+        position = model.position
+        self.node.publish(self.keys.coverage(self.id), Coverage(t=t, id=self.id, round=K, pos=position),
+                          channel="coverage")
+        cells = model.coverage()
+        presence = self.sense(t, cells, deadline)
+        if presence is None:
+            return
+        bits = model.sense(presence)
+        self.node.publish(self.keys.report(self.id), Report(t=t, id=self.id, pos=position, bits=tuple(bits)),
+                          channel="report")
+        for slot in [s for s in self.buffer if s[0] < t - 1]:
+            del self.buffer[slot]
+
+    def run(self) -> None:
+        try:
+            while True:
+                while not self.beliefs:
+                    self.pump(None)
+                t = min(self.beliefs)
+                self.step(self.beliefs.pop(t))
+                for old in [s for s in self.beliefs if s <= t]:
+                    del self.beliefs[old]
+        except _Stopped:
+            return
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mts-searcher", description="An mts searcher process.")
+    parser.add_argument("--id", type=int, default=None, help="searcher id (default: the server hands one out)")
+    add_endpoint_args(parser, server=False)
+    parser.add_argument("--join-timeout-ms", type=int, default=DEFAULTS["network"]["join_timeout_ms"],
+                        help="how long to wait for the server at start")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return role_main(f"searcher {args.id if args.id is not None else '?'}", lambda: _search(args))
+
+
+def _search(args: argparse.Namespace) -> int:
+    keys = Keys(args.run_id)
+    timeout_s = args.join_timeout_ms / 1000.0
+    conf = session_config(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
+    node = None
+    info = {"role": "searcher", "id": args.id}
+    try:
+        with open_session(conf, retry_s=timeout_s) as session:
+            node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
+            reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s)
+            config = reply.config
+            node.name = f"searcher {reply.id}"
+            node.faults = load_faults(args.faults, seed=config["seed"], name=node.name)
+            info["id"] = reply.id
+            searcher = Searcher(node, config, reply.id)
+            node.subscribe(keys.belief, "belief")
+            node.subscribe(keys.coverage_all, "coverage")
+            node.subscribe(keys.stop, "stop")
+            node.watch_alive()
+            node.declare_alive("searcher", reply.id)
+            try:
+                searcher.run()
+            finally:
+                info["lookahead_expectation"] = "monte_carlo" if searcher.model.used_monte_carlo else "exact"
+    finally:
+        if node is not None:
+            node.write_stats(args.stats, **info)
+    return 0

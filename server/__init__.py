@@ -1,0 +1,1 @@
+"""The mts server process (see :mod:`server.main`)."""

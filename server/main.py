@@ -1,0 +1,362 @@
+"""The server process: membership by liveliness, the step loop, fusion, prediction, detection, trace.
+
+A thin shell around :class:`common.agents.ServerModel`. It is the zenoh router
+of the run. Per step ``t``: broadcast ``b(t)`` (with the members it waits for
+and their last known positions), collect the reports of the live members for
+``t`` until all are in or the deadline passes (a member whose liveliness token
+goes is no longer waited for), collect the target's truth, then call
+``ServerModel.step`` exactly as :mod:`common.sim` does (reports in id order; a
+missing report is missing evidence, ``obs: null``, at the last known position),
+broadcast ``b(t+1)`` and only then write the trace line, so the searchers
+decide while the line is serialised.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from common.agents import ServerModel, geometry_of, initial_positions
+from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
+from common.errors import DecodeError, RunError
+from common.keys import Keys
+from common.launcher import role_main
+from common.messages import (
+    Belief,
+    JoinReply,
+    JoinRequest,
+    Report,
+    Stop,
+    Truth,
+    check_report,
+    check_truth,
+)
+from common.target_learning import TargetValue
+from common.trace import TraceWriter, end_record, header_record
+from common.transport import (
+    DEFAULT_ENDPOINT,
+    Node,
+    add_endpoint_args,
+    listen_locators,
+    load_faults,
+    open_session,
+    session_config,
+)
+
+TRUTH_WAIT_S = 30.0  # the target answers at once; this only bounds a hang
+STOP_WAIT_S = 5.0
+
+
+class Server:
+    def __init__(self, node: Node, config: dict, value: TargetValue, out: Path, *, status: bool):
+        self.node, self.keys = node, node.keys
+        self.config = config
+        self.value = value
+        self.out = out
+        self.status = status
+        self.model = ServerModel(config=config, value=value)
+        self.geo = geometry_of(config)
+        self.ids = [s["id"] for s in config["searchers"]]
+        self.sensors = {s["id"]: (s["pd"], s["pf"]) for s in config["searchers"]}
+        self.deadline_s = config["network"]["deadline_ms"] / 1000.0
+        self.alive: set[int] = set()
+        self.lost: set[int] = set()
+        self.handed: set[int] = set()
+        self.target_alive = False
+        self.target_joined = False
+        start = initial_positions(config)
+        self.last = {sid: (0, start[sid]) for sid in self.ids}  # last known (t, position)
+        self.truth_last = None
+        self.t = -1
+        self.reports: dict[int, Report] = {}
+        self.truth: Truth | None = None
+        self.finishing = False
+
+    # ------------------------------------------------------------ events
+    def handle(self, event) -> None:
+        tag = event[0]
+        if tag == "report":
+            self.on_report(event[1], event[2])
+        elif tag == "truth":
+            self.on_truth(event[2])
+        elif tag == "alive":
+            self.on_alive(event[1], event[2])
+        elif tag == "join":
+            self.on_join(event[1])
+
+    def on_report(self, key: str, payload: bytes) -> None:
+        node = self.node
+        node.received()
+        try:
+            key_id = self.keys.searcher_id(key)
+            msg = Report.from_msgpack(payload)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if msg.t < self.t or (msg.id in self.lost and msg.id in self.ids):
+            node.late()
+            return
+        if msg.t > self.t:
+            node.reject(f"report of searcher {msg.id} for step {msg.t}, the run is at step {self.t}")
+            return
+        try:
+            check_report(msg, key_id=key_id, ids=self.ids, shape=self.geo.shape, radius=self.geo.sensing_radius,
+                         mobility=self.geo.searcher_mobility, last=self.last.get(msg.id))
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if msg.id in self.reports:
+            node.duplicate()
+            return
+        self.reports[msg.id] = msg
+
+    def on_truth(self, payload: bytes) -> None:
+        node = self.node
+        node.received()
+        try:
+            msg = Truth.from_msgpack(payload)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if msg.t < self.t:
+            node.late()
+            return
+        if msg.t > self.t:
+            node.reject(f"truth for step {msg.t}, the run is at step {self.t}")
+            return
+        try:
+            check_truth(msg, shape=self.geo.shape, mobility=self.geo.target_mobility, last=self.truth_last)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if self.truth is not None:
+            node.duplicate()
+            return
+        self.truth = msg
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        try:
+            role, node_id = self.keys.parse_alive(key)
+        except DecodeError as exc:
+            self.node.reject(str(exc))
+            return
+        if role == "target":
+            self.target_alive = alive
+            if not alive and self.t >= 0 and not self.finishing:
+                self.node.log(f"the target's liveliness token is gone at step {self.t}")
+        elif role == "searcher":
+            if node_id not in self.ids:
+                self.node.reject(f"liveliness token of unknown searcher {node_id}")
+            elif alive and node_id in self.lost:
+                self.node.log(f"searcher {node_id} is back but was lost; it stays out of the run")
+            elif alive:
+                self.alive.add(node_id)
+            elif node_id in self.alive:
+                self.alive.discard(node_id)
+                self.lost.add(node_id)
+                if not self.finishing:
+                    self.node.log(f"searcher {node_id} lost (liveliness token gone) at step {max(self.t, 0)}")
+
+    def on_join(self, query) -> None:
+        node = self.node
+        node.received()
+        try:
+            request = JoinRequest.from_msgpack(query.payload.to_bytes() if query.payload else b"")
+        except DecodeError as exc:
+            node.reject(str(exc))
+            node.reply_error(query, str(exc))
+            return
+        if request.role == "target":
+            if self.target_alive:
+                node.reply_error(query, "a target is already in this run")
+                return
+            node.reply(query, self.keys.join, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
+            self.target_joined = True
+            return
+        sid = request.id
+        if sid is None:
+            free = [j for j in self.ids if j not in self.handed and j not in self.alive and j not in self.lost]
+            if not free:
+                node.reply_error(query, "no free searcher id in this run")
+                return
+            sid = free[0]
+        if sid not in self.ids:
+            node.reply_error(query, f"searcher id {sid} is not in the run's config (ids {self.ids})")
+            return
+        if sid in self.alive or sid in self.lost or self.t >= 0:
+            node.reply_error(query, f"searcher {sid} cannot join now (alive, lost, or the run has started)")
+            return
+        self.handed.add(sid)
+        pd, pf = self.sensors[sid]
+        node.reply(query, self.keys.join, JoinReply(role="searcher", id=sid, config=self.config, pd=pd, pf=pf))
+
+    # ------------------------------------------------------------ the run
+    def wait_for_members(self) -> None:
+        """Until every configured searcher and the target are alive, or ``join_timeout_ms`` passes."""
+        give_up = time.monotonic() + self.config["network"]["join_timeout_ms"] / 1000.0
+        while not (self.target_alive and self.alive >= set(self.ids)):
+            remaining = give_up - time.monotonic()
+            if remaining <= 0:
+                break
+            event = self.node.next_event(remaining)
+            if event is not None:
+                self.handle(event)
+        if not self.target_alive:
+            raise RunError("no target joined within network.join_timeout_ms")
+        missing = sorted(set(self.ids) - self.alive)
+        if len(missing) == len(self.ids):
+            raise RunError("no searcher joined within network.join_timeout_ms")
+        if missing:
+            self.node.log(f"searchers {missing} did not join in time; the run starts without them")
+            self.lost.update(missing)
+
+    def broadcast(self, t: int) -> None:
+        members = tuple(sorted(self.alive))
+        self.node.publish(self.keys.belief, Belief(
+            t=t, prior=self.model.prior, pi=self.model.pi, deadline_ms=self.config["network"]["deadline_ms"],
+            members=members, positions=tuple((j, *self.last[j][1]) for j in members),
+        ), channel="belief")
+
+    def collect(self, t: int) -> None:
+        """Handle events until every live member reported for ``t`` (or the deadline) and the truth is in."""
+        now = time.monotonic()
+        report_deadline = now + self.deadline_s
+        truth_deadline = now + max(self.deadline_s, TRUTH_WAIT_S)
+        waiting_reports = True
+        while True:
+            if waiting_reports and all(j in self.reports for j in self.alive):
+                waiting_reports = False
+            if self.truth is not None and not waiting_reports:
+                return
+            now = time.monotonic()
+            if waiting_reports and now >= report_deadline:
+                missing = sorted(self.alive - set(self.reports))
+                self.node.log(f"step {t}: no report from searchers {missing} by the deadline")
+                waiting_reports = False
+                continue
+            if self.truth is None:
+                if not self.target_alive:
+                    raise RunError(f"the target process is gone (step {t})")
+                if now >= truth_deadline:
+                    raise RunError(f"no truth from the target for step {t}")
+            wake = report_deadline if waiting_reports else truth_deadline
+            event = self.node.next_event(wake - now)
+            if event is not None:
+                self.handle(event)
+
+    def run(self) -> dict:
+        config = self.config
+        with TraceWriter(self.out / "trace.jsonl") as trace:
+            trace.write(header_record(config, mode="run", target_table=self.value.config_hash,
+                                      run_id=self.keys.run_id))
+            self.wait_for_members()
+            self.announce("ready")
+            start = time.perf_counter()
+            detected_at = correct = None
+            t = 0
+            self.t = 0
+            self.broadcast(0)
+            while True:
+                self.collect(t)
+                reports = {}
+                for sid in self.ids:
+                    msg = self.reports.get(sid)
+                    if msg is None:
+                        reports[sid] = (self.last[sid][1], None)
+                    else:
+                        reports[sid] = (msg.pos, list(msg.bits))
+                        self.last[sid] = (t, msg.pos)
+                record = self.model.step(t=t, reports=reports, target=self.truth.pos)
+                self.truth_last = (t, self.truth.pos)
+                done = record["detected"] or t + 1 >= config["max_steps"]
+                if not done:
+                    self.t, self.reports, self.truth = t + 1, {}, None
+                    self.broadcast(t + 1)
+                trace.write(record)
+                if self.status:
+                    self.announce("status " + json.dumps({
+                        "t": t, "entropy": record["entropy"], "max_cell_entropy": record["max_cell_entropy"],
+                        "live": len(self.alive), "searchers": len(self.ids),
+                        "messages": self.node.counts["sent"] + self.node.counts["received"],
+                        "detected": record["detected"],
+                    }))
+                if done:
+                    if record["detected"]:
+                        detected_at, correct = t, record["peak"] == record["target"]
+                    break
+                t += 1
+            end = end_record(steps=t + 1, detected_at=detected_at, correct=correct)
+            wall_s = time.perf_counter() - start
+            trace.write(end)
+        self.finish("detected" if detected_at is not None else "max_steps")
+        return {**{k: v for k, v in end.items() if k != "type"}, "wall_s": wall_s}
+
+    def finish(self, reason: str) -> None:
+        """Tell every role the run is over, and wait (bounded) for their tokens to go."""
+        self.finishing = True
+        self.node.publish(self.keys.stop, Stop(t=self.t, reason=reason))
+        give_up = time.monotonic() + STOP_WAIT_S
+        while (self.alive or self.target_alive) and time.monotonic() < give_up:
+            event = self.node.next_event(give_up - time.monotonic())
+            if event is not None and event[0] == "alive":
+                self.on_alive(event[1], event[2])
+            elif event is not None and event[0] == "join":
+                self.node.reply_error(event[1], "the run is over")
+
+    def announce(self, line: str) -> None:
+        if self.status or not line.startswith("status"):
+            print(line, flush=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mts-server", description="The mts server process (the zenoh router).")
+    add_config_args(parser)
+    add_endpoint_args(parser, server=True)
+    parser.add_argument("--out", metavar="DIR", help="run directory (default: a new folder under runs/)")
+    parser.add_argument("--status", action="store_true", help="print one status line per step on stdout")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return role_main("server", lambda: _serve(args))
+
+
+def _serve(args: argparse.Namespace) -> int:
+    config = resolve_config(args)
+    keys = Keys(args.run_id)
+    faults = load_faults(args.faults, seed=config["seed"], name="server")
+    out = new_run_dir(args.out)
+    value = target_value(config, quiet=True)
+    conf = session_config(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect,
+                          adminspace=True)
+    node = None
+    try:
+        with open_session(conf) as session:
+            node = Node(session, keys, name="server", faults=faults)
+            node.subscribe(keys.report_all, "report")
+            node.subscribe(keys.truth, "truth")
+            node.queryable(keys.join, "join")
+            node.watch_alive()
+            node.declare_alive("server")
+            print("listening " + " ".join(listen_locators(session)), flush=True)
+            server = Server(node, config, value, out, status=args.status)
+            try:
+                result = server.run()
+            except BaseException:
+                server.finish("interrupted" if not isinstance(sys.exc_info()[1], RunError) else "error")
+                raise
+            summary = {
+                **result,
+                "processes": [{"role": "server", "id": None, "pid": os.getpid(), "exit_code": 0}],
+                "messages": dict(node.counts),
+            }
+            write_json(out / "summary.json", summary)
+    finally:
+        if node is not None:
+            node.write_stats(args.stats, role="server", id=None)
+    return 0

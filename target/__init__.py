@@ -1,0 +1,1 @@
+"""The mts target process (see :mod:`target.main`)."""

@@ -1,0 +1,5 @@
+import sys
+
+from target.main import main
+
+sys.exit(main())

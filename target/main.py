@@ -1,0 +1,165 @@
+"""The target process: owns the true position, moves by its policy, answers presence.
+
+A thin shell around :class:`common.agents.TargetModel`. On the broadcast ``b(t)``
+(``t >= 1``) it moves exactly as :mod:`common.sim` does, with ``b(t)`` and the
+searchers' positions of ``t - 1`` carried by the broadcast; then it publishes
+its true position (for the server's trace only) and answers the sense queries
+of ``t``. A query that arrives before the move for its step waits; a repeated
+query gets the cached answer (idempotence by ``(t, id)``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from common.agents import TargetModel, geometry_of
+from common.commands._shared import target_value
+from common.config import DEFAULTS
+from common.errors import DecodeError, RunError
+from common.keys import Keys
+from common.launcher import role_main
+from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
+from common.rng import streams
+from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session, session_config
+
+KEEP_STEPS = 4  # answers kept for repeated queries
+
+
+class Target:
+    def __init__(self, node: Node, config: dict):
+        self.node, self.keys = node, node.keys
+        self.config = config
+        self.ids = [s["id"] for s in config["searchers"]]
+        self.geo = geometry_of(config)
+        rngs = streams(config["seed"], self.ids)
+        value = target_value(config, quiet=True) if config["target_policy"] == "learned" else None
+        self.model = TargetModel(config=config, start_rng=rngs.target_start, policy_rng=rngs.target_policy,
+                                 value=value)
+        self.t = -1
+        self.pending: list[tuple[object, SenseQuery]] = []
+        self.answers: dict[tuple[int, int], tuple[tuple, tuple[int, ...]]] = {}  # (t, id) -> (cells, presence)
+        self.stop: Stop | None = None
+
+    def handle(self, event) -> None:
+        tag = event[0]
+        if tag == "belief":
+            self.on_belief(event[2])
+        elif tag == "sense":
+            self.on_sense(event[1])
+        elif tag == "alive":
+            self.on_alive(event[1], event[2])
+        elif tag == "stop":
+            self.node.received()
+            try:
+                self.stop = Stop.from_msgpack(event[2])
+            except DecodeError as exc:
+                self.node.reject(str(exc))
+
+    def on_belief(self, payload: bytes) -> None:
+        node = self.node
+        node.received()
+        try:
+            msg = Belief.from_msgpack(payload)
+            check_belief(msg, shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            return
+        if msg.t < self.t:
+            node.late()
+            return
+        if msg.t == self.t:
+            node.duplicate()
+            return
+        if msg.t > 0:
+            self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
+        self.t = msg.t
+        node.publish(self.keys.truth, Truth(t=msg.t, pos=self.model.position))
+        for old in [k for k in self.answers if k[0] <= self.t - KEEP_STEPS]:
+            del self.answers[old]
+        waiting, self.pending = self.pending, []
+        for query, request in waiting:
+            self.answer(query, request)
+
+    def on_sense(self, query) -> None:
+        node = self.node
+        node.received()
+        try:
+            request = SenseQuery.from_msgpack(query.payload.to_bytes() if query.payload else b"")
+            check_sense_query(request, ids=self.ids, shape=self.geo.shape, radius=self.geo.sensing_radius)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            node.reply_error(query, str(exc))
+            return
+        self.answer(query, request)
+
+    def answer(self, query, request: SenseQuery) -> None:
+        node = self.node
+        if request.t > self.t:
+            self.pending.append((query, request))  # answered right after the move for its step
+            return
+        cached = self.answers.get((request.t, request.id))
+        if cached is not None and cached[0] == request.cells:
+            node.duplicate()
+            presence = cached[1]
+        elif request.t == self.t and cached is None:
+            presence = tuple(self.model.presence(request.cells))
+            self.answers[(request.t, request.id)] = (request.cells, presence)
+        else:
+            node.late()
+            node.reply_error(query, f"step {request.t} is over (the target is at step {self.t})")
+            return
+        node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence))
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        try:
+            role, _ = self.keys.parse_alive(key)
+        except DecodeError as exc:
+            self.node.reject(str(exc))
+            return
+        if role == "server" and not alive:
+            raise RunError("the server is gone (its liveliness token was lost)")
+
+    def run(self) -> None:
+        while self.stop is None:
+            event = self.node.next_event(None)
+            if event is not None:
+                self.handle(event)
+        for query, _ in self.pending:
+            self.node.reply_error(query, "the run is over")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mts-target", description="The mts target (adversary) process.")
+    add_endpoint_args(parser, server=False)
+    parser.add_argument("--join-timeout-ms", type=int, default=DEFAULTS["network"]["join_timeout_ms"],
+                        help="how long to wait for the server at start")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return role_main("target", lambda: _play(args))
+
+
+def _play(args: argparse.Namespace) -> int:
+    keys = Keys(args.run_id)
+    timeout_s = args.join_timeout_ms / 1000.0
+    conf = session_config(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
+    node = None
+    try:
+        with open_session(conf, retry_s=timeout_s) as session:
+            node = Node(session, keys, name="target")
+            reply = node.join(role="target", node_id=None, timeout_s=timeout_s)
+            config = reply.config
+            node.faults = load_faults(args.faults, seed=config["seed"], name="target")
+            target = Target(node, config)
+            node.subscribe(keys.belief, "belief")
+            node.subscribe(keys.stop, "stop")
+            node.queryable(keys.sense, "sense")
+            node.watch_alive()
+            node.declare_alive("target")
+            target.run()
+    finally:
+        if node is not None:
+            node.write_stats(args.stats, role="target", id=None)
+    return 0
