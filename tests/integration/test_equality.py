@@ -1,0 +1,70 @@
+"""``mts run`` (N + 2 OS processes over zenoh) and ``mts sim`` give byte-identical step lines."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from common import config as config_mod
+from common.commands.sim import run_sim
+from common.trace import read_trace, step_lines
+
+from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, mts, set_args
+
+pytestmark = pytest.mark.integration
+
+HETERO_3 = "searchers=[{id=0,pd=0.9,pf=0.05},{id=2,pd=0.7,pf=0.2},{id=5,pd=0.8,pf=0.1}]"
+HETERO_5 = "searchers=[{id=0,pd=0.9,pf=0.1},{id=1,pd=0.8,pf=0.1},{id=2,pd=0.9,pf=0.1},{id=3,pd=0.8,pf=0.1},{id=4,pd=0.7,pf=0.2}]"
+
+# Every searcher policy, every target policy, m = 2..6, homogeneous and heterogeneous teams,
+# negotiation rounds K = 0, 1, 2: each value at least once, not the full product.
+CASES = {
+    "m2-lookahead-learned": ("grid=[5,5]", "searchers.count=2", "max_steps=25"),
+    "m3-hetero-greedy-random": ("grid=[6,6]", HETERO_3, "searcher_policy=\"greedy\"", "target_policy=\"random\"",
+                                "max_steps=25"),
+    "m4-maxcov-maxdist": ("grid=[6,6]", "searchers.count=4", "searcher_policy=\"max_coverage\"",
+                          "target_policy=\"max_distance\"", "max_steps=25"),
+    "m5-hetero-lookahead-maxdist": ("grid=[6,6]", HETERO_5, "target_policy=\"max_distance\"", "max_steps=15"),
+    "m6-lookahead-random": ("grid=[6,6]", "searchers.count=6", "target_policy=\"random\"", "max_steps=15"),
+    "m3-K1-lookahead-learned": ("grid=[6,6]", "searchers.count=3", "negotiation_rounds=1", "max_steps=20"),
+    "m3-K2-maxcov-learned": ("grid=[5,5]", "searchers.count=3", "negotiation_rounds=2",
+                             "searcher_policy=\"max_coverage\"", "max_steps=20", "searchers.pf=0.2"),
+}
+
+
+def _sim(assignments, out) -> None:
+    config = config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=3)
+    out.mkdir()
+    run_sim(config, out)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_run_matches_sim(case, tmp_path):
+    assignments = CASES[case]
+    _sim(assignments, tmp_path / "sim")
+    run = subprocess.run(
+        mts("run", "--quiet", "--out", str(tmp_path / "run"), "--seed", "3", *set_args(*assignments)),
+        capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+    )
+    assert run.returncode == 0, run.stderr
+    sim_lines = step_lines(tmp_path / "sim" / "trace.jsonl")
+    run_lines = step_lines(tmp_path / "run" / "trace.jsonl")
+    assert len(run_lines) == len(sim_lines) > 0
+    assert run_lines == sim_lines
+
+    header, steps, end = read_trace(tmp_path / "run" / "trace.jsonl")
+    _, _, sim_end = read_trace(tmp_path / "sim" / "trace.jsonl")
+    assert header["mode"] == "run" and end == sim_end
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    ids = [s["id"] for s in header["config"]["searchers"]]
+    assert sorted(p["id"] for p in summary["processes"] if p["role"] == "searcher") == ids
+    assert {p["role"] for p in summary["processes"]} == {"server", "target", "searcher"}
+    assert all(p["exit_code"] == 0 for p in summary["processes"])
+    assert summary["steps"] == end["steps"] and summary["detected_at"] == end["detected_at"]
+    assert summary["wall_s"] > 0
+    messages = summary["messages"]
+    assert messages["rejected"] == messages["late"] == messages["dropped"] == 0
+    # every searcher reported every step: one report per searcher and step at least
+    assert messages["sent"] >= len(ids) * len(steps)
