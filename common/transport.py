@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import queue
+import re
 import sys
 import time
 from collections.abc import Iterable
@@ -96,9 +97,7 @@ class Node:
         self._log = log or sys.stderr
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
-        self._logged = 0
-        self._last_log = 0.0
-        self._suppressed = 0
+        self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
 
     # -------------------------------------------------------------- receiving
     def subscribe(self, key: str, tag: str) -> None:
@@ -195,17 +194,17 @@ class Node:
         self.counts["received"] += 1
 
     def reject(self, reason: str) -> None:
-        """Count an invalid message and log why (the first 10, then at most one line a second)."""
+        """Count an invalid message and log why: per kind of reason the first 3, then one line a second."""
         self.counts["rejected"] += 1
+        kind = re.sub(r"\d+", "#", reason)[:64]  # the reason without its numbers
+        logged, last, suppressed = self._reject_log.get(kind, (0, 0.0, 0))
         now = time.monotonic()
-        if self._logged < 10 or now - self._last_log >= 1.0:
-            more = f" (+{self._suppressed} more since the last line)" if self._suppressed else ""
+        if logged < 3 or now - last >= 1.0:
+            more = f" (+{suppressed} more like it)" if suppressed else ""
             print(f"{self.name}: rejected a message: {reason}{more}", file=self._log, flush=True)
-            self._logged += 1
-            self._last_log = now
-            self._suppressed = 0
+            self._reject_log[kind] = (logged + 1, now, 0)
         else:
-            self._suppressed += 1
+            self._reject_log[kind] = (logged, last, suppressed + 1)
 
     def late(self) -> None:
         self.counts["late"] += 1

@@ -36,6 +36,7 @@ from common.messages import (
     Stop,
     check_belief,
     check_coverage,
+    check_key_id,
     check_sense_reply,
 )
 from common.rng import streams
@@ -112,6 +113,7 @@ class Searcher:
         node.received()
         try:
             msg = Coverage.from_msgpack(payload)
+            check_key_id(key_id, msg.id, "coverage")
         except DecodeError as exc:
             node.reject(str(exc))
             return

@@ -32,6 +32,7 @@ from common.messages import (
     Report,
     Stop,
     Truth,
+    check_key_id,
     check_report,
     check_truth,
 )
@@ -94,6 +95,7 @@ class Server:
         try:
             key_id = self.keys.searcher_id(key)
             msg = Report.from_msgpack(payload)
+            check_key_id(key_id, msg.id, "report")
         except DecodeError as exc:
             node.reject(str(exc))
             return
@@ -187,8 +189,8 @@ class Server:
         if sid not in self.ids:
             node.reply_error(query, f"searcher id {sid} is not in the run's config (ids {self.ids})")
             return
-        if sid in self.alive or sid in self.lost or self.t >= 0:
-            node.reply_error(query, f"searcher {sid} cannot join now (alive, lost, or the run has started)")
+        if sid in self.handed or sid in self.alive or sid in self.lost or self.t >= 0:
+            node.reply_error(query, f"searcher {sid} cannot join now (taken, lost, or the run has started)")
             return
         self.handed.add(sid)
         pd, pf = self.sensors[sid]

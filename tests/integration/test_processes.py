@@ -1,0 +1,163 @@
+"""Roles as separate processes: run by hand, a searcher killed mid-run, signals, invalid messages."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common import config as config_mod
+from common.commands.sim import run_sim
+from common.trace import read_trace, step_lines
+
+from .conftest import (
+    FAST_TRAINING,
+    RUN_TIMEOUT_S,
+    child_pids,
+    count_steps,
+    free_port,
+    mts,
+    pids_with,
+    role,
+    set_args,
+    wait_for,
+)
+
+pytestmark = pytest.mark.integration
+
+# A run that cannot detect within its steps (weak sensors, tiny alpha) and steps fast (greedy).
+LONG = ("grid=[6,6]", "searchers.count=3", "searcher_policy=\"greedy\"", "target_policy=\"random\"",
+        "searchers.pd=0.55", "searchers.pf=0.45", "alpha=0.01")
+
+
+def _sim_lines(assignments, out: Path, seed: int) -> list[str]:
+    out.mkdir()
+    run_sim(config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=seed), out)
+    return step_lines(out / "trace.jsonl")
+
+
+def _stats(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def test_roles_started_by_hand_match_sim(procs, tmp_path):
+    """mts-server, mts-target and mts-searcher (no --id: the server hands them out) on an explicit endpoint."""
+    assignments = ("grid=[6,6]", "searchers.count=3", "max_steps=20")
+    ep, out = f"tcp/127.0.0.1:{free_port()}", tmp_path / "run"
+    bin_dir = Path(sys.executable).parent
+    server = procs.start([str(bin_dir / "mts-server"), "--out", str(out), "--listen", ep, "--run-id", "byhand",
+                          "--seed", "5", *set_args(*assignments)], name="server")
+    target = procs.start([str(bin_dir / "mts-target"), "--connect", ep, "--run-id", "byhand"], name="target")
+    searchers = [procs.start(role("searcher", "--connect", ep, "--run-id", "byhand"), name=f"searcher{k}")
+                 for k in range(3)]
+    for p in [server, target, *searchers]:
+        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server")
+    assert step_lines(out / "trace.jsonl") == _sim_lines(assignments, tmp_path / "sim", 5)
+
+
+def test_killed_searcher_is_missing_and_the_run_goes_on(procs, tmp_path):
+    ep, out, rid = f"tcp/127.0.0.1:{free_port()}", tmp_path / "run", "kill"
+    server = procs.start(role("server", "--out", str(out), "--listen", ep, "--run-id", rid,
+                              *set_args(*LONG, "max_steps=150")), name="server")
+    target = procs.start(role("target", "--connect", ep, "--run-id", rid), name="target")
+    searchers = {k: procs.start(role("searcher", "--connect", ep, "--run-id", rid, "--id", str(k),
+                                     "--stats", str(tmp_path / f"s{k}.json")), name=f"searcher{k}")
+                 for k in range(3)}
+    trace = out / "trace.jsonl"
+    wait_for(lambda: count_steps(trace) >= 3, what="three steps", procs=[server])
+    searchers[1].send_signal(signal.SIGKILL)
+    assert searchers[1].wait(timeout=60) == -signal.SIGKILL
+    assert server.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server")
+    for p in (target, searchers[0], searchers[2]):
+        assert p.wait(timeout=60) == 0
+
+    _, steps, end = read_trace(trace)
+    assert end is not None and end["steps"] == len(steps)
+    obs_1 = [next(s for s in step["searchers"] if s["id"] == 1) for step in steps]
+    first_missing = next(k for k, s in enumerate(obs_1) if s["obs"] is None)
+    assert first_missing >= 3  # it reported before it was killed ...
+    assert len(steps) > first_missing + 5  # ... and the run went on without it
+    last_pos = obs_1[first_missing - 1]["pos"]
+    for entry in obs_1[first_missing:]:
+        assert entry["obs"] is None and entry["pos"] == last_pos
+    for step in steps:
+        for entry in step["searchers"]:
+            if entry["id"] != 1:
+                assert entry["obs"] is not None
+        assert sorted(s["id"] for s in step["searchers"]) == [0, 1, 2]
+    assert "searcher 1 lost" in procs.log("server")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_signal_stops_every_role(sig, procs, tmp_path):
+    out = tmp_path / "run"
+    port = free_port()
+    launcher = procs.start(mts("run", "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}",
+                               *set_args(*LONG, "max_steps=1000000")), name="launcher")
+    wait_for(lambda: count_steps(out / "trace.jsonl") >= 2, what="two steps", procs=[launcher])
+    header, _, _ = read_trace(out / "trace.jsonl")
+    run_id = header["run_id"]
+    roles = pids_with(run_id)
+    assert sorted(roles) == sorted(child_pids(launcher.pid)) and len(roles) == 5
+    assert all(f"tcp/127.0.0.1:{port}" in " ".join(open(f"/proc/{pid}/cmdline").read().split("\0"))
+               for pid in roles)
+    os.kill(launcher.pid, sig)
+    assert launcher.wait(timeout=120) == 128 + sig
+    assert pids_with(run_id) == []
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert sorted(p["pid"] for p in summary["processes"]) == sorted(roles)
+    assert all(p["exit_code"] is not None for p in summary["processes"])
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is None and summary["steps"] == len(steps) >= 2
+
+
+def test_invalid_messages_are_rejected_and_change_nothing(procs, tmp_path):
+    assignments = ("grid=[6,6]", "searchers.count=3", "max_steps=25", "negotiation_rounds=1")
+    ep, out, rid = f"tcp/127.0.0.1:{free_port()}", tmp_path / "run", "intruded"
+    stats = {name: tmp_path / f"{name}.json" for name in ("server", "target", "s0", "s1", "s2")}
+    server = procs.start(role("server", "--out", str(out), "--listen", ep, "--run-id", rid, "--seed", "2",
+                              "--stats", str(stats["server"]), *set_args(*assignments)), name="server")
+    ready = tmp_path / "intruder.out"
+    with open(ready, "wb") as handle:
+        intruder = procs.start([sys.executable, str(Path(__file__).with_name("intruder.py")), ep, rid, "6", "6"],
+                               name="intruder", stdout=handle)
+    wait_for(lambda: "ready" in ready.read_text(), what="the intruder", procs=[server, intruder])
+    others = [procs.start(role("target", "--connect", ep, "--run-id", rid, "--stats", str(stats["target"])),
+                          name="target")]
+    others += [procs.start(role("searcher", "--connect", ep, "--run-id", rid, "--id", str(k),
+                                "--stats", str(stats[f"s{k}"])), name=f"searcher{k}") for k in range(3)]
+    for p in [server, *others]:
+        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server")
+    assert intruder.wait(timeout=60) == 0, procs.log("intruder")
+
+    assert step_lines(out / "trace.jsonl") == _sim_lines(assignments, tmp_path / "sim", 2)
+    counts = {name: _stats(path)["messages"] for name, path in stats.items()}
+    for name in stats:
+        assert counts[name]["rejected"] > 0, (name, counts[name])
+    server_log, target_log = procs.log("server"), procs.log("target")
+    for reason in ("not a msgpack payload", "unsupported protocol version", "expected an integer",
+                   "differs from id 0 in the key", "is not a non-negative integer", "not one of searcher, target",
+                   "liveliness token of unknown searcher 99"):
+        assert reason in server_log, reason
+    assert "cells are not the coverage square" in target_log
+    assert "prior of shape" in target_log
+    searcher_logs = "".join(procs.log(f"searcher{k}") for k in range(3))
+    for reason in ("a probability outside [0, 1]", "above negotiation_rounds", "differs from id 0 in the key"):
+        assert reason in searcher_logs, reason
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["messages"]["rejected"] == counts["server"]["rejected"]
+
+
+def test_mts_run_reports_a_bad_config_in_one_line(tmp_path):
+    run = subprocess.run(mts("run", "--out", str(tmp_path / "r"), "--searchers", "0"), capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "mts run: invalid config: searchers.count = 0: must be an integer >= 1"
+    ]
