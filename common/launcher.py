@@ -11,6 +11,7 @@ import ctypes
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -76,6 +77,27 @@ def role_main(name: str, body: Callable[[], int]) -> int:
 
 # ------------------------------------------------------------------ launcher side
 
+def _with_free_port(endpoint: str) -> str:
+    """``tcp/127.0.0.1:0`` -> ``tcp/127.0.0.1:<a free port>``; other endpoints unchanged."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto not in ("tcp", "udp") or port != "0":
+        return endpoint
+    family = socket.AF_INET6 if host.startswith("[") else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.bind((host.strip("[]"), 0))
+        return f"{proto}/{host}:{probe.getsockname()[1]}"
+
+
+def _connectable(endpoint: str) -> str:
+    """Where clients connect for a listen endpoint (a wildcard address means this host's loopback)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if host in ("0.0.0.0", "[::]"):
+        host = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
+    return f"{proto}/{host}:{port}"
+
+
 @dataclass
 class Role:
     role: str
@@ -96,6 +118,7 @@ class ServerOutput:
     """What the server prints on stdout for the launcher: its endpoint, readiness, per-step status."""
 
     endpoint: str | None = None
+    listening_at: float | None = None
     ready_at: float | None = None
     first_step_at: float | None = None
     status: dict = field(default_factory=dict)
@@ -110,6 +133,7 @@ def _read_server(stream, out: ServerOutput) -> None:
         with out.lock:
             if word == "listening":
                 out.endpoint = rest.split()[0]
+                out.listening_at = time.monotonic()
                 out.started.set()
             elif word == "ready":
                 out.ready_at = time.monotonic()
@@ -158,17 +182,30 @@ class Launcher:
         self.roles.append(role)
 
     def start(self) -> None:
-        server = self._role("server", None, "server", [
-            "--out", str(self.out), "--listen", self.listen, "--status", *self.config_argv,
-        ])
-        self._spawn(server, stdout=subprocess.PIPE)
-        threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out), daemon=True).start()
-        if not self.server_out.started.wait(self.join_timeout_s) or self.server_out.endpoint is None:
-            raise RunError(f"the server did not start listening ({self._tail(server)})")
-        connect = ["--connect", self.server_out.endpoint]
-        self._spawn(self._role("target", None, "target", connect))
-        for sid in self.searcher_ids:
-            self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))
+        """Start every role at once (their imports overlap the server's); clients retry until it listens.
+
+        A ``:0`` port in the listen endpoint is replaced by a free port picked here, so the
+        clients can be told it up front; if another process takes that port first, the
+        server fails to listen and the whole start is retried with a new port.
+        """
+        for attempt in range(3):
+            endpoint = _with_free_port(self.listen)
+            self.server_out = ServerOutput()
+            server = self._role("server", None, "server", [
+                "--out", str(self.out), "--listen", endpoint, "--status", *self.config_argv,
+            ])
+            self._spawn(server, stdout=subprocess.PIPE)
+            threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out), daemon=True).start()
+            connect = ["--connect", _connectable(endpoint)]
+            self._spawn(self._role("target", None, "target", connect))
+            for sid in self.searcher_ids:
+                self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))
+            if self.server_out.started.wait(self.join_timeout_s) and self.server_out.endpoint is not None:
+                return
+            if server.proc.poll() is None or attempt == 2 or endpoint == self.listen:
+                raise RunError(f"the server did not start listening on {endpoint} ({self._tail(server)})")
+            self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
+            self.roles = []
 
     def _tail(self, role: Role, lines: int = 3) -> str:
         try:

@@ -47,16 +47,17 @@ def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[s
     return conf
 
 
-def open_session(conf: zenoh.Config, *, retry_s: float = 0.0) -> zenoh.Session:
-    """``zenoh.open``; a client retries for ``retry_s`` seconds while its router is not up yet."""
+def open_session(*, retry_s: float = 0.0, **conf) -> zenoh.Session:
+    """``zenoh.open(session_config(**conf))``; a client retries for ``retry_s`` seconds while its
+    router is not up yet (a fresh config each time: ``zenoh.open`` consumes it)."""
     give_up = time.monotonic() + retry_s
     while True:
         try:
-            return zenoh.open(conf)
+            return zenoh.open(session_config(**conf))
         except zenoh.ZError as exc:
             if time.monotonic() >= give_up:
                 raise RunError(f"cannot open a zenoh session: {str(exc).splitlines()[0][:200]}") from None
-            time.sleep(0.1)  # start-up only: the router is still importing
+            time.sleep(0.05)  # start-up only: the router is still starting
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:

@@ -40,7 +40,7 @@ from common.messages import (
     check_sense_reply,
 )
 from common.rng import streams
-from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session, session_config
+from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session
 
 
 class _Stopped(Exception):
@@ -258,11 +258,11 @@ def main(argv: list[str] | None = None) -> int:
 def _search(args: argparse.Namespace) -> int:
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
-    conf = session_config(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
     node = None
     info = {"role": "searcher", "id": args.id}
     try:
-        with open_session(conf, retry_s=timeout_s) as session:
+        with open_session(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
+                          retry_s=timeout_s) as session:
             node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
             reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s)
             config = reply.config

@@ -45,7 +45,6 @@ from common.transport import (
     listen_locators,
     load_faults,
     open_session,
-    session_config,
 )
 
 TRUTH_WAIT_S = 30.0  # the target answers at once; this only bounds a hang
@@ -334,11 +333,10 @@ def _serve(args: argparse.Namespace) -> int:
     faults = load_faults(args.faults, seed=config["seed"], name="server")
     out = new_run_dir(args.out)
     value = target_value(config, quiet=True)
-    conf = session_config(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect,
-                          adminspace=True)
     node = None
     try:
-        with open_session(conf) as session:
+        with open_session(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect,
+                          adminspace=True) as session:
             node = Node(session, keys, name="server", faults=faults)
             node.subscribe(keys.report_all, "report")
             node.subscribe(keys.truth, "truth")

@@ -20,7 +20,7 @@ from common.keys import Keys
 from common.launcher import role_main
 from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
 from common.rng import streams
-from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session, session_config
+from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session
 
 KEEP_STEPS = 4  # answers kept for repeated queries
 
@@ -144,10 +144,10 @@ def main(argv: list[str] | None = None) -> int:
 def _play(args: argparse.Namespace) -> int:
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
-    conf = session_config(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen)
     node = None
     try:
-        with open_session(conf, retry_s=timeout_s) as session:
+        with open_session(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
+                          retry_s=timeout_s) as session:
             node = Node(session, keys, name="target")
             reply = node.join(role="target", node_id=None, timeout_s=timeout_s)
             config = reply.config

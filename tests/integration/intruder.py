@@ -17,7 +17,7 @@ import numpy as np
 from common.errors import DecodeError
 from common.keys import Keys
 from common.messages import Belief, Coverage, JoinRequest, Report, SenseQuery, encode_array
-from common.transport import open_session, session_config
+from common.transport import open_session
 
 
 def bad_messages(keys: Keys, t: int, shape) -> list[tuple[str, bytes]]:
@@ -63,7 +63,7 @@ def main() -> int:
         if b.prior.shape == shape:  # the server's, not one of ours
             state["t"] = max(state["t"], b.t)
 
-    with open_session(session_config(mode="client", connect=[endpoint]), retry_s=60.0) as session:
+    with open_session(mode="client", connect=[endpoint], retry_s=60.0) as session:
         session.declare_subscriber(keys.belief, on_belief)
         session.declare_subscriber(keys.stop, lambda s: state.update(stop=True))
         token = session.liveliness().declare_token(f"{keys.root}/alive/searcher/99")  # noqa: F841 - keep it
