@@ -127,7 +127,7 @@ class ServerOutput:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
-def _read_server(stream, out: ServerOutput) -> None:
+def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> None:
     for line in stream:
         word, _, rest = line.strip().partition(" ")
         with out.lock:
@@ -145,6 +145,8 @@ def _read_server(stream, out: ServerOutput) -> None:
                 if out.first_step_at is None:
                     out.first_step_at = time.monotonic()
                 out.status_count += 1
+            if word == "status":
+                on_step(int(out.status.get("t", -1)))
     out.started.set()  # the server's stdout closed: stop waiting for it
 
 
@@ -152,7 +154,8 @@ class Launcher:
     """Start the server, wait for its endpoint, start the target and searchers, wait for all."""
 
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
-                 listen: str, faults: str | None, join_timeout_s: float, status_line: bool):
+                 listen: str, faults: str | None, join_timeout_s: float, status_line: bool,
+                 process_faults: list[dict] | None = None):
         self.out = out
         self.run_id = run_id
         self.config_argv = config_argv
@@ -164,6 +167,8 @@ class Launcher:
         self.server_out = ServerOutput()
         self.roles: list[Role] = []
         self.t_launch = time.monotonic()
+        self.process_faults = [dict(f) for f in process_faults or []]
+        self.fault_log: list[str] = []
         (out / "logs").mkdir(parents=True, exist_ok=True)
 
     def _role(self, role: str, node_id: int | None, module: str, extra: list[str]) -> Role:
@@ -195,7 +200,8 @@ class Launcher:
                 "--out", str(self.out), "--listen", endpoint, "--status", *self.config_argv,
             ])
             self._spawn(server, stdout=subprocess.PIPE)
-            threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out), daemon=True).start()
+            threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out, self._on_step),
+                             daemon=True).start()
             connect = ["--connect", _connectable(endpoint)]
             self._spawn(self._role("target", None, "target", connect))
             for sid in self.searcher_ids:
@@ -206,6 +212,27 @@ class Launcher:
                 raise RunError(f"the server did not start listening on {endpoint} ({self._tail(server)})")
             self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
             self.roles = []
+
+    def _on_step(self, t: int) -> None:
+        """Process faults of ``--faults`` (``[[process]]``), applied when the server reports step ``t``."""
+        for fault in self.process_faults:
+            role = next((r for r in self.roles if r.role == fault["role"]
+                         and (fault["role"] != "searcher" or r.id == fault["id"])), None)
+            if role is None or role.proc.poll() is not None:
+                continue
+            if fault.get("kill_at_step") is not None and t >= fault["kill_at_step"] and not fault.get("_killed"):
+                fault["_killed"] = True
+                role.proc.send_signal(signal.SIGKILL)
+                self.fault_log.append(f"step {t}: SIGKILL {role.label}")
+            pause = fault.get("pause_at_step")
+            if pause is not None and t >= pause and not fault.get("_paused"):
+                fault["_paused"] = True
+                role.proc.send_signal(signal.SIGSTOP)
+                self.fault_log.append(f"step {t}: SIGSTOP {role.label}")
+            if fault.get("_paused") and not fault.get("_resumed") and t >= pause + fault["pause_steps"]:
+                fault["_resumed"] = True
+                role.proc.send_signal(signal.SIGCONT)
+                self.fault_log.append(f"step {t}: SIGCONT {role.label}")
 
     def _tail(self, role: Role, lines: int = 3) -> str:
         try:
@@ -238,6 +265,7 @@ class Launcher:
             if role.proc.poll() is None:
                 try:
                     role.proc.send_signal(signal.SIGTERM)
+                    role.proc.send_signal(signal.SIGCONT)  # a paused role must run to stop
                 except ProcessLookupError:
                     pass
         give_up = time.monotonic() + grace_s

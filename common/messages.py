@@ -333,13 +333,12 @@ def as_dict(message: Message) -> dict:
 # ---------------------------------------------------------------- checks in context
 
 def _reachable(pos: Position, last: tuple[int, Position] | None, *, t: int, mobility: int, what: str) -> None:
-    """``pos`` at ``t`` must be within ``mobility`` per step of the last known ``(t_last, position)``."""
+    """``pos`` at ``t`` must be within ``mobility`` per step of the last known ``(t_last, position)``
+    (either way in time: a reordered message may be older than the last known one)."""
     if last is None:
         return
     t_last, prev = last
-    if t < t_last:
-        raise DecodeError(f"{what}: step {t} is before the last known step {t_last}")
-    if chebyshev(pos, prev) > mobility * (t - t_last):
+    if chebyshev(pos, prev) > mobility * abs(t - t_last):
         raise DecodeError(f"{what}: {list(pos)} is not a feasible move from {list(prev)} (step {t_last}) at step {t}")
 
 

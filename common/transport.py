@@ -14,18 +14,23 @@
 
 from __future__ import annotations
 
+import heapq
 import json
+import math
 import queue
 import re
 import sys
 import time
-from collections.abc import Iterable
+import zlib
+from collections.abc import Callable, Iterable
 from typing import Any
 
+import numpy as np
 import zenoh
 
-from common.errors import DecodeError, RunError
-from common.keys import Keys
+from common import config as config_mod
+from common.errors import ConfigError, DecodeError, RunError
+from common.keys import ROLES, Keys
 from common.messages import JoinReply, JoinRequest, Message
 
 LEASE_MS = 1000
@@ -94,7 +99,7 @@ class Node:
         self.name = name
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.counts = dict.fromkeys(COUNTERS, 0)
-        self.faults = faults
+        self.faults: MessageFaults | None = faults
         self._log = log or sys.stderr
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
@@ -135,7 +140,7 @@ class Node:
     def next_event(self, timeout_s: float | None):
         """The next inbox entry, or None after ``timeout_s`` (None: wait forever)."""
         if self.faults is not None:
-            self.faults.release_due(self._send_now)
+            self.faults.release_due()
             wake = self.faults.next_due_s()
             if wake is not None:
                 timeout_s = wake if timeout_s is None else min(timeout_s, wake)
@@ -149,10 +154,14 @@ class Node:
     # -------------------------------------------------------------- sending
     def publish(self, key: str, message: Message, *, channel: str | None = None) -> None:
         payload = message.to_msgpack()
-        if self.faults is not None and channel is not None:
-            self.faults.send(channel, key, payload, self._send_now, self.counts)
+        if self.faults is None or channel is None:
+            self._send_now(key, payload)
             return
-        self._send_now(key, payload)
+        delays = self.faults.plan(channel)
+        if not delays:
+            self.counts["dropped"] += 1
+        for delay_s in delays:
+            self.faults.later(delay_s, lambda: self._send_now(key, payload))
 
     def _send_now(self, key: str, payload: bytes) -> None:
         pub = self._publishers.get(key)
@@ -176,13 +185,29 @@ class Node:
                 errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
         return oks, errors
 
-    def reply(self, query: zenoh.Query, key: str, message: Message) -> None:
-        """Answer a query from the main loop and finalize it at once (else the asker waits its timeout)."""
-        try:
-            query.reply(key, message.to_msgpack())
-            self.counts["sent"] += 1
-        finally:
-            query.drop()
+    def reply(self, query: zenoh.Query, key: str, message: Message, *, channel: str | None = None) -> None:
+        """Answer a query from the main loop and finalize it (else the asker waits its timeout).
+
+        On a faulty ``channel`` the reply may be dropped (the query is finalized with
+        no reply), sent twice, or delayed (the query is held until then).
+        """
+        payload = message.to_msgpack()
+        delays = [0.0] if self.faults is None or channel is None else self.faults.plan(channel)
+        if not delays:
+            self.counts["dropped"] += 1
+
+        def send() -> None:
+            try:
+                for _ in delays:
+                    query.reply(key, payload)
+                    self.counts["sent"] += 1
+            finally:
+                query.drop()
+
+        if self.faults is None:
+            send()
+        else:
+            self.faults.later(max(delays, default=0.0), send)
 
     def reply_error(self, query: zenoh.Query, reason: str) -> None:
         try:
@@ -248,8 +273,112 @@ class Node:
             time.sleep(0.1)  # start-up only: the server's queryable is not declared yet
 
 
-def load_faults(path: str | None, *, seed: int, name: str):
-    """The seeded message-fault layer of ``--faults FILE`` (None without a file)."""
+# ------------------------------------------------------------------ message faults (DESIGN 7)
+
+FAULT_CHANNELS = ("belief", "coverage", "report", "sense")
+PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s")
+REORDER_HOLD_MS = 20.0
+
+
+def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]]:
+    """``--faults FILE`` (TOML): ``[messages.<channel>]`` tables and ``[[process]]`` entries, validated."""
+    raw = config_mod.load_file(path)
+    unknown = sorted(set(raw) - {"messages", "process"})
+    if unknown:
+        raise ConfigError(f"{path}: unknown table {unknown[0]!r}; allowed: messages, process")
+    messages: dict[str, dict[str, float]] = {}
+    for channel, table in (raw.get("messages") or {}).items():
+        if channel not in FAULT_CHANNELS:
+            raise ConfigError(f"{path}: messages.{channel}: unknown channel; allowed: {', '.join(FAULT_CHANNELS)}")
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: messages.{channel} must be a table")
+        spec = {"drop": 0.0, "delay_ms": 0.0, "jitter_ms": 0.0, "duplicate": 0.0, "reorder": 0.0}
+        for key, value in table.items():
+            if key not in spec:
+                raise ConfigError(f"{path}: messages.{channel}.{key}: unknown key; allowed: {', '.join(spec)}")
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok or value < 0 or (not key.endswith("_ms") and value > 1):
+                allowed = "a number >= 0" if key.endswith("_ms") else "a probability in [0, 1]"
+                raise ConfigError(f"invalid faults: messages.{channel}.{key} = {value!r}: must be {allowed}")
+            spec[key] = float(value)
+        messages[channel] = spec
+    processes = raw.get("process") or []
+    if not isinstance(processes, list):
+        raise ConfigError(f"{path}: process must be a list of [[process]] tables")
+    for n, entry in enumerate(processes):
+        where = f"process[{n}]"
+        bad = sorted(set(entry) - set(PROCESS_FAULT_KEYS)) if isinstance(entry, dict) else ["<not a table>"]
+        if bad:
+            raise ConfigError(f"{path}: {where}.{bad[0]}: unknown key; allowed: {', '.join(PROCESS_FAULT_KEYS)}")
+        if entry.get("role") not in ROLES:
+            raise ConfigError(f"invalid faults: {where}.role = {entry.get('role')!r}: must be one of {', '.join(ROLES)}")
+        if entry["role"] == "searcher" and not isinstance(entry.get("id"), int):
+            raise ConfigError(f"invalid faults: {where}.id = {entry.get('id')!r}: a searcher entry needs its integer id")
+        if "restart_after_s" in entry:
+            raise ConfigError(f"invalid faults: {where}.restart_after_s: restarting a process is not supported yet")
+        for key in ("kill_at_step", "pause_at_step", "pause_steps"):
+            value = entry.get(key)
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+                raise ConfigError(f"invalid faults: {where}.{key} = {value!r}: must be an integer >= 0")
+        if ("pause_at_step" in entry) != ("pause_steps" in entry):
+            raise ConfigError(f"invalid faults: {where}: pause_at_step and pause_steps go together")
+    return messages, processes
+
+
+class MessageFaults:
+    """Seeded message faults of one process, applied where it sends (publishes, and sense replies).
+
+    For every message on a faulty channel: dropped with probability ``drop``;
+    otherwise sent once, or twice with probability ``duplicate``; each copy
+    after ``delay_ms`` plus a uniform ``[0, jitter_ms]``; with probability
+    ``reorder`` a copy is held ``delay_ms + jitter_ms + 20 ms`` longer so that
+    later messages overtake it. The stream is seeded by the run's seed and the
+    process's name, so a process draws the same faults for the same messages.
+    Delayed sends are released by the owner's main loop (:meth:`Node.next_event`).
+    """
+
+    def __init__(self, spec: dict[str, dict[str, float]], *, seed: int, name: str):
+        self.spec = spec
+        self.rng = np.random.default_rng([int(seed), zlib.crc32(name.encode())])
+        self._heap: list[tuple[float, int, Callable[[], None]]] = []
+        self._seq = 0
+
+    def plan(self, channel: str) -> list[float]:
+        """Delays in seconds, one per copy to send (empty: drop the message)."""
+        f = self.spec.get(channel)
+        if f is None:
+            return [0.0]
+        rng = self.rng
+        if f["drop"] and rng.random() < f["drop"]:
+            return []
+        copies = 2 if f["duplicate"] and rng.random() < f["duplicate"] else 1
+        delays = []
+        for _ in range(copies):
+            delay_ms = f["delay_ms"] + (rng.uniform(0.0, f["jitter_ms"]) if f["jitter_ms"] else 0.0)
+            if f["reorder"] and rng.random() < f["reorder"]:
+                delay_ms += f["delay_ms"] + f["jitter_ms"] + REORDER_HOLD_MS
+            delays.append(delay_ms / 1000.0)
+        return delays
+
+    def later(self, delay_s: float, action: Callable[[], None]) -> None:
+        if delay_s <= 0:
+            action()
+            return
+        self._seq += 1
+        heapq.heappush(self._heap, (time.monotonic() + delay_s, self._seq, action))
+
+    def release_due(self) -> None:
+        now = time.monotonic()
+        while self._heap and self._heap[0][0] <= now:
+            heapq.heappop(self._heap)[2]()
+
+    def next_due_s(self) -> float | None:
+        return None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic())
+
+
+def load_faults(path: str | None, *, seed: int, name: str) -> MessageFaults | None:
+    """The message-fault layer of ``--faults FILE`` for one process (None without a file or faults)."""
     if not path:
         return None
-    raise RunError("--faults is not implemented yet")
+    messages, _ = read_faults_file(path)
+    return MessageFaults(messages, seed=seed, name=name) if messages else None

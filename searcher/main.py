@@ -68,6 +68,7 @@ class Searcher:
         self.server_seen = False
         self.t = -1
         self.stop: Stop | None = None
+        self.sent_report: Report | None = None
 
     def _seq(self, t: int, rnd: int) -> int:
         return t * (self.K + 1) + rnd
@@ -97,6 +98,9 @@ class Searcher:
             node.late()
         elif msg.t == self.t or msg.t in self.beliefs:
             node.duplicate()
+            if self.sent_report is not None and self.sent_report.t == msg.t:
+                # a re-sent broadcast gets the cached report (idempotence by (t, id))
+                node.publish(self.keys.report(self.id), self.sent_report, channel="report")
         else:
             self.beliefs[msg.t] = msg
 
@@ -223,8 +227,8 @@ class Searcher:
         if presence is None:
             return
         bits = model.sense(presence)
-        self.node.publish(self.keys.report(self.id), Report(t=t, id=self.id, pos=position, bits=tuple(bits)),
-                          channel="report")
+        self.sent_report = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
+        self.node.publish(self.keys.report(self.id), self.sent_report, channel="report")
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
 

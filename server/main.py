@@ -47,7 +47,7 @@ from common.transport import (
     open_session,
 )
 
-TRUTH_WAIT_S = 30.0  # the target answers at once; this only bounds a hang
+MAX_RESENDS = 5  # broadcasts of one step while the target's truth is missing
 STOP_WAIT_S = 5.0
 
 
@@ -223,29 +223,34 @@ class Server:
         ), channel="belief")
 
     def collect(self, t: int) -> None:
-        """Handle events until every live member reported for ``t`` (or the deadline) and the truth is in."""
-        now = time.monotonic()
-        report_deadline = now + self.deadline_s
-        truth_deadline = now + max(self.deadline_s, TRUTH_WAIT_S)
-        waiting_reports = True
+        """Handle events until the truth for ``t`` is in and every live member reported (or the deadline).
+
+        A missing report at the deadline is missing evidence. A missing truth means
+        the target missed the broadcast: it is sent again (idempotent by ``t``: the
+        target re-sends its truth, a searcher its cached report), up to
+        ``MAX_RESENDS`` times.
+        """
+        deadline = time.monotonic() + self.deadline_s
+        resent = 0
         while True:
-            if waiting_reports and all(j in self.reports for j in self.alive):
-                waiting_reports = False
-            if self.truth is not None and not waiting_reports:
-                return
+            have_all = all(j in self.reports for j in self.alive)
             now = time.monotonic()
-            if waiting_reports and now >= report_deadline:
-                missing = sorted(self.alive - set(self.reports))
-                self.node.log(f"step {t}: no report from searchers {missing} by the deadline")
-                waiting_reports = False
+            if self.truth is not None and (have_all or now >= deadline):
+                if not have_all:
+                    missing = sorted(self.alive - set(self.reports))
+                    self.node.log(f"step {t}: no report from searchers {missing} by the deadline")
+                return
+            if self.truth is None and not self.target_alive:
+                raise RunError(f"the target process is gone (step {t})")
+            if now >= deadline:
+                if resent >= MAX_RESENDS:
+                    raise RunError(f"no truth from the target for step {t} after {resent} broadcasts")
+                resent += 1
+                self.node.log(f"step {t}: no truth from the target by the deadline; broadcasting b({t}) again")
+                self.broadcast(t)
+                deadline = now + self.deadline_s
                 continue
-            if self.truth is None:
-                if not self.target_alive:
-                    raise RunError(f"the target process is gone (step {t})")
-                if now >= truth_deadline:
-                    raise RunError(f"no truth from the target for step {t}")
-            wake = report_deadline if waiting_reports else truth_deadline
-            event = self.node.next_event(wake - now)
+            event = self.node.next_event(deadline - now)
             if event is not None:
                 self.handle(event)
 

@@ -68,7 +68,8 @@ class Target:
             node.late()
             return
         if msg.t == self.t:
-            node.duplicate()
+            node.duplicate()  # a re-sent broadcast: the server missed our truth
+            node.publish(self.keys.truth, Truth(t=msg.t, pos=self.model.position))
             return
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
@@ -108,7 +109,7 @@ class Target:
             node.late()
             node.reply_error(query, f"step {request.t} is over (the target is at step {self.t})")
             return
-        node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence))
+        node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense")
 
     def on_alive(self, key: str, alive: bool) -> None:
         try:

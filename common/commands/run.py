@@ -18,10 +18,10 @@ from pathlib import Path
 
 from common import config as config_mod
 from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
-from common.errors import DecodeError
+from common.errors import ConfigError, DecodeError
 from common.launcher import Launcher
 from common.trace import read_trace
-from common.transport import COUNTERS
+from common.transport import COUNTERS, read_faults_file
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 
@@ -113,6 +113,8 @@ def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
     }
     if expectation is not None:
         summary["lookahead_expectation"] = expectation
+    if launcher.fault_log:
+        summary["process_faults"] = launcher.fault_log
     write_json(out / "summary.json", summary)
     return summary
 
@@ -122,6 +124,11 @@ def main(args: argparse.Namespace) -> int:
     if args.searchers is not None:
         overrides.append(f"searchers.count={args.searchers}")
     config = config_mod.load(args.config, overrides=overrides, seed=args.seed)
+    _, process_faults = read_faults_file(args.faults) if args.faults else ({}, [])
+    ids = [s["id"] for s in config["searchers"]]
+    for fault in process_faults:
+        if fault["role"] == "searcher" and fault["id"] not in ids:
+            raise ConfigError(f"invalid faults: process id {fault['id']} is not a searcher of the run (ids {ids})")
     out = new_run_dir(args.out)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once: no role trains
     config_argv = (["--config", args.config] if args.config else []) + [
@@ -129,8 +136,9 @@ def main(args: argparse.Namespace) -> int:
     ] + (["--seed", str(args.seed)] if args.seed is not None else [])
     launcher = Launcher(
         out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
-        searcher_ids=[s["id"] for s in config["searchers"]], listen=args.listen, faults=args.faults,
+        searcher_ids=ids, listen=args.listen, faults=args.faults and str(Path(args.faults).resolve()),
         join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0, status_line=not args.quiet,
+        process_faults=process_faults,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}

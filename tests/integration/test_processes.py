@@ -161,3 +161,41 @@ def test_mts_run_reports_a_bad_config_in_one_line(tmp_path):
     assert run.stderr.strip().splitlines() == [
         "mts run: invalid config: searchers.count = 0: must be an integer >= 1"
     ]
+
+
+def test_message_faults_are_survived_and_counted(tmp_path):
+    faults = tmp_path / "faults.toml"
+    faults.write_text(
+        "[messages.report]\ndrop = 0.2\nduplicate = 0.3\ndelay_ms = 1\njitter_ms = 2\n"
+        "[messages.coverage]\nduplicate = 0.3\nreorder = 0.3\n"
+        "[messages.belief]\nduplicate = 0.3\n"
+        "[messages.sense]\ndelay_ms = 1\n"
+    )
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults),
+                             *set_args(*LONG, "max_steps=40", "network.deadline_ms=400")),
+                         capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == end["steps"] == 40
+    lost = sum(entry["obs"] is None for step in steps for entry in step["searchers"])
+    summary = json.loads((out / "summary.json").read_text())
+    m = summary["messages"]
+    assert lost > 0 and m["dropped"] > 0  # dropped reports, and duplicates dropped by their receivers
+    assert m["rejected"] == 0  # faults are not invalid messages
+
+
+def test_scheduled_kill_of_a_searcher(tmp_path):
+    faults = tmp_path / "faults.toml"
+    faults.write_text('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 3\n')
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults),
+                             *set_args(*LONG, "max_steps=60")), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 1  # a role failed (it was killed): mts run says so
+    assert "searcher 1 exited with code -9" in run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["exit_code"] for p in summary["processes"] if p["role"] == "searcher"] == [0, -9, 0]
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 60
+    obs_1 = [next(s["obs"] for s in step["searchers"] if s["id"] == 1) for step in steps]
+    assert all(o is not None for o in obs_1[:4]) and obs_1[-1] is None

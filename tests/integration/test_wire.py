@@ -1,0 +1,202 @@
+"""The wire protocol without processes: keys, message round trips, and every decode failure a DecodeError."""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.errors import ConfigError, DecodeError
+from common.keys import Keys
+from common.messages import (
+    Belief,
+    Coverage,
+    JoinReply,
+    JoinRequest,
+    Report,
+    SenseQuery,
+    SenseReply,
+    Stop,
+    Truth,
+    check_coverage,
+    check_report,
+    check_sense_query,
+)
+from common.config import resolve
+from common.geometry import coverage_cells
+from common.transport import MessageFaults, read_faults_file
+
+KEYS = Keys("r1")
+
+
+def test_keys_have_the_contract_layout():
+    assert KEYS.belief == "mts/v1/r1/server/belief"
+    assert KEYS.coverage(3) == "mts/v1/r1/searcher/3/coverage"
+    assert KEYS.report(0) == "mts/v1/r1/searcher/0/report"
+    assert KEYS.sense == "mts/v1/r1/target/sense" and KEYS.truth == "mts/v1/r1/target/truth"
+    assert KEYS.join == "mts/v1/r1/control/join"
+    assert KEYS.alive("searcher", 4) == "mts/v1/r1/alive/searcher/4"
+    assert KEYS.searcher_id(KEYS.report(12)) == 12
+    assert KEYS.parse_alive(KEYS.alive("target")) == ("target", 0)
+    for bad in ("mts/v1/r2/searcher/1/report", "mts/v1/r1/searcher/-1/report", "mts/v1/r1/searcher/1"):
+        with pytest.raises(DecodeError):
+            KEYS.searcher_id(bad)
+    with pytest.raises(ConfigError):
+        Keys("a/b")
+
+
+def test_belief_round_trip_is_bit_exact():
+    rng = np.random.default_rng(1)
+    prior = rng.random((4, 7))
+    msg = Belief(t=3, prior=prior, pi=np.full((3, 3), 1 / 9), deadline_ms=50, members=(0, 2),
+                 positions=((0, 1, 1), (2, 3, 6)))
+    back = Belief.from_msgpack(msg.to_msgpack())
+    assert back.prior.tobytes() == prior.tobytes() and back.prior.shape == (4, 7)
+    assert back.members == (0, 2) and back.positions == ((0, 1, 1), (2, 3, 6)) and back.t == 3
+
+
+@pytest.mark.parametrize("msg", [
+    Coverage(t=1, id=2, round=0, pos=(3, 4)),
+    Report(t=5, id=1, pos=(0, 0), bits=(0, 1, 1, 0)),
+    SenseQuery(t=2, id=0, pos=(0, 0), cells=((0, 0), (0, 1))),
+    SenseReply(t=2, id=0, presence=(0, 1)),
+    Truth(t=9, pos=(2, 2)),
+    JoinRequest(role="searcher", id=None),
+    Stop(t=4, reason="detected"),
+])
+def test_round_trip(msg):
+    assert type(msg).from_msgpack(msg.to_msgpack()) == msg
+
+
+def test_join_reply_carries_the_resolved_config_and_the_sensor():
+    config = resolve({"searchers": {"count": 2, "pd": 0.7, "pf": 0.2}})
+    back = JoinReply.from_msgpack(JoinReply(role="searcher", id=1, config=config, pd=0.7, pf=0.2).to_msgpack())
+    assert back.config == config and (back.pd, back.pf) == (0.7, 0.2)
+    with pytest.raises(DecodeError, match="differ from the config"):
+        JoinReply.from_msgpack(JoinReply(role="searcher", id=1, config=config, pd=0.9, pf=0.2).to_msgpack())
+    bad = {**config, "alpha": 7}
+    with pytest.raises(DecodeError, match="alpha"):
+        JoinReply.from_msgpack(JoinReply(role="target", id=0, config=bad, pd=None, pf=None).to_msgpack())
+
+
+@pytest.mark.parametrize("payload, match", [
+    (b"\xc1", "not a msgpack payload"),
+    (msgpack.packb([1]), "not a map"),
+    (msgpack.packb({"v": 2, "kind": "report"}), "unsupported protocol version"),
+    (msgpack.packb({"v": 1, "kind": "truth"}), "expected a report"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": -1, "id": 0, "pos": [0, 0], "bits": []}), "out of range"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": True, "id": 0, "pos": [0, 0], "bits": []}), "integer"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [2]}), "bits"),
+])
+def test_bad_reports_raise_decode_error(payload, match):
+    with pytest.raises(DecodeError, match=match):
+        Report.from_msgpack(payload)
+
+
+def _belief_map(**changes):
+    good = Belief(t=0, prior=np.full((2, 2), 0.5), pi=np.full((3, 3), 1 / 9), deadline_ms=5, members=(),
+                  positions=())
+    m = msgpack.unpackb(good.to_msgpack())
+    m.update(changes)
+    return msgpack.packb(m)
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"prior": {"shape": [2, 2], "data": b"\0" * 31}}, "float64"),
+    ({"prior": {"shape": [2, 2], "data": np.full(4, np.nan).tobytes()}}, "not finite"),
+    ({"prior": {"shape": [2, 2], "data": np.full(4, 1.5).tobytes()}}, "outside"),
+    ({"pi": {"shape": [2, 2], "data": np.full(4, 0.25).tobytes()}}, "odd square"),
+    ({"pi": {"shape": [3, 3], "data": np.full(9, 0.2).tobytes()}}, "distribution"),
+    ({"members": [2, 1]}, "sorted"),
+    ({"deadline_ms": 0}, "out of range"),
+])
+def test_bad_beliefs_raise_decode_error(changes, match):
+    with pytest.raises(DecodeError, match=match):
+        Belief.from_msgpack(_belief_map(**changes))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200))
+def test_arbitrary_bytes_decode_or_raise_decode_error(data):
+    for cls in (Belief, Coverage, Report, SenseQuery, SenseReply, Truth, JoinRequest, JoinReply, Stop):
+        try:
+            cls.from_msgpack(data)
+        except DecodeError:
+            pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.dictionaries(st.sampled_from(["v", "kind", "t", "id", "pos", "bits", "round", "cells", "prior"]),
+                       st.one_of(st.integers(-3, 3), st.text(max_size=3), st.lists(st.integers(-1, 2), max_size=3),
+                                 st.none(), st.booleans()), max_size=9))
+def test_arbitrary_maps_decode_or_raise_decode_error(fields):
+    data = msgpack.packb({"v": 1, **fields})
+    for cls in (Belief, Coverage, Report, SenseQuery, Truth):
+        try:
+            cls.from_msgpack(data)
+        except DecodeError:
+            pass
+
+
+def test_context_checks():
+    shape = (5, 5)
+    ok = Report(t=2, id=1, pos=(1, 1), bits=(0,) * 9)
+    check_report(ok, key_id=1, ids=[0, 1], shape=shape, radius=1, mobility=1, last=(1, (0, 0)))
+    cases = [
+        (dict(key_id=0), "id 1 in the payload differs from id 0 in the key"),
+        (dict(ids=[0]), "unknown searcher"),
+        (dict(last=(1, (3, 3))), "not a feasible move"),
+    ]
+    for change, match in cases:
+        kw = {**dict(key_id=1, ids=[0, 1], shape=shape, radius=1, mobility=1, last=(1, (0, 0))), **change}
+        with pytest.raises(DecodeError, match=match):
+            check_report(ok, **kw)
+    with pytest.raises(DecodeError, match="bits for a coverage square"):
+        check_report(Report(t=2, id=1, pos=(0, 0), bits=(0,) * 9), key_id=1, ids=[1], shape=shape, radius=1,
+                     mobility=1, last=None)
+    with pytest.raises(DecodeError, match="off the"):
+        check_coverage(Coverage(t=1, id=0, round=0, pos=(5, 0)), key_id=0, ids=[0], shape=shape, mobility=1,
+                       rounds=0, last=None)
+    with pytest.raises(DecodeError, match="above negotiation_rounds"):
+        check_coverage(Coverage(t=1, id=0, round=2, pos=(0, 0)), key_id=0, ids=[0], shape=shape, mobility=1,
+                       rounds=1, last=None)
+    square = coverage_cells((2, 2), 1, shape)
+    check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square), ids=[0], shape=shape, radius=1)
+    with pytest.raises(DecodeError, match="coverage square"):
+        check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square[:-1]), ids=[0], shape=shape, radius=1)
+
+
+def test_faults_file_is_validated(tmp_path):
+    path = tmp_path / "f.toml"
+    path.write_text("[messages.report]\ndrop = 0.5\ndelay_ms = 3\n[[process]]\nrole = \"searcher\"\nid = 1\n"
+                    "kill_at_step = 4\n")
+    messages, processes = read_faults_file(str(path))
+    assert messages["report"]["drop"] == 0.5 and messages["report"]["delay_ms"] == 3.0
+    assert processes == [{"role": "searcher", "id": 1, "kill_at_step": 4}]
+    for text, match in [
+        ("[messages.radio]\ndrop = 0.1\n", "unknown channel"),
+        ("[messages.report]\ndrop = 1.5\n", r"messages.report.drop = 1.5"),
+        ("[messages.report]\nloss = 0.1\n", "unknown key"),
+        ("[[process]]\nrole = \"searcher\"\n", "needs its integer id"),
+        ("[[process]]\nrole = \"target\"\npause_at_step = 3\n", "go together"),
+    ]:
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=match):
+            read_faults_file(str(path))
+
+
+def test_message_faults_are_seeded():
+    spec = {"report": {"drop": 0.3, "delay_ms": 2.0, "jitter_ms": 1.0, "duplicate": 0.3, "reorder": 0.2}}
+
+    def plans(name="searcher 1"):
+        faults = MessageFaults(spec, seed=4, name=name)
+        return [faults.plan("report") for _ in range(200)]
+
+    first = plans()
+    assert first == plans() and first != plans("searcher 2")
+    assert any(p == [] for p in first) and any(len(p) == 2 for p in first)
+    assert all(0.002 <= d for p in first for d in p)
+    assert MessageFaults(spec, seed=4, name="searcher 1").plan("belief") == [0.0]
