@@ -173,7 +173,9 @@ def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None)
             print(f"mts run: {role.label} exited with code {role.proc.returncode}: {launcher.tail(role)}",
                   file=sys.stderr)
     steps = summary.get("steps") or 0
-    if summary.get("detected_at") is not None:
+    if signum is not None:
+        verdict = f"interrupted after {steps} steps"
+    elif summary.get("detected_at") is not None:
         verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
     else:
         verdict = f"not detected within {steps} steps"
