@@ -122,7 +122,6 @@ class ServerOutput:
     ready_at: float | None = None
     first_step_at: float | None = None
     status: dict = field(default_factory=dict)
-    status_count: int = 0
     started: threading.Event = field(default_factory=threading.Event)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -144,7 +143,6 @@ def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> N
                     continue
                 if out.first_step_at is None:
                     out.first_step_at = time.monotonic()
-                out.status_count += 1
             if word == "status":
                 on_step(int(out.status.get("t", -1)))
     out.started.set()  # the server's stdout closed: stop waiting for it
@@ -154,7 +152,7 @@ class Launcher:
     """Start the server, wait for its endpoint, start the target and searchers, wait for all."""
 
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
-                 listen: str, faults: str | None, join_timeout_s: float, status_line: bool,
+                 listen: str, faults: str | None, join_timeout_s: float,
                  process_faults: list[dict] | None = None):
         self.out = out
         self.run_id = run_id
@@ -163,7 +161,6 @@ class Launcher:
         self.listen = listen
         self.faults = faults
         self.join_timeout_s = join_timeout_s
-        self.status_line = status_line
         self.server_out = ServerOutput()
         self.roles: list[Role] = []
         self.t_launch = time.monotonic()
@@ -209,7 +206,7 @@ class Launcher:
             if self.server_out.started.wait(self.join_timeout_s) and self.server_out.endpoint is not None:
                 return
             if server.proc.poll() is None or attempt == 2 or endpoint == self.listen:
-                raise RunError(f"the server did not start listening on {endpoint} ({self._tail(server)})")
+                raise RunError(f"the server did not start listening on {endpoint} ({self.tail(server)})")
             self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
             self.roles = []
 
@@ -234,7 +231,7 @@ class Launcher:
                 role.proc.send_signal(signal.SIGCONT)
                 self.fault_log.append(f"step {t}: SIGCONT {role.label}")
 
-    def _tail(self, role: Role, lines: int = 3) -> str:
+    def tail(self, role: Role, lines: int = 3) -> str:
         try:
             text = role.log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
         except OSError:
@@ -282,9 +279,6 @@ class Launcher:
 
     def failed(self) -> list[Role]:
         return [r for r in self.roles if r.proc.poll() != 0]
-
-    def tail(self, role: Role) -> str:
-        return self._tail(role)
 
     def role_stats(self) -> list[dict]:
         out = []

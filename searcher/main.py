@@ -65,7 +65,6 @@ class Searcher:
         self.need_seq = -1  # coverage messages ordered before this one are late
         self.beliefs: dict[int, Belief] = {}
         self.peers_gone: set[int] = set()  # peers whose token went (never waited for again)
-        self.server_seen = False
         self.t = -1
         self.stop: Stop | None = None
         self.sent_report: Report | None = None
@@ -144,11 +143,8 @@ class Searcher:
         except DecodeError as exc:
             self.node.reject(str(exc))
             return
-        if role == "server":
-            if alive:
-                self.server_seen = True
-            else:
-                raise RunError("the server is gone (its liveliness token was lost)")
+        if role == "server" and not alive:
+            raise RunError("the server is gone (its liveliness token was lost)")
         elif role == "searcher" and node_id != self.id and not alive:
             self.peers_gone.add(node_id)
 

@@ -67,7 +67,6 @@ class Server:
         self.lost: set[int] = set()
         self.handed: set[int] = set()
         self.target_alive = False
-        self.target_joined = False
         start = initial_positions(config)
         self.last = {sid: (0, start[sid]) for sid in self.ids}  # last known (t, position)
         self.truth_last = None
@@ -176,7 +175,6 @@ class Server:
                 node.reply_error(query, "a target is already in this run")
                 return
             node.reply(query, self.keys.join, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
-            self.target_joined = True
             return
         sid = request.id
         if sid is None:
@@ -361,6 +359,10 @@ def _serve(args: argparse.Namespace) -> int:
                 "messages": dict(node.counts),
             }
             write_json(out / "summary.json", summary)
+            if not args.status:
+                found = (f"detected at step {result['detected_at']}" if result["detected_at"] is not None
+                         else f"not detected within {result['steps']} steps")
+                print(f"done: {found}; trace and summary in {out}", flush=True)
     finally:
         if node is not None:
             node.write_stats(args.stats, role="server", id=None)

@@ -72,7 +72,7 @@ class StatusLine:
         sys.stderr.write(
             f"\rstep {status['t'] + 1}/{self.total}  entropy {status['entropy']:7.2f}  "
             f"max cell {status['max_cell_entropy']:.3f}  searchers {status['live']}/{status['searchers']}  "
-            f"{self.rate:6.0f} msg/s "
+            f"{self.rate:5.0f} msg/s at the server "
         )
         sys.stderr.flush()
 
@@ -137,7 +137,7 @@ def main(args: argparse.Namespace) -> int:
     launcher = Launcher(
         out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
         searcher_ids=ids, listen=args.listen, faults=args.faults and str(Path(args.faults).resolve()),
-        join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0, status_line=not args.quiet,
+        join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0,
         process_faults=process_faults,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())

@@ -66,7 +66,7 @@ def main() -> int:
     with open_session(mode="client", connect=[endpoint], retry_s=60.0) as session:
         session.declare_subscriber(keys.belief, on_belief)
         session.declare_subscriber(keys.stop, lambda s: state.update(stop=True))
-        token = session.liveliness().declare_token(f"{keys.root}/alive/searcher/99")  # noqa: F841 - keep it
+        state["token"] = session.liveliness().declare_token(f"{keys.root}/alive/searcher/99")  # kept alive
         print("ready", flush=True)
         sent = 0
         while not state["stop"]:
