@@ -175,6 +175,8 @@ def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None)
     steps = summary.get("steps") or 0
     if signum is not None:
         verdict = f"interrupted after {steps} steps"
+    elif launcher.roles and launcher.roles[0].proc.returncode != 0:
+        verdict = f"the run failed after {steps} steps"
     elif summary.get("detected_at") is not None:
         verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
     else:

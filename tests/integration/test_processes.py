@@ -199,3 +199,19 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     assert end is not None and len(steps) == 60
     obs_1 = [next(s["obs"] for s in step["searchers"] if s["id"] == 1) for step in steps]
     assert all(o is not None for o in obs_1[:4]) and obs_1[-1] is None
+
+
+def test_a_dead_target_fails_the_run(tmp_path):
+    faults = tmp_path / "faults.toml"
+    faults.write_text('[[process]]\nrole = "target"\nkill_at_step = 2\n')
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--out", str(out), "--faults", str(faults), *set_args(*LONG, "max_steps=500")),
+                         capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 1
+    assert "the run failed after" in run.stdout and "the target process is gone" in run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    codes = {(p["role"], p["id"]): p["exit_code"] for p in summary["processes"]}
+    assert codes[("server", None)] == 1 and codes[("target", None)] == -9
+    assert all(code == 0 for (r, _), code in codes.items() if r == "searcher")  # told to stop, not crashed
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is None and 3 <= len(steps) < 500
