@@ -144,7 +144,8 @@ class Searcher:
             self.node.reject(str(exc))
             return
         if role == "server" and not alive:
-            raise RunError("the server is gone (its liveliness token was lost)")
+            raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
+                           "or cut off)")
         elif role == "searcher" and node_id != self.id and not alive:
             self.peers_gone.add(node_id)
 

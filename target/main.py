@@ -118,7 +118,8 @@ class Target:
             self.node.reject(str(exc))
             return
         if role == "server" and not alive:
-            raise RunError("the server is gone (its liveliness token was lost)")
+            raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
+                           "or cut off)")
 
     def run(self) -> None:
         while self.stop is None:
