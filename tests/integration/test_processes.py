@@ -63,7 +63,7 @@ def test_roles_started_by_hand_match_sim(procs, tmp_path):
 def test_killed_searcher_is_missing_and_the_run_goes_on(procs, tmp_path):
     ep, out, rid = f"tcp/127.0.0.1:{free_port()}", tmp_path / "run", "kill"
     server = procs.start(role("server", "--out", str(out), "--listen", ep, "--run-id", rid,
-                              *set_args(*LONG, "max_steps=150")), name="server")
+                              *set_args(*LONG, "max_steps=600")), name="server")
     target = procs.start(role("target", "--connect", ep, "--run-id", rid), name="target")
     searchers = {k: procs.start(role("searcher", "--connect", ep, "--run-id", rid, "--id", str(k),
                                      "--stats", str(tmp_path / f"s{k}.json")), name=f"searcher{k}")
@@ -190,13 +190,13 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     faults.write_text('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 3\n')
     out = tmp_path / "run"
     run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults),
-                             *set_args(*LONG, "max_steps=60")), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+                             *set_args(*LONG, "max_steps=300")), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert run.returncode == 1  # a role failed (it was killed): mts run says so
     assert "searcher 1 exited with code -9" in run.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert [p["exit_code"] for p in summary["processes"] if p["role"] == "searcher"] == [0, -9, 0]
     _, steps, end = read_trace(out / "trace.jsonl")
-    assert end is not None and len(steps) == 60
+    assert end is not None and len(steps) == 300
     obs_1 = [next(s["obs"] for s in step["searchers"] if s["id"] == 1) for step in steps]
     assert all(o is not None for o in obs_1[:4]) and obs_1[-1] is None
 
