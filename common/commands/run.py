@@ -34,7 +34,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--listen", default=DEFAULT_LISTEN, metavar="ENDPOINT",
                         help="the server (zenoh router) listens here and every role connects here "
                              f"(default {DEFAULT_LISTEN}: a free loopback port)")
-    parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults (DESIGN 7)")
+    parser.add_argument("--faults", metavar="FILE.toml",
+                        help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(handler=main)
 
