@@ -1,0 +1,82 @@
+"""Docker: build the image offline and run the swarm under docker compose, for real.
+
+Skipped only where no Docker engine answers; ``.ci/run`` sets ``MTS_REQUIRE_DOCKER=1``
+on machines that have one, and then a missing engine is a failure, not a skip.
+The compose run's trace must equal ``mts sim``'s for the same config and seed.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from common.trace import read_trace, step_lines
+
+REPO = Path(__file__).resolve().parents[2]
+COMPOSE = REPO / "docker" / "compose.yaml"
+IMAGE = f"mts:test-{os.getpid()}"
+SETTINGS = ["--set", "grid=[5,5]", "--set", "max_steps=25", "--set", "searcher_policy=greedy"]
+
+pytestmark = pytest.mark.docker
+
+
+def _engine_ok() -> bool:
+    if shutil.which("docker") is None:
+        return False
+    return subprocess.run(["docker", "info"], capture_output=True, timeout=60).returncode == 0
+
+
+def _compose_cmd() -> list[str]:
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    return ["docker", "compose"]
+
+
+@pytest.fixture(scope="module")
+def image():
+    if not _engine_ok():
+        if os.environ.get("MTS_REQUIRE_DOCKER") == "1":
+            pytest.fail("MTS_REQUIRE_DOCKER=1 but no Docker engine answers `docker info`")
+        pytest.skip("no Docker engine on this machine")
+    env = {**os.environ, "MTS_IMAGE": IMAGE, "PYTHON": sys.executable}
+    build = subprocess.run(["bash", str(REPO / "docker" / "build.sh")], env=env, capture_output=True, text=True,
+                           timeout=1500)
+    assert build.returncode == 0, f"docker/build.sh failed:\n{build.stdout[-3000:]}\n{build.stderr[-3000:]}"
+    yield IMAGE
+    subprocess.run(["docker", "image", "rm", "-f", IMAGE], capture_output=True, timeout=120)
+
+
+def test_compose_run_equals_sim(image, tmp_path):
+    out = tmp_path / "compose"
+    out.mkdir()
+    project = f"mtstest{uuid.uuid4().hex[:8]}"
+    env = {
+        **os.environ, "MTS_IMAGE": image, "MTS_OUT": str(out), "MTS_SEARCHERS": "3", "MTS_SEED": "4",
+        "MTS_SET": " ".join(SETTINGS),
+    }
+    base = _compose_cmd() + ["-p", project, "-f", str(COMPOSE)]
+    try:
+        up = subprocess.run(base + ["up", "--scale", "searcher=3", "--abort-on-container-exit",
+                                    "--exit-code-from", "server"], env=env, capture_output=True, text=True,
+                            timeout=600)
+        assert up.returncode == 0, f"compose up failed:\n{up.stdout[-4000:]}\n{up.stderr[-4000:]}"
+        logs = subprocess.run(base + ["logs", "--no-color"], env=env, capture_output=True, text=True, timeout=120)
+    finally:
+        subprocess.run(base + ["down", "-v", "--remove-orphans"], env=env, capture_output=True, timeout=300)
+    header, steps, end = read_trace(out / "trace.jsonl")
+    assert header["mode"] == "run" and end is not None and len(steps) == end["steps"] > 0, logs.stdout[-3000:]
+    assert [s["id"] for s in header["config"]["searchers"]] == [0, 1, 2]
+    assert all(all(s["obs"] is not None for s in step["searchers"]) for step in steps)
+
+    sim_out = tmp_path / "sim"
+    sim = subprocess.run([sys.executable, "-m", "common.cli", "sim", "--quiet", "--no-record", "--out", str(sim_out),
+                          "--seed", "4", "--set", "searchers.count=3", *SETTINGS], capture_output=True, text=True,
+                         timeout=600, cwd=REPO)
+    assert sim.returncode == 0, sim.stderr
+    assert step_lines(out / "trace.jsonl") == step_lines(sim_out / "trace.jsonl")
