@@ -24,13 +24,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from common.belief import (
-    entropy,
-    move_normaliser_region,
-    outcome_likelihoods,
-    posterior,
-    transition_window,
-)
+from common import lookahead_kernel as kernel
+from common.belief import entropy, move_normaliser_region, outcome_likelihoods, posterior
 from common.geometry import Position, chebyshev, feasible_moves, window
 
 SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage")
@@ -74,49 +69,125 @@ class SearchGeometry:
 def phi_cells(b: np.ndarray, counts: np.ndarray, team: Team) -> np.ndarray:
     """``Phi`` (``eq_Phi_def``) per cell: ``b`` is ``(..., n)``, ``counts`` ``(types, n)``."""
     b = np.asarray(b, dtype=np.float64)
-    out = np.empty_like(b)
-    if counts.shape[0] == 1:
-        keys = np.unique(counts[0])
-        groups = [((int(k),), counts[0] == k) for k in keys]
-    else:
-        uniq, inverse = np.unique(counts.T, axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        groups = [(tuple(int(x) for x in key), inverse == g) for g, key in enumerate(uniq)]
-    for key, idx in groups:
-        cells = b[..., idx]
-        if sum(key) == 0:
-            out[..., idx] = entropy(cells)
-            continue
-        l1, l0 = team.table(key)
-        bb = cells[..., None]
-        prob = bb * l1 + (1.0 - bb) * l0
-        out[..., idx] = np.sum(prob * entropy(posterior(bb, l1, l0)), axis=-1)
+    tables = _tables_for(team.types)
+    kid = tables.ids(np.asarray(counts, dtype=np.int64))
+    l1, l0 = tables.l1s[kid], tables.l0s[kid]  # (n, outcomes), zero-padded
+    bb = b[..., None]
+    prob = bb * l1 + (1.0 - bb) * l0
+    out = np.sum(prob * entropy(posterior(bb, l1, l0)), axis=-1)
+    empty = kid == 0
+    if np.any(empty):
+        out[..., empty] = entropy(b[..., empty])
     return out
 
 
-def _others_counts(others: list[tuple[Position, int]], team: Team, geo: SearchGeometry) -> np.ndarray:
-    counts = np.zeros((len(team.types),) + geo.shape, dtype=np.int64)
-    for pos, kind in others:
-        counts[(kind,) + window(pos, geo.sensing_radius, geo.shape)] += 1
-    return counts
+class _Tables:
+    """The outcome tables ``(L1, L0)`` of coverage keys of one team, as padded arrays.
+
+    A key counts the reports per sensor type on one cell; table 0 is the empty
+    key. ``l1s[i, :n_out[i]]`` are the outcome likelihoods of table ``i``
+    (:func:`common.belief.outcome_likelihoods`, the order the Monte Carlo draw
+    uses), padded with zeros (outcomes of probability 0 add nothing to ``Phi``).
+    """
+
+    def __init__(self, types: tuple[tuple[float, float], ...]):
+        self.types = types
+        self.index: dict[tuple[int, ...], int] = {}
+        self._rows: list[tuple[np.ndarray, np.ndarray]] = []
+        self.l1s = self.l0s = self.n_out = self.tab = None
+        self._add([(0,) * len(types)])
+
+    def _add(self, keys) -> None:
+        for key in keys:
+            if key not in self.index:
+                self.index[key] = len(self._rows)
+                self._rows.append(_table(self.types, key))
+        width = max(len(l1) for l1, _ in self._rows)
+        self.l1s = np.zeros((len(self._rows), width))
+        self.l0s = np.zeros((len(self._rows), width))
+        self.n_out = np.array([len(l1) for l1, _ in self._rows], dtype=np.int64)
+        for i, (l1, l0) in enumerate(self._rows):
+            self.l1s[i, : len(l1)] = l1
+            self.l0s[i, : len(l0)] = l0
+        # One array for the compiled kernels: [n, H1, H0, L1 (width), L0 (width)] per table.
+        self.tab = np.zeros((len(self._rows), 3 + 2 * width))
+        self.tab[:, 0] = self.n_out
+        self.tab[:, 1] = [_outcome_entropy(l1) for l1, _ in self._rows]
+        self.tab[:, 2] = [_outcome_entropy(l0) for _, l0 in self._rows]
+        self.tab[:, 3 : 3 + width] = self.l1s
+        self.tab[:, 3 + width :] = self.l0s
+
+    def ids(self, counts: np.ndarray) -> np.ndarray:
+        """Table index of every cell of ``counts`` (``(types, ...)`` report counts)."""
+        n_types = counts.shape[0]
+        if n_types == 1:  # homogeneous: keys (0,), (1,), ... get indices 0, 1, ... in order
+            top = int(counts.max(initial=0))
+            if top >= len(self._rows) or self.index.get((top,)) != top:
+                self._add([(k,) for k in range(top + 1)])
+            return counts[0].copy()
+        base = int(counts.max(initial=0)) + 1
+        codes = np.zeros(counts.shape[1:], dtype=np.int64)
+        for k in range(n_types - 1, -1, -1):
+            codes = codes * base + counts[k]
+        uniq, inverse = np.unique(codes, return_inverse=True)
+        keys = []
+        for code in uniq.tolist():
+            key = []
+            for _ in range(n_types):
+                code, digit = divmod(code, base)
+                key.append(digit)
+            keys.append(tuple(key))
+        if any(key not in self.index for key in keys):
+            self._add(keys)
+        return np.array([self.index[key] for key in keys], dtype=np.int64)[inverse.reshape(codes.shape)]
 
 
-def _shift(cells: tuple[slice, slice], row0: int, col0: int) -> tuple[slice, slice]:
-    rows, cols = cells
-    return slice(rows.start - row0, rows.stop - row0), slice(cols.start - col0, cols.stop - col0)
+def _outcome_entropy(p: np.ndarray) -> float:
+    """``-sum_j p_j log2 p_j`` with ``0 log 0 = 0``."""
+    q = p[p > 0.0]
+    return float(-np.sum(q * np.log2(q)))
 
 
-def _box_sums(delta: np.ndarray, origin: tuple[int, int], moves, radius: int, shape) -> np.ndarray:
-    """Sum of ``delta[..., window]`` over the coverage square of each move (window at ``origin``)."""
-    sums = []
-    for move in moves:
-        rows, cols = window(move, radius, shape)
-        sums.append(
-            delta[..., rows.start - origin[0] : rows.stop - origin[0], cols.start - origin[1] : cols.stop - origin[1]].sum(
-                axis=(-2, -1)
-            )
-        )
-    return np.stack(sums, axis=-1)
+@lru_cache(maxsize=64)
+def _tables_for(types: tuple[tuple[float, float], ...]) -> _Tables:
+    return _Tables(types)
+
+
+@dataclass(frozen=True)
+class _Local:
+    """Everything a decision reads, on the grid-clipped window of ``radius`` around the searcher."""
+
+    r0: int
+    c0: int
+    r1: int
+    c1: int
+    prior: np.ndarray  # b on the window, C-contiguous float64
+    oth_total: np.ndarray  # neighbours' reports per cell
+    kid_oth: np.ndarray  # table of each cell's key (neighbours only)
+    kid_plus: np.ndarray  # ... and with one more report of the own type
+    tables: _Tables
+
+
+def _local(prior, position, own_type, others, team: Team, geo: SearchGeometry, radius: int) -> _Local:
+    rows, cols = geo.shape
+    r0, r1 = max(position[0] - radius, 0), min(position[0] + radius + 1, rows)
+    c0, c1 = max(position[1] - radius, 0), min(position[1] + radius + 1, cols)
+    rs = geo.sensing_radius
+    counts = np.zeros((len(team.types), r1 - r0, c1 - c0), dtype=np.int64)
+    for (qr, qc), kind in others:
+        a0, a1 = max(qr - rs, r0), min(qr + rs + 1, r1)
+        b0, b1 = max(qc - rs, c0), min(qc + rs + 1, c1)
+        if a0 < a1 and b0 < b1:
+            counts[kind, a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] += 1
+    tables = _tables_for(team.types)
+    kid_oth = tables.ids(counts)
+    counts[own_type] += 1
+    kid_plus = tables.ids(counts)
+    counts[own_type] -= 1
+    return _Local(
+        r0, c0, r1, c1, np.ascontiguousarray(prior[r0:r1, c0:c1], dtype=np.float64), counts.sum(axis=0),
+        np.ascontiguousarray(kid_oth), np.ascontiguousarray(kid_plus), tables,
+    )
 
 
 def immediate_values(
@@ -127,7 +198,6 @@ def immediate_values(
     others: list[tuple[Position, int]],
     team: Team,
     geo: SearchGeometry,
-    others_counts: np.ndarray | None = None,
 ) -> np.ndarray:
     """First term of ``eq_lookahead_cost`` for every feasible move ``p`` (fixed move order).
 
@@ -136,19 +206,16 @@ def immediate_values(
     new coverage ``C(p)`` and the neighbours' last coverage. This is the utility
     ``u_i`` and, alone, the weak searcher's value.
     """
-    if others_counts is None:
-        others_counts = _others_counts(others, team, geo)
-    rs, rm = geo.sensing_radius, geo.searcher_mobility
-    rows, cols = window(position, rs + rm, geo.shape)
-    b = prior[rows, cols]
-    oc = others_counts[:, rows, cols].reshape(len(team.types), -1)
-    g0 = phi_cells(b.ravel(), oc, team)
-    oc1 = oc.copy()
-    oc1[own_type] += 1
-    g1 = phi_cells(b.ravel(), oc1, team)
-    delta = (g1 - g0).reshape(b.shape)
-    moves = feasible_moves(position, rm, geo.shape)
-    return g0.sum() + _box_sums(delta, (rows.start, cols.start), moves, rs, geo.shape)
+    loc = _local(prior, position, own_type, others, team, geo, geo.sensing_radius + geo.searcher_mobility)
+    return _immediate(loc, position, geo)
+
+
+def _immediate(loc: _Local, position: Position, geo: SearchGeometry) -> np.ndarray:
+    t = loc.tables
+    return kernel.immediate_kernel(
+        loc.prior, loc.r0, loc.c0, geo.shape[0], geo.shape[1], position[0], position[1],
+        geo.sensing_radius, geo.searcher_mobility, loc.kid_oth, loc.kid_plus, t.tab,
+    )
 
 
 def lookahead_values(
@@ -186,72 +253,52 @@ def lookahead_values(
     - The expectation is exact while the number of joint outcomes is at most
       ``max_outcomes``, else a Monte Carlo mean over ``mc_samples`` draws from
       ``rng``; the draws are common to all candidates (common random numbers),
-      so candidates are compared on the same samples.
+      so candidates are compared on the same samples. The draws are one array
+      ``rng.random((mc_samples, h, w))`` over the region of radius
+      ``r_s + 2 r_ms + r_mt`` (grid-clipped, ``h x w``), taken once per decision
+      and only if some candidate needs Monte Carlo; a covered cell's outcome in
+      draw ``s`` is the first whose cumulative probability exceeds ``u * total``.
+
+    The evaluation is local (cost independent of the grid size) and memoised;
+    :mod:`common.lookahead_kernel` says how. ``tests/reference_lookahead.py`` is
+    the plain enumeration it must equal.
 
     Returns ``(values, used_monte_carlo)``.
     """
-    oc_full = _others_counts(others, team, geo)
-    first = immediate_values(
-        prior=prior, position=position, own_type=own_type, others=others, team=team, geo=geo,
-        others_counts=oc_full,
-    )
+    rs, rm, rt = geo.sensing_radius, geo.searcher_mobility, geo.target_mobility
+    loc = _local(prior, position, own_type, others, team, geo, rs + 2 * rm + rt)
+    first = _immediate(loc, position, geo)
     if xi == 0.0:
         return first, False
-    rs, rm, rt = geo.sensing_radius, geo.searcher_mobility, geo.target_mobility
-    n_types = len(team.types)
-    moves = feasible_moves(position, rm, geo.shape)
-    second = np.empty(len(moves))
-    used_mc = False
-    rrows, rcols = window(position, rs + 2 * rm + rt, geo.shape)  # the cells that matter
-    urows, ucols = window(position, rs + 2 * rm, geo.shape)  # U(v)
-    region_prior = prior[rrows, rcols]
-    z = move_normaliser_region(pi, geo.shape, rrows, rcols)
-    oc = oc_full[:, urows, ucols].reshape(n_types, -1)
-    oc1 = oc.copy()
-    oc1[own_type] += 1
-    uniforms = None  # common random numbers for Monte Carlo, drawn once per decision
-    for m, p in enumerate(moves):
-        counts = oc_full[:, rrows, rcols].copy()
-        counts[(own_type,) + _shift(window(p, rs, geo.shape), rrows.start, rcols.start)] += 1
-        covered = np.argwhere(counts.sum(axis=0) > 0)  # row-major
-        probs, posts = [], []
-        for r, c in covered:
-            l1, l0 = team.table(tuple(int(x) for x in counts[:, r, c]))
-            b = region_prior[r, c]
-            probs.append(b * l1 + (1.0 - b) * l0)
-            posts.append(posterior(b, l1, l0))
-        sizes = [len(x) for x in probs]
-        if int(np.prod(sizes, dtype=object)) <= max_outcomes:
-            choice = np.indices(sizes).reshape(len(sizes), -1)
-            weights = np.ones(choice.shape[1])
-            for k, pr in enumerate(probs):
-                weights = weights * pr[choice[k]]
-        else:
-            used_mc = True
-            if uniforms is None:
-                uniforms = rng.random((mc_samples,) + region_prior.shape)
-            choice = np.empty((len(sizes), mc_samples), dtype=np.int64)
-            for k, (pr, (r, c)) in enumerate(zip(probs, covered)):
-                cum = np.cumsum(pr)
-                choice[k] = np.minimum(np.searchsorted(cum, uniforms[:, r, c] * cum[-1], side="right"), len(pr) - 1)
-            weights = np.full(mc_samples, 1.0 / mc_samples)
-        n = choice.shape[1]
-        post = np.broadcast_to(region_prior, (n,) + region_prior.shape).copy()
-        for k, (r, c) in enumerate(covered):
-            post[:, r, c] = posts[k][choice[k]]
-        nxt = transition_window(
-            post, pi, z, offset=(urows.start - rrows.start, ucols.start - rcols.start),
-            size=(urows.stop - urows.start, ucols.stop - ucols.start),
-        )
-        flat = nxt.reshape(n, -1)
-        g0 = phi_cells(flat, oc, team)
-        g1 = phi_cells(flat, oc1, team)
-        delta = (g1 - g0).reshape(nxt.shape)
-        inner = g0.sum(axis=1)[:, None] + _box_sums(
-            delta, (urows.start, ucols.start), feasible_moves(p, rm, geo.shape), rs, geo.shape
-        )
-        second[m] = float(weights @ inner.min(axis=1))
+    t = loc.tables
+    rows, cols = geo.shape
+    sizes = kernel.outcome_counts(
+        loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, loc.oth_total, loc.kid_oth,
+        loc.kid_plus, t.tab, int(max_outcomes),
+    )
+    use_mc = sizes > max_outcomes
+    used_mc = bool(use_mc.any())
+    if used_mc:
+        uniforms = rng.random((mc_samples,) + loc.prior.shape)
+    else:
+        uniforms = _NO_UNIFORMS
+    pi = np.ascontiguousarray(pi, dtype=np.float64)
+    z = _z_region(pi.tobytes(), pi.shape, geo.shape, loc.r0, loc.r1, loc.c0, loc.c1)
+    second = kernel.second_kernel(
+        loc.prior, z, pi, loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
+        loc.oth_total, loc.kid_oth, loc.kid_plus, t.tab, use_mc, uniforms,
+    )
     return first + xi * second, used_mc
+
+
+_NO_UNIFORMS = np.empty((0, 1, 1))
+
+
+@lru_cache(maxsize=4096)
+def _z_region(pi_bytes: bytes, pi_shape, shape, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    pi = np.frombuffer(pi_bytes, dtype=np.float64).reshape(pi_shape)
+    z = move_normaliser_region(pi, shape, slice(r0, r1), slice(c0, c1))
+    return np.ascontiguousarray(z)
 
 
 def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_moves: int) -> tuple[str, int]:

@@ -4,7 +4,7 @@ Random beliefs (with exact 0s and 1s), positions in corners, on edges and inside
 neighbour configurations from none to stacked and overlapping, homogeneous and
 two-type teams, r_s in {0, 1, 2}, mobilities 1 and 2, random and family
 strategies (some with zero weights), both expectation branches. Values must agree
-to 1e-9 relative, the branch flag exactly, the number of random draws exactly
+to 1e-9 relative (or 1e-12 bits), the branch flag exactly, the number of random draws exactly
 (the generator's state afterwards), and the argmin decision.
 """
 
@@ -25,6 +25,10 @@ ref = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(ref)
 
 RTOL = 1e-9
+# Values are sums of entropies in bits; where a window holds almost no entropy (1e-11 bits) the
+# reference's own rounding (2e-16 absolute) is above 1e-9 relative, so differences up to
+# 1e-12 bits count as equal too.
+ATOL = 1e-12
 N_CASES = 240
 SENSOR_TYPES = ((0.8, 0.1), (0.6, 0.05), (0.95, 0.3), (1.0, 0.0), (0.7, 0.0), (1.0, 0.2))
 
@@ -144,7 +148,7 @@ def test_lookahead_matches_reference(seed):
     slow, slow_mc, slow_state = _reference(seed)
     n_moves = len(feasible_moves(case["position"], case["geo"].searcher_mobility, case["geo"].shape))
     assert fast.shape == slow.shape == (n_moves,)
-    np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=0.0)
+    np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=ATOL)
     assert fast_mc == slow_mc
     assert fast_state == slow_state  # same number and kind of draws
     _assert_same_decision(fast, slow)
@@ -156,7 +160,7 @@ def test_immediate_matches_reference(seed):
     args = {k: case[k] for k in ("prior", "position", "own_type", "others", "team", "geo")}
     fast = immediate_values(**args)
     slow = ref.immediate_values(**args)
-    np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=0.0)
+    np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=ATOL)
     _assert_same_decision(np.asarray(fast), np.asarray(slow))
 
 
@@ -191,3 +195,21 @@ def test_same_seed_same_monte_carlo_values():
     np.testing.assert_array_equal(first[0], second[0])
     other = _call(lookahead_values, dict(case, rng_seed=case["rng_seed"] + 1))
     assert not np.array_equal(first[0], other[0])
+
+
+def test_many_local_outcomes_match_reference():
+    """Stacked neighbours of two types and r_mt = 2: cells with more local outcomes than a code holds."""
+    team = Team.from_sensors({0: (0.8, 0.1), **{j: ((0.8, 0.1) if j % 2 else (0.6, 0.05)) for j in range(1, 9)}})
+    geo = SearchGeometry((9, 9), 2, 1, 2)
+    rng = np.random.default_rng(5)
+    case = dict(
+        prior=rng.random((9, 9)), pi=_pi(rng, 2), position=(4, 4), own_type=team.type_index(0),
+        others=[((4 + (j % 2), 4), team.type_index(j)) for j in range(1, 9)], team=team, geo=geo,
+        xi=0.5, max_outcomes=4096, mc_samples=16, rng_seed=11,
+    )
+    fast, fast_mc, fast_state = _call(lookahead_values, case)
+    slow, slow_mc, slow_state = _call(ref.lookahead_values, case)
+    assert fast_mc and slow_mc
+    np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=ATOL)
+    assert fast_state == slow_state
+    _assert_same_decision(fast, slow)

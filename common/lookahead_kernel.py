@@ -1,0 +1,518 @@
+"""Compiled (numba) kernels of the searcher's lookahead: the hot loops of :mod:`common.policies`.
+
+Pure functions of arrays; :mod:`common.policies` prepares the inputs and holds
+the documentation of what is computed (``immediate_values``,
+``lookahead_values``). Everything here works on a *region*: the grid-clipped
+window of radius ``r_s + 2 r_ms + r_mt`` around the searcher (or any window
+holding the cells a function reads), given as ``b_region`` with its top-left
+grid cell ``(r0, c0)``. Cost is independent of the grid size.
+
+How the expectation of ``eq_lookahead_cost`` is evaluated fast, with the same
+value as the plain enumeration (to rounding):
+
+- ``b'(o) = T(b~(o), pi)`` is linear in ``b~`` before the cap at 1, so on the
+  window ``U(v)`` it is ``T(b) + sum_c (b~_c(o_c) - b_c) K(., c)`` over the
+  covered cells ``c``, with ``K(a, c) = pi(a - c) / Z(c)`` the footprint of
+  ``c``. ``T(b)`` is computed once per decision.
+- Cell ``a`` of ``U(v)`` depends on the outcomes of the covered cells ``c``
+  with ``K(a, c) != 0`` only (at most ``(2 r_mt + 1)^2`` of them). Cells with
+  none keep a constant ``Phi``; for the others the pair
+  ``(Phi(lambda'(a), b'_a), Phi(lambda'(a) + own, b'_a))`` is memoised per
+  cell on the mixed-radix code of those outcomes, so ``Phi`` is evaluated once
+  per distinct local outcome instead of once per scenario.
+- Only cells in the union of the next coverages ``C(p')`` enter the inner
+  minimum; the rest of ``U(v)`` adds the same amount to every ``p'``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_NO_MEMO_CODE = 1 << 40  # cells with more local outcomes than this are evaluated without memo
+
+
+@njit(cache=True)
+def _h(p: float) -> float:
+    """Binary entropy in bits with ``h(0) = h(1) = 0`` (as :func:`common.belief.entropy`)."""
+    q = 1.0 - p
+    a = p * np.log2(p) if p > 0.0 else 0.0
+    b = q * np.log2(q) if q > 0.0 else 0.0
+    return -(a + b)
+
+
+@njit(cache=True)
+def _phi(tab: np.ndarray, kid: int, b: float) -> float:
+    """``Phi`` (``eq_Phi_def``) of a cell with belief ``b`` whose coverage key has table ``kid``.
+
+    ``tab[kid]`` is ``[n, H1, H0, L1 (width), L0 (width)]`` (see ``policies._Tables``);
+    table 0 is the empty key: ``Phi(0, b) = h(b)``. Written as the plain sum over
+    outcomes ``sum_j P_j h(b~_j)``. (Array arguments make numba calls slow, hence
+    one table rather than several arrays.)
+    """
+    if kid == 0:
+        return _h(b)
+    width = (tab.shape[1] - 3) // 2
+    total = 0.0
+    for j in range(int(tab[kid, 0])):
+        l1 = tab[kid, 3 + j]
+        l0 = tab[kid, 3 + width + j]
+        num = b * l1
+        den = num + (1.0 - b) * l0
+        post = num / den if den > 0.0 else b
+        total += den * _h(post)
+    return total
+
+
+@njit(cache=True)
+def immediate_kernel(b_region, r0, c0, rows, cols, pos_r, pos_c, rs, rm, kid_oth, kid_plus, tab):
+    """First term of ``eq_lookahead_cost`` for every feasible move (fixed move order).
+
+    ``sum_{a in W(v)} Phi(lambda(a), b_a)`` with ``W(v)`` of radius ``r_s + r_ms``:
+    the sum of ``Phi`` without the own coverage plus, over ``C(p)``, the change
+    the own coverage makes. ``kid_oth``/``kid_plus`` are the table indices of each
+    region cell's key without/with one more report of the own type.
+    """
+    reach = rs + rm
+    wr0, wr1 = max(pos_r - reach, 0), min(pos_r + reach + 1, rows)
+    wc0, wc1 = max(pos_c - reach, 0), min(pos_c + reach + 1, cols)
+    delta = np.zeros((wr1 - wr0, wc1 - wc0))
+    total = 0.0
+    for r in range(wr0, wr1):
+        for c in range(wc0, wc1):
+            b = b_region[r - r0, c - c0]
+            g0 = _phi(tab, kid_oth[r - r0, c - c0], b)
+            g1 = _phi(tab, kid_plus[r - r0, c - c0], b)
+            total += g0
+            delta[r - wr0, c - wc0] = g1 - g0
+    out = np.empty((2 * rm + 1) ** 2)
+    n = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if pr < 0 or pr >= rows or pc < 0 or pc >= cols:
+                continue
+            box = 0.0
+            for r in range(max(pr - rs, 0), min(pr + rs + 1, rows)):
+                for c in range(max(pc - rs, 0), min(pc + rs + 1, cols)):
+                    box += delta[r - wr0, c - wc0]
+            out[n] = total + box
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def outcome_counts(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, cap):
+    """Per feasible move ``p``: the number of joint outcomes of the covered cells of the region,
+    saturated at ``cap + 1`` (the exact / Monte Carlo switch of ``lookahead_values``)."""
+    rh, rw = oth_total.shape
+    out = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    n = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if pr < 0 or pr >= rows or pc < 0 or pc >= cols:
+                continue
+            prod = 1
+            for i in range(rh):
+                for j in range(rw):
+                    own = abs(r0 + i - pr) <= rs and abs(c0 + j - pc) <= rs
+                    if own:
+                        k = int(tab[kid_plus[i, j], 0])
+                    elif oth_total[i, j] > 0:
+                        k = int(tab[kid_oth[i, j], 0])
+                    else:
+                        continue
+                    if prod <= cap:
+                        prod *= k
+                        if prod > cap:
+                            prod = cap + 1
+            out[n] = prod
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def _info(tab: np.ndarray, kid: int, b: float) -> float:
+    """Mutual information of the target bit and the outcome of key ``kid`` at belief ``b``, in bits.
+
+    ``I = H(P) - b H1 - (1 - b) H0`` with ``P_j = b L1_j + (1 - b) L0_j`` and ``H1``,
+    ``H0`` the entropies of ``L1``, ``L0``; ``Phi(key, b) = h(b) - I`` (``eq_Phi_def``:
+    the expected posterior entropy is the prior entropy less the information).
+    """
+    if kid == 0:
+        return 0.0
+    width = (tab.shape[1] - 3) // 2
+    hp = 0.0
+    for j in range(int(tab[kid, 0])):
+        p = b * tab[kid, 3 + j] + (1.0 - b) * tab[kid, 3 + width + j]
+        if p > 0.0:
+            hp -= p * np.log2(p)
+    return hp - b * tab[kid, 1] - (1.0 - b) * tab[kid, 2]
+
+
+@njit(cache=True)
+def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
+                  oth_total, kid_oth, kid_plus, tab, use_mc, uniforms):
+    """``E_o[min_{p'} sum_{a in U(v)} Phi(lambda'(a), b'_a(o))]`` for every feasible move ``p``.
+
+    ``use_mc[m]`` selects, per move, the exact enumeration of the joint outcomes
+    of the region's covered cells (row-major cells, the first one varying
+    slowest, probability the product of the cells' outcome probabilities) or the
+    Monte Carlo mean over the rows of ``uniforms`` (``(samples, h, w)``): the
+    outcome of a cell is the first whose cumulative probability exceeds
+    ``u * total`` (``searchsorted`` right), capped at the last one.
+    """
+    rh, rw = b_region.shape
+    n_region = rh * rw
+    bf = b_region.ravel()
+    zf = z_region.ravel()
+    size = 2 * rt + 1
+    reach_u = rs + 2 * rm
+    reach_w = rs + rm
+    ur0, ur1 = max(pos_r - reach_u, 0), min(pos_r + reach_u + 1, rows)
+    uc0, uc1 = max(pos_c - reach_u, 0), min(pos_c + reach_u + 1, cols)
+    uh, uw = ur1 - ur0, uc1 - uc0
+    n_u = uh * uw
+    max_out = (tab.shape[1] - 3) // 2
+
+    reg_r = np.empty(n_region, dtype=np.int64)  # grid row / col of each region cell
+    reg_c = np.empty(n_region, dtype=np.int64)
+    for i in range(rh):
+        for j in range(rw):
+            reg_r[i * rw + j] = r0 + i
+            reg_c[i * rw + j] = c0 + j
+    kof = np.empty(n_region, dtype=np.int64)
+    kpf = np.empty(n_region, dtype=np.int64)
+    otf = np.empty(n_region, dtype=np.int64)
+    for i in range(rh):
+        for j in range(rw):
+            kof[i * rw + j] = kid_oth[i, j]
+            kpf[i * rw + j] = kid_plus[i, j]
+            otf[i * rw + j] = oth_total[i, j]
+
+    # U(v): T(b) before the cap (in the order of transition_window), constant Phi's, footprints.
+    u_reg = np.empty(n_u, dtype=np.int64)
+    u_r = np.empty(n_u, dtype=np.int64)
+    u_c = np.empty(n_u, dtype=np.int64)
+    base = np.empty(n_u)
+    g0c = np.empty(n_u)
+    g1c = np.empty(n_u)
+    for a in range(n_u):
+        ar, ac = ur0 + a // uw, uc0 + a % uw
+        ia = (ar - r0) * rw + (ac - c0)
+        u_reg[a], u_r[a], u_c[a] = ia, ar, ac
+        acc = bf[ia] if zf[ia] == 0.0 else 0.0
+        for i in range(size):
+            for j in range(size):
+                p = pi[i, j]
+                if p == 0.0:
+                    continue
+                sr, sc = ar - (i - rt), ac - (j - rt)
+                if sr < 0 or sr >= rows or sc < 0 or sc >= cols:
+                    continue
+                z = zf[(sr - r0) * rw + (sc - c0)]
+                acc += p * (bf[(sr - r0) * rw + (sc - c0)] / z if z > 0.0 else 0.0)
+        base[a] = acc
+        bc = min(acc, 1.0)
+        hb = _h(bc)
+        g0c[a] = hb - _info(tab, kof[ia], bc)
+        g1c[a] = hb - _info(tab, kpf[ia], bc)
+
+    # Outcome tables of every region cell as covered by the neighbours only (O) and with the own
+    # report added (P, cells some candidate covers), and the Monte Carlo draws of both, once.
+    tab_pr = np.zeros((2, n_region, max_out))
+    tab_cum = np.zeros((2, n_region, max_out))
+    tab_dp = np.zeros((2, n_region, max_out))
+    tab_n = np.zeros((2, n_region), dtype=np.int64)
+    for ia in range(n_region):
+        for var in range(2):
+            if var == 0:
+                if otf[ia] == 0:
+                    continue
+                kid = kof[ia]
+            else:
+                if abs(reg_r[ia] - pos_r) > reach_w or abs(reg_c[ia] - pos_c) > reach_w:
+                    continue
+                kid = kpf[ia]
+            b = bf[ia]
+            nk = int(tab[kid, 0])
+            tab_n[var, ia] = nk
+            run = 0.0
+            for o in range(nk):  # eq_posterior per outcome, in the order of outcome_likelihoods
+                num = b * tab[kid, 3 + o]
+                den = num + (1.0 - b) * tab[kid, 3 + max_out + o]
+                tab_pr[var, ia, o] = den
+                run += den
+                tab_cum[var, ia, o] = run
+                tab_dp[var, ia, o] = (num / den if den > 0.0 else b) - b
+    n_mc = uniforms.shape[0]
+    any_mc = False
+    for m in range(use_mc.shape[0]):
+        any_mc = any_mc or use_mc[m]
+    # draws[var, cell, s]: the outcome of region cell ``cell`` in Monte Carlo draw ``s``
+    draws = np.zeros((2, n_region, n_mc if any_mc else 0), dtype=np.int64)
+    if any_mc:
+        uf = uniforms.reshape((n_mc, n_region))
+        for var in range(2):
+            for ia in range(n_region):
+                nk = tab_n[var, ia]
+                if nk == 0:
+                    continue
+                total = tab_cum[var, ia, nk - 1]
+                for s in range(n_mc):
+                    x = uf[s, ia] * total
+                    cnt = 0
+                    while cnt < nk and tab_cum[var, ia, cnt] <= x:
+                        cnt += 1
+                    draws[var, ia, s] = min(cnt, nk - 1)
+
+    # Scratch, sized for the largest scenario count of any move.
+    max_scen = n_mc if any_mc else 1
+    moves_r = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    moves_c = np.empty_like(moves_r)
+    n_moves = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if 0 <= pr < rows and 0 <= pc < cols:
+                moves_r[n_moves], moves_c[n_moves] = pr, pc
+                n_moves += 1
+    for m in range(n_moves):
+        if not use_mc[m]:
+            n_scen = 1
+            for ia in range(n_region):
+                own = abs(reg_r[ia] - moves_r[m]) <= rs and abs(reg_c[ia] - moves_c[m]) <= rs
+                if own:
+                    n_scen *= tab_n[1, ia]
+                elif otf[ia] > 0:
+                    n_scen *= tab_n[0, ia]
+            max_scen = max(max_scen, n_scen)
+    covpos = np.empty(n_region, dtype=np.int64)
+    cov_reg = np.empty(n_region, dtype=np.int64)
+    cov_var = np.empty(n_region, dtype=np.int64)
+    cov_n = np.empty(n_region, dtype=np.int64)
+    exact_ch = np.empty((n_region, max_scen), dtype=np.int64)
+    weights = np.empty(max_scen)
+    n_slots = size * size
+    nb_k = np.empty(n_u * n_slots, dtype=np.int64)
+    nb_w = np.empty(n_u * n_slots)
+    nb_radix = np.empty(n_u * n_slots, dtype=np.int64)
+    v_cell = np.empty(n_u, dtype=np.int64)
+    v_start = np.empty(n_u + 1, dtype=np.int64)
+    v_coupled = np.empty(n_u, dtype=np.bool_)
+    v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
+    v_off = np.empty(n_u, dtype=np.int64)
+    v_mask = np.empty(n_u, dtype=np.int64)
+    code = np.empty(max_scen, dtype=np.int64)
+    slot_of = np.empty(max_scen, dtype=np.int64)
+    g_sum = np.empty(max_scen)
+    best = np.empty(max_scen)
+    box = np.empty(max_scen)
+    dgrid = np.empty((n_u, max_scen))
+    box_r0 = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    box_r1 = np.empty_like(box_r0)
+    box_c0 = np.empty_like(box_r0)
+    box_c1 = np.empty_like(box_r0)
+
+    out = np.empty(n_moves)
+    for m in range(n_moves):
+        pr, pc = moves_r[m], moves_c[m]
+        mc = use_mc[m]
+
+        # Covered cells of the region, row-major, and each one's outcome in every scenario.
+        ncov = 0
+        for ia in range(n_region):
+            own = abs(reg_r[ia] - pr) <= rs and abs(reg_c[ia] - pc) <= rs
+            if not own and otf[ia] == 0:
+                covpos[ia] = -1
+                continue
+            var = 1 if own else 0
+            covpos[ia] = ncov
+            cov_reg[ncov] = ia
+            cov_var[ncov] = var
+            cov_n[ncov] = tab_n[var, ia]
+            ncov += 1
+        if mc:
+            n_scen = n_mc
+            for s in range(n_scen):
+                weights[s] = 1.0 / n_mc
+        else:  # enumeration order of numpy.indices: the last covered cell varies fastest
+            n_scen = 1
+            for k in range(ncov):
+                n_scen *= cov_n[k]
+            stride = 1
+            for k in range(ncov - 1, -1, -1):
+                nk = cov_n[k]
+                o, run = 0, 0
+                for s in range(n_scen):
+                    exact_ch[k, s] = o
+                    run += 1
+                    if run == stride:
+                        run = 0
+                        o += 1
+                        if o == nk:
+                            o = 0
+                stride *= nk
+            for s in range(n_scen):
+                weights[s] = 1.0
+            for k in range(ncov):
+                var, ia = cov_var[k], cov_reg[k]
+                for s in range(n_scen):
+                    weights[s] *= tab_pr[var, ia, exact_ch[k, s]]
+
+        # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
+        n_var = 0
+        v_start[0] = 0
+        slot = 0
+        const_sum = 0.0
+        memo_size = 0
+        for a in range(n_u):
+            ar, ac = u_r[a], u_c[a]
+            coupled = abs(ar - pr) <= reach_w and abs(ac - pc) <= reach_w
+            radix = 1
+            first = slot
+            for i in range(size):
+                sr = ar - (i - rt)
+                if sr < 0 or sr >= rows:
+                    continue
+                for j in range(size):
+                    sc = ac - (j - rt)
+                    if sc < 0 or sc >= cols:
+                        continue
+                    ia = (sr - r0) * rw + (sc - c0)
+                    k = covpos[ia]
+                    if k < 0:
+                        continue
+                    z = zf[ia]
+                    if z > 0.0:
+                        w = pi[i, j] / z
+                    else:
+                        w = 1.0 if (i == rt and j == rt) else 0.0
+                    if w == 0.0:
+                        continue
+                    nb_k[slot] = k
+                    nb_w[slot] = w
+                    nb_radix[slot] = radix
+                    if radix <= _NO_MEMO_CODE:
+                        radix *= cov_n[k]
+                    slot += 1
+            if slot == first:  # no covered cell reaches a: constant
+                const_sum += g0c[a]
+                if coupled:
+                    d = g1c[a] - g0c[a]
+                    for s in range(n_scen):
+                        dgrid[a, s] = d
+                continue
+            v_cell[n_var] = a
+            v_coupled[n_var] = coupled
+            v_start[n_var + 1] = slot
+            v_off[n_var] = memo_size
+            if radix <= 2 * n_scen:
+                v_mode[n_var] = 0
+                memo_size += radix
+            elif radix > _NO_MEMO_CODE:  # too many local outcomes to code: one slot per scenario
+                v_mode[n_var] = 2
+                memo_size += n_scen
+            else:  # too many local outcomes for a table: hash their codes
+                hsize = 1
+                while hsize < 2 * n_scen:
+                    hsize *= 2
+                v_mode[n_var] = 1
+                v_mask[n_var] = hsize - 1
+                memo_size += hsize
+            n_var += 1
+        memo_rep = np.full(memo_size, -1, dtype=np.int64)  # a scenario showing the slot's outcome
+        memo_key = np.full(memo_size, -1, dtype=np.int64)  # hashed codes (-1: free)
+        memo_g0 = np.empty(memo_size)
+        memo_d = np.empty(memo_size)
+
+        # The next moves p' from p and their coverage rectangles in U-local coordinates.
+        n_next = 0
+        for er in range(-rm, rm + 1):
+            for ec in range(-rm, rm + 1):
+                qr, qc = pr + er, pc + ec
+                if qr < 0 or qr >= rows or qc < 0 or qc >= cols:
+                    continue
+                box_r0[n_next] = max(qr - rs, 0) - ur0
+                box_r1[n_next] = min(qr + rs + 1, rows) - ur0
+                box_c0[n_next] = max(qc - rs, 0) - uc0
+                box_c1[n_next] = min(qc + rs + 1, cols) - uc0
+                n_next += 1
+
+        for s in range(n_scen):
+            g_sum[s] = 0.0
+        for v in range(n_var):
+            lo, hi = v_start[v], v_start[v + 1]
+            # the code of the cell's local outcome in every scenario
+            for s in range(n_scen):
+                code[s] = s if v_mode[v] == 2 else 0
+            for t in range(lo if v_mode[v] != 2 else hi, hi):
+                k, r = nb_k[t], nb_radix[t]
+                if mc:
+                    row = draws[cov_var[k], cov_reg[k]]
+                    for s in range(n_scen):
+                        code[s] += row[s] * r
+                else:
+                    for s in range(n_scen):
+                        code[s] += exact_ch[k, s] * r
+            off = v_off[v]
+            if v_mode[v] != 1:
+                for s in range(n_scen):
+                    slot_of[s] = off + code[s]
+            else:
+                mask = v_mask[v]
+                for s in range(n_scen):
+                    cv = code[s]
+                    h = (cv * 2654435761) & mask
+                    while True:
+                        hit = off + h
+                        if memo_key[hit] == cv:
+                            break
+                        if memo_key[hit] == -1:
+                            memo_key[hit] = cv
+                            break
+                        h = (h + 1) & mask
+                    slot_of[s] = hit
+            # Phi once per distinct local outcome
+            a = v_cell[v]
+            ia_a = u_reg[a]
+            coupled = v_coupled[v]
+            for s in range(n_scen):
+                hit = slot_of[s]
+                if memo_rep[hit] >= 0:
+                    continue
+                memo_rep[hit] = s
+                b = base[a]
+                for t in range(lo, hi):
+                    k = nb_k[t]
+                    o = draws[cov_var[k], cov_reg[k], s] if mc else exact_ch[k, s]
+                    b += tab_dp[cov_var[k], cov_reg[k], o] * nb_w[t]
+                b = min(max(b, 0.0), 1.0)
+                i0 = _info(tab, kof[ia_a], b)
+                memo_g0[hit] = _h(b) - i0
+                memo_d[hit] = i0 - _info(tab, kpf[ia_a], b) if coupled else 0.0
+            for s in range(n_scen):
+                g_sum[s] += memo_g0[slot_of[s]]
+            if coupled:
+                for s in range(n_scen):
+                    dgrid[a, s] = memo_d[slot_of[s]]
+
+        for s in range(n_scen):
+            best[s] = np.inf
+        for q in range(n_next):
+            for s in range(n_scen):
+                box[s] = 0.0
+            for i in range(box_r0[q], box_r1[q]):
+                for j in range(box_c0[q], box_c1[q]):
+                    row = dgrid[i * uw + j]
+                    for s in range(n_scen):
+                        box[s] += row[s]
+            for s in range(n_scen):
+                if box[s] < best[s]:
+                    best[s] = box[s]
+        expect = 0.0
+        for s in range(n_scen):
+            expect += weights[s] * (const_sum + g_sum[s] + best[s])
+        out[m] = expect
+    return out
