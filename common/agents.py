@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.belief import entropy, fuse_report, transition
+from common.belief import entropy, fuse_report_in_place, transition
 from common.detection import argmax_cell, detection, peak_cell
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions, window
 from common.policies import (
@@ -201,14 +201,14 @@ class ServerModel:
         ``reports[id] = (position, bits)`` with bits ``None`` for a lost report
         (missing evidence, never negative evidence).
         """
-        post = self.prior
+        post = np.array(self.prior, dtype=np.float64, copy=True)
         entries = []
         for sid in sorted(reports):
             pos, bits = reports[sid]
             cells = coverage_cells(tuple(pos), self.geo.sensing_radius, self.geo.shape)
             if bits is not None:
                 pd, pf = self.sensors[sid]
-                post = fuse_report(post, cells, bits, pd=pd, pf=pf)
+                fuse_report_in_place(post, cells, bits, pd=pd, pf=pf)
             entries.append({
                 "id": sid, "pos": [int(pos[0]), int(pos[1])],
                 "obs": None if bits is None else [[r, c, int(o)] for (r, c), o in zip(cells, bits)],

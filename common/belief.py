@@ -9,9 +9,13 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
 from math import comb
 
 import numpy as np
+
+from common import kernels
 
 Sensor = tuple[float, float]  # (p_d, p_f)
 CAP = 1.0  # predictions are capped at probability 1 (see :func:`transition`)
@@ -22,8 +26,8 @@ def entropy(p: np.ndarray | float) -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     q = 1.0 - p
     with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.where(p > 0.0, p * np.log2(np.where(p > 0.0, p, 1.0)), 0.0)
-        b = np.where(q > 0.0, q * np.log2(np.where(q > 0.0, q, 1.0)), 0.0)
+        a = np.where(p > 0.0, p * np.log2(p), 0.0)
+        b = np.where(q > 0.0, q * np.log2(q), 0.0)
     return -(a + b)
 
 
@@ -31,8 +35,8 @@ def kl_bernoulli(p: np.ndarray | float, q: float) -> np.ndarray:
     """``D_KL(Bern(p) || Bern(q))`` in bits, with ``0 log 0 = 0`` (Lemma KL)."""
     p = np.asarray(p, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.where(p > 0.0, p * np.log2(np.where(p > 0.0, p, 1.0) / q), 0.0)
-        b = np.where(p < 1.0, (1 - p) * np.log2(np.where(p < 1.0, 1 - p, 1.0) / (1 - q)), 0.0)
+        a = np.where(p > 0.0, p * np.log2(p / q), 0.0)
+        b = np.where(p < 1.0, (1 - p) * np.log2((1 - p) / (1 - q)), 0.0)
     return a + b
 
 
@@ -159,24 +163,59 @@ def transition(post: np.ndarray, pi: np.ndarray) -> np.ndarray:
     """
     post = np.asarray(post, dtype=np.float64)
     pi = np.asarray(pi, dtype=np.float64)
-    shape = post.shape[-2:]
-    radius = (pi.shape[-1] - 1) // 2
-    z = move_normaliser(pi, shape)  # (K?, rows, cols)
+    plan = _transition_plan(pi.tobytes(), pi.shape, tuple(post.shape[-2:]), post.ndim)
     lead = pi.shape[:-2]
-    zb = z.reshape(lead + (1,) * (post.ndim - 2) + tuple(shape))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = np.where(zb > 0.0, post / np.where(zb > 0.0, zb, 1.0), 0.0)
-    out = np.where(zb > 0.0, 0.0, post)
-    out = np.broadcast_to(out, lead + post.shape).copy()
+    if post.ndim == 2:  # the compiled loop, same arithmetic
+        out = kernels.transition_kernel(
+            np.ascontiguousarray(post), plan.stack, plan.z_stack, plan.positive_stack, plan.all_positive, CAP
+        )
+        return out.reshape(lead + post.shape)
+    if plan.all_positive:
+        q = post / plan.z
+        out = np.zeros(lead + post.shape)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = np.where(plan.positive, post / plan.z_safe, 0.0)
+        out = np.where(plan.positive, 0.0, post)
+        out = np.broadcast_to(out, lead + post.shape).copy()
+    for wb, (sr, sc, tr, tc) in plan.terms:
+        out[..., tr, tc] += wb * q[..., sr, sc]
+    return np.minimum(out, CAP)
+
+
+@dataclass(frozen=True)
+class _TransitionPlan:
+    """What :func:`transition` needs besides the belief, for one ``pi`` (stack) and grid shape."""
+
+    z: np.ndarray  # move_normaliser, shaped to broadcast against the belief
+    positive: np.ndarray  # z > 0
+    all_positive: bool
+    z_safe: np.ndarray  # z where positive, else 1
+    terms: tuple  # (weight, slices) for every displacement with some positive weight
+    stack: np.ndarray  # pi as a (K, S, S) stack, for the compiled loop
+    z_stack: np.ndarray  # z as (K, rows, cols)
+    positive_stack: np.ndarray
+
+
+@lru_cache(maxsize=256)
+def _transition_plan(pi_bytes: bytes, pi_shape: tuple[int, ...], shape: tuple[int, int], ndim: int) -> _TransitionPlan:
+    pi = np.frombuffer(pi_bytes, dtype=np.float64).reshape(pi_shape)
+    radius = (pi.shape[-1] - 1) // 2
+    lead = pi.shape[:-2]
+    z = move_normaliser(pi, shape).reshape(lead + (1,) * (ndim - 2) + tuple(shape))
+    positive = z > 0.0
+    terms = []
     for i in range(pi.shape[-2]):
         for j in range(pi.shape[-1]):
             w = pi[..., i, j]
             if not np.any(w):
                 continue
-            sr, sc, tr, tc = _feasible_sources(shape, i - radius, j - radius)
-            wb = w.reshape(lead + (1,) * post.ndim)
-            out[..., tr, tc] += wb * q[..., sr, sc]
-    return np.minimum(out, CAP)
+            terms.append((w.reshape(lead + (1,) * ndim), _feasible_sources(shape, i - radius, j - radius)))
+    stack = np.ascontiguousarray(pi.reshape((-1,) + pi.shape[-2:]))
+    z_stack = np.ascontiguousarray(move_normaliser(stack, shape))
+    return _TransitionPlan(
+        z, positive, bool(positive.all()), np.where(positive, z, 1.0), tuple(terms), stack, z_stack, z_stack > 0.0,
+    )
 
 
 def total_entropy(b: np.ndarray) -> float:
@@ -240,11 +279,18 @@ def fuse_report(
 ) -> np.ndarray:
     """Apply one searcher's report (one bit per covered cell) by ``eq_posterior``; returns a new grid."""
     out = np.array(belief, dtype=np.float64, copy=True)
+    fuse_report_in_place(out, cells, observations, pd=pd, pf=pf)
+    return out
+
+
+def fuse_report_in_place(
+    belief: np.ndarray, cells: Sequence[tuple[int, int]], observations: Sequence[int], *, pd: float, pf: float
+) -> None:
+    """:func:`fuse_report` writing into ``belief`` (a float64 grid) instead of a copy."""
     if len(cells) == 0:
-        return out
+        return
     idx = tuple(np.asarray(cells, dtype=np.int64).T)
     obs = np.asarray(observations, dtype=bool)
     l1 = np.where(obs, pd, 1.0 - pd)
     l0 = np.where(obs, pf, 1.0 - pf)
-    out[idx] = posterior(out[idx], l1, l0)
-    return out
+    belief[idx] = posterior(belief[idx], l1, l0)

@@ -24,8 +24,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from common import lookahead_kernel as kernel
-from common.belief import entropy, move_normaliser_region, outcome_likelihoods, posterior
+from common import kernels as kernel
+from common.belief import entropy, outcome_likelihoods, posterior
 from common.geometry import Position, chebyshev, feasible_moves, window
 
 SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage")
@@ -260,7 +260,7 @@ def lookahead_values(
       draw ``s`` is the first whose cumulative probability exceeds ``u * total``.
 
     The evaluation is local (cost independent of the grid size) and memoised;
-    :mod:`common.lookahead_kernel` says how. ``tests/reference_lookahead.py`` is
+    :mod:`common.kernels` says how. ``tests/reference_lookahead.py`` is
     the plain enumeration it must equal.
 
     Returns ``(values, used_monte_carlo)``.
@@ -282,23 +282,14 @@ def lookahead_values(
         uniforms = rng.random((mc_samples,) + loc.prior.shape)
     else:
         uniforms = _NO_UNIFORMS
-    pi = np.ascontiguousarray(pi, dtype=np.float64)
-    z = _z_region(pi.tobytes(), pi.shape, geo.shape, loc.r0, loc.r1, loc.c0, loc.c1)
     second = kernel.second_kernel(
-        loc.prior, z, pi, loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
+        loc.prior, np.ascontiguousarray(pi, dtype=np.float64), loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
         loc.oth_total, loc.kid_oth, loc.kid_plus, t.tab, use_mc, uniforms,
     )
     return first + xi * second, used_mc
 
 
 _NO_UNIFORMS = np.empty((0, 1, 1))
-
-
-@lru_cache(maxsize=4096)
-def _z_region(pi_bytes: bytes, pi_shape, shape, r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-    pi = np.frombuffer(pi_bytes, dtype=np.float64).reshape(pi_shape)
-    z = move_normaliser_region(pi, shape, slice(r0, r1), slice(c0, c1))
-    return np.ascontiguousarray(z)
 
 
 def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_moves: int) -> tuple[str, int]:

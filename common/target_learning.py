@@ -92,15 +92,25 @@ class TargetValue:
         mean = float(np.mean(belief))
         predicted = transition(belief, self.pis)  # (K, rows, cols)
         immediate = -kl_sum(predicted, mean)
-        future = np.array(
-            [np.interp(np.interp(mean, self.grid, self.next_mean[:, k]), self.grid, self.value)
-             for k in range(len(self.names))]
-        )
+        future = np.interp(_interp_rows(mean, self.grid, self.next_mean), self.grid, self.value)
         return immediate + self.xi * future
 
     def choose(self, belief: np.ndarray) -> int:
         """Index of the strategy the server (or the learned target) plays on ``belief``."""
         return int(np.argmax(self.scores(belief)))
+
+
+def _interp_rows(x: float, xp: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """``[np.interp(x, xp, table[:, k]) for k]`` in one go (the same arithmetic as ``np.interp``)."""
+    if x <= xp[0] or x >= xp[-1] or np.isnan(x):
+        return np.array([np.interp(x, xp, table[:, k]) for k in range(table.shape[1])])
+    j = int(np.searchsorted(xp, x, side="right")) - 1
+    slope = (table[j + 1] - table[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + table[j]
+    bad = np.isnan(out)  # as np.interp: on nan, interpolate from the right end of the interval
+    if bad.any():
+        out[bad] = (slope * (x - xp[j + 1]) + table[j + 1])[bad]
+    return out
 
 
 def kl_sum(predicted: np.ndarray, mean: float) -> np.ndarray:

@@ -1,8 +1,10 @@
-"""Compiled (numba) kernels of the searcher's lookahead: the hot loops of :mod:`common.policies`.
+"""Compiled (numba) hot loops: the searcher's lookahead and the belief prediction.
 
-Pure functions of arrays; :mod:`common.policies` prepares the inputs and holds
+Pure functions of arrays. :func:`transition_kernel` is :func:`common.belief.transition`
+for one belief grid, with the same floating-point operations in the same order.
+The rest is the lookahead; :mod:`common.policies` prepares the inputs and holds
 the documentation of what is computed (``immediate_values``,
-``lookahead_values``). Everything here works on a *region*: the grid-clipped
+``lookahead_values``). Everything there works on a *region*: the grid-clipped
 window of radius ``r_s + 2 r_ms + r_mt`` around the searcher (or any window
 holding the cells a function reads), given as ``b_region`` with its top-left
 grid cell ``(r0, c0)``. Cost is independent of the grid size.
@@ -29,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-_NO_MEMO_CODE = 1 << 40  # cells with more local outcomes than this are evaluated without memo
+_NO_MEMO_CODE = 1 << 30  # cells with more local outcomes than this are evaluated without memo (int32 codes)
 
 
 @njit(cache=True)
@@ -152,7 +154,7 @@ def _info(tab: np.ndarray, kid: int, b: float) -> float:
 
 
 @njit(cache=True)
-def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
+def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                   oth_total, kid_oth, kid_plus, tab, use_mc, uniforms):
     """``E_o[min_{p'} sum_{a in U(v)} Phi(lambda'(a), b'_a(o))]`` for every feasible move ``p``.
 
@@ -166,8 +168,15 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
     rh, rw = b_region.shape
     n_region = rh * rw
     bf = b_region.ravel()
-    zf = z_region.ravel()
     size = 2 * rt + 1
+    zf = np.zeros(n_region)  # Z(a') = sum_y pi(y) [a' + y on the grid] (move_normaliser)
+    for ia in range(n_region):
+        ar, ac = r0 + ia // rw, c0 + ia % rw
+        for i in range(size):
+            if 0 <= ar + i - rt < rows:
+                for j in range(size):
+                    if 0 <= ac + j - rt < cols:
+                        zf[ia] += pi[i, j]
     reach_u = rs + 2 * rm
     reach_w = rs + rm
     ur0, ur1 = max(pos_r - reach_u, 0), min(pos_r + reach_u + 1, rows)
@@ -251,21 +260,25 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
     for m in range(use_mc.shape[0]):
         any_mc = any_mc or use_mc[m]
     # draws[var, cell, s]: the outcome of region cell ``cell`` in Monte Carlo draw ``s``
-    draws = np.zeros((2, n_region, n_mc if any_mc else 0), dtype=np.int64)
+    draws = np.zeros((2, n_region, n_mc if any_mc else 0), dtype=np.int32)
     if any_mc:
-        uf = uniforms.reshape((n_mc, n_region))
+        ut = uniforms.reshape((n_mc, n_region)).T.copy()
+        x = np.empty(n_mc)
         for var in range(2):
             for ia in range(n_region):
                 nk = tab_n[var, ia]
                 if nk == 0:
                     continue
                 total = tab_cum[var, ia, nk - 1]
+                row = draws[var, ia]
                 for s in range(n_mc):
-                    x = uf[s, ia] * total
-                    cnt = 0
-                    while cnt < nk and tab_cum[var, ia, cnt] <= x:
-                        cnt += 1
-                    draws[var, ia, s] = min(cnt, nk - 1)
+                    x[s] = ut[ia, s] * total
+                # searchsorted (right) on the running sums, capped at the last outcome: the number
+                # of the first nk - 1 running sums at most u * total
+                for o in range(nk - 1):
+                    c = tab_cum[var, ia, o]
+                    for s in range(n_mc):
+                        row[s] += np.int32(1) if c <= x[s] else np.int32(0)
 
     # Scratch, sized for the largest scenario count of any move.
     max_scen = n_mc if any_mc else 1
@@ -292,21 +305,22 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
     cov_reg = np.empty(n_region, dtype=np.int64)
     cov_var = np.empty(n_region, dtype=np.int64)
     cov_n = np.empty(n_region, dtype=np.int64)
-    exact_ch = np.empty((n_region, max_scen), dtype=np.int64)
+    ch = np.empty((n_region, max_scen), dtype=np.int32)  # outcome of covered cell k in scenario s
+    cdp = np.empty((n_region, max_out))  # b~(o) - b of covered cell k
     weights = np.empty(max_scen)
     n_slots = size * size
     nb_k = np.empty(n_u * n_slots, dtype=np.int64)
     nb_w = np.empty(n_u * n_slots)
-    nb_radix = np.empty(n_u * n_slots, dtype=np.int64)
+    nb_radix = np.empty(n_u * n_slots, dtype=np.int32)
     v_cell = np.empty(n_u, dtype=np.int64)
     v_start = np.empty(n_u + 1, dtype=np.int64)
     v_coupled = np.empty(n_u, dtype=np.bool_)
     v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
     v_off = np.empty(n_u, dtype=np.int64)
     v_mask = np.empty(n_u, dtype=np.int64)
-    code = np.empty(max_scen, dtype=np.int64)
+    code = np.empty(max_scen, dtype=np.int32)
+    hits = np.empty(max_scen, dtype=np.int64)
     slot_of = np.empty(max_scen, dtype=np.int64)
-    g_sum = np.empty(max_scen)
     best = np.empty(max_scen)
     box = np.empty(max_scen)
     dgrid = np.empty((n_u, max_scen))
@@ -315,6 +329,11 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
     box_c0 = np.empty_like(box_r0)
     box_c1 = np.empty_like(box_r0)
 
+    memo_stamp = np.full(0, -1, dtype=np.int64)
+    memo_done = np.full(0, -1, dtype=np.int64)
+    memo_key = np.empty(0, dtype=np.int64)
+    memo_g0 = np.empty(0)
+    memo_d = np.empty(0)
     out = np.empty(n_moves)
     for m in range(n_moves):
         pr, pc = moves_r[m], moves_c[m]
@@ -332,11 +351,17 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
             cov_reg[ncov] = ia
             cov_var[ncov] = var
             cov_n[ncov] = tab_n[var, ia]
+            for o in range(cov_n[ncov]):
+                cdp[ncov, o] = tab_dp[var, ia, o]
             ncov += 1
         if mc:
             n_scen = n_mc
             for s in range(n_scen):
                 weights[s] = 1.0 / n_mc
+            for k in range(ncov):
+                row = draws[cov_var[k], cov_reg[k]]
+                for s in range(n_scen):
+                    ch[k, s] = row[s]
         else:  # enumeration order of numpy.indices: the last covered cell varies fastest
             n_scen = 1
             for k in range(ncov):
@@ -346,7 +371,7 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
                 nk = cov_n[k]
                 o, run = 0, 0
                 for s in range(n_scen):
-                    exact_ch[k, s] = o
+                    ch[k, s] = np.int32(o)
                     run += 1
                     if run == stride:
                         run = 0
@@ -359,7 +384,7 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
             for k in range(ncov):
                 var, ia = cov_var[k], cov_reg[k]
                 for s in range(n_scen):
-                    weights[s] *= tab_pr[var, ia, exact_ch[k, s]]
+                    weights[s] *= tab_pr[var, ia, ch[k, s]]
 
         # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
         n_var = 0
@@ -393,7 +418,7 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
                         continue
                     nb_k[slot] = k
                     nb_w[slot] = w
-                    nb_radix[slot] = radix
+                    nb_radix[slot] = min(radix, _NO_MEMO_CODE)
                     if radix <= _NO_MEMO_CODE:
                         radix *= cov_n[k]
                     slot += 1
@@ -422,10 +447,12 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
                 v_mask[n_var] = hsize - 1
                 memo_size += hsize
             n_var += 1
-        memo_rep = np.full(memo_size, -1, dtype=np.int64)  # a scenario showing the slot's outcome
-        memo_key = np.full(memo_size, -1, dtype=np.int64)  # hashed codes (-1: free)
-        memo_g0 = np.empty(memo_size)
-        memo_d = np.empty(memo_size)
+        if memo_size > memo_stamp.shape[0]:
+            memo_stamp = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a hash slot is taken for
+            memo_done = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a slot's Phi is for
+            memo_key = np.empty(2 * memo_size, dtype=np.int64)
+            memo_g0 = np.empty(2 * memo_size)
+            memo_d = np.empty(2 * memo_size)
 
         # The next moves p' from p and their coverage rectangles in U-local coordinates.
         n_next = 0
@@ -440,63 +467,65 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
                 box_c1[n_next] = min(qc + rs + 1, cols) - uc0
                 n_next += 1
 
-        for s in range(n_scen):
-            g_sum[s] = 0.0
+        expect_g = 0.0  # E[sum of g0]: the same for every p', so outside the min
         for v in range(n_var):
             lo, hi = v_start[v], v_start[v + 1]
             # the code of the cell's local outcome in every scenario
             for s in range(n_scen):
-                code[s] = s if v_mode[v] == 2 else 0
+                code[s] = np.int32(s) if v_mode[v] == 2 else np.int32(0)
             for t in range(lo if v_mode[v] != 2 else hi, hi):
                 k, r = nb_k[t], nb_radix[t]
-                if mc:
-                    row = draws[cov_var[k], cov_reg[k]]
-                    for s in range(n_scen):
-                        code[s] += row[s] * r
-                else:
-                    for s in range(n_scen):
-                        code[s] += exact_ch[k, s] * r
-            off = v_off[v]
-            if v_mode[v] != 1:
                 for s in range(n_scen):
-                    slot_of[s] = off + code[s]
-            else:
-                mask = v_mask[v]
+                    code[s] += ch[k, s] * r
+            # Phi once per distinct local outcome (memo slots are valid for this move only)
+            off = v_off[v]
+            mode = v_mode[v]
+            mask = v_mask[v]
+            a = v_cell[v]
+            ia_a = u_reg[a]
+            coupled = v_coupled[v]
+            if mode == 1:
                 for s in range(n_scen):
                     cv = code[s]
                     h = (cv * 2654435761) & mask
                     while True:
                         hit = off + h
-                        if memo_key[hit] == cv:
-                            break
-                        if memo_key[hit] == -1:
+                        if memo_stamp[hit] != m:  # free: claim it for this code
+                            memo_stamp[hit] = m
                             memo_key[hit] = cv
                             break
+                        if memo_key[hit] == cv:
+                            break
                         h = (h + 1) & mask
-                    slot_of[s] = hit
-            # Phi once per distinct local outcome
-            a = v_cell[v]
-            ia_a = u_reg[a]
-            coupled = v_coupled[v]
+                    hits[s] = hit
+            else:
+                for s in range(n_scen):
+                    hits[s] = off + code[s]
             for s in range(n_scen):
-                hit = slot_of[s]
-                if memo_rep[hit] >= 0:
+                hit = hits[s]
+                if memo_done[hit] == m:
                     continue
-                memo_rep[hit] = s
+                memo_done[hit] = m
                 b = base[a]
                 for t in range(lo, hi):
                     k = nb_k[t]
-                    o = draws[cov_var[k], cov_reg[k], s] if mc else exact_ch[k, s]
-                    b += tab_dp[cov_var[k], cov_reg[k], o] * nb_w[t]
+                    b += cdp[k, ch[k, s]] * nb_w[t]
                 b = min(max(b, 0.0), 1.0)
                 i0 = _info(tab, kof[ia_a], b)
                 memo_g0[hit] = _h(b) - i0
                 memo_d[hit] = i0 - _info(tab, kpf[ia_a], b) if coupled else 0.0
-            for s in range(n_scen):
-                g_sum[s] += memo_g0[slot_of[s]]
-            if coupled:
+            if mc:
+                acc = 0.0
                 for s in range(n_scen):
-                    dgrid[a, s] = memo_d[slot_of[s]]
+                    acc += memo_g0[hits[s]]
+                expect_g += acc / n_scen
+            else:
+                for s in range(n_scen):
+                    expect_g += weights[s] * memo_g0[hits[s]]
+            if coupled:
+                row = dgrid[a]
+                for s in range(n_scen):
+                    row[s] = memo_d[hits[s]]
 
         for s in range(n_scen):
             best[s] = np.inf
@@ -513,6 +542,48 @@ def second_kernel(b_region, z_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, 
                     best[s] = box[s]
         expect = 0.0
         for s in range(n_scen):
-            expect += weights[s] * (const_sum + g_sum[s] + best[s])
-        out[m] = expect
+            expect += weights[s] * (const_sum + best[s])
+        out[m] = expect + expect_g
+    return out
+
+
+@njit(cache=True)
+def transition_kernel(post, pis, zs, positive, all_positive, cap):
+    """``T(b~, pi)`` (``eq_transition``) of one grid ``post`` for every ``pis[k]``: ``(K, rows, cols)``.
+
+    ``zs[k]`` is the move normaliser of ``pis[k]`` and ``positive[k]`` where it is
+    positive. As :func:`common.belief.transition`: cells whose normaliser is 0
+    keep their weight, every displacement adds ``pi(y) b~(a - y) / Z(a - y)``
+    (displacements in row-major order, each rounded as ``out + (w * q)``), then the
+    cap.
+    """
+    n_k, size = pis.shape[0], pis.shape[1]
+    radius = (size - 1) // 2
+    rows, cols = post.shape
+    out = np.zeros((n_k, rows, cols))
+    q = np.empty((rows, cols))
+    for k in range(n_k):
+        for r in range(rows):
+            for c in range(cols):
+                if all_positive:
+                    q[r, c] = post[r, c] / zs[k, r, c]
+                elif positive[k, r, c]:
+                    q[r, c] = post[r, c] / zs[k, r, c]
+                    out[k, r, c] = 0.0
+                else:
+                    q[r, c] = 0.0
+                    out[k, r, c] = post[r, c]
+        for i in range(size):
+            for j in range(size):
+                w = pis[k, i, j]
+                if w == 0.0:
+                    continue
+                dr, dc = i - radius, j - radius
+                for r in range(max(0, dr), rows - max(0, -dr)):
+                    for c in range(max(0, dc), cols - max(0, -dc)):
+                        out[k, r, c] = out[k, r, c] + w * q[r - dr, c - dc]
+        for r in range(rows):
+            for c in range(cols):
+                if out[k, r, c] > cap:
+                    out[k, r, c] = cap
     return out
