@@ -19,6 +19,7 @@ from common.policies import (
     greedy_choice,
     inertia_mode,
     lookahead_values,
+    warm_up,
     max_coverage_choice,
     max_distance_target_move,
     random_target_move,
@@ -79,6 +80,7 @@ class SearcherModel:
         self._prior: np.ndarray | None = None
         self._pi: np.ndarray | None = None
         self.last_values: np.ndarray | None = None
+        warm_up()  # compile the kernels now, not inside the first step's deadline
 
     def begin_step(self, *, prior: np.ndarray, pi: np.ndarray, others_prev: dict[int, Position]) -> None:
         """Start step ``t >= 1`` with the broadcast ``b(t)``, its ``pi`` and the others' ``t-1`` positions."""
@@ -155,6 +157,7 @@ class TargetModel:
         if self.policy == "learned" and value is None:
             raise ValueError("the learned target needs the Phase 1 value table")
         self.value = value
+        warm_up()
         rows, cols = self.geo.shape
         self.position: Position = tuple(int(x) for x in divmod(int(start_rng.integers(rows * cols)), cols))
         self.policy_rng = policy_rng
@@ -194,6 +197,7 @@ class ServerModel:
         # b(0) is configured, not predicted: the broadcast for t = 0 carries the uniform walk.
         self.pi = uniform_strategy(config["target_mobility"])
         self.pi_name = "uniform"
+        warm_up()
 
     def step(self, *, t: int, reports: dict[int, tuple[Position, list[int] | None]], target: Position) -> dict:
         """Fuse the reports of step ``t`` in searcher-id order, detect, predict ``b(t+1)``; the step record.

@@ -166,9 +166,10 @@ def transition(post: np.ndarray, pi: np.ndarray) -> np.ndarray:
     plan = _transition_plan(pi.tobytes(), pi.shape, tuple(post.shape[-2:]), post.ndim)
     lead = pi.shape[:-2]
     if post.ndim == 2:  # the compiled loop, same arithmetic
-        out = kernels.transition_kernel(
-            np.ascontiguousarray(post), plan.stack, plan.z_stack, plan.positive_stack, plan.all_positive, CAP
-        )
+        grid = np.ascontiguousarray(post)
+        if not grid.flags.writeable:  # one array type for the compiled loop
+            grid = grid.copy()
+        out = kernels.transition_kernel(grid, plan.stack, plan.z_stack, plan.positive_stack, plan.all_positive, CAP)
         return out.reshape(lead + post.shape)
     if plan.all_positive:
         q = post / plan.z

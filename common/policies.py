@@ -283,13 +283,51 @@ def lookahead_values(
     else:
         uniforms = _NO_UNIFORMS
     second = kernel.second_kernel(
-        loc.prior, np.ascontiguousarray(pi, dtype=np.float64), loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
+        loc.prior, np.array(pi, dtype=np.float64, order="C"), loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
         loc.oth_total, loc.kid_oth, loc.kid_plus, t.tab, use_mc, uniforms,
     )
     return first + xi * second, used_mc
 
 
 _NO_UNIFORMS = np.empty((0, 1, 1))
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the compiled kernels before they are timed or needed.
+
+    The first compilation on a machine takes seconds; processes starting at the
+    same time wait on a file lock so that one compiles and the others load its
+    cache. Idempotent; the models call it when they are built.
+    """
+    global _WARM
+    if _WARM:
+        return
+    import fcntl
+    import os
+    import tempfile
+
+    from common.belief import transition
+    from common.strategies import strategy_family
+
+    lock_path = os.path.join(tempfile.gettempdir(), f"mts-numba-{os.getuid()}.lock")
+    with open(lock_path, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            geo = SearchGeometry((5, 5), 1, 1, 1)
+            team = Team.from_sensors({0: (0.8, 0.1), 1: (0.8, 0.1)})
+            _, pis = strategy_family(1)
+            prior = np.full((5, 5), 0.5)
+            for max_outcomes in (1, 1 << 20):  # Monte Carlo and exact
+                lookahead_values(
+                    prior=prior, pi=pis[0], position=(2, 2), own_type=0, others=[((2, 3), 0)], team=team,
+                    geo=geo, xi=0.5, max_outcomes=max_outcomes, mc_samples=4, rng=np.random.default_rng(0),
+                )
+            transition(prior, pis)
+            transition(prior, np.array(pis[1]))
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    _WARM = True
 
 
 def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_moves: int) -> tuple[str, int]:
