@@ -14,7 +14,7 @@ from common import __version__
 from common.errors import MtsError
 
 # subcommand module names, in the order ``mts --help`` lists them
-COMMANDS = ("sim", "train_target", "detectability")
+COMMANDS = ("sim", "train_target", "detectability", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

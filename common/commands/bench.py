@@ -1,0 +1,260 @@
+"""``mts bench``: the performance suite (DESIGN.md section 12), one fresh process per row.
+
+Rows, each measured in its own child process (``python -m common.commands.bench
+--row NAME``) so that its peak RSS is its own:
+
+- ``sim-RxC-mM``: the in-process model (:class:`common.sim.Simulation`) writing
+  its trace like ``mts sim``, for 10x10 m=3 (E1) up to 128x128 m=32.
+  ``ms_per_step`` is the wall time of the steps (trace writing included, start-up
+  and compilation excluded: ``summary.json``'s ``wall_s`` per step), next to the
+  CPU time per step (on a shared machine the gap is contention), the time of the
+  searchers' decisions per searcher and per step, and of the trace writing.
+- ``phase1-10x10``: Phase 1 (``train_target_value``) on the E1 defaults.
+- ``run-10x10-m3``: ``mts run`` (N + 2 OS processes) on the E1 scenario, its
+  ``summary.json`` read back, with the overhead ratio over the sim row.
+
+Every row runs the scenario's defaults with ``alpha = 1e-6`` so that no run stops
+at a detection and the step counts are the ones asked for; the big grids train
+their (cached) Phase 1 table on 2 short episodes, since only the step cost is
+measured there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from common.errors import ConfigError, MtsError, RunError
+
+NO_DETECTION = "alpha=1e-6"
+SHORT_PHASE1 = ("training.episodes=2", "training.steps=4")
+
+# name -> (mode, grid side, searchers, steps, quick steps, extra overrides)
+ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
+    "sim-10x10-m3": ("sim", 10, 3, 300, 100, ()),
+    "sim-32x32-m8": ("sim", 32, 8, 100, 30, SHORT_PHASE1),
+    "sim-64x64-m16": ("sim", 64, 16, 50, 15, SHORT_PHASE1),
+    "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
+    "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
+    "run-10x10-m3": ("run", 10, 3, 300, 100, ()),
+}
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("bench", help="the performance suite", description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer steps per row (about a minute in all)")
+    parser.add_argument("--json", metavar="FILE", help="also write the rows as a JSON list")
+    parser.add_argument("--only", metavar="ROW", action="append", default=[],
+                        help=f"run only this row (repeatable): {', '.join(ROWS)}")
+    parser.add_argument("--steps", type=int, default=None, help="override every row's step count")
+    parser.set_defaults(handler=main)
+
+
+def _overrides(name: str, steps: int) -> list[str]:
+    _, side, searchers, _, _, extra = ROWS[name]
+    return [f"grid=[{side},{side}]", f"searchers.count={searchers}", f"max_steps={steps}", NO_DETECTION, *extra]
+
+
+def _peak_rss_mb(who: int = resource.RUSAGE_SELF) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024.0  # Linux reports KiB
+
+
+def _measure_sim(name: str, steps: int) -> dict:
+    from common import config as config_mod
+    from common.commands._shared import target_value
+    from common.sim import Simulation
+    from common.trace import TraceWriter, header_record
+
+    config = config_mod.load(None, overrides=_overrides(name, steps))
+    value = target_value(config, quiet=True)
+    sim = Simulation(config, value)  # compiles / loads the kernels
+    decide = {"s": 0.0}
+    for searcher in sim.searchers.values():
+        def timed(others, _propose=searcher.propose):
+            start = time.perf_counter()
+            try:
+                return _propose(others)
+            finally:
+                decide["s"] += time.perf_counter() - start
+        searcher.propose = timed
+    trace_s = 0.0
+    done = 0
+    with tempfile.TemporaryDirectory(prefix="mts-bench-") as tmp, TraceWriter(Path(tmp) / "trace.jsonl") as trace:
+        trace.write(header_record(config, mode="sim", target_table=value.config_hash))
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        for record in sim.records():
+            t0 = time.perf_counter()
+            trace.write(record)
+            trace_s += time.perf_counter() - t0
+            done += record["type"] == "step"
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    m = len(sim.searchers)
+    return {
+        "ms_per_step": 1e3 * wall / done,
+        "cpu_ms_per_step": 1e3 * cpu / done,
+        "model_ms_per_step": 1e3 * (wall - trace_s) / done,
+        "trace_ms_per_step": 1e3 * trace_s / done,
+        "decision_ms_per_step": 1e3 * decide["s"] / done,
+        "decision_ms_per_searcher": 1e3 * decide["s"] / (done * m),
+        "steps": done,
+        "peak_rss_mb": _peak_rss_mb(),
+    }
+
+
+def _measure_phase1() -> dict:
+    from common import config as config_mod
+    from common.policies import warm_up
+    from common.target_learning import train_target_value
+
+    config = config_mod.load(None)
+    warm_up()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    train_target_value(config)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    steps = config["training"]["episodes"] * config["training"]["steps"]
+    return {
+        "phase1_s": wall, "phase1_cpu_s": cpu, "steps": steps, "ms_per_step": 1e3 * wall / steps,
+        "cpu_ms_per_step": 1e3 * cpu / steps, "peak_rss_mb": _peak_rss_mb(),
+    }
+
+
+def _measure_run(name: str, steps: int) -> dict:
+    with tempfile.TemporaryDirectory(prefix="mts-bench-run-") as tmp:
+        out = Path(tmp) / "run"
+        command = [sys.executable, "-m", "common.cli", "run", "--out", str(out), "--seed", "0"]
+        for assignment in _overrides(name, steps):
+            command += ["--set", assignment]
+        proc = subprocess.run(command, capture_output=True, text=True, check=False)
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+            raise RunError(f"mts run exited with {proc.returncode}: {last}")
+        try:
+            summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+            wall_s, done = float(summary["wall_s"]), int(summary["steps"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise RunError(f"mts run left no usable summary.json in {out}: {exc}") from None
+    return {
+        "ms_per_step": 1e3 * wall_s / done,
+        "cpu_ms_per_step": 1e3 * (usage.ru_utime + usage.ru_stime) / done,  # all processes, start-up included
+        "steps": done,
+        "processes": len(summary.get("processes", [])),
+        "peak_rss_mb": usage.ru_maxrss / 1024.0,  # the largest process of the run
+    }
+
+
+def measure_row(name: str, *, quick: bool, steps: int | None = None) -> dict:
+    """Measure one row in this process (the child side of :func:`main`)."""
+    if name not in ROWS:
+        raise ConfigError(f"unknown bench row {name!r}: expected one of {', '.join(ROWS)}")
+    mode, side, searchers, full, short, _ = ROWS[name]
+    n = steps if steps is not None else (short if quick else full)
+    if mode == "sim":
+        result = _measure_sim(name, n)
+    elif mode == "phase1":
+        result = _measure_phase1()
+    else:
+        result = _measure_run(name, n)
+    return {"name": name, "mode": "run" if mode == "run" else "sim", "grid": [side, side],
+            "searchers": searchers, **result}
+
+
+def run_available() -> tuple[bool, str]:
+    from common import cli
+
+    if "run" in cli.COMMANDS:
+        return True, ""
+    return False, "`mts run` is not registered in common.cli.COMMANDS (not built yet)"
+
+
+def _child(name: str, *, quick: bool, steps: int | None) -> dict:
+    command = [sys.executable, "-m", "common.commands.bench", "--row", name]
+    if quick:
+        command.append("--quick")
+    if steps is not None:
+        command += ["--steps", str(steps)]
+    proc = subprocess.run(command, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RunError(f"bench row {name} failed (exit {proc.returncode}): {last}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _table(rows: list[dict]) -> str:
+    head = ("row", "mode", "grid", "m", "steps", "ms/step", "cpu ms/step", "decide ms/searcher", "RSS MB")
+    lines = []
+    for r in rows:
+        if r["name"].startswith("phase1"):
+            decide = f"Phase 1 {r['phase1_s']:.2f} s"
+        else:
+            decide = f"{r['decision_ms_per_searcher']:.3f}" if "decision_ms_per_searcher" in r else "-"
+        lines.append((
+            r["name"], r["mode"], "x".join(map(str, r["grid"])), str(r["searchers"]), str(r["steps"]),
+            f"{r['ms_per_step']:.2f}", f"{r['cpu_ms_per_step']:.2f}", decide, f"{r['peak_rss_mb']:.0f}",
+        ))
+    widths = [max(len(x) for x in col) for col in zip(head, *lines)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*x) for x in lines])
+
+
+def main(args: argparse.Namespace) -> int:
+    from common.commands._shared import write_json
+
+    names = args.only or list(ROWS)
+    unknown = [n for n in names if n not in ROWS]
+    if unknown:
+        raise ConfigError(f"unknown bench row {unknown[0]!r}: expected one of {', '.join(ROWS)}")
+    if args.steps is not None and args.steps < 1:
+        raise ConfigError(f"invalid --steps {args.steps}: must be an integer >= 1")
+    notes = []
+    if any(ROWS[n][0] == "run" for n in names):
+        ok, why = run_available()
+        if not ok:
+            names = [n for n in names if ROWS[n][0] != "run"]
+            notes.append(f"run row skipped: {why}")
+    rows = []
+    start = time.monotonic()
+    for i, name in enumerate(names):
+        sys.stderr.write(f"mts bench [{i + 1}/{len(names)}] {name} ...")
+        sys.stderr.flush()
+        rows.append(_child(name, quick=args.quick, steps=args.steps))
+        sys.stderr.write(f" done ({time.monotonic() - start:.0f} s so far)\n")
+    by_name = {r["name"]: r for r in rows}
+    if "run-10x10-m3" in by_name and "sim-10x10-m3" in by_name:
+        ratio = by_name["run-10x10-m3"]["ms_per_step"] / by_name["sim-10x10-m3"]["ms_per_step"]
+        by_name["run-10x10-m3"]["overhead_vs_sim"] = ratio
+        notes.append(f"mts run / mts sim (E1, ms per step): {ratio:.2f}")
+    print(_table(rows))
+    for note in notes:
+        print(note)
+    print(f"({os.cpu_count()} CPUs; ms/step is wall time, cpu ms/step the process CPU time: their gap is contention)")
+    if args.json:
+        write_json(Path(args.json), rows)
+    return 0
+
+
+def _child_main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m common.commands.bench", description="measure one bench row")
+    parser.add_argument("--row", required=True)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--steps", type=int, default=None)
+    args = parser.parse_args(argv)
+    try:
+        row = measure_row(args.row, quick=args.quick, steps=args.steps)
+    except MtsError as exc:
+        print(f"mts bench --row {args.row}: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(row))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main())
