@@ -23,7 +23,17 @@ value as the plain enumeration (to rounding):
   cell on the mixed-radix code of those outcomes, so ``Phi`` is evaluated once
   per distinct local outcome instead of once per scenario.
 - Only cells in the union of the next coverages ``C(p')`` enter the inner
-  minimum; the rest of ``U(v)`` adds the same amount to every ``p'``.
+  minimum; the rest of ``U(v)``, and the sum of ``Phi(lambda'(a), .)`` over all of
+  it, add the same amount to every ``p'`` and leave the minimum as expectations.
+- The work is laid out cell by cell over all scenarios at once (codes, memo
+  look-ups and the box sums over ``C(p')`` are loops over scenarios), and the
+  memoised ``Phi`` is written as ``h(b) - I`` (:func:`_info`), fewer logarithms.
+- Monte Carlo outcomes of every region cell, with and without the own report,
+  are drawn from the uniforms once per decision and shared by all moves.
+
+Measured (``mts bench``, tests/unit/test_lookahead_fast.py for the equality):
+on captured E1 decisions the same algorithm written with numpy alone takes
+about 13x longer than this kernel, which is why numba is a dependency.
 """
 
 from __future__ import annotations
