@@ -16,6 +16,7 @@ from common.geometry import Position, coverage_cells, feasible_moves, start_posi
 from common.policies import (
     SearchGeometry,
     Team,
+    best_move,
     greedy_choice,
     inertia_mode,
     lookahead_values,
@@ -119,7 +120,7 @@ class SearcherModel:
         )
         self.used_monte_carlo |= used_mc
         self.last_values = values
-        return moves[int(np.argmin(values))]
+        return moves[best_move(values)]
 
     def commit(self, position: Position) -> None:
         self.position = position

@@ -8,7 +8,8 @@ Searchers:
 - ``max_coverage``: most cells no other searcher covered at ``t-1``, ties toward
   the cells covered least often so far.
 All remaining ties go to the first move in the fixed move order of
-:mod:`common.geometry`. The two baselines are the paper's plain heuristics: they
+:mod:`common.geometry`; lookahead values equal up to rounding count as tied
+(:func:`best_move`). The two baselines are the paper's plain heuristics: they
 do not use inertia or exploration.
 
 Targets: ``random`` (uniform feasible move), ``max_distance`` (maximise the
@@ -328,6 +329,22 @@ def warm_up() -> None:
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
     _WARM = True
+
+
+TIE_TOLERANCE = 1e-9  # values closer than this (relative, in bits) are ties
+
+
+def best_move(values: np.ndarray) -> int:
+    """Index of the smallest value; ties go to the first move in the fixed move order.
+
+    Values within :data:`TIE_TOLERANCE` (relative to ``max(1, |min|)``) of the
+    minimum count as tied, so that mirror-symmetric situations, whose values are
+    equal in exact arithmetic but not after rounding, still follow the move
+    order rather than the rounding of one implementation.
+    """
+    values = np.asarray(values)
+    low = float(values.min())
+    return int(np.flatnonzero(values <= low + TIE_TOLERANCE * max(1.0, abs(low)))[0])
 
 
 def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_moves: int) -> tuple[str, int]:

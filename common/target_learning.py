@@ -35,7 +35,7 @@ import numpy as np
 
 from common.belief import fuse_report, kl_bernoulli, transition
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions
-from common.policies import SearchGeometry, Team, immediate_values, inertia_mode
+from common.policies import SearchGeometry, Team, best_move, immediate_values, inertia_mode
 from common.strategies import sample_move, strategy_family
 
 TRAINING_KEYS = (
@@ -156,7 +156,7 @@ def _weak_step(
         else:
             others = [(q, types[j]) for j, q in enumerate(searchers) if j != i]
             values = immediate_values(prior=prior, position=pos, own_type=types[i], others=others, team=team, geo=geo)
-            moved.append(moves[int(np.argmin(values))])
+            moved.append(moves[best_move(values)])
     belief = prior
     for i, pos in enumerate(moved):
         cells = coverage_cells(pos, geo.sensing_radius, geo.shape)

@@ -5,7 +5,7 @@ neighbour configurations from none to stacked and overlapping, homogeneous and
 two-type teams, r_s in {0, 1, 2}, mobilities 1 and 2, random and family
 strategies (some with zero weights), both expectation branches. Values must agree
 to 1e-9 relative (or 1e-12 bits), the branch flag exactly, the number of random draws exactly
-(the generator's state afterwards), and the argmin decision.
+(the generator's state afterwards), and the decision (best_move).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from common.geometry import feasible_moves
-from common.policies import SearchGeometry, Team, immediate_values, lookahead_values
+from common.policies import TIE_TOLERANCE, SearchGeometry, Team, best_move, immediate_values, lookahead_values
 from common.strategies import strategy_family
 
 _spec = importlib.util.spec_from_file_location("reference_lookahead", Path(__file__).parents[1] / "reference_lookahead.py")
@@ -132,13 +132,8 @@ def _reference(seed: int) -> tuple:
 
 
 def _assert_same_decision(fast: np.ndarray, slow: np.ndarray) -> None:
-    best = int(np.argmin(slow))
-    others = np.delete(slow, best)
-    # A decision is only well defined when the best value is not tied (to rounding) with another.
-    if others.size and np.min(others) - slow[best] <= RTOL * max(1.0, abs(slow[best])):
-        assert fast[int(np.argmin(fast))] <= fast[best] + 1e-12 * max(1.0, abs(fast[best]))
-    else:
-        assert int(np.argmin(fast)) == best
+    """The decision rule of the searchers (best_move: ties to the first move) picks the same move."""
+    assert best_move(fast) == best_move(slow)
 
 
 @pytest.mark.parametrize("seed", range(N_CASES))
@@ -213,3 +208,10 @@ def test_many_local_outcomes_match_reference():
     np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=ATOL)
     assert fast_state == slow_state
     _assert_same_decision(fast, slow)
+
+
+def test_best_move_breaks_rounding_level_ties_by_move_order():
+    assert best_move(np.array([3.0, 1.0, 2.0])) == 1
+    assert best_move(np.array([2.0, 1.0 + 1e-15, 1.0, 1.0])) == 1  # equal up to rounding: the first
+    assert best_move(np.array([1.0 + 10 * TIE_TOLERANCE, 1.0])) == 1  # a real difference
+    assert best_move(np.array([50.0, 40.0 + 1e-12, 40.0])) == 1
