@@ -27,7 +27,10 @@ value as the plain enumeration (to rounding):
   it, add the same amount to every ``p'`` and leave the minimum as expectations.
 - The work is laid out cell by cell over all scenarios at once (codes, memo
   look-ups and the box sums over ``C(p')`` are loops over scenarios), and the
-  memoised ``Phi`` is written as ``h(b) - I`` (:func:`_info`), fewer logarithms.
+  memoised ``Phi`` is written as ``h(b) - I`` (fewer logarithms) and evaluated
+  for all new local outcomes of a cell at once with a logarithm the compiler
+  vectorises (:func:`log2_many`, within 2 ulp of ``numpy.log2``; plain IEEE
+  arithmetic, so the same on every machine).
 - Monte Carlo outcomes of every region cell, with and without the own report,
   are drawn from the uniforms once per decision and shared by all moves.
 
@@ -51,6 +54,65 @@ def _h(p: float) -> float:
     a = p * np.log2(p) if p > 0.0 else 0.0
     b = q * np.log2(q) if q > 0.0 else 0.0
     return -(a + b)
+
+
+_LN2_INV = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+
+
+@njit(cache=True, error_model="numpy")
+def _log2_split(xb, mb, eb, n):
+    """Mantissa in [1, 2) (as bits) and unbiased exponent of ``n`` float64 values given as int64 bits."""
+    for i in range(n):
+        bits = xb[i]
+        mb[i] = (bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000
+        eb[i] = (bits >> 52) - 1023
+
+
+@njit(cache=True, error_model="numpy")
+def _log2_poly(mf, eb, out, n):
+    """``log2(m 2^e) = e + 2 atanh(s) / ln 2`` with ``s = (m - 1) / (m + 1)``, ``m`` folded into
+    ``[sqrt(1/2), sqrt(2))`` (``|s| < 0.1716``, series to ``s^21``): at most 2 ulp from ``numpy.log2``
+    for normal numbers, finite for 0 and subnormals. A loop the compiler vectorises (libm's log2 is
+    called one value at a time)."""
+    for i in range(n):
+        m = mf[i]
+        e = np.float64(eb[i])
+        big = m > _SQRT2
+        m = m * 0.5 if big else m
+        e = e + 1.0 if big else e
+        t = (m - 1.0) / (m + 1.0)
+        t2 = t * t
+        q = 1.0 / 21.0
+        q = q * t2 + 1.0 / 19.0
+        q = q * t2 + 1.0 / 17.0
+        q = q * t2 + 1.0 / 15.0
+        q = q * t2 + 1.0 / 13.0
+        q = q * t2 + 1.0 / 11.0
+        q = q * t2 + 1.0 / 9.0
+        q = q * t2 + 1.0 / 7.0
+        q = q * t2 + 1.0 / 5.0
+        q = q * t2 + 1.0 / 3.0
+        out[i] = e + (2.0 * t + 2.0 * t * t2 * q) * _LN2_INV
+
+
+@njit(cache=True, error_model="numpy")
+def log2_many(x, out, mb, eb, n):
+    """``out[:n] = log2(x[:n])`` for finite ``x >= 0`` (see :func:`_log2_poly`); ``mb``, ``eb`` scratch."""
+    _log2_split(x.view(np.int64), mb, eb, n)
+    _log2_poly(mb.view(np.float64), eb, out, n)
+
+
+@njit(cache=True, error_model="numpy")
+def _plogp_sum(p, n_terms, n, logs, mb, eb, acc):
+    """``acc[i] = -sum_j p[j, i] log2 p[j, i]`` over ``j < n_terms`` (``0 log 0 = 0``), ``i < n``."""
+    for i in range(n):
+        acc[i] = 0.0
+    for j in range(n_terms):
+        row = p[j]
+        log2_many(row, logs, mb, eb, n)
+        for i in range(n):
+            acc[i] -= row[i] * logs[i] if row[i] > 0.0 else 0.0
 
 
 @njit(cache=True)
@@ -330,6 +392,15 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     v_mask = np.empty(n_u, dtype=np.int64)
     code = np.empty(max_scen, dtype=np.int32)
     hits = np.empty(max_scen, dtype=np.int64)
+    new_slot = np.empty(max_scen, dtype=np.int64)  # memo slots first seen for a cell, and their b'
+    new_b = np.empty(max_scen)
+    terms = np.empty((max(2, max_out), max_scen))
+    logs = np.empty(max_scen)
+    mb_s = np.empty(max_scen, dtype=np.int64)
+    eb_s = np.empty(max_scen, dtype=np.int64)
+    acc_h = np.empty(max_scen)
+    acc_0 = np.empty(max_scen)
+    acc_1 = np.empty(max_scen)
     slot_of = np.empty(max_scen, dtype=np.int64)
     best = np.empty(max_scen)
     box = np.empty(max_scen)
@@ -511,6 +582,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             else:
                 for s in range(n_scen):
                     hits[s] = off + code[s]
+            n_new = 0
             for s in range(n_scen):
                 hit = hits[s]
                 if memo_done[hit] == m:
@@ -520,10 +592,37 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for t in range(lo, hi):
                     k = nb_k[t]
                     b += cdp[k, ch[k, s]] * nb_w[t]
-                b = min(max(b, 0.0), 1.0)
-                i0 = _info(tab, kof[ia_a], b)
-                memo_g0[hit] = _h(b) - i0
-                memo_d[hit] = i0 - _info(tab, kpf[ia_a], b) if coupled else 0.0
+                new_slot[n_new] = hit
+                new_b[n_new] = min(max(b, 0.0), 1.0)
+                n_new += 1
+            # Phi = h(b) - I for the new local outcomes, all at once (vectorised logarithms)
+            k0, k1 = kof[ia_a], kpf[ia_a]
+            for i in range(n_new):
+                terms[0, i] = new_b[i]
+                terms[1, i] = 1.0 - new_b[i]
+            _plogp_sum(terms, 2, n_new, logs, mb_s, eb_s, acc_h)
+            n0 = int(tab[k0, 0]) if k0 != 0 else 0
+            for j in range(n0):
+                l1, l0 = tab[k0, 3 + j], tab[k0, 3 + max_out + j]
+                for i in range(n_new):
+                    terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
+            _plogp_sum(terms, n0, n_new, logs, mb_s, eb_s, acc_0)
+            n1 = int(tab[k1, 0]) if (coupled and k1 != 0) else 0
+            for j in range(n1):
+                l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
+                for i in range(n_new):
+                    terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
+            _plogp_sum(terms, n1, n_new, logs, mb_s, eb_s, acc_1)
+            for i in range(n_new):
+                b = new_b[i]
+                i0 = acc_0[i] - b * tab[k0, 1] - (1.0 - b) * tab[k0, 2] if n0 > 0 else 0.0
+                hit = new_slot[i]
+                memo_g0[hit] = acc_h[i] - i0
+                if coupled:
+                    i1 = acc_1[i] - b * tab[k1, 1] - (1.0 - b) * tab[k1, 2] if n1 > 0 else 0.0
+                    memo_d[hit] = i0 - i1
+                else:
+                    memo_d[hit] = 0.0
             if mc:
                 acc = 0.0
                 for s in range(n_scen):

@@ -215,3 +215,23 @@ def test_best_move_breaks_rounding_level_ties_by_move_order():
     assert best_move(np.array([2.0, 1.0 + 1e-15, 1.0, 1.0])) == 1  # equal up to rounding: the first
     assert best_move(np.array([1.0 + 10 * TIE_TOLERANCE, 1.0])) == 1  # a real difference
     assert best_move(np.array([50.0, 40.0 + 1e-12, 40.0])) == 1
+
+
+def test_vectorised_log2_is_within_two_ulp_of_numpy():
+    from common.kernels import log2_many
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([
+        rng.random(50_000), rng.random(5_000) ** 60, 1.0 - rng.random(5_000) * 1e-9, 1.0 + rng.random(1000),
+        [1.0, 0.5, 2.0, 0.7071067811865476, 1.4142135623730951, np.nextafter(1.0, 0.0), 2.2250738585072014e-308],
+    ])
+    out = np.empty_like(x)
+    log2_many(x, out, np.empty(x.size, dtype=np.int64), np.empty(x.size, dtype=np.int64), x.size)
+    expected = np.log2(x)
+    ulps = np.abs(out - expected) / np.spacing(np.abs(expected))
+    assert np.all(ulps[expected != 0.0] <= 2.0)
+    assert out[x == 1.0][0] == 0.0
+    edge = np.array([0.0, 5e-324, 1e-310])  # 0 log 0 = 0 needs a finite logarithm there
+    out = np.empty(3)
+    log2_many(edge, out, np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64), 3)
+    assert np.all(np.isfinite(out))
