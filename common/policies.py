@@ -21,7 +21,7 @@ uniformly from the target's policy stream) and ``learned`` (see
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -46,7 +46,11 @@ class Team:
         return cls(types=types, type_of=tuple((i, types.index(sensors[i])) for i in sorted(sensors)))
 
     def type_index(self, searcher_id: int) -> int:
-        return dict(self.type_of)[searcher_id]
+        return self._type_dict[searcher_id]
+
+    @cached_property
+    def _type_dict(self) -> dict[int, int]:
+        return dict(self.type_of)
 
     def table(self, key: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """``(L1, L0)`` of the joint outcomes of a cell covered ``key[k]`` times by type ``k``."""
