@@ -20,10 +20,10 @@ from common.policies import (
     greedy_choice,
     inertia_mode,
     lookahead_values,
-    warm_up,
     max_coverage_choice,
     max_distance_target_move,
     random_target_move,
+    warm_up,
 )
 from common.rng import get_state, set_state
 from common.strategies import sample_move, uniform_strategy
