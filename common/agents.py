@@ -10,19 +10,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.belief import entropy, fuse_report, transition
+from common.belief import entropy, fuse_report_in_place, transition
 from common.detection import argmax_cell, detection, peak_cell
 from common.errors import ModelError
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions, window
 from common.policies import (
     SearchGeometry,
     Team,
+    best_move,
     greedy_choice,
     inertia_mode,
     lookahead_values,
     max_coverage_choice,
     max_distance_target_move,
     random_target_move,
+    warm_up,
 )
 from common.rng import get_state, set_state
 from common.strategies import sample_move, uniform_strategy
@@ -80,6 +82,7 @@ class SearcherModel:
         self._prior: np.ndarray | None = None
         self._pi: np.ndarray | None = None
         self.last_values: np.ndarray | None = None
+        warm_up()  # compile the kernels now, not inside the first step's deadline
 
     def begin_step(self, *, prior: np.ndarray, pi: np.ndarray, others_prev: dict[int, Position]) -> None:
         """Start step ``t >= 1`` with the broadcast ``b(t)``, its ``pi`` and the others' ``t-1`` positions."""
@@ -118,7 +121,7 @@ class SearcherModel:
         )
         self.used_monte_carlo |= used_mc
         self.last_values = values
-        return moves[int(np.argmin(values))]
+        return moves[best_move(values)]
 
     def commit(self, position: Position) -> None:
         self.position = position
@@ -156,6 +159,7 @@ class TargetModel:
         if self.policy == "learned" and value is None:
             raise ModelError("the learned target needs the Phase 1 value table")
         self.value = value
+        warm_up()
         rows, cols = self.geo.shape
         self.position: Position = tuple(int(x) for x in divmod(int(start_rng.integers(rows * cols)), cols))
         self.policy_rng = policy_rng
@@ -195,6 +199,7 @@ class ServerModel:
         # b(0) is configured, not predicted: the broadcast for t = 0 carries the uniform walk.
         self.pi = uniform_strategy(config["target_mobility"])
         self.pi_name = "uniform"
+        warm_up()
 
     def step(self, *, t: int, reports: dict[int, tuple[Position, list[int] | None]], target: Position) -> dict:
         """Fuse the reports of step ``t`` in searcher-id order, detect, predict ``b(t+1)``; the step record.
@@ -202,14 +207,14 @@ class ServerModel:
         ``reports[id] = (position, bits)`` with bits ``None`` for a lost report
         (missing evidence, never negative evidence).
         """
-        post = self.prior
+        post = np.array(self.prior, dtype=np.float64, copy=True)
         entries = []
         for sid in sorted(reports):
             pos, bits = reports[sid]
             cells = coverage_cells(tuple(pos), self.geo.sensing_radius, self.geo.shape)
             if bits is not None:
                 pd, pf = self.sensors[sid]
-                post = fuse_report(post, cells, bits, pd=pd, pf=pf)
+                fuse_report_in_place(post, cells, bits, pd=pd, pf=pf)
             entries.append({
                 "id": sid, "pos": [int(pos[0]), int(pos[1])],
                 "obs": None if bits is None else [[r, c, int(o)] for (r, c), o in zip(cells, bits)],

@@ -5,7 +5,8 @@ FROM ${BASE}
 COPY wheels /tmp/wheels
 RUN python3 -m venv /opt/mts \
  && /opt/mts/bin/pip install --no-index --find-links /tmp/wheels mts \
- && rm -rf /tmp/wheels
+ && rm -rf /tmp/wheels \
+ && /opt/mts/bin/python -c "from common.policies import warm_up; warm_up()"
 ENV PATH=/opt/mts/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     MTS_CACHE_DIR=/cache

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from common import config as config_mod
 from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
+from common.policies import warm_up
 from common.errors import ConfigError, DecodeError
 from common.launcher import Launcher
 from common.trace import read_trace
@@ -132,6 +133,7 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError(f"invalid faults: process id {fault['id']} is not a searcher of the run (ids {ids})")
     out = new_run_dir(args.out)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once: no role trains
+    warm_up()  # compile the lookahead kernels here, once: roles load numba's cache instead of compiling
     config_argv = (["--config", args.config] if args.config else []) + [
         item for o in overrides for item in ("--set", o)
     ] + (["--seed", str(args.seed)] if args.seed is not None else [])

@@ -1,0 +1,698 @@
+"""Compiled (numba) hot loops: the searcher's lookahead and the belief prediction.
+
+Pure functions of arrays. :func:`transition_kernel` is :func:`common.belief.transition`
+for one belief grid, with the same floating-point operations in the same order.
+The rest is the lookahead; :mod:`common.policies` prepares the inputs and holds
+the documentation of what is computed (``immediate_values``,
+``lookahead_values``). Everything there works on a *region*: the grid-clipped
+window of radius ``r_s + 2 r_ms + r_mt`` around the searcher (or any window
+holding the cells a function reads), given as ``b_region`` with its top-left
+grid cell ``(r0, c0)``. Cost is independent of the grid size.
+
+How the expectation of ``eq_lookahead_cost`` is evaluated fast, with the same
+value as the plain enumeration (to rounding):
+
+- ``b'(o) = T(b~(o), pi)`` is linear in ``b~`` before the cap at 1, so on the
+  window ``U(v)`` it is ``T(b) + sum_c (b~_c(o_c) - b_c) K(., c)`` over the
+  covered cells ``c``, with ``K(a, c) = pi(a - c) / Z(c)`` the footprint of
+  ``c``. ``T(b)`` is computed once per decision.
+- Cell ``a`` of ``U(v)`` depends on the outcomes of the covered cells ``c``
+  with ``K(a, c) != 0`` only (at most ``(2 r_mt + 1)^2`` of them). Cells with
+  none keep a constant ``Phi``; for the others the pair
+  ``(Phi(lambda'(a), b'_a), Phi(lambda'(a) + own, b'_a))`` is memoised per
+  cell on the mixed-radix code of those outcomes, so ``Phi`` is evaluated once
+  per distinct local outcome instead of once per scenario.
+- Only cells in the union of the next coverages ``C(p')`` enter the inner
+  minimum; the rest of ``U(v)``, and the sum of ``Phi(lambda'(a), .)`` over all of
+  it, add the same amount to every ``p'`` and leave the minimum as expectations.
+- The work is laid out cell by cell over all scenarios at once (codes, memo
+  look-ups and the box sums over ``C(p')`` are loops over scenarios), and the
+  memoised ``Phi`` is written as ``h(b) - I`` (fewer logarithms) and evaluated
+  for all new local outcomes of a cell at once with a logarithm the compiler
+  vectorises (:func:`log2_many`, within 2 ulp of ``numpy.log2``; plain IEEE
+  arithmetic, so the same on every machine).
+- Monte Carlo outcomes of every region cell, with and without the own report,
+  are drawn from the uniforms once per decision and shared by all moves.
+
+Measured (``mts bench``, tests/unit/test_lookahead_fast.py for the equality):
+on captured E1 decisions the same algorithm written with numpy alone takes
+about 13x longer than this kernel, which is why numba is a dependency.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_NO_MEMO_CODE = 1 << 30  # cells with more local outcomes than this are evaluated without memo (int32 codes)
+
+
+@njit(cache=True)
+def _h(p: float) -> float:
+    """Binary entropy in bits with ``h(0) = h(1) = 0`` (as :func:`common.belief.entropy`)."""
+    q = 1.0 - p
+    a = p * np.log2(p) if p > 0.0 else 0.0
+    b = q * np.log2(q) if q > 0.0 else 0.0
+    return -(a + b)
+
+
+_LN2_INV = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+
+
+@njit(cache=True, error_model="numpy")
+def _log2_split(xb, mb, eb, n):
+    """Mantissa in [1, 2) (as bits) and unbiased exponent of ``n`` float64 values given as int64 bits."""
+    for i in range(n):
+        bits = xb[i]
+        mb[i] = (bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000
+        eb[i] = (bits >> 52) - 1023
+
+
+@njit(cache=True, error_model="numpy")
+def _log2_poly(mf, eb, out, n):
+    """``log2(m 2^e) = e + 2 atanh(s) / ln 2`` with ``s = (m - 1) / (m + 1)``, ``m`` folded into
+    ``[sqrt(1/2), sqrt(2))`` (``|s| < 0.1716``, series to ``s^21``): at most 2 ulp from ``numpy.log2``
+    for normal numbers, finite for 0 and subnormals. A loop the compiler vectorises (libm's log2 is
+    called one value at a time)."""
+    for i in range(n):
+        m = mf[i]
+        e = np.float64(eb[i])
+        big = m > _SQRT2
+        m = m * 0.5 if big else m
+        e = e + 1.0 if big else e
+        t = (m - 1.0) / (m + 1.0)
+        t2 = t * t
+        q = 1.0 / 21.0
+        q = q * t2 + 1.0 / 19.0
+        q = q * t2 + 1.0 / 17.0
+        q = q * t2 + 1.0 / 15.0
+        q = q * t2 + 1.0 / 13.0
+        q = q * t2 + 1.0 / 11.0
+        q = q * t2 + 1.0 / 9.0
+        q = q * t2 + 1.0 / 7.0
+        q = q * t2 + 1.0 / 5.0
+        q = q * t2 + 1.0 / 3.0
+        out[i] = e + (2.0 * t + 2.0 * t * t2 * q) * _LN2_INV
+
+
+@njit(cache=True, error_model="numpy")
+def log2_many(x, out, mb, eb, n):
+    """``out[:n] = log2(x[:n])`` for finite ``x >= 0`` (see :func:`_log2_poly`); ``mb``, ``eb`` scratch."""
+    _log2_split(x.view(np.int64), mb, eb, n)
+    _log2_poly(mb.view(np.float64), eb, out, n)
+
+
+@njit(cache=True, error_model="numpy")
+def _plogp_sum(p, n_terms, n, logs, mb, eb, acc):
+    """``acc[i] = -sum_j p[j, i] log2 p[j, i]`` over ``j < n_terms`` (``0 log 0 = 0``), ``i < n``."""
+    for i in range(n):
+        acc[i] = 0.0
+    for j in range(n_terms):
+        row = p[j]
+        log2_many(row, logs, mb, eb, n)
+        for i in range(n):
+            acc[i] -= row[i] * logs[i] if row[i] > 0.0 else 0.0
+
+
+@njit(cache=True)
+def _phi(tab: np.ndarray, kid: int, b: float) -> float:
+    """``Phi`` (``eq_Phi_def``) of a cell with belief ``b`` whose coverage key has table ``kid``.
+
+    ``tab[kid]`` is ``[n, H1, H0, L1 (width), L0 (width)]`` (see ``policies._Tables``);
+    table 0 is the empty key: ``Phi(0, b) = h(b)``. Written as the plain sum over
+    outcomes ``sum_j P_j h(b~_j)``. (Array arguments make numba calls slow, hence
+    one table rather than several arrays.)
+    """
+    if kid == 0:
+        return _h(b)
+    width = (tab.shape[1] - 3) // 2
+    total = 0.0
+    for j in range(int(tab[kid, 0])):
+        l1 = tab[kid, 3 + j]
+        l0 = tab[kid, 3 + width + j]
+        num = b * l1
+        den = num + (1.0 - b) * l0
+        post = num / den if den > 0.0 else b
+        total += den * _h(post)
+    return total
+
+
+@njit(cache=True)
+def immediate_kernel(b_region, r0, c0, rows, cols, pos_r, pos_c, rs, rm, kid_oth, kid_plus, tab):
+    """First term of ``eq_lookahead_cost`` for every feasible move (fixed move order).
+
+    ``sum_{a in W(v)} Phi(lambda(a), b_a)`` with ``W(v)`` of radius ``r_s + r_ms``:
+    the sum of ``Phi`` without the own coverage plus, over ``C(p)``, the change
+    the own coverage makes. ``kid_oth``/``kid_plus`` are the table indices of each
+    region cell's key without/with one more report of the own type.
+    """
+    reach = rs + rm
+    wr0, wr1 = max(pos_r - reach, 0), min(pos_r + reach + 1, rows)
+    wc0, wc1 = max(pos_c - reach, 0), min(pos_c + reach + 1, cols)
+    delta = np.zeros((wr1 - wr0, wc1 - wc0))
+    total = 0.0
+    for r in range(wr0, wr1):
+        for c in range(wc0, wc1):
+            b = b_region[r - r0, c - c0]
+            g0 = _phi(tab, kid_oth[r - r0, c - c0], b)
+            g1 = _phi(tab, kid_plus[r - r0, c - c0], b)
+            total += g0
+            delta[r - wr0, c - wc0] = g1 - g0
+    out = np.empty((2 * rm + 1) ** 2)
+    n = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if pr < 0 or pr >= rows or pc < 0 or pc >= cols:
+                continue
+            box = 0.0
+            for r in range(max(pr - rs, 0), min(pr + rs + 1, rows)):
+                for c in range(max(pc - rs, 0), min(pc + rs + 1, cols)):
+                    box += delta[r - wr0, c - wc0]
+            out[n] = total + box
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def outcome_counts(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, cap):
+    """Per feasible move ``p``: the number of joint outcomes of the covered cells of the region,
+    saturated at ``cap + 1`` (the exact / Monte Carlo switch of ``lookahead_values``)."""
+    rh, rw = oth_total.shape
+    out = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    n = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if pr < 0 or pr >= rows or pc < 0 or pc >= cols:
+                continue
+            prod = 1
+            for i in range(rh):
+                for j in range(rw):
+                    own = abs(r0 + i - pr) <= rs and abs(c0 + j - pc) <= rs
+                    if own:
+                        k = int(tab[kid_plus[i, j], 0])
+                    elif oth_total[i, j] > 0:
+                        k = int(tab[kid_oth[i, j], 0])
+                    else:
+                        continue
+                    if prod <= cap:
+                        prod *= k
+                        if prod > cap:
+                            prod = cap + 1
+            out[n] = prod
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True)
+def _info(tab: np.ndarray, kid: int, b: float) -> float:
+    """Mutual information of the target bit and the outcome of key ``kid`` at belief ``b``, in bits.
+
+    ``I = H(P) - b H1 - (1 - b) H0`` with ``P_j = b L1_j + (1 - b) L0_j`` and ``H1``,
+    ``H0`` the entropies of ``L1``, ``L0``; ``Phi(key, b) = h(b) - I`` (``eq_Phi_def``:
+    the expected posterior entropy is the prior entropy less the information).
+    """
+    if kid == 0:
+        return 0.0
+    width = (tab.shape[1] - 3) // 2
+    hp = 0.0
+    for j in range(int(tab[kid, 0])):
+        p = b * tab[kid, 3 + j] + (1.0 - b) * tab[kid, 3 + width + j]
+        if p > 0.0:
+            hp -= p * np.log2(p)
+    return hp - b * tab[kid, 1] - (1.0 - b) * tab[kid, 2]
+
+
+@njit(cache=True)
+def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
+                  oth_total, kid_oth, kid_plus, tab, use_mc, uniforms):
+    """``E_o[min_{p'} sum_{a in U(v)} Phi(lambda'(a), b'_a(o))]`` for every feasible move ``p``.
+
+    ``use_mc[m]`` selects, per move, the exact enumeration of the joint outcomes
+    of the region's covered cells (row-major cells, the first one varying
+    slowest, probability the product of the cells' outcome probabilities) or the
+    Monte Carlo mean over the rows of ``uniforms`` (``(samples, h, w)``): the
+    outcome of a cell is the first whose cumulative probability exceeds
+    ``u * total`` (``searchsorted`` right), capped at the last one.
+    """
+    rh, rw = b_region.shape
+    n_region = rh * rw
+    bf = b_region.ravel()
+    size = 2 * rt + 1
+    zf = np.zeros(n_region)  # Z(a') = sum_y pi(y) [a' + y on the grid] (move_normaliser)
+    for ia in range(n_region):
+        ar, ac = r0 + ia // rw, c0 + ia % rw
+        for i in range(size):
+            if 0 <= ar + i - rt < rows:
+                for j in range(size):
+                    if 0 <= ac + j - rt < cols:
+                        zf[ia] += pi[i, j]
+    reach_u = rs + 2 * rm
+    reach_w = rs + rm
+    ur0, ur1 = max(pos_r - reach_u, 0), min(pos_r + reach_u + 1, rows)
+    uc0, uc1 = max(pos_c - reach_u, 0), min(pos_c + reach_u + 1, cols)
+    uh, uw = ur1 - ur0, uc1 - uc0
+    n_u = uh * uw
+    max_out = (tab.shape[1] - 3) // 2
+
+    reg_r = np.empty(n_region, dtype=np.int64)  # grid row / col of each region cell
+    reg_c = np.empty(n_region, dtype=np.int64)
+    for i in range(rh):
+        for j in range(rw):
+            reg_r[i * rw + j] = r0 + i
+            reg_c[i * rw + j] = c0 + j
+    kof = np.empty(n_region, dtype=np.int64)
+    kpf = np.empty(n_region, dtype=np.int64)
+    otf = np.empty(n_region, dtype=np.int64)
+    for i in range(rh):
+        for j in range(rw):
+            kof[i * rw + j] = kid_oth[i, j]
+            kpf[i * rw + j] = kid_plus[i, j]
+            otf[i * rw + j] = oth_total[i, j]
+
+    # U(v): T(b) before the cap (in the order of transition_window), constant Phi's, footprints.
+    u_reg = np.empty(n_u, dtype=np.int64)
+    u_r = np.empty(n_u, dtype=np.int64)
+    u_c = np.empty(n_u, dtype=np.int64)
+    base = np.empty(n_u)
+    g0c = np.empty(n_u)
+    g1c = np.empty(n_u)
+    for a in range(n_u):
+        ar, ac = ur0 + a // uw, uc0 + a % uw
+        ia = (ar - r0) * rw + (ac - c0)
+        u_reg[a], u_r[a], u_c[a] = ia, ar, ac
+        acc = bf[ia] if zf[ia] == 0.0 else 0.0
+        for i in range(size):
+            for j in range(size):
+                p = pi[i, j]
+                if p == 0.0:
+                    continue
+                sr, sc = ar - (i - rt), ac - (j - rt)
+                if sr < 0 or sr >= rows or sc < 0 or sc >= cols:
+                    continue
+                z = zf[(sr - r0) * rw + (sc - c0)]
+                acc += p * (bf[(sr - r0) * rw + (sc - c0)] / z if z > 0.0 else 0.0)
+        base[a] = acc
+        bc = min(acc, 1.0)
+        hb = _h(bc)
+        g0c[a] = hb - _info(tab, kof[ia], bc)
+        g1c[a] = hb - _info(tab, kpf[ia], bc)
+
+    # Outcome tables of every region cell as covered by the neighbours only (O) and with the own
+    # report added (P, cells some candidate covers), and the Monte Carlo draws of both, once.
+    tab_pr = np.zeros((2, n_region, max_out))
+    tab_cum = np.zeros((2, n_region, max_out))
+    tab_dp = np.zeros((2, n_region, max_out))
+    tab_n = np.zeros((2, n_region), dtype=np.int64)
+    for ia in range(n_region):
+        for var in range(2):
+            if var == 0:
+                if otf[ia] == 0:
+                    continue
+                kid = kof[ia]
+            else:
+                if abs(reg_r[ia] - pos_r) > reach_w or abs(reg_c[ia] - pos_c) > reach_w:
+                    continue
+                kid = kpf[ia]
+            b = bf[ia]
+            nk = int(tab[kid, 0])
+            tab_n[var, ia] = nk
+            run = 0.0
+            for o in range(nk):  # eq_posterior per outcome, in the order of outcome_likelihoods
+                num = b * tab[kid, 3 + o]
+                den = num + (1.0 - b) * tab[kid, 3 + max_out + o]
+                tab_pr[var, ia, o] = den
+                run += den
+                tab_cum[var, ia, o] = run
+                tab_dp[var, ia, o] = (num / den if den > 0.0 else b) - b
+    n_mc = uniforms.shape[0]
+    any_mc = False
+    for m in range(use_mc.shape[0]):
+        any_mc = any_mc or use_mc[m]
+    # draws[var, cell, s]: the outcome of region cell ``cell`` in Monte Carlo draw ``s``
+    draws = np.zeros((2, n_region, n_mc if any_mc else 0), dtype=np.int32)
+    if any_mc:
+        ut = uniforms.reshape((n_mc, n_region)).T.copy()
+        x = np.empty(n_mc)
+        for var in range(2):
+            for ia in range(n_region):
+                nk = tab_n[var, ia]
+                if nk == 0:
+                    continue
+                total = tab_cum[var, ia, nk - 1]
+                row = draws[var, ia]
+                for s in range(n_mc):
+                    x[s] = ut[ia, s] * total
+                # searchsorted (right) on the running sums, capped at the last outcome: the number
+                # of the first nk - 1 running sums at most u * total
+                for o in range(nk - 1):
+                    c = tab_cum[var, ia, o]
+                    for s in range(n_mc):
+                        row[s] += np.int32(1) if c <= x[s] else np.int32(0)
+
+    # Scratch, sized for the largest scenario count of any move.
+    max_scen = n_mc if any_mc else 1
+    moves_r = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    moves_c = np.empty_like(moves_r)
+    n_moves = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if 0 <= pr < rows and 0 <= pc < cols:
+                moves_r[n_moves], moves_c[n_moves] = pr, pc
+                n_moves += 1
+    for m in range(n_moves):
+        if not use_mc[m]:
+            n_scen = 1
+            for ia in range(n_region):
+                own = abs(reg_r[ia] - moves_r[m]) <= rs and abs(reg_c[ia] - moves_c[m]) <= rs
+                if own:
+                    n_scen *= tab_n[1, ia]
+                elif otf[ia] > 0:
+                    n_scen *= tab_n[0, ia]
+            max_scen = max(max_scen, n_scen)
+    covpos = np.empty(n_region, dtype=np.int64)
+    cov_reg = np.empty(n_region, dtype=np.int64)
+    cov_var = np.empty(n_region, dtype=np.int64)
+    cov_n = np.empty(n_region, dtype=np.int64)
+    ch = np.empty((n_region, max_scen), dtype=np.int32)  # outcome of covered cell k in scenario s
+    cdp = np.empty((n_region, max_out))  # b~(o) - b of covered cell k
+    weights = np.empty(max_scen)
+    n_slots = size * size
+    nb_k = np.empty(n_u * n_slots, dtype=np.int64)
+    nb_w = np.empty(n_u * n_slots)
+    nb_radix = np.empty(n_u * n_slots, dtype=np.int32)
+    v_cell = np.empty(n_u, dtype=np.int64)
+    v_start = np.empty(n_u + 1, dtype=np.int64)
+    v_coupled = np.empty(n_u, dtype=np.bool_)
+    v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
+    v_off = np.empty(n_u, dtype=np.int64)
+    v_mask = np.empty(n_u, dtype=np.int64)
+    code = np.empty(max_scen, dtype=np.int32)
+    hits = np.empty(max_scen, dtype=np.int64)
+    new_slot = np.empty(max_scen, dtype=np.int64)  # memo slots first seen for a cell, and their b'
+    new_b = np.empty(max_scen)
+    terms = np.empty((max(2, max_out), max_scen))
+    logs = np.empty(max_scen)
+    mb_s = np.empty(max_scen, dtype=np.int64)
+    eb_s = np.empty(max_scen, dtype=np.int64)
+    acc_h = np.empty(max_scen)
+    acc_0 = np.empty(max_scen)
+    acc_1 = np.empty(max_scen)
+    slot_of = np.empty(max_scen, dtype=np.int64)
+    best = np.empty(max_scen)
+    box = np.empty(max_scen)
+    dgrid = np.empty((n_u, max_scen))
+    box_r0 = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    box_r1 = np.empty_like(box_r0)
+    box_c0 = np.empty_like(box_r0)
+    box_c1 = np.empty_like(box_r0)
+
+    memo_stamp = np.full(0, -1, dtype=np.int64)
+    memo_done = np.full(0, -1, dtype=np.int64)
+    memo_key = np.empty(0, dtype=np.int64)
+    memo_g0 = np.empty(0)
+    memo_d = np.empty(0)
+    out = np.empty(n_moves)
+    for m in range(n_moves):
+        pr, pc = moves_r[m], moves_c[m]
+        mc = use_mc[m]
+
+        # Covered cells of the region, row-major, and each one's outcome in every scenario.
+        ncov = 0
+        for ia in range(n_region):
+            own = abs(reg_r[ia] - pr) <= rs and abs(reg_c[ia] - pc) <= rs
+            if not own and otf[ia] == 0:
+                covpos[ia] = -1
+                continue
+            var = 1 if own else 0
+            covpos[ia] = ncov
+            cov_reg[ncov] = ia
+            cov_var[ncov] = var
+            cov_n[ncov] = tab_n[var, ia]
+            for o in range(cov_n[ncov]):
+                cdp[ncov, o] = tab_dp[var, ia, o]
+            ncov += 1
+        if mc:
+            n_scen = n_mc
+            for s in range(n_scen):
+                weights[s] = 1.0 / n_mc
+            for k in range(ncov):
+                row = draws[cov_var[k], cov_reg[k]]
+                for s in range(n_scen):
+                    ch[k, s] = row[s]
+        else:  # enumeration order of numpy.indices: the last covered cell varies fastest
+            n_scen = 1
+            for k in range(ncov):
+                n_scen *= cov_n[k]
+            stride = 1
+            for k in range(ncov - 1, -1, -1):
+                nk = cov_n[k]
+                o, run = 0, 0
+                for s in range(n_scen):
+                    ch[k, s] = np.int32(o)
+                    run += 1
+                    if run == stride:
+                        run = 0
+                        o += 1
+                        if o == nk:
+                            o = 0
+                stride *= nk
+            for s in range(n_scen):
+                weights[s] = 1.0
+            for k in range(ncov):
+                var, ia = cov_var[k], cov_reg[k]
+                for s in range(n_scen):
+                    weights[s] *= tab_pr[var, ia, ch[k, s]]
+
+        # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
+        n_var = 0
+        v_start[0] = 0
+        slot = 0
+        const_sum = 0.0
+        memo_size = 0
+        for a in range(n_u):
+            ar, ac = u_r[a], u_c[a]
+            coupled = abs(ar - pr) <= reach_w and abs(ac - pc) <= reach_w
+            radix = 1
+            first = slot
+            for i in range(size):
+                sr = ar - (i - rt)
+                if sr < 0 or sr >= rows:
+                    continue
+                for j in range(size):
+                    sc = ac - (j - rt)
+                    if sc < 0 or sc >= cols:
+                        continue
+                    ia = (sr - r0) * rw + (sc - c0)
+                    k = covpos[ia]
+                    if k < 0:
+                        continue
+                    z = zf[ia]
+                    if z > 0.0:
+                        w = pi[i, j] / z
+                    else:
+                        w = 1.0 if (i == rt and j == rt) else 0.0
+                    if w == 0.0:
+                        continue
+                    nb_k[slot] = k
+                    nb_w[slot] = w
+                    nb_radix[slot] = min(radix, _NO_MEMO_CODE)
+                    if radix <= _NO_MEMO_CODE:
+                        radix *= cov_n[k]
+                    slot += 1
+            if slot == first:  # no covered cell reaches a: constant
+                const_sum += g0c[a]
+                if coupled:
+                    d = g1c[a] - g0c[a]
+                    for s in range(n_scen):
+                        dgrid[a, s] = d
+                continue
+            v_cell[n_var] = a
+            v_coupled[n_var] = coupled
+            v_start[n_var + 1] = slot
+            v_off[n_var] = memo_size
+            if radix <= 2 * n_scen:
+                v_mode[n_var] = 0
+                memo_size += radix
+            elif radix > _NO_MEMO_CODE:  # too many local outcomes to code: one slot per scenario
+                v_mode[n_var] = 2
+                memo_size += n_scen
+            else:  # too many local outcomes for a table: hash their codes
+                hsize = 1
+                while hsize < 2 * n_scen:
+                    hsize *= 2
+                v_mode[n_var] = 1
+                v_mask[n_var] = hsize - 1
+                memo_size += hsize
+            n_var += 1
+        if memo_size > memo_stamp.shape[0]:
+            memo_stamp = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a hash slot is taken for
+            memo_done = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a slot's Phi is for
+            memo_key = np.empty(2 * memo_size, dtype=np.int64)
+            memo_g0 = np.empty(2 * memo_size)
+            memo_d = np.empty(2 * memo_size)
+
+        # The next moves p' from p and their coverage rectangles in U-local coordinates.
+        n_next = 0
+        for er in range(-rm, rm + 1):
+            for ec in range(-rm, rm + 1):
+                qr, qc = pr + er, pc + ec
+                if qr < 0 or qr >= rows or qc < 0 or qc >= cols:
+                    continue
+                box_r0[n_next] = max(qr - rs, 0) - ur0
+                box_r1[n_next] = min(qr + rs + 1, rows) - ur0
+                box_c0[n_next] = max(qc - rs, 0) - uc0
+                box_c1[n_next] = min(qc + rs + 1, cols) - uc0
+                n_next += 1
+
+        expect_g = 0.0  # E[sum of g0]: the same for every p', so outside the min
+        for v in range(n_var):
+            lo, hi = v_start[v], v_start[v + 1]
+            # the code of the cell's local outcome in every scenario
+            for s in range(n_scen):
+                code[s] = np.int32(s) if v_mode[v] == 2 else np.int32(0)
+            for t in range(lo if v_mode[v] != 2 else hi, hi):
+                k, r = nb_k[t], nb_radix[t]
+                for s in range(n_scen):
+                    code[s] += ch[k, s] * r
+            # Phi once per distinct local outcome (memo slots are valid for this move only)
+            off = v_off[v]
+            mode = v_mode[v]
+            mask = v_mask[v]
+            a = v_cell[v]
+            ia_a = u_reg[a]
+            coupled = v_coupled[v]
+            if mode == 1:
+                for s in range(n_scen):
+                    cv = code[s]
+                    h = (cv * 2654435761) & mask
+                    while True:
+                        hit = off + h
+                        if memo_stamp[hit] != m:  # free: claim it for this code
+                            memo_stamp[hit] = m
+                            memo_key[hit] = cv
+                            break
+                        if memo_key[hit] == cv:
+                            break
+                        h = (h + 1) & mask
+                    hits[s] = hit
+            else:
+                for s in range(n_scen):
+                    hits[s] = off + code[s]
+            n_new = 0
+            for s in range(n_scen):
+                hit = hits[s]
+                if memo_done[hit] == m:
+                    continue
+                memo_done[hit] = m
+                b = base[a]
+                for t in range(lo, hi):
+                    k = nb_k[t]
+                    b += cdp[k, ch[k, s]] * nb_w[t]
+                new_slot[n_new] = hit
+                new_b[n_new] = min(max(b, 0.0), 1.0)
+                n_new += 1
+            # Phi = h(b) - I for the new local outcomes, all at once (vectorised logarithms)
+            k0, k1 = kof[ia_a], kpf[ia_a]
+            for i in range(n_new):
+                terms[0, i] = new_b[i]
+                terms[1, i] = 1.0 - new_b[i]
+            _plogp_sum(terms, 2, n_new, logs, mb_s, eb_s, acc_h)
+            n0 = int(tab[k0, 0]) if k0 != 0 else 0
+            for j in range(n0):
+                l1, l0 = tab[k0, 3 + j], tab[k0, 3 + max_out + j]
+                for i in range(n_new):
+                    terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
+            _plogp_sum(terms, n0, n_new, logs, mb_s, eb_s, acc_0)
+            n1 = int(tab[k1, 0]) if (coupled and k1 != 0) else 0
+            for j in range(n1):
+                l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
+                for i in range(n_new):
+                    terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
+            _plogp_sum(terms, n1, n_new, logs, mb_s, eb_s, acc_1)
+            for i in range(n_new):
+                b = new_b[i]
+                i0 = acc_0[i] - b * tab[k0, 1] - (1.0 - b) * tab[k0, 2] if n0 > 0 else 0.0
+                hit = new_slot[i]
+                memo_g0[hit] = acc_h[i] - i0
+                if coupled:
+                    i1 = acc_1[i] - b * tab[k1, 1] - (1.0 - b) * tab[k1, 2] if n1 > 0 else 0.0
+                    memo_d[hit] = i0 - i1
+                else:
+                    memo_d[hit] = 0.0
+            if mc:
+                acc = 0.0
+                for s in range(n_scen):
+                    acc += memo_g0[hits[s]]
+                expect_g += acc / n_scen
+            else:
+                for s in range(n_scen):
+                    expect_g += weights[s] * memo_g0[hits[s]]
+            if coupled:
+                row = dgrid[a]
+                for s in range(n_scen):
+                    row[s] = memo_d[hits[s]]
+
+        for s in range(n_scen):
+            best[s] = np.inf
+        for q in range(n_next):
+            for s in range(n_scen):
+                box[s] = 0.0
+            for i in range(box_r0[q], box_r1[q]):
+                for j in range(box_c0[q], box_c1[q]):
+                    row = dgrid[i * uw + j]
+                    for s in range(n_scen):
+                        box[s] += row[s]
+            for s in range(n_scen):
+                if box[s] < best[s]:
+                    best[s] = box[s]
+        expect = 0.0
+        for s in range(n_scen):
+            expect += weights[s] * (const_sum + best[s])
+        out[m] = expect + expect_g
+    return out
+
+
+@njit(cache=True)
+def transition_kernel(post, pis, zs, positive, all_positive, cap):
+    """``T(b~, pi)`` (``eq_transition``) of one grid ``post`` for every ``pis[k]``: ``(K, rows, cols)``.
+
+    ``zs[k]`` is the move normaliser of ``pis[k]`` and ``positive[k]`` where it is
+    positive. As :func:`common.belief.transition`: cells whose normaliser is 0
+    keep their weight, every displacement adds ``pi(y) b~(a - y) / Z(a - y)``
+    (displacements in row-major order, each rounded as ``out + (w * q)``), then the
+    cap.
+    """
+    n_k, size = pis.shape[0], pis.shape[1]
+    radius = (size - 1) // 2
+    rows, cols = post.shape
+    out = np.zeros((n_k, rows, cols))
+    q = np.empty((rows, cols))
+    for k in range(n_k):
+        for r in range(rows):
+            for c in range(cols):
+                if all_positive:
+                    q[r, c] = post[r, c] / zs[k, r, c]
+                elif positive[k, r, c]:
+                    q[r, c] = post[r, c] / zs[k, r, c]
+                    out[k, r, c] = 0.0
+                else:
+                    q[r, c] = 0.0
+                    out[k, r, c] = post[r, c]
+        for i in range(size):
+            for j in range(size):
+                w = pis[k, i, j]
+                if w == 0.0:
+                    continue
+                dr, dc = i - radius, j - radius
+                for r in range(max(0, dr), rows - max(0, -dr)):
+                    for c in range(max(0, dc), cols - max(0, -dc)):
+                        out[k, r, c] = out[k, r, c] + w * q[r - dr, c - dc]
+        for r in range(rows):
+            for c in range(cols):
+                if out[k, r, c] > cap:
+                    out[k, r, c] = cap
+    return out
