@@ -224,57 +224,6 @@ def total_entropy(b: np.ndarray) -> float:
     return float(np.sum(entropy(b)))
 
 
-def move_normaliser_region(pi: np.ndarray, shape: tuple[int, int], rows: slice, cols: slice) -> np.ndarray:
-    """:func:`move_normaliser` evaluated only on the cells ``[rows, cols]`` of the grid."""
-    pi = np.asarray(pi, dtype=np.float64)
-    radius = (pi.shape[-1] - 1) // 2
-    r = np.arange(rows.start, rows.stop)
-    c = np.arange(cols.start, cols.stop)
-    offsets = np.arange(-radius, radius + 1)
-    row_ok = ((r[None, :] + offsets[:, None]) >= 0) & ((r[None, :] + offsets[:, None]) < shape[0])
-    col_ok = ((c[None, :] + offsets[:, None]) >= 0) & ((c[None, :] + offsets[:, None]) < shape[1])
-    # Z[r, c] = sum_{i, j} pi[i, j] row_ok[i, r] col_ok[j, c]
-    return np.einsum("...ij,ir,jc->...rc", pi, row_ok.astype(np.float64), col_ok.astype(np.float64))
-
-
-def transition_window(
-    post_region: np.ndarray,
-    pi: np.ndarray,
-    z_region: np.ndarray,
-    *,
-    offset: tuple[int, int],
-    size: tuple[int, int],
-) -> np.ndarray:
-    """:func:`transition` evaluated on a target window only, from a region around it.
-
-    ``post_region`` is ``(..., h, w)``: the posterior on a grid-clipped region that
-    contains every cell within ``r_mt`` of the target window (cells outside the
-    region are off the grid). ``z_region`` is :func:`move_normaliser_region` on that
-    region. The target window starts at ``offset`` (row, col) inside the region and
-    has ``size`` cells. Equal to slicing :func:`transition` of the whole grid.
-    """
-    radius = (pi.shape[-1] - 1) // 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = np.where(z_region > 0.0, post_region / np.where(z_region > 0.0, z_region, 1.0), 0.0)
-    h, w = post_region.shape[-2:]
-    padded = np.zeros(post_region.shape[:-2] + (h + 2 * radius, w + 2 * radius))
-    padded[..., radius : radius + h, radius : radius + w] = q
-    r0, c0 = offset
-    th, tw = size
-    stay = np.where(z_region > 0.0, 0.0, post_region)[..., r0 : r0 + th, c0 : c0 + tw]
-    out = np.array(stay, copy=True)
-    for i in range(pi.shape[-2]):
-        for j in range(pi.shape[-1]):
-            p = pi[i, j]
-            if p == 0.0:
-                continue
-            dr, dc = i - radius, j - radius
-            sr = r0 - dr + radius
-            sc = c0 - dc + radius
-            out += p * padded[..., sr : sr + th, sc : sc + tw]
-    return np.minimum(out, CAP)
-
-
 def fuse_report(
     belief: np.ndarray, cells: Sequence[tuple[int, int]], observations: Sequence[int], *, pd: float, pf: float
 ) -> np.ndarray:

@@ -272,7 +272,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             kpf[i * rw + j] = kid_plus[i, j]
             otf[i * rw + j] = oth_total[i, j]
 
-    # U(v): T(b) before the cap (in the order of transition_window), constant Phi's, footprints.
+    # U(v): T(b) before the cap (in the summation order of belief.transition), constant Phi's, footprints.
     u_reg = np.empty(n_u, dtype=np.int64)
     u_r = np.empty(n_u, dtype=np.int64)
     u_c = np.empty(n_u, dtype=np.int64)
@@ -401,7 +401,6 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     acc_h = np.empty(max_scen)
     acc_0 = np.empty(max_scen)
     acc_1 = np.empty(max_scen)
-    slot_of = np.empty(max_scen, dtype=np.int64)
     best = np.empty(max_scen)
     box = np.empty(max_scen)
     dgrid = np.empty((n_u, max_scen))

@@ -26,7 +26,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from common import kernels as kernel
-from common.belief import entropy, outcome_likelihoods, posterior
+from common.belief import outcome_likelihoods
 from common.geometry import Position, chebyshev, feasible_moves, window
 
 SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage")
@@ -52,10 +52,6 @@ class Team:
     def _type_dict(self) -> dict[int, int]:
         return dict(self.type_of)
 
-    def table(self, key: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-        """``(L1, L0)`` of the joint outcomes of a cell covered ``key[k]`` times by type ``k``."""
-        return _table(self.types, key)
-
 
 @lru_cache(maxsize=4096)
 def _table(types: tuple[tuple[float, float], ...], key: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -69,21 +65,6 @@ class SearchGeometry:
     sensing_radius: int
     searcher_mobility: int
     target_mobility: int
-
-
-def phi_cells(b: np.ndarray, counts: np.ndarray, team: Team) -> np.ndarray:
-    """``Phi`` (``eq_Phi_def``) per cell: ``b`` is ``(..., n)``, ``counts`` ``(types, n)``."""
-    b = np.asarray(b, dtype=np.float64)
-    tables = _tables_for(team.types)
-    kid = tables.ids(np.asarray(counts, dtype=np.int64))
-    l1, l0 = tables.l1s[kid], tables.l0s[kid]  # (n, outcomes), zero-padded
-    bb = b[..., None]
-    prob = bb * l1 + (1.0 - bb) * l0
-    out = np.sum(prob * entropy(posterior(bb, l1, l0)), axis=-1)
-    empty = kid == 0
-    if np.any(empty):
-        out[..., empty] = entropy(b[..., empty])
-    return out
 
 
 class _Tables:

@@ -7,10 +7,8 @@ import pytest
 
 from common.belief import (
     move_normaliser,
-    move_normaliser_region,
     total_entropy,
     transition,
-    transition_window,
 )
 from common.strategies import strategy_family, uniform_strategy
 
@@ -110,39 +108,3 @@ def test_stacked_strategies_equal_one_at_a_time():
     for k in range(4):
         for n in range(3):
             np.testing.assert_allclose(both[k, n], transition(posts[n], pis[k]), rtol=1e-15)
-
-
-def region_for(window_rows, window_cols, radius, shape):
-    rows = slice(max(0, window_rows.start - radius), min(shape[0], window_rows.stop + radius))
-    cols = slice(max(0, window_cols.start - radius), min(shape[1], window_cols.stop + radius))
-    return rows, cols
-
-
-@pytest.mark.parametrize("window", [((0, 3), (0, 3)), ((2, 5), (1, 4)), ((4, 7), (5, 8)), ((0, 7), (0, 8)), ((3, 4), (7, 8))])
-def test_transition_window_equals_slice_of_full_transition(window):
-    shape = (7, 8)
-    rng = np.random.default_rng(11)
-    post = rng.random(shape)
-    (r0, r1), (c0, c1) = window
-    wr, wc = slice(r0, r1), slice(c0, c1)
-    names, pis = strategy_family(1)
-    for pi in pis:
-        rows, cols = region_for(wr, wc, 1, shape)
-        z = move_normaliser_region(pi, shape, rows, cols)
-        np.testing.assert_allclose(z, move_normaliser(pi, shape)[rows, cols], rtol=1e-14)
-        out = transition_window(
-            post[rows, cols], pi, z, offset=(r0 - rows.start, c0 - cols.start), size=(r1 - r0, c1 - c0)
-        )
-        np.testing.assert_allclose(out, transition(post, pi)[wr, wc], rtol=1e-13, atol=1e-15)
-
-
-def test_transition_window_on_a_stack_of_posteriors():
-    shape = (6, 6)
-    rng = np.random.default_rng(5)
-    posts = rng.random((4,) + shape)
-    pi = strategy_family(1)[1][7]
-    wr, wc = slice(1, 4), slice(2, 6)
-    rows, cols = region_for(wr, wc, 1, shape)
-    z = move_normaliser_region(pi, shape, rows, cols)
-    out = transition_window(posts[:, rows, cols], pi, z, offset=(wr.start - rows.start, wc.start - cols.start), size=(3, 4))
-    np.testing.assert_allclose(out, transition(posts, pi)[:, wr, wc], rtol=1e-13, atol=1e-15)
