@@ -23,6 +23,7 @@ from pathlib import Path
 from common.errors import MtsError, RunError
 
 PARENT_ENV = "MTS_LAUNCHER_PID"
+RECORDING_ID_ENV = "MTS_RECORDING_ID"  # the run's shared Rerun recording id (re-exported by common.recording)
 STOP_GRACE_S = 10.0
 
 
@@ -73,6 +74,37 @@ def role_main(name: str, body: Callable[[], int]) -> int:
     except MtsError as exc:
         print(f"{name}: {exc}", file=sys.stderr, flush=True)
         return 2
+
+
+def add_record_args(parser) -> None:
+    """``--record DIR`` and ``--recording-id ID``: a role's part of the run's Rerun recording (DESIGN.md 8)."""
+    parser.add_argument("--record", metavar="DIR",
+                        help="write this process's part of the run's Rerun recording to "
+                             "DIR/recording/<role>[-<id>].rrd, flushed every step (`mts replay DIR` merges "
+                             "the parts); default: no recording")
+    parser.add_argument("--recording-id", metavar="ID",
+                        help=f"the recording id every process of the run shares (default: ${RECORDING_ID_ENV}, "
+                             "else one derived from --run-id, so roles started by hand with the same "
+                             "--run-id share a recording)")
+
+
+def open_recorder(args, *, role: str, role_id: int | None, config: dict):
+    """This role's :class:`common.recording.Recorder` for ``--record DIR``, or None without it.
+
+    rerun is imported only here, so a role that does not record never loads it.
+    The id is ``--recording-id``, else ``$MTS_RECORDING_ID`` (set by ``mts run``),
+    else :func:`common.recording.recording_id_for` of the run id.
+    """
+    if not getattr(args, "record", None):
+        return None
+    from common import recording  # noqa: PLC0415 (heavy: rerun)
+
+    rid = args.recording_id or os.environ.get(RECORDING_ID_ENV) or recording.recording_id_for(args.run_id)
+    try:
+        path = recording.part_path(args.record, role, role_id)
+        return recording.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config)
+    except OSError as exc:
+        raise RunError(f"cannot write the recording in {args.record}: {exc.strerror or exc}") from None
 
 
 # ------------------------------------------------------------------ launcher side
@@ -149,13 +181,20 @@ def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> N
 
 
 class Launcher:
-    """Start the server, wait for its endpoint, start the target and searchers, wait for all."""
+    """Start the server, wait for its endpoint, start the target and searchers, wait for all.
+
+    With ``recording_id``, every role records its part of the run's Rerun
+    recording into ``out/recording/`` (``--record out``) under that id (passed
+    in ``$MTS_RECORDING_ID``); merging the parts is the caller's job, once all
+    roles ended.
+    """
 
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
                  listen: str, faults: str | None, join_timeout_s: float,
-                 process_faults: list[dict] | None = None):
+                 process_faults: list[dict] | None = None, recording_id: str | None = None):
         self.out = out
         self.run_id = run_id
+        self.recording_id = recording_id
         self.config_argv = config_argv
         self.searcher_ids = searcher_ids
         self.listen = listen
@@ -174,10 +213,14 @@ class Launcher:
         argv = [sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats), *extra]
         if self.faults:
             argv += ["--faults", self.faults]
+        if self.recording_id is not None:
+            argv += ["--record", str(self.out)]
         return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
 
     def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL) -> None:
         env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        if self.recording_id is not None:
+            env[RECORDING_ID_ENV] = self.recording_id
         with open(role.log_path, "wb") as log:
             role.proc = subprocess.Popen(role.argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=log,
                                          env=env, text=stdout is subprocess.PIPE)

@@ -30,28 +30,30 @@ draws the whole track so far while the belief shows the current step.
 Only the ``sim`` and ``server`` roles embed the default blueprint and send
 the recording name and config property (one copy per merged recording).
 
-How a process uses it (``mts run``), a few lines per role::
+How the processes of ``mts run`` use it (each role with ``--record DIR``; see
+:func:`common.launcher.open_recorder`), one call and a flush per step, on the
+main loop thread, never in a zenoh callback::
 
-    from common import recording
-    rid = ...  # one id per run: recording.new_recording_id() in the launcher, passed to every
-               # process by argv or by the environment variable recording.RECORDING_ID_ENV
+    rid = recording.new_recording_id()  # launcher: one id per run, passed to every role in the
+                                        # environment variable RECORDING_ID_ENV (or --recording-id);
+                                        # roles started by hand default to recording_id_for(run_id)
     rec = recording.Recorder(recording.part_path(run_dir, "server"), recording_id=rid,
                              role="server", config=config)
     rec.server_step(record)          # server: the step record it writes to the trace
     rec = recording.Recorder(recording.part_path(run_dir, "searcher", sid), recording_id=rid,
                              role="searcher", role_id=sid, config=config)
     prev, before = model.position, model.last_values   # searcher, before the move of step t
-    ...                              # begin_step / propose / commit (t = 0: no move)
+    ...                              # begin_step / propose / commit (t = 0: no move), sense, report
     fresh = model.last_values if model.last_values is not before else None  # None: inertia/explore
     rec.searcher_step(t, searcher_id=sid, position=model.position,
                       values=recording.move_values(prev, fresh, config=config))
     rec = recording.Recorder(recording.part_path(run_dir, "target"), recording_id=rid,
                              role="target", config=config)
-    rec.target_step(t, position=model.position)       # target
-    rec.flush()                      # every role, at every checkpoint
+    rec.target_step(t, position=model.position)       # target, after its move for t
+    rec.flush()                      # every role, every step
     rec.close()                      # at the end (also safe after an error)
-    recording.merge_recordings(sorted((run_dir / "recording").glob("*.rrd")),
-                               run_dir / "recording.rrd")   # launcher, after all roles ended
+    recording.merge_recordings(parts, run_dir / "recording.rrd", remove_parts=True)
+                                     # launcher, after all roles ended (this run's parts only)
 
 Part files have no RRD footer (bounded memory, see the note at the imports):
 read them with ``RrdReader(path).stream()``, or open them in the viewer as
@@ -101,9 +103,9 @@ finally:
 
 from common.errors import RunError
 from common.geometry import feasible_moves
+from common.launcher import RECORDING_ID_ENV  # noqa: F401 (re-exported: defined there so roles need no rerun)
 
 APPLICATION_ID = "mts"
-RECORDING_ID_ENV = "MTS_RECORDING_ID"
 TIMELINE = "step"
 PARTS_DIR = "recording"
 RECORDING_FILE = "recording.rrd"
@@ -122,6 +124,16 @@ SEARCHER_COLORS = (
 def new_recording_id() -> str:
     """A fresh recording id for one run (shared by all its processes)."""
     return str(uuid.uuid4())
+
+
+def recording_id_for(run_id: str) -> str:
+    """The recording id of roles started by hand without one: a UUID derived from the run id.
+
+    Every role of a run is given the same ``--run-id``, so they agree on this
+    id with no extra flag (two runs reusing one run id would then share a
+    recording id too: ``mts run`` gives each run a fresh id instead).
+    """
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"mts/v1/{run_id}"))
 
 
 def part_path(run_dir: str | Path, role: str, role_id: int | None = None) -> Path:
@@ -404,7 +416,11 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
     out = Path(out)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     cmd = [rerun_cli(), "rrd", "optimize", *map(str, nonempty), "-o", str(tmp)]
-    proc = subprocess.run(cmd, env=rerun_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, env=rerun_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    except BaseException:  # interrupted (Ctrl-C): subprocess.run has killed rerun; leave no temporary
+        tmp.unlink(missing_ok=True)
+        raise
     if proc.returncode != 0 or not tmp.exists():
         tmp.unlink(missing_ok=True)
         raise RunError(f"merging the recording failed (rerun rrd optimize exit {proc.returncode}): "

@@ -11,6 +11,10 @@ the order of :mod:`common.sim`. Per step ``t`` (on the broadcast ``b(t)``):
 2. Publish the final coverage ``(t, round K)``, query the target's presence
    answer for the coverage square, draw the noise (``sense``), publish the report.
 
+With ``--record DIR``, once the report is out (off the critical path), the
+searcher logs its position, track, coverage and, when it computed them this
+step, its lookahead values to its part of the run's Rerun recording, flushed.
+
 Neighbours are the members of the broadcast (the searchers the server still
 counts); a neighbour whose liveliness token is gone is not waited for, and a
 message that does not arrive by the deadline is replaced by the last known
@@ -26,7 +30,7 @@ from common.agents import SearcherModel, geometry_of, initial_positions
 from common.config import DEFAULTS
 from common.errors import DecodeError, RunError
 from common.keys import Keys
-from common.launcher import role_main
+from common.launcher import add_record_args, open_recorder, role_main
 from common.messages import (
     Belief,
     Coverage,
@@ -48,8 +52,9 @@ class _Stopped(Exception):
 
 
 class Searcher:
-    def __init__(self, node: Node, config: dict, searcher_id: int):
+    def __init__(self, node: Node, config: dict, searcher_id: int, *, recorder=None):
         self.node, self.keys = node, node.keys
+        self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
         self.id = searcher_id
         self.ids = [s["id"] for s in config["searchers"]]
@@ -197,13 +202,14 @@ class Searcher:
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
         return None
 
-    def step(self, belief: Belief) -> None:
+    def step(self, belief: Belief) -> bool:
+        """Step ``belief.t``; False if the server no longer counts this searcher (nothing done)."""
         t, model, K = belief.t, self.model, self.K
         self.t = t
         deadline = time.monotonic() + belief.deadline_ms / 1000.0
         if self.id not in belief.members:
             self.node.log(f"step {t}: the server does not count this searcher any more")
-            return
+            return False
         peers = [j for j in belief.members if j != self.id]
         if t > 0:
             prev = self.wait_coverage(t - 1, K, peers, {j: self.last_final[j][1] for j in peers}, deadline)
@@ -222,12 +228,27 @@ class Searcher:
         cells = model.coverage()
         presence = self.sense(t, cells, deadline)
         if presence is None:
-            return
+            return True
         bits = model.sense(presence)
         self.sent_report = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
         self.node.publish(self.keys.report(self.id), self.sent_report, channel="report")
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
+        return True
+
+    def record(self, t: int, previous: tuple[int, int], values_before) -> None:
+        """Log step ``t`` (main thread: rerun's ``set_time`` is thread-local) and flush.
+
+        The lookahead values are logged only if this step's ``propose`` computed
+        them (a new ``last_values`` array; not when inertia kept the searcher
+        still or it explored), exactly as ``mts sim`` decides.
+        """
+        from common.recording import move_values  # noqa: PLC0415 (rerun is loaded only when recording)
+
+        fresh = self.model.last_values if self.model.last_values is not values_before else None
+        self.recorder.searcher_step(t, searcher_id=self.id, position=self.model.position,
+                                    values=move_values(previous, fresh, config=self.config))
+        self.recorder.flush()
 
     def run(self) -> None:
         try:
@@ -235,7 +256,9 @@ class Searcher:
                 while not self.beliefs:
                     self.pump(None)
                 t = min(self.beliefs)
-                self.step(self.beliefs.pop(t))
+                previous, values_before = self.model.position, self.model.last_values
+                if self.step(self.beliefs.pop(t)) and self.recorder is not None:
+                    self.record(t, previous, values_before)
                 for old in [s for s in self.beliefs if s <= t]:
                     del self.beliefs[old]
         except _Stopped:
@@ -248,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_endpoint_args(parser, server=False)
     parser.add_argument("--join-timeout-ms", type=int, default=DEFAULTS["network"]["join_timeout_ms"],
                         help="how long to wait for the server at start")
+    add_record_args(parser)
     return parser
 
 
@@ -259,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
 def _search(args: argparse.Namespace) -> int:
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
-    node = None
+    node = recorder = None
     info = {"role": "searcher", "id": args.id}
     try:
         with open_session(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
@@ -270,7 +294,8 @@ def _search(args: argparse.Namespace) -> int:
             node.name = f"searcher {reply.id}"
             node.faults = load_faults(args.faults, seed=config["seed"], name=node.name)
             info["id"] = reply.id
-            searcher = Searcher(node, config, reply.id)
+            recorder = open_recorder(args, role="searcher", role_id=reply.id, config=config)
+            searcher = Searcher(node, config, reply.id, recorder=recorder)
             node.subscribe(keys.belief, "belief")
             node.subscribe(keys.coverage_all, "coverage")
             node.subscribe(keys.stop, "stop")
@@ -281,6 +306,8 @@ def _search(args: argparse.Namespace) -> int:
             finally:
                 info["lookahead_expectation"] = "monte_carlo" if searcher.model.used_monte_carlo else "exact"
     finally:
+        if recorder is not None:
+            recorder.close()
         if node is not None:
             node.write_stats(args.stats, **info)
     return 0

@@ -7,8 +7,9 @@ and their last known positions), collect the reports of the live members for
 goes is no longer waited for), collect the target's truth, then call
 ``ServerModel.step`` exactly as :mod:`common.sim` does (reports in id order; a
 missing report is missing evidence, ``obs: null``, at the last known position),
-broadcast ``b(t+1)`` and only then write the trace line, so the searchers
-decide while the line is serialised.
+broadcast ``b(t+1)`` and only then write the trace line (and, with ``--record
+DIR``, log the step to its part of the run's Rerun recording, flushed), so the
+searchers decide while the line is serialised and the step logged.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from common.agents import ServerModel, geometry_of, initial_positions
 from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
 from common.errors import DecodeError, RunError
 from common.keys import Keys
-from common.launcher import role_main
+from common.launcher import add_record_args, open_recorder, role_main
 from common.messages import (
     Belief,
     JoinReply,
@@ -52,8 +53,10 @@ STOP_WAIT_S = 5.0
 
 
 class Server:
-    def __init__(self, node: Node, config: dict, value: TargetValue, out: Path, *, status: bool):
+    def __init__(self, node: Node, config: dict, value: TargetValue, out: Path, *, status: bool,
+                 recorder=None):
         self.node, self.keys = node, node.keys
+        self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
         self.value = value
         self.out = out
@@ -281,6 +284,9 @@ class Server:
                     self.t, self.reports, self.truth = t + 1, {}, None
                     self.broadcast(t + 1)
                 trace.write(record)
+                if self.recorder is not None:  # main thread (rerun's set_time is thread-local)
+                    self.recorder.server_step(record)
+                    self.recorder.flush()  # before the status line: "status t" means step t is on disk
                 if self.status:
                     self.announce("status " + json.dumps({
                         "t": t, "entropy": record["entropy"], "max_cell_entropy": record["max_cell_entropy"],
@@ -322,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_endpoint_args(parser, server=True)
     parser.add_argument("--out", metavar="DIR", help="run directory (default: a new folder under runs/)")
     parser.add_argument("--status", action="store_true", help="print one status line per step on stdout")
+    add_record_args(parser)
     return parser
 
 
@@ -336,7 +343,7 @@ def _serve(args: argparse.Namespace) -> int:
     faults = load_faults(args.faults, seed=config["seed"], name="server")
     out = new_run_dir(args.out)
     value = target_value(config, quiet=True)
-    node = None
+    node = recorder = None
     try:
         with open_session(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect,
                           adminspace=True) as session:
@@ -347,7 +354,8 @@ def _serve(args: argparse.Namespace) -> int:
             node.watch_alive()
             node.declare_alive("server")
             print("listening " + " ".join(listen_locators(session)), flush=True)
-            server = Server(node, config, value, out, status=args.status)
+            recorder = open_recorder(args, role="server", role_id=None, config=config)
+            server = Server(node, config, value, out, status=args.status, recorder=recorder)
             try:
                 result = server.run()
             except BaseException:
@@ -364,6 +372,8 @@ def _serve(args: argparse.Namespace) -> int:
                          else f"not detected within {result['steps']} steps")
                 print(f"done: {found}; trace and summary in {out}", flush=True)
     finally:
+        if recorder is not None:
+            recorder.close()
         if node is not None:
             node.write_stats(args.stats, role="server", id=None)
     return 0

@@ -5,7 +5,9 @@ A thin shell around :class:`common.agents.TargetModel`. On the broadcast ``b(t)`
 searchers' positions of ``t - 1`` carried by the broadcast; then it publishes
 its true position (for the server's trace only) and answers the sense queries
 of ``t``. A query that arrives before the move for its step waits; a repeated
-query gets the cached answer (idempotence by ``(t, id)``).
+query gets the cached answer (idempotence by ``(t, id)``). With ``--record
+DIR``, once the step's queries are answered, it logs the true position to its
+part of the run's Rerun recording, flushed.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from common.commands._shared import target_value
 from common.config import DEFAULTS
 from common.errors import DecodeError, RunError
 from common.keys import Keys
-from common.launcher import role_main
+from common.launcher import add_record_args, open_recorder, role_main
 from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
 from common.rng import streams
 from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session
@@ -26,8 +28,9 @@ KEEP_STEPS = 4  # answers kept for repeated queries
 
 
 class Target:
-    def __init__(self, node: Node, config: dict):
+    def __init__(self, node: Node, config: dict, *, recorder=None):
         self.node, self.keys = node, node.keys
+        self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
         self.ids = [s["id"] for s in config["searchers"]]
         self.geo = geometry_of(config)
@@ -80,6 +83,9 @@ class Target:
         waiting, self.pending = self.pending, []
         for query, request in waiting:
             self.answer(query, request)
+        if self.recorder is not None:  # main thread (rerun's set_time is thread-local), after the answers
+            self.recorder.target_step(msg.t, position=self.model.position)
+            self.recorder.flush()
 
     def on_sense(self, query) -> None:
         node = self.node
@@ -135,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_endpoint_args(parser, server=False)
     parser.add_argument("--join-timeout-ms", type=int, default=DEFAULTS["network"]["join_timeout_ms"],
                         help="how long to wait for the server at start")
+    add_record_args(parser)
     return parser
 
 
@@ -146,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
 def _play(args: argparse.Namespace) -> int:
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
-    node = None
+    node = recorder = None
     try:
         with open_session(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
                           retry_s=timeout_s) as session:
@@ -154,7 +161,8 @@ def _play(args: argparse.Namespace) -> int:
             reply = node.join(role="target", node_id=None, timeout_s=timeout_s)
             config = reply.config
             node.faults = load_faults(args.faults, seed=config["seed"], name="target")
-            target = Target(node, config)
+            recorder = open_recorder(args, role="target", role_id=None, config=config)
+            target = Target(node, config, recorder=recorder)
             node.subscribe(keys.belief, "belief")
             node.subscribe(keys.stop, "stop")
             node.queryable(keys.sense, "sense")
@@ -162,6 +170,8 @@ def _play(args: argparse.Namespace) -> int:
             node.declare_alive("target")
             target.run()
     finally:
+        if recorder is not None:
+            recorder.close()
         if node is not None:
             node.write_stats(args.stats, role="target", id=None)
     return 0

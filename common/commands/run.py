@@ -1,9 +1,14 @@
 """``mts run``: one run as N + 2 OS processes (server, N searchers, target) over zenoh on this machine.
 
-Writes the same run directory as ``mts sim`` (``trace.jsonl``, ``summary.json``)
-plus ``logs/`` (each role's stderr and message counters). With no arguments it
-runs E1 (the defaults) into a new folder under ``runs/``. Exits non-zero if any
-role failed; Ctrl-C or SIGTERM stops every role.
+Writes the same run directory as ``mts sim`` (``trace.jsonl``, ``summary.json``,
+``recording.rrd``) plus ``logs/`` (each role's stderr and message counters). With
+no arguments it runs E1 (the defaults) into a new folder under ``runs/``. Exits
+non-zero if any role failed; Ctrl-C or SIGTERM stops every role.
+
+Recording (unless ``--no-record``): every role logs what it knows to its own part
+``DIR/recording/<role>[-<id>].rrd`` under one recording id made here, flushed every
+step; once every role has ended (also after a failure, a killed role or Ctrl-C)
+the parts are merged into ``DIR/recording.rrd`` for ``mts replay DIR``.
 """
 
 from __future__ import annotations
@@ -17,8 +22,9 @@ import time
 from pathlib import Path
 
 from common import config as config_mod
+from common import recording
 from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
-from common.errors import ConfigError, DecodeError
+from common.errors import ConfigError, DecodeError, RunError
 from common.launcher import Launcher
 from common.trace import read_trace
 from common.transport import COUNTERS, read_faults_file
@@ -37,6 +43,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--faults", metavar="FILE.toml",
                         help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.add_argument("--no-record", dest="record", action="store_false",
+                        help=f"write no Rerun recording (default: DIR/{recording.RECORDING_FILE}, merged from one "
+                             f"part per process)")
+    parser.add_argument("--keep-parts", action="store_true",
+                        help=f"keep the per-process parts DIR/{recording.PARTS_DIR}/*.rrd after merging them")
     parser.set_defaults(handler=main)
 
 
@@ -116,6 +127,8 @@ def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
         summary["lookahead_expectation"] = expectation
     if launcher.fault_log:
         summary["process_faults"] = launcher.fault_log
+    if launcher.recording_id is not None:
+        summary["recording_id"] = launcher.recording_id
     write_json(out / "summary.json", summary)
     return summary
 
@@ -135,38 +148,65 @@ def main(args: argparse.Namespace) -> int:
     config_argv = (["--config", args.config] if args.config else []) + [
         item for o in overrides for item in ("--set", o)
     ] + (["--seed", str(args.seed)] if args.seed is not None else [])
+    old_parts = set(_parts(out))  # a reused --out: earlier runs' parts are not this run's
     launcher = Launcher(
         out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
         searcher_ids=ids, listen=args.listen, faults=args.faults and str(Path(args.faults).resolve()),
         join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0,
-        process_faults=process_faults,
+        process_faults=process_faults, recording_id=recording.new_recording_id() if args.record else None,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     signum = None
+    merged: Path | None = None
+    problem: str | None = None  # why there is no merged recording (when recording)
     try:
-        launcher.start()
-        launcher.wait(on_status=status)
-    except _Signalled as exc:
-        signum = exc.signum
-    finally:
         try:
-            launcher.stop()
-        except _Signalled:
-            launcher.stop(grace_s=0.5)
+            launcher.start()
+            launcher.wait(on_status=status)
+        except _Signalled as exc:
+            signum = exc.signum
+        finally:
+            try:
+                launcher.stop()
+            except _Signalled:
+                launcher.stop(grace_s=0.5)
+            status.close()
+        if args.record:  # every role has ended: the parts are complete (a killed role's up to its last flush)
+            merged, problem = _merge(out, [p for p in _parts(out) if p not in old_parts], keep=args.keep_parts)
+    except _Signalled as exc:  # a signal while merging: the parts stay for mts replay to merge
+        signum = signum or exc.signum
+        problem = f"merging was interrupted by {signal.Signals(exc.signum).name}"
+    finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        status.close()
     summary = _summary(launcher, out, interrupted=signum is not None)
     failed = launcher.failed()
+    if problem is not None:
+        print(f"mts run: no {recording.RECORDING_FILE}: {problem}", file=sys.stderr)
     if not args.quiet or failed or signum is not None:
-        _report(summary, launcher, out, signum=signum)
+        _report(summary, launcher, out, signum=signum, merged=merged, recorded=args.record)
     if signum is not None:
         return 128 + signum
-    return 1 if failed else 0
+    return 1 if failed or problem is not None else 0
 
 
-def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None) -> None:
+def _parts(out: Path) -> list[Path]:
+    return sorted((out / recording.PARTS_DIR).glob("*.rrd"))
+
+
+def _merge(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | None, str | None]:
+    """Merge this run's parts into ``out/recording.rrd``: (its path, None) or (None, why not)."""
+    if not any(p.stat().st_size > 0 for p in parts):
+        return None, f"no process recorded anything ({len(parts)} part file(s) in {out / recording.PARTS_DIR})"
+    try:
+        return recording.merge_recordings(parts, out / recording.RECORDING_FILE, remove_parts=not keep), None
+    except RunError as exc:
+        return None, f"{exc}; the parts are in {out / recording.PARTS_DIR} (mts replay {out} merges them)"
+
+
+def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None, merged: Path | None,
+            recorded: bool) -> None:
     if signum is not None:
         print(f"mts run: stopped by {signal.Signals(signum).name}; every role was stopped", file=sys.stderr)
     for role in launcher.failed():
@@ -187,4 +227,7 @@ def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None)
     m = summary["messages"]
     print(f"{verdict}{timing}; {len(launcher.roles)} processes; messages sent {m['sent']}, received "
           f"{m['received']}, dropped {m['dropped']}, rejected {m['rejected']}, late {m['late']}")
-    print(f"run directory {out}; replay it with: mts replay {out}")
+    if merged is not None:
+        print(f"run directory {out}; recording {merged}; replay it with: mts replay {out}")
+    else:
+        print(f"run directory {out} ({'no recording' if recorded else 'no recording: --no-record'})")
