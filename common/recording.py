@@ -73,6 +73,7 @@ every rerun CLI process (merge, viewer) with ``CI=1``, so it never phones home.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import json
 import os
@@ -80,6 +81,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 import uuid
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -223,6 +225,21 @@ def blueprint(config: dict) -> rrb.Blueprint:
     )
 
 
+def _costed(method):
+    """Charge a :class:`Recorder` method's wall and thread CPU time to the recorder's cost counters."""
+
+    @functools.wraps(method)
+    def timed(self, *args, **kwargs):
+        wall, cpu = time.perf_counter(), time.thread_time()
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            self.busy_s += time.perf_counter() - wall
+            self.busy_cpu_s += time.thread_time() - cpu
+
+    return timed
+
+
 class Recorder:
     """One process's part of a run's recording, streamed to ``path`` (file sink set before logging).
 
@@ -243,6 +260,9 @@ class Recorder:
         self.alpha = float(config["alpha"])
         self._last: dict[str, list[float]] = {}  # entity -> last logged cell centre (for track segments)
         self._closed = False
+        # what recording costs this process: wall and CPU time of its thread in the step calls and flushes
+        self.busy_s = self.busy_cpu_s = 0.0
+        self.flushes = 0
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
         primary = role in ("sim", "server")
         # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
@@ -267,6 +287,7 @@ class Recorder:
 
     # -- server -------------------------------------------------------------------------------------
 
+    @_costed
     def server_step(self, record: dict) -> None:
         """The server's view of step ``t`` from its trace step record (DESIGN.md section 5)."""
         self._at(record["t"])
@@ -295,6 +316,7 @@ class Recorder:
 
     # -- searcher -----------------------------------------------------------------------------------
 
+    @_costed
     def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
                       values: dict | None = None) -> None:
         """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
@@ -321,6 +343,7 @@ class Recorder:
 
     # -- target -------------------------------------------------------------------------------------
 
+    @_costed
     def target_step(self, t: int, *, position: Sequence[int]) -> None:
         """The true target position at step ``t`` (distinct style: red, larger)."""
         self._at(t)
@@ -347,9 +370,17 @@ class Recorder:
 
     # -- lifecycle ----------------------------------------------------------------------------------
 
+    @_costed
     def flush(self, *, timeout_s: float = 10.0) -> None:
         """Push everything logged so far to the file (blocking): call at every checkpoint."""
         self.stream.flush(timeout_sec=timeout_s)
+        self.flushes += 1
+
+    def cost(self) -> dict:
+        """Per flushed step: wall ms (waits for rerun's writer threads included) and CPU ms of this thread."""
+        n = max(self.flushes, 1)
+        return {"steps": self.flushes, "ms_per_step": 1000.0 * self.busy_s / n,
+                "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n}
 
     def close(self) -> None:
         """Flush, write the footer and close the file sink (idempotent)."""

@@ -305,6 +305,8 @@ def _search(args: argparse.Namespace) -> int:
                 searcher.run()
             finally:
                 info["lookahead_expectation"] = "monte_carlo" if searcher.model.used_monte_carlo else "exact"
+                if recorder is not None:
+                    info["recording"] = recorder.cost()
     finally:
         if recorder is not None:
             recorder.close()

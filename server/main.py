@@ -375,5 +375,6 @@ def _serve(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
         if node is not None:
-            node.write_stats(args.stats, role="server", id=None)
+            node.write_stats(args.stats, role="server", id=None,
+                             **({"recording": recorder.cost()} if recorder is not None else {}))
     return 0

@@ -173,5 +173,6 @@ def _play(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
         if node is not None:
-            node.write_stats(args.stats, role="target", id=None)
+            node.write_stats(args.stats, role="target", id=None,
+                             **({"recording": recorder.cost()} if recorder is not None else {}))
     return 0

@@ -129,6 +129,9 @@ def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
         summary["process_faults"] = launcher.fault_log
     if launcher.recording_id is not None:
         summary["recording_id"] = launcher.recording_id
+        # per process: what logging and flushing its part cost its main loop, per step
+        summary["recording_cost"] = {stats.get("name", "?"): stats["recording"]
+                                     for stats in launcher.role_stats() if "recording" in stats}
     write_json(out / "summary.json", summary)
     return summary
 

@@ -155,6 +155,11 @@ def test_all_parts_and_the_merged_file_share_one_recording_id(run_and_sim):
     run_dir, _, stdout = run_and_sim
     summary = json.loads((run_dir / "summary.json").read_text())
     rid = summary["recording_id"]
+    # every process says what its recording cost (a number, not asserted on: speed is mts bench's)
+    cost = summary["recording_cost"]
+    assert sorted(cost) == ["searcher 0", "searcher 1", "server", "target"]
+    assert all(c["steps"] == len(read_trace(run_dir / "trace.jsonl")[1]) and c["cpu_ms_per_step"] > 0
+               for c in cost.values())
     parts = sorted((run_dir / "recording").glob("*.rrd"))
     assert [p.name for p in parts] == ["searcher-0.rrd", "searcher-1.rrd", "server.rrd", "target.rrd"]
     for part in parts:
