@@ -103,8 +103,10 @@ def open_recorder(args, *, role: str, role_id: int | None, config: dict):
     try:
         path = recording.part_path(args.record, role, role_id)
         return recording.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config)
-    except OSError as exc:
+    except OSError as exc:  # the folder
         raise RunError(f"cannot write the recording in {args.record}: {exc.strerror or exc}") from None
+    except RuntimeError as exc:  # rerun's file sink ("Failed to create file: ...")
+        raise RunError(f"cannot write the recording in {args.record}: {exc}") from None
 
 
 # ------------------------------------------------------------------ launcher side

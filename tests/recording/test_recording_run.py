@@ -316,3 +316,17 @@ def test_roles_started_by_hand_record_with_a_shared_id(started, tmp_path):
     assert [s.recording_id for s in merged.recordings()] == [expected]
     assert sorted(merged.temporal("/world/searchers/1", "Points2D:positions")) == list(range(len(steps))) == \
         list(range(5))
+
+
+def test_an_unwritable_record_folder_is_one_clear_line(started, tmp_path):
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("")
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        ep = f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+    server = started.start([sys.executable, "-m", "server", "--out", str(tmp_path / "run"), "--listen", ep,
+                            "--record", str(not_a_folder), *[x for s in TRAINING for x in ("--set", s)]],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, err = server.communicate(timeout=RUN_TIMEOUT_S)
+    assert server.returncode == 1
+    assert err.strip().splitlines()[-1].startswith(f"server: cannot write the recording in {not_a_folder}: ")
