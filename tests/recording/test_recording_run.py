@@ -271,7 +271,13 @@ def test_ctrl_c_still_merges_the_steps_so_far(started, tmp_path):
     # the server logs a step right after its trace line: the last line may have missed its log
     assert sorted(entropy) == list(range(len(entropy))) and len(steps) - 1 <= len(entropy) <= len(steps)
     assert [entropy[t][0] for t in sorted(entropy)] == [s["entropy"] for s in steps[:len(entropy)]]
-    assert sorted(rec.temporal("/world/target", "Points2D:positions"))[:len(entropy)] == sorted(entropy)
+    # the target logs a step after it has sent its truth for it (one step behind the server at most), and
+    # it moves for b(t + 1), which the server sends before its trace line of t (one step ahead at most)
+    target = rec.temporal("/world/target", "Points2D:positions")
+    assert sorted(target) == list(range(len(target))) and len(entropy) - 1 <= len(target) <= len(steps) + 1
+    for t in target:
+        if t < len(steps):
+            np.testing.assert_allclose(target[t], [cell_xy(steps[t]["target"])], atol=XY_TOL)
 
 
 def test_no_record_writes_no_recording(started, tmp_path):
