@@ -30,28 +30,30 @@ draws the whole track so far while the belief shows the current step.
 Only the ``sim`` and ``server`` roles embed the default blueprint and send
 the recording name and config property (one copy per merged recording).
 
-How a process uses it (``mts run``), a few lines per role::
+How the processes of ``mts run`` use it (each role with ``--record DIR``; see
+:func:`common.launcher.open_recorder`), one call and a flush per step, on the
+main loop thread, never in a zenoh callback::
 
-    from common import recording
-    rid = ...  # one id per run: recording.new_recording_id() in the launcher, passed to every
-               # process by argv or by the environment variable recording.RECORDING_ID_ENV
+    rid = recording.new_recording_id()  # launcher: one id per run, passed to every role in the
+                                        # environment variable RECORDING_ID_ENV (or --recording-id);
+                                        # roles started by hand default to recording_id_for(run_id)
     rec = recording.Recorder(recording.part_path(run_dir, "server"), recording_id=rid,
                              role="server", config=config)
     rec.server_step(record)          # server: the step record it writes to the trace
     rec = recording.Recorder(recording.part_path(run_dir, "searcher", sid), recording_id=rid,
                              role="searcher", role_id=sid, config=config)
     prev, before = model.position, model.last_values   # searcher, before the move of step t
-    ...                              # begin_step / propose / commit (t = 0: no move)
+    ...                              # begin_step / propose / commit (t = 0: no move), sense, report
     fresh = model.last_values if model.last_values is not before else None  # None: inertia/explore
     rec.searcher_step(t, searcher_id=sid, position=model.position,
                       values=recording.move_values(prev, fresh, config=config))
     rec = recording.Recorder(recording.part_path(run_dir, "target"), recording_id=rid,
                              role="target", config=config)
-    rec.target_step(t, position=model.position)       # target
-    rec.flush()                      # every role, at every checkpoint
+    rec.target_step(t, position=model.position)       # target, after its move for t
+    rec.flush()                      # every role, every step
     rec.close()                      # at the end (also safe after an error)
-    recording.merge_recordings(sorted((run_dir / "recording").glob("*.rrd")),
-                               run_dir / "recording.rrd")   # launcher, after all roles ended
+    recording.merge_recordings(parts, run_dir / "recording.rrd", remove_parts=True)
+                                     # launcher, after all roles ended (this run's parts only)
 
 Part files have no RRD footer (bounded memory, see the note at the imports):
 read them with ``RrdReader(path).stream()``, or open them in the viewer as
@@ -71,6 +73,7 @@ every rerun CLI process (merge, viewer) with ``CI=1``, so it never phones home.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import json
 import os
@@ -78,6 +81,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 import uuid
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -101,9 +105,9 @@ finally:
 
 from common.errors import RunError
 from common.geometry import feasible_moves
+from common.launcher import RECORDING_ID_ENV  # noqa: F401 (re-exported: defined there so roles need no rerun)
 
 APPLICATION_ID = "mts"
-RECORDING_ID_ENV = "MTS_RECORDING_ID"
 TIMELINE = "step"
 PARTS_DIR = "recording"
 RECORDING_FILE = "recording.rrd"
@@ -122,6 +126,16 @@ SEARCHER_COLORS = (
 def new_recording_id() -> str:
     """A fresh recording id for one run (shared by all its processes)."""
     return str(uuid.uuid4())
+
+
+def recording_id_for(run_id: str) -> str:
+    """The recording id of roles started by hand without one: a UUID derived from the run id.
+
+    Every role of a run is given the same ``--run-id``, so they agree on this
+    id with no extra flag (two runs reusing one run id would then share a
+    recording id too: ``mts run`` gives each run a fresh id instead).
+    """
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"mts/v1/{run_id}"))
 
 
 def part_path(run_dir: str | Path, role: str, role_id: int | None = None) -> Path:
@@ -211,6 +225,21 @@ def blueprint(config: dict) -> rrb.Blueprint:
     )
 
 
+def _costed(method):
+    """Charge a :class:`Recorder` method's wall and thread CPU time to the recorder's cost counters."""
+
+    @functools.wraps(method)
+    def timed(self, *args, **kwargs):
+        wall, cpu = time.perf_counter(), time.thread_time()
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            self.busy_s += time.perf_counter() - wall
+            self.busy_cpu_s += time.thread_time() - cpu
+
+    return timed
+
+
 class Recorder:
     """One process's part of a run's recording, streamed to ``path`` (file sink set before logging).
 
@@ -231,6 +260,9 @@ class Recorder:
         self.alpha = float(config["alpha"])
         self._last: dict[str, list[float]] = {}  # entity -> last logged cell centre (for track segments)
         self._closed = False
+        # what recording costs this process: wall and CPU time of its thread in the step calls and flushes
+        self.busy_s = self.busy_cpu_s = 0.0
+        self.flushes = 0
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
         primary = role in ("sim", "server")
         # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
@@ -255,6 +287,7 @@ class Recorder:
 
     # -- server -------------------------------------------------------------------------------------
 
+    @_costed
     def server_step(self, record: dict) -> None:
         """The server's view of step ``t`` from its trace step record (DESIGN.md section 5)."""
         self._at(record["t"])
@@ -283,6 +316,7 @@ class Recorder:
 
     # -- searcher -----------------------------------------------------------------------------------
 
+    @_costed
     def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
                       values: dict | None = None) -> None:
         """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
@@ -309,6 +343,7 @@ class Recorder:
 
     # -- target -------------------------------------------------------------------------------------
 
+    @_costed
     def target_step(self, t: int, *, position: Sequence[int]) -> None:
         """The true target position at step ``t`` (distinct style: red, larger)."""
         self._at(t)
@@ -335,9 +370,17 @@ class Recorder:
 
     # -- lifecycle ----------------------------------------------------------------------------------
 
+    @_costed
     def flush(self, *, timeout_s: float = 10.0) -> None:
         """Push everything logged so far to the file (blocking): call at every checkpoint."""
         self.stream.flush(timeout_sec=timeout_s)
+        self.flushes += 1
+
+    def cost(self) -> dict:
+        """Per flushed step: wall ms (waits for rerun's writer threads included) and CPU ms of this thread."""
+        n = max(self.flushes, 1)
+        return {"steps": self.flushes, "ms_per_step": 1000.0 * self.busy_s / n,
+                "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n}
 
     def close(self) -> None:
         """Flush, write the footer and close the file sink (idempotent)."""
@@ -404,7 +447,11 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
     out = Path(out)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     cmd = [rerun_cli(), "rrd", "optimize", *map(str, nonempty), "-o", str(tmp)]
-    proc = subprocess.run(cmd, env=rerun_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, env=rerun_env(), stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    except BaseException:  # interrupted (Ctrl-C): subprocess.run has killed rerun; leave no temporary
+        tmp.unlink(missing_ok=True)
+        raise
     if proc.returncode != 0 or not tmp.exists():
         tmp.unlink(missing_ok=True)
         raise RunError(f"merging the recording failed (rerun rrd optimize exit {proc.returncode}): "
