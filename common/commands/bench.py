@@ -10,7 +10,7 @@ Rows, each measured in its own child process (``python -m common.commands.bench
   CPU time per step (on a shared machine the gap is contention), the time of the
   searchers' decisions per searcher and per step, and of the trace writing.
 - ``phase1-10x10``: Phase 1 (``train_target_value``) on the E1 defaults.
-- ``run-10x10-m3``: ``mts run`` (N + 2 OS processes) on the E1 scenario, its
+- ``run-10x10-m3``: ``mts run --no-record`` (N + 2 OS processes; the sim rows do not record either) on E1, its
   ``summary.json`` read back, with the overhead ratio over the sim row.
 
 Every row runs the scenario's defaults with ``alpha = 1e-6`` so that no run stops
@@ -129,7 +129,7 @@ def _measure_phase1() -> dict:
 def _measure_run(name: str, steps: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="mts-bench-run-") as tmp:
         out = Path(tmp) / "run"
-        command = [sys.executable, "-m", "common.cli", "run", "--out", str(out), "--seed", "0"]
+        command = [sys.executable, "-m", "common.cli", "run", "--no-record", "--quiet", "--out", str(out), "--seed", "0"]
         for assignment in _overrides(name, steps):
             command += ["--set", assignment]
         proc = subprocess.run(command, capture_output=True, text=True, check=False)
