@@ -226,7 +226,10 @@ def test_a_sigkilled_searcher_keeps_its_flushed_steps(started, tmp_path):
         if t <= k:
             pos = next(e for e in steps[t]["searchers"] if e["id"] == 1)["pos"]
             np.testing.assert_allclose(points[t], [cell_xy(pos)], atol=XY_TOL)
-    assert sorted(rec.temporal("/world/searchers/1/track", "LineStrips2D:strips")) == list(range(1, k + 1))
+    # The track is a prefix too. A SIGKILL can land while the last step's chunks are being written, so that
+    # step may hold the point but not yet the track segment: the track ends at k or at k - 1.
+    track = sorted(rec.temporal("/world/searchers/1/track", "LineStrips2D:strips"))
+    assert track in (list(range(1, k + 1)), list(range(1, k)))
 
     # the rest of the run: every step, equal to the trace
     entropy = rec.temporal("/metrics/entropy", "Scalars:scalars")
