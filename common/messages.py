@@ -352,7 +352,8 @@ def check_key_id(key_id: int, payload_id: int, what: str) -> None:
         raise DecodeError(f"{what}: id {payload_id} in the payload differs from id {key_id} in the key")
 
 
-def check_belief(msg: Belief, *, shape: tuple[int, int], target_mobility: int, ids) -> None:
+def check_belief(msg: Belief, *, shape: tuple[int, int], target_mobility: int, ids) -> Belief:
+    """Validate a decoded belief against the run (shapes, ids, positions on the grid); returns it."""
     if msg.prior.shape != tuple(shape):
         raise DecodeError(f"belief: prior of shape {msg.prior.shape}, the grid is {tuple(shape)}")
     size = 2 * target_mobility + 1
@@ -365,6 +366,7 @@ def check_belief(msg: Belief, *, shape: tuple[int, int], target_mobility: int, i
         if sid not in ids:
             raise DecodeError(f"belief: position of unknown searcher {sid}")
         _in_grid((r, c), shape, "belief")
+    return msg
 
 
 def check_coverage(msg: Coverage, *, key_id: int, ids, shape, mobility: int, rounds: int,

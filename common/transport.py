@@ -219,6 +219,19 @@ class Node:
     def received(self) -> None:
         self.counts["received"] += 1
 
+    def accept(self, decode: Callable[[], Any]) -> Any | None:
+        """Count a received message and run ``decode`` (parse and validate it).
+
+        A :class:`DecodeError` is counted and logged as a rejection (:meth:`reject`)
+        and None returned: every role handles a bad message here, once.
+        """
+        self.received()
+        try:
+            return decode()
+        except DecodeError as exc:
+            self.reject(str(exc))
+            return None
+
     def reject(self, reason: str) -> None:
         """Count an invalid message and log why: per kind of reason the first 3, then one line a second."""
         self.counts["rejected"] += 1

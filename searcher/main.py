@@ -91,12 +91,9 @@ class Searcher:
 
     def on_belief(self, payload: bytes) -> None:
         node = self.node
-        node.received()
-        try:
-            msg = Belief.from_msgpack(payload)
-            check_belief(msg, shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids)
-        except DecodeError as exc:
-            node.reject(str(exc))
+        msg = node.accept(lambda: check_belief(
+            Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids))
+        if msg is None:
             return
         if msg.t < self.t:
             node.late()
@@ -155,11 +152,9 @@ class Searcher:
             self.peers_gone.add(node_id)
 
     def on_stop(self, payload: bytes) -> None:
-        self.node.received()
-        try:
-            self.stop = Stop.from_msgpack(payload)
-        except DecodeError as exc:
-            self.node.reject(str(exc))
+        stop = self.node.accept(lambda: Stop.from_msgpack(payload))
+        if stop is not None:
+            self.stop = stop
 
     def pump(self, timeout_s: float | None) -> None:
         event = self.node.next_event(timeout_s)

@@ -119,11 +119,8 @@ class Server:
 
     def on_truth(self, payload: bytes) -> None:
         node = self.node
-        node.received()
-        try:
-            msg = Truth.from_msgpack(payload)
-        except DecodeError as exc:
-            node.reject(str(exc))
+        msg = node.accept(lambda: Truth.from_msgpack(payload))
+        if msg is None:
             return
         if msg.t < self.t:
             node.late()

@@ -52,20 +52,15 @@ class Target:
         elif tag == "alive":
             self.on_alive(event[1], event[2])
         elif tag == "stop":
-            self.node.received()
-            try:
-                self.stop = Stop.from_msgpack(event[2])
-            except DecodeError as exc:
-                self.node.reject(str(exc))
+            stop = self.node.accept(lambda: Stop.from_msgpack(event[2]))
+            if stop is not None:
+                self.stop = stop
 
     def on_belief(self, payload: bytes) -> None:
         node = self.node
-        node.received()
-        try:
-            msg = Belief.from_msgpack(payload)
-            check_belief(msg, shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids)
-        except DecodeError as exc:
-            node.reject(str(exc))
+        msg = node.accept(lambda: check_belief(
+            Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids))
+        if msg is None:
             return
         if msg.t < self.t:
             node.late()
