@@ -225,6 +225,38 @@ def _info(tab: np.ndarray, kid: int, b: float) -> float:
     return hp - b * tab[kid, 1] - (1.0 - b) * tab[kid, 2]
 
 
+@njit(cache=True, inline="always")
+def _gather_sum(values, index, n):
+    """``sum_s values[index[s]]`` over ``s < n`` in four interleaved partial sums (a latency-bound
+    chain of additions otherwise), added as ``(s0 + s1) + (s2 + s3)``: a fixed order, the same result
+    on every machine."""
+    s0 = s1 = s2 = s3 = 0.0
+    n4 = n - n % 4
+    for s in range(0, n4, 4):
+        s0 += values[index[s]]
+        s1 += values[index[s + 1]]
+        s2 += values[index[s + 2]]
+        s3 += values[index[s + 3]]
+    for s in range(n4, n):
+        s0 += values[index[s]]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, inline="always")
+def _gather_dot(weights, values, index, n):
+    """``sum_s weights[s] values[index[s]]`` over ``s < n``, summed as :func:`_gather_sum`."""
+    s0 = s1 = s2 = s3 = 0.0
+    n4 = n - n % 4
+    for s in range(0, n4, 4):
+        s0 += weights[s] * values[index[s]]
+        s1 += weights[s + 1] * values[index[s + 1]]
+        s2 += weights[s + 2] * values[index[s + 2]]
+        s3 += weights[s + 3] * values[index[s + 3]]
+    for s in range(n4, n):
+        s0 += weights[s] * values[index[s]]
+    return (s0 + s1) + (s2 + s3)
+
+
 @njit(cache=True)
 def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                   oth_total, kid_oth, kid_plus, tab, use_mc, uniforms):
@@ -404,6 +436,12 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     best = np.empty(max_scen)
     box = np.empty(max_scen)
     dgrid = np.empty((n_u, max_scen))
+    v_cache = np.empty(n_u, dtype=np.bool_)
+    # Monte Carlo cells that no own report reaches see the same draws under every move p: their
+    # E[g0] term and their d row are computed at the first such move and reused (c_done).
+    c_done = np.zeros(n_u, dtype=np.bool_)
+    c_g = np.empty(n_u)
+    c_d = np.empty((n_u, n_mc if any_mc else 0))
     box_r0 = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
     box_r1 = np.empty_like(box_r0)
     box_c0 = np.empty_like(box_r0)
@@ -477,6 +515,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             coupled = abs(ar - pr) <= reach_w and abs(ac - pc) <= reach_w
             radix = 1
             first = slot
+            own_reach = False
             for i in range(size):
                 sr = ar - (i - rt)
                 if sr < 0 or sr >= rows:
@@ -498,6 +537,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                         continue
                     nb_k[slot] = k
                     nb_w[slot] = w
+                    own_reach = own_reach or cov_var[k] == 1
                     nb_radix[slot] = min(radix, _NO_MEMO_CODE)
                     if radix <= _NO_MEMO_CODE:
                         radix *= cov_n[k]
@@ -511,6 +551,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 continue
             v_cell[n_var] = a
             v_coupled[n_var] = coupled
+            v_cache[n_var] = mc and not own_reach
             v_start[n_var + 1] = slot
             v_off[n_var] = memo_size
             if radix <= 2 * n_scen:
@@ -549,6 +590,16 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
 
         expect_g = 0.0  # E[sum of g0]: the same for every p', so outside the min
         for v in range(n_var):
+            a = v_cell[v]
+            coupled = v_coupled[v]
+            if v_cache[v] and c_done[a]:
+                expect_g += c_g[a]
+                if coupled:
+                    row = dgrid[a]
+                    for s in range(n_scen):
+                        row[s] = c_d[a, s]
+                continue
+            need_d = coupled or v_cache[v]
             lo, hi = v_start[v], v_start[v + 1]
             # the code of the cell's local outcome in every scenario
             for s in range(n_scen):
@@ -561,9 +612,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             off = v_off[v]
             mode = v_mode[v]
             mask = v_mask[v]
-            a = v_cell[v]
             ia_a = u_reg[a]
-            coupled = v_coupled[v]
             if mode == 1:
                 for s in range(n_scen):
                     cv = code[s]
@@ -606,7 +655,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for i in range(n_new):
                     terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
             _plogp_sum(terms, n0, n_new, logs, mb_s, eb_s, acc_0)
-            n1 = int(tab[k1, 0]) if (coupled and k1 != 0) else 0
+            n1 = int(tab[k1, 0]) if (need_d and k1 != 0) else 0
             for j in range(n1):
                 l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
                 for i in range(n_new):
@@ -617,19 +666,21 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 i0 = acc_0[i] - b * tab[k0, 1] - (1.0 - b) * tab[k0, 2] if n0 > 0 else 0.0
                 hit = new_slot[i]
                 memo_g0[hit] = acc_h[i] - i0
-                if coupled:
+                if need_d:
                     i1 = acc_1[i] - b * tab[k1, 1] - (1.0 - b) * tab[k1, 2] if n1 > 0 else 0.0
                     memo_d[hit] = i0 - i1
                 else:
                     memo_d[hit] = 0.0
             if mc:
-                acc = 0.0
-                for s in range(n_scen):
-                    acc += memo_g0[hits[s]]
+                acc = _gather_sum(memo_g0, hits, n_scen)
                 expect_g += acc / n_scen
+                if v_cache[v]:
+                    c_g[a] = acc / n_scen
+                    for s in range(n_scen):
+                        c_d[a, s] = memo_d[hits[s]]
+                    c_done[a] = True
             else:
-                for s in range(n_scen):
-                    expect_g += weights[s] * memo_g0[hits[s]]
+                expect_g += _gather_dot(weights, memo_g0, hits, n_scen)
             if coupled:
                 row = dgrid[a]
                 for s in range(n_scen):
