@@ -265,9 +265,11 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     ``use_mc[m]`` selects, per move, the exact enumeration of the joint outcomes
     of the region's covered cells (row-major cells, the first one varying
     slowest, probability the product of the cells' outcome probabilities) or the
-    Monte Carlo mean over the rows of ``uniforms`` (``(samples, h, w)``): the
-    outcome of a cell is the first whose cumulative probability exceeds
-    ``u * total`` (``searchsorted`` right), capped at the last one.
+    Monte Carlo mean over the rows of ``uniforms`` (``(samples, n)``, one column
+    per region cell some move can cover, row-major: the cells a neighbour covers
+    and those within ``r_s + r_ms`` of the position): the outcome of a cell is
+    the first whose cumulative probability exceeds ``u * total`` (``searchsorted``
+    right), capped at the last one.
     """
     rh, rw = b_region.shape
     n_region = rh * rw
@@ -366,7 +368,13 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     # draws[var, cell, s]: the outcome of region cell ``cell`` in Monte Carlo draw ``s``
     draws = np.zeros((2, n_region, n_mc if any_mc else 0), dtype=np.int32)
     if any_mc:
-        ut = uniforms.reshape((n_mc, n_region)).T.copy()
+        ut = np.empty((n_region, n_mc))  # the column of every coverable cell, in row-major order
+        col = 0
+        for ia in range(n_region):
+            if tab_n[0, ia] > 0 or tab_n[1, ia] > 0:
+                for s in range(n_mc):
+                    ut[ia, s] = uniforms[s, col]
+                col += 1
         x = np.empty(n_mc)
         for var in range(2):
             for ia in range(n_region):

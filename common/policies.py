@@ -240,10 +240,12 @@ def lookahead_values(
       ``max_outcomes``, else a Monte Carlo mean over ``mc_samples`` draws from
       ``rng``; the draws are common to all candidates (common random numbers),
       so candidates are compared on the same samples. The draws are one array
-      ``rng.random((mc_samples, h, w))`` over the region of radius
-      ``r_s + 2 r_ms + r_mt`` (grid-clipped, ``h x w``), taken once per decision
-      and only if some candidate needs Monte Carlo; a covered cell's outcome in
-      draw ``s`` is the first whose cumulative probability exceeds ``u * total``.
+      ``rng.random((mc_samples, n))``, one column per cell that some candidate
+      can cover (covered by a neighbour, or within ``r_s + r_ms`` of ``v``) in
+      row-major order over the region of radius ``r_s + 2 r_ms + r_mt``, taken
+      once per decision and only if some candidate needs Monte Carlo; a covered
+      cell's outcome in draw ``s`` is the first whose cumulative probability
+      exceeds ``u * total``.
 
     The evaluation is local (cost independent of the grid size) and memoised;
     :mod:`common.kernels` says how. ``tests/reference_lookahead.py`` is
@@ -265,7 +267,11 @@ def lookahead_values(
     use_mc = sizes > max_outcomes
     used_mc = bool(use_mc.any())
     if used_mc:
-        uniforms = rng.random((mc_samples,) + loc.prior.shape)
+        reach = rs + rm  # cells some candidate's coverage C(p) holds
+        near_r = np.abs(np.arange(loc.r0, loc.r1) - position[0]) <= reach
+        near_c = np.abs(np.arange(loc.c0, loc.c1) - position[1]) <= reach
+        coverable = (loc.oth_total > 0) | (near_r[:, None] & near_c[None, :])
+        uniforms = rng.random((mc_samples, int(np.count_nonzero(coverable))))
     else:
         uniforms = _NO_UNIFORMS
     second = kernel.second_kernel(
@@ -275,7 +281,7 @@ def lookahead_values(
     return first + xi * second, used_mc
 
 
-_NO_UNIFORMS = np.empty((0, 1, 1))
+_NO_UNIFORMS = np.empty((0, 1))
 _WARM = False
 
 

@@ -4,7 +4,10 @@
 correct loops of :mod:`common.policies` (and the belief helpers they used,
 copied from :mod:`common.belief`), kept verbatim so the optimised functions can
 be compared with them (tests/unit/test_lookahead_fast.py). Do not optimise this
-file. ``team.table`` is replaced by the local ``_table`` so nothing here depends
+file. One change since the freeze, of the convention rather than the algorithm: the
+Monte Carlo uniforms are drawn for the cells some candidate can cover only (a
+neighbour covers them, or they lie within ``r_s + r_ms`` of the position), one
+column each in row-major order, instead of for every cell of the region. ``team.table`` is replaced by the local ``_table`` so nothing here depends
 on the optimised code except the small data classes and geometry helpers.
 """
 
@@ -280,11 +283,18 @@ def lookahead_values(
         else:
             used_mc = True
             if uniforms is None:
-                uniforms = rng.random((mc_samples,) + region_prior.shape)
+                reach = rs + rm
+                rr = np.arange(rrows.start, rrows.stop)[:, None]
+                cc = np.arange(rcols.start, rcols.stop)[None, :]
+                coverable = (oc_full[:, rrows, rcols].sum(axis=0) > 0) | (
+                    (np.abs(rr - position[0]) <= reach) & (np.abs(cc - position[1]) <= reach))
+                column = np.full(region_prior.shape, -1)
+                column[coverable] = np.arange(int(coverable.sum()))  # row-major
+                uniforms = rng.random((mc_samples, int(coverable.sum())))
             choice = np.empty((len(sizes), mc_samples), dtype=np.int64)
             for k, (pr, (r, c)) in enumerate(zip(probs, covered)):
                 cum = np.cumsum(pr)
-                choice[k] = np.minimum(np.searchsorted(cum, uniforms[:, r, c] * cum[-1], side="right"), len(pr) - 1)
+                choice[k] = np.minimum(np.searchsorted(cum, uniforms[:, column[r, c]] * cum[-1], side="right"), len(pr) - 1)
             weights = np.full(mc_samples, 1.0 / mc_samples)
         n = choice.shape[1]
         post = np.broadcast_to(region_prior, (n,) + region_prior.shape).copy()
