@@ -714,6 +714,33 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     return out
 
 
+@njit(cache=True, error_model="numpy")
+def kl_sum_kernel(predicted, q):
+    """``sum_a D_KL(Bern(p_a) || Bern(q))`` in bits for every grid of the stack ``predicted``
+    (``(K, n)``, C-contiguous), ``0 < q < 1``, with ``0 log 0 = 0``: ``p log2(p / q) + (1 - p)
+    log2((1 - p) / (1 - q))`` per cell, summed in cell order. The logarithms are :func:`log2_many`."""
+    n_k, n = predicted.shape
+    x = np.empty(2 * n)
+    logs = np.empty(2 * n)
+    mb = np.empty(2 * n, dtype=np.int64)
+    eb = np.empty(2 * n, dtype=np.int64)
+    out = np.empty(n_k)
+    for k in range(n_k):
+        for i in range(n):
+            p = predicted[k, i]
+            x[i] = p / q
+            x[n + i] = (1.0 - p) / (1.0 - q)
+        log2_many(x, logs, mb, eb, 2 * n)
+        total = 0.0
+        for i in range(n):
+            p = predicted[k, i]
+            a = p * logs[i] if p > 0.0 else 0.0
+            b = (1.0 - p) * logs[n + i] if p < 1.0 else 0.0
+            total += a + b
+        out[k] = total
+    return out
+
+
 @njit(cache=True)
 def transition_kernel(post, pis, zs, positive, all_positive, cap):
     """``T(b~, pi)`` (``eq_transition``) of one grid ``post`` for every ``pis[k]``: ``(K, rows, cols)``.

@@ -33,13 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.belief import fuse_report, kl_bernoulli, transition
+from common import kernels
+from common.belief import fuse_report, transition
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions
 from common.policies import SearchGeometry, Team, best_move, immediate_values, inertia_mode
 from common.strategies import sample_move, strategy_family
 
 # Bump when the training procedure changes, so tables cached by an older build are not reused.
-TRAINING_VERSION = 1
+TRAINING_VERSION = 2  # 2: the KL sums are compiled (kernels.kl_sum_kernel), equal to rounding
 
 TRAINING_KEYS = (
     "grid", "sensing_radius", "searcher_mobility", "target_mobility", "searchers",
@@ -118,11 +119,15 @@ def _interp_rows(x: float, xp: np.ndarray, table: np.ndarray) -> np.ndarray:
 
 
 def kl_sum(predicted: np.ndarray, mean: float) -> np.ndarray:
-    """``sum_a KL(predicted_a || mean)`` over the last two axes (Lemma KL)."""
+    """``sum_a KL(predicted_a || mean)`` over the last two axes (Lemma KL); as
+    ``kl_bernoulli(predicted, mean).sum(axis=(-2, -1))`` to rounding (compiled, for the server's
+    and the target's choice every step)."""
     if mean <= 0.0 or mean >= 1.0:
         # Every cell equals the mean (sum preserved, values in [0, 1]): no divergence.
         return np.zeros(predicted.shape[:-2])
-    return kl_bernoulli(predicted, mean).sum(axis=(-2, -1))
+    lead = predicted.shape[:-2]
+    stack = np.ascontiguousarray(predicted, dtype=np.float64).reshape((-1, predicted.shape[-2] * predicted.shape[-1]))
+    return kernels.kl_sum_kernel(stack, float(mean)).reshape(lead)
 
 
 def value_iteration(
