@@ -31,12 +31,17 @@ value as the plain enumeration (to rounding):
   for all new local outcomes of a cell at once with a logarithm the compiler
   vectorises (:func:`log2_many`, within 2 ulp of ``numpy.log2``; plain IEEE
   arithmetic, so the same on every machine).
-- Monte Carlo outcomes of every region cell, with and without the own report,
-  are drawn from the uniforms once per decision and shared by all moves.
+- Monte Carlo outcomes of every coverable region cell, with and without the own
+  report, are drawn from the uniforms once per decision and shared by all moves;
+  so a cell of ``U(v)`` that no own report reaches under a move sees the same
+  draws under every such move, and its ``E[Phi]`` term and its row of
+  ``Phi(+own) - Phi`` are computed once per decision (about a quarter of the
+  cell-scenario work in E1).
 
 Measured (``mts bench``, tests/unit/test_lookahead_fast.py for the equality):
 on captured E1 decisions the same algorithm written with numpy alone takes
-about 13x longer than this kernel, which is why numba is a dependency.
+about 13x longer than this kernel, which is why numba is a dependency, and
+the plain enumeration of ``tests/reference_lookahead.py`` about 30x.
 """
 
 from __future__ import annotations
