@@ -159,7 +159,7 @@ class TargetModel:
         if self.policy == "learned" and value is None:
             raise ModelError("the learned target needs the Phase 1 value table")
         self.value = value
-        warm_up()
+        warm_up(lookahead=False)
         rows, cols = self.geo.shape
         self.position: Position = tuple(int(x) for x in divmod(int(start_rng.integers(rows * cols)), cols))
         self.policy_rng = policy_rng
@@ -199,7 +199,7 @@ class ServerModel:
         # b(0) is configured, not predicted: the broadcast for t = 0 carries the uniform walk.
         self.pi = uniform_strategy(config["target_mobility"])
         self.pi_name = "uniform"
-        warm_up()
+        warm_up(lookahead=False)
 
     def step(self, *, t: int, reports: dict[int, tuple[Position, list[int] | None]], target: Position) -> dict:
         """Fuse the reports of step ``t`` in searcher-id order, detect, predict ``b(t+1)``; the step record.

@@ -282,18 +282,21 @@ def lookahead_values(
 
 
 _NO_UNIFORMS = np.empty((0, 1))
-_WARM = False
+_WARM: set[str] = set()  # the kernel groups compiled or loaded in this process
 
 
-def warm_up() -> None:
+def warm_up(*, lookahead: bool = True) -> None:
     """Compile (or load from numba's cache) the compiled kernels before they are timed or needed.
 
+    Two groups: the prediction kernels every role uses (``transition``, the KL
+    sums of the target's choice) and, with ``lookahead``, the searchers'
+    lookahead (the server and the target skip it: loading it costs start-up).
     The first compilation on a machine takes seconds; processes starting at the
     same time wait on a file lock so that one compiles and the others load its
     cache. Idempotent; the models call it when they are built.
     """
-    global _WARM
-    if _WARM:
+    wanted = {"prediction", "lookahead"} if lookahead else {"prediction"}
+    if wanted <= _WARM:
         return
     import fcntl
     import os
@@ -306,20 +309,24 @@ def warm_up() -> None:
     with open(lock_path, "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            geo = SearchGeometry((5, 5), 1, 1, 1)
-            team = Team.from_sensors({0: (0.8, 0.1), 1: (0.8, 0.1)})
             _, pis = strategy_family(1)
             prior = np.full((5, 5), 0.5)
-            for max_outcomes in (1, 1 << 20):  # Monte Carlo and exact
-                lookahead_values(
-                    prior=prior, pi=pis[0], position=(2, 2), own_type=0, others=[((2, 3), 0)], team=team,
-                    geo=geo, xi=0.5, max_outcomes=max_outcomes, mc_samples=4, rng=np.random.default_rng(0),
-                )
-            transition(prior, pis)
-            transition(prior, np.array(pis[1]))
+            if "prediction" not in _WARM:
+                predicted = transition(prior, pis)
+                transition(prior, np.array(pis[1]))
+                kernel.kl_sum_kernel(predicted.reshape((len(pis), -1)), 0.5)
+                _WARM.add("prediction")
+            if lookahead and "lookahead" not in _WARM:
+                geo = SearchGeometry((5, 5), 1, 1, 1)
+                team = Team.from_sensors({0: (0.8, 0.1), 1: (0.8, 0.1)})
+                for max_outcomes in (1, 1 << 20):  # Monte Carlo and exact
+                    lookahead_values(
+                        prior=prior, pi=pis[0], position=(2, 2), own_type=0, others=[((2, 3), 0)], team=team,
+                        geo=geo, xi=0.5, max_outcomes=max_outcomes, mc_samples=4, rng=np.random.default_rng(0),
+                    )
+                _WARM.add("lookahead")
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
-    _WARM = True
 
 
 TIE_TOLERANCE = 1e-9  # values closer than this (relative, in bits) are ties
