@@ -49,6 +49,17 @@ def initial_belief(config: dict) -> np.ndarray:
     return np.full(tuple(config["grid"]), float(ib))
 
 
+def load_belief_kernels() -> None:
+    """Load the compiled prediction kernel from numba's cache (or compile it): what the server
+    and the target run, who never look ahead.
+
+    Unlike :func:`common.policies.warm_up` it takes no machine-wide lock, so their
+    start-up does not queue behind the searchers' (each ``warm_up`` holds that lock
+    while it loads the lookahead kernels, about 0.45 s here).
+    """
+    transition(np.full((3, 3), 0.5), uniform_strategy(1))
+
+
 def initial_positions(config: dict) -> dict[int, Position]:
     ids = [s["id"] for s in config["searchers"]]
     return dict(zip(ids, start_positions(len(ids), tuple(config["grid"]))))
@@ -159,10 +170,10 @@ class TargetModel:
         if self.policy == "learned" and value is None:
             raise ModelError("the learned target needs the Phase 1 value table")
         self.value = value
-        warm_up()
         rows, cols = self.geo.shape
         self.position: Position = tuple(int(x) for x in divmod(int(start_rng.integers(rows * cols)), cols))
         self.policy_rng = policy_rng
+        load_belief_kernels()
 
     def move(self, *, prior: np.ndarray, searchers_prev: list[Position]) -> Position:
         """Move for step ``t >= 1`` (simultaneous with the searchers) and return the new cell."""
@@ -199,7 +210,7 @@ class ServerModel:
         # b(0) is configured, not predicted: the broadcast for t = 0 carries the uniform walk.
         self.pi = uniform_strategy(config["target_mobility"])
         self.pi_name = "uniform"
-        warm_up()
+        load_belief_kernels()
 
     def step(self, *, t: int, reports: dict[int, tuple[Position, list[int] | None]], target: Position) -> dict:
         """Fuse the reports of step ``t`` in searcher-id order, detect, predict ``b(t+1)``; the step record.

@@ -76,6 +76,24 @@ def role_main(name: str, body: Callable[[], int]) -> int:
         return 2
 
 
+def preload(kernels: Callable[[], None], *, record: bool) -> threading.Thread:
+    """Load the role's compiled ``kernels`` and, with ``record``, rerun on a thread, started first
+    thing in a role: that work then overlaps the role's session opening and join (and
+    the other roles' start-up) instead of following them on the way to the first step.
+    ``join()`` the thread before building the role's model (which loads them again:
+    idempotent); the recorder is opened as before (its import waits for this one).
+    """
+
+    def load() -> None:
+        kernels()
+        if record:
+            import common.recording  # noqa: F401, PLC0415 (heavy: rerun)
+
+    thread = threading.Thread(target=load, name="preload")
+    thread.start()
+    return thread
+
+
 def add_record_args(parser) -> None:
     """``--record DIR`` and ``--recording-id ID``: a role's part of the run's Rerun recording (DESIGN.md 8)."""
     parser.add_argument("--record", metavar="DIR",

@@ -2,6 +2,11 @@
 
 - Sessions are hermetic: explicit endpoints, multicast scouting off, a short
   liveliness lease (``LEASE_MS``) so a frozen process is noticed in about a second.
+- The server's session is the router. A searcher or the target on the server's
+  host (a loopback endpoint) is a *peer* that also listens on loopback, so zenoh's
+  gossip links the roles directly and coverage, sense queries and their answers
+  skip the hop through the router (:func:`open_member_session`); elsewhere it is a
+  client of the router.
 - Zenoh callbacks only put ``(tag, ...)`` tuples on :attr:`Node.inbox`; each
   role's main loop drains it (one thread owns all state, no locks). One slow
   callback would stall the whole session (notes A7), so they do no work.
@@ -35,12 +40,15 @@ from common.messages import JoinReply, JoinRequest, Message
 
 LEASE_MS = 1000
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LOOPBACK_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1", "[::1]": "[::1]"}  # -> its listen host
+PEER_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
 COUNTERS = ("sent", "received", "dropped", "rejected", "late")
 
 
 def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
-                   lease_ms: int = LEASE_MS, adminspace: bool = False) -> zenoh.Config:
-    """A hermetic zenoh config (values are JSON5 text, hence ``json.dumps``)."""
+                   lease_ms: int = LEASE_MS, adminspace: bool = False, peer_retry: bool = False) -> zenoh.Config:
+    """A hermetic zenoh config (values are JSON5 text, hence ``json.dumps``); ``peer_retry``: a
+    peer re-tries its ``connect`` endpoints every 50 ms at first (zenoh's default is 1 s)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -49,6 +57,8 @@ def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[s
     conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
     if adminspace:
         conf.insert_json5("adminspace/enabled", "true")
+    if peer_retry:
+        conf.insert_json5("connect/retry", json.dumps(PEER_RETRY))
     return conf
 
 
@@ -63,6 +73,34 @@ def open_session(*, retry_s: float = 0.0, **conf) -> zenoh.Session:
             if time.monotonic() >= give_up:
                 raise RunError(f"cannot open a zenoh session: {str(exc).splitlines()[0][:200]}") from None
             time.sleep(0.05)  # start-up only: the router is still starting
+
+
+def _loopback_listen(endpoints: Iterable[str]) -> str | None:
+    """``tcp/<loopback>:0`` when every endpoint is TCP on a loopback address, else None."""
+    hosts = set()
+    for endpoint in endpoints:
+        proto, _, address = endpoint.partition("/")
+        host = address.rpartition(":")[0]
+        if proto != "tcp" or host not in LOOPBACK_HOSTS:
+            return None
+        hosts.add(LOOPBACK_HOSTS[host])
+    return f"tcp/{hosts.pop()}:0" if len(hosts) == 1 else None
+
+
+def open_member_session(*, connect: list[str], listen: list[str], retry_s: float) -> zenoh.Session:
+    """The session of a searcher or the target, connected to the server's router at ``connect``.
+
+    With the router on this host (loopback ``connect``, no ``listen`` given) it is a
+    peer listening on a free loopback port: the roles then link to each other
+    directly, which takes the router hop out of the coverage and sense messages
+    (about 0.8 ms a step on E1, 2 cores). A peer's ``open`` does not fail while the
+    router is not up yet: it links in the background (retried every 50 ms, like a
+    client's ``open``), and the join retries meanwhile. Otherwise a client of the router.
+    """
+    local = None if listen else _loopback_listen(connect)
+    if local is None:
+        return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s)
+    return open_session(mode="peer", connect=connect, listen=[local], peer_retry=True)
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:
@@ -84,7 +122,8 @@ def add_endpoint_args(parser, *, server: bool) -> None:
         parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                             help=f"the server's endpoint (default {DEFAULT_ENDPOINT})")
         parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                            help="endpoints this client also listens on (none by default)")
+                            help="endpoints this role also listens on, as a client of the router (default: with "
+                                 "the server on this host, a free loopback port, to link the roles directly)")
     parser.add_argument("--stats", metavar="FILE.json", help="write this process's message counters here at exit")
     parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults ([messages.<channel>])")
 

@@ -30,7 +30,7 @@ from common.agents import SearcherModel, geometry_of, initial_positions
 from common.config import DEFAULTS
 from common.errors import DecodeError, RunError
 from common.keys import Keys
-from common.launcher import add_record_args, open_recorder, role_main
+from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import (
     Belief,
     Coverage,
@@ -43,8 +43,9 @@ from common.messages import (
     check_key_id,
     check_sense_reply,
 )
+from common.policies import warm_up
 from common.rng import streams
-from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session
+from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_member_session
 
 
 class _Stopped(Exception):
@@ -276,13 +277,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _search(args: argparse.Namespace) -> int:
+    loading = preload(warm_up, record=bool(args.record))
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
     node = recorder = None
     info = {"role": "searcher", "id": args.id}
     try:
-        with open_session(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
-                          retry_s=timeout_s) as session:
+        with open_member_session(connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
+                                 retry_s=timeout_s) as session:
             node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
             reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s)
             config = reply.config
@@ -290,6 +292,7 @@ def _search(args: argparse.Namespace) -> int:
             node.faults = load_faults(args.faults, seed=config["seed"], name=node.name)
             info["id"] = reply.id
             recorder = open_recorder(args, role="searcher", role_id=reply.id, config=config)
+            loading.join()
             searcher = Searcher(node, config, reply.id, recorder=recorder)
             node.subscribe(keys.belief, "belief")
             node.subscribe(keys.coverage_all, "coverage")

@@ -21,11 +21,11 @@ import sys
 import time
 from pathlib import Path
 
-from common.agents import ServerModel, geometry_of, initial_positions
+from common.agents import ServerModel, geometry_of, initial_positions, load_belief_kernels
 from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
 from common.errors import DecodeError, RunError
 from common.keys import Keys
-from common.launcher import add_record_args, open_recorder, role_main
+from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import (
     Belief,
     JoinReply,
@@ -335,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    loading = preload(load_belief_kernels, record=bool(args.record))
     config = resolve_config(args)
     keys = Keys(args.run_id)
     faults = load_faults(args.faults, seed=config["seed"], name="server")
@@ -352,6 +353,7 @@ def _serve(args: argparse.Namespace) -> int:
             node.declare_alive("server")
             print("listening " + " ".join(listen_locators(session)), flush=True)
             recorder = open_recorder(args, role="server", role_id=None, config=config)
+            loading.join()
             server = Server(node, config, value, out, status=args.status, recorder=recorder)
             try:
                 result = server.run()

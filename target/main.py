@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import argparse
 
-from common.agents import TargetModel, geometry_of
+from common.agents import TargetModel, geometry_of, load_belief_kernels
 from common.commands._shared import target_value
 from common.config import DEFAULTS
 from common.errors import DecodeError, RunError
 from common.keys import Keys
-from common.launcher import add_record_args, open_recorder, role_main
+from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
 from common.rng import streams
-from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_session
+from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_member_session
 
 KEEP_STEPS = 4  # answers kept for repeated queries
 
@@ -146,17 +146,19 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _play(args: argparse.Namespace) -> int:
+    loading = preload(load_belief_kernels, record=bool(args.record))
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
     node = recorder = None
     try:
-        with open_session(mode="client", connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
-                          retry_s=timeout_s) as session:
+        with open_member_session(connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
+                                 retry_s=timeout_s) as session:
             node = Node(session, keys, name="target")
             reply = node.join(role="target", node_id=None, timeout_s=timeout_s)
             config = reply.config
             node.faults = load_faults(args.faults, seed=config["seed"], name="target")
             recorder = open_recorder(args, role="target", role_id=None, config=config)
+            loading.join()
             target = Target(node, config, recorder=recorder)
             node.subscribe(keys.belief, "belief")
             node.subscribe(keys.stop, "stop")
