@@ -291,9 +291,12 @@ def warm_up(*, lookahead: bool = True) -> None:
     Two groups: the prediction kernels every role uses (``transition``, the KL
     sums of the target's choice) and, with ``lookahead``, the searchers'
     lookahead (the server and the target skip it: loading it costs start-up).
-    The first compilation on a machine takes seconds; processes starting at the
-    same time wait on a file lock so that one compiles and the others load its
-    cache. Idempotent; the models call it when they are built.
+    The first compilation on a machine takes seconds; while numba's cache has no
+    index for a kernel yet, processes starting at the same time wait on a file
+    lock so that one compiles and the others load its cache. With the cache in
+    place (``mts run`` and the docker image compile before the roles start) they
+    load it side by side: the lock would queue five roles' loads one after the
+    other at start-up. Idempotent; the models call it when they are built.
     """
     wanted = {"prediction", "lookahead"} if lookahead else {"prediction"}
     if wanted <= _WARM:
@@ -305,9 +308,13 @@ def warm_up(*, lookahead: bool = True) -> None:
     from common.belief import transition
     from common.strategies import strategy_family
 
+    groups = {"prediction": (kernel.transition_kernel, kernel.kl_sum_kernel),
+              "lookahead": (kernel.immediate_kernel, kernel.outcome_counts, kernel.second_kernel)}
+    cold = not all(_in_cache(k) for group in wanted for k in groups[group])
     lock_path = os.path.join(tempfile.gettempdir(), f"mts-numba-{os.getuid()}.lock")
     with open(lock_path, "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        if cold:
+            fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             _, pis = strategy_family(1)
             prior = np.full((5, 5), 0.5)
@@ -326,7 +333,16 @@ def warm_up(*, lookahead: bool = True) -> None:
                     )
                 _WARM.add("lookahead")
         finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+            if cold:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _in_cache(dispatcher) -> bool:
+    """Whether numba's on-disk cache has an index for ``dispatcher`` (False if this numba keeps it elsewhere)."""
+    import os
+
+    index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None), "_index_path", None)
+    return index is not None and os.path.exists(index)
 
 
 TIE_TOLERANCE = 1e-9  # values closer than this (relative, in bits) are ties
