@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,11 @@ from pathlib import Path
 from common.errors import MtsError, RunError
 
 PARENT_ENV = "MTS_LAUNCHER_PID"
-RECORDING_ID_ENV = "MTS_RECORDING_ID"  # the run's shared Rerun recording id (re-exported by common.recording)
+# Recording names (re-exported by common.recording), here so that the roles and the commands that only
+# name a run's recording need not import rerun (about 0.55 s of CPU on this project's machines).
+RECORDING_ID_ENV = "MTS_RECORDING_ID"  # the run's shared Rerun recording id
+PARTS_DIR = "recording"  # DIR/recording/<role>.rrd: one part per process
+RECORDING_FILE = "recording.rrd"  # DIR/recording.rrd: the parts merged
 STOP_GRACE_S = 10.0
 
 
@@ -53,6 +58,11 @@ def die_with_parent() -> None:
         return
     if str(os.getppid()) != parent:  # the launcher died before prctl took effect
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+def new_recording_id() -> str:
+    """A fresh recording id for one run (shared by all its processes)."""
+    return str(uuid.uuid4())
 
 
 def role_main(name: str, body: Callable[[], int]) -> int:

@@ -105,12 +105,15 @@ finally:
 
 from common.errors import RunError
 from common.geometry import feasible_moves
-from common.launcher import RECORDING_ID_ENV  # noqa: F401 (re-exported: defined there so roles need no rerun)
+from common.launcher import (  # noqa: F401 (re-exported: defined there so roles need no rerun)
+    PARTS_DIR,
+    RECORDING_FILE,
+    RECORDING_ID_ENV,
+    new_recording_id,
+)
 
 APPLICATION_ID = "mts"
 TIMELINE = "step"
-PARTS_DIR = "recording"
-RECORDING_FILE = "recording.rrd"
 ROLES = ("sim", "server", "searcher", "target")
 BELIEF_COLORMAP = "Viridis"
 BELIEF_LEVELS = 255  # uint8 quantisation: b is logged as round(255 b); decoded within 0.5 / 255
@@ -121,11 +124,6 @@ SEARCHER_COLORS = (
     (255, 255, 255), (0, 220, 255), (255, 140, 0), (255, 0, 200), (160, 255, 60),
     (255, 230, 0), (120, 120, 255), (0, 255, 160),
 )
-
-
-def new_recording_id() -> str:
-    """A fresh recording id for one run (shared by all its processes)."""
-    return str(uuid.uuid4())
 
 
 def recording_id_for(run_id: str) -> str:

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 from urllib.parse import quote
 
-from common import recording
 from common.errors import RunError
+from common.launcher import PARTS_DIR, RECORDING_FILE
 
 WEB_PORT = 9090
 GRPC_PORT = 9876
@@ -38,13 +38,15 @@ def recording_of(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunError(f"no run directory {run_dir}")
-    path = run_dir / recording.RECORDING_FILE
+    path = run_dir / RECORDING_FILE
     if path.is_file():
         return path
-    parts = sorted((run_dir / recording.PARTS_DIR).glob("*.rrd"))
+    parts = sorted((run_dir / PARTS_DIR).glob("*.rrd"))
     if not parts:
-        raise RunError(f"no recording in {run_dir} (no {recording.RECORDING_FILE}; was the run made with --no-record?)")
+        raise RunError(f"no recording in {run_dir} (no {RECORDING_FILE}; was the run made with --no-record?)")
     print(f"merging {len(parts)} recording part(s) into {path}", file=sys.stderr)
+    from common import recording  # noqa: PLC0415 (heavy: rerun)
+
     return recording.merge_recordings(parts, path)
 
 
@@ -62,6 +64,8 @@ def _check_port(name: str, value: int) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from common import recording  # noqa: PLC0415 (heavy: rerun)
+
     path = recording_of(args.dir)
     cli = recording.rerun_cli()
     if args.web:

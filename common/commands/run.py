@@ -22,11 +22,10 @@ import time
 from pathlib import Path
 
 from common import config as config_mod
-from common import recording
 from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
 from common.errors import ConfigError, DecodeError, RunError
+from common.launcher import PARTS_DIR, RECORDING_FILE, Launcher, new_recording_id
 from common.policies import warm_up
-from common.launcher import Launcher
 from common.trace import read_trace
 from common.transport import COUNTERS, read_faults_file
 
@@ -45,10 +44,10 @@ def add_parser(subparsers) -> None:
                         help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.add_argument("--no-record", dest="record", action="store_false",
-                        help=f"write no Rerun recording (default: DIR/{recording.RECORDING_FILE}, merged from one "
+                        help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from one "
                              f"part per process)")
     parser.add_argument("--keep-parts", action="store_true",
-                        help=f"keep the per-process parts DIR/{recording.PARTS_DIR}/*.rrd after merging them")
+                        help=f"keep the per-process parts DIR/{PARTS_DIR}/*.rrd after merging them")
     parser.set_defaults(handler=main)
 
 
@@ -158,7 +157,7 @@ def main(args: argparse.Namespace) -> int:
         out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
         searcher_ids=ids, listen=args.listen, faults=args.faults and str(Path(args.faults).resolve()),
         join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0,
-        process_faults=process_faults, recording_id=recording.new_recording_id() if args.record else None,
+        process_faults=process_faults, recording_id=new_recording_id() if args.record else None,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -188,7 +187,7 @@ def main(args: argparse.Namespace) -> int:
     summary = _summary(launcher, out, interrupted=signum is not None)
     failed = launcher.failed()
     if problem is not None:
-        print(f"mts run: no {recording.RECORDING_FILE}: {problem}", file=sys.stderr)
+        print(f"mts run: no {RECORDING_FILE}: {problem}", file=sys.stderr)
     if not args.quiet or failed or signum is not None:
         _report(summary, launcher, out, signum=signum, merged=merged, recorded=args.record)
     if signum is not None:
@@ -197,17 +196,19 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _parts(out: Path) -> list[Path]:
-    return sorted((out / recording.PARTS_DIR).glob("*.rrd"))
+    return sorted((out / PARTS_DIR).glob("*.rrd"))
 
 
 def _merge(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | None, str | None]:
     """Merge this run's parts into ``out/recording.rrd``: (its path, None) or (None, why not)."""
     if not any(p.stat().st_size > 0 for p in parts):
-        return None, f"no process recorded anything ({len(parts)} part file(s) in {out / recording.PARTS_DIR})"
+        return None, f"no process recorded anything ({len(parts)} part file(s) in {out / PARTS_DIR})"
+    from common import recording  # noqa: PLC0415 (heavy: rerun; the launcher needs it only here)
+
     try:
-        return recording.merge_recordings(parts, out / recording.RECORDING_FILE, remove_parts=not keep), None
+        return recording.merge_recordings(parts, out / RECORDING_FILE, remove_parts=not keep), None
     except RunError as exc:
-        return None, f"{exc}; the parts are in {out / recording.PARTS_DIR} (mts replay {out} merges them)"
+        return None, f"{exc}; the parts are in {out / PARTS_DIR} (mts replay {out} merges them)"
 
 
 def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None, merged: Path | None,

@@ -6,10 +6,10 @@ import argparse
 import os
 import time
 
-from common import recording
 from common.commands._shared import (
     add_config_args, expectation_rule, new_run_dir, resolve_config, target_value, write_json,
 )
+from common.launcher import RECORDING_FILE
 from common.sim import Simulation
 from common.trace import TraceWriter, header_record
 
@@ -20,7 +20,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--out", metavar="DIR", help="run directory (default: a new folder under runs/)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.add_argument("--no-record", dest="record", action="store_false",
-                        help=f"write no Rerun recording (default: DIR/{recording.RECORDING_FILE})")
+                        help=f"write no Rerun recording (default: DIR/{RECORDING_FILE})")
     parser.set_defaults(handler=main)
 
 
@@ -35,8 +35,10 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     """
     value = target_value(config, quiet=quiet)
     sim = Simulation(config, value)
-    rec = None
+    rec = recording = None
     if record:
+        from common import recording  # noqa: PLC0415 (heavy: rerun, only when recording)
+
         rec = recording.Recorder(recording.part_path(out, "sim"), recording_id=recording.new_recording_id(),
                                  role="sim", config=config)
     try:
@@ -44,7 +46,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
             trace.write(header_record(config, mode="sim", target_table=value.config_hash,
                                       lookahead_expectation=expectation_rule(config)))
             start = time.perf_counter()
-            for step in _recorded(sim, rec):
+            for step in _recorded(sim, rec, recording):
                 if step["type"] == "end":
                     wall_s = time.perf_counter() - start
                     end = step
@@ -52,7 +54,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     finally:
         if rec is not None:  # also after an error or Ctrl-C: the steps so far are worth a recording
             rec.close()
-            recording.merge_recordings([rec.path], out / recording.RECORDING_FILE, remove_parts=True)
+            recording.merge_recordings([rec.path], out / RECORDING_FILE, remove_parts=True)
     monte_carlo = any(s.used_monte_carlo for s in sim.searchers.values())
     summary = {
         **{k: v for k, v in end.items() if k != "type"},
@@ -65,8 +67,9 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     return summary
 
 
-def _recorded(sim: Simulation, rec: recording.Recorder | None):
-    """``sim.records()``, logging each step to ``rec`` (when given) before it is yielded."""
+def _recorded(sim: Simulation, rec, recording):
+    """``sim.records()``, logging each step to ``rec`` (a :class:`common.recording.Recorder`, or None)
+    before it is yielded; ``recording`` is that module."""
     if rec is None:
         yield from sim.records()
         return
@@ -96,5 +99,5 @@ def main(args: argparse.Namespace) -> int:
             verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
         print(f"{verdict}; {summary['wall_s']:.2f} s for {summary['steps']} steps; run directory {out}")
         if args.record:
-            print(f"recording {out / recording.RECORDING_FILE}; view it with: mts replay {out}")
+            print(f"recording {out / RECORDING_FILE}; view it with: mts replay {out}")
     return 0
