@@ -144,6 +144,22 @@ def _phi(tab: np.ndarray, kid: int, b: float) -> float:
 
 
 @njit(cache=True)
+def _moves(pos_r, pos_c, rm, rows, cols):
+    """The feasible moves from ``(pos_r, pos_c)`` in the fixed move order (row-major displacements
+    within ``rm``, clipped to the grid), as ``(rows, cols)`` arrays; :func:`common.geometry.feasible_moves`."""
+    moves_r = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
+    moves_c = np.empty_like(moves_r)
+    n = 0
+    for dr in range(-rm, rm + 1):
+        for dc in range(-rm, rm + 1):
+            pr, pc = pos_r + dr, pos_c + dc
+            if 0 <= pr < rows and 0 <= pc < cols:
+                moves_r[n], moves_c[n] = pr, pc
+                n += 1
+    return moves_r[:n], moves_c[:n]
+
+
+@njit(cache=True)
 def immediate_kernel(b_region, r0, c0, rows, cols, pos_r, pos_c, rs, rm, kid_oth, kid_plus, tab):
     """First term of ``eq_lookahead_cost`` for every feasible move (fixed move order).
 
@@ -164,20 +180,16 @@ def immediate_kernel(b_region, r0, c0, rows, cols, pos_r, pos_c, rs, rm, kid_oth
             g1 = _phi(tab, kid_plus[r - r0, c - c0], b)
             total += g0
             delta[r - wr0, c - wc0] = g1 - g0
-    out = np.empty((2 * rm + 1) ** 2)
-    n = 0
-    for dr in range(-rm, rm + 1):
-        for dc in range(-rm, rm + 1):
-            pr, pc = pos_r + dr, pos_c + dc
-            if pr < 0 or pr >= rows or pc < 0 or pc >= cols:
-                continue
-            box = 0.0
-            for r in range(max(pr - rs, 0), min(pr + rs + 1, rows)):
-                for c in range(max(pc - rs, 0), min(pc + rs + 1, cols)):
-                    box += delta[r - wr0, c - wc0]
-            out[n] = total + box
-            n += 1
-    return out[:n]
+    moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
+    out = np.empty(moves_r.shape[0])
+    for m in range(moves_r.shape[0]):
+        pr, pc = moves_r[m], moves_c[m]
+        box = 0.0
+        for r in range(max(pr - rs, 0), min(pr + rs + 1, rows)):
+            for c in range(max(pc - rs, 0), min(pc + rs + 1, cols)):
+                box += delta[r - wr0, c - wc0]
+        out[m] = total + box
+    return out
 
 
 @njit(cache=True)
@@ -185,30 +197,26 @@ def outcome_counts(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth,
     """Per feasible move ``p``: the number of joint outcomes of the covered cells of the region,
     saturated at ``cap + 1`` (the exact / Monte Carlo switch of ``lookahead_values``)."""
     rh, rw = oth_total.shape
-    out = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
-    n = 0
-    for dr in range(-rm, rm + 1):
-        for dc in range(-rm, rm + 1):
-            pr, pc = pos_r + dr, pos_c + dc
-            if pr < 0 or pr >= rows or pc < 0 or pc >= cols:
-                continue
-            prod = 1
-            for i in range(rh):
-                for j in range(rw):
-                    own = abs(r0 + i - pr) <= rs and abs(c0 + j - pc) <= rs
-                    if own:
-                        k = int(tab[kid_plus[i, j], 0])
-                    elif oth_total[i, j] > 0:
-                        k = int(tab[kid_oth[i, j], 0])
-                    else:
-                        continue
-                    if prod <= cap:
-                        prod *= k
-                        if prod > cap:
-                            prod = cap + 1
-            out[n] = prod
-            n += 1
-    return out[:n]
+    moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
+    out = np.empty(moves_r.shape[0], dtype=np.int64)
+    for m in range(moves_r.shape[0]):
+        pr, pc = moves_r[m], moves_c[m]
+        prod = 1
+        for i in range(rh):
+            for j in range(rw):
+                own = abs(r0 + i - pr) <= rs and abs(c0 + j - pc) <= rs
+                if own:
+                    k = int(tab[kid_plus[i, j], 0])
+                elif oth_total[i, j] > 0:
+                    k = int(tab[kid_oth[i, j], 0])
+                else:
+                    continue
+                if prod <= cap:
+                    prod *= k
+                    if prod > cap:
+                        prod = cap + 1
+        out[m] = prod
+    return out
 
 
 @njit(cache=True)
@@ -399,15 +407,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
 
     # Scratch, sized for the largest scenario count of any move.
     max_scen = n_mc if any_mc else 1
-    moves_r = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
-    moves_c = np.empty_like(moves_r)
-    n_moves = 0
-    for dr in range(-rm, rm + 1):
-        for dc in range(-rm, rm + 1):
-            pr, pc = pos_r + dr, pos_c + dc
-            if 0 <= pr < rows and 0 <= pc < cols:
-                moves_r[n_moves], moves_c[n_moves] = pr, pc
-                n_moves += 1
+    moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
+    n_moves = moves_r.shape[0]
     for m in range(n_moves):
         if not use_mc[m]:
             n_scen = 1
@@ -589,17 +590,14 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             memo_d = np.empty(2 * memo_size)
 
         # The next moves p' from p and their coverage rectangles in U-local coordinates.
-        n_next = 0
-        for er in range(-rm, rm + 1):
-            for ec in range(-rm, rm + 1):
-                qr, qc = pr + er, pc + ec
-                if qr < 0 or qr >= rows or qc < 0 or qc >= cols:
-                    continue
-                box_r0[n_next] = max(qr - rs, 0) - ur0
-                box_r1[n_next] = min(qr + rs + 1, rows) - ur0
-                box_c0[n_next] = max(qc - rs, 0) - uc0
-                box_c1[n_next] = min(qc + rs + 1, cols) - uc0
-                n_next += 1
+        next_r, next_c = _moves(pr, pc, rm, rows, cols)
+        n_next = next_r.shape[0]
+        for q in range(n_next):
+            qr, qc = next_r[q], next_c[q]
+            box_r0[q] = max(qr - rs, 0) - ur0
+            box_r1[q] = min(qr + rs + 1, rows) - ur0
+            box_c0[q] = max(qc - rs, 0) - uc0
+            box_c1[q] = min(qc + rs + 1, cols) - uc0
 
         expect_g = 0.0  # E[sum of g0]: the same for every p', so outside the min
         for v in range(n_var):

@@ -172,6 +172,24 @@ class Node:
             self.session.liveliness().declare_subscriber(self.keys.alive_all, on_token, history=True)
         )
 
+    def liveliness(self, key: str, alive: bool) -> tuple[str, int] | None:
+        """``(role, id)`` of a liveliness change seen by :meth:`watch_alive`, or None for a key that is
+        not one of this run's (rejected, with its reason)."""
+        try:
+            return self.keys.parse_alive(key)
+        except DecodeError as exc:
+            self.reject(str(exc))
+            return None
+
+    def member_liveliness(self, key: str, alive: bool) -> tuple[str, int] | None:
+        """:meth:`liveliness` for a searcher or the target, which cannot go on without the server:
+        :class:`RunError` when the server's token goes."""
+        change = self.liveliness(key, alive)
+        if change is not None and change[0] == "server" and not alive:
+            raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
+                           "or cut off)")
+        return change
+
     def declare_alive(self, role: str, node_id: int = 0) -> None:
         """Declare this process's liveliness token (after every subscriber: it means 'ready')."""
         self._handles.append(self.session.liveliness().declare_token(self.keys.alive(role, node_id)))

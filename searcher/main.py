@@ -28,7 +28,7 @@ import time
 
 from common.agents import SearcherModel, geometry_of, initial_positions
 from common.config import DEFAULTS
-from common.errors import DecodeError, RunError
+from common.errors import DecodeError
 from common.keys import Keys
 from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import (
@@ -141,16 +141,9 @@ class Searcher:
             self.last_final[msg.id] = (msg.t, msg.pos)
 
     def on_alive(self, key: str, alive: bool) -> None:
-        try:
-            role, node_id = self.keys.parse_alive(key)
-        except DecodeError as exc:
-            self.node.reject(str(exc))
-            return
-        if role == "server" and not alive:
-            raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
-                           "or cut off)")
-        elif role == "searcher" and node_id != self.id and not alive:
-            self.peers_gone.add(node_id)
+        change = self.node.member_liveliness(key, alive)
+        if change is not None and change[0] == "searcher" and change[1] != self.id and not alive:
+            self.peers_gone.add(change[1])
 
     def on_stop(self, payload: bytes) -> None:
         stop = self.node.accept(lambda: Stop.from_msgpack(payload))

@@ -141,11 +141,10 @@ class Server:
         self.truth = msg
 
     def on_alive(self, key: str, alive: bool) -> None:
-        try:
-            role, node_id = self.keys.parse_alive(key)
-        except DecodeError as exc:
-            self.node.reject(str(exc))
+        change = self.node.liveliness(key, alive)
+        if change is None:
             return
+        role, node_id = change
         if role == "target":
             self.target_alive = alive
             if not alive and self.t >= 0 and not self.finishing:

@@ -18,7 +18,7 @@ from functools import partial
 from common.agents import TargetModel, geometry_of
 from common.commands._shared import target_value
 from common.config import DEFAULTS
-from common.errors import DecodeError, RunError
+from common.errors import DecodeError
 from common.keys import Keys
 from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
@@ -115,14 +115,7 @@ class Target:
         node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense")
 
     def on_alive(self, key: str, alive: bool) -> None:
-        try:
-            role, _ = self.keys.parse_alive(key)
-        except DecodeError as exc:
-            self.node.reject(str(exc))
-            return
-        if role == "server" and not alive:
-            raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
-                           "or cut off)")
+        self.node.member_liveliness(key, alive)
 
     def run(self) -> None:
         while self.stop is None:

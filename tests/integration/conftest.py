@@ -7,7 +7,6 @@ timeouts for a loaded 2-core machine; nothing here asserts on time.
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -15,6 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from proc_groups import stop_groups
 
 # Phase 1 with small settings: seconds per config instead of a minute (the table is cached by config hash).
 FAST_TRAINING = ("training.episodes=4", "training.steps=10", "training.belief_points=21")
@@ -121,13 +122,7 @@ class Procs:
         return (self.logs / f"{name}.log").read_text(errors="replace")
 
     def cleanup(self) -> None:
-        for p in self.started:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            p.wait()
+        stop_groups(self.started)
 
 
 @pytest.fixture

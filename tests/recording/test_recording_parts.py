@@ -10,6 +10,7 @@ import pytest
 
 from common import recording
 from common.errors import RunError
+from proc_groups import stop_groups
 from rec_helpers import HERE, Recording, mts_env
 from role_proc import belief, position
 
@@ -29,12 +30,7 @@ def start_role(run_dir, role, role_id, steps, *extra):
 def procs():
     started = []
     yield started
-    for p in started:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-        p.wait()
-        for stream in (p.stdin, p.stdout, p.stderr):
-            stream.close()
+    stop_groups(started)
 
 
 def wait_for_line(proc, line):

@@ -23,6 +23,7 @@ import pytest
 from common import recording
 from common.commands.replay import recording_of
 from common.trace import read_trace
+from proc_groups import stop_groups
 from rec_helpers import Recording, config_json, mts_env
 
 pytestmark = pytest.mark.integration
@@ -65,16 +66,7 @@ class Started:
         return subprocess.CompletedProcess(argv, p.returncode, out, err)
 
     def cleanup(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            p.wait()
-            for stream in (p.stdout, p.stderr):
-                if stream is not None:
-                    stream.close()
+        stop_groups(self.procs)
 
 
 @pytest.fixture
