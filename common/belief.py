@@ -15,7 +15,7 @@ from math import comb
 
 import numpy as np
 
-from common import kernels
+from common.compiled import kernels
 
 Sensor = tuple[float, float]  # (p_d, p_f)
 CAP = 1.0  # predictions are capped at probability 1 (see :func:`transition`)

@@ -25,7 +25,8 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-from common import kernels as kernel
+from common.compiled import KIND as KERNEL_KIND
+from common.compiled import kernels as kernel
 from common.belief import outcome_likelihoods
 from common.geometry import Position, chebyshev, feasible_moves, window
 
@@ -286,7 +287,9 @@ _WARM: set[str] = set()  # the kernel groups compiled or loaded in this process
 
 
 def warm_up(*, lookahead: bool = True) -> None:
-    """Compile (or load from numba's cache) the compiled kernels before they are timed or needed.
+    """Compile (or load from numba's cache) the just-in-time kernels before they are timed or needed.
+
+    Nothing to do when :mod:`common.compiled` loaded the ahead-of-time build.
 
     Two groups: the prediction kernels every role uses (``transition``, the KL
     sums of the target's choice) and, with ``lookahead``, the searchers'
@@ -299,7 +302,7 @@ def warm_up(*, lookahead: bool = True) -> None:
     other at start-up. Idempotent; the models call it when they are built.
     """
     wanted = {"prediction", "lookahead"} if lookahead else {"prediction"}
-    if wanted <= _WARM:
+    if KERNEL_KIND == "aot" or wanted <= _WARM:  # the ahead-of-time build is ready as soon as it is loaded
         return
     import fcntl
     import os

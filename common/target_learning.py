@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common import kernels
+from common.compiled import kernels
 from common.belief import fuse_report, transition
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions
 from common.policies import SearchGeometry, Team, best_move, immediate_values, inertia_mode

@@ -3,7 +3,8 @@
 - Hypothesis runs a moderate number of examples with no deadline (the test
   machine is shared and loaded; speed is measured by ``mts bench``, never here).
 - Every test gets a private Phase 1 cache (``MTS_CACHE_DIR``), so a stale table
-  from an earlier code version can never stand in for a fresh one.
+  from an earlier code version can never stand in for a fresh one; the kernel
+  builds stay shared (``MTS_KERNEL_DIR``).
 - ``tiny_config`` resolves a config small enough for a test (tiny training,
   greedy searchers unless asked otherwise); ``value_for`` trains its Phase 1
   table once per session and config hash.
@@ -18,12 +19,20 @@ import sys
 import pytest
 from hypothesis import settings
 
+from common import compiled
+
 settings.register_profile("mts", max_examples=60, deadline=None)
 settings.register_profile("mts-thorough", max_examples=1000, deadline=None)
 settings.load_profile(os.environ.get("MTS_HYPOTHESIS_PROFILE", "mts"))
 
 # Phase 1 tiny enough for tests: a handful of simulated steps, 5 belief points.
 TINY_TRAINING = ("training.episodes=1", "training.steps=2", "training.belief_points=5")
+
+
+# The ahead-of-time kernels (common/compiled.py) stay where scripts/test.sh built them: they are keyed by
+# their source, so they cannot be stale, and without them every process of a test compiles just in time.
+# Set for the whole session, before any fixture of any scope starts a process.
+os.environ["MTS_KERNEL_DIR"] = str(compiled.kernel_dir())
 
 
 @pytest.fixture(autouse=True)

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from common import config as config_mod
+from common.compiled import cache_root
 from common.target_learning import TargetValue, train_target_value, training_hash
 
 
@@ -28,8 +29,7 @@ def resolve_config(args: argparse.Namespace) -> dict:
 
 def cache_dir() -> Path:
     """Where Phase 1 tables are cached: ``$MTS_CACHE_DIR`` or ``~/.cache/mts``."""
-    root = os.environ.get("MTS_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "mts")
-    return Path(root) / "targets"
+    return cache_root() / "targets"
 
 
 class Progress:

@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from common import compiled
 from common import config as config_mod
 from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
 from common.errors import ConfigError, DecodeError, RunError
@@ -94,6 +95,19 @@ class StatusLine:
             sys.stderr.write("\n")
 
 
+def _prepare_kernels(*, quiet: bool) -> None:
+    """Build the kernels ahead of time here, once (common/compiled.py): the roles then load them in a
+    millisecond. Where that cannot be done, or ``MTS_KERNELS=jit``, compile the just-in-time kernels here
+    so that the roles load numba's cache instead of compiling."""
+    if not compiled.jit_forced():
+        try:
+            compiled.build(quiet=quiet)
+            return
+        except compiled.KernelBuildError as exc:
+            print(f"mts run: {exc}; the roles use numba's just-in-time kernels", file=sys.stderr)
+    warm_up()
+
+
 def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
     """``summary.json``: the server's end keys and ``wall_s``, every process, the summed counters."""
     server_part: dict = {}
@@ -148,7 +162,7 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError(f"invalid faults: process id {fault['id']} is not a searcher of the run (ids {ids})")
     out = new_run_dir(args.out)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once: no role trains
-    warm_up()  # compile the lookahead kernels here, once: roles load numba's cache instead of compiling
+    _prepare_kernels(quiet=args.quiet)
     config_argv = (["--config", args.config] if args.config else []) + [
         item for o in overrides for item in ("--set", o)
     ] + (["--seed", str(args.seed)] if args.seed is not None else [])

@@ -1,0 +1,119 @@
+"""The ahead-of-time kernels (common/compiled.py): built by ``mts build-kernels``, loaded without numba,
+bit-identical to numba's just-in-time kernels, and never loaded when they are not this machine's build."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common import belief, compiled, policies, target_learning
+from common import kernels as jit
+from common.commands._shared import target_value
+from common.config import load
+from common.sim import Simulation
+
+ROOT = Path(__file__).parents[2]
+
+
+def _mts(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          env=env, check=False, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def aot():
+    """This machine's build (``scripts/test.sh`` made it; made here if not), loaded as a module."""
+    proc = _mts("build-kernels")
+    assert proc.returncode == 0, proc.stderr
+    assert str(compiled.build_path()) in proc.stdout
+    module = compiled._load_built()
+    assert module is not None
+    return module
+
+
+def test_the_build_loads_without_importing_numba(aot):
+    probe = ("import sys; from common import compiled, policies, belief, target_learning; "
+             "print(compiled.KIND, 'numba' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert proc.stdout.split() == ["aot", "False"]
+    forced = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True,
+                            env={**os.environ, "MTS_KERNELS": "jit"})
+    assert forced.stdout.split() == ["jit", "True"]
+
+
+class _Recording:
+    """The just-in-time kernels, keeping a copy of every call's arguments."""
+
+    def __init__(self):
+        self.calls: list[tuple[str, tuple]] = []
+
+    def __getattr__(self, name):
+        kernel = getattr(jit, name)
+
+        def call(*args):
+            self.calls.append((name, tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)))
+            return kernel(*args)
+
+        return call
+
+
+def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
+    recording = _Recording()
+    for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels")):
+        monkeypatch.setattr(module, attribute, recording)
+    monkeypatch.setattr(policies, "KERNEL_KIND", "jit")
+    # two sensor types, neighbours overlapping: exact and Monte Carlo expectations both occur
+    config = load(None, overrides=[
+        "grid=[7,7]", "max_steps=25", "alpha=1e-6", "searchers.count=3",
+        'searchers.each=[{id=0,pd=0.8,pf=0.1},{id=1,pd=0.9,pf=0.2},{id=2,pd=0.8,pf=0.1}]', "lookahead.max_outcomes=600",
+        "training.episodes=2", "training.steps=5", "training.belief_points=11",
+    ])
+    for _ in Simulation(config, target_value(config, quiet=True)).records():
+        pass
+    names = {name for name, _ in recording.calls}
+    assert names == set(compiled.KERNEL_NAMES)
+    mc = [args[15] for name, args in recording.calls if name == "second_kernel"]
+    assert any(m.any() for m in mc) and any(not m.all() for m in mc)
+    for name, args in recording.calls:
+        expected = getattr(jit, name)(*args)
+        assert np.array_equal(getattr(aot, name)(*args), expected), name
+
+
+def test_sim_traces_are_byte_identical_with_either_kernels(aot, tmp_path):
+    runs = {}
+    for kind in ("aot", "jit"):
+        env = {**os.environ, "MTS_KERNELS": kind}
+        proc = _mts("sim", "--out", str(tmp_path / kind), "--set", "max_steps=40", "--set", "alpha=1e-6", env=env)
+        assert proc.returncode == 0, proc.stderr
+        runs[kind] = [line for line in (tmp_path / kind / "trace.jsonl").read_text().splitlines() if '"step"' in line]
+    assert len(runs["aot"]) == 40
+    assert runs["aot"] == runs["jit"]
+
+
+def test_a_build_of_other_kernels_or_a_damaged_one_is_not_loaded(tmp_path, monkeypatch):
+    monkeypatch.setenv("MTS_KERNEL_DIR", str(tmp_path / "kernels"))
+    key = compiled.build_key()
+    edited = tmp_path / "kernels.py"
+    edited.write_bytes(compiled._SOURCE.read_bytes() + b"\n# edited\n")
+    monkeypatch.setattr(compiled, "_SOURCE", edited)
+    assert compiled.build_key() != key
+    monkeypatch.setattr(compiled, "_SOURCE", Path(jit.__file__))
+    path = compiled.build_path()
+    assert compiled._load_built() is None  # none built in this cache
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not an extension module")
+    assert compiled._load_built() is None
+
+
+def test_an_unwritable_cache_is_one_line_and_exit_code_2(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder should be")
+    proc = _mts("build-kernels", env={**os.environ, "MTS_KERNEL_DIR": str(blocker / "kernels")})
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1
+    assert "mts build-kernels: cannot write the ahead-of-time kernels to" in proc.stderr
