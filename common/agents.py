@@ -220,7 +220,7 @@ class ServerModel:
                 "obs": None if bits is None else [[r, c, int(o)] for (r, c), o in zip(cells, bits)],
             })
         cell_entropy = entropy(post)
-        detected, _ = detection(post, self.config["alpha"])
+        detected, _ = detection(post, self.config["alpha"], cell_entropy=cell_entropy)
         k = self.value.choose(post)
         pi_next = self.value.pis[k]
         record = step_record(

@@ -236,11 +236,14 @@ def fuse_report(
 def fuse_report_in_place(
     belief: np.ndarray, cells: Sequence[tuple[int, int]], observations: Sequence[int], *, pd: float, pf: float
 ) -> None:
-    """:func:`fuse_report` writing into ``belief`` (a float64 grid) instead of a copy."""
-    if len(cells) == 0:
-        return
-    idx = tuple(np.asarray(cells, dtype=np.int64).T)
-    obs = np.asarray(observations, dtype=bool)
-    l1 = np.where(obs, pd, 1.0 - pd)
-    l0 = np.where(obs, pf, 1.0 - pf)
-    belief[idx] = posterior(belief[idx], l1, l0)
+    """:func:`fuse_report` writing into ``belief`` (a float64 grid) instead of a copy.
+
+    Cell by cell in plain floats: the arithmetic of :func:`posterior`, without numpy's per-call cost on
+    a coverage square of a few cells (the server fuses every report of every step).
+    """
+    for (r, c), o in zip(cells, observations):
+        l1, l0 = (pd, pf) if o else (1.0 - pd, 1.0 - pf)
+        b = float(belief[r, c])
+        num = b * l1
+        den = num + (1.0 - b) * l0
+        belief[r, c] = num / den if den > 0.0 else b

@@ -16,10 +16,14 @@ from common.errors import ModelError
 from common.geometry import coverage_mask
 
 
-def detection(posterior: np.ndarray, alpha: float) -> tuple[bool, tuple[int, int] | None]:
-    """``(detected, peak)``: the alpha rule on ``b~``; ``peak`` is the unique cell above 0.5 if detected."""
+def detection(posterior: np.ndarray, alpha: float, *, cell_entropy: np.ndarray | None = None,
+              ) -> tuple[bool, tuple[int, int] | None]:
+    """``(detected, peak)``: the alpha rule on ``b~``; ``peak`` is the unique cell above 0.5 if detected.
+
+    ``cell_entropy``: ``entropy(posterior)`` if the caller has it already."""
     above = np.argwhere(posterior > 0.5)
-    ok = float(np.max(entropy(posterior))) <= alpha and len(above) == 1
+    cell_entropy = entropy(posterior) if cell_entropy is None else cell_entropy
+    ok = float(np.max(cell_entropy)) <= alpha and len(above) == 1
     return ok, (int(above[0][0]), int(above[0][1])) if ok else None
 
 

@@ -359,9 +359,10 @@ def best_move(values: np.ndarray) -> int:
     equal in exact arithmetic but not after rounding, still follow the move
     order rather than the rounding of one implementation.
     """
-    values = np.asarray(values)
-    low = float(values.min())
-    return int(np.flatnonzero(values <= low + TIE_TOLERANCE * max(1.0, abs(low)))[0])
+    values = np.asarray(values, dtype=np.float64).tolist()  # a handful of moves: plain floats beat numpy calls
+    low = min(values)
+    tied = low + TIE_TOLERANCE * max(1.0, abs(low))
+    return next(i for i, value in enumerate(values) if value <= tied)
 
 
 def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_moves: int) -> tuple[str, int]:
