@@ -8,8 +8,9 @@ the order of :mod:`common.sim`. Per step ``t`` (on the broadcast ``b(t)``):
    others' latest positions or intents; for ``r < K`` publish the intent as
    coverage ``(t, round r)`` and wait for the others' round-``r`` intents;
    ``commit`` the round-K proposal.
-2. Publish the final coverage ``(t, round K)``, query the target's presence
-   answer for the coverage square, draw the noise (``sense``), publish the report.
+2. Query the target's presence answer for the coverage square, draw the noise
+   (``sense``), publish the report; then publish the final coverage ``(t, round
+   K)`` (the neighbours need it only at ``t + 1``: off the critical path).
 
 With ``--record DIR``, once the report is out (off the critical path), the
 searcher logs its position, track, coverage and, when it computed them this
@@ -212,15 +213,15 @@ class Searcher:
                     intent = self.wait_coverage(t, rnd, peers, intent, deadline)
             model.commit(mine)
         position = model.position
-        self.node.publish(self.keys.coverage(self.id), Coverage(t=t, id=self.id, round=K, pos=position),
-                          channel="coverage")
         cells = model.coverage()
         presence = self.sense(t, cells, deadline)
-        if presence is None:
-            return True
-        bits = model.sense(presence)
-        self.sent_report = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
-        self.node.publish(self.keys.report(self.id), self.sent_report, channel="report")
+        if presence is not None:
+            bits = model.sense(presence)
+            self.sent_report = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
+            self.node.publish(self.keys.report(self.id), self.sent_report, channel="report")
+        # After the report: the neighbours need it only at t + 1, and the server is waiting for the report.
+        self.node.publish(self.keys.coverage(self.id), Coverage(t=t, id=self.id, round=K, pos=position),
+                          channel="coverage")
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
         return True
