@@ -49,6 +49,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+_ALL_CODES = 64  # table cells with at most this many codes evaluate Phi for all of them
 _NO_MEMO_CODE = 1 << 30  # cells with more local outcomes than this are evaluated without memo (int32 codes)
 
 
@@ -65,59 +66,93 @@ _LN2_INV = 1.4426950408889634
 _SQRT2 = 1.4142135623730951
 
 
-@njit(cache=True, error_model="numpy")
-def _log2_split(xb, mb, eb, n):
-    """Mantissa in [1, 2) (as bits) and unbiased exponent of ``n`` float64 values given as int64 bits."""
-    for i in range(n):
-        bits = xb[i]
-        mb[i] = (bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000
-        eb[i] = (bits >> 52) - 1023
+# fdlibm's minimax coefficients of log(1 + f) = 2 s + s R(s^2), s = f / (2 + f), |s| < 0.1716
+# (|R(z) - (log((1 + s) / (1 - s)) - 2 s) / s| < 2^-58.45)
+_LG1 = 6.666666666666735130e-01
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+_FOLD = 0x3FE6A09E667F3BCE  # bits of the smallest folded mantissa: the double after sqrt(1/2)
 
 
-@njit(cache=True, error_model="numpy")
-def _log2_poly(mf, eb, out, n):
-    """``log2(m 2^e) = e + 2 atanh(s) / ln 2`` with ``s = (m - 1) / (m + 1)``, ``m`` folded into
-    ``[sqrt(1/2), sqrt(2))`` (``|s| < 0.1716``, series to ``s^21``): at most 2 ulp from ``numpy.log2``
-    for normal numbers, finite for 0 and subnormals. A loop the compiler vectorises (libm's log2 is
-    called one value at a time)."""
-    for i in range(n):
-        m = mf[i]
-        e = np.float64(eb[i])
-        big = m > _SQRT2
-        m = m * 0.5 if big else m
-        e = e + 1.0 if big else e
-        t = (m - 1.0) / (m + 1.0)
-        t2 = t * t
-        q = 1.0 / 21.0
-        q = q * t2 + 1.0 / 19.0
-        q = q * t2 + 1.0 / 17.0
-        q = q * t2 + 1.0 / 15.0
-        q = q * t2 + 1.0 / 13.0
-        q = q * t2 + 1.0 / 11.0
-        q = q * t2 + 1.0 / 9.0
-        q = q * t2 + 1.0 / 7.0
-        q = q * t2 + 1.0 / 5.0
-        q = q * t2 + 1.0 / 3.0
-        out[i] = e + (2.0 * t + 2.0 * t * t2 * q) * _LN2_INV
+@njit(cache=True, error_model="numpy", inline="always")
+def _log2(x):
+    """``log2(x)`` for finite ``x >= 0``: ``x = m 2^e`` with ``m`` in ``(sqrt(1/2), sqrt(2)]`` from
+    the bits (adding ``1 - _FOLD`` carries into the exponent exactly when the mantissa exceeds
+    ``sqrt(2)``), ``ln m = 2 s + s R(s^2)`` with ``s = (m - 1) / (m + 1)`` and fdlibm's polynomial
+    ``R``: at most 2 ulp from ``numpy.log2`` for normal numbers, finite for 0 and subnormals.
+    Integer bit operations and plain IEEE arithmetic only (no libm, no conversion from int64, no
+    branch), so loops calling it vectorise and give the same result on every machine."""
+    bits = np.float64(x).view(np.int64) + (0x3FF0000000000000 - _FOLD)
+    m = np.int64((bits & 0x000FFFFFFFFFFFFF) + _FOLD).view(np.float64)
+    # the biased exponent as the low bits of 2^52 (an int64 -> float64 conversion does not vectorise)
+    e = np.int64((bits >> 52) | 0x4330000000000000).view(np.float64) - 4503599627371519.0
+    s = (m - 1.0) / (m + 1.0)
+    z = s * s
+    r = z * (_LG1 + z * (_LG2 + z * (_LG3 + z * (_LG4 + z * (_LG5 + z * (_LG6 + z * _LG7))))))
+    return e + (2.0 * s + s * r) * _LN2_INV
 
 
 @njit(cache=True, error_model="numpy")
 def log2_many(x, out, mb, eb, n):
-    """``out[:n] = log2(x[:n])`` for finite ``x >= 0`` (see :func:`_log2_poly`); ``mb``, ``eb`` scratch."""
-    _log2_split(x.view(np.int64), mb, eb, n)
-    _log2_poly(mb.view(np.float64), eb, out, n)
+    """``out[:n] = log2(x[:n])`` for finite ``x >= 0`` (see :func:`_log2`); ``mb``, ``eb`` are
+    unused (kept for the callers)."""
+    for i in range(n):
+        out[i] = _log2(x[i])
 
 
 @njit(cache=True, error_model="numpy")
-def _plogp_sum(p, n_terms, n, logs, mb, eb, acc):
-    """``acc[i] = -sum_j p[j, i] log2 p[j, i]`` over ``j < n_terms`` (``0 log 0 = 0``), ``i < n``."""
+def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo_g0, memo_d, acc_h, acc_0, acc_1):
+    """The memo entries of ``n`` new local outcomes of a cell with beliefs ``new_b`` (capped):
+    ``memo_g0[slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo_d[slots[i]] =
+    Phi(k1, b_i) - Phi(k0, b_i) = I(k0, b_i) - I(k1, b_i)`` (0 without ``need_d``), ``I`` as
+    :func:`_info` with each ``-p log2 p`` sum over outcomes in outcome order; loops over the
+    outcomes with vectorised logarithms (:func:`_log2`)."""
+    max_out = (tab.shape[1] - 3) // 2
     for i in range(n):
-        acc[i] = 0.0
-    for j in range(n_terms):
-        row = p[j]
-        log2_many(row, logs, mb, eb, n)
+        b = new_b[i]
+        q = 1.0 - b
+        lb = _log2(b)
+        lq = _log2(q)
+        h = 0.0
+        h -= b * lb if b > 0.0 else 0.0
+        h -= q * lq if q > 0.0 else 0.0
+        acc_h[i] = h
+    n0 = int(tab[k0, 0]) if k0 != 0 else 0
+    for i in range(n):
+        acc_0[i] = 0.0
+    for j in range(n0):
+        l1, l0 = tab[k0, 3 + j], tab[k0, 3 + max_out + j]
         for i in range(n):
-            acc[i] -= row[i] * logs[i] if row[i] > 0.0 else 0.0
+            b = new_b[i]
+            p = b * l1 + (1.0 - b) * l0
+            lp = _log2(p)
+            acc_0[i] -= p * lp if p > 0.0 else 0.0
+    n1 = int(tab[k1, 0]) if (need_d and k1 != 0) else 0
+    for i in range(n):
+        acc_1[i] = 0.0
+    for j in range(n1):
+        l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
+        for i in range(n):
+            b = new_b[i]
+            p = b * l1 + (1.0 - b) * l0
+            lp = _log2(p)
+            acc_1[i] -= p * lp if p > 0.0 else 0.0
+    h01, h00 = tab[k0, 1], tab[k0, 2]
+    h11, h10 = tab[k1, 1], tab[k1, 2]
+    for i in range(n):
+        b = new_b[i]
+        i0 = acc_0[i] - b * h01 - (1.0 - b) * h00 if n0 > 0 else 0.0
+        hit = slots[i]
+        memo_g0[hit] = acc_h[i] - i0
+        if need_d:
+            i1 = acc_1[i] - b * h11 - (1.0 - b) * h10 if n1 > 0 else 0.0
+            memo_d[hit] = i0 - i1
+        else:
+            memo_d[hit] = 0.0
 
 
 @njit(cache=True)
@@ -378,32 +413,16 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     any_mc = False
     for m in range(use_mc.shape[0]):
         any_mc = any_mc or use_mc[m]
-    # draws[var, cell, s]: the outcome of region cell ``cell`` in Monte Carlo draw ``s``
-    draws = np.zeros((2, n_region, n_mc if any_mc else 0), dtype=np.int32)
+    # Rows of ``src`` (int32): the Monte Carlo outcomes of every (var, cell) with outcomes
+    # (``draw_row``), then one row per covered cell for the exact enumeration of a move.
+    draw_row = np.full((2, n_region), -1, dtype=np.int64)
+    n_draw = 0
     if any_mc:
-        ut = np.empty((n_region, n_mc))  # the column of every coverable cell, in row-major order
-        col = 0
-        for ia in range(n_region):
-            if tab_n[0, ia] > 0 or tab_n[1, ia] > 0:
-                for s in range(n_mc):
-                    ut[ia, s] = uniforms[s, col]
-                col += 1
-        x = np.empty(n_mc)
         for var in range(2):
             for ia in range(n_region):
-                nk = tab_n[var, ia]
-                if nk == 0:
-                    continue
-                total = tab_cum[var, ia, nk - 1]
-                row = draws[var, ia]
-                for s in range(n_mc):
-                    x[s] = ut[ia, s] * total
-                # searchsorted (right) on the running sums, capped at the last outcome: the number
-                # of the first nk - 1 running sums at most u * total
-                for o in range(nk - 1):
-                    c = tab_cum[var, ia, o]
-                    for s in range(n_mc):
-                        row[s] += np.int32(1) if c <= x[s] else np.int32(0)
+                if tab_n[var, ia] > 0:
+                    draw_row[var, ia] = n_draw
+                    n_draw += 1
 
     # Scratch, sized for the largest scenario count of any move.
     max_scen = n_mc if any_mc else 1
@@ -419,11 +438,37 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 elif otf[ia] > 0:
                     n_scen *= tab_n[0, ia]
             max_scen = max(max_scen, n_scen)
+    src = np.zeros((n_draw + n_region, max_scen), dtype=np.int32)
+    if any_mc:
+        ut = np.empty((n_region, n_mc))  # the column of every coverable cell, in row-major order
+        col = 0
+        for ia in range(n_region):
+            if tab_n[0, ia] > 0 or tab_n[1, ia] > 0:
+                for s in range(n_mc):
+                    ut[ia, s] = uniforms[s, col]
+                col += 1
+        x = np.empty(n_mc)
+        for var in range(2):
+            for ia in range(n_region):
+                nk = tab_n[var, ia]
+                if nk == 0:
+                    continue
+                total = tab_cum[var, ia, nk - 1]
+                row = src[draw_row[var, ia]]
+                for s in range(n_mc):
+                    x[s] = ut[ia, s] * total
+                # searchsorted (right) on the running sums, capped at the last outcome: the number
+                # of the first nk - 1 running sums at most u * total
+                for o in range(nk - 1):
+                    c = tab_cum[var, ia, o]
+                    for s in range(n_mc):
+                        row[s] += np.int32(1) if c <= x[s] else np.int32(0)
+
     covpos = np.empty(n_region, dtype=np.int64)
     cov_reg = np.empty(n_region, dtype=np.int64)
     cov_var = np.empty(n_region, dtype=np.int64)
     cov_n = np.empty(n_region, dtype=np.int64)
-    ch = np.empty((n_region, max_scen), dtype=np.int32)  # outcome of covered cell k in scenario s
+    cov_src = np.empty(n_region, dtype=np.int64)  # the row of src holding covered cell k's outcomes
     cdp = np.empty((n_region, max_out))  # b~(o) - b of covered cell k
     weights = np.empty(max_scen)
     n_slots = size * size
@@ -435,34 +480,38 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     v_coupled = np.empty(n_u, dtype=np.bool_)
     v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
     v_off = np.empty(n_u, dtype=np.int64)
+    v_radix = np.empty(n_u, dtype=np.int64)
+    v_cache = np.empty(n_u, dtype=np.bool_)
     v_mask = np.empty(n_u, dtype=np.int64)
-    code = np.empty(max_scen, dtype=np.int32)
-    hits = np.empty(max_scen, dtype=np.int64)
-    new_slot = np.empty(max_scen, dtype=np.int64)  # memo slots first seen for a cell, and their b'
-    new_b = np.empty(max_scen)
-    terms = np.empty((max(2, max_out), max_scen))
-    logs = np.empty(max_scen)
-    mb_s = np.empty(max_scen, dtype=np.int64)
-    eb_s = np.empty(max_scen, dtype=np.int64)
-    acc_h = np.empty(max_scen)
-    acc_0 = np.empty(max_scen)
-    acc_1 = np.empty(max_scen)
+    code = np.empty(max_scen, dtype=np.int32)  # per scenario: the cell's local outcome, then its memo slot
+    pad = max_scen + 8
+    new_slot = np.empty(pad, dtype=np.int64)  # memo slots first seen for a cell, and their b'
+    new_s = np.empty(pad, dtype=np.int64)  # the first scenario of each (hash and no-memo cells)
+    new_b = np.empty(pad)
+    acc_h = np.empty(pad)
+    acc_0 = np.empty(pad)
+    acc_1 = np.empty(pad)
+    bt_x = np.empty(2 * max_scen + 1)  # b' of every code of a table cell (built slot by slot)
+    bt_y = np.empty(2 * max_scen + 1)
     best = np.empty(max_scen)
     box = np.empty(max_scen)
-    dgrid = np.empty((n_u, max_scen))
-    v_cache = np.empty(n_u, dtype=np.bool_)
-    # Monte Carlo cells that no own report reaches see the same draws under every move p: their
-    # E[g0] term and their d row are computed at the first such move and reused (c_done).
+    # d rows (Phi(+own) - Phi per scenario) of the cells of U(v): row a for this move, row n_u + a for
+    # a Monte Carlo cell that no own report reaches (c_done: the same under every such move p, so
+    # its E[g0] term c_g and its d row are computed at the first such move and reused).
+    drows = np.empty((2 * n_u if any_mc else n_u, max_scen))
+    dsel = np.empty(n_u, dtype=np.int64)  # the d row of a coupled cell; -1: the constant dconst
+    dconst = np.empty(n_u)
     c_done = np.zeros(n_u, dtype=np.bool_)
     c_g = np.empty(n_u)
-    c_d = np.empty((n_u, n_mc if any_mc else 0))
     box_r0 = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
     box_r1 = np.empty_like(box_r0)
     box_c0 = np.empty_like(box_r0)
     box_c1 = np.empty_like(box_r0)
 
+    seen = np.zeros(2 * max_scen + 1, dtype=np.int32)  # stamp of the codes occurring in a table cell
+    stamp = np.int32(0)
     memo_stamp = np.full(0, -1, dtype=np.int64)
-    memo_done = np.full(0, -1, dtype=np.int64)
+    memo_done = np.full(0, -1, dtype=np.int32)
     memo_key = np.empty(0, dtype=np.int64)
     memo_g0 = np.empty(0)
     memo_d = np.empty(0)
@@ -470,6 +519,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     for m in range(n_moves):
         pr, pc = moves_r[m], moves_c[m]
         mc = use_mc[m]
+        m32 = np.int32(m)
 
         # Covered cells of the region, row-major, and each one's outcome in every scenario.
         ncov = 0
@@ -483,6 +533,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             cov_reg[ncov] = ia
             cov_var[ncov] = var
             cov_n[ncov] = tab_n[var, ia]
+            cov_src[ncov] = draw_row[var, ia] if mc else n_draw + ncov
             for o in range(cov_n[ncov]):
                 cdp[ncov, o] = tab_dp[var, ia, o]
             ncov += 1
@@ -490,10 +541,6 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             n_scen = n_mc
             for s in range(n_scen):
                 weights[s] = 1.0 / n_mc
-            for k in range(ncov):
-                row = draws[cov_var[k], cov_reg[k]]
-                for s in range(n_scen):
-                    ch[k, s] = row[s]
         else:  # enumeration order of numpy.indices: the last covered cell varies fastest
             n_scen = 1
             for k in range(ncov):
@@ -501,9 +548,10 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             stride = 1
             for k in range(ncov - 1, -1, -1):
                 nk = cov_n[k]
+                row = src[cov_src[k]]
                 o, run = 0, 0
                 for s in range(n_scen):
-                    ch[k, s] = np.int32(o)
+                    row[s] = np.int32(o)
                     run += 1
                     if run == stride:
                         run = 0
@@ -515,8 +563,9 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 weights[s] = 1.0
             for k in range(ncov):
                 var, ia = cov_var[k], cov_reg[k]
+                row = src[cov_src[k]]
                 for s in range(n_scen):
-                    weights[s] *= tab_pr[var, ia, ch[k, s]]
+                    weights[s] *= tab_pr[var, ia, row[s]]
 
         # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
         n_var = 0
@@ -559,15 +608,15 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             if slot == first:  # no covered cell reaches a: constant
                 const_sum += g0c[a]
                 if coupled:
-                    d = g1c[a] - g0c[a]
-                    for s in range(n_scen):
-                        dgrid[a, s] = d
+                    dsel[a] = -1
+                    dconst[a] = g1c[a] - g0c[a]
                 continue
             v_cell[n_var] = a
             v_coupled[n_var] = coupled
             v_cache[n_var] = mc and not own_reach
             v_start[n_var + 1] = slot
             v_off[n_var] = memo_size
+            v_radix[n_var] = radix
             if radix <= 2 * n_scen:
                 v_mode[n_var] = 0
                 memo_size += radix
@@ -584,7 +633,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             n_var += 1
         if memo_size > memo_stamp.shape[0]:
             memo_stamp = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a hash slot is taken for
-            memo_done = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a slot's Phi is for
+            memo_done = np.full(2 * memo_size, -1, dtype=np.int32)  # the move a table slot is seen in
             memo_key = np.empty(2 * memo_size, dtype=np.int64)
             memo_g0 = np.empty(2 * memo_size)
             memo_d = np.empty(2 * memo_size)
@@ -603,99 +652,113 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
         for v in range(n_var):
             a = v_cell[v]
             coupled = v_coupled[v]
-            if v_cache[v] and c_done[a]:
+            cache = v_cache[v]
+            if cache and c_done[a]:
                 expect_g += c_g[a]
                 if coupled:
-                    row = dgrid[a]
-                    for s in range(n_scen):
-                        row[s] = c_d[a, s]
+                    dsel[a] = n_u + a
                 continue
-            need_d = coupled or v_cache[v]
+            need_d = coupled or cache
             lo, hi = v_start[v], v_start[v + 1]
-            # the code of the cell's local outcome in every scenario
-            for s in range(n_scen):
-                code[s] = np.int32(s) if v_mode[v] == 2 else np.int32(0)
-            for t in range(lo if v_mode[v] != 2 else hi, hi):
-                k, r = nb_k[t], nb_radix[t]
-                for s in range(n_scen):
-                    code[s] += ch[k, s] * r
-            # Phi once per distinct local outcome (memo slots are valid for this move only)
             off = v_off[v]
             mode = v_mode[v]
-            mask = v_mask[v]
-            ia_a = u_reg[a]
-            if mode == 1:
+            # the code of the cell's local outcome in every scenario (int32: the loops vectorise); for
+            # a table cell it is offset to its memo slot
+            if mode != 2:
+                row = src[cov_src[nb_k[lo]]]
+                o32 = np.int32(off) if mode == 0 else np.int32(0)
                 for s in range(n_scen):
-                    cv = code[s]
-                    h = (cv * 2654435761) & mask
-                    while True:
-                        hit = off + h
-                        if memo_stamp[hit] != m:  # free: claim it for this code
-                            memo_stamp[hit] = m
-                            memo_key[hit] = cv
-                            break
-                        if memo_key[hit] == cv:
-                            break
-                        h = (h + 1) & mask
-                    hits[s] = hit
-            else:
-                for s in range(n_scen):
-                    hits[s] = off + code[s]
-            n_new = 0
-            for s in range(n_scen):
-                hit = hits[s]
-                if memo_done[hit] == m:
-                    continue
-                memo_done[hit] = m
-                b = base[a]
-                for t in range(lo, hi):
-                    k = nb_k[t]
-                    b += cdp[k, ch[k, s]] * nb_w[t]
-                new_slot[n_new] = hit
-                new_b[n_new] = min(max(b, 0.0), 1.0)
-                n_new += 1
-            # Phi = h(b) - I for the new local outcomes, all at once (vectorised logarithms)
-            k0, k1 = kof[ia_a], kpf[ia_a]
-            for i in range(n_new):
-                terms[0, i] = new_b[i]
-                terms[1, i] = 1.0 - new_b[i]
-            _plogp_sum(terms, 2, n_new, logs, mb_s, eb_s, acc_h)
-            n0 = int(tab[k0, 0]) if k0 != 0 else 0
-            for j in range(n0):
-                l1, l0 = tab[k0, 3 + j], tab[k0, 3 + max_out + j]
-                for i in range(n_new):
-                    terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
-            _plogp_sum(terms, n0, n_new, logs, mb_s, eb_s, acc_0)
-            n1 = int(tab[k1, 0]) if (need_d and k1 != 0) else 0
-            for j in range(n1):
-                l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
-                for i in range(n_new):
-                    terms[j, i] = new_b[i] * l1 + (1.0 - new_b[i]) * l0
-            _plogp_sum(terms, n1, n_new, logs, mb_s, eb_s, acc_1)
-            for i in range(n_new):
-                b = new_b[i]
-                i0 = acc_0[i] - b * tab[k0, 1] - (1.0 - b) * tab[k0, 2] if n0 > 0 else 0.0
-                hit = new_slot[i]
-                memo_g0[hit] = acc_h[i] - i0
-                if need_d:
-                    i1 = acc_1[i] - b * tab[k1, 1] - (1.0 - b) * tab[k1, 2] if n1 > 0 else 0.0
-                    memo_d[hit] = i0 - i1
-                else:
-                    memo_d[hit] = 0.0
-            if mc:
-                acc = _gather_sum(memo_g0, hits, n_scen)
-                expect_g += acc / n_scen
-                if v_cache[v]:
-                    c_g[a] = acc / n_scen
+                    code[s] = np.int32(o32 + row[s])
+                for t in range(lo + 1, hi):
+                    row = src[cov_src[nb_k[t]]]
+                    r = nb_radix[t]
                     for s in range(n_scen):
-                        c_d[a, s] = memo_d[hits[s]]
+                        code[s] = np.int32(code[s] + row[s] * r)
+            # Phi once per distinct local outcome (memo slots are valid for this move only); code[s]
+            # becomes the memo slot of scenario s
+            n_new = 0
+            if mode == 0:
+                # b' of every code of the table, slot by slot in the order of the sum
+                # b + sum_t (b~ - b) K; with few codes all are evaluated, else the codes that occur
+                src_t, dst_t = bt_x, bt_y
+                src_t[0] = base[a]
+                width = 1
+                for t in range(lo, hi):
+                    k, w = nb_k[t], nb_w[t]
+                    for o in range(cov_n[k]):
+                        dx = cdp[k, o] * w
+                        o_w = o * width
+                        for c in range(width):
+                            dst_t[o_w + c] = src_t[c] + dx
+                    width *= cov_n[k]
+                    src_t, dst_t = dst_t, src_t
+                if width <= _ALL_CODES:
+                    for c in range(width):
+                        new_slot[c] = off + c
+                        new_b[c] = min(max(src_t[c], 0.0), 1.0)
+                    n_new = width
+                else:
+                    stamp += 1
+                    for s in range(n_scen):
+                        seen[code[s] - o32] = stamp
+                    for c in range(width):
+                        new_slot[n_new] = off + c
+                        new_b[n_new] = min(max(src_t[c], 0.0), 1.0)
+                        n_new += 1 if seen[c] == stamp else 0
+            else:
+                mask = v_mask[v]
+                for s in range(n_scen):
+                    if mode == 1:
+                        cv = code[s]
+                        h = (cv * 2654435761) & mask
+                        while True:
+                            hit = off + h
+                            if memo_stamp[hit] != m:  # free: claim it for this code
+                                memo_stamp[hit] = m
+                                memo_key[hit] = cv
+                                new_s[n_new] = s
+                                new_slot[n_new] = hit
+                                n_new += 1
+                                break
+                            if memo_key[hit] == cv:
+                                break
+                            h = (h + 1) & mask
+                    else:
+                        hit = off + s
+                        new_s[n_new] = s
+                        new_slot[n_new] = hit
+                        n_new += 1
+                    code[s] = np.int32(hit)
+                # b' of the new outcomes from their first scenarios, slot by slot (as above)
+                b0 = base[a]
+                for i in range(n_new):
+                    new_b[i] = b0
+                for t in range(lo, hi):
+                    k, w = nb_k[t], nb_w[t]
+                    row = src[cov_src[k]]
+                    crow = cdp[k]
+                    for i in range(n_new):
+                        new_b[i] += crow[row[new_s[i]]] * w
+                for i in range(n_new):
+                    new_b[i] = min(max(new_b[i], 0.0), 1.0)
+            ia_a = u_reg[a]
+            _phi_new(tab, kof[ia_a], kpf[ia_a], need_d, new_b, new_slot, n_new, memo_g0, memo_d,
+                     acc_h, acc_0, acc_1)
+            if mc:
+                acc = _gather_sum(memo_g0, code, n_scen)
+                expect_g += acc / n_scen
+                if cache:
+                    c_g[a] = acc / n_scen
                     c_done[a] = True
             else:
-                expect_g += _gather_dot(weights, memo_g0, hits, n_scen)
-            if coupled:
-                row = dgrid[a]
+                expect_g += _gather_dot(weights, memo_g0, code, n_scen)
+            if need_d:
+                r_d = n_u + a if cache else a
+                row_d = drows[r_d]
                 for s in range(n_scen):
-                    row[s] = memo_d[hits[s]]
+                    row_d[s] = memo_d[code[s]]
+                if coupled:
+                    dsel[a] = r_d
 
         for s in range(n_scen):
             best[s] = np.inf
@@ -704,9 +767,15 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 box[s] = 0.0
             for i in range(box_r0[q], box_r1[q]):
                 for j in range(box_c0[q], box_c1[q]):
-                    row = dgrid[i * uw + j]
-                    for s in range(n_scen):
-                        box[s] += row[s]
+                    r_d = dsel[i * uw + j]
+                    if r_d < 0:
+                        d = dconst[i * uw + j]
+                        for s in range(n_scen):
+                            box[s] += d
+                    else:
+                        row_d = drows[r_d]
+                        for s in range(n_scen):
+                            box[s] += row_d[s]
             for s in range(n_scen):
                 if box[s] < best[s]:
                     best[s] = box[s]
