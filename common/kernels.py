@@ -105,9 +105,9 @@ def log2_many(x, out, mb, eb, n):
 
 
 @njit(cache=True, error_model="numpy")
-def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo_g0, memo_d, acc_h, acc_0, acc_1):
+def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
     """The memo entries of ``n`` new local outcomes of a cell with beliefs ``new_b`` (capped):
-    ``memo_g0[slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo_d[slots[i]] =
+``memo[2 slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo[2 slots[i] + 1] =
     Phi(k1, b_i) - Phi(k0, b_i) = I(k0, b_i) - I(k1, b_i)`` (0 without ``need_d``), ``I`` as
     :func:`_info` with each ``-p log2 p`` sum over outcomes in outcome order; loops over the
     outcomes with vectorised logarithms (:func:`_log2`)."""
@@ -147,12 +147,12 @@ def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo_g0, memo_d, acc_h, acc_0
         b = new_b[i]
         i0 = acc_0[i] - b * h01 - (1.0 - b) * h00 if n0 > 0 else 0.0
         hit = slots[i]
-        memo_g0[hit] = acc_h[i] - i0
+        memo[2 * hit] = acc_h[i] - i0
         if need_d:
             i1 = acc_1[i] - b * h11 - (1.0 - b) * h10 if n1 > 0 else 0.0
-            memo_d[hit] = i0 - i1
+            memo[2 * hit + 1] = i0 - i1
         else:
-            memo_d[hit] = 0.0
+            memo[2 * hit + 1] = 0.0
 
 
 @njit(cache=True)
@@ -303,6 +303,106 @@ def _gather_dot(weights, values, index, n):
     for s in range(n4, n):
         s0 += weights[s] * values[index[s]]
     return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
+def _gather_g_d(memo, code, weights, row_d, n, mc, need_d):
+    """``sum_s memo[2 code[s]]`` (times ``weights[s]`` unless ``mc``), summed as :func:`_gather_sum`,
+    and, with ``need_d``, ``row_d[s] = memo[2 code[s] + 1]``: one pass over the scenarios."""
+    s0 = s1 = s2 = s3 = 0.0
+    n4 = n - n % 4
+    if mc and need_d:
+        for s in range(0, n4, 4):
+            c0, c1, c2, c3 = 2 * code[s], 2 * code[s + 1], 2 * code[s + 2], 2 * code[s + 3]
+            s0 += memo[c0]
+            s1 += memo[c1]
+            s2 += memo[c2]
+            s3 += memo[c3]
+            row_d[s] = memo[c0 + 1]
+            row_d[s + 1] = memo[c1 + 1]
+            row_d[s + 2] = memo[c2 + 1]
+            row_d[s + 3] = memo[c3 + 1]
+        for s in range(n4, n):
+            s0 += memo[2 * code[s]]
+            row_d[s] = memo[2 * code[s] + 1]
+    elif mc:
+        for s in range(0, n4, 4):
+            s0 += memo[2 * code[s]]
+            s1 += memo[2 * code[s + 1]]
+            s2 += memo[2 * code[s + 2]]
+            s3 += memo[2 * code[s + 3]]
+        for s in range(n4, n):
+            s0 += memo[2 * code[s]]
+    else:
+        for s in range(0, n4, 4):
+            s0 += weights[s] * memo[2 * code[s]]
+            s1 += weights[s + 1] * memo[2 * code[s + 1]]
+            s2 += weights[s + 2] * memo[2 * code[s + 2]]
+            s3 += weights[s + 3] * memo[2 * code[s + 3]]
+        for s in range(n4, n):
+            s0 += weights[s] * memo[2 * code[s]]
+        if need_d:
+            for s in range(n):
+                row_d[s] = memo[2 * code[s] + 1]
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True)
+def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
+    """Add the d rows of the ``width`` cells ``a0, a0 + 1, ...`` of one row of a box to ``box``
+    (``first``: ``box`` starts from them; additions left to right, as ``0 + d_1 + d_2 + ...``);
+    on the box's ``last`` row, ``best = min(best, box)`` (``first_box``: ``best = box``). Widths
+    up to 3 in one pass with the sum in registers."""
+    if width == 3:
+        ra, rb, rc = drows[dsel[a0]], drows[dsel[a0 + 1]], drows[dsel[a0 + 2]]
+        if first and last:
+            if first_box:
+                for s in range(n):
+                    best[s] = (ra[s] + rb[s]) + rc[s]
+            else:
+                for s in range(n):
+                    v = (ra[s] + rb[s]) + rc[s]
+                    best[s] = v if v < best[s] else best[s]
+        elif first:
+            for s in range(n):
+                box[s] = (ra[s] + rb[s]) + rc[s]
+        elif last:
+            if first_box:
+                for s in range(n):
+                    best[s] = ((box[s] + ra[s]) + rb[s]) + rc[s]
+            else:
+                for s in range(n):
+                    v = ((box[s] + ra[s]) + rb[s]) + rc[s]
+                    best[s] = v if v < best[s] else best[s]
+        else:
+            for s in range(n):
+                box[s] = ((box[s] + ra[s]) + rb[s]) + rc[s]
+        return
+    if width == 2:
+        ra, rb = drows[dsel[a0]], drows[dsel[a0 + 1]]
+        if first:
+            for s in range(n):
+                box[s] = ra[s] + rb[s]
+        else:
+            for s in range(n):
+                box[s] = (box[s] + ra[s]) + rb[s]
+    else:
+        for t in range(width):
+            ra = drows[dsel[a0 + t]]
+            if first and t == 0:
+                for s in range(n):
+                    box[s] = ra[s]
+            else:
+                for s in range(n):
+                    box[s] = box[s] + ra[s]
+    if last:
+        if first_box:
+            for s in range(n):
+                best[s] = box[s]
+        else:
+            for s in range(n):
+                v = box[s]
+                best[s] = v if v < best[s] else best[s]
 
 
 @njit(cache=True)
@@ -498,9 +598,10 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     # d rows (Phi(+own) - Phi per scenario) of the cells of U(v): row a for this move, row n_u + a for
     # a Monte Carlo cell that no own report reaches (c_done: the same under every such move p, so
     # its E[g0] term c_g and its d row are computed at the first such move and reused).
-    drows = np.empty((2 * n_u if any_mc else n_u, max_scen))
-    dsel = np.empty(n_u, dtype=np.int64)  # the d row of a coupled cell; -1: the constant dconst
-    dconst = np.empty(n_u)
+    const_row = 2 * n_u if any_mc else n_u  # rows const_row + a: cells no covered cell reaches
+    drows = np.empty((const_row + n_u, max_scen))
+    dsel = np.empty(n_u, dtype=np.int64)  # the d row of each coupled cell
+    k_done = np.zeros(n_u, dtype=np.bool_)
     c_done = np.zeros(n_u, dtype=np.bool_)
     c_g = np.empty(n_u)
     box_r0 = np.empty((2 * rm + 1) ** 2, dtype=np.int64)
@@ -511,15 +612,12 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     seen = np.zeros(2 * max_scen + 1, dtype=np.int32)  # stamp of the codes occurring in a table cell
     stamp = np.int32(0)
     memo_stamp = np.full(0, -1, dtype=np.int64)
-    memo_done = np.full(0, -1, dtype=np.int32)
     memo_key = np.empty(0, dtype=np.int64)
-    memo_g0 = np.empty(0)
-    memo_d = np.empty(0)
+    memo = np.empty(0)  # per memo slot: Phi (g0) and Phi(+own) - Phi (d), side by side
     out = np.empty(n_moves)
     for m in range(n_moves):
         pr, pc = moves_r[m], moves_c[m]
         mc = use_mc[m]
-        m32 = np.int32(m)
 
         # Covered cells of the region, row-major, and each one's outcome in every scenario.
         ncov = 0
@@ -608,8 +706,13 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             if slot == first:  # no covered cell reaches a: constant
                 const_sum += g0c[a]
                 if coupled:
-                    dsel[a] = -1
-                    dconst[a] = g1c[a] - g0c[a]
+                    dsel[a] = const_row + a
+                    if not k_done[a]:  # the same d in every scenario of every move: filled once
+                        d = g1c[a] - g0c[a]
+                        row_d = drows[const_row + a]
+                        for s in range(max_scen):
+                            row_d[s] = d
+                        k_done[a] = True
                 continue
             v_cell[n_var] = a
             v_coupled[n_var] = coupled
@@ -633,10 +736,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             n_var += 1
         if memo_size > memo_stamp.shape[0]:
             memo_stamp = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a hash slot is taken for
-            memo_done = np.full(2 * memo_size, -1, dtype=np.int32)  # the move a table slot is seen in
             memo_key = np.empty(2 * memo_size, dtype=np.int64)
-            memo_g0 = np.empty(2 * memo_size)
-            memo_d = np.empty(2 * memo_size)
+            memo = np.empty(4 * memo_size)
 
         # The next moves p' from p and their coverage rectangles in U-local coordinates.
         next_r, next_c = _moves(pr, pc, rm, rows, cols)
@@ -742,43 +843,25 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for i in range(n_new):
                     new_b[i] = min(max(new_b[i], 0.0), 1.0)
             ia_a = u_reg[a]
-            _phi_new(tab, kof[ia_a], kpf[ia_a], need_d, new_b, new_slot, n_new, memo_g0, memo_d,
-                     acc_h, acc_0, acc_1)
+            _phi_new(tab, kof[ia_a], kpf[ia_a], need_d, new_b, new_slot, n_new, memo, acc_h, acc_0, acc_1)
+            # E[g0] and the d row, gathered in one pass (the sum as _gather_sum / _gather_dot)
+            r_d = n_u + a if cache else a
+            acc = _gather_g_d(memo, code, weights, drows[r_d], n_scen, mc, need_d)
             if mc:
-                acc = _gather_sum(memo_g0, code, n_scen)
                 expect_g += acc / n_scen
                 if cache:
                     c_g[a] = acc / n_scen
                     c_done[a] = True
             else:
-                expect_g += _gather_dot(weights, memo_g0, code, n_scen)
-            if need_d:
-                r_d = n_u + a if cache else a
-                row_d = drows[r_d]
-                for s in range(n_scen):
-                    row_d[s] = memo_d[code[s]]
-                if coupled:
-                    dsel[a] = r_d
+                expect_g += acc
+            if coupled:
+                dsel[a] = r_d
 
-        for s in range(n_scen):
-            best[s] = np.inf
+        # min over p' of the box sums over C(p'), box rows added in row-major order
         for q in range(n_next):
-            for s in range(n_scen):
-                box[s] = 0.0
-            for i in range(box_r0[q], box_r1[q]):
-                for j in range(box_c0[q], box_c1[q]):
-                    r_d = dsel[i * uw + j]
-                    if r_d < 0:
-                        d = dconst[i * uw + j]
-                        for s in range(n_scen):
-                            box[s] += d
-                    else:
-                        row_d = drows[r_d]
-                        for s in range(n_scen):
-                            box[s] += row_d[s]
-            for s in range(n_scen):
-                if box[s] < best[s]:
-                    best[s] = box[s]
+            i0, i1, j0, j1 = box_r0[q], box_r1[q], box_c0[q], box_c1[q]
+            for i in range(i0, i1):
+                _box_row(drows, dsel, i * uw + j0, j1 - j0, box, best, n_scen, i == i0, i == i1 - 1, q == 0)
         expect = 0.0
         for s in range(n_scen):
             expect += weights[s] * (const_sum + best[s])
