@@ -115,12 +115,7 @@ def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
     for i in range(n):
         b = new_b[i]
         q = 1.0 - b
-        lb = _log2(b)
-        lq = _log2(q)
-        h = 0.0
-        h -= b * lb if b > 0.0 else 0.0
-        h -= q * lq if q > 0.0 else 0.0
-        acc_h[i] = h
+        acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)  # b in [0, 1]: 0 log 0 = 0
     n0 = int(tab[k0, 0]) if k0 != 0 else 0
     for i in range(n):
         acc_0[i] = 0.0
@@ -129,8 +124,7 @@ def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
         for i in range(n):
             b = new_b[i]
             p = b * l1 + (1.0 - b) * l0
-            lp = _log2(p)
-            acc_0[i] -= p * lp if p > 0.0 else 0.0
+            acc_0[i] -= p * _log2(p)  # finite at p = 0: 0 log 0 = 0
     n1 = int(tab[k1, 0]) if (need_d and k1 != 0) else 0
     for i in range(n):
         acc_1[i] = 0.0
@@ -139,8 +133,7 @@ def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
         for i in range(n):
             b = new_b[i]
             p = b * l1 + (1.0 - b) * l0
-            lp = _log2(p)
-            acc_1[i] -= p * lp if p > 0.0 else 0.0
+            acc_1[i] -= p * _log2(p)
     h01, h00 = tab[k0, 1], tab[k0, 2]
     h11, h10 = tab[k1, 1], tab[k1, 2]
     for i in range(n):
@@ -333,6 +326,20 @@ def _gather_g_d(memo, code, weights, row_d, n, mc, need_d):
             s3 += memo[2 * code[s + 3]]
         for s in range(n4, n):
             s0 += memo[2 * code[s]]
+    elif need_d:
+        for s in range(0, n4, 4):
+            c0, c1, c2, c3 = 2 * code[s], 2 * code[s + 1], 2 * code[s + 2], 2 * code[s + 3]
+            s0 += weights[s] * memo[c0]
+            s1 += weights[s + 1] * memo[c1]
+            s2 += weights[s + 2] * memo[c2]
+            s3 += weights[s + 3] * memo[c3]
+            row_d[s] = memo[c0 + 1]
+            row_d[s + 1] = memo[c1 + 1]
+            row_d[s + 2] = memo[c2 + 1]
+            row_d[s + 3] = memo[c3 + 1]
+        for s in range(n4, n):
+            s0 += weights[s] * memo[2 * code[s]]
+            row_d[s] = memo[2 * code[s] + 1]
     else:
         for s in range(0, n4, 4):
             s0 += weights[s] * memo[2 * code[s]]
@@ -341,9 +348,6 @@ def _gather_g_d(memo, code, weights, row_d, n, mc, need_d):
             s3 += weights[s + 3] * memo[2 * code[s + 3]]
         for s in range(n4, n):
             s0 += weights[s] * memo[2 * code[s]]
-        if need_d:
-            for s in range(n):
-                row_d[s] = memo[2 * code[s] + 1]
     return (s0 + s1) + (s2 + s3)
 
 
@@ -568,7 +572,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     cov_reg = np.empty(n_region, dtype=np.int64)
     cov_var = np.empty(n_region, dtype=np.int64)
     cov_n = np.empty(n_region, dtype=np.int64)
-    cov_src = np.empty(n_region, dtype=np.int64)  # the row of src holding covered cell k's outcomes
+    cov_src = np.empty(n_region, dtype=np.int64)
+    cov_stride = np.empty(n_region, dtype=np.int64)  # the row of src holding covered cell k's outcomes
     cdp = np.empty((n_region, max_out))  # b~(o) - b of covered cell k
     weights = np.empty(max_scen)
     n_slots = size * size
@@ -584,7 +589,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     v_cache = np.empty(n_u, dtype=np.bool_)
     v_mask = np.empty(n_u, dtype=np.int64)
     code = np.empty(max_scen, dtype=np.int32)  # per scenario: the cell's local outcome, then its memo slot
-    pad = max_scen + 8
+    pad = max_scen + _ALL_CODES  # a table cell with at most _ALL_CODES codes evaluates all
     new_slot = np.empty(pad, dtype=np.int64)  # memo slots first seen for a cell, and their b'
     new_s = np.empty(pad, dtype=np.int64)  # the first scenario of each (hash and no-memo cells)
     new_b = np.empty(pad)
@@ -644,26 +649,21 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             for k in range(ncov):
                 n_scen *= cov_n[k]
             stride = 1
-            for k in range(ncov - 1, -1, -1):
-                nk = cov_n[k]
-                row = src[cov_src[k]]
-                o, run = 0, 0
-                for s in range(n_scen):
-                    row[s] = np.int32(o)
-                    run += 1
-                    if run == stride:
-                        run = 0
-                        o += 1
-                        if o == nk:
-                            o = 0
-                stride *= nk
+            for k in range(ncov - 1, -1, -1):  # cell k's outcome o fills runs of stride_k scenarios
+                cov_stride[k] = stride
+                stride *= cov_n[k]
             for s in range(n_scen):
                 weights[s] = 1.0
-            for k in range(ncov):
-                var, ia = cov_var[k], cov_reg[k]
+            for k in range(ncov):  # the probabilities multiplied in cell order, run by run
+                nk, run = cov_n[k], cov_stride[k]
                 row = src[cov_src[k]]
-                for s in range(n_scen):
-                    weights[s] *= tab_pr[var, ia, row[s]]
+                for start in range(0, n_scen, run * nk):
+                    for o in range(nk):
+                        po = tab_pr[cov_var[k], cov_reg[k], o]
+                        o32 = np.int32(o)
+                        for s in range(start + o * run, start + (o + 1) * run):
+                            row[s] = o32
+                            weights[s] *= po
 
         # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
         n_var = 0
