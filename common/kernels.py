@@ -25,12 +25,22 @@ value as the plain enumeration (to rounding):
 - Only cells in the union of the next coverages ``C(p')`` enter the inner
   minimum; the rest of ``U(v)``, and the sum of ``Phi(lambda'(a), .)`` over all of
   it, add the same amount to every ``p'`` and leave the minimum as expectations.
-- The work is laid out cell by cell over all scenarios at once (codes, memo
-  look-ups and the box sums over ``C(p')`` are loops over scenarios), and the
-  memoised ``Phi`` is written as ``h(b) - I`` (fewer logarithms) and evaluated
-  for all new local outcomes of a cell at once with a logarithm the compiler
-  vectorises (:func:`log2_many`, within 2 ulp of ``numpy.log2``; plain IEEE
-  arithmetic, so the same on every machine).
+- The work is laid out cell by cell over all scenarios at once: the codes
+  are int32 loops over scenarios (read straight from the rows of outcomes,
+  which the compiler vectorises); a cell with at most twice as many codes as
+  scenarios keeps its memo as a table and builds ``b'`` for every code slot
+  by slot (the same sums in the same order), evaluating all codes when there
+  are at most ``_ALL_CODES`` of them and else those a stamp marks as
+  occurring; other cells hash their codes. The memoised ``Phi`` is written as
+  ``h(b) - I`` (fewer logarithms) and evaluated for all new local outcomes of
+  a cell at once (:func:`_phi_new`) with an inlined logarithm the compiler
+  vectorises (:func:`_log2`: bit operations and fdlibm's polynomial, within 3
+  ulp of ``numpy.log2``; plain IEEE arithmetic, so the same on every
+  machine). ``Phi`` and ``Phi(+own) - Phi`` sit side by side in the memo and
+  are gathered in one pass (:func:`_gather_g_d`); the box sums over ``C(p')``
+  add up to three rows of ``Phi(+own) - Phi`` per pass and fold in the
+  minimum (:func:`_box_row`), in the same order of additions as one row at a
+  time.
 - Monte Carlo outcomes of every coverable region cell, with and without the own
   report, are drawn from the uniforms once per decision and shared by all moves;
   so a cell of ``U(v)`` that no own report reaches under a move sees the same
@@ -39,9 +49,13 @@ value as the plain enumeration (to rounding):
   cell-scenario work in E1).
 
 Measured (``mts bench``, tests/unit/test_lookahead_fast.py for the equality):
-on captured E1 decisions the same algorithm written with numpy alone takes
-about 13x longer than this kernel, which is why numba is a dependency, and
-the plain enumeration of ``tests/reference_lookahead.py`` about 30x.
+on 694 captured E1 decisions (a 300-step run, 2 GHz Zen 1) :func:`second_kernel`
+takes 1.13 ms per call (0.98 ms for the 95% of calls that are all Monte Carlo,
+4.4 ms for the exact ones), down from 1.9 ms for the previous layout (int64
+codes, a per-scenario dedup loop, separate logarithm passes; same values to
+4e-16 relative). Against that previous kernel the same algorithm written with
+numpy alone took about 13x longer, which is why numba is a dependency, and the
+plain enumeration of ``tests/reference_lookahead.py`` about 30x.
 """
 
 from __future__ import annotations
@@ -63,7 +77,6 @@ def _h(p: float) -> float:
 
 
 _LN2_INV = 1.4426950408889634
-_SQRT2 = 1.4142135623730951
 
 
 # fdlibm's minimax coefficients of log(1 + f) = 2 s + s R(s^2), s = f / (2 + f), |s| < 0.1716
@@ -83,7 +96,8 @@ def _log2(x):
     """``log2(x)`` for finite ``x >= 0``: ``x = m 2^e`` with ``m`` in ``(sqrt(1/2), sqrt(2)]`` from
     the bits (adding ``1 - _FOLD`` carries into the exponent exactly when the mantissa exceeds
     ``sqrt(2)``), ``ln m = 2 s + s R(s^2)`` with ``s = (m - 1) / (m + 1)`` and fdlibm's polynomial
-    ``R``: at most 2 ulp from ``numpy.log2`` for normal numbers, finite for 0 and subnormals.
+    ``R``: within 3 ulp of ``numpy.log2`` for normal numbers (0.2 on average, as the series to
+    ``s^21`` it replaces), finite for 0 and subnormals (not accurate there).
     Integer bit operations and plain IEEE arithmetic only (no libm, no conversion from int64, no
     branch), so loops calling it vectorise and give the same result on every machine."""
     bits = np.float64(x).view(np.int64) + (0x3FF0000000000000 - _FOLD)
@@ -107,7 +121,7 @@ def log2_many(x, out, mb, eb, n):
 @njit(cache=True, error_model="numpy")
 def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
     """The memo entries of ``n`` new local outcomes of a cell with beliefs ``new_b`` (capped):
-``memo[2 slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo[2 slots[i] + 1] =
+    ``memo[2 slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo[2 slots[i] + 1] =
     Phi(k1, b_i) - Phi(k0, b_i) = I(k0, b_i) - I(k1, b_i)`` (0 without ``need_d``), ``I`` as
     :func:`_info` with each ``-p log2 p`` sum over outcomes in outcome order; loops over the
     outcomes with vectorised logarithms (:func:`_log2`)."""
@@ -266,42 +280,12 @@ def _info(tab: np.ndarray, kid: int, b: float) -> float:
     return hp - b * tab[kid, 1] - (1.0 - b) * tab[kid, 2]
 
 
-@njit(cache=True, inline="always")
-def _gather_sum(values, index, n):
-    """``sum_s values[index[s]]`` over ``s < n`` in four interleaved partial sums (a latency-bound
-    chain of additions otherwise), added as ``(s0 + s1) + (s2 + s3)``: a fixed order, the same result
-    on every machine."""
-    s0 = s1 = s2 = s3 = 0.0
-    n4 = n - n % 4
-    for s in range(0, n4, 4):
-        s0 += values[index[s]]
-        s1 += values[index[s + 1]]
-        s2 += values[index[s + 2]]
-        s3 += values[index[s + 3]]
-    for s in range(n4, n):
-        s0 += values[index[s]]
-    return (s0 + s1) + (s2 + s3)
-
-
-@njit(cache=True, inline="always")
-def _gather_dot(weights, values, index, n):
-    """``sum_s weights[s] values[index[s]]`` over ``s < n``, summed as :func:`_gather_sum`."""
-    s0 = s1 = s2 = s3 = 0.0
-    n4 = n - n % 4
-    for s in range(0, n4, 4):
-        s0 += weights[s] * values[index[s]]
-        s1 += weights[s + 1] * values[index[s + 1]]
-        s2 += weights[s + 2] * values[index[s + 2]]
-        s3 += weights[s + 3] * values[index[s + 3]]
-    for s in range(n4, n):
-        s0 += weights[s] * values[index[s]]
-    return (s0 + s1) + (s2 + s3)
-
-
 @njit(cache=True)
 def _gather_g_d(memo, code, weights, row_d, n, mc, need_d):
-    """``sum_s memo[2 code[s]]`` (times ``weights[s]`` unless ``mc``), summed as :func:`_gather_sum`,
-    and, with ``need_d``, ``row_d[s] = memo[2 code[s] + 1]``: one pass over the scenarios."""
+    """``sum_s memo[2 code[s]]`` (times ``weights[s]`` unless ``mc``) over ``s < n`` and, with
+    ``need_d``, ``row_d[s] = memo[2 code[s] + 1]``, in one pass over the scenarios. The sum in four
+    interleaved partial sums (a latency-bound chain of additions otherwise), added as
+    ``(s0 + s1) + (s2 + s3)``: a fixed order, the same result on every machine."""
     s0 = s1 = s2 = s3 = 0.0
     n4 = n - n % 4
     if mc and need_d:
@@ -585,7 +569,6 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     v_coupled = np.empty(n_u, dtype=np.bool_)
     v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
     v_off = np.empty(n_u, dtype=np.int64)
-    v_radix = np.empty(n_u, dtype=np.int64)
     v_cache = np.empty(n_u, dtype=np.bool_)
     v_mask = np.empty(n_u, dtype=np.int64)
     code = np.empty(max_scen, dtype=np.int32)  # per scenario: the cell's local outcome, then its memo slot
@@ -719,7 +702,6 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             v_cache[n_var] = mc and not own_reach
             v_start[n_var + 1] = slot
             v_off[n_var] = memo_size
-            v_radix[n_var] = radix
             if radix <= 2 * n_scen:
                 v_mode[n_var] = 0
                 memo_size += radix
@@ -844,7 +826,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                     new_b[i] = min(max(new_b[i], 0.0), 1.0)
             ia_a = u_reg[a]
             _phi_new(tab, kof[ia_a], kpf[ia_a], need_d, new_b, new_slot, n_new, memo, acc_h, acc_0, acc_1)
-            # E[g0] and the d row, gathered in one pass (the sum as _gather_sum / _gather_dot)
+            # E[g0] and the d row, gathered in one pass
             r_d = n_u + a if cache else a
             acc = _gather_g_d(memo, code, weights, drows[r_d], n_scen, mc, need_d)
             if mc:

@@ -235,3 +235,25 @@ def test_vectorised_log2_is_within_two_ulp_of_numpy():
     out = np.empty(3)
     log2_many(edge, out, np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64), 3)
     assert np.all(np.isfinite(out))
+
+
+def test_vectorised_log2_at_the_fold_and_over_the_exponent_range():
+    """The mantissa fold happens in the bits (no compare): the doubles around sqrt(2) and sqrt(1/2) at
+    several exponents, and values over the whole normal range, stay within 3 ulp of numpy.log2 (as the
+    series it replaced), exact at powers of 2."""
+    from common.kernels import log2_many
+
+    rng = np.random.default_rng(1)
+    around = np.frombuffer(np.arange(-3000, 3000, dtype=np.int64) + np.float64(np.sqrt(2.0)).view(np.int64), np.float64)
+    x = np.concatenate([
+        np.concatenate([around * 2.0 ** k for k in (-1000, -40, -1, 0, 1, 30, 1000)]),
+        np.exp2(rng.uniform(-1021.0, 1023.0, 100_000)), 1.0 + rng.uniform(-1e-12, 1e-12, 10_000),
+        2.0 ** np.arange(-1022.0, 1024.0),
+    ])
+    out = np.empty_like(x)
+    log2_many(x, out, np.empty(x.size, dtype=np.int64), np.empty(x.size, dtype=np.int64), x.size)
+    expected = np.log2(x)
+    nonzero = expected != 0.0
+    ulps = np.abs(out - expected)[nonzero] / np.spacing(np.abs(expected[nonzero]))
+    assert np.all(ulps <= 3.0)
+    assert np.array_equal(out[-2046:], np.arange(-1022.0, 1024.0))
