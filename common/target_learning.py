@@ -40,7 +40,7 @@ from common.policies import SearchGeometry, Team, best_move, immediate_values, i
 from common.strategies import sample_move, strategy_family
 
 # Bump when the training procedure changes, so tables cached by an older build are not reused.
-TRAINING_VERSION = 2  # 2: the KL sums are compiled (kernels.kl_sum_kernel), equal to rounding
+TRAINING_VERSION = 3  # 2: the KL sums are compiled (kernels.kl_sum_kernel), equal to rounding; 3: its log2 is fdlibm's polynomial
 
 TRAINING_KEYS = (
     "grid", "sensing_radius", "searcher_mobility", "target_mobility", "searchers",

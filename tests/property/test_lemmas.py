@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from common.belief import entropy, kl_bernoulli, phi, total_entropy, transition
@@ -39,6 +39,7 @@ def mutual_information(b: float, sensors) -> float:
 # ---------------------------------------------------------------- Lemma gain
 
 @given(b=st.floats(0.0, 1.0, exclude_min=True, exclude_max=True), sensors=st.lists(sensor(), min_size=1, max_size=4))
+@example(b=0.9999999999999999, sensors=[(0.375, 0.0)])  # Phi 7.4e-15 against h(b) 6.0e-15: rounding only
 def test_lemma_gain_expected_posterior_entropy_is_below_prior_entropy(b, sensors):
     """``Phi(sensors, b) < h(b)`` for 0 < b < 1 and 0 <= p_f < p_d <= 1.
 
@@ -54,7 +55,7 @@ def test_lemma_gain_expected_posterior_entropy_is_below_prior_entropy(b, sensors
     expected = float(phi(np.array([b]), sensors)[0])
     info = mutual_information(b, sensors)
     assert abs((prior - expected) - info) <= 1e-12 + 1e-9 * info
-    assert expected <= prior + 1e-15
+    assert expected <= prior + 1e-12  # the rounding bound above: near b = 1, 1 - b~ has one ulp of 1 (1e-16) in it
     if info > 1e-12:
         assert expected < prior
 
