@@ -104,6 +104,13 @@ class _Tables:
         self.tab[:, 3 : 3 + width] = self.l1s
         self.tab[:, 3 + width :] = self.l0s
 
+    def homogeneous_ids(self, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One sensor type: the table indices of ``counts`` reports per cell, and of one more (``ids``)."""
+        top = int(counts.max(initial=0)) + 1
+        if top >= len(self._rows) or self.index.get((top,)) != top:
+            self._add([(k,) for k in range(top + 1)])
+        return counts, counts + 1
+
     def ids(self, counts: np.ndarray) -> np.ndarray:
         """Table index of every cell of ``counts`` (``(types, ...)`` report counts)."""
         n_types = counts.shape[0]
@@ -167,14 +174,17 @@ def _local(prior, position, own_type, others, team: Team, geo: SearchGeometry, r
         if a0 < a1 and b0 < b1:
             counts[kind, a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] += 1
     tables = _tables_for(team.types)
-    kid_oth = tables.ids(counts)
-    counts[own_type] += 1
-    kid_plus = tables.ids(counts)
-    counts[own_type] -= 1
-    return _Local(
-        r0, c0, r1, c1, np.ascontiguousarray(prior[r0:r1, c0:c1], dtype=np.float64), counts.sum(axis=0),
-        np.ascontiguousarray(kid_oth), np.ascontiguousarray(kid_plus), tables,
-    )
+    if len(team.types) == 1:  # homogeneous: the key (k,) has table index k (fewer numpy calls)
+        oth_total = counts[0]
+        kid_oth, kid_plus = tables.homogeneous_ids(oth_total)
+    else:
+        kid_oth = tables.ids(counts)
+        counts[own_type] += 1
+        kid_plus = tables.ids(counts)
+        counts[own_type] -= 1
+        oth_total = counts.sum(axis=0)
+    return _Local(r0, c0, r1, c1, np.ascontiguousarray(prior[r0:r1, c0:c1], dtype=np.float64), oth_total,
+                  kid_oth, kid_plus, tables)
 
 
 def immediate_values(
@@ -269,9 +279,9 @@ def lookahead_values(
     used_mc = bool(use_mc.any())
     if used_mc:
         reach = rs + rm  # cells some candidate's coverage C(p) holds
-        near_r = np.abs(np.arange(loc.r0, loc.r1) - position[0]) <= reach
-        near_c = np.abs(np.arange(loc.c0, loc.c1) - position[1]) <= reach
-        coverable = (loc.oth_total > 0) | (near_r[:, None] & near_c[None, :])
+        coverable = loc.oth_total > 0
+        coverable[max(position[0] - reach - loc.r0, 0) : position[0] + reach + 1 - loc.r0,
+                  max(position[1] - reach - loc.c0, 0) : position[1] + reach + 1 - loc.c0] = True
         uniforms = rng.random((mc_samples, int(np.count_nonzero(coverable))))
     else:
         uniforms = _NO_UNIFORMS
