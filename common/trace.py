@@ -20,8 +20,50 @@ from common.errors import DecodeError
 TRACE_VERSION = 1
 
 
-def dumps(record: dict) -> str:
+def _json(record) -> str:
     return json.dumps(record, separators=(",", ":"), allow_nan=False)
+
+
+def dumps(record: dict) -> str:
+    """``record`` as one compact JSON line (floats as ``repr``, no NaN or infinity).
+
+    The same text as ``json.dumps``; a step's two belief grids are formatted here
+    because ``repr`` of their floats is almost all of the cost, and most posterior
+    cells (the uncovered ones) hold the prior's very float, whose text is reused.
+    """
+    prior, posterior = record.get("prior"), record.get("posterior")
+    grids = _grid_texts(prior, posterior)
+    if grids is None:
+        return _json(record)
+    text = _json({**record, "prior": _PRIOR_MARK, "posterior": _POSTERIOR_MARK})
+    return text.replace(_PRIOR_JSON, grids[0], 1).replace(_POSTERIOR_JSON, grids[1], 1)
+
+
+_PRIOR_MARK, _POSTERIOR_MARK = "\x00mts-prior", "\x00mts-posterior"
+_PRIOR_JSON, _POSTERIOR_JSON = json.dumps(_PRIOR_MARK), json.dumps(_POSTERIOR_MARK)
+
+
+def _grid_texts(prior, posterior) -> tuple[str, str] | None:
+    """The JSON of two same-shaped grids (lists of lists of floats), or None if they are anything else."""
+    if not (isinstance(prior, list) and isinstance(posterior, list) and len(prior) == len(posterior) and prior):
+        return None
+    rep = float.__repr__  # what json.dumps writes for a float; a TypeError for anything else
+    prior_rows, posterior_rows = [], []
+    try:
+        for prow, qrow in zip(prior, posterior):
+            if not (type(prow) is list and type(qrow) is list and len(prow) == len(qrow) and prow):
+                return None
+            ptext = list(map(rep, prow))
+            # an equal nonzero float has the same text (0.0 and -0.0 are equal but print differently)
+            qtext = [t if x == y and x else rep(y) for t, x, y in zip(ptext, prow, qrow)]
+            prior_rows.append(",".join(ptext))
+            posterior_rows.append(",".join(qtext))
+    except TypeError:
+        return None
+    out = ("[[" + "],[".join(prior_rows) + "]]", "[[" + "],[".join(posterior_rows) + "]]")
+    if "n" in out[0] or "n" in out[1]:  # nan, inf: refused as json.dumps(allow_nan=False) does
+        raise ValueError("Out of range float values are not JSON compliant")
+    return out
 
 
 def header_record(config: dict, **extra) -> dict:
