@@ -133,7 +133,7 @@ class SearcherModel:
         """Noisy bits for the coverage cells: 1 w.p. ``p_d`` where the target is, ``p_f`` elsewhere."""
         draws = self.sensor_rng.random(len(presence))
         rate = np.where(np.asarray(presence, dtype=bool), self.pd, self.pf)
-        return [int(x) for x in (draws < rate)]
+        return (draws < rate).astype(np.int64).tolist()
 
     def state(self) -> dict:
         return {

@@ -11,7 +11,9 @@ in that direction, the rest spread uniformly over all displacements).
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from functools import lru_cache
+from itertools import accumulate
 
 import numpy as np
 
@@ -67,15 +69,15 @@ def sample_move(
     """
     radius = (pi.shape[0] - 1) // 2
     cells, weights = [], []
-    for i in range(pi.shape[0]):
-        for j in range(pi.shape[1]):
+    for i, row in enumerate(np.asarray(pi, dtype=np.float64).tolist()):  # plain floats: a 3x3 table
+        for j, w in enumerate(row):
             cell = (position[0] + i - radius, position[1] + j - radius)
-            if pi[i, j] > 0.0 and in_grid(cell, shape):
+            if w > 0.0 and in_grid(cell, shape):
                 cells.append(cell)
-                weights.append(pi[i, j])
+                weights.append(w)
     u = rng.random()
     if not cells:
         return position
-    cum = np.cumsum(weights)
-    index = int(np.searchsorted(cum, u * cum[-1], side="right"))
+    cum = list(accumulate(weights))  # the running sums of np.cumsum, in the same order
+    index = bisect_right(cum, u * cum[-1])  # np.searchsorted(..., side="right")
     return cells[min(index, len(cells) - 1)]
