@@ -42,7 +42,8 @@ import numpy as np
 
 from common.errors import MtsError
 
-KERNEL_NAMES = ("immediate_kernel", "outcome_counts", "second_kernel", "kl_sum_kernel", "transition_kernel")
+KERNEL_NAMES = ("immediate_kernel", "outcome_counts", "second_kernel", "kl_sum_kernel", "transition_kernel",
+                "score_kernel")
 _F2, _I2 = "f8[:,::1]", "i8[:,::1]"
 # The exported signatures: the argument types the callers in common.policies and common.belief pass.
 SIGNATURES = {
@@ -52,6 +53,7 @@ SIGNATURES = {
                       f"b1[::1], {_F2})"),
     "kl_sum_kernel": f"f8[::1]({_F2}, f8)",
     "transition_kernel": "f8[:,:,::1](f8[:,::1], f8[:,:,::1], f8[:,:,::1], b1[:,:,::1], b1, f8)",
+    "score_kernel": f"f8[::1]({_F2}, f8[:,:,::1], f8[:,:,::1], b1[:,:,::1], b1, f8, f8[::1], {_F2}, f8[::1], f8)",
 }
 _SOURCE = Path(__file__).with_name("kernels.py")
 

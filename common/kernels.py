@@ -1,7 +1,9 @@
 """Compiled (numba) hot loops: the searcher's lookahead and the belief prediction.
 
 Pure functions of arrays. :func:`transition_kernel` is :func:`common.belief.transition`
-for one belief grid, with the same floating-point operations in the same order.
+for one belief grid, with the same floating-point operations in the same order;
+:func:`score_kernel` is ``TargetValue.scores`` (mean, prediction, KL sums and the
+two interpolations) in one call, with the same bits as its numpy form.
 The rest is the lookahead; :mod:`common.policies` prepares the inputs and holds
 the documentation of what is computed (``immediate_values``,
 ``lookahead_values``). Everything there works on a *region*: the grid-clipped
@@ -878,7 +880,116 @@ def kl_sum_kernel(predicted, q):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _transition_one(post, rows, cols, pis, zs, positive, all_positive, cap, k, dst, qpad, acc, offs, ws):
+    """``dst[r * cols + c] = T(post, pis[k])[r, c]`` (as :func:`transition_kernel`) with ``post``, ``zs[k]``
+    and ``positive[k]`` flat (row-major, ``rows * cols``); ``qpad``, ``acc``, ``offs``, ``ws`` are scratch
+    (:func:`_transition_scratch`).
+
+    Where every normaliser is positive and the weights are finite, ``q = post / Z`` sits in ``qpad`` with
+    ``R`` zero rows and columns around it, and ``acc`` holds the output rows at the same width, so every
+    displacement is one contiguous multiply-add over all rows (a loop the compiler vectorises), up to three
+    displacements per pass (``((acc + w0 q0) + w1 q1) + w2 q2``: each cell's additions in the same order).
+    An output cell whose source is off the grid reads a zero: ``out + w * 0`` is ``out`` bit for bit
+    (``w`` finite, and ``out``, which starts at ``+0``, is never ``-0``), so every cell sees the same
+    operations in the same order as the plain loop, which the other case runs (cells that keep their
+    weight may hold ``-0``)."""
+    size = pis.shape[1]
+    radius = (size - 1) // 2
+    n = rows * cols
+    finite = True
+    for i in range(size):
+        for j in range(size):
+            w = pis[k, i, j]
+            if not (w - w == 0.0):
+                finite = False
+    zk = zs[k]
+    if all_positive and finite:
+        width = cols + 2 * radius
+        n_acc = rows * width
+        for r in range(rows):
+            base = (r + radius) * width + radius
+            src = r * cols
+            for c in range(cols):
+                qpad[base + c] = post[src + c] / zk[src + c]
+        for t in range(n_acc):
+            acc[t] = 0.0
+        nd = 0  # the displacements with a weight, in row-major order
+        for i in range(size):
+            for j in range(size):
+                w = pis[k, i, j]
+                if w != 0.0:
+                    offs[nd] = (2 * radius - i) * width + (2 * radius - j)
+                    ws[nd] = w
+                    nd += 1
+        d = 0
+        while d < nd:
+            if nd - d >= 3:
+                w0, w1, w2 = ws[d], ws[d + 1], ws[d + 2]
+                s0 = qpad[offs[d]:offs[d] + n_acc]
+                s1 = qpad[offs[d + 1]:offs[d + 1] + n_acc]
+                s2 = qpad[offs[d + 2]:offs[d + 2] + n_acc]
+                for t in range(n_acc):
+                    acc[t] = ((acc[t] + w0 * s0[t]) + w1 * s1[t]) + w2 * s2[t]
+                d += 3
+            elif nd - d == 2:
+                w0, w1 = ws[d], ws[d + 1]
+                s0 = qpad[offs[d]:offs[d] + n_acc]
+                s1 = qpad[offs[d + 1]:offs[d + 1] + n_acc]
+                for t in range(n_acc):
+                    acc[t] = (acc[t] + w0 * s0[t]) + w1 * s1[t]
+                d += 2
+            else:
+                w0 = ws[d]
+                s0 = qpad[offs[d]:offs[d] + n_acc]
+                for t in range(n_acc):
+                    acc[t] = acc[t] + w0 * s0[t]
+                d += 1
+        for r in range(rows):
+            src = r * width
+            dst0 = r * cols
+            for c in range(cols):
+                v = acc[src + c]
+                dst[dst0 + c] = cap if v > cap else v
+        return
+    q = acc  # rows * cols of it
+    pk = positive[k]
+    for t in range(n):
+        if all_positive:
+            q[t] = post[t] / zk[t]
+            dst[t] = 0.0
+        elif pk[t]:
+            q[t] = post[t] / zk[t]
+            dst[t] = 0.0
+        else:
+            q[t] = 0.0
+            dst[t] = post[t]
+    for i in range(size):
+        for j in range(size):
+            w = pis[k, i, j]
+            if w == 0.0:
+                continue
+            dr, dc = i - radius, j - radius
+            for r in range(max(0, dr), rows - max(0, -dr)):
+                o = r * cols
+                s = (r - dr) * cols - dc
+                for c in range(max(0, dc), cols - max(0, -dc)):
+                    dst[o + c] = dst[o + c] + w * q[s + c]
+    for t in range(n):
+        if dst[t] > cap:
+            dst[t] = cap
+
+
+@njit(cache=True, error_model="numpy")
+def _transition_scratch(rows, cols, size):
+    """Zeroed ``qpad`` and ``acc`` for :func:`_transition_one`."""
+    radius = (size - 1) // 2
+    width = cols + 2 * radius
+    return (np.zeros((rows + 2 * radius) * width + 2 * radius), np.zeros(rows * width + rows * cols),
+            np.empty(size * size, dtype=np.int64), np.empty(size * size))
+
+
+@njit(cache=True, error_model="numpy")
 def transition_kernel(post, pis, zs, positive, all_positive, cap):
     """``T(b~, pi)`` (``eq_transition``) of one grid ``post`` for every ``pis[k]``: ``(K, rows, cols)``.
 
@@ -886,35 +997,183 @@ def transition_kernel(post, pis, zs, positive, all_positive, cap):
     positive. As :func:`common.belief.transition`: cells whose normaliser is 0
     keep their weight, every displacement adds ``pi(y) b~(a - y) / Z(a - y)``
     (displacements in row-major order, each rounded as ``out + (w * q)``), then the
-    cap.
+    cap (:func:`_transition_one`).
     """
-    n_k, size = pis.shape[0], pis.shape[1]
-    radius = (size - 1) // 2
+    n_k = pis.shape[0]
     rows, cols = post.shape
-    out = np.zeros((n_k, rows, cols))
-    q = np.empty((rows, cols))
+    out = np.empty((n_k, rows, cols))
+    n = rows * cols
+    flat = out.reshape((n_k, n))
+    post_f, zs_f, pos_f = post.reshape(n), zs.reshape((n_k, n)), positive.reshape((n_k, n))
+    qpad, acc, offs, ws = _transition_scratch(rows, cols, pis.shape[1])
     for k in range(n_k):
-        for r in range(rows):
-            for c in range(cols):
-                if all_positive:
-                    q[r, c] = post[r, c] / zs[k, r, c]
-                elif positive[k, r, c]:
-                    q[r, c] = post[r, c] / zs[k, r, c]
-                    out[k, r, c] = 0.0
-                else:
-                    q[r, c] = 0.0
-                    out[k, r, c] = post[r, c]
-        for i in range(size):
-            for j in range(size):
-                w = pis[k, i, j]
-                if w == 0.0:
-                    continue
-                dr, dc = i - radius, j - radius
-                for r in range(max(0, dr), rows - max(0, -dr)):
-                    for c in range(max(0, dc), cols - max(0, -dc)):
-                        out[k, r, c] = out[k, r, c] + w * q[r - dr, c - dc]
-        for r in range(rows):
-            for c in range(cols):
-                if out[k, r, c] > cap:
-                    out[k, r, c] = cap
+        _transition_one(post_f, rows, cols, pis, zs_f, pos_f, all_positive, cap, k, flat[k], qpad, acc, offs, ws)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _pairwise_block(a, lo, n):
+    """numpy's pairwise sum of ``a[lo:lo + n]`` for ``n <= 128`` (``DOUBLE_pairwise_sum``): a plain sum
+    below 8 values, else 8 interleaved partial sums added as a tree, then the rest in order."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    m = n - n % 8
+    for i in range(lo + 8, lo + m, 8):
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(lo + m, lo + n):
+        res += a[i]
+    return res
+
+
+@njit(cache=True, error_model="numpy")
+def _pairwise_sum(a):
+    """``numpy.add.reduce`` of the 1-D contiguous ``a`` bit for bit: ``0.0 +`` numpy's pairwise sum, whose
+    blocks above 128 values split at half rounded down to a multiple of 8 (left part first), evaluated
+    here with an explicit stack instead of recursion."""
+    n = a.shape[0]
+    if n <= 128:
+        return 0.0 + _pairwise_block(a, 0, n)
+    st_lo = np.empty(192, dtype=np.int64)
+    st_n = np.empty(192, dtype=np.int64)
+    st_stage = np.empty(192, dtype=np.int64)
+    vals = np.empty(96)
+    top, n_vals = 0, 0
+    st_lo[0], st_n[0], st_stage[0] = 0, n, 0
+    top = 1
+    while top > 0:
+        top -= 1
+        lo, m, stage = st_lo[top], st_n[top], st_stage[top]
+        if m <= 128:
+            vals[n_vals] = _pairwise_block(a, lo, m)
+            n_vals += 1
+            continue
+        if stage == 1:
+            right = vals[n_vals - 1]
+            left = vals[n_vals - 2]
+            n_vals -= 1
+            vals[n_vals - 1] = left + right
+            continue
+        m2 = m // 2
+        m2 -= m2 % 8
+        st_lo[top], st_n[top], st_stage[top] = lo, m, 1
+        st_lo[top + 1], st_n[top + 1], st_stage[top + 1] = lo + m2, m - m2, 0
+        st_lo[top + 2], st_n[top + 2], st_stage[top + 2] = lo, m2, 0
+        top += 3
+    return 0.0 + vals[0]
+
+
+@njit(cache=True, error_model="numpy")
+def mean_kernel(grid):
+    """``numpy.mean`` of a C-contiguous grid, bit for bit (:func:`_pairwise_sum` over the cells in memory
+    order, divided by their number)."""
+    flat = grid.reshape(grid.size)
+    return _pairwise_sum(flat) / flat.shape[0]
+
+
+@njit(cache=True, error_model="numpy")
+def _np_interp(x, xp, fp):
+    """``numpy.interp(x, xp, fp)`` for one ``x``, bit for bit, for strictly increasing finite ``xp`` with at
+    least 2 points (numpy's ``arr_interp``: the ends outside, ``fp[j]`` at a knot, else the slope from the
+    left knot, from the right one if that is nan)."""
+    n = xp.shape[0]
+    if np.isnan(x):
+        return x
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    if x < xp[0]:
+        return fp[0]
+    lo, hi = 0, n  # xp[lo] <= x < xp[hi] (hi = n: beyond the last knot)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    j = lo
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    res = slope * (x - xp[j]) + fp[j]
+    if np.isnan(res):
+        res = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(res) and fp[j] == fp[j + 1]:
+            res = fp[j]
+    return res
+
+
+@njit(cache=True, error_model="numpy")
+def _kl_terms(pred, q, terms, k):
+    """``terms[k, i]`` = the KL term of cell ``i`` as in :func:`kl_sum_kernel` (the same operations; the
+    logarithms inline). (An exported kernel that inlines :func:`_log2` itself, compiled ahead of time
+    before ``second_kernel``, makes numba 0.68's ``pycc`` fail to type ``second_kernel``: hence this
+    helper, as ``log2_many`` for :func:`kl_sum_kernel`.)"""
+    for i in range(pred.shape[0]):
+        p = pred[i]
+        l1 = _log2(p / q)
+        l0 = _log2((1.0 - p) / (1.0 - q))
+        a = p * l1 if p > 0.0 else 0.0
+        b = (1.0 - p) * l0 if p < 1.0 else 0.0
+        terms[k, i] = a + b
+
+
+@njit(cache=True, error_model="numpy")
+def score_kernel(post, pis, zs, positive, all_positive, cap, grid, next_mean, value, xi):
+    """``TargetValue.scores`` in one call, bit for bit: per strategy ``k``,
+    ``-kl_sum(T(post, pis[k]), mean) + xi * interp(interp_rows(mean, grid, next_mean)[k], grid, value)``
+    with ``mean = numpy.mean(post)`` (:func:`mean_kernel`), the prediction of :func:`transition_kernel`,
+    the KL sum of :func:`kl_sum_kernel` (0 unless ``0 < mean < 1``) and the interpolations of
+    ``target_learning._interp_rows`` and ``numpy.interp`` (:func:`_np_interp`; ``grid`` strictly
+    increasing, finite, at least 2 points). The strategies' KL sums, each in cell order, are added in
+    one pass over the cells (independent chains of additions side by side)."""
+    rows, cols = post.shape
+    n = rows * cols
+    n_k = pis.shape[0]
+    mean = mean_kernel(post)
+    kl = np.zeros(n_k)
+    if not (mean <= 0.0 or mean >= 1.0):
+        post_f, zs_f, pos_f = post.reshape(n), zs.reshape((n_k, n)), positive.reshape((n_k, n))
+        qpad, acc, offs, ws = _transition_scratch(rows, cols, pis.shape[1])
+        pred = np.empty(n)
+        terms = np.empty((n_k, n))
+        for k in range(n_k):
+            _transition_one(post_f, rows, cols, pis, zs_f, pos_f, all_positive, cap, k, pred, qpad, acc, offs, ws)
+            _kl_terms(pred, mean, terms, k)
+        for i in range(n):
+            for k in range(n_k):
+                kl[k] += terms[k, i]
+    n_pts = grid.shape[0]
+    out = np.empty(n_k)
+    inside = mean > grid[0] and mean < grid[n_pts - 1]  # False for nan
+    j = 0
+    if inside:
+        lo, hi = 0, n_pts  # the last knot at or below the mean (numpy.searchsorted(..., "right") - 1)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if grid[mid] <= mean:
+                lo = mid
+            else:
+                hi = mid
+        j = lo
+    for k in range(n_k):
+        if inside:
+            slope = (next_mean[j + 1, k] - next_mean[j, k]) / (grid[j + 1] - grid[j])
+            hat = slope * (mean - grid[j]) + next_mean[j, k]
+            if np.isnan(hat):
+                hat = slope * (mean - grid[j + 1]) + next_mean[j + 1, k]
+        else:
+            hat = _np_interp(mean, grid, next_mean[:, k])
+        out[k] = -kl[k] + xi * _np_interp(hat, grid, value)
     return out

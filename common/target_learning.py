@@ -30,11 +30,12 @@ import hashlib
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from common.compiled import kernels
-from common.belief import fuse_report, transition
+from common.belief import CAP, _transition_plan, fuse_report, transition
 from common.geometry import Position, coverage_cells, feasible_moves, start_positions
 from common.policies import SearchGeometry, Team, best_move, immediate_values, inertia_mode
 from common.strategies import sample_move, strategy_family
@@ -93,7 +94,26 @@ class TargetValue:
             )
 
     def scores(self, belief: np.ndarray) -> np.ndarray:
-        """Per strategy: ``-sum_a KL(T(b, pi)_a || mean b) + xi V~(b-hat(mean b, pi))`` (Algorithm 1)."""
+        """Per strategy: ``-sum_a KL(T(b, pi)_a || mean b) + xi V~(b-hat(mean b, pi))`` (Algorithm 1).
+
+        One compiled call (``kernels.score_kernel``) for a C-contiguous float64 grid, with the very
+        same values as the numpy form below (:meth:`_scores_numpy`), which runs for anything else."""
+        if type(belief) is np.ndarray and belief.dtype == np.float64 and belief.ndim == 2 and belief.flags.c_contiguous:
+            args = self._score_args.get(belief.shape)
+            if args is None:
+                args = self._score_args[belief.shape] = _score_args(self, belief.shape)
+            if args:
+                if not belief.flags.writeable:  # one array type for the compiled call
+                    belief = belief.copy()
+                return kernels.score_kernel(belief, *args)
+        return self._scores_numpy(belief)
+
+    @cached_property
+    def _score_args(self) -> dict:
+        """Per grid shape: the arguments of ``kernels.score_kernel`` after the belief (``()``: numpy form)."""
+        return {}
+
+    def _scores_numpy(self, belief: np.ndarray) -> np.ndarray:
         mean = float(np.mean(belief))
         predicted = transition(belief, self.pis)  # (K, rows, cols)
         immediate = -kl_sum(predicted, mean)
@@ -102,7 +122,26 @@ class TargetValue:
 
     def choose(self, belief: np.ndarray) -> int:
         """Index of the strategy the server (or the learned target) plays on ``belief``."""
-        return int(np.argmax(self.scores(belief)))
+        return int(self.scores(belief).argmax())  # as numpy.argmax (the method, without its dispatch)
+
+
+def _score_args(value: TargetValue, shape: tuple[int, int]) -> tuple:
+    """The arguments ``kernels.score_kernel`` takes after the belief, for ``value`` on grids of ``shape``;
+    ``()`` where the compiled form does not apply (a value grid that is not strictly increasing and
+    finite with at least 2 points, tables of other shapes, a strategy stack that is not ``(K, S, S)``)."""
+    grid = np.ascontiguousarray(value.grid, dtype=np.float64)
+    pis = np.asarray(value.pis)
+    n_k = pis.shape[0] if pis.ndim == 3 else -1
+    if (grid.ndim != 1 or grid.shape[0] < 2 or not np.all(np.isfinite(grid)) or not np.all(np.diff(grid) > 0.0)
+            or pis.ndim != 3 or pis.dtype != np.float64 or np.shape(value.next_mean) != (grid.shape[0], n_k)
+            or np.shape(value.value) != grid.shape):
+        return ()
+    plan = _transition_plan(pis.tobytes(), pis.shape, tuple(shape), 2)
+    return (
+        plan.stack.copy(), plan.z_stack.copy(), plan.positive_stack.copy(), plan.all_positive, CAP, grid.copy(),
+        np.ascontiguousarray(value.next_mean, dtype=np.float64).copy(),
+        np.ascontiguousarray(value.value, dtype=np.float64).copy(), float(value.xi),
+    )
 
 
 def _interp_rows(x: float, xp: np.ndarray, table: np.ndarray) -> np.ndarray:
