@@ -321,7 +321,7 @@ def warm_up(*, lookahead: bool = True) -> None:
     from common.belief import transition
     from common.strategies import strategy_family
 
-    groups = {"prediction": (kernel.transition_kernel, kernel.kl_sum_kernel),
+    groups = {"prediction": (kernel.transition_kernel, kernel.kl_sum_kernel, kernel.score_kernel),
               "lookahead": (kernel.immediate_kernel, kernel.outcome_counts, kernel.second_kernel)}
     cold = not all(_in_cache(k) for group in wanted for k in groups[group])
     lock_path = os.path.join(tempfile.gettempdir(), f"mts-numba-{os.getuid()}.lock")
@@ -335,6 +335,7 @@ def warm_up(*, lookahead: bool = True) -> None:
                 predicted = transition(prior, pis)
                 transition(prior, np.array(pis[1]))
                 kernel.kl_sum_kernel(predicted.reshape((len(pis), -1)), 0.5)
+                _warm_scores(prior, pis)
                 _WARM.add("prediction")
             if lookahead and "lookahead" not in _WARM:
                 geo = SearchGeometry((5, 5), 1, 1, 1)
@@ -348,6 +349,16 @@ def warm_up(*, lookahead: bool = True) -> None:
         finally:
             if cold:
                 fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _warm_scores(prior: np.ndarray, pis: np.ndarray) -> None:
+    """One ``TargetValue.scores`` (``kernels.score_kernel``) on a made-up three-point value table."""
+    from common.target_learning import TargetValue  # noqa: PLC0415 (target_learning imports this module)
+
+    grid, k = np.linspace(0.0, 1.0, 3), len(pis)
+    TargetValue(grid=grid, value=np.zeros(3), next_mean=np.tile(grid[:, None], (1, k)), reward=np.zeros((3, k)),
+                samples=np.ones((3, k)), names=tuple(map(str, range(k))), pis=pis, xi=0.5, iterations=1,
+                config_hash="warm-up").scores(prior)
 
 
 def _in_cache(dispatcher) -> bool:
