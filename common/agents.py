@@ -76,7 +76,7 @@ class SearcherModel:
         self.position: Position = initial_positions(config)[searcher_id]
         self.policy_rng = policy_rng
         self.sensor_rng = sensor_rng
-        self.covered_so_far = np.zeros(self.geo.shape, dtype=np.int64)
+        self.covered_so_far = np.zeros(self.geo.shape, dtype=np.int64)  # kept for max_coverage only
         self.used_monte_carlo = False
         self._mode: tuple[str, int] = ("stay", -1)
         self._prior: np.ndarray | None = None
@@ -86,9 +86,10 @@ class SearcherModel:
 
     def begin_step(self, *, prior: np.ndarray, pi: np.ndarray, others_prev: dict[int, Position]) -> None:
         """Start step ``t >= 1`` with the broadcast ``b(t)``, its ``pi`` and the others' ``t-1`` positions."""
-        rs = self.geo.sensing_radius
-        for pos in [self.position, *others_prev.values()]:
-            self.covered_so_far[window(pos, rs, self.geo.shape)] += 1
+        if self.policy == "max_coverage":  # the one policy that reads the coverage history
+            rs = self.geo.sensing_radius
+            for pos in [self.position, *others_prev.values()]:
+                self.covered_so_far[window(pos, rs, self.geo.shape)] += 1
         self._prior, self._pi = prior, pi
         n_moves = len(feasible_moves(self.position, self.geo.searcher_mobility, self.geo.shape))
         if self.policy == "lookahead":
