@@ -100,10 +100,11 @@ def _log2(x):
     ``s^21`` it replaces), finite for 0 and subnormals (not accurate there).
     Integer bit operations and plain IEEE arithmetic only (no libm, no conversion from int64, no
     branch), so loops calling it vectorise and give the same result on every machine."""
-    bits = np.float64(x).view(np.int64) + (0x3FF0000000000000 - _FOLD)
-    m = np.int64((bits & 0x000FFFFFFFFFFFFF) + _FOLD).view(np.float64)
-    # the biased exponent as the low bits of 2^52 (an int64 -> float64 conversion does not vectorise)
-    e = np.int64((bits >> 52) | 0x4330000000000000).view(np.float64) - 4503599627371519.0
+    bits = np.float64(x).view(np.uint64) + np.uint64(0x3FF0000000000000 - _FOLD)
+    m = np.uint64((bits & np.uint64(0x000FFFFFFFFFFFFF)) + np.uint64(_FOLD)).view(np.float64)
+    # the biased exponent as the low bits of 2^52 (an int64 -> float64 conversion does not vectorise;
+    # unsigned: a logical shift, one instruction where AVX2 has no 64-bit arithmetic shift)
+    e = np.uint64((bits >> np.uint64(52)) | np.uint64(0x4330000000000000)).view(np.float64) - 4503599627371519.0
     s = (m - 1.0) / (m + 1.0)
     z = s * s
     r = z * (_LG1 + z * (_LG2 + z * (_LG3 + z * (_LG4 + z * (_LG5 + z * (_LG6 + z * _LG7))))))
@@ -339,10 +340,25 @@ def _gather_g_d(memo, code, weights, row_d, n, mc, need_d):
 def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
     """Add the d rows of the ``width`` cells ``a0, a0 + 1, ...`` of one row of a box to ``box``
     (``first``: ``box`` starts from them; additions left to right, as ``0 + d_1 + d_2 + ...``);
-    on the box's ``last`` row, ``best = min(best, box)`` (``first_box``: ``best = box``). Widths
-    up to 3 in one pass with the sum in registers."""
+    on the box's ``last`` row, ``best = box`` (``first_box``) or else ``box = min(best, box)``, the
+    caller then swapping the two (a minimum stored over ``best`` itself compiles to masked stores,
+    slow on Zen 1). Widths up to 3 in one pass with the sum in registers."""
+    ra = drows[dsel[a0]]
+    rb = drows[dsel[a0 + 1]] if width >= 2 else ra
+    rc = drows[dsel[a0 + 2]] if width >= 3 else ra
+    if width > 3:  # all but the last two cells one at a time (the last two below, as width 2)
+        for t in range(width - 2):
+            ra = drows[dsel[a0 + t]]
+            if first and t == 0:
+                for s in range(n):
+                    box[s] = ra[s]
+            else:
+                for s in range(n):
+                    box[s] = box[s] + ra[s]
+        ra, rb = drows[dsel[a0 + width - 2]], drows[dsel[a0 + width - 1]]
+        first = False
+        width = 2
     if width == 3:
-        ra, rb, rc = drows[dsel[a0]], drows[dsel[a0 + 1]], drows[dsel[a0 + 2]]
         if first and last:
             if first_box:
                 for s in range(n):
@@ -350,7 +366,8 @@ def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
             else:
                 for s in range(n):
                     v = (ra[s] + rb[s]) + rc[s]
-                    best[s] = v if v < best[s] else best[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         elif first:
             for s in range(n):
                 box[s] = (ra[s] + rb[s]) + rc[s]
@@ -361,36 +378,61 @@ def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
             else:
                 for s in range(n):
                     v = ((box[s] + ra[s]) + rb[s]) + rc[s]
-                    best[s] = v if v < best[s] else best[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         else:
             for s in range(n):
                 box[s] = ((box[s] + ra[s]) + rb[s]) + rc[s]
-        return
-    if width == 2:
-        ra, rb = drows[dsel[a0]], drows[dsel[a0 + 1]]
-        if first:
+    elif width == 2:
+        if first and last:
+            if first_box:
+                for s in range(n):
+                    best[s] = ra[s] + rb[s]
+            else:
+                for s in range(n):
+                    v = ra[s] + rb[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
+        elif first:
             for s in range(n):
                 box[s] = ra[s] + rb[s]
+        elif last:
+            if first_box:
+                for s in range(n):
+                    best[s] = (box[s] + ra[s]) + rb[s]
+            else:
+                for s in range(n):
+                    v = (box[s] + ra[s]) + rb[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         else:
             for s in range(n):
                 box[s] = (box[s] + ra[s]) + rb[s]
     else:
-        for t in range(width):
-            ra = drows[dsel[a0 + t]]
-            if first and t == 0:
+        if first and last:
+            if first_box:
                 for s in range(n):
-                    box[s] = ra[s]
+                    best[s] = ra[s]
             else:
                 for s in range(n):
-                    box[s] = box[s] + ra[s]
-    if last:
-        if first_box:
+                    v = ra[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
+        elif first:
             for s in range(n):
-                best[s] = box[s]
+                box[s] = ra[s]
+        elif last:
+            if first_box:
+                for s in range(n):
+                    best[s] = box[s] + ra[s]
+            else:
+                for s in range(n):
+                    v = box[s] + ra[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         else:
             for s in range(n):
-                v = box[s]
-                best[s] = v if v < best[s] else best[s]
+                box[s] = box[s] + ra[s]
 
 
 @njit(cache=True)
@@ -770,9 +812,9 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                     k, w = nb_k[t], nb_w[t]
                     for o in range(cov_n[k]):
                         dx = cdp[k, o] * w
-                        o_w = o * width
+                        dst = dst_t[o * width:(o + 1) * width]  # a view: no index wrap-around, so it vectorises
                         for c in range(width):
-                            dst_t[o_w + c] = src_t[c] + dx
+                            dst[c] = src_t[c] + dx
                     width *= cov_n[k]
                     src_t, dst_t = dst_t, src_t
                 if width <= _ALL_CODES:
@@ -844,6 +886,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             i0, i1, j0, j1 = box_r0[q], box_r1[q], box_c0[q], box_c1[q]
             for i in range(i0, i1):
                 _box_row(drows, dsel, i * uw + j0, j1 - j0, box, best, n_scen, i == i0, i == i1 - 1, q == 0)
+            if q > 0:  # the minimum is in box
+                box, best = best, box
         expect = 0.0
         for s in range(n_scen):
             expect += weights[s] * (const_sum + best[s])
