@@ -65,6 +65,7 @@ from numba import njit
 
 _ALL_CODES = 64  # table cells with at most this many codes evaluate Phi for all of them
 _NO_MEMO_CODE = 1 << 30  # cells with more local outcomes than this are evaluated without memo (int32 codes)
+_NARROW_SCEN = 1 << 15  # up to this many scenarios, codes and memo slots (below 4 x scenarios) fit uint16
 
 
 @njit(cache=True)
@@ -449,6 +450,43 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     the first whose cumulative probability exceeds ``u * total`` (``searchsorted``
     right), capped at the last one.
     """
+    # uint16 outcome rows and codes (half the memory traffic of int32, and 16 lanes per vector) while
+    # every code and memo slot fits, else int32
+    max_scen = _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc,
+                         uniforms.shape[0])
+    if max_scen <= _NARROW_SCEN and (tab.shape[1] - 3) // 2 <= 1 << 16:
+        return _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt, oth_total, kid_oth,
+                       kid_plus, tab, use_mc, uniforms, np.empty(0, dtype=np.uint16))
+    return _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt, oth_total, kid_oth, kid_plus,
+                   tab, use_mc, uniforms, np.empty(0, dtype=np.int32))
+
+
+@njit(cache=True)
+def _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc, n_mc):
+    """The largest scenario count of any move of :func:`second_kernel` (at least 1)."""
+    rh, rw = oth_total.shape
+    max_scen = 1
+    moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
+    for m in range(moves_r.shape[0]):
+        if use_mc[m]:
+            max_scen = max(max_scen, n_mc)
+        else:
+            n_scen = 1
+            for i in range(rh):
+                for j in range(rw):
+                    if abs(r0 + i - moves_r[m]) <= rs and abs(c0 + j - moves_c[m]) <= rs:
+                        n_scen *= int(tab[kid_plus[i, j], 0])
+                    elif oth_total[i, j] > 0:
+                        n_scen *= int(tab[kid_oth[i, j], 0])
+            max_scen = max(max_scen, n_scen)
+    return max_scen
+
+
+@njit(cache=True)
+def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
+            oth_total, kid_oth, kid_plus, tab, use_mc, uniforms, proto):
+    """:func:`second_kernel` with outcome rows and codes of the dtype of ``proto``; memo slots are
+    relative to the cell (one memo buffer, reused cell after cell)."""
     rh, rw = b_region.shape
     n_region = rh * rw
     bf = b_region.ravel()
@@ -555,20 +593,11 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                     n_draw += 1
 
     # Scratch, sized for the largest scenario count of any move.
-    max_scen = n_mc if any_mc else 1
+    max_scen = _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc,
+                         uniforms.shape[0])
     moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
     n_moves = moves_r.shape[0]
-    for m in range(n_moves):
-        if not use_mc[m]:
-            n_scen = 1
-            for ia in range(n_region):
-                own = abs(reg_r[ia] - moves_r[m]) <= rs and abs(reg_c[ia] - moves_c[m]) <= rs
-                if own:
-                    n_scen *= tab_n[1, ia]
-                elif otf[ia] > 0:
-                    n_scen *= tab_n[0, ia]
-            max_scen = max(max_scen, n_scen)
-    src = np.zeros((n_draw + n_region, max_scen), dtype=np.int32)
+    src = np.zeros((n_draw + n_region, max_scen), dtype=proto.dtype)
     if any_mc:
         ut = np.empty((n_region, n_mc))  # the column of every coverable cell, in row-major order
         col = 0
@@ -592,7 +621,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for o in range(nk - 1):
                     c = tab_cum[var, ia, o]
                     for s in range(n_mc):
-                        row[s] += np.int32(1) if c <= x[s] else np.int32(0)
+                        row[s] += 1 if c <= x[s] else 0
 
     covpos = np.empty(n_region, dtype=np.int64)
     cov_reg = np.empty(n_region, dtype=np.int64)
@@ -610,10 +639,10 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     v_start = np.empty(n_u + 1, dtype=np.int64)
     v_coupled = np.empty(n_u, dtype=np.bool_)
     v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
-    v_off = np.empty(n_u, dtype=np.int64)
     v_cache = np.empty(n_u, dtype=np.bool_)
     v_mask = np.empty(n_u, dtype=np.int64)
-    code = np.empty(max_scen, dtype=np.int32)  # per scenario: the cell's local outcome, then its memo slot
+    code = np.empty(max_scen, dtype=proto.dtype)  # per scenario: the cell's local outcome, then its memo slot
+    hcode = np.empty(max_scen, dtype=np.int32)  # the local outcome of a hash cell
     pad = max_scen + _ALL_CODES  # a table cell with at most _ALL_CODES codes evaluates all
     new_slot = np.empty(pad, dtype=np.int64)  # memo slots first seen for a cell, and their b'
     new_s = np.empty(pad, dtype=np.int64)  # the first scenario of each (hash and no-memo cells)
@@ -641,9 +670,11 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
 
     seen = np.zeros(2 * max_scen + 1, dtype=np.int32)  # stamp of the codes occurring in a table cell
     stamp = np.int32(0)
-    memo_stamp = np.full(0, -1, dtype=np.int64)
-    memo_key = np.empty(0, dtype=np.int64)
-    memo = np.empty(0)  # per memo slot: Phi (g0) and Phi(+own) - Phi (d), side by side
+    # the memo of one cell (table, hash or one slot per scenario: fewer than 4 max_scen slots), reused
+    memo_stamp = np.zeros(4 * max_scen, dtype=np.int64)  # the hash cell a slot is taken for
+    memo_key = np.empty(4 * max_scen, dtype=np.int64)
+    memo = np.empty(8 * max_scen)  # per memo slot: Phi (g0) and Phi(+own) - Phi (d), side by side
+    hash_stamp = 0
     out = np.empty(n_moves)
     for m in range(n_moves):
         pr, pc = moves_r[m], moves_c[m]
@@ -685,9 +716,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for start in range(0, n_scen, run * nk):
                     for o in range(nk):
                         po = tab_pr[cov_var[k], cov_reg[k], o]
-                        o32 = np.int32(o)
                         for s in range(start + o * run, start + (o + 1) * run):
-                            row[s] = o32
+                            row[s] = o
                             weights[s] *= po
 
         # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
@@ -695,7 +725,6 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
         v_start[0] = 0
         slot = 0
         const_sum = 0.0
-        memo_size = 0
         for a in range(n_u):
             ar, ac = u_r[a], u_c[a]
             coupled = abs(ar - pr) <= reach_w and abs(ac - pc) <= reach_w
@@ -743,25 +772,17 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             v_coupled[n_var] = coupled
             v_cache[n_var] = mc and not own_reach
             v_start[n_var + 1] = slot
-            v_off[n_var] = memo_size
             if radix <= 2 * n_scen:
                 v_mode[n_var] = 0
-                memo_size += radix
             elif radix > _NO_MEMO_CODE:  # too many local outcomes to code: one slot per scenario
                 v_mode[n_var] = 2
-                memo_size += n_scen
             else:  # too many local outcomes for a table: hash their codes
                 hsize = 1
                 while hsize < 2 * n_scen:
                     hsize *= 2
                 v_mode[n_var] = 1
                 v_mask[n_var] = hsize - 1
-                memo_size += hsize
             n_var += 1
-        if memo_size > memo_stamp.shape[0]:
-            memo_stamp = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a hash slot is taken for
-            memo_key = np.empty(2 * memo_size, dtype=np.int64)
-            memo = np.empty(4 * memo_size)
 
         # The next moves p' from p and their coverage rectangles in U-local coordinates.
         next_r, next_c = _moves(pr, pc, rm, rows, cols)
@@ -785,20 +806,27 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 continue
             need_d = coupled or cache
             lo, hi = v_start[v], v_start[v + 1]
-            off = v_off[v]
             mode = v_mode[v]
-            # the code of the cell's local outcome in every scenario (int32: the loops vectorise); for
-            # a table cell it is offset to its memo slot
-            if mode != 2:
+            # the code of the cell's local outcome in every scenario (the loops vectorise); for a table
+            # cell it is its memo slot
+            if mode == 0:
                 row = src[cov_src[nb_k[lo]]]
-                o32 = np.int32(off) if mode == 0 else np.int32(0)
                 for s in range(n_scen):
-                    code[s] = np.int32(o32 + row[s])
+                    code[s] = row[s]
                 for t in range(lo + 1, hi):
                     row = src[cov_src[nb_k[t]]]
                     r = nb_radix[t]
                     for s in range(n_scen):
-                        code[s] = np.int32(code[s] + row[s] * r)
+                        code[s] = code[s] + row[s] * r
+            elif mode == 1:
+                row = src[cov_src[nb_k[lo]]]
+                for s in range(n_scen):
+                    hcode[s] = row[s]
+                for t in range(lo + 1, hi):
+                    row = src[cov_src[nb_k[t]]]
+                    r = nb_radix[t]
+                    for s in range(n_scen):
+                        hcode[s] = np.int32(hcode[s] + row[s] * r)
             # Phi once per distinct local outcome (memo slots are valid for this move only); code[s]
             # becomes the memo slot of scenario s
             n_new = 0
@@ -819,27 +847,28 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                     src_t, dst_t = dst_t, src_t
                 if width <= _ALL_CODES:
                     for c in range(width):
-                        new_slot[c] = off + c
+                        new_slot[c] = c
                         new_b[c] = min(max(src_t[c], 0.0), 1.0)
                     n_new = width
                 else:
                     stamp += 1
                     for s in range(n_scen):
-                        seen[code[s] - o32] = stamp
+                        seen[code[s]] = stamp
                     for c in range(width):
-                        new_slot[n_new] = off + c
+                        new_slot[n_new] = c
                         new_b[n_new] = min(max(src_t[c], 0.0), 1.0)
                         n_new += 1 if seen[c] == stamp else 0
             else:
                 mask = v_mask[v]
+                hash_stamp += 1
                 for s in range(n_scen):
                     if mode == 1:
-                        cv = code[s]
+                        cv = hcode[s]
                         h = (cv * 2654435761) & mask
                         while True:
-                            hit = off + h
-                            if memo_stamp[hit] != m:  # free: claim it for this code
-                                memo_stamp[hit] = m
+                            hit = h
+                            if memo_stamp[hit] != hash_stamp:  # free: claim it for this code
+                                memo_stamp[hit] = hash_stamp
                                 memo_key[hit] = cv
                                 new_s[n_new] = s
                                 new_slot[n_new] = hit
@@ -849,11 +878,11 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                                 break
                             h = (h + 1) & mask
                     else:
-                        hit = off + s
+                        hit = s
                         new_s[n_new] = s
                         new_slot[n_new] = hit
                         n_new += 1
-                    code[s] = np.int32(hit)
+                    code[s] = hit
                 # b' of the new outcomes from their first scenarios, slot by slot (as above)
                 b0 = base[a]
                 for i in range(n_new):

@@ -257,3 +257,30 @@ def test_vectorised_log2_at_the_fold_and_over_the_exponent_range():
     ulps = np.abs(out - expected)[nonzero] / np.spacing(np.abs(expected[nonzero]))
     assert np.all(ulps <= 3.0)
     assert np.array_equal(out[-2046:], np.arange(-1022.0, 1024.0))
+
+
+def test_more_scenarios_than_narrow_codes_hold():
+    """Above 2^15 scenarios the kernel keeps its outcome rows and codes in int32 (else uint16): a Monte
+    Carlo mean over 40000 draws is the mean of the values over its two halves of 20000 (the same draws:
+    one row-major array), and exact enumerations of 46656 joint outcomes match the reference."""
+    team = Team.from_sensors({0: (0.8, 0.1), 1: (0.8, 0.1), 2: (0.8, 0.1)})
+    geo = SearchGeometry((10, 10), 1, 1, 1)
+    rng = np.random.default_rng(7)
+    case = dict(
+        prior=rng.random((10, 10)) * 0.4, pi=_pi(rng, 1), position=(4, 4), own_type=0,
+        others=[((5, 5), 0), ((4, 3), 0)], team=team, geo=geo, xi=0.5, max_outcomes=1, mc_samples=40_000,
+    )
+    whole, used_mc = lookahead_values(**case, rng=np.random.default_rng(3))
+    assert used_mc
+    halves = np.random.default_rng(3)
+    first, _ = lookahead_values(**dict(case, mc_samples=20_000), rng=halves)
+    second, _ = lookahead_values(**dict(case, mc_samples=20_000), rng=halves)
+    np.testing.assert_allclose(whole, (first + second) / 2, rtol=1e-12)
+    # a neighbour on the same cell: a move to an edge neighbour has 3^6 2^6 = 46656 joint outcomes (exact)
+    case = dict(case, team=Team.from_sensors({0: (0.8, 0.1), 1: (0.8, 0.1)}), others=[((4, 4), 0)],
+                max_outcomes=50_000, mc_samples=16, rng_seed=5)
+    fast, fast_mc, fast_state = _call(lookahead_values, case)
+    slow, slow_mc, slow_state = _call(ref.lookahead_values, case)
+    assert fast_mc and slow_mc  # the diagonal moves (82944 outcomes) are Monte Carlo
+    np.testing.assert_allclose(fast, slow, rtol=RTOL, atol=ATOL)
+    assert fast_state == slow_state
