@@ -120,36 +120,83 @@ def log2_many(x, out, mb, eb, n):
         out[i] = _log2(x[i])
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _plogp(tab, kid, j0, cnt, new_b, acc, n, acc_h):
+    """``acc[i] -= p_j log2 p_j`` for the ``cnt`` outcomes ``j0, j0 + 1, ...`` (at most 3) of table ``kid``
+    at belief ``new_b[i]``, in outcome order (finite at ``p = 0``: ``0 log 0 = 0``), in one pass over
+    ``i``; ``j0 == 0`` and ``cnt <= 2``: the pass also sets ``acc_h[i] = h(new_b[i])``."""
+    max_out = (tab.shape[1] - 3) // 2
+    l1a, l0a = tab[kid, 3 + j0], tab[kid, 3 + max_out + j0]
+    l1b, l0b = (tab[kid, 4 + j0], tab[kid, 4 + max_out + j0]) if cnt >= 2 else (l1a, l0a)
+    l1c, l0c = (tab[kid, 5 + j0], tab[kid, 5 + max_out + j0]) if cnt >= 3 else (l1a, l0a)
+    if j0 == 0 and cnt <= 2:
+        if cnt == 0:
+            for i in range(n):
+                b = new_b[i]
+                q = 1.0 - b
+                acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)  # b in [0, 1]: 0 log 0 = 0
+        elif cnt == 1:
+            for i in range(n):
+                b = new_b[i]
+                q = 1.0 - b
+                pa = b * l1a + q * l0a
+                acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)
+                acc[i] = acc[i] - pa * _log2(pa)
+        else:
+            for i in range(n):
+                b = new_b[i]
+                q = 1.0 - b
+                pa = b * l1a + q * l0a
+                pb = b * l1b + q * l0b
+                acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)
+                acc[i] = (acc[i] - pa * _log2(pa)) - pb * _log2(pb)
+    elif cnt == 1:
+        for i in range(n):
+            b = new_b[i]
+            q = 1.0 - b
+            pa = b * l1a + q * l0a
+            acc[i] = acc[i] - pa * _log2(pa)
+    elif cnt == 2:
+        for i in range(n):
+            b = new_b[i]
+            q = 1.0 - b
+            pa = b * l1a + q * l0a
+            pb = b * l1b + q * l0b
+            acc[i] = (acc[i] - pa * _log2(pa)) - pb * _log2(pb)
+    else:
+        for i in range(n):
+            b = new_b[i]
+            q = 1.0 - b
+            pa = b * l1a + q * l0a
+            pb = b * l1b + q * l0b
+            pc = b * l1c + q * l0c
+            acc[i] = ((acc[i] - pa * _log2(pa)) - pb * _log2(pb)) - pc * _log2(pc)
+
+
 @njit(cache=True, error_model="numpy")
 def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
     """The memo entries of ``n`` new local outcomes of a cell with beliefs ``new_b`` (capped):
     ``memo[2 slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo[2 slots[i] + 1] =
     Phi(k1, b_i) - Phi(k0, b_i) = I(k0, b_i) - I(k1, b_i)`` (0 without ``need_d``), ``I`` as
     :func:`_info` with each ``-p log2 p`` sum over outcomes in outcome order; loops over the
-    outcomes with vectorised logarithms (:func:`_log2`)."""
-    max_out = (tab.shape[1] - 3) // 2
-    for i in range(n):
-        b = new_b[i]
-        q = 1.0 - b
-        acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)  # b in [0, 1]: 0 log 0 = 0
+    outcomes with vectorised logarithms (:func:`_log2`), up to three outcomes per pass (:func:`_plogp`:
+    independent logarithms side by side, each sum still subtracted term by term in outcome order)."""
     n0 = int(tab[k0, 0]) if k0 != 0 else 0
-    for i in range(n):
-        acc_0[i] = 0.0
-    for j in range(n0):
-        l1, l0 = tab[k0, 3 + j], tab[k0, 3 + max_out + j]
-        for i in range(n):
-            b = new_b[i]
-            p = b * l1 + (1.0 - b) * l0
-            acc_0[i] -= p * _log2(p)  # finite at p = 0: 0 log 0 = 0
     n1 = int(tab[k1, 0]) if (need_d and k1 != 0) else 0
     for i in range(n):
+        acc_0[i] = 0.0
         acc_1[i] = 0.0
-    for j in range(n1):
-        l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
-        for i in range(n):
-            b = new_b[i]
-            p = b * l1 + (1.0 - b) * l0
-            acc_1[i] -= p * _log2(p)
+    # h(b) in one pass with the first two outcomes of k0 (of k1 if k0 has none)
+    kf, af, cf = (k0, acc_0, min(n0, 2)) if n0 > 0 else (k1, acc_1, min(n1, 2))
+    _plogp(tab, kf, 0, cf, new_b, af, n, acc_h)
+    if n0 > 0:
+        for j in range(cf, n0, 3):
+            _plogp(tab, k0, j, min(n0 - j, 3), new_b, acc_0, n, acc_h)
+        for j in range(0, n1, 3):
+            _plogp(tab, k1, j, min(n1 - j, 3), new_b, acc_1, n, acc_h)
+    else:
+        for j in range(cf, n1, 3):
+            _plogp(tab, k1, j, min(n1 - j, 3), new_b, acc_1, n, acc_h)
     h01, h00 = tab[k0, 1], tab[k0, 2]
     h11, h10 = tab[k1, 1], tab[k1, 2]
     for i in range(n):
@@ -671,8 +718,8 @@ def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     seen = np.zeros(2 * max_scen + 1, dtype=np.int32)  # stamp of the codes occurring in a table cell
     stamp = np.int32(0)
     # the memo of one cell (table, hash or one slot per scenario: fewer than 4 max_scen slots), reused
-    memo_stamp = np.zeros(4 * max_scen, dtype=np.int64)  # the hash cell a slot is taken for
-    memo_key = np.empty(4 * max_scen, dtype=np.int64)
+    # per hash slot: the hash cell it is taken for (a count, in the high 32 bits) and its code (low bits)
+    memo_tag = np.zeros(4 * max_scen, dtype=np.int64)
     memo = np.empty(8 * max_scen)  # per memo slot: Phi (g0) and Phi(+own) - Phi (d), side by side
     hash_stamp = 0
     out = np.empty(n_moves)
@@ -859,30 +906,32 @@ def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                         new_b[n_new] = min(max(src_t[c], 0.0), 1.0)
                         n_new += 1 if seen[c] == stamp else 0
             else:
-                mask = v_mask[v]
-                hash_stamp += 1
-                for s in range(n_scen):
-                    if mode == 1:
+                if mode == 1:
+                    mask = v_mask[v]
+                    hash_stamp += 1
+                    taken = hash_stamp << 32  # tags below this are free (left by earlier cells)
+                    for s in range(n_scen):
                         cv = hcode[s]
-                        h = (cv * 2654435761) & mask
+                        tag = taken | cv
+                        h = ((cv * 2654435761) >> 16) & mask
                         while True:
-                            hit = h
-                            if memo_stamp[hit] != hash_stamp:  # free: claim it for this code
-                                memo_stamp[hit] = hash_stamp
-                                memo_key[hit] = cv
+                            t = memo_tag[h]
+                            if t == tag:
+                                break
+                            if t < taken:  # free: claim it for this code
+                                memo_tag[h] = tag
                                 new_s[n_new] = s
-                                new_slot[n_new] = hit
+                                new_slot[n_new] = h
                                 n_new += 1
                                 break
-                            if memo_key[hit] == cv:
-                                break
                             h = (h + 1) & mask
-                    else:
-                        hit = s
-                        new_s[n_new] = s
-                        new_slot[n_new] = hit
-                        n_new += 1
-                    code[s] = hit
+                        code[s] = h
+                else:
+                    for s in range(n_scen):
+                        new_s[s] = s
+                        new_slot[s] = s
+                        code[s] = s
+                    n_new = n_scen
                 # b' of the new outcomes from their first scenarios, slot by slot (as above)
                 b0 = base[a]
                 for i in range(n_new):
