@@ -26,8 +26,9 @@ value as the plain enumeration (to rounding):
   minimum; the rest of ``U(v)``, and the sum of ``Phi(lambda'(a), .)`` over all of
   it, add the same amount to every ``p'`` and leave the minimum as expectations.
 - The work is laid out cell by cell over all scenarios at once: the codes
-  are int32 loops over scenarios (read straight from the rows of outcomes,
-  which the compiler vectorises); a cell with at most twice as many codes as
+  are uint16 loops over scenarios (int32 above 2^15 scenarios; read straight
+  from the rows of outcomes, which the compiler vectorises), the memo one
+  buffer reused cell after cell; a cell with at most twice as many codes as
   scenarios keeps its memo as a table and builds ``b'`` for every code slot
   by slot (the same sums in the same order), evaluating all codes when there
   are at most ``_ALL_CODES`` of them and else those a stamp marks as
@@ -50,12 +51,12 @@ value as the plain enumeration (to rounding):
 
 Measured (``mts bench``, tests/unit/test_lookahead_fast.py for the equality):
 on 694 captured E1 decisions (a 300-step run, 2 GHz Zen 1) :func:`second_kernel`
-takes 1.13 ms per call (0.98 ms for the 95% of calls that are all Monte Carlo,
-4.4 ms for the exact ones), down from 1.9 ms for the previous layout (int64
-codes, a per-scenario dedup loop, separate logarithm passes; same values to
-4e-16 relative). Against that previous kernel the same algorithm written with
-numpy alone took about 13x longer, which is why numba is a dependency, and the
-plain enumeration of ``tests/reference_lookahead.py`` about 30x.
+takes about 0.98 ms per call, down from 1.14 ms with int32 codes and one
+logarithm per pass (the same values, bit for bit) and 1.9 ms for the layout
+before that (int64 codes, a per-scenario dedup loop, separate logarithm
+passes; same values to 4e-16 relative). Against that previous kernel the same
+algorithm written with numpy alone took about 13x longer, which is why numba is
+a dependency, and the plain enumeration of ``tests/reference_lookahead.py`` about 30x.
 """
 
 from __future__ import annotations
