@@ -28,8 +28,9 @@ value as the plain enumeration (to rounding):
   minimum; the rest of ``U(v)``, and the sum of ``Phi(lambda'(a), .)`` over all of
   it, add the same amount to every ``p'`` and leave the minimum as expectations.
 - The work is laid out cell by cell over all scenarios at once: the codes
-  are int32 loops over scenarios (read straight from the rows of outcomes,
-  which the compiler vectorises); a cell with at most twice as many codes as
+  are uint16 loops over scenarios (int32 above 2^15 scenarios; read straight
+  from the rows of outcomes, which the compiler vectorises), the memo one
+  buffer reused cell after cell; a cell with at most twice as many codes as
   scenarios keeps its memo as a table and builds ``b'`` for every code slot
   by slot (the same sums in the same order), evaluating all codes when there
   are at most ``_ALL_CODES`` of them and else those a stamp marks as
@@ -52,12 +53,12 @@ value as the plain enumeration (to rounding):
 
 Measured (``mts bench``, tests/unit/test_lookahead_fast.py for the equality):
 on 694 captured E1 decisions (a 300-step run, 2 GHz Zen 1) :func:`second_kernel`
-takes 1.13 ms per call (0.98 ms for the 95% of calls that are all Monte Carlo,
-4.4 ms for the exact ones), down from 1.9 ms for the previous layout (int64
-codes, a per-scenario dedup loop, separate logarithm passes; same values to
-4e-16 relative). Against that previous kernel the same algorithm written with
-numpy alone took about 13x longer, which is why numba is a dependency, and the
-plain enumeration of ``tests/reference_lookahead.py`` about 30x.
+takes about 0.98 ms per call, down from 1.14 ms with int32 codes and one
+logarithm per pass (the same values, bit for bit) and 1.9 ms for the layout
+before that (int64 codes, a per-scenario dedup loop, separate logarithm
+passes; same values to 4e-16 relative). Against that previous kernel the same
+algorithm written with numpy alone took about 13x longer, which is why numba is
+a dependency, and the plain enumeration of ``tests/reference_lookahead.py`` about 30x.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ from numba import njit
 
 _ALL_CODES = 64  # table cells with at most this many codes evaluate Phi for all of them
 _NO_MEMO_CODE = 1 << 30  # cells with more local outcomes than this are evaluated without memo (int32 codes)
+_NARROW_SCEN = 1 << 15  # up to this many scenarios, codes and memo slots (below 4 x scenarios) fit uint16
 
 
 @njit(cache=True)
@@ -102,10 +104,11 @@ def _log2(x):
     ``s^21`` it replaces), finite for 0 and subnormals (not accurate there).
     Integer bit operations and plain IEEE arithmetic only (no libm, no conversion from int64, no
     branch), so loops calling it vectorise and give the same result on every machine."""
-    bits = np.float64(x).view(np.int64) + (0x3FF0000000000000 - _FOLD)
-    m = np.int64((bits & 0x000FFFFFFFFFFFFF) + _FOLD).view(np.float64)
-    # the biased exponent as the low bits of 2^52 (an int64 -> float64 conversion does not vectorise)
-    e = np.int64((bits >> 52) | 0x4330000000000000).view(np.float64) - 4503599627371519.0
+    bits = np.float64(x).view(np.uint64) + np.uint64(0x3FF0000000000000 - _FOLD)
+    m = np.uint64((bits & np.uint64(0x000FFFFFFFFFFFFF)) + np.uint64(_FOLD)).view(np.float64)
+    # the biased exponent as the low bits of 2^52 (an int64 -> float64 conversion does not vectorise;
+    # unsigned: a logical shift, one instruction where AVX2 has no 64-bit arithmetic shift)
+    e = np.uint64((bits >> np.uint64(52)) | np.uint64(0x4330000000000000)).view(np.float64) - 4503599627371519.0
     s = (m - 1.0) / (m + 1.0)
     z = s * s
     r = z * (_LG1 + z * (_LG2 + z * (_LG3 + z * (_LG4 + z * (_LG5 + z * (_LG6 + z * _LG7))))))
@@ -120,36 +123,83 @@ def log2_many(x, out, mb, eb, n):
         out[i] = _log2(x[i])
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _plogp(tab, kid, j0, cnt, new_b, acc, n, acc_h):
+    """``acc[i] -= p_j log2 p_j`` for the ``cnt`` outcomes ``j0, j0 + 1, ...`` (at most 3) of table ``kid``
+    at belief ``new_b[i]``, in outcome order (finite at ``p = 0``: ``0 log 0 = 0``), in one pass over
+    ``i``; ``j0 == 0`` and ``cnt <= 2``: the pass also sets ``acc_h[i] = h(new_b[i])``."""
+    max_out = (tab.shape[1] - 3) // 2
+    l1a, l0a = tab[kid, 3 + j0], tab[kid, 3 + max_out + j0]
+    l1b, l0b = (tab[kid, 4 + j0], tab[kid, 4 + max_out + j0]) if cnt >= 2 else (l1a, l0a)
+    l1c, l0c = (tab[kid, 5 + j0], tab[kid, 5 + max_out + j0]) if cnt >= 3 else (l1a, l0a)
+    if j0 == 0 and cnt <= 2:
+        if cnt == 0:
+            for i in range(n):
+                b = new_b[i]
+                q = 1.0 - b
+                acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)  # b in [0, 1]: 0 log 0 = 0
+        elif cnt == 1:
+            for i in range(n):
+                b = new_b[i]
+                q = 1.0 - b
+                pa = b * l1a + q * l0a
+                acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)
+                acc[i] = acc[i] - pa * _log2(pa)
+        else:
+            for i in range(n):
+                b = new_b[i]
+                q = 1.0 - b
+                pa = b * l1a + q * l0a
+                pb = b * l1b + q * l0b
+                acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)
+                acc[i] = (acc[i] - pa * _log2(pa)) - pb * _log2(pb)
+    elif cnt == 1:
+        for i in range(n):
+            b = new_b[i]
+            q = 1.0 - b
+            pa = b * l1a + q * l0a
+            acc[i] = acc[i] - pa * _log2(pa)
+    elif cnt == 2:
+        for i in range(n):
+            b = new_b[i]
+            q = 1.0 - b
+            pa = b * l1a + q * l0a
+            pb = b * l1b + q * l0b
+            acc[i] = (acc[i] - pa * _log2(pa)) - pb * _log2(pb)
+    else:
+        for i in range(n):
+            b = new_b[i]
+            q = 1.0 - b
+            pa = b * l1a + q * l0a
+            pb = b * l1b + q * l0b
+            pc = b * l1c + q * l0c
+            acc[i] = ((acc[i] - pa * _log2(pa)) - pb * _log2(pb)) - pc * _log2(pc)
+
+
 @njit(cache=True, error_model="numpy")
 def _phi_new(tab, k0, k1, need_d, new_b, slots, n, memo, acc_h, acc_0, acc_1):
     """The memo entries of ``n`` new local outcomes of a cell with beliefs ``new_b`` (capped):
     ``memo[2 slots[i]] = Phi(k0, b_i) = h(b_i) - I(k0, b_i)`` and ``memo[2 slots[i] + 1] =
     Phi(k1, b_i) - Phi(k0, b_i) = I(k0, b_i) - I(k1, b_i)`` (0 without ``need_d``), ``I`` as
     :func:`_info` with each ``-p log2 p`` sum over outcomes in outcome order; loops over the
-    outcomes with vectorised logarithms (:func:`_log2`)."""
-    max_out = (tab.shape[1] - 3) // 2
-    for i in range(n):
-        b = new_b[i]
-        q = 1.0 - b
-        acc_h[i] = (0.0 - b * _log2(b)) - q * _log2(q)  # b in [0, 1]: 0 log 0 = 0
+    outcomes with vectorised logarithms (:func:`_log2`), up to three outcomes per pass (:func:`_plogp`:
+    independent logarithms side by side, each sum still subtracted term by term in outcome order)."""
     n0 = int(tab[k0, 0]) if k0 != 0 else 0
-    for i in range(n):
-        acc_0[i] = 0.0
-    for j in range(n0):
-        l1, l0 = tab[k0, 3 + j], tab[k0, 3 + max_out + j]
-        for i in range(n):
-            b = new_b[i]
-            p = b * l1 + (1.0 - b) * l0
-            acc_0[i] -= p * _log2(p)  # finite at p = 0: 0 log 0 = 0
     n1 = int(tab[k1, 0]) if (need_d and k1 != 0) else 0
     for i in range(n):
+        acc_0[i] = 0.0
         acc_1[i] = 0.0
-    for j in range(n1):
-        l1, l0 = tab[k1, 3 + j], tab[k1, 3 + max_out + j]
-        for i in range(n):
-            b = new_b[i]
-            p = b * l1 + (1.0 - b) * l0
-            acc_1[i] -= p * _log2(p)
+    # h(b) in one pass with the first two outcomes of k0 (of k1 if k0 has none)
+    kf, af, cf = (k0, acc_0, min(n0, 2)) if n0 > 0 else (k1, acc_1, min(n1, 2))
+    _plogp(tab, kf, 0, cf, new_b, af, n, acc_h)
+    if n0 > 0:
+        for j in range(cf, n0, 3):
+            _plogp(tab, k0, j, min(n0 - j, 3), new_b, acc_0, n, acc_h)
+        for j in range(0, n1, 3):
+            _plogp(tab, k1, j, min(n1 - j, 3), new_b, acc_1, n, acc_h)
+    else:
+        for j in range(cf, n1, 3):
+            _plogp(tab, k1, j, min(n1 - j, 3), new_b, acc_1, n, acc_h)
     h01, h00 = tab[k0, 1], tab[k0, 2]
     h11, h10 = tab[k1, 1], tab[k1, 2]
     for i in range(n):
@@ -341,10 +391,25 @@ def _gather_g_d(memo, code, weights, row_d, n, mc, need_d):
 def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
     """Add the d rows of the ``width`` cells ``a0, a0 + 1, ...`` of one row of a box to ``box``
     (``first``: ``box`` starts from them; additions left to right, as ``0 + d_1 + d_2 + ...``);
-    on the box's ``last`` row, ``best = min(best, box)`` (``first_box``: ``best = box``). Widths
-    up to 3 in one pass with the sum in registers."""
+    on the box's ``last`` row, ``best = box`` (``first_box``) or else ``box = min(best, box)``, the
+    caller then swapping the two (a minimum stored over ``best`` itself compiles to masked stores,
+    slow on Zen 1). Widths up to 3 in one pass with the sum in registers."""
+    ra = drows[dsel[a0]]
+    rb = drows[dsel[a0 + 1]] if width >= 2 else ra
+    rc = drows[dsel[a0 + 2]] if width >= 3 else ra
+    if width > 3:  # all but the last two cells one at a time (the last two below, as width 2)
+        for t in range(width - 2):
+            ra = drows[dsel[a0 + t]]
+            if first and t == 0:
+                for s in range(n):
+                    box[s] = ra[s]
+            else:
+                for s in range(n):
+                    box[s] = box[s] + ra[s]
+        ra, rb = drows[dsel[a0 + width - 2]], drows[dsel[a0 + width - 1]]
+        first = False
+        width = 2
     if width == 3:
-        ra, rb, rc = drows[dsel[a0]], drows[dsel[a0 + 1]], drows[dsel[a0 + 2]]
         if first and last:
             if first_box:
                 for s in range(n):
@@ -352,7 +417,8 @@ def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
             else:
                 for s in range(n):
                     v = (ra[s] + rb[s]) + rc[s]
-                    best[s] = v if v < best[s] else best[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         elif first:
             for s in range(n):
                 box[s] = (ra[s] + rb[s]) + rc[s]
@@ -363,36 +429,61 @@ def _box_row(drows, dsel, a0, width, box, best, n, first, last, first_box):
             else:
                 for s in range(n):
                     v = ((box[s] + ra[s]) + rb[s]) + rc[s]
-                    best[s] = v if v < best[s] else best[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         else:
             for s in range(n):
                 box[s] = ((box[s] + ra[s]) + rb[s]) + rc[s]
-        return
-    if width == 2:
-        ra, rb = drows[dsel[a0]], drows[dsel[a0 + 1]]
-        if first:
+    elif width == 2:
+        if first and last:
+            if first_box:
+                for s in range(n):
+                    best[s] = ra[s] + rb[s]
+            else:
+                for s in range(n):
+                    v = ra[s] + rb[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
+        elif first:
             for s in range(n):
                 box[s] = ra[s] + rb[s]
+        elif last:
+            if first_box:
+                for s in range(n):
+                    best[s] = (box[s] + ra[s]) + rb[s]
+            else:
+                for s in range(n):
+                    v = (box[s] + ra[s]) + rb[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         else:
             for s in range(n):
                 box[s] = (box[s] + ra[s]) + rb[s]
     else:
-        for t in range(width):
-            ra = drows[dsel[a0 + t]]
-            if first and t == 0:
+        if first and last:
+            if first_box:
                 for s in range(n):
-                    box[s] = ra[s]
+                    best[s] = ra[s]
             else:
                 for s in range(n):
-                    box[s] = box[s] + ra[s]
-    if last:
-        if first_box:
+                    v = ra[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
+        elif first:
             for s in range(n):
-                best[s] = box[s]
+                box[s] = ra[s]
+        elif last:
+            if first_box:
+                for s in range(n):
+                    best[s] = box[s] + ra[s]
+            else:
+                for s in range(n):
+                    v = box[s] + ra[s]
+                    b = best[s]
+                    box[s] = v if v < b else b
         else:
             for s in range(n):
-                v = box[s]
-                best[s] = v if v < best[s] else best[s]
+                box[s] = box[s] + ra[s]
 
 
 @njit(cache=True)
@@ -409,6 +500,43 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     the first whose cumulative probability exceeds ``u * total`` (``searchsorted``
     right), capped at the last one.
     """
+    # uint16 outcome rows and codes (half the memory traffic of int32, and 16 lanes per vector) while
+    # every code and memo slot fits, else int32
+    max_scen = _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc,
+                         uniforms.shape[0])
+    if max_scen <= _NARROW_SCEN and (tab.shape[1] - 3) // 2 <= 1 << 16:
+        return _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt, oth_total, kid_oth,
+                       kid_plus, tab, use_mc, uniforms, np.empty(0, dtype=np.uint16))
+    return _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt, oth_total, kid_oth, kid_plus,
+                   tab, use_mc, uniforms, np.empty(0, dtype=np.int32))
+
+
+@njit(cache=True)
+def _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc, n_mc):
+    """The largest scenario count of any move of :func:`second_kernel` (at least 1)."""
+    rh, rw = oth_total.shape
+    max_scen = 1
+    moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
+    for m in range(moves_r.shape[0]):
+        if use_mc[m]:
+            max_scen = max(max_scen, n_mc)
+        else:
+            n_scen = 1
+            for i in range(rh):
+                for j in range(rw):
+                    if abs(r0 + i - moves_r[m]) <= rs and abs(c0 + j - moves_c[m]) <= rs:
+                        n_scen *= int(tab[kid_plus[i, j], 0])
+                    elif oth_total[i, j] > 0:
+                        n_scen *= int(tab[kid_oth[i, j], 0])
+            max_scen = max(max_scen, n_scen)
+    return max_scen
+
+
+@njit(cache=True)
+def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
+            oth_total, kid_oth, kid_plus, tab, use_mc, uniforms, proto):
+    """:func:`second_kernel` with outcome rows and codes of the dtype of ``proto``; memo slots are
+    relative to the cell (one memo buffer, reused cell after cell)."""
     rh, rw = b_region.shape
     n_region = rh * rw
     bf = b_region.ravel()
@@ -515,20 +643,11 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                     n_draw += 1
 
     # Scratch, sized for the largest scenario count of any move.
-    max_scen = n_mc if any_mc else 1
+    max_scen = _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc,
+                         uniforms.shape[0])
     moves_r, moves_c = _moves(pos_r, pos_c, rm, rows, cols)
     n_moves = moves_r.shape[0]
-    for m in range(n_moves):
-        if not use_mc[m]:
-            n_scen = 1
-            for ia in range(n_region):
-                own = abs(reg_r[ia] - moves_r[m]) <= rs and abs(reg_c[ia] - moves_c[m]) <= rs
-                if own:
-                    n_scen *= tab_n[1, ia]
-                elif otf[ia] > 0:
-                    n_scen *= tab_n[0, ia]
-            max_scen = max(max_scen, n_scen)
-    src = np.zeros((n_draw + n_region, max_scen), dtype=np.int32)
+    src = np.zeros((n_draw + n_region, max_scen), dtype=proto.dtype)
     if any_mc:
         ut = np.empty((n_region, n_mc))  # the column of every coverable cell, in row-major order
         col = 0
@@ -552,7 +671,7 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for o in range(nk - 1):
                     c = tab_cum[var, ia, o]
                     for s in range(n_mc):
-                        row[s] += np.int32(1) if c <= x[s] else np.int32(0)
+                        row[s] += 1 if c <= x[s] else 0
 
     covpos = np.empty(n_region, dtype=np.int64)
     cov_reg = np.empty(n_region, dtype=np.int64)
@@ -570,10 +689,10 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     v_start = np.empty(n_u + 1, dtype=np.int64)
     v_coupled = np.empty(n_u, dtype=np.bool_)
     v_mode = np.empty(n_u, dtype=np.int64)  # memo by code: 0 table, 1 hash; 2 none
-    v_off = np.empty(n_u, dtype=np.int64)
     v_cache = np.empty(n_u, dtype=np.bool_)
     v_mask = np.empty(n_u, dtype=np.int64)
-    code = np.empty(max_scen, dtype=np.int32)  # per scenario: the cell's local outcome, then its memo slot
+    code = np.empty(max_scen, dtype=proto.dtype)  # per scenario: the cell's local outcome, then its memo slot
+    hcode = np.empty(max_scen, dtype=np.int32)  # the local outcome of a hash cell
     pad = max_scen + _ALL_CODES  # a table cell with at most _ALL_CODES codes evaluates all
     new_slot = np.empty(pad, dtype=np.int64)  # memo slots first seen for a cell, and their b'
     new_s = np.empty(pad, dtype=np.int64)  # the first scenario of each (hash and no-memo cells)
@@ -601,9 +720,11 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
 
     seen = np.zeros(2 * max_scen + 1, dtype=np.int32)  # stamp of the codes occurring in a table cell
     stamp = np.int32(0)
-    memo_stamp = np.full(0, -1, dtype=np.int64)
-    memo_key = np.empty(0, dtype=np.int64)
-    memo = np.empty(0)  # per memo slot: Phi (g0) and Phi(+own) - Phi (d), side by side
+    # the memo of one cell (table, hash or one slot per scenario: fewer than 4 max_scen slots), reused
+    # per hash slot: the hash cell it is taken for (a count, in the high 32 bits) and its code (low bits)
+    memo_tag = np.zeros(4 * max_scen, dtype=np.int64)
+    memo = np.empty(8 * max_scen)  # per memo slot: Phi (g0) and Phi(+own) - Phi (d), side by side
+    hash_stamp = 0
     out = np.empty(n_moves)
     for m in range(n_moves):
         pr, pc = moves_r[m], moves_c[m]
@@ -645,9 +766,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 for start in range(0, n_scen, run * nk):
                     for o in range(nk):
                         po = tab_pr[cov_var[k], cov_reg[k], o]
-                        o32 = np.int32(o)
                         for s in range(start + o * run, start + (o + 1) * run):
-                            row[s] = o32
+                            row[s] = o
                             weights[s] *= po
 
         # Cells of U(v) that some covered cell reaches: neighbour lists, codes and memo layout.
@@ -655,7 +775,6 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
         v_start[0] = 0
         slot = 0
         const_sum = 0.0
-        memo_size = 0
         for a in range(n_u):
             ar, ac = u_r[a], u_c[a]
             coupled = abs(ar - pr) <= reach_w and abs(ac - pc) <= reach_w
@@ -703,25 +822,17 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             v_coupled[n_var] = coupled
             v_cache[n_var] = mc and not own_reach
             v_start[n_var + 1] = slot
-            v_off[n_var] = memo_size
             if radix <= 2 * n_scen:
                 v_mode[n_var] = 0
-                memo_size += radix
             elif radix > _NO_MEMO_CODE:  # too many local outcomes to code: one slot per scenario
                 v_mode[n_var] = 2
-                memo_size += n_scen
             else:  # too many local outcomes for a table: hash their codes
                 hsize = 1
                 while hsize < 2 * n_scen:
                     hsize *= 2
                 v_mode[n_var] = 1
                 v_mask[n_var] = hsize - 1
-                memo_size += hsize
             n_var += 1
-        if memo_size > memo_stamp.shape[0]:
-            memo_stamp = np.full(2 * memo_size, -1, dtype=np.int64)  # the move a hash slot is taken for
-            memo_key = np.empty(2 * memo_size, dtype=np.int64)
-            memo = np.empty(4 * memo_size)
 
         # The next moves p' from p and their coverage rectangles in U-local coordinates.
         next_r, next_c = _moves(pr, pc, rm, rows, cols)
@@ -745,20 +856,27 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                 continue
             need_d = coupled or cache
             lo, hi = v_start[v], v_start[v + 1]
-            off = v_off[v]
             mode = v_mode[v]
-            # the code of the cell's local outcome in every scenario (int32: the loops vectorise); for
-            # a table cell it is offset to its memo slot
-            if mode != 2:
+            # the code of the cell's local outcome in every scenario (the loops vectorise); for a table
+            # cell it is its memo slot
+            if mode == 0:
                 row = src[cov_src[nb_k[lo]]]
-                o32 = np.int32(off) if mode == 0 else np.int32(0)
                 for s in range(n_scen):
-                    code[s] = np.int32(o32 + row[s])
+                    code[s] = row[s]
                 for t in range(lo + 1, hi):
                     row = src[cov_src[nb_k[t]]]
                     r = nb_radix[t]
                     for s in range(n_scen):
-                        code[s] = np.int32(code[s] + row[s] * r)
+                        code[s] = code[s] + row[s] * r
+            elif mode == 1:
+                row = src[cov_src[nb_k[lo]]]
+                for s in range(n_scen):
+                    hcode[s] = row[s]
+                for t in range(lo + 1, hi):
+                    row = src[cov_src[nb_k[t]]]
+                    r = nb_radix[t]
+                    for s in range(n_scen):
+                        hcode[s] = np.int32(hcode[s] + row[s] * r)
             # Phi once per distinct local outcome (memo slots are valid for this move only); code[s]
             # becomes the memo slot of scenario s
             n_new = 0
@@ -772,48 +890,51 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
                     k, w = nb_k[t], nb_w[t]
                     for o in range(cov_n[k]):
                         dx = cdp[k, o] * w
-                        o_w = o * width
+                        dst = dst_t[o * width:(o + 1) * width]  # a view: no index wrap-around, so it vectorises
                         for c in range(width):
-                            dst_t[o_w + c] = src_t[c] + dx
+                            dst[c] = src_t[c] + dx
                     width *= cov_n[k]
                     src_t, dst_t = dst_t, src_t
                 if width <= _ALL_CODES:
                     for c in range(width):
-                        new_slot[c] = off + c
+                        new_slot[c] = c
                         new_b[c] = min(max(src_t[c], 0.0), 1.0)
                     n_new = width
                 else:
                     stamp += 1
                     for s in range(n_scen):
-                        seen[code[s] - o32] = stamp
+                        seen[code[s]] = stamp
                     for c in range(width):
-                        new_slot[n_new] = off + c
+                        new_slot[n_new] = c
                         new_b[n_new] = min(max(src_t[c], 0.0), 1.0)
                         n_new += 1 if seen[c] == stamp else 0
             else:
-                mask = v_mask[v]
-                for s in range(n_scen):
-                    if mode == 1:
-                        cv = code[s]
-                        h = (cv * 2654435761) & mask
+                if mode == 1:
+                    mask = v_mask[v]
+                    hash_stamp += 1
+                    taken = hash_stamp << 32  # tags below this are free (left by earlier cells)
+                    for s in range(n_scen):
+                        cv = hcode[s]
+                        tag = taken | cv
+                        h = ((cv * 2654435761) >> 16) & mask
                         while True:
-                            hit = off + h
-                            if memo_stamp[hit] != m:  # free: claim it for this code
-                                memo_stamp[hit] = m
-                                memo_key[hit] = cv
+                            t = memo_tag[h]
+                            if t == tag:
+                                break
+                            if t < taken:  # free: claim it for this code
+                                memo_tag[h] = tag
                                 new_s[n_new] = s
-                                new_slot[n_new] = hit
+                                new_slot[n_new] = h
                                 n_new += 1
                                 break
-                            if memo_key[hit] == cv:
-                                break
                             h = (h + 1) & mask
-                    else:
-                        hit = off + s
-                        new_s[n_new] = s
-                        new_slot[n_new] = hit
-                        n_new += 1
-                    code[s] = np.int32(hit)
+                        code[s] = h
+                else:
+                    for s in range(n_scen):
+                        new_s[s] = s
+                        new_slot[s] = s
+                        code[s] = s
+                    n_new = n_scen
                 # b' of the new outcomes from their first scenarios, slot by slot (as above)
                 b0 = base[a]
                 for i in range(n_new):
@@ -846,6 +967,8 @@ def second_kernel(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             i0, i1, j0, j1 = box_r0[q], box_r1[q], box_c0[q], box_c1[q]
             for i in range(i0, i1):
                 _box_row(drows, dsel, i * uw + j0, j1 - j0, box, best, n_scen, i == i0, i == i1 - 1, q == 0)
+            if q > 0:  # the minimum is in box
+                box, best = best, box
         expect = 0.0
         for s in range(n_scen):
             expect += weights[s] * (const_sum + best[s])
