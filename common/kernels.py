@@ -116,10 +116,9 @@ def _log2(x):
 
 
 @njit(cache=True, error_model="numpy")
-def log2_many(x, out, mb, eb, n):
-    """``out[:n] = log2(x[:n])`` for finite ``x >= 0`` (see :func:`_log2`); ``mb``, ``eb`` are
-    unused (kept for the callers)."""
-    for i in range(n):
+def log2_many(x, out):
+    """``out[:] = log2(x)`` for finite ``x >= 0`` (:func:`_log2` over an array; what the tests measure)."""
+    for i in range(x.shape[0]):
         out[i] = _log2(x[i])
 
 
@@ -979,26 +978,16 @@ def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
 @njit(cache=True, error_model="numpy")
 def kl_sum_kernel(predicted, q):
     """``sum_a D_KL(Bern(p_a) || Bern(q))`` in bits for every grid of the stack ``predicted``
-    (``(K, n)``, C-contiguous), ``0 < q < 1``, with ``0 log 0 = 0``: ``p log2(p / q) + (1 - p)
-    log2((1 - p) / (1 - q))`` per cell, summed in cell order. The logarithms are :func:`log2_many`."""
+    (``(K, n)``, C-contiguous), ``0 < q < 1``, with ``0 log 0 = 0``: the terms of :func:`_kl_terms`,
+    summed in cell order."""
     n_k, n = predicted.shape
-    x = np.empty(2 * n)
-    logs = np.empty(2 * n)
-    mb = np.empty(2 * n, dtype=np.int64)
-    eb = np.empty(2 * n, dtype=np.int64)
+    terms = np.empty((n_k, n))
     out = np.empty(n_k)
     for k in range(n_k):
-        for i in range(n):
-            p = predicted[k, i]
-            x[i] = p / q
-            x[n + i] = (1.0 - p) / (1.0 - q)
-        log2_many(x, logs, mb, eb, 2 * n)
+        _kl_terms(predicted[k], q, terms, k)
         total = 0.0
         for i in range(n):
-            p = predicted[k, i]
-            a = p * logs[i] if p > 0.0 else 0.0
-            b = (1.0 - p) * logs[n + i] if p < 1.0 else 0.0
-            total += a + b
+            total += terms[k, i]
         out[k] = total
     return out
 
@@ -1239,10 +1228,10 @@ def _np_interp(x, xp, fp):
 
 @njit(cache=True, error_model="numpy")
 def _kl_terms(pred, q, terms, k):
-    """``terms[k, i]`` = the KL term of cell ``i`` as in :func:`kl_sum_kernel` (the same operations; the
-    logarithms inline). (An exported kernel that inlines :func:`_log2` itself, compiled ahead of time
-    before ``second_kernel``, makes numba 0.68's ``pycc`` fail to type ``second_kernel``: hence this
-    helper, as ``log2_many`` for :func:`kl_sum_kernel`.)"""
+    """``terms[k, i]`` = the KL term of cell ``i``: ``p log2(p / q) + (1 - p) log2((1 - p) / (1 - q))``
+    with ``0 log 0 = 0`` (:func:`kl_sum_kernel`, :func:`score_kernel`). (An exported kernel that inlines
+    :func:`_log2` itself, compiled ahead of time before ``second_kernel``, makes numba 0.68's ``pycc``
+    fail to type ``second_kernel``: hence this helper.)"""
     for i in range(pred.shape[0]):
         p = pred[i]
         l1 = _log2(p / q)

@@ -226,14 +226,14 @@ def test_vectorised_log2_is_within_two_ulp_of_numpy():
         [1.0, 0.5, 2.0, 0.7071067811865476, 1.4142135623730951, np.nextafter(1.0, 0.0), 2.2250738585072014e-308],
     ])
     out = np.empty_like(x)
-    log2_many(x, out, np.empty(x.size, dtype=np.int64), np.empty(x.size, dtype=np.int64), x.size)
+    log2_many(x, out)
     expected = np.log2(x)
     ulps = np.abs(out - expected) / np.spacing(np.abs(expected))
     assert np.all(ulps[expected != 0.0] <= 2.0)
     assert out[x == 1.0][0] == 0.0
     edge = np.array([0.0, 5e-324, 1e-310])  # 0 log 0 = 0 needs a finite logarithm there
     out = np.empty(3)
-    log2_many(edge, out, np.empty(3, dtype=np.int64), np.empty(3, dtype=np.int64), 3)
+    log2_many(edge, out)
     assert np.all(np.isfinite(out))
 
 
@@ -251,7 +251,7 @@ def test_vectorised_log2_at_the_fold_and_over_the_exponent_range():
         2.0 ** np.arange(-1022.0, 1024.0),
     ])
     out = np.empty_like(x)
-    log2_many(x, out, np.empty(x.size, dtype=np.int64), np.empty(x.size, dtype=np.int64), x.size)
+    log2_many(x, out)
     expected = np.log2(x)
     nonzero = expected != 0.0
     ulps = np.abs(out - expected)[nonzero] / np.spacing(np.abs(expected[nonzero]))
