@@ -190,6 +190,23 @@ class Node:
                            "or cut off)")
         return change
 
+    def wait_queryable(self, key: str, *, timeout_s: float) -> bool:
+        """Wait until this session sees a queryable for ``key``; False at the timeout.
+
+        Declarations travel on their own: a query sent before the answerer's declaration has reached
+        this session gets no reply at all (``notes/zenoh-rerun.md`` A3), which a searcher would take for
+        a lost answer."""
+        querier = self.session.declare_querier(key)
+        try:
+            give_up = time.monotonic() + timeout_s
+            while not querier.matching_status.matching:
+                if time.monotonic() > give_up:
+                    return False
+                time.sleep(0.002)
+            return True
+        finally:
+            querier.undeclare()
+
     def declare_alive(self, role: str, node_id: int = 0) -> None:
         """Declare this process's liveliness token (after every subscriber: it means 'ready')."""
         self._handles.append(self.session.liveliness().declare_token(self.keys.alive(role, node_id)))

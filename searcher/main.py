@@ -292,6 +292,9 @@ def _search(args: argparse.Namespace) -> int:
             node.subscribe(keys.coverage_all, "coverage")
             node.subscribe(keys.stop, "stop")
             node.watch_alive()
+            # ready only once the target's presence answers are reachable (else step 0 loses its reports)
+            if not node.wait_queryable(keys.sense, timeout_s=timeout_s):
+                node.log("no route to the target's presence answers yet; joining anyway")
             node.declare_alive("searcher", reply.id)
             try:
                 searcher.run()
