@@ -12,7 +12,8 @@
   callback would stall the whole session (notes A7), so they do no work.
 - Publications are ``express`` (no batching delay) with ``BLOCK`` congestion
   control: protocol messages are few and must not be dropped by the transport.
-- Counters (``sent``, ``received``, ``dropped``, ``rejected``, ``late``) are kept
+- Counters (``sent``, ``received``, ``dropped``, ``rejected``, ``late``, and the
+  payload ``bytes_sent``, a publication counted once however many receive it) are kept
   per process and end up in ``summary.json``; a rejected message is logged with
   its reason (rate-limited) and never changes the run.
 """
@@ -42,7 +43,7 @@ LEASE_MS = 1000
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1", "[::1]": "[::1]"}  # -> its listen host
 PEER_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
-COUNTERS = ("sent", "received", "dropped", "rejected", "late")
+COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent")  # bytes_sent: payload bytes
 
 
 def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
@@ -246,13 +247,16 @@ class Node:
             self._publishers[key] = pub
         pub.put(payload)
         self.counts["sent"] += 1
+        self.counts["bytes_sent"] += len(payload)
 
     def query(self, key: str, message: Message, *, timeout_s: float) -> tuple[list[bytes], list[str]]:
         """``(ok payloads, error texts)`` of the replies to a query (both empty when nobody answers;
         a timeout is the error text ``Timeout``)."""
+        payload = message.to_msgpack()
         self.counts["sent"] += 1
+        self.counts["bytes_sent"] += len(payload)
         oks, errors = [], []
-        for reply in self.session.get(key, payload=message.to_msgpack(), timeout=timeout_s):
+        for reply in self.session.get(key, payload=payload, timeout=timeout_s):
             if reply.ok is not None:
                 oks.append(reply.ok.payload.to_bytes())
             else:
@@ -275,6 +279,7 @@ class Node:
                 for _ in delays:
                     query.reply(key, payload)
                     self.counts["sent"] += 1
+                    self.counts["bytes_sent"] += len(payload)
             finally:
                 query.drop()
 

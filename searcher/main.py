@@ -75,6 +75,7 @@ class Searcher:
         self.t = -1
         self.stop: Stop | None = None
         self.sent_report: Report | None = None
+        self.decision_s = self.decision_cpu_s = 0.0  # time in model.propose (wall, this thread's CPU)
 
     def _seq(self, t: int, rnd: int) -> int:
         return t * (self.K + 1) + rnd
@@ -192,6 +193,15 @@ class Searcher:
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
         return None
 
+    def propose(self, intent: dict):
+        """``model.propose``, timed (``mts bench`` reports the decision time over processes)."""
+        wall0, cpu0 = time.perf_counter(), time.thread_time()
+        try:
+            return self.model.propose(intent)
+        finally:
+            self.decision_s += time.perf_counter() - wall0
+            self.decision_cpu_s += time.thread_time() - cpu0
+
     def step(self, belief: Belief) -> bool:
         """Step ``belief.t``; False if the server no longer counts this searcher (nothing done)."""
         t, model, K = belief.t, self.model, self.K
@@ -206,7 +216,7 @@ class Searcher:
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
             intent = prev
             for rnd in range(K + 1):
-                mine = model.propose(intent)
+                mine = self.propose(intent)
                 if rnd < K:
                     self.node.publish(self.keys.coverage(self.id),
                                       Coverage(t=t, id=self.id, round=rnd, pos=mine), channel="coverage")
@@ -300,6 +310,7 @@ def _search(args: argparse.Namespace) -> int:
                 searcher.run()
             finally:
                 info["lookahead_expectation"] = "monte_carlo" if searcher.model.used_monte_carlo else "exact"
+                info["decision_s"], info["decision_cpu_s"] = searcher.decision_s, searcher.decision_cpu_s
                 if recorder is not None:
                     info["recording"] = recorder.cost()
     finally:

@@ -11,7 +11,10 @@ Rows, each measured in its own child process (``python -m common.commands.bench
   searchers' decisions per searcher and per step, and of the trace writing.
 - ``phase1-10x10``: Phase 1 (``train_target_value``) on the E1 defaults.
 - ``run-10x10-m3``: ``mts run --no-record`` (N + 2 OS processes; the sim rows do not record either) on E1, its
-  ``summary.json`` read back, with the overhead ratio over the sim row.
+  ``summary.json`` and the searchers' stats read back: the overhead ratio over the sim row, the
+  decision time per searcher over processes (wall, and the CPU time of the deciding thread: their
+  gap is the wait for a CPU), and the messages and payload bytes sent per step (a publication
+  counts once, however many processes receive it).
 
 Every row runs the scenario's defaults with ``alpha = 1e-6`` so that no run stops
 at a detection and the step counts are the ones asked for; the big grids train
@@ -140,11 +143,24 @@ def _measure_run(name: str, steps: int) -> dict:
         try:
             summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
             wall_s, done = float(summary["wall_s"]), int(summary["steps"])
-        except (OSError, ValueError, KeyError) as exc:
-            raise RunError(f"mts run left no usable summary.json in {out}: {exc}") from None
+            messages = summary["messages"]
+            searchers = [json.loads(path.read_text(encoding="utf-8"))
+                         for path in sorted((out / "logs").glob("*.stats.json"))]
+            searchers = [s for s in searchers if s.get("role") == "searcher"]
+            decision_s = sum(float(s["decision_s"]) for s in searchers)
+            decision_cpu_s = sum(float(s["decision_cpu_s"]) for s in searchers)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise RunError(f"mts run left no usable summary.json or searcher stats in {out}: {exc}") from None
+    m = max(len(searchers), 1)
     return {
         "ms_per_step": 1e3 * wall_s / done,
         "cpu_ms_per_step": 1e3 * (usage.ru_utime + usage.ru_stime) / done,  # all processes, start-up included
+        # model.propose in the searcher processes, as the sim rows time it (wall, and that thread's CPU)
+        "decision_ms_per_step": 1e3 * decision_s / done,
+        "decision_ms_per_searcher": 1e3 * decision_s / (done * m),
+        "decision_cpu_ms_per_searcher": 1e3 * decision_cpu_s / (done * m),
+        "messages_per_step": messages["sent"] / done,  # a publication counts once, however many receive it
+        "bytes_per_step": messages["bytes_sent"] / done,
         "steps": done,
         "processes": len(summary.get("processes", [])),
         "peak_rss_mb": usage.ru_maxrss / 1024.0,  # the largest process of the run
@@ -189,7 +205,8 @@ def _child(name: str, *, quick: bool, steps: int | None) -> dict:
 
 
 def _table(rows: list[dict]) -> str:
-    head = ("row", "mode", "grid", "m", "steps", "ms/step", "cpu ms/step", "decide ms/searcher", "RSS MB")
+    head = ("row", "mode", "grid", "m", "steps", "ms/step", "cpu ms/step", "decide ms/searcher", "msgs/step",
+            "kB/step", "RSS MB")
     lines = []
     for r in rows:
         if r["name"].startswith("phase1"):
@@ -198,7 +215,9 @@ def _table(rows: list[dict]) -> str:
             decide = f"{r['decision_ms_per_searcher']:.3f}" if "decision_ms_per_searcher" in r else "-"
         lines.append((
             r["name"], r["mode"], "x".join(map(str, r["grid"])), str(r["searchers"]), str(r["steps"]),
-            f"{r['ms_per_step']:.2f}", f"{r['cpu_ms_per_step']:.2f}", decide, f"{r['peak_rss_mb']:.0f}",
+            f"{r['ms_per_step']:.2f}", f"{r['cpu_ms_per_step']:.2f}", decide,
+            f"{r['messages_per_step']:.1f}" if "messages_per_step" in r else "-",
+            f"{r['bytes_per_step'] / 1e3:.2f}" if "bytes_per_step" in r else "-", f"{r['peak_rss_mb']:.0f}",
         ))
     widths = [max(len(x) for x in col) for col in zip(head, *lines)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
@@ -229,9 +248,14 @@ def main(args: argparse.Namespace) -> int:
         sys.stderr.write(f" done ({time.monotonic() - start:.0f} s so far)\n")
     by_name = {r["name"]: r for r in rows}
     if "run-10x10-m3" in by_name and "sim-10x10-m3" in by_name:
-        ratio = by_name["run-10x10-m3"]["ms_per_step"] / by_name["sim-10x10-m3"]["ms_per_step"]
-        by_name["run-10x10-m3"]["overhead_vs_sim"] = ratio
-        notes.append(f"mts run / mts sim (E1, ms per step): {ratio:.2f}")
+        run, sim = by_name["run-10x10-m3"], by_name["sim-10x10-m3"]
+        ratio = run["ms_per_step"] / sim["ms_per_step"]
+        run["overhead_vs_sim"] = ratio
+        notes.append(f"mts run / mts sim (E1, ms per step): {ratio:.2f}; the run's extra "
+                     f"{run['ms_per_step'] - sim['ms_per_step']:.2f} ms per step goes to its "
+                     f"{run['messages_per_step']:.1f} messages and their hand-overs between processes (its decisions: "
+                     f"{run['decision_ms_per_searcher']:.3f} ms per searcher, of which "
+                     f"{run['decision_cpu_ms_per_searcher']:.3f} ms on a CPU)")
     print(_table(rows))
     for note in notes:
         print(note)

@@ -68,3 +68,6 @@ def test_run_matches_sim(case, tmp_path):
     assert messages["rejected"] == messages["late"] == messages["dropped"] == 0
     # every searcher reported every step: one report per searcher and step at least
     assert messages["sent"] >= len(ids) * len(steps)
+    # every step's broadcast carries the prior's float64 bytes
+    rows, cols = header["config"]["grid"]
+    assert messages["bytes_sent"] >= 8 * rows * cols * len(steps)
