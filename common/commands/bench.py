@@ -16,6 +16,11 @@ Rows, each measured in its own child process (``python -m common.commands.bench
   gap is the wait for a CPU), and the messages and payload bytes sent per step (a publication
   counts once, however many processes receive it).
 
+With ``--repeat N`` every row is measured N times, in rounds over all the rows (so that a
+drift of a shared machine's speed hits every row alike), and the table and JSON give each
+row's median run, with every run's ``ms_per_step`` in ``ms_per_step_runs``; the run/sim
+ratio is that of the medians.
+
 Every row runs the scenario's defaults with ``alpha = 1e-6`` so that no run stops
 at a detection and the step counts are the ones asked for; the big grids train
 their (cached) Phase 1 table on 2 short episodes, since only the step cost is
@@ -58,6 +63,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--only", metavar="ROW", action="append", default=[],
                         help=f"run only this row (repeatable): {', '.join(ROWS)}")
     parser.add_argument("--steps", type=int, default=None, help="override every row's step count")
+    parser.add_argument("--repeat", type=int, default=1, metavar="N",
+                        help="measure every row N times, in rounds over all rows, and report each row's median "
+                             "run (for a shared machine whose speed drifts; default 1)")
     parser.set_defaults(handler=main)
 
 
@@ -204,6 +212,16 @@ def _child(name: str, *, quick: bool, steps: int | None) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _median_run(measured: list[dict]) -> dict:
+    """The median run of a row by ``ms_per_step`` (the lower one of the middle two), with every
+    run's ``ms_per_step`` in ``ms_per_step_runs`` when there are several."""
+    ordered = sorted(measured, key=lambda r: r["ms_per_step"])
+    row = dict(ordered[(len(ordered) - 1) // 2])
+    if len(ordered) > 1:
+        row["ms_per_step_runs"] = [r["ms_per_step"] for r in ordered]
+    return row
+
+
 def _table(rows: list[dict]) -> str:
     head = ("row", "mode", "grid", "m", "steps", "ms/step", "cpu ms/step", "decide ms/searcher", "msgs/step",
             "kB/step", "RSS MB")
@@ -215,7 +233,9 @@ def _table(rows: list[dict]) -> str:
             decide = f"{r['decision_ms_per_searcher']:.3f}" if "decision_ms_per_searcher" in r else "-"
         lines.append((
             r["name"], r["mode"], "x".join(map(str, r["grid"])), str(r["searchers"]), str(r["steps"]),
-            f"{r['ms_per_step']:.2f}", f"{r['cpu_ms_per_step']:.2f}", decide,
+            f"{r['ms_per_step']:.2f}" + (f" ({r['ms_per_step_runs'][0]:.2f}-{r['ms_per_step_runs'][-1]:.2f})"
+                                         if "ms_per_step_runs" in r else ""),
+            f"{r['cpu_ms_per_step']:.2f}", decide,
             f"{r['messages_per_step']:.1f}" if "messages_per_step" in r else "-",
             f"{r['bytes_per_step'] / 1e3:.2f}" if "bytes_per_step" in r else "-", f"{r['peak_rss_mb']:.0f}",
         ))
@@ -233,19 +253,25 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown bench row {unknown[0]!r}: expected one of {', '.join(ROWS)}")
     if args.steps is not None and args.steps < 1:
         raise ConfigError(f"invalid --steps {args.steps}: must be an integer >= 1")
+    repeat = args.repeat
+    if repeat < 1:
+        raise ConfigError(f"invalid --repeat {repeat}: must be an integer >= 1")
     notes = []
     if any(ROWS[n][0] == "run" for n in names):
         ok, why = run_available()
         if not ok:
             names = [n for n in names if ROWS[n][0] != "run"]
             notes.append(f"run row skipped: {why}")
-    rows = []
+    runs: dict[str, list[dict]] = {name: [] for name in names}
     start = time.monotonic()
-    for i, name in enumerate(names):
-        sys.stderr.write(f"mts bench [{i + 1}/{len(names)}] {name} ...")
+    total = len(names) * repeat
+    for k in range(total):  # rounds over all rows: a drift of the machine's speed hits every row alike
+        name = names[k % len(names)]
+        sys.stderr.write(f"mts bench [{k + 1}/{total}] {name} ...")
         sys.stderr.flush()
-        rows.append(_child(name, quick=args.quick, steps=args.steps))
+        runs[name].append(_child(name, quick=args.quick, steps=args.steps))
         sys.stderr.write(f" done ({time.monotonic() - start:.0f} s so far)\n")
+    rows = [_median_run(runs[name]) for name in names]
     by_name = {r["name"]: r for r in rows}
     if "run-10x10-m3" in by_name and "sim-10x10-m3" in by_name:
         run, sim = by_name["run-10x10-m3"], by_name["sim-10x10-m3"]
