@@ -144,6 +144,7 @@ class Node:
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
         self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
+        self._cpu_at_steps: float | None = None  # process CPU time when the steps began
 
     # -------------------------------------------------------------- receiving
     def subscribe(self, key: str, tag: str) -> None:
@@ -333,11 +334,18 @@ class Node:
     def log(self, text: str) -> None:
         print(f"{self.name}: {text}", file=self._log, flush=True)
 
+    def steps_begin(self) -> None:
+        """Note that the run's steps begin here (once): ``step_cpu_s`` in the stats is this process's
+        CPU time (every thread) from here on, start-up excluded."""
+        if self._cpu_at_steps is None:
+            self._cpu_at_steps = time.process_time()
+
     def write_stats(self, path: str | None, **extra) -> None:
         if not path:
             return
+        step_cpu_s = None if self._cpu_at_steps is None else time.process_time() - self._cpu_at_steps
         with open(path, "w", encoding="utf-8") as handle:
-            json.dump({"name": self.name, "messages": self.counts, **extra}, handle)
+            json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": step_cpu_s, **extra}, handle)
 
     # -------------------------------------------------------------- joining
     def join(self, *, role: str, node_id: int | None, timeout_s: float) -> JoinReply:

@@ -205,6 +205,7 @@ class Searcher:
     def step(self, belief: Belief) -> bool:
         """Step ``belief.t``; False if the server no longer counts this searcher (nothing done)."""
         t, model, K = belief.t, self.model, self.K
+        self.node.steps_begin()
         self.t = t
         deadline = time.monotonic() + belief.deadline_ms / 1000.0
         if self.id not in belief.members:

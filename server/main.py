@@ -264,6 +264,7 @@ class Server:
             detected_at = correct = None
             t = 0
             self.t = 0
+            self.node.steps_begin()
             self.broadcast(0)
             while True:
                 self.collect(t)

@@ -71,6 +71,7 @@ class Target:
             node.duplicate()  # a re-sent broadcast: the server missed our truth
             node.publish(self.keys.truth, Truth(t=msg.t, pos=self.model.position))
             return
+        node.steps_begin()
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
         self.t = msg.t

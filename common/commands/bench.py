@@ -11,7 +11,9 @@ Rows, each measured in its own child process (``python -m common.commands.bench
   searchers' decisions per searcher and per step, and of the trace writing.
 - ``phase1-10x10``: Phase 1 (``train_target_value``) on the E1 defaults.
 - ``run-10x10-m3``: ``mts run --no-record`` (N + 2 OS processes; the sim rows do not record either) on E1, its
-  ``summary.json`` and the searchers' stats read back: the overhead ratio over the sim row, the
+  ``summary.json`` and the roles' stats read back: the overhead ratio over the sim row, the CPU
+  time per step of all the roles together (every thread, from the first step: above the wall
+  time when processes work in parallel, near twice it when two cores are full), the
   decision time per searcher over processes (wall, and the CPU time of the deciding thread: their
   gap is the wait for a CPU), and the messages and payload bytes sent per step (a publication
   counts once, however many processes receive it).
@@ -144,7 +146,7 @@ def _measure_run(name: str, steps: int) -> dict:
         for assignment in _overrides(name, steps):
             command += ["--set", assignment]
         proc = subprocess.run(command, capture_output=True, text=True, check=False)
-        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)  # for the largest process's peak RSS
         if proc.returncode != 0:
             last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
             raise RunError(f"mts run exited with {proc.returncode}: {last}")
@@ -152,17 +154,17 @@ def _measure_run(name: str, steps: int) -> dict:
             summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
             wall_s, done = float(summary["wall_s"]), int(summary["steps"])
             messages = summary["messages"]
-            searchers = [json.loads(path.read_text(encoding="utf-8"))
-                         for path in sorted((out / "logs").glob("*.stats.json"))]
-            searchers = [s for s in searchers if s.get("role") == "searcher"]
+            roles = [json.loads(path.read_text(encoding="utf-8")) for path in sorted((out / "logs").glob("*.stats.json"))]
+            step_cpu_s = sum(float(r["step_cpu_s"] or 0.0) for r in roles)
+            searchers = [r for r in roles if r.get("role") == "searcher"]
             decision_s = sum(float(s["decision_s"]) for s in searchers)
             decision_cpu_s = sum(float(s["decision_cpu_s"]) for s in searchers)
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise RunError(f"mts run left no usable summary.json or searcher stats in {out}: {exc}") from None
+            raise RunError(f"mts run left no usable summary.json or role stats in {out}: {exc}") from None
     m = max(len(searchers), 1)
     return {
         "ms_per_step": 1e3 * wall_s / done,
-        "cpu_ms_per_step": 1e3 * (usage.ru_utime + usage.ru_stime) / done,  # all processes, start-up included
+        "cpu_ms_per_step": 1e3 * step_cpu_s / done,  # every role's CPU (all its threads) during the steps
         # model.propose in the searcher processes, as the sim rows time it (wall, and that thread's CPU)
         "decision_ms_per_step": 1e3 * decision_s / done,
         "decision_ms_per_searcher": 1e3 * decision_s / (done * m),
@@ -281,11 +283,14 @@ def main(args: argparse.Namespace) -> int:
                      f"{run['ms_per_step'] - sim['ms_per_step']:.2f} ms per step goes to its "
                      f"{run['messages_per_step']:.1f} messages and their hand-overs between processes (its decisions: "
                      f"{run['decision_ms_per_searcher']:.3f} ms per searcher, of which "
-                     f"{run['decision_cpu_ms_per_searcher']:.3f} ms on a CPU)")
+                     f"{run['decision_cpu_ms_per_searcher']:.3f} ms on a CPU); its processes kept "
+                     f"{run['cpu_ms_per_step'] / (run['ms_per_step'] * (os.cpu_count() or 1)):.0%} of the "
+                     f"{os.cpu_count()} CPUs busy")
     print(_table(rows))
     for note in notes:
         print(note)
-    print(f"({os.cpu_count()} CPUs; ms/step is wall time, cpu ms/step the process CPU time: their gap is contention)")
+    print(f"({os.cpu_count()} CPUs; ms/step is wall time, cpu ms/step the CPU time of the row's processes, for "
+          f"mts run all of them together: in a sim row their gap is contention)")
     if args.json:
         write_json(Path(args.json), rows)
     return 0

@@ -18,8 +18,11 @@ def test_run_row_reports_decisions_and_traffic_over_processes():
     steps = 6
     row = bench.measure_row("run-10x10-m3", quick=True, steps=steps)
     assert (row["name"], row["mode"], row["steps"], row["processes"]) == ("run-10x10-m3", "run", steps, 5)
-    for key in ("ms_per_step", "decision_ms_per_searcher", "decision_cpu_ms_per_searcher", "decision_ms_per_step"):
+    for key in ("ms_per_step", "cpu_ms_per_step", "decision_ms_per_searcher", "decision_cpu_ms_per_searcher",
+                "decision_ms_per_step"):
         assert isinstance(row[key], float) and row[key] > 0.0, key
+    # the roles' CPU during the steps holds at least the searchers' deciding threads' CPU
+    assert row["cpu_ms_per_step"] >= 3 * row["decision_cpu_ms_per_searcher"]
     # 3 searchers decide at every step but the first, in parallel processes
     assert row["decision_ms_per_step"] == pytest.approx(3 * row["decision_ms_per_searcher"])
     # per step at least: the broadcast, and per searcher a sense query, its answer and a report
