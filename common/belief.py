@@ -170,8 +170,6 @@ def transition(post: np.ndarray, pi: np.ndarray) -> np.ndarray:
         if not grid.flags.writeable:  # one array type for the compiled loop
             grid = grid.copy()
         out = kernels.transition_kernel(grid, plan.stack, plan.z_stack, plan.positive_stack, plan.all_positive, CAP)
-        if pi.ndim <= 3:  # (K, rows, cols) already; out[0] is the reshape for one strategy
-            return out if pi.ndim == 3 else out[0]
         return out.reshape(lead + post.shape)
     if plan.all_positive:
         q = post / plan.z
