@@ -340,12 +340,15 @@ class Node:
         if self._cpu_at_steps is None:
             self._cpu_at_steps = time.process_time()
 
+    def step_cpu_s(self) -> float | None:
+        """This process's CPU time (every thread) since :meth:`steps_begin` (None before it)."""
+        return None if self._cpu_at_steps is None else time.process_time() - self._cpu_at_steps
+
     def write_stats(self, path: str | None, **extra) -> None:
         if not path:
             return
-        step_cpu_s = None if self._cpu_at_steps is None else time.process_time() - self._cpu_at_steps
         with open(path, "w", encoding="utf-8") as handle:
-            json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": step_cpu_s, **extra}, handle)
+            json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": self.step_cpu_s(), **extra}, handle)
 
     # -------------------------------------------------------------- joining
     def join(self, *, role: str, node_id: int | None, timeout_s: float) -> JoinReply:

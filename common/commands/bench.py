@@ -17,6 +17,13 @@ Rows, each measured in its own child process (``python -m common.commands.bench
   decision time per searcher over processes (wall, and the CPU time of the deciding thread: their
   gap is the wait for a CPU), and the messages and payload bytes sent per step (a publication
   counts once, however many processes receive it).
+- ``floor-10x10-m3``: the protocol floor (:mod:`common.commands.bench_floor`): the run row's
+  messages between N + 2 bare processes over the same zenoh sessions, with the sim row's model
+  and trace times spent as CPU busy loops and nothing else (no validation, bookkeeping or model).
+  ``mts run`` sends the same messages through the same layer and does more, so the row is a lower
+  bound for it and its ratio over the sim row the best ``mts run``'s could be on this machine;
+  ``mts run`` minus the floor is what the roles' own work adds. It takes the sim row's times from the same round (or measures
+  the sim row itself when that row is not asked for).
 
 With ``--repeat N`` every row is measured N times, in rounds over all the rows (so that a
 drift of a shared machine's speed hits every row alike), and the table and JSON give each
@@ -54,7 +61,9 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
     "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
     "run-10x10-m3": ("run", 10, 3, 300, 100, ()),
+    "floor-10x10-m3": ("floor", 10, 3, 300, 100, ()),
 }
+FLOOR_WORK = ("model_ms_per_step", "decision_ms_per_step", "decision_ms_per_searcher", "trace_ms_per_step")
 
 
 def add_parser(subparsers) -> None:
@@ -177,8 +186,21 @@ def _measure_run(name: str, steps: int) -> dict:
     }
 
 
-def measure_row(name: str, *, quick: bool, steps: int | None = None) -> dict:
-    """Measure one row in this process (the child side of :func:`main`)."""
+def _measure_floor(name: str, steps: int, work: dict | None) -> dict:
+    from common import config as config_mod
+    from common.commands import bench_floor
+
+    if work is None:
+        work = _measure_sim("sim-10x10-m3", steps)
+    work = {key: float(work[key]) for key in FLOOR_WORK}
+    config = config_mod.load(None, overrides=_overrides(name, steps))
+    row = bench_floor.measure(config=config, steps=steps, work=work)
+    return {**row, "peak_rss_mb": _peak_rss_mb(resource.RUSAGE_CHILDREN)}  # the largest of its processes
+
+
+def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict | None = None) -> dict:
+    """Measure one row in this process (the child side of :func:`main`); ``work``: the sim
+    row's times for the floor row (None: it measures them)."""
     if name not in ROWS:
         raise ConfigError(f"unknown bench row {name!r}: expected one of {', '.join(ROWS)}")
     mode, side, searchers, full, short, _ = ROWS[name]
@@ -187,9 +209,11 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None) -> dict:
         result = _measure_sim(name, n)
     elif mode == "phase1":
         result = _measure_phase1()
+    elif mode == "floor":
+        result = _measure_floor(name, n, work)
     else:
         result = _measure_run(name, n)
-    return {"name": name, "mode": "run" if mode == "run" else "sim", "grid": [side, side],
+    return {"name": name, "mode": mode if mode in ("run", "floor") else "sim", "grid": [side, side],
             "searchers": searchers, **result}
 
 
@@ -201,12 +225,14 @@ def run_available() -> tuple[bool, str]:
     return False, "`mts run` is not registered in common.cli.COMMANDS (not built yet)"
 
 
-def _child(name: str, *, quick: bool, steps: int | None) -> dict:
+def _child(name: str, *, quick: bool, steps: int | None, work: dict | None = None) -> dict:
     command = [sys.executable, "-m", "common.commands.bench", "--row", name]
     if quick:
         command.append("--quick")
     if steps is not None:
         command += ["--steps", str(steps)]
+    if work is not None:
+        command += ["--work", json.dumps({key: work[key] for key in FLOOR_WORK})]
     proc = subprocess.run(command, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
@@ -264,6 +290,8 @@ def main(args: argparse.Namespace) -> int:
         if not ok:
             names = [n for n in names if ROWS[n][0] != "run"]
             notes.append(f"run row skipped: {why}")
+    # the floor spends the E1 sim row's times of the same round: measure that row first
+    names.sort(key=lambda n: ROWS[n][0] == "floor")
     runs: dict[str, list[dict]] = {name: [] for name in names}
     start = time.monotonic()
     total = len(names) * repeat
@@ -271,7 +299,9 @@ def main(args: argparse.Namespace) -> int:
         name = names[k % len(names)]
         sys.stderr.write(f"mts bench [{k + 1}/{total}] {name} ...")
         sys.stderr.flush()
-        runs[name].append(_child(name, quick=args.quick, steps=args.steps))
+        sim = runs.get("sim-10x10-m3")
+        work = sim[-1] if ROWS[name][0] == "floor" and sim else None
+        runs[name].append(_child(name, quick=args.quick, steps=args.steps, work=work))
         sys.stderr.write(f" done ({time.monotonic() - start:.0f} s so far)\n")
     rows = [_median_run(runs[name]) for name in names]
     by_name = {r["name"]: r for r in rows}
@@ -286,6 +316,16 @@ def main(args: argparse.Namespace) -> int:
                      f"{run['decision_cpu_ms_per_searcher']:.3f} ms on a CPU); its processes kept "
                      f"{run['cpu_ms_per_step'] / (run['ms_per_step'] * (os.cpu_count() or 1)):.0%} of the "
                      f"{os.cpu_count()} CPUs busy")
+    if "floor-10x10-m3" in by_name and "sim-10x10-m3" in by_name:
+        floor, sim = by_name["floor-10x10-m3"], by_name["sim-10x10-m3"]
+        floor["overhead_vs_sim"] = floor["ms_per_step"] / sim["ms_per_step"]
+        text = (f"protocol floor / mts sim (E1): {floor['overhead_vs_sim']:.2f}, the lowest mts run's ratio can be "
+                f"on this machine ({floor['ms_per_step']:.2f} ms per step for the same "
+                f"{floor['messages_per_step']:.1f} messages with the sim's work as busy loops and nothing else)")
+        if "run-10x10-m3" in by_name:
+            text += (f"; mts run adds {by_name['run-10x10-m3']['ms_per_step'] - floor['ms_per_step']:.2f} ms per "
+                     f"step to it (validation, bookkeeping, the real model in processes)")
+        notes.append(text)
     print(_table(rows))
     for note in notes:
         print(note)
@@ -301,9 +341,11 @@ def _child_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--row", required=True)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--work", default=None, help="the sim row's times for the floor row (JSON)")
     args = parser.parse_args(argv)
     try:
-        row = measure_row(args.row, quick=args.quick, steps=args.steps)
+        row = measure_row(args.row, quick=args.quick, steps=args.steps,
+                          work=json.loads(args.work) if args.work else None)
     except MtsError as exc:
         print(f"mts bench --row {args.row}: {exc}", file=sys.stderr)
         return 2

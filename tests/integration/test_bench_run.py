@@ -6,6 +6,8 @@ No timing thresholds: the test checks what the row reports, not how fast it is.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -30,3 +32,43 @@ def test_run_row_reports_decisions_and_traffic_over_processes():
     side = bench.ROWS["run-10x10-m3"][1]
     assert row["bytes_per_step"] >= 8 * side * side  # the broadcast's prior alone
     json.dumps(row)  # the --json output
+
+
+def test_floor_row_plays_the_protocol_with_the_sim_rows_work():
+    steps = 8
+    work = {"model_ms_per_step": 2.0, "decision_ms_per_step": 1.5, "decision_ms_per_searcher": 0.5,
+            "trace_ms_per_step": 0.25}
+    row = bench.measure_row("floor-10x10-m3", quick=True, steps=steps, work=work)
+    assert (row["name"], row["mode"], row["steps"], row["processes"]) == ("floor-10x10-m3", "floor", steps, 5)
+    assert row["work"] == work
+    # exactly the run row's messages: the broadcast, the truth, and per searcher a query, its answer,
+    # a report and a coverage; plus the one stop message of the whole run
+    assert row["messages_per_step"] == pytest.approx(2 + 3 * 4 + 1 / steps)
+    side = bench.ROWS["floor-10x10-m3"][1]
+    assert row["bytes_per_step"] >= 8 * side * side  # the broadcast's prior alone
+    # every role's CPU holds the busy loops: 3 decisions, the server's model and trace times
+    assert row["cpu_ms_per_step"] >= 3 * 0.5 + (2.0 - 1.5) + 0.25
+    # a step's critical path holds the server's model time and one decision
+    assert row["ms_per_step"] >= (2.0 - 1.5) + 0.5
+    json.dumps(row)
+
+
+def test_floor_row_measures_the_sim_row_itself_when_not_given_its_times():
+    row = bench.measure_row("floor-10x10-m3", quick=True, steps=3)
+    assert set(row["work"]) == set(bench.FLOOR_WORK)
+    assert all(v > 0.0 for v in row["work"].values())
+    assert row["work"]["decision_ms_per_step"] == pytest.approx(3 * row["work"]["decision_ms_per_searcher"])
+
+
+def test_floor_row_after_the_sim_row_of_its_round_through_the_cli(tmp_path):
+    out = tmp_path / "bench.json"
+    # asked before the sim row, the floor still runs after it and spends that row's measured times
+    proc = subprocess.run([sys.executable, "-m", "common.cli", "bench", "--only", "floor-10x10-m3", "--only",
+                           "sim-10x10-m3", "--steps", "4", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    sim, floor = json.loads(out.read_text(encoding="utf-8"))
+    assert (sim["name"], floor["name"]) == ("sim-10x10-m3", "floor-10x10-m3")
+    assert floor["work"] == {key: sim[key] for key in bench.FLOOR_WORK}
+    assert floor["overhead_vs_sim"] == pytest.approx(floor["ms_per_step"] / sim["ms_per_step"])
+    assert f"protocol floor / mts sim (E1): {floor['overhead_vs_sim']:.2f}" in proc.stdout
