@@ -20,8 +20,7 @@ validation, no counters of bad input, no model, no trace. Since ``mts run`` send
 the same messages through the same layer and does all that work besides, the row
 is a lower bound for ``mts run`` on this machine, and its ratio over the sim row
 the best ``mts run``'s ratio could be here without fewer messages per step or
-more CPUs (a hand-written skeleton of the same exchange, zenoh calls only, was
-measured within 10% of it: README, Performance).
+more CPUs.
 """
 
 from __future__ import annotations
