@@ -107,7 +107,7 @@ def _server(args, keys: Keys, step: _Step, work: dict) -> dict:
             spend(pre_ms)
         wall = time.perf_counter() - wall0
         node.publish(keys.stop, Stop(t=args.steps, reason="floor done"))
-        return {"wall_s": wall, "cpu_s": time.process_time() - node.step_cpu_s(), **node.counts}
+        return {"wall_s": wall, "cpu_s": node.step_cpu_s(), **node.counts}
 
 
 def _searcher(args, keys: Keys, step: _Step, work: dict) -> dict:
@@ -148,7 +148,7 @@ def _searcher(args, keys: Keys, step: _Step, work: dict) -> dict:
             node.publish(keys.report(args.id), Report(t=t, id=args.id, pos=pos, bits=(0,) * len(step.cells)))
             node.publish(keys.coverage(args.id), Coverage(t=t, id=args.id, round=0, pos=pos))
             coverage = {c for c in coverage if c[0] >= t - 1}
-        return {"cpu_s": time.process_time() - node.step_cpu_s(), **node.counts}
+        return {"cpu_s": node.step_cpu_s(), **node.counts}
 
 
 def _target(args, keys: Keys, step: _Step, work: dict) -> dict:
@@ -181,7 +181,7 @@ def _target(args, keys: Keys, step: _Step, work: dict) -> dict:
                     answer(query, request_t)
                 else:
                     pending.append((query, request_t))
-        return {"cpu_s": time.process_time() - node.step_cpu_s(), **node.counts}
+        return {"cpu_s": node.step_cpu_s(), **node.counts}
 
 
 def measure(*, config: dict, steps: int, work: dict) -> dict:

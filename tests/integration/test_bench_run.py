@@ -6,6 +6,7 @@ No timing thresholds: the test checks what the row reports, not how fast it is.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -24,7 +25,7 @@ def test_run_row_reports_decisions_and_traffic_over_processes():
                 "decision_ms_per_step"):
         assert isinstance(row[key], float) and row[key] > 0.0, key
     # the roles' CPU during the steps holds at least the searchers' deciding threads' CPU
-    assert row["cpu_ms_per_step"] >= 3 * row["decision_cpu_ms_per_searcher"]
+    assert 3 * row["decision_cpu_ms_per_searcher"] <= row["cpu_ms_per_step"] <= row["ms_per_step"] * os.cpu_count()
     # 3 searchers decide at every step but the first, in parallel processes
     assert row["decision_ms_per_step"] == pytest.approx(3 * row["decision_ms_per_searcher"])
     # per step at least: the broadcast, and per searcher a sense query, its answer and a report
@@ -46,8 +47,9 @@ def test_floor_row_plays_the_protocol_with_the_sim_rows_work():
     assert row["messages_per_step"] == pytest.approx(2 + 3 * 4 + 1 / steps)
     side = bench.ROWS["floor-10x10-m3"][1]
     assert row["bytes_per_step"] >= 8 * side * side  # the broadcast's prior alone
-    # every role's CPU holds the busy loops: 3 decisions, the server's model and trace times
-    assert row["cpu_ms_per_step"] >= 3 * 0.5 + (2.0 - 1.5) + 0.25
+    # every role's CPU holds the busy loops: 3 decisions, the server's model and trace times; and the
+    # steps' CPU (start-up excluded) fits in the CPUs for the steps' wall time
+    assert 3 * 0.5 + (2.0 - 1.5) + 0.25 <= row["cpu_ms_per_step"] <= row["ms_per_step"] * os.cpu_count()
     # a step's critical path holds the server's model time and one decision
     assert row["ms_per_step"] >= (2.0 - 1.5) + 0.5
     json.dumps(row)
