@@ -147,13 +147,16 @@ class Node:
         self._cpu_at_steps: float | None = None  # process CPU time when the steps began
 
     # -------------------------------------------------------------- receiving
-    def subscribe(self, key: str, tag: str) -> None:
+    def subscribe(self, key: str, tag: str, *, remote_only: bool = False) -> None:
+        """Samples on ``key`` as ``(tag, key, payload)``; ``remote_only``: not this session's own
+        publications (a searcher's coverage, which it would only drop)."""
         put = self.inbox.put
 
         def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: enqueue only
             put((tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        self._handles.append(self.session.declare_subscriber(key, on_sample))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._handles.append(self.session.declare_subscriber(key, on_sample, allowed_origin=origin))
 
     def queryable(self, key: str, tag: str) -> None:
         put = self.inbox.put

@@ -110,15 +110,15 @@ class Searcher:
 
     def on_coverage(self, key: str, payload: bytes) -> None:
         node = self.node
+        node.received()
         try:
             key_id = self.keys.searcher_id(key)
         except DecodeError as exc:
-            node.received()
             node.reject(str(exc))
             return
-        if key_id == self.id:
-            return  # our own publication, delivered inside the session
-        node.received()
+        if key_id == self.id:  # the subscription is remote-only: another process on this searcher's key
+            node.reject(f"coverage on the key of searcher {self.id} (this one) from another process")
+            return
         try:
             msg = Coverage.from_msgpack(payload)
             check_key_id(key_id, msg.id, "coverage")
@@ -300,7 +300,7 @@ def _search(args: argparse.Namespace) -> int:
             loading.join()
             searcher = Searcher(node, config, reply.id, recorder=recorder)
             node.subscribe(keys.belief, "belief")
-            node.subscribe(keys.coverage_all, "coverage")
+            node.subscribe(keys.coverage_all, "coverage", remote_only=True)
             node.subscribe(keys.stop, "stop")
             node.watch_alive()
             # ready only once the target's presence answers are reachable (else step 0 loses its reports)

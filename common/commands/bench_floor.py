@@ -114,7 +114,7 @@ def _searcher(args, keys: Keys, step: _Step, work: dict) -> dict:
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S) as session:
         node = Node(session, keys, name=f"floor searcher {args.id}")
         node.subscribe(keys.belief, "belief")
-        node.subscribe(keys.coverage_all, "coverage")
+        node.subscribe(keys.coverage_all, "coverage", remote_only=True)
         node.subscribe(keys.stop, "stop")
         if not node.wait_queryable(keys.sense, timeout_s=READY_TIMEOUT_S):
             raise RunError("floor: the target's sense queryable never appeared")
