@@ -51,10 +51,12 @@ def _str(m: dict, key: str, allowed: tuple[str, ...] | None = None) -> str:
 
 
 def _pos(value: Any, what: str) -> Position:
-    if not (isinstance(value, (list, tuple)) and len(value) == 2
-            and all(isinstance(x, int) and not isinstance(x, bool) and abs(x) <= _MAX_T for x in value)):
-        raise DecodeError(f"{what}: expected [row, col] integers, got {value!r:.60}")
-    return int(value[0]), int(value[1])
+    # ``type(x) is int``: msgpack gives plain ints, and this refuses booleans (hot: every cell of a query)
+    if isinstance(value, (list, tuple)) and len(value) == 2:
+        row, col = value
+        if type(row) is int and type(col) is int and -_MAX_T <= row <= _MAX_T and -_MAX_T <= col <= _MAX_T:
+            return row, col
+    raise DecodeError(f"{what}: expected [row, col] integers, got {value!r:.60}")
 
 
 def _list(m: dict, key: str, max_len: int = 1 << 20) -> list:
@@ -68,9 +70,9 @@ def _list(m: dict, key: str, max_len: int = 1 << 20) -> list:
 
 def _bits(m: dict, key: str) -> tuple[int, ...]:
     values = _list(m, key)
-    if not all(isinstance(x, int) and not isinstance(x, bool) and x in (0, 1) for x in values):
+    if not all(type(x) is int and (x == 0 or x == 1) for x in values):  # plain ints: no booleans
         raise DecodeError(f"field {key!r}: expected bits 0 or 1")
-    return tuple(int(x) for x in values)
+    return tuple(values)
 
 
 def encode_array(a: np.ndarray) -> dict:
@@ -155,13 +157,13 @@ class Belief(Message):
 
     @classmethod
     def _decode(cls, m: dict) -> "Belief":
-        prior = _array(m, "prior", 2)
-        if ((prior < 0) | (prior > 1)).any():
+        prior = _array(m, "prior", 2)  # finite: min and max bound every value
+        if prior.min() < 0.0 or prior.max() > 1.0:
             raise DecodeError("field 'prior': a probability outside [0, 1]")
         pi = _array(m, "pi", 2)
         if pi.shape[0] != pi.shape[1] or pi.shape[0] % 2 != 1:
             raise DecodeError(f"field 'pi': shape {pi.shape} is not an odd square")
-        if (pi < 0).any() or abs(float(pi.sum()) - 1.0) > 1e-9:
+        if pi.min() < 0.0 or abs(float(pi.sum()) - 1.0) > 1e-9:
             raise DecodeError("field 'pi': not a probability distribution")
         members = tuple(_int({"id": x}, "id", 0, _MAX_ID) for x in _list(m, "members", 1 << 16))
         if list(members) != sorted(set(members)):

@@ -90,6 +90,11 @@ def test_join_reply_carries_the_resolved_config_and_the_sensor():
     (msgpack.packb({"v": 1, "kind": "report", "t": True, "id": 0, "pos": [0, 0], "bits": []}), "integer"),
     (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0], "bits": []}), "row, col"),
     (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [2]}), "bits"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [True, 0], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0.5], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 10**10], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [True]}), "bits"),
+    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [1.0]}), "bits"),
 ])
 def test_bad_reports_raise_decode_error(payload, match):
     with pytest.raises(DecodeError, match=match):
@@ -108,6 +113,9 @@ def _belief_map(**changes):
     ({"prior": {"shape": [2, 2], "data": b"\0" * 31}}, "float64"),
     ({"prior": {"shape": [2, 2], "data": np.full(4, np.nan).tobytes()}}, "not finite"),
     ({"prior": {"shape": [2, 2], "data": np.full(4, 1.5).tobytes()}}, "outside"),
+    ({"prior": {"shape": [2, 2], "data": np.array([0.5, -0.1, 0.5, 0.5]).tobytes()}}, "outside"),
+    ({"prior": {"shape": [2, 2], "data": np.array([0.5, np.inf, 0.5, 0.5]).tobytes()}}, "not finite"),
+    ({"pi": {"shape": [3, 3], "data": np.array([0.5, -0.25, 0.75] + [0.0] * 6).tobytes()}}, "distribution"),
     ({"pi": {"shape": [2, 2], "data": np.full(4, 0.25).tobytes()}}, "odd square"),
     ({"pi": {"shape": [3, 3], "data": np.full(9, 0.2).tobytes()}}, "distribution"),
     ({"members": [2, 1]}, "sorted"),
