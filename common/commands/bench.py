@@ -213,7 +213,8 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = _measure_floor(name, n, work)
     else:
         result = _measure_run(name, n)
-    return {"name": name, "mode": mode if mode in ("run", "floor") else "sim", "grid": [side, side],
+    # the JSON contract (DESIGN 11) knows two modes: in process (sim) or as processes over zenoh (run, floor)
+    return {"name": name, "mode": "run" if mode in ("run", "floor") else "sim", "grid": [side, side],
             "searchers": searchers, **result}
 
 

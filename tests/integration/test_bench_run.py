@@ -40,7 +40,7 @@ def test_floor_row_plays_the_protocol_with_the_sim_rows_work():
     work = {"model_ms_per_step": 2.0, "decision_ms_per_step": 1.5, "decision_ms_per_searcher": 0.5,
             "trace_ms_per_step": 0.25}
     row = bench.measure_row("floor-10x10-m3", quick=True, steps=steps, work=work)
-    assert (row["name"], row["mode"], row["steps"], row["processes"]) == ("floor-10x10-m3", "floor", steps, 5)
+    assert (row["name"], row["mode"], row["steps"], row["processes"]) == ("floor-10x10-m3", "run", steps, 5)
     assert row["work"] == work
     # exactly the run row's messages: the broadcast, the truth, and per searcher a query, its answer,
     # a report and a coverage; plus the one stop message of the whole run
