@@ -143,7 +143,7 @@ def _with_free_port(endpoint: str) -> str:
     """``tcp/127.0.0.1:0`` -> ``tcp/127.0.0.1:<a free port>``; other endpoints unchanged."""
     proto, _, address = endpoint.partition("/")
     host, _, port = address.rpartition(":")
-    if proto not in ("tcp", "udp") or port != "0":
+    if proto not in ("tcp", "udp", "tls") or port != "0":
         return endpoint
     family = socket.AF_INET6 if host.startswith("[") else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as probe:
@@ -221,13 +221,15 @@ class Launcher:
 
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
                  listen: str, faults: str | None, join_timeout_s: float,
-                 process_faults: list[dict] | None = None, recording_id: str | None = None):
+                 process_faults: list[dict] | None = None, recording_id: str | None = None,
+                 secure: str | None = None):
         self.out = out
         self.run_id = run_id
         self.recording_id = recording_id
         self.config_argv = config_argv
         self.searcher_ids = searcher_ids
         self.listen = listen
+        self.secure = secure  # the credentials folder of secure mode: every role gets --secure DIR
         self.faults = faults
         self.join_timeout_s = join_timeout_s
         self.server_out = ServerOutput()
@@ -245,6 +247,8 @@ class Launcher:
             argv += ["--faults", self.faults]
         if self.recording_id is not None:
             argv += ["--record", str(self.out)]
+        if self.secure is not None:
+            argv += ["--secure", self.secure]
         return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
 
     def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL) -> None:

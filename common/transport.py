@@ -47,9 +47,11 @@ COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent")  # 
 
 
 def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
-                   lease_ms: int = LEASE_MS, adminspace: bool = False, peer_retry: bool = False) -> zenoh.Config:
+                   lease_ms: int = LEASE_MS, adminspace: bool = False, peer_retry: bool = False,
+                   options: dict[str, Any] | None = None) -> zenoh.Config:
     """A hermetic zenoh config (values are JSON5 text, hence ``json.dumps``); ``peer_retry``: a
-    peer re-tries its ``connect`` endpoints every 50 ms at first (zenoh's default is 1 s)."""
+    peer re-tries its ``connect`` endpoints every 50 ms at first (zenoh's default is 1 s);
+    ``options``: more entries (the TLS and access control of :func:`common.security.zenoh_options`)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -60,6 +62,8 @@ def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[s
         conf.insert_json5("adminspace/enabled", "true")
     if peer_retry:
         conf.insert_json5("connect/retry", json.dumps(PEER_RETRY))
+    for key, value in (options or {}).items():
+        conf.insert_json5(key, json.dumps(value))
     return conf
 
 
@@ -88,7 +92,8 @@ def _loopback_listen(endpoints: Iterable[str]) -> str | None:
     return f"tcp/{hosts.pop()}:0" if len(hosts) == 1 else None
 
 
-def open_member_session(*, connect: list[str], listen: list[str], retry_s: float) -> zenoh.Session:
+def open_member_session(*, connect: list[str], listen: list[str], retry_s: float,
+                        secure: dict[str, Any] | None = None) -> zenoh.Session:
     """The session of a searcher or the target, connected to the server's router at ``connect``.
 
     With the router on this host (loopback ``connect``, no ``listen`` given) it is a
@@ -96,12 +101,27 @@ def open_member_session(*, connect: list[str], listen: list[str], retry_s: float
     directly, which takes the router hop out of the coverage and sense messages
     (about 0.8 ms a step on E1, 2 cores). A peer's ``open`` does not fail while the
     router is not up yet: it links in the background (retried every 50 ms, like a
-    client's ``open``), and the join retries meanwhile. Otherwise a client of the router.
+    client's ``open``), and the join retries meanwhile. Otherwise, and always in secure
+    mode (``secure``: the role's TLS options; the router enforces the access rules only
+    on what passes through it), a client of the router.
     """
-    local = None if listen else _loopback_listen(connect)
+    local = None if listen or secure else _loopback_listen(connect)
     if local is None:
-        return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s)
+        return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s, options=secure)
     return open_session(mode="peer", connect=connect, listen=[local], peer_retry=True)
+
+
+def secure_args(args, *, role: str, node_id: int | None = None) -> dict[str, Any] | None:
+    """The zenoh options of ``--secure DIR`` for this role (None without it); its ``--listen``
+    and ``--connect`` endpoints are made TLS ones in place."""
+    if not args.secure:
+        return None
+    from common import security  # noqa: PLC0415
+
+    options = security.zenoh_options(args.secure, role=role, node_id=node_id)
+    args.listen = [security.secure_endpoint(e) for e in args.listen]
+    args.connect = [security.secure_endpoint(e) for e in args.connect]
+    return options
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:
@@ -125,6 +145,9 @@ def add_endpoint_args(parser, *, server: bool) -> None:
         parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                             help="endpoints this role also listens on, as a client of the router (default: with "
                                  "the server on this host, a free loopback port, to link the roles directly)")
+    parser.add_argument("--secure", metavar="DIR",
+                        help="secure mode: TLS with this role's certificate from DIR (mts security init) and, on the "
+                             "server, access control; tcp/ endpoints become tls/")
     parser.add_argument("--stats", metavar="FILE.json", help="write this process's message counters here at exit")
     parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults ([messages.<channel>])")
 

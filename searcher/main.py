@@ -46,7 +46,14 @@ from common.messages import (
 )
 from common.policies import warm_up
 from common.rng import streams
-from common.transport import DEFAULT_ENDPOINT, Node, add_endpoint_args, load_faults, open_member_session
+from common.transport import (
+    DEFAULT_ENDPOINT,
+    Node,
+    add_endpoint_args,
+    load_faults,
+    open_member_session,
+    secure_args,
+)
 
 
 class _Stopped(Exception):
@@ -287,9 +294,11 @@ def _search(args: argparse.Namespace) -> int:
     timeout_s = args.join_timeout_ms / 1000.0
     node = recorder = None
     info = {"role": "searcher", "id": args.id}
+    args.connect = args.connect or [DEFAULT_ENDPOINT]
+    secure = secure_args(args, role="searcher", node_id=args.id)
     try:
-        with open_member_session(connect=args.connect or [DEFAULT_ENDPOINT], listen=args.listen,
-                                 retry_s=timeout_s) as session:
+        with open_member_session(connect=args.connect, listen=args.listen,
+                                 retry_s=timeout_s, secure=secure) as session:
             node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
             reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s)
             config = reply.config

@@ -48,6 +48,7 @@ from common.transport import (
     listen_locators,
     load_faults,
     open_session,
+    secure_args,
 )
 
 MAX_RESENDS = 5  # broadcasts of one step while the target's truth is missing
@@ -341,12 +342,14 @@ def _serve(args: argparse.Namespace) -> int:
     config = resolve_config(args)
     keys = Keys(args.run_id)
     faults = load_faults(args.faults, seed=config["seed"], name="server")
+    args.listen = args.listen or [DEFAULT_ENDPOINT]
+    secure = secure_args(args, role="server")
     out = new_run_dir(args.out)
     value = target_value(config, quiet=True)
     node = recorder = None
     try:
-        with open_session(mode="router", listen=args.listen or [DEFAULT_ENDPOINT], connect=args.connect,
-                          adminspace=True) as session:
+        with open_session(mode="router", listen=args.listen, connect=args.connect, adminspace=True,
+                          options=secure) as session:
             node = Node(session, keys, name="server", faults=faults)
             node.subscribe(keys.report_all, "report")
             node.subscribe(keys.truth, "truth")

@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import compiled
+from common import compiled, security
 from common import config as config_mod
 from common.commands._shared import add_config_args, new_run_dir, target_value, write_json
 from common.errors import ConfigError, DecodeError, RunError
@@ -43,6 +43,9 @@ def add_parser(subparsers) -> None:
                              f"(default {DEFAULT_LISTEN}: a free loopback port)")
     parser.add_argument("--faults", metavar="FILE.toml",
                         help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause")
+    parser.add_argument("--secure", metavar="DIR",
+                        help="secure mode: TLS, a certificate per role and access control, with the credentials "
+                             "of mts security init DIR (the roles then all go through the server's router)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.add_argument("--no-record", dest="record", action="store_false",
                         help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from one "
@@ -160,6 +163,12 @@ def main(args: argparse.Namespace) -> int:
     for fault in process_faults:
         if fault["role"] == "searcher" and fault["id"] not in ids:
             raise ConfigError(f"invalid faults: process id {fault['id']} is not a searcher of the run (ids {ids})")
+    listen, secure = args.listen, None
+    if args.secure:  # every role's credentials are there, checked before any process starts
+        secure = str(Path(args.secure).resolve())
+        for role, node_id in [("server", None), ("target", None), *(("searcher", i) for i in ids)]:
+            security.zenoh_options(secure, role=role, node_id=node_id)
+        listen = security.secure_endpoint(listen)
     out = new_run_dir(args.out)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once: no role trains
     _prepare_kernels(quiet=args.quiet)
@@ -169,7 +178,7 @@ def main(args: argparse.Namespace) -> int:
     old_parts = set(_parts(out))  # a reused --out: earlier runs' parts are not this run's
     launcher = Launcher(
         out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
-        searcher_ids=ids, listen=args.listen, faults=args.faults and str(Path(args.faults).resolve()),
+        searcher_ids=ids, listen=listen, faults=args.faults and str(Path(args.faults).resolve()), secure=secure,
         join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0,
         process_faults=process_faults, recording_id=new_recording_id() if args.record else None,
     )

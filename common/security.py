@@ -1,0 +1,206 @@
+"""Secure mode (DESIGN.md section 7): TLS between processes, a certificate per role, zenoh access control.
+
+``mts security init DIR`` writes a credentials folder:
+
+- ``ca.pem`` / ``ca.key``: the run's own certificate authority (keep ``ca.key`` secret; it
+  is needed only to make more credentials);
+- ``server.pem``, ``target.pem``, ``searcher-<id>.pem`` (each with its ``.key``): one
+  certificate per role, signed by the CA, whose common name is the role's identity;
+  every certificate names the hosts the server may be reached at (``localhost``,
+  ``127.0.0.1``, ``server`` for docker compose, and each ``--host``);
+- ``security.json``: the searcher ids and hosts it was made for.
+
+With ``--secure DIR`` the server's router listens on TLS with mutual authentication
+(a process without a certificate of this CA cannot connect) and holds the access
+control rules; every other role is a zenoh *client* of it (zenoh enforces the rules
+on the node that holds them, so in secure mode the roles do not link to each other
+directly). The rules deny by default and let each identity publish only its own keys:
+searcher ``i`` puts only on ``searcher/<i>/coverage`` and ``searcher/<i>/report`` and
+declares only ``alive/searcher/<i>``; the target puts only ``target/truth``, answers
+only ``target/sense`` and declares only ``alive/target/*``; every member may subscribe
+to the broadcast and the stop, ask to join and watch liveliness, and searchers may
+subscribe to coverage and ask the target. The server is the router: its own
+publications are local. Keys are matched for any run id (``mts/v1/*/...``).
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import json
+from pathlib import Path
+from typing import Any
+
+from common.errors import ConfigError
+
+MANIFEST = "security.json"
+DEFAULT_HOSTS = ("localhost", "127.0.0.1", "server")  # "server": the router's name under docker compose
+VALID_DAYS = 365
+_ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
+_ROOT = "mts/v1/*"
+
+
+def identity(role: str, node_id: int | None = None) -> str:
+    """A role's certificate common name: ``server``, ``target`` or ``searcher-<id>``."""
+    return f"searcher-{int(node_id)}" if role == "searcher" else role
+
+
+def init(directory: Path, *, searcher_ids: list[int], hosts: list[str]) -> list[Path]:
+    """Write the credentials folder (see the module docstring); the files written.
+
+    Refuses a folder that already holds credentials: new keys would silently lock out
+    the processes that use the old ones.
+    """
+    try:
+        from cryptography import x509  # noqa: PLC0415 (only this command needs it)
+        from cryptography.hazmat.primitives import hashes, serialization  # noqa: PLC0415
+        from cryptography.hazmat.primitives.asymmetric import ec  # noqa: PLC0415
+        from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID  # noqa: PLC0415
+    except ImportError:
+        raise ConfigError("mts security init needs the cryptography package: pip install 'mts[security]'") from None
+    if not searcher_ids or any(i < 0 for i in searcher_ids) or len(set(searcher_ids)) != len(searcher_ids):
+        raise ConfigError(f"invalid searcher ids {searcher_ids}: distinct integers >= 0, at least one")
+    if (directory / "ca.pem").exists() or (directory / MANIFEST).exists():
+        raise ConfigError(f"{directory} already holds credentials: make new ones in an empty folder")
+    names = []
+    for host in [*DEFAULT_HOSTS, *hosts]:
+        try:
+            name = x509.IPAddress(ipaddress.ip_address(host.strip("[]")))
+        except ValueError:
+            if not host or any(c.isspace() or c in "/:" for c in host):
+                raise ConfigError(f"invalid --host {host!r}: a host name or an IP address") from None
+            name = x509.DNSName(host)
+        if name not in names:
+            names.append(name)
+    directory.mkdir(parents=True, exist_ok=True)
+    now = datetime.datetime.now(datetime.timezone.utc)
+    start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=VALID_DAYS)
+    written: list[Path] = []
+
+    def save(stem: str, key, cert) -> None:
+        key_path, cert_path = directory / f"{stem}.key", directory / f"{stem}.pem"
+        key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                               serialization.NoEncryption()))
+        key_path.chmod(0o600)
+        cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+        written.extend([cert_path, key_path])
+
+    def subject(common_name: str):
+        return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "mts"),
+                          x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
+
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca = (x509.CertificateBuilder().subject_name(subject("mts-ca")).issuer_name(subject("mts-ca"))
+          .public_key(ca_key.public_key()).serial_number(x509.random_serial_number())
+          .not_valid_before(start).not_valid_after(end)
+          .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+          .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
+                                       content_commitment=False, key_encipherment=False, data_encipherment=False,
+                                       key_agreement=False, encipher_only=False, decipher_only=False), critical=True)
+          .sign(ca_key, hashes.SHA256()))
+    save("ca", ca_key, ca)
+    usage = x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH])
+    for common_name in ["server", "target", *(identity("searcher", i) for i in sorted(searcher_ids))]:
+        key = ec.generate_private_key(ec.SECP256R1())
+        cert = (x509.CertificateBuilder().subject_name(subject(common_name)).issuer_name(ca.subject)
+                .public_key(key.public_key()).serial_number(x509.random_serial_number())
+                .not_valid_before(start).not_valid_after(end)
+                .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+                .add_extension(x509.SubjectAlternativeName(names), critical=False)
+                .add_extension(usage, critical=False)
+                .sign(ca_key, hashes.SHA256()))
+        save(common_name, key, cert)
+    manifest = directory / MANIFEST
+    manifest.write_text(json.dumps({"version": 1, "searchers": sorted(searcher_ids),
+                                    "hosts": [str(n.value) for n in names]}, indent=1) + "\n", encoding="utf-8")
+    written.append(manifest)
+    return written
+
+
+def _manifest(directory: Path) -> dict:
+    path = directory / MANIFEST
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+        ids = [int(i) for i in manifest["searchers"]]
+    except FileNotFoundError:
+        raise ConfigError(f"--secure {directory}: no {MANIFEST} (make the folder with mts security init)") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"--secure {directory}: unreadable {MANIFEST}: {exc}") from None
+    return {"searchers": ids}
+
+
+def access_control(searcher_ids: list[int]) -> dict:
+    """The router's zenoh ``access_control`` config: deny by default, each identity its own keys."""
+    rules = [
+        {"id": "deliver", "messages": _ALL_MESSAGES, "flows": ["egress"], "permission": "allow",
+         "key_exprs": ["mts/v1/**"]},
+        {"id": "member", "flows": ["ingress"], "permission": "allow",
+         "messages": ["declare_subscriber"], "key_exprs": [f"{_ROOT}/server/belief", f"{_ROOT}/control/stop"]},
+        {"id": "join", "flows": ["ingress"], "permission": "allow", "messages": ["query"],
+         "key_exprs": [f"{_ROOT}/control/join"]},
+        {"id": "watch_alive", "flows": ["ingress"], "permission": "allow",
+         "messages": ["declare_liveliness_subscriber", "liveliness_query"], "key_exprs": [f"{_ROOT}/alive/**"]},
+        {"id": "searcher", "flows": ["ingress"], "permission": "allow", "messages": ["declare_subscriber"],
+         "key_exprs": [f"{_ROOT}/searcher/*/coverage"]},
+        {"id": "ask_target", "flows": ["ingress"], "permission": "allow", "messages": ["query"],
+         "key_exprs": [f"{_ROOT}/target/sense"]},
+        {"id": "target_put", "flows": ["ingress"], "permission": "allow", "messages": ["put"],
+         "key_exprs": [f"{_ROOT}/target/truth"]},
+        {"id": "target_answer", "flows": ["ingress"], "permission": "allow",
+         "messages": ["declare_queryable", "reply"], "key_exprs": [f"{_ROOT}/target/sense"]},
+        {"id": "target_alive", "flows": ["ingress"], "permission": "allow", "messages": ["liveliness_token"],
+         "key_exprs": [f"{_ROOT}/alive/target/*"]},
+    ]
+    subjects = [{"id": "target", "cert_common_names": [identity("target")]}]
+    policies = [{"rules": ["deliver", "member", "join", "watch_alive", "target_put", "target_answer",
+                           "target_alive"], "subjects": ["target"]}]
+    for sid in searcher_ids:
+        name = identity("searcher", sid)
+        rules.append({"id": f"{name}_own", "flows": ["ingress"], "permission": "allow", "messages": ["put"],
+                      "key_exprs": [f"{_ROOT}/searcher/{sid}/coverage", f"{_ROOT}/searcher/{sid}/report"]})
+        rules.append({"id": f"{name}_alive", "flows": ["ingress"], "permission": "allow",
+                      "messages": ["liveliness_token"], "key_exprs": [f"{_ROOT}/alive/searcher/{sid}"]})
+        subjects.append({"id": name, "cert_common_names": [name]})
+        policies.append({"rules": ["deliver", "member", "join", "watch_alive", "searcher", "ask_target",
+                                   f"{name}_own", f"{name}_alive"], "subjects": [name]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def zenoh_options(directory: str | Path, *, role: str, node_id: int | None = None) -> dict[str, Any]:
+    """The zenoh config entries of ``role`` in secure mode (key -> value, for ``insert_json5``).
+
+    :class:`ConfigError` naming the file when the folder lacks this role's credentials.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ConfigError(f"--secure {directory}: not a folder (make one with mts security init)")
+    if role == "searcher" and node_id is None:
+        raise ConfigError("--secure needs the searcher's --id: its certificate is that id's")
+    manifest = _manifest(directory)
+    name = identity(role, node_id)
+    for path in (directory / "ca.pem", directory / f"{name}.pem", directory / f"{name}.key"):
+        if not path.is_file():
+            raise ConfigError(f"--secure {directory}: no credentials for {name} ({path.name} is missing; "
+                              f"mts security init makes them for searchers {manifest['searchers']})")
+    tls = "transport/link/tls/"
+    options: dict[str, Any] = {f"{tls}root_ca_certificate": str(directory / "ca.pem"), f"{tls}enable_mtls": True}
+    if role == "server":
+        options[f"{tls}listen_certificate"] = str(directory / f"{name}.pem")
+        options[f"{tls}listen_private_key"] = str(directory / f"{name}.key")
+        options["access_control"] = access_control(manifest["searchers"])
+    else:
+        options[f"{tls}connect_certificate"] = str(directory / f"{name}.pem")
+        options[f"{tls}connect_private_key"] = str(directory / f"{name}.key")
+    return options
+
+
+def secure_endpoint(endpoint: str) -> str:
+    """``tcp/HOST:PORT`` -> ``tls/HOST:PORT`` (secure mode speaks TLS only); ``tls/...`` unchanged."""
+    proto, sep, address = endpoint.partition("/")
+    if proto == "tls" and sep:
+        return endpoint
+    if proto == "tcp" and sep:
+        return f"tls/{address}"
+    raise ConfigError(f"invalid endpoint {endpoint!r} in secure mode: tcp/HOST:PORT or tls/HOST:PORT")

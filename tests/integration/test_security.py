@@ -1,0 +1,154 @@
+"""Secure mode for real: ``mts security init``, a TLS run equal to the sim, and intruders refused.
+
+The intruders are real processes and sessions: a client without a certificate, one whose
+certificate is from another CA, and one holding a real searcher's certificate that poses as
+another searcher. The same impostor against an open run changes the run (the control), so
+its having no effect in secure mode is the access control's doing.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import zenoh
+from cryptography import x509
+
+from common import config as config_mod
+from common import security
+from common.commands.sim import run_sim
+from common.errors import ConfigError, RunError
+from common.trace import step_lines
+from common.transport import open_session
+
+from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, free_port, mts, role, set_args, wait_for
+
+pytestmark = pytest.mark.integration
+
+ASSIGNMENTS = ("grid=[6,6]", "searchers.count=3", "max_steps=25", "alpha=1e-6")
+SPOOFER = Path(__file__).with_name("spoofer.py")
+
+
+@pytest.fixture(scope="module")
+def credentials(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("secure") / "credentials"
+    proc = subprocess.run(mts("security", "init", str(folder), "--searchers", "3", "--host", "search.lan"),
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert f"mts run --secure {folder}" in proc.stdout
+    return folder
+
+
+def _sim_lines(out: Path, seed: int) -> list[str]:
+    out.mkdir()
+    run_sim(config_mod.load(None, overrides=[*FAST_TRAINING, *ASSIGNMENTS], seed=seed), out)
+    return step_lines(out / "trace.jsonl")
+
+
+def test_init_writes_a_ca_and_one_certificate_per_role(credentials):
+    ca = x509.load_pem_x509_certificate((credentials / "ca.pem").read_bytes())
+    for name in ("server", "target", "searcher-0", "searcher-1", "searcher-2"):
+        cert = x509.load_pem_x509_certificate((credentials / f"{name}.pem").read_bytes())
+        cert.verify_directly_issued_by(ca)
+        assert cert.subject.get_attributes_for_oid(x509.oid.NameOID.COMMON_NAME)[0].value == name
+        sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        assert {"localhost", "server", "search.lan"} <= set(sans.get_values_for_type(x509.DNSName))
+        assert "127.0.0.1" in {str(a) for a in sans.get_values_for_type(x509.IPAddress)}
+        assert (credentials / f"{name}.key").stat().st_mode & 0o777 == 0o600
+    assert json.loads((credentials / "security.json").read_text())["searchers"] == [0, 1, 2]
+    again = subprocess.run(mts("security", "init", str(credentials)), capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2
+    assert again.stderr.strip().splitlines() == [
+        f"mts security: {credentials} already holds credentials: make new ones in an empty folder"]
+
+
+def test_bad_secure_arguments_are_one_line_errors(credentials, tmp_path):
+    run = subprocess.run(mts("run", "--out", str(tmp_path / "r"), "--searchers", "4", "--secure", str(credentials)),
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        f"mts run: --secure {credentials}: no credentials for searcher-3 (searcher-3.pem is missing; "
+        "mts security init makes them for searchers [0, 1, 2])"]
+    searcher = subprocess.run(role("searcher", "--secure", str(credentials)), capture_output=True, text=True,
+                              timeout=120)
+    assert searcher.returncode == 2
+    assert searcher.stderr.strip().splitlines()[-1].endswith("--secure needs the searcher's --id: its certificate "
+                                                             "is that id's")
+    with pytest.raises(ConfigError, match="not a folder"):
+        security.zenoh_options(tmp_path / "nowhere", role="target")
+    with pytest.raises(ConfigError, match="secure mode: tcp/HOST:PORT or tls/HOST:PORT"):
+        security.secure_endpoint("udp/127.0.0.1:7447")
+
+
+def test_secure_run_matches_sim(credentials, tmp_path):
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "3",
+                             "--secure", str(credentials), *set_args(*ASSIGNMENTS)),
+                         capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert step_lines(out / "trace.jsonl") == _sim_lines(tmp_path / "sim", 3)
+    assert json.loads((out / "summary.json").read_text())["messages"]["rejected"] == 0
+
+
+def _spoofed_run(procs, tmp_path: Path, *, secure: Path | None, seed: int) -> tuple[list[str], str]:
+    """Server, the spoofer (posing as searcher 0), then the target and searchers: the trace's step
+    lines and the spoofer's last line."""
+    port, rid, out = free_port(), "spoofed", tmp_path / "run"
+    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    extra = ["--secure", str(secure)] if secure else []
+    server = procs.start(role("server", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}", "--run-id", rid,
+                              "--seed", str(seed), *extra, *set_args(*ASSIGNMENTS)), name="server")
+    spoof_out = tmp_path / "spoofer.out"
+    with open(spoof_out, "wb") as handle:
+        spoofer = procs.start([sys.executable, str(SPOOFER), endpoint, rid,
+                               *([str(secure), "searcher-1"] if secure else [])], name="spoofer", stdout=handle)
+    wait_for(lambda: "ready" in spoof_out.read_text(), what="the spoofer", procs=[server, spoofer])
+    members = [procs.start(role("target", "--connect", endpoint, "--run-id", rid, *extra), name="target")]
+    members += [procs.start(role("searcher", "--connect", endpoint, "--run-id", rid, "--id", str(k), *extra),
+                            name=f"searcher{k}") for k in range(3)]
+    for p in [server, *members]:
+        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server")
+    assert spoofer.wait(timeout=60) == 0, procs.log("spoofer")
+    return step_lines(out / "trace.jsonl"), spoof_out.read_text().strip().splitlines()[-1]
+
+
+def test_an_impostor_changes_an_open_run(procs, tmp_path):
+    lines, spoofed = _spoofed_run(procs, tmp_path, secure=None, seed=4)
+    assert spoofed.startswith("spoofed ") and int(spoofed.split()[1]) >= 1
+    assert lines != _sim_lines(tmp_path / "sim", 4)
+
+
+def test_secure_mode_refuses_strangers_and_impostors(procs, tmp_path, credentials):
+    stranger_ca = tmp_path / "stranger"
+    security.init(stranger_ca, searcher_ids=[0], hosts=[])
+    port = free_port()
+    server = procs.start(role("server", "--out", str(tmp_path / "probe"), "--listen", f"tcp/127.0.0.1:{port}",
+                              "--run-id", "probe", "--secure", str(credentials), *set_args(*ASSIGNMENTS)),
+                         name="probe-server")
+    endpoint = f"tls/127.0.0.1:{port}"
+    legit = security.zenoh_options(credentials, role="searcher", node_id=2)
+    with open_session(mode="client", connect=[endpoint], retry_s=60.0, options=legit):  # the server is up
+        pass
+    no_certificate = {"transport/link/tls/root_ca_certificate": str(credentials / "ca.pem")}
+    other_ca = security.zenoh_options(stranger_ca, role="searcher", node_id=0)
+    for options in (no_certificate, other_ca):
+        with pytest.raises(RunError, match="cannot open a zenoh session"):
+            open_session(mode="client", connect=[endpoint], options=options)
+    with pytest.raises(RunError, match="cannot open a zenoh session"):  # plain TCP on a TLS port
+        open_session(mode="client", connect=[f"tcp/127.0.0.1:{port}"])
+    server.terminate()
+    server.wait(timeout=60)
+
+    lines, spoofed = _spoofed_run(procs, tmp_path, secure=credentials, seed=4)
+    assert spoofed.startswith("spoofed ") and int(spoofed.split()[1]) >= 1  # it tried, at every step
+    assert lines == _sim_lines(tmp_path / "sim", 4)  # and the router dropped all of it
+
+
+def test_zenoh_rejects_nothing_of_the_generated_access_control():
+    """The rules are valid zenoh config (a router opens with them) for a big team."""
+    options = {"access_control": security.access_control(list(range(64)))}
+    with open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"], options=options) as session:
+        assert isinstance(session, zenoh.Session)
