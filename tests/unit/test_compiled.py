@@ -67,6 +67,10 @@ def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
     for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels")):
         monkeypatch.setattr(module, attribute, recording)
     monkeypatch.setattr(policies, "KERNEL_KIND", "jit")
+    # the warm-up (every kernel, the lookahead with both expectations) runs inside the recording whatever this
+    # process ran before: an earlier in-process run that warmed the just-in-time kernels left this run's own
+    # lookahead calls all Monte Carlo, and the test then failed for its history
+    monkeypatch.setattr(policies, "_WARM", set())
     # two sensor types, neighbours overlapping: exact and Monte Carlo expectations both occur
     config = load(None, overrides=[
         "grid=[7,7]", "max_steps=25", "alpha=1e-6", "searchers.count=3",
