@@ -3,7 +3,7 @@
 ``mts security init DIR`` writes a credentials folder:
 
 - ``ca.pem`` / ``ca.key``: the run's own certificate authority (keep ``ca.key`` secret; it
-  is needed only to make more credentials);
+  is needed only to make more credentials, as ``mts security add DIR --searchers N`` does);
 - ``server.pem``, ``target.pem``, ``searcher-<id>.pem`` (each with its ``.key``): one
   certificate per role, signed by the CA, whose common name is the role's identity;
   every certificate names the hosts the server may be reached at (``localhost``,
@@ -46,87 +46,143 @@ def identity(role: str, node_id: int | None = None) -> str:
     return f"searcher-{int(node_id)}" if role == "searcher" else role
 
 
-def init(directory: Path, *, searcher_ids: list[int], hosts: list[str]) -> list[Path]:
-    """Write the credentials folder (see the module docstring); the files written.
-
-    Refuses a folder that already holds credentials: new keys would silently lock out
-    the processes that use the old ones.
-    """
+def _crypto():
     try:
-        from cryptography import x509  # noqa: PLC0415 (only this command needs it)
+        from cryptography import x509  # noqa: PLC0415 (only mts security needs it)
         from cryptography.hazmat.primitives import hashes, serialization  # noqa: PLC0415
         from cryptography.hazmat.primitives.asymmetric import ec  # noqa: PLC0415
         from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID  # noqa: PLC0415
     except ImportError:
-        raise ConfigError("mts security init needs the cryptography package: pip install 'mts[security]'") from None
+        raise ConfigError("mts security needs the cryptography package: pip install 'mts[security]'") from None
+    return x509, hashes, serialization, ec, ExtendedKeyUsageOID, NameOID
+
+
+def _check_ids(searcher_ids: list[int]) -> None:
     if not searcher_ids or any(i < 0 for i in searcher_ids) or len(set(searcher_ids)) != len(searcher_ids):
         raise ConfigError(f"invalid searcher ids {searcher_ids}: distinct integers >= 0, at least one")
-    if (directory / "ca.pem").exists() or (directory / MANIFEST).exists():
-        raise ConfigError(f"{directory} already holds credentials: make new ones in an empty folder")
-    names = []
-    for host in [*DEFAULT_HOSTS, *hosts]:
-        try:
-            name = x509.IPAddress(ipaddress.ip_address(host.strip("[]")))
-        except ValueError:
-            if not host or any(c.isspace() or c in "/:" for c in host):
-                raise ConfigError(f"invalid --host {host!r}: a host name or an IP address") from None
-            name = x509.DNSName(host)
-        if name not in names:
-            names.append(name)
-    directory.mkdir(parents=True, exist_ok=True)
-    now = datetime.datetime.now(datetime.timezone.utc)
-    start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=VALID_DAYS)
-    written: list[Path] = []
 
-    def save(stem: str, key, cert) -> None:
-        key_path, cert_path = directory / f"{stem}.key", directory / f"{stem}.pem"
-        key_path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                               serialization.NoEncryption()))
+
+class _Authority:
+    """The folder's CA: makes it (``key`` None) or loads ``ca.pem`` / ``ca.key``; issues role certificates."""
+
+    def __init__(self, directory: Path, *, create: bool):
+        self.x509, self.hashes, self.serialization, self.ec, self.usage_oid, self.name_oid = _crypto()
+        self.directory = directory
+        self.written: list[Path] = []
+        now = datetime.datetime.now(datetime.timezone.utc)
+        self.start, self.end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=VALID_DAYS)
+        x509 = self.x509
+        if create:
+            self.key = self.ec.generate_private_key(self.ec.SECP256R1())
+            self.cert = (
+                x509.CertificateBuilder().subject_name(self._subject("mts-ca")).issuer_name(self._subject("mts-ca"))
+                .public_key(self.key.public_key()).serial_number(x509.random_serial_number())
+                .not_valid_before(self.start).not_valid_after(self.end)
+                .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+                .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
+                                             content_commitment=False, key_encipherment=False,
+                                             data_encipherment=False, key_agreement=False, encipher_only=False,
+                                             decipher_only=False), critical=True)
+                .sign(self.key, self.hashes.SHA256()))
+            self._save("ca", self.key, self.cert)
+        else:
+            try:
+                self.cert = x509.load_pem_x509_certificate((directory / "ca.pem").read_bytes())
+                self.key = self.serialization.load_pem_private_key((directory / "ca.key").read_bytes(), None)
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"{directory}: cannot read its CA (ca.pem and ca.key): {exc}") from None
+
+    def _subject(self, common_name: str):
+        oid = self.name_oid
+        return self.x509.Name([self.x509.NameAttribute(oid.ORGANIZATION_NAME, "mts"),
+                               self.x509.NameAttribute(oid.COMMON_NAME, common_name)])
+
+    def _save(self, stem: str, key, cert) -> None:
+        key_path, cert_path = self.directory / f"{stem}.key", self.directory / f"{stem}.pem"
+        key_path.write_bytes(key.private_bytes(self.serialization.Encoding.PEM,
+                                               self.serialization.PrivateFormat.PKCS8,
+                                               self.serialization.NoEncryption()))
         key_path.chmod(0o600)
-        cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-        written.extend([cert_path, key_path])
+        cert_path.write_bytes(cert.public_bytes(self.serialization.Encoding.PEM))
+        self.written.extend([cert_path, key_path])
 
-    def subject(common_name: str):
-        return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "mts"),
-                          x509.NameAttribute(NameOID.COMMON_NAME, common_name)])
+    def alt_names(self, hosts: list[str]) -> list:
+        x509, names = self.x509, []
+        for host in hosts:
+            try:
+                name = x509.IPAddress(ipaddress.ip_address(host.strip("[]")))
+            except ValueError:
+                if not host or any(c.isspace() or c in "/:" for c in host):
+                    raise ConfigError(f"invalid --host {host!r}: a host name or an IP address") from None
+                name = x509.DNSName(host)
+            if name not in names:
+                names.append(name)
+        return names
 
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca = (x509.CertificateBuilder().subject_name(subject("mts-ca")).issuer_name(subject("mts-ca"))
-          .public_key(ca_key.public_key()).serial_number(x509.random_serial_number())
-          .not_valid_before(start).not_valid_after(end)
-          .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-          .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True,
-                                       content_commitment=False, key_encipherment=False, data_encipherment=False,
-                                       key_agreement=False, encipher_only=False, decipher_only=False), critical=True)
-          .sign(ca_key, hashes.SHA256()))
-    save("ca", ca_key, ca)
-    usage = x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH])
-    for common_name in ["server", "target", *(identity("searcher", i) for i in sorted(searcher_ids))]:
-        key = ec.generate_private_key(ec.SECP256R1())
-        cert = (x509.CertificateBuilder().subject_name(subject(common_name)).issuer_name(ca.subject)
+    def issue(self, common_name: str, names: list) -> None:
+        x509, key = self.x509, self.ec.generate_private_key(self.ec.SECP256R1())
+        usage = x509.ExtendedKeyUsage([self.usage_oid.SERVER_AUTH, self.usage_oid.CLIENT_AUTH])
+        cert = (x509.CertificateBuilder().subject_name(self._subject(common_name)).issuer_name(self.cert.subject)
                 .public_key(key.public_key()).serial_number(x509.random_serial_number())
-                .not_valid_before(start).not_valid_after(end)
+                .not_valid_before(self.start).not_valid_after(self.end)
                 .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
                 .add_extension(x509.SubjectAlternativeName(names), critical=False)
                 .add_extension(usage, critical=False)
-                .sign(ca_key, hashes.SHA256()))
-        save(common_name, key, cert)
-    manifest = directory / MANIFEST
-    manifest.write_text(json.dumps({"version": 1, "searchers": sorted(searcher_ids),
-                                    "hosts": [str(n.value) for n in names]}, indent=1) + "\n", encoding="utf-8")
-    written.append(manifest)
-    return written
+                .sign(self.key, self.hashes.SHA256()))
+        self._save(common_name, key, cert)
+
+    def write_manifest(self, searcher_ids: list[int], names: list) -> None:
+        manifest = self.directory / MANIFEST
+        manifest.write_text(json.dumps({"version": 1, "searchers": sorted(searcher_ids),
+                                        "hosts": [str(n.value) for n in names]}, indent=1) + "\n", encoding="utf-8")
+        self.written.append(manifest)
 
 
-def _manifest(directory: Path) -> dict:
+def init(directory: Path, *, searcher_ids: list[int], hosts: list[str]) -> list[Path]:
+    """Write the credentials folder (see the module docstring); the files written.
+
+    Refuses a folder that already holds credentials: new keys would silently lock out
+    the processes that use the old ones (:func:`add_searchers` extends a folder).
+    """
+    _check_ids(searcher_ids)
+    if (directory / "ca.pem").exists() or (directory / MANIFEST).exists():
+        raise ConfigError(f"{directory} already holds credentials: make new ones in an empty folder, "
+                          f"or add searchers with mts security add")
+    directory.mkdir(parents=True, exist_ok=True)
+    authority = _Authority(directory, create=True)
+    names = authority.alt_names([*DEFAULT_HOSTS, *hosts])
+    for common_name in ["server", "target", *(identity("searcher", i) for i in sorted(searcher_ids))]:
+        authority.issue(common_name, names)
+    authority.write_manifest(searcher_ids, names)
+    return authority.written
+
+
+def add_searchers(directory: Path, *, searcher_ids: list[int]) -> list[Path]:
+    """Issue, with the folder's own CA, the credentials of those of ``searcher_ids`` it lacks (for the
+    hosts it was made for) and add them to its manifest; the files written. The server reads the
+    manifest when it starts: restart it to let the new searchers in."""
+    _check_ids(searcher_ids)
+    known = _manifest(directory)["searchers"]
+    hosts = json.loads((directory / MANIFEST).read_text(encoding="utf-8")).get("hosts", list(DEFAULT_HOSTS))
+    authority = _Authority(directory, create=False)
+    names = authority.alt_names([str(h) for h in hosts])
+    for sid in sorted(set(searcher_ids) - set(known)):
+        authority.issue(identity("searcher", sid), names)
+    authority.write_manifest(sorted(set(known) | set(searcher_ids)), names)
+    return authority.written
+
+
+def _manifest(directory: Path, label: str = "") -> dict:
+    """The folder's manifest (``label``: how the folder was named to the user, for errors)."""
+    label = label or str(directory)
     path = directory / MANIFEST
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
         ids = [int(i) for i in manifest["searchers"]]
     except FileNotFoundError:
-        raise ConfigError(f"--secure {directory}: no {MANIFEST} (make the folder with mts security init)") from None
+        raise ConfigError(f"{label}: no {MANIFEST} (make the folder with mts security init)") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"--secure {directory}: unreadable {MANIFEST}: {exc}") from None
+        raise ConfigError(f"{label}: unreadable {MANIFEST}: {exc}") from None
     return {"searchers": ids}
 
 
@@ -178,7 +234,7 @@ def zenoh_options(directory: str | Path, *, role: str, node_id: int | None = Non
         raise ConfigError(f"--secure {directory}: not a folder (make one with mts security init)")
     if role == "searcher" and node_id is None:
         raise ConfigError("--secure needs the searcher's --id: its certificate is that id's")
-    manifest = _manifest(directory)
+    manifest = _manifest(directory, f"--secure {directory}")
     name = identity(role, node_id)
     for path in (directory / "ca.pem", directory / f"{name}.pem", directory / f"{name}.key"):
         if not path.is_file():

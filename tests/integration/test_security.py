@@ -62,7 +62,36 @@ def test_init_writes_a_ca_and_one_certificate_per_role(credentials):
     again = subprocess.run(mts("security", "init", str(credentials)), capture_output=True, text=True, timeout=120)
     assert again.returncode == 2
     assert again.stderr.strip().splitlines() == [
-        f"mts security: {credentials} already holds credentials: make new ones in an empty folder"]
+        f"mts security: {credentials} already holds credentials: make new ones in an empty folder, "
+        "or add searchers with mts security add"]
+
+
+def test_add_extends_a_folder_with_its_own_ca_and_a_bigger_team_runs(tmp_path):
+    folder = tmp_path / "grow"
+    security.init(folder, searcher_ids=[0, 1], hosts=["search.lan"])
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    proc = subprocess.run(mts("security", "add", str(folder), "--searchers", "3"), capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    ca = x509.load_pem_x509_certificate((folder / "ca.pem").read_bytes())
+    new = x509.load_pem_x509_certificate((folder / "searcher-2.pem").read_bytes())
+    new.verify_directly_issued_by(ca)  # the folder's own CA, not a new one
+    assert "search.lan" in new.extensions.get_extension_for_class(x509.SubjectAlternativeName).value \
+        .get_values_for_type(x509.DNSName)
+    assert json.loads((folder / "security.json").read_text())["searchers"] == [0, 1, 2]
+    for name, data in before.items():  # the credentials in use stay as they were
+        if name != "security.json":
+            assert (folder / name).read_bytes() == data, name
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "3", "--secure", str(folder),
+                             *set_args(*ASSIGNMENTS)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert step_lines(out / "trace.jsonl") == _sim_lines(tmp_path / "sim", 3)
+    missing = subprocess.run(mts("security", "add", str(tmp_path / "nothing"), "--searchers", "2"),
+                             capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2
+    assert missing.stderr.strip().splitlines() == [
+        f"mts security: {tmp_path / 'nothing'}: no security.json (make the folder with mts security init)"]
 
 
 def test_bad_secure_arguments_are_one_line_errors(credentials, tmp_path):
