@@ -162,10 +162,10 @@ def add_searchers(directory: Path, *, searcher_ids: list[int]) -> list[Path]:
     hosts it was made for) and add them to its manifest; the files written. The server reads the
     manifest when it starts: restart it to let the new searchers in."""
     _check_ids(searcher_ids)
-    known = _manifest(directory)["searchers"]
-    hosts = json.loads((directory / MANIFEST).read_text(encoding="utf-8")).get("hosts", list(DEFAULT_HOSTS))
+    manifest = _manifest(directory)
+    known = manifest["searchers"]
     authority = _Authority(directory, create=False)
-    names = authority.alt_names([str(h) for h in hosts])
+    names = authority.alt_names(manifest["hosts"])
     for sid in sorted(set(searcher_ids) - set(known)):
         authority.issue(identity("searcher", sid), names)
     authority.write_manifest(sorted(set(known) | set(searcher_ids)), names)
@@ -179,47 +179,43 @@ def _manifest(directory: Path, label: str = "") -> dict:
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
         ids = [int(i) for i in manifest["searchers"]]
+        hosts = [str(h) for h in manifest.get("hosts", DEFAULT_HOSTS)]
     except FileNotFoundError:
         raise ConfigError(f"{label}: no {MANIFEST} (make the folder with mts security init)") from None
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"{label}: unreadable {MANIFEST}: {exc}") from None
-    return {"searchers": ids}
+    return {"searchers": ids, "hosts": hosts}
+
+
+def _allow(rule_id: str, messages: list[str], *keys: str, flow: str = "ingress") -> dict:
+    """One allow rule: ``messages`` on ``flow`` for the key expressions ``keys`` (under ``mts/v1/<any run>/``)."""
+    return {"id": rule_id, "flows": [flow], "permission": "allow", "messages": messages,
+            "key_exprs": [f"{_ROOT}/{key}" for key in keys]}
 
 
 def access_control(searcher_ids: list[int]) -> dict:
     """The router's zenoh ``access_control`` config: deny by default, each identity its own keys."""
     rules = [
-        {"id": "deliver", "messages": _ALL_MESSAGES, "flows": ["egress"], "permission": "allow",
-         "key_exprs": ["mts/v1/**"]},
-        {"id": "member", "flows": ["ingress"], "permission": "allow",
-         "messages": ["declare_subscriber"], "key_exprs": [f"{_ROOT}/server/belief", f"{_ROOT}/control/stop"]},
-        {"id": "join", "flows": ["ingress"], "permission": "allow", "messages": ["query"],
-         "key_exprs": [f"{_ROOT}/control/join"]},
-        {"id": "watch_alive", "flows": ["ingress"], "permission": "allow",
-         "messages": ["declare_liveliness_subscriber", "liveliness_query"], "key_exprs": [f"{_ROOT}/alive/**"]},
-        {"id": "searcher", "flows": ["ingress"], "permission": "allow", "messages": ["declare_subscriber"],
-         "key_exprs": [f"{_ROOT}/searcher/*/coverage"]},
-        {"id": "ask_target", "flows": ["ingress"], "permission": "allow", "messages": ["query"],
-         "key_exprs": [f"{_ROOT}/target/sense"]},
-        {"id": "target_put", "flows": ["ingress"], "permission": "allow", "messages": ["put"],
-         "key_exprs": [f"{_ROOT}/target/truth"]},
-        {"id": "target_answer", "flows": ["ingress"], "permission": "allow",
-         "messages": ["declare_queryable", "reply"], "key_exprs": [f"{_ROOT}/target/sense"]},
-        {"id": "target_alive", "flows": ["ingress"], "permission": "allow", "messages": ["liveliness_token"],
-         "key_exprs": [f"{_ROOT}/alive/target/*"]},
+        _allow("deliver", _ALL_MESSAGES, "**", flow="egress"),  # the router forwards what it let in
+        _allow("member", ["declare_subscriber"], "server/belief", "control/stop"),
+        _allow("join", ["query"], "control/join"),
+        _allow("watch_alive", ["declare_liveliness_subscriber", "liveliness_query"], "alive/**"),
+        _allow("searcher", ["declare_subscriber"], "searcher/*/coverage"),
+        _allow("ask_target", ["query"], "target/sense"),
+        _allow("target_put", ["put"], "target/truth"),
+        _allow("target_answer", ["declare_queryable", "reply"], "target/sense"),
+        _allow("target_alive", ["liveliness_token"], "alive/target/*"),
     ]
+    common = ["deliver", "member", "join", "watch_alive"]
     subjects = [{"id": "target", "cert_common_names": [identity("target")]}]
-    policies = [{"rules": ["deliver", "member", "join", "watch_alive", "target_put", "target_answer",
-                           "target_alive"], "subjects": ["target"]}]
+    policies = [{"rules": [*common, "target_put", "target_answer", "target_alive"], "subjects": ["target"]}]
     for sid in searcher_ids:
         name = identity("searcher", sid)
-        rules.append({"id": f"{name}_own", "flows": ["ingress"], "permission": "allow", "messages": ["put"],
-                      "key_exprs": [f"{_ROOT}/searcher/{sid}/coverage", f"{_ROOT}/searcher/{sid}/report"]})
-        rules.append({"id": f"{name}_alive", "flows": ["ingress"], "permission": "allow",
-                      "messages": ["liveliness_token"], "key_exprs": [f"{_ROOT}/alive/searcher/{sid}"]})
+        rules.append(_allow(f"{name}_own", ["put"], f"searcher/{sid}/coverage", f"searcher/{sid}/report"))
+        rules.append(_allow(f"{name}_alive", ["liveliness_token"], f"alive/searcher/{sid}"))
         subjects.append({"id": name, "cert_common_names": [name]})
-        policies.append({"rules": ["deliver", "member", "join", "watch_alive", "searcher", "ask_target",
-                                   f"{name}_own", f"{name}_alive"], "subjects": [name]})
+        policies.append({"rules": [*common, "searcher", "ask_target", f"{name}_own", f"{name}_alive"],
+                         "subjects": [name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -124,6 +124,14 @@ def secure_args(args, *, role: str, node_id: int | None = None) -> dict[str, Any
     return options
 
 
+def open_member(args, *, role: str, node_id: int | None, retry_s: float) -> zenoh.Session:
+    """:func:`open_member_session` from a searcher's or the target's command line: ``--connect``
+    (default :data:`DEFAULT_ENDPOINT`), ``--listen`` and ``--secure``."""
+    args.connect = args.connect or [DEFAULT_ENDPOINT]
+    secure = secure_args(args, role=role, node_id=node_id)
+    return open_member_session(connect=args.connect, listen=args.listen, retry_s=retry_s, secure=secure)
+
+
 def listen_locators(session: zenoh.Session) -> list[str]:
     """The locators a router actually listens on (after ``tcp/...:0``); needs the admin space."""
     for reply in session.get(f"@/{session.zid()}/router", timeout=5.0):

@@ -46,14 +46,7 @@ from common.messages import (
 )
 from common.policies import warm_up
 from common.rng import streams
-from common.transport import (
-    DEFAULT_ENDPOINT,
-    Node,
-    add_endpoint_args,
-    load_faults,
-    open_member_session,
-    secure_args,
-)
+from common.transport import Node, add_endpoint_args, load_faults, open_member
 
 
 class _Stopped(Exception):
@@ -294,11 +287,8 @@ def _search(args: argparse.Namespace) -> int:
     timeout_s = args.join_timeout_ms / 1000.0
     node = recorder = None
     info = {"role": "searcher", "id": args.id}
-    args.connect = args.connect or [DEFAULT_ENDPOINT]
-    secure = secure_args(args, role="searcher", node_id=args.id)
     try:
-        with open_member_session(connect=args.connect, listen=args.listen,
-                                 retry_s=timeout_s, secure=secure) as session:
+        with open_member(args, role="searcher", node_id=args.id, retry_s=timeout_s) as session:
             node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
             reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s)
             config = reply.config

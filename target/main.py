@@ -24,14 +24,7 @@ from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
 from common.policies import warm_up
 from common.rng import streams
-from common.transport import (
-    DEFAULT_ENDPOINT,
-    Node,
-    add_endpoint_args,
-    load_faults,
-    open_member_session,
-    secure_args,
-)
+from common.transport import Node, add_endpoint_args, load_faults, open_member
 
 KEEP_STEPS = 4  # answers kept for repeated queries
 
@@ -153,11 +146,8 @@ def _play(args: argparse.Namespace) -> int:
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
     node = recorder = None
-    args.connect = args.connect or [DEFAULT_ENDPOINT]
-    secure = secure_args(args, role="target", node_id=None)
     try:
-        with open_member_session(connect=args.connect, listen=args.listen,
-                                 retry_s=timeout_s, secure=secure) as session:
+        with open_member(args, role="target", node_id=None, retry_s=timeout_s) as session:
             node = Node(session, keys, name="target")
             reply = node.join(role="target", node_id=None, timeout_s=timeout_s)
             config = reply.config

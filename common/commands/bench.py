@@ -22,8 +22,8 @@ Rows, each measured in its own child process (``python -m common.commands.bench
   and trace times spent as CPU busy loops and nothing else (no validation, bookkeeping or model).
   ``mts run`` sends the same messages through the same layer and does more, so the row is a lower
   bound for it and its ratio over the sim row the best ``mts run``'s could be on this machine;
-  ``mts run`` minus the floor is what the roles' own work adds. It takes the sim row's times from the same round (or measures
-  the sim row itself when that row is not asked for).
+  ``mts run`` minus the floor is what the roles' own work adds. It takes the sim row's times
+  from the same round (or measures the sim row itself when that row is not asked for).
 
 With ``--repeat N`` every row is measured N times, in rounds over all the rows (so that a
 drift of a shared machine's speed hits every row alike), and the table and JSON give each
@@ -292,7 +292,7 @@ def main(args: argparse.Namespace) -> int:
             names = [n for n in names if ROWS[n][0] != "run"]
             notes.append(f"run row skipped: {why}")
     # the floor spends the E1 sim row's times of the same round: measure that row first
-    names.sort(key=lambda n: ROWS[n][0] == "floor")
+    names = sorted(names, key=lambda n: ROWS[n][0] == "floor")
     runs: dict[str, list[dict]] = {name: [] for name in names}
     start = time.monotonic()
     total = len(names) * repeat

@@ -186,18 +186,18 @@ def _target(args, keys: Keys, step: _Step, work: dict) -> dict:
 
 def measure(*, config: dict, steps: int, work: dict) -> dict:
     """Run the floor for ``steps`` steps with the sim row's ``work`` times; its bench row fields."""
-    common = [sys.executable, "-m", "common.commands.bench_floor", "--steps", str(steps),
+    base_argv = [sys.executable, "-m", "common.commands.bench_floor", "--steps", str(steps),
               "--work", json.dumps(work), "--config", json.dumps(config)]
     procs: list[subprocess.Popen] = []
     try:
-        server = subprocess.Popen([*common, "--role", "server"], stdout=subprocess.PIPE, text=True)
+        server = subprocess.Popen([*base_argv, "--role", "server"], stdout=subprocess.PIPE, text=True)
         procs.append(server)
         words = (server.stdout.readline() or "(exited)").split()
         if words[0] != "ready":
             raise RunError(f"floor: the server did not start ({' '.join(words)})")
         for role, ids in (("target", [0]), ("searcher", [s["id"] for s in config["searchers"]])):
             for node_id in ids:
-                procs.append(subprocess.Popen([*common, "--role", role, "--id", str(node_id), "--connect", words[1]],
+                procs.append(subprocess.Popen([*base_argv, "--role", role, "--id", str(node_id), "--connect", words[1]],
                                               stdout=subprocess.PIPE, text=True))
         results = []
         for proc in procs:

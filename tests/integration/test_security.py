@@ -177,7 +177,12 @@ def test_secure_mode_refuses_strangers_and_impostors(procs, tmp_path, credential
 
 
 def test_zenoh_rejects_nothing_of_the_generated_access_control():
-    """The rules are valid zenoh config (a router opens with them) for a big team."""
-    options = {"access_control": security.access_control(list(range(64)))}
-    with open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"], options=options) as session:
+    """The rules are valid zenoh config (a router opens with them) for a big team, and zenoh does check
+    them: one unknown message kind is refused."""
+    rules = security.access_control(list(range(64)))
+    with open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"],
+                      options={"access_control": rules}) as session:
         assert isinstance(session, zenoh.Session)
+    rules["rules"][0]["messages"] = ["put", "no_such_message"]
+    with pytest.raises(RunError, match="unknown variant `no_such_message`"):
+        open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"], options={"access_control": rules})
