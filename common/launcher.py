@@ -169,6 +169,7 @@ class Role:
     stats_path: Path
     proc: subprocess.Popen | None = None
     exit_code: int | None = None
+    earlier: list[dict] = field(default_factory=list)  # killed and restarted incarnations
 
     @property
     def label(self) -> str:
@@ -237,6 +238,9 @@ class Launcher:
         self.t_launch = time.monotonic()
         self.process_faults = [dict(f) for f in process_faults or []]
         self.fault_log: list[str] = []
+        self._restarts: list[threading.Timer] = []
+        self._lock = threading.Lock()  # the restart timers against stop()
+        self._stopping = False
         (out / "logs").mkdir(parents=True, exist_ok=True)
 
     def _role(self, role: str, node_id: int | None, module: str, extra: list[str]) -> Role:
@@ -249,16 +253,32 @@ class Launcher:
             argv += ["--record", str(self.out)]
         if self.secure is not None:
             argv += ["--secure", self.secure]
+        if any(f["role"] == role and f.get("id") == node_id and f.get("restart_after_s") is not None
+               for f in self.process_faults):  # a role to restart checkpoints every step
+            (self.out / "checkpoints").mkdir(exist_ok=True)
+            argv += ["--checkpoint", str(self.out / "checkpoints" / f"{stem}.json")]
         return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
 
-    def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL) -> None:
+    def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL, resume: bool = False) -> None:
         env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
         if self.recording_id is not None:
             env[RECORDING_ID_ENV] = self.recording_id
-        with open(role.log_path, "wb") as log:
-            role.proc = subprocess.Popen(role.argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=log,
-                                         env=env, text=stdout is subprocess.PIPE)
-        self.roles.append(role)
+        with open(role.log_path, "ab" if resume else "wb") as log:
+            role.proc = subprocess.Popen([*role.argv, *(["--resume"] if resume else [])], stdin=subprocess.DEVNULL,
+                                         stdout=stdout, stderr=log, env=env, text=stdout is subprocess.PIPE)
+        if not resume:
+            self.roles.append(role)
+
+    def _restart(self, role: Role, after_s: float) -> None:
+        """Start ``role`` again from its checkpoint (``restart_after_s`` after it was killed)."""
+        with self._lock:
+            if self._stopping:
+                return
+            killed = role.proc
+            killed.wait()
+            self._spawn(role, resume=True)
+            role.earlier.append({"pid": killed.pid, "exit_code": killed.returncode, "replaced_by": role.proc.pid})
+            self.fault_log.append(f"{after_s:g} s later: restarted {role.label} from its checkpoint")
 
     def start(self) -> None:
         """Start every role at once (their imports overlap the server's); clients retry until it listens.
@@ -285,7 +305,7 @@ class Launcher:
             if server.proc.poll() is None or attempt == 2 or endpoint == self.listen:
                 raise RunError(f"the server did not start listening on {endpoint} ({self.tail(server)})")
             self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
-            self.roles = []
+            self.roles, self._stopping = [], False
 
     def _on_step(self, t: int) -> None:
         """Process faults of ``--faults`` (``[[process]]``), applied when the server reports step ``t``."""
@@ -298,6 +318,12 @@ class Launcher:
                 fault["_killed"] = True
                 role.proc.send_signal(signal.SIGKILL)
                 self.fault_log.append(f"step {t}: SIGKILL {role.label}")
+                after_s = fault.get("restart_after_s")
+                if after_s is not None:
+                    timer = threading.Timer(after_s, self._restart, args=(role, after_s))
+                    timer.daemon = True
+                    self._restarts.append(timer)
+                    timer.start()
             pause = fault.get("pause_at_step")
             if pause is not None and t >= pause and not fault.get("_paused"):
                 fault["_paused"] = True
@@ -335,6 +361,10 @@ class Launcher:
 
     def stop(self, *, grace_s: float = STOP_GRACE_S) -> None:
         """SIGTERM every role still running, SIGKILL what is left after ``grace_s``; reap all."""
+        with self._lock:  # no restart from now on
+            self._stopping = True
+            for timer in self._restarts:
+                timer.cancel()
         for role in self.roles:
             if role.proc.poll() is None:
                 try:
@@ -352,7 +382,9 @@ class Launcher:
             role.exit_code = role.proc.returncode
 
     def processes(self) -> list[dict]:
-        return [{"role": r.role, "id": r.id, "pid": r.proc.pid, "exit_code": r.proc.poll()} for r in self.roles]
+        """One entry per process started (a restarted role's killed incarnations name their successor)."""
+        return [{"role": r.role, "id": r.id, **entry} for r in self.roles
+                for entry in [*r.earlier, {"pid": r.proc.pid, "exit_code": r.proc.poll()}]]
 
     def failed(self) -> list[Role]:
         return [r for r in self.roles if r.proc.poll() != 0]

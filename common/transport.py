@@ -385,14 +385,16 @@ class Node:
             json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": self.step_cpu_s(), **extra}, handle)
 
     # -------------------------------------------------------------- joining
-    def join(self, *, role: str, node_id: int | None, timeout_s: float) -> JoinReply:
-        """Ask the server for the run config (retrying until it answers or ``timeout_s`` passes)."""
+    def join(self, *, role: str, node_id: int | None, timeout_s: float, patient: bool = False) -> JoinReply:
+        """Ask the server for the run config (retrying until it answers or ``timeout_s`` passes);
+        ``patient``: a refusal is retried too, until ``timeout_s`` (a restarted process, whose
+        previous incarnation the server may not have seen go yet)."""
         give_up = time.monotonic() + timeout_s
         request = JoinRequest(role=role, id=node_id)
         while True:
             oks, errors = self.query(self.keys.join, request, timeout_s=max(1.0, min(5.0, timeout_s)))
             refusals = [e for e in errors if e != "Timeout"]
-            if refusals:
+            if refusals and (not patient or time.monotonic() >= give_up):
                 raise RunError(f"the server refused to let {role} {node_id} join: {refusals[0][:200]}")
             for payload in oks:
                 self.received()
@@ -415,6 +417,7 @@ class Node:
 FAULT_CHANNELS = ("belief", "coverage", "report", "sense")
 PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s")
 REORDER_HOLD_MS = 20.0
+RESTARTABLE = ("searcher",)  # roles that resume from a checkpoint (common.checkpoint)
 
 
 def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]]:
@@ -452,7 +455,15 @@ def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]
         if entry["role"] == "searcher" and not isinstance(entry.get("id"), int):
             raise ConfigError(f"invalid faults: {where}.id = {entry.get('id')!r}: a searcher entry needs its integer id")
         if "restart_after_s" in entry:
-            raise ConfigError(f"invalid faults: {where}.restart_after_s: restarting a process is not supported yet")
+            after_s = entry["restart_after_s"]
+            if not isinstance(after_s, (int, float)) or isinstance(after_s, bool) or not 0 <= after_s <= 3600:
+                raise ConfigError(f"invalid faults: {where}.restart_after_s = {after_s!r}: must be seconds in [0, 3600]")
+            if entry.get("kill_at_step") is None:
+                raise ConfigError(f"invalid faults: {where}.restart_after_s: restarts a killed process; "
+                                  "it needs kill_at_step")
+            if entry["role"] not in RESTARTABLE:
+                raise ConfigError(f"invalid faults: {where}.restart_after_s: a {entry['role']} cannot be restarted "
+                                  f"(restartable: {', '.join(RESTARTABLE)})")
         for key in ("kill_at_step", "pause_at_step", "pause_steps"):
             value = entry.get(key)
             if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):

@@ -12,6 +12,13 @@ the order of :mod:`common.sim`. Per step ``t`` (on the broadcast ``b(t)``):
    (``sense``), publish the report; then publish the final coverage ``(t, round
    K)`` (the neighbours need it only at ``t + 1``: off the critical path).
 
+With ``--checkpoint FILE`` it writes its checkpoint at the end of every step
+(:mod:`common.checkpoint`: step, position, both random streams, the others' last
+known positions); with ``--resume`` too, a restarted searcher joins the running
+run again under its id, goes on from that checkpoint, and is counted again from
+the server's next broadcast on. Its first step back takes the others' positions
+from that broadcast (their earlier coverage messages went out before it was up).
+
 With ``--record DIR``, once the report is out (off the critical path), the
 searcher logs its position, track, coverage and, when it computed them this
 step, its lookahead values to its part of the run's Rerun recording, flushed.
@@ -28,8 +35,9 @@ import argparse
 import time
 
 from common.agents import SearcherModel, geometry_of, initial_positions
+from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, write_checkpoint
 from common.config import DEFAULTS
-from common.errors import DecodeError
+from common.errors import ConfigError, DecodeError
 from common.keys import Keys
 from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import (
@@ -54,7 +62,8 @@ class _Stopped(Exception):
 
 
 class Searcher:
-    def __init__(self, node: Node, config: dict, searcher_id: int, *, recorder=None):
+    def __init__(self, node: Node, config: dict, searcher_id: int, *, recorder=None,
+                 checkpoint: str | None = None, resume: dict | None = None):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
@@ -76,6 +85,12 @@ class Searcher:
         self.stop: Stop | None = None
         self.sent_report: Report | None = None
         self.decision_s = self.decision_cpu_s = 0.0  # time in model.propose (wall, this thread's CPU)
+        self.checkpoint = checkpoint
+        self.resumed = False  # resumed, and not yet stepped as a member since
+        if resume is not None:
+            self.model.restore(resume["model"])
+            self.last_final = {int(j): (t, tuple(pos)) for j, (t, *pos) in resume["last_final"].items()}
+            self.t, self.need_seq, self.resumed = resume["t"], self._seq(resume["t"], self.K) + 1, True
 
     def _seq(self, t: int, rnd: int) -> int:
         return t * (self.K + 1) + rnd
@@ -209,11 +224,18 @@ class Searcher:
         self.t = t
         deadline = time.monotonic() + belief.deadline_ms / 1000.0
         if self.id not in belief.members:
-            self.node.log(f"step {t}: the server does not count this searcher any more")
+            if not self.resumed:
+                self.node.log(f"step {t}: the server does not count this searcher any more")
             return False
         peers = [j for j in belief.members if j != self.id]
         if t > 0:
-            prev = self.wait_coverage(t - 1, K, peers, {j: self.last_final[j][1] for j in peers}, deadline)
+            if self.resumed:  # the peers' coverage of t - 1 went out before this process was up
+                known = {j: (r, c) for j, r, c in belief.positions}
+                prev = {j: known.get(j, self.last_final[j][1]) for j in peers}
+                self.need_seq = self._seq(t - 1, K) + 1
+                self.resumed = False
+            else:
+                prev = self.wait_coverage(t - 1, K, peers, {j: self.last_final[j][1] for j in peers}, deadline)
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
             intent = prev
             for rnd in range(K + 1):
@@ -251,6 +273,13 @@ class Searcher:
                                     values=move_values(previous, fresh, config=self.config))
         self.recorder.flush()
 
+    def save(self, t: int) -> None:
+        """The checkpoint of the end of step ``t`` (:mod:`common.checkpoint`)."""
+        write_checkpoint(self.checkpoint, {
+            "role": "searcher", "id": self.id, "run_id": self.keys.run_id, "t": t, "model": self.model.state(),
+            "last_final": {str(j): [tj, *pos] for j, (tj, pos) in self.last_final.items()},
+        })
+
     def run(self) -> None:
         try:
             while True:
@@ -258,8 +287,11 @@ class Searcher:
                     self.pump(None)
                 t = min(self.beliefs)
                 previous, values_before = self.model.position, self.model.last_values
-                if self.step(self.beliefs.pop(t)) and self.recorder is not None:
+                stepped = self.step(self.beliefs.pop(t))
+                if stepped and self.recorder is not None:
                     self.record(t, previous, values_before)
+                if stepped and self.checkpoint is not None:
+                    self.save(t)
                 for old in [s for s in self.beliefs if s <= t]:
                     del self.beliefs[old]
         except _Stopped:
@@ -273,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--join-timeout-ms", type=int, default=DEFAULTS["network"]["join_timeout_ms"],
                         help="how long to wait for the server at start")
     add_record_args(parser)
+    add_checkpoint_args(parser)
     return parser
 
 
@@ -282,6 +315,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _search(args: argparse.Namespace) -> int:
+    check_resume_args(args)
+    if args.resume and args.id is None:
+        raise ConfigError("--resume needs --id (the searcher to resume)")
+    resume = read_checkpoint(args.checkpoint, role="searcher", node_id=args.id, run_id=args.run_id) \
+        if args.resume else None
     loading = preload(warm_up, record=bool(args.record))
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
@@ -290,14 +328,16 @@ def _search(args: argparse.Namespace) -> int:
     try:
         with open_member(args, role="searcher", node_id=args.id, retry_s=timeout_s) as session:
             node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
-            reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s)
+            # resuming: until the server has seen the killed process go, it refuses the id as taken
+            reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s, patient=resume is not None)
             config = reply.config
             node.name = f"searcher {reply.id}"
             node.faults = load_faults(args.faults, seed=config["seed"], name=node.name)
             info["id"] = reply.id
             recorder = open_recorder(args, role="searcher", role_id=reply.id, config=config)
             loading.join()
-            searcher = Searcher(node, config, reply.id, recorder=recorder)
+            searcher = Searcher(node, config, reply.id, recorder=recorder, checkpoint=args.checkpoint,
+                                resume=resume)
             node.subscribe(keys.belief, "belief")
             node.subscribe(keys.coverage_all, "coverage", remote_only=True)
             node.subscribe(keys.stop, "stop")

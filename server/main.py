@@ -72,6 +72,8 @@ class Server:
         self.alive: set[int] = set()
         self.lost: set[int] = set()
         self.handed: set[int] = set()
+        self.rejoining: set[int] = set()  # lost searchers the server let join again (a restarted process)
+        self.back: set[int] = set()  # ... whose token is back: counted again from the next broadcast
         self.target_alive = False
         start = initial_positions(config)
         self.last = {sid: (0, start[sid]) for sid in self.ids}  # last known (t, position)
@@ -153,10 +155,16 @@ class Server:
         elif role == "searcher":
             if node_id not in self.ids:
                 self.node.reject(f"liveliness token of unknown searcher {node_id}")
+            elif alive and node_id in self.rejoining:
+                self.rejoining.discard(node_id)
+                self.back.add(node_id)
+                self.node.log(f"searcher {node_id} joined again; it is counted from step {self.t + 1} on")
             elif alive and node_id in self.lost:
                 self.node.log(f"searcher {node_id} is back but was lost; it stays out of the run")
             elif alive:
                 self.alive.add(node_id)
+            elif node_id in self.back:
+                self.back.discard(node_id)
             elif node_id in self.alive:
                 self.alive.discard(node_id)
                 self.lost.add(node_id)
@@ -188,7 +196,9 @@ class Server:
         if sid not in self.ids:
             node.reply_error(query, f"searcher id {sid} is not in the run's config (ids {self.ids})")
             return
-        if sid in self.handed or sid in self.alive or sid in self.lost or self.t >= 0:
+        if self.t >= 0 and sid in self.lost and sid not in self.back:
+            self.rejoining.add(sid)  # a searcher that went away joins again (restarted from its checkpoint)
+        elif sid in self.handed or sid in self.alive or sid in self.lost or self.t >= 0:
             node.reply_error(query, f"searcher {sid} cannot join now (taken, lost, or the run has started)")
             return
         self.handed.add(sid)
@@ -282,6 +292,9 @@ class Server:
                 done = record["detected"] or t + 1 >= config["max_steps"]
                 if not done:
                     self.t, self.reports, self.truth = t + 1, {}, None
+                    self.lost -= self.back  # the searchers that joined again are members from here on
+                    self.alive |= self.back
+                    self.back.clear()
                     self.broadcast(t + 1)
                 trace.write(record)
                 if self.recorder is not None:  # main thread (rerun's set_time is thread-local)

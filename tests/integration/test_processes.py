@@ -13,6 +13,7 @@ import pytest
 
 from common import config as config_mod
 from common.commands.sim import run_sim
+from common.rng import streams
 from common.trace import read_trace, step_lines
 
 from .conftest import (
@@ -202,6 +203,61 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     assert all(o is not None for o in obs_1[:4]) and obs_1[-1] is None
 
 
+def _sensor_bits(seed: int, sid: int, steps: list[dict], pd: float, pf: float):
+    """Searcher ``sid``'s report bits for ``steps`` as its sensor stream would draw them, in order
+    (``common.agents.SearcherModel.sense``), from a stream started fresh from ``seed``."""
+    rng = streams(seed, [0, 1, 2]).searcher_sensor[sid]
+    out = []
+    for step in steps:
+        obs = next(s["obs"] for s in step["searchers"] if s["id"] == sid)
+        target = step["target"]
+        draws = rng.random(len(obs))
+        out.append([int(d < (pd if [r, c] == target else pf)) for d, (r, c, _) in zip(draws, obs)])
+    return out
+
+
+def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
+    """[[process]] kill_at_step + restart_after_s: the searcher is killed, started again with --resume,
+    joins again and reports to the end; its sensor stream goes on from its checkpoint, not from the seed."""
+    faults = tmp_path / "faults.toml"
+    faults.write_text('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 3\nrestart_after_s = 0.2\n')
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults), "--seed", "7",
+                             *set_args(*LONG, "max_steps=2500")), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr  # the restarted searcher ended well: no role failed
+    summary = json.loads((out / "summary.json").read_text())
+    ones = [p for p in summary["processes"] if p["role"] == "searcher" and p["id"] == 1]
+    assert [p["exit_code"] for p in ones] == [-9, 0] and ones[0]["replaced_by"] == ones[1]["pid"]
+    assert summary["process_faults"] == ["step 3: SIGKILL searcher 1",
+                                         "0.2 s later: restarted searcher 1 from its checkpoint"]
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 2500
+    entries = [next(s for s in step["searchers"] if s["id"] == 1) for step in steps]
+    gone = next(k for k, e in enumerate(entries) if e["obs"] is None)
+    back = next((k for k in range(gone, len(steps)) if entries[k]["obs"] is not None), None)
+    assert gone >= 3 and back is not None, "searcher 1 was not back before the run ended"
+    assert all(e["obs"] is None and e["pos"] == entries[gone - 1]["pos"] for e in entries[gone:back])
+    assert all(e["obs"] is not None for e in entries[back:])  # a member again, to the end
+    assert max(abs(a - b) for a, b in zip(entries[back]["pos"], entries[gone - 1]["pos"])) <= 1
+    assert "searcher 1 joined again" in (out / "logs" / "server.log").read_text()
+    # Its sensor stream: the bits before the kill are the seed's stream; after the restart they go on from
+    # the checkpoint's state. The checkpoint is of the end of step gone - 1, or of gone - 2 if the process
+    # was killed between sending its report and writing its checkpoint (then that step's draws come again).
+    header = json.loads((out / "trace.jsonl").read_text().splitlines()[0])
+    spec = next(s for s in header["config"]["searchers"] if s["id"] == 1)
+    before, after = ([[o for _, _, o in e["obs"]] for e in part] for part in (entries[:gone], entries[back:]))
+
+    def drawn(*parts):
+        return _sensor_bits(7, 1, [step for part in parts for step in part], spec["pd"], spec["pf"])
+
+    assert before + after == drawn(steps[:gone], steps[back:]) or \
+        before[:-1] + after == drawn(steps[:gone - 1], steps[back:])
+    assert after != drawn(steps[back:])  # the control: a stream started again from the seed differs
+    checkpoint = json.loads((out / "checkpoints" / "searcher-1.json").read_text())
+    assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
+
+
 def test_a_dead_target_fails_the_run(tmp_path):
     faults = tmp_path / "faults.toml"
     faults.write_text('[[process]]\nrole = "target"\nkill_at_step = 2\n')
@@ -216,3 +272,17 @@ def test_a_dead_target_fails_the_run(tmp_path):
     assert all(code == 0 for (r, _), code in codes.items() if r == "searcher")  # told to stop, not crashed
     _, steps, end = read_trace(out / "trace.jsonl")
     assert end is None and 3 <= len(steps) < 500
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--id", "1", "--resume"], "--resume needs --checkpoint FILE"),
+    (["--resume", "--checkpoint", "c.json"], "--resume needs --id"),
+    (["--id", "1", "--resume", "--checkpoint", "missing.json"], "no checkpoint at missing.json"),
+])
+def test_a_bad_resume_is_one_line_and_exit_code_2(extra, message, tmp_path):
+    (tmp_path / "c.json").write_text("{}")
+    run = subprocess.run(role("searcher", "--connect", f"tcp/127.0.0.1:{free_port()}", *extra), cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"searcher {1 if '1' in extra else '?'}: ") and message in lines[0]

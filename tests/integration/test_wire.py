@@ -184,12 +184,18 @@ def test_faults_file_is_validated(tmp_path):
     messages, processes = read_faults_file(str(path))
     assert messages["report"]["drop"] == 0.5 and messages["report"]["delay_ms"] == 3.0
     assert processes == [{"role": "searcher", "id": 1, "kill_at_step": 4}]
+    path.write_text("[[process]]\nrole = \"searcher\"\nid = 0\nkill_at_step = 2\nrestart_after_s = 0.5\n")
+    assert read_faults_file(str(path))[1] == [{"role": "searcher", "id": 0, "kill_at_step": 2, "restart_after_s": 0.5}]
     for text, match in [
         ("[messages.radio]\ndrop = 0.1\n", "unknown channel"),
         ("[messages.report]\ndrop = 1.5\n", r"messages.report.drop = 1.5"),
         ("[messages.report]\nloss = 0.1\n", "unknown key"),
         ("[[process]]\nrole = \"searcher\"\n", "needs its integer id"),
         ("[[process]]\nrole = \"target\"\npause_at_step = 3\n", "go together"),
+        ("[[process]]\nrole = \"searcher\"\nid = 1\nrestart_after_s = 1\n", "needs kill_at_step"),
+        ("[[process]]\nrole = \"searcher\"\nid = 1\nkill_at_step = 2\nrestart_after_s = -1\n",
+         r"restart_after_s = -1: must be seconds"),
+        ("[[process]]\nrole = \"target\"\nkill_at_step = 2\nrestart_after_s = 1\n", "a target cannot be restarted"),
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=match):

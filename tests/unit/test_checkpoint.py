@@ -1,0 +1,76 @@
+"""Checkpoints (common/checkpoint.py): a model restored from its file goes on exactly as if never stopped."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from common.agents import SearcherModel
+from common.checkpoint import read_checkpoint, write_checkpoint
+from common.errors import ConfigError
+from common.rng import streams
+from common.sim import Simulation
+from common.trace import dumps
+
+
+def _restarted_searcher(sim: Simulation, sid: int, path) -> SearcherModel:
+    """A new process's searcher ``sid``: fresh streams from the seed, then the checkpoint of the old one."""
+    write_checkpoint(path, {"role": "searcher", "id": sid, "run_id": "r", "state": sim.searchers[sid].state()})
+    config = sim.config
+    rngs = streams(config["seed"], [s["id"] for s in config["searchers"]])
+    fresh = SearcherModel(config=config, searcher_id=sid, policy_rng=rngs.searcher_policy[sid],
+                          sensor_rng=rngs.searcher_sensor[sid])
+    fresh.restore(read_checkpoint(path, role="searcher", node_id=sid, run_id="r")["state"])
+    return fresh
+
+
+@pytest.mark.parametrize("policy", ["lookahead", "greedy", "max_coverage"])
+def test_a_searcher_restored_from_its_checkpoint_changes_nothing(policy, tiny_config, value_for, tmp_path):
+    config = tiny_config(f'searcher_policy="{policy}"', "searchers.count=3", "max_steps=25", "alpha=0.01", seed=3)
+    value = value_for(config)
+    plain = [dumps(r) for r in Simulation(config, value).records()]
+    sim = Simulation(config, value)
+    lines = []
+    for t, record in enumerate(sim.records()):
+        lines.append(dumps(record))
+        if t in (4, 11):  # "killed" after step t and restarted from the checkpoint of its end
+            sim.searchers[1] = _restarted_searcher(sim, 1, tmp_path / "searcher-1.json")
+    assert len(plain) > 12
+    assert lines == plain
+    # the control: a searcher restarted with fresh streams and no checkpoint changes the run
+    sim = Simulation(config, value)
+    rngs = streams(config["seed"], [0, 1, 2])
+    lines = []
+    for t, record in enumerate(sim.records()):
+        lines.append(dumps(record))
+        if t == 4:
+            position = sim.searchers[1].position
+            sim.searchers[1] = SearcherModel(config=config, searcher_id=1, policy_rng=rngs.searcher_policy[1],
+                                             sensor_rng=rngs.searcher_sensor[1])
+            sim.searchers[1].position = position
+    assert lines != plain
+
+
+def test_a_checkpoint_is_replaced_whole(tmp_path):
+    path = tmp_path / "c.json"
+    write_checkpoint(path, {"role": "searcher", "id": 2, "run_id": "r", "t": 1})
+    write_checkpoint(path, {"role": "searcher", "id": 2, "run_id": "r", "t": 2})
+    assert read_checkpoint(path, role="searcher", node_id=2, run_id="r")["t"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.json"]  # no temporary file left
+
+
+@pytest.mark.parametrize("content, match", [
+    (None, "no checkpoint at"),
+    ("{not json", "cannot read the checkpoint"),
+    (json.dumps({"version": 99, "role": "searcher", "id": 2, "run_id": "r"}), "not an mts checkpoint of version 1"),
+    (json.dumps([1, 2]), "not an mts checkpoint"),
+    (json.dumps({"version": 1, "role": "searcher", "id": 3, "run_id": "r"}), "checkpoint of searcher 3 in run r"),
+    (json.dumps({"version": 1, "role": "searcher", "id": 2, "run_id": "other"}), "in run other, not of searcher 2"),
+])
+def test_a_bad_checkpoint_is_one_clear_error(content, match, tmp_path):
+    path = tmp_path / "c.json"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(ConfigError, match=match):
+        read_checkpoint(path, role="searcher", node_id=2, run_id="r")
