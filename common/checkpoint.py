@@ -7,7 +7,10 @@ previous step's checkpoint or this one's, never a partial file. Started again
 with ``--checkpoint FILE --resume`` it reads the file back and goes on from it.
 
 The file is not fsync'ed: it guards against a crashed or killed process, not
-against the machine losing power.
+against the machine losing power. DESIGN.md 7 has every process checkpoint
+every step; here only a role given ``--checkpoint`` does (in ``mts run``, the
+roles that a ``restart_after_s`` fault names), so that runs without restarts
+pay nothing for it.
 """
 
 from __future__ import annotations

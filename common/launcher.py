@@ -170,6 +170,7 @@ class Role:
     proc: subprocess.Popen | None = None
     exit_code: int | None = None
     earlier: list[dict] = field(default_factory=list)  # killed and restarted incarnations
+    restart_pending: bool = False  # killed, to be started again
 
     @property
     def label(self) -> str:
@@ -253,11 +254,20 @@ class Launcher:
             argv += ["--record", str(self.out)]
         if self.secure is not None:
             argv += ["--secure", self.secure]
-        if any(f["role"] == role and f.get("id") == node_id and f.get("restart_after_s") is not None
-               for f in self.process_faults):  # a role to restart checkpoints every step
+        if self._restart_after(role, node_id) is not None:  # a role to restart checkpoints every step
             (self.out / "checkpoints").mkdir(exist_ok=True)
             argv += ["--checkpoint", str(self.out / "checkpoints" / f"{stem}.json")]
+        server_after_s, target_after_s = self._restart_after("server", None), self._restart_after("target", None)
+        if role != "server" and server_after_s is not None:  # the members wait for the restarted server
+            argv += ["--wait-server-s", f"{server_after_s + self.join_timeout_s:g}"]
+        if role == "server" and target_after_s is not None:  # the server waits for the restarted target
+            argv += ["--wait-target-s", f"{target_after_s + self.join_timeout_s:g}"]
         return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
+
+    def _restart_after(self, role: str, node_id: int | None) -> float | None:
+        """The ``restart_after_s`` of the fault that kills this role, if any."""
+        return next((f["restart_after_s"] for f in self.process_faults
+                     if f["role"] == role and f.get("id") == node_id and f.get("restart_after_s") is not None), None)
 
     def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL, resume: bool = False) -> None:
         env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
@@ -276,7 +286,12 @@ class Launcher:
                 return
             killed = role.proc
             killed.wait()
-            self._spawn(role, resume=True)
+            if role.role == "server":  # the launcher reads its endpoint, readiness and status lines
+                self._spawn(role, resume=True, stdout=subprocess.PIPE)
+                self._read(role)
+            else:
+                self._spawn(role, resume=True)
+            role.restart_pending = False
             role.earlier.append({"pid": killed.pid, "exit_code": killed.returncode, "replaced_by": role.proc.pid})
             self.fault_log.append(f"{after_s:g} s later: restarted {role.label} from its checkpoint")
 
@@ -294,8 +309,7 @@ class Launcher:
                 "--out", str(self.out), "--listen", endpoint, "--status", *self.config_argv,
             ])
             self._spawn(server, stdout=subprocess.PIPE)
-            threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out, self._on_step),
-                             daemon=True).start()
+            self._read(server)
             connect = ["--connect", _connectable(endpoint)]
             self._spawn(self._role("target", None, "target", connect))
             for sid in self.searcher_ids:
@@ -307,6 +321,10 @@ class Launcher:
             self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
             self.roles, self._stopping = [], False
 
+    def _read(self, server: Role) -> None:
+        threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out, self._on_step),
+                         daemon=True).start()
+
     def _on_step(self, t: int) -> None:
         """Process faults of ``--faults`` (``[[process]]``), applied when the server reports step ``t``."""
         for fault in self.process_faults:
@@ -316,9 +334,10 @@ class Launcher:
                 continue
             if fault.get("kill_at_step") is not None and t >= fault["kill_at_step"] and not fault.get("_killed"):
                 fault["_killed"] = True
+                after_s = fault.get("restart_after_s")
+                role.restart_pending = after_s is not None  # before the kill: wait() must not end the run
                 role.proc.send_signal(signal.SIGKILL)
                 self.fault_log.append(f"step {t}: SIGKILL {role.label}")
-                after_s = fault.get("restart_after_s")
                 if after_s is not None:
                     timer = threading.Timer(after_s, self._restart, args=(role, after_s))
                     timer.daemon = True
@@ -344,11 +363,13 @@ class Launcher:
     def wait(self, on_status: Callable[[], None] | None = None) -> None:
         """Wait for the server; then give the others ``STOP_GRACE_S`` to exit, then stop them."""
         server = self.roles[0]
-        while server.proc.poll() is None:
+        while server.proc.poll() is None or server.restart_pending:  # (a killed server to restart: wait)
             if on_status is not None:
                 on_status()
             try:
                 server.proc.wait(timeout=0.25)  # launcher only: refresh the status line
+                if server.restart_pending:
+                    time.sleep(0.05)  # killed, not yet started again
             except subprocess.TimeoutExpired:
                 pass
         give_up = time.monotonic() + STOP_GRACE_S
@@ -365,6 +386,8 @@ class Launcher:
             self._stopping = True
             for timer in self._restarts:
                 timer.cancel()
+            for role in self.roles:
+                role.restart_pending = False
         for role in self.roles:
             if role.proc.poll() is None:
                 try:

@@ -88,19 +88,35 @@ def end_record(*, steps: int, detected_at: int | None, correct: bool | None) -> 
 
 
 class TraceWriter:
-    """Appends whole lines to ``trace.jsonl`` and flushes each (``with TraceWriter(path) as w:``)."""
+    """Appends whole lines to ``trace.jsonl`` and flushes each (``with TraceWriter(path) as w:``).
 
-    def __init__(self, path: str | Path, *, append: bool = False):
+    ``resume_at_byte``: go on with an existing trace (a restarted server), cut back to
+    that size first, which drops whatever the killed process wrote after its
+    checkpoint (a partial line, or the step it must do again).
+    """
+
+    def __init__(self, path: str | Path, *, resume_at_byte: int | None = None):
         self.path = Path(path)
-        self._handle = open(self.path, "a" if append else "w", encoding="utf-8")
+        if resume_at_byte is None:
+            self._handle = open(self.path, "w", encoding="utf-8")
+            return
+        try:
+            self._handle = open(self.path, "a", encoding="utf-8")
+        except OSError as exc:
+            raise DecodeError(f"cannot go on with the trace {self.path}: {exc.strerror or exc}") from None
+        size = self.size()
+        if size < resume_at_byte:
+            self._handle.close()
+            raise DecodeError(f"{self.path} is shorter ({size} bytes) than its checkpoint says ({resume_at_byte} bytes)")
+        self._handle.truncate(resume_at_byte)
 
     def write(self, record: dict) -> None:
         self._handle.write(dumps(record) + "\n")
         self._handle.flush()
 
-    def sync(self) -> None:
-        self._handle.flush()
-        os.fsync(self._handle.fileno())
+    def size(self) -> int:
+        """Bytes in the file (every line written so far)."""
+        return os.fstat(self._handle.fileno()).st_size
 
     def close(self) -> None:
         self._handle.close()

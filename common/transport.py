@@ -153,6 +153,9 @@ def add_endpoint_args(parser, *, server: bool) -> None:
         parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                             help="endpoints this role also listens on, as a client of the router (default: with "
                                  "the server on this host, a free loopback port, to link the roles directly)")
+        parser.add_argument("--wait-server-s", type=float, default=0.0, metavar="S",
+                            help="when the server's liveliness token goes, wait up to S seconds for it to come "
+                                 "back (a restarted server) before giving up (default 0: give up at once)")
     parser.add_argument("--secure", metavar="DIR",
                         help="secure mode: TLS with this role's certificate from DIR (mts security init) and, on the "
                              "server, access control; tcp/ endpoints become tls/")
@@ -176,6 +179,8 @@ class Node:
         self._handles: list[Any] = []
         self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
         self._cpu_at_steps: float | None = None  # process CPU time when the steps began
+        self.wait_server_s = 0.0  # a member: how long a lost server may take to come back
+        self._server_lost_at: float | None = None
 
     # -------------------------------------------------------------- receiving
     def subscribe(self, key: str, tag: str, *, remote_only: bool = False) -> None:
@@ -221,9 +226,17 @@ class Node:
         """:meth:`liveliness` for a searcher or the target, which cannot go on without the server:
         :class:`RunError` when the server's token goes."""
         change = self.liveliness(key, alive)
-        if change is not None and change[0] == "server" and not alive:
+        if change is None or change[0] != "server":
+            return change
+        if alive and self._server_lost_at is not None:
+            self.log(f"the server is back after {time.monotonic() - self._server_lost_at:.1f} s")
+            self._server_lost_at = None
+        elif not alive and self.wait_server_s <= 0:
             raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
                            "or cut off)")
+        elif not alive:
+            self.log(f"lost the server; waiting up to {self.wait_server_s:g} s for it to come back")
+            self._server_lost_at = time.monotonic()
         return change
 
     def wait_queryable(self, key: str, *, timeout_s: float) -> bool:
@@ -248,7 +261,16 @@ class Node:
         self._handles.append(self.session.liveliness().declare_token(self.keys.alive(role, node_id)))
 
     def next_event(self, timeout_s: float | None):
-        """The next inbox entry, or None after ``timeout_s`` (None: wait forever)."""
+        """The next inbox entry, or None after ``timeout_s`` (None: wait forever).
+
+        A member that lost the server (:meth:`member_liveliness`) waits at most until
+        ``wait_server_s`` has passed since, then raises :class:`RunError`."""
+        if self._server_lost_at is not None:
+            remaining = self._server_lost_at + self.wait_server_s - time.monotonic()
+            if remaining <= 0:
+                raise RunError(f"lost the server: its liveliness token went and did not come back within "
+                               f"{self.wait_server_s:g} s")
+            timeout_s = remaining if timeout_s is None else min(timeout_s, remaining)
         if self.faults is not None:
             self.faults.release_due()
             wake = self.faults.next_due_s()
@@ -417,7 +439,7 @@ class Node:
 FAULT_CHANNELS = ("belief", "coverage", "report", "sense")
 PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s")
 REORDER_HOLD_MS = 20.0
-RESTARTABLE = ("searcher",)  # roles that resume from a checkpoint (common.checkpoint)
+RESTARTABLE = ("server", "target", "searcher")  # roles that resume from a checkpoint (common.checkpoint)
 
 
 def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]]:

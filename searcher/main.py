@@ -57,6 +57,10 @@ from common.rng import streams
 from common.transport import Node, add_endpoint_args, load_faults, open_member
 
 
+KEEP_REPORTS = 2  # a restarted server may do the step before the current one again
+SENSE_RETRY_S = 0.02  # no target answers the sense query (one is restarting): ask again after this
+
+
 class _Stopped(Exception):
     """The server said stop (or went away) in the middle of a step."""
 
@@ -83,7 +87,7 @@ class Searcher:
         self.peers_gone: set[int] = set()  # peers whose token went (never waited for again)
         self.t = -1
         self.stop: Stop | None = None
-        self.sent_report: Report | None = None
+        self.sent_reports: dict[int, Report] = {}  # the last KEEP_REPORTS steps' reports, by step
         self.decision_s = self.decision_cpu_s = 0.0  # time in model.propose (wall, this thread's CPU)
         self.checkpoint = checkpoint
         self.resumed = False  # resumed, and not yet stepped as a member since
@@ -113,13 +117,17 @@ class Searcher:
             Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids))
         if msg is None:
             return
-        if msg.t < self.t:
-            node.late()
-        elif msg.t == self.t or msg.t in self.beliefs:
-            node.duplicate()
-            if self.sent_report is not None and self.sent_report.t == msg.t:
-                # a re-sent broadcast gets the cached report (idempotence by (t, id))
-                node.publish(self.keys.report(self.id), self.sent_report, channel="report")
+        if msg.t <= self.t or msg.t in self.beliefs:
+            # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
+            # or a restarted server does that step again
+            sent = self.sent_reports.get(msg.t)
+            if sent is not None:
+                node.duplicate()
+                node.publish(self.keys.report(self.id), sent, channel="report")
+            elif msg.t < self.t:
+                node.late()
+            else:
+                node.duplicate()
         else:
             self.beliefs[msg.t] = msg
 
@@ -190,21 +198,26 @@ class Searcher:
         return {j: self.buffer.get((t, rnd, j), fallback[j]) for j in peers}
 
     def sense(self, t: int, cells, deadline: float) -> list[int] | None:
-        """The target's presence answer for ``cells`` at ``t`` (None if it never comes)."""
+        """The target's presence answer for ``cells`` at ``t`` (None if it never comes by the deadline).
+
+        No reply at all means no target answers now (a restarted one is on its way): the query is
+        asked again every ``SENSE_RETRY_S`` until the deadline, handling events meanwhile."""
         query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells))
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            return None
-        oks, errors = self.node.query(self.keys.sense, query, timeout_s=remaining)
-        for payload in oks:
-            self.node.received()
-            try:
-                reply = SenseReply.from_msgpack(payload)
-                check_sense_reply(reply, t=t, searcher_id=self.id, n_cells=len(cells))
-            except DecodeError as exc:
-                self.node.reject(str(exc))
-                continue
-            return list(reply.presence)
+        errors: list[str] = []
+        while (remaining := deadline - time.monotonic()) > 0:
+            oks, errors = self.node.query(self.keys.sense, query, timeout_s=remaining)
+            for payload in oks:
+                self.node.received()
+                try:
+                    reply = SenseReply.from_msgpack(payload)
+                    check_sense_reply(reply, t=t, searcher_id=self.id, n_cells=len(cells))
+                except DecodeError as exc:
+                    self.node.reject(str(exc))
+                    continue
+                return list(reply.presence)
+            if oks or errors:  # an invalid answer, a refusal or a timeout: asking again would not help
+                break
+            self.pump(min(SENSE_RETRY_S, max(deadline - time.monotonic(), 0.0)))
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
         return None
 
@@ -250,8 +263,9 @@ class Searcher:
         presence = self.sense(t, cells, deadline)
         if presence is not None:
             bits = model.sense(presence)
-            self.sent_report = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
-            self.node.publish(self.keys.report(self.id), self.sent_report, channel="report")
+            report = self.sent_reports[t] = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
+            self.node.publish(self.keys.report(self.id), report, channel="report")
+            self.sent_reports.pop(t - KEEP_REPORTS, None)
         # After the report: the neighbours need it only at t + 1, and the server is waiting for the report.
         self.node.publish(self.keys.coverage(self.id), Coverage(t=t, id=self.id, round=K, pos=position),
                           channel="coverage")
@@ -328,6 +342,7 @@ def _search(args: argparse.Namespace) -> int:
     try:
         with open_member(args, role="searcher", node_id=args.id, retry_s=timeout_s) as session:
             node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
+            node.wait_server_s = args.wait_server_s
             # resuming: until the server has seen the killed process go, it refuses the id as taken
             reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s, patient=resume is not None)
             config = reply.config

@@ -10,6 +10,16 @@ missing report is missing evidence, ``obs: null``, at the last known position),
 broadcast ``b(t+1)`` and only then write the trace line (and, with ``--record
 DIR``, log the step to its part of the run's Rerun recording, flushed), so the
 searchers decide while the line is serialised and the step logged.
+
+With ``--checkpoint FILE`` the server writes its checkpoint after each step's
+trace line (:mod:`common.checkpoint`: the beliefs, the members, the last known
+positions, the trace's size), before its status line, so "status t" means step
+``t`` is on disk. Restarted with ``--resume`` it listens on the same endpoint,
+cuts the trace back to the checkpoint's size, waits for the members to be seen
+again and broadcasts the next step again. Its peers keep their last reports and
+truths, so a re-sent broadcast gets the same answers: the trace of a run whose
+server was killed and restarted is byte-identical to an uninterrupted one's, as
+long as the members waited (``--wait-server-s``).
 """
 
 from __future__ import annotations
@@ -23,6 +33,7 @@ from functools import partial
 from pathlib import Path
 
 from common.agents import ServerModel, geometry_of, initial_positions
+from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, write_checkpoint
 from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
 from common.errors import DecodeError, RunError
 from common.keys import Keys
@@ -57,7 +68,7 @@ STOP_WAIT_S = 5.0
 
 class Server:
     def __init__(self, node: Node, config: dict, value: TargetValue, out: Path, *, status: bool,
-                 recorder=None):
+                 recorder=None, checkpoint: str | None = None, resume: dict | None = None):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
@@ -75,6 +86,8 @@ class Server:
         self.rejoining: set[int] = set()  # lost searchers the server let join again (a restarted process)
         self.back: set[int] = set()  # ... whose token is back: counted again from the next broadcast
         self.target_alive = False
+        self.target_lost_at: float | None = None
+        self.wait_target_s = 0.0  # how long a lost target may take to come back (a restarted one)
         start = initial_positions(config)
         self.last = {sid: (0, start[sid]) for sid in self.ids}  # last known (t, position)
         self.truth_last = None
@@ -82,6 +95,12 @@ class Server:
         self.reports: dict[int, Report] = {}
         self.truth: Truth | None = None
         self.finishing = False
+        self.checkpoint, self.resume = checkpoint, resume
+        if resume is not None:
+            self.model.restore(resume["model"])
+            self.last = {int(j): (tj, tuple(pos)) for j, (tj, *pos) in resume["last"].items()}
+            self.truth_last = (resume["truth_last"][0], tuple(resume["truth_last"][1:]))
+            self.lost = set(resume["lost"])
 
     # ------------------------------------------------------------ events
     def handle(self, event) -> None:
@@ -149,9 +168,16 @@ class Server:
             return
         role, node_id = change
         if role == "target":
+            back = alive and not self.target_alive and self.target_lost_at is not None
             self.target_alive = alive
             if not alive and self.t >= 0 and not self.finishing:
+                self.target_lost_at = time.monotonic()
                 self.node.log(f"the target's liveliness token is gone at step {self.t}")
+            elif back and not self.finishing:
+                self.target_lost_at = None
+                if self.truth is None:  # the restarted target waits for b(t): send it again
+                    self.node.log(f"the target is back; broadcasting b({self.t}) again")
+                    self.broadcast(self.t)
         elif role == "searcher":
             if node_id not in self.ids:
                 self.node.reject(f"liveliness token of unknown searcher {node_id}")
@@ -206,10 +232,10 @@ class Server:
         node.reply(query, self.keys.join, JoinReply(role="searcher", id=sid, config=self.config, pd=pd, pf=pf))
 
     # ------------------------------------------------------------ the run
-    def wait_for_members(self) -> None:
-        """Until every configured searcher and the target are alive, or ``join_timeout_ms`` passes."""
+    def wait_for_members(self, expected: set[int]) -> None:
+        """Until the ``expected`` searchers and the target are alive, or ``join_timeout_ms`` passes."""
         give_up = time.monotonic() + self.config["network"]["join_timeout_ms"] / 1000.0
-        while not (self.target_alive and self.alive >= set(self.ids)):
+        while not (self.target_alive and self.alive >= expected):
             remaining = give_up - time.monotonic()
             if remaining <= 0:
                 break
@@ -218,8 +244,8 @@ class Server:
                 self.handle(event)
         if not self.target_alive:
             raise RunError("no target joined within network.join_timeout_ms")
-        missing = sorted(set(self.ids) - self.alive)
-        if len(missing) == len(self.ids):
+        missing = sorted(expected - self.alive)
+        if len(missing) == len(expected):
             raise RunError("no searcher joined within network.join_timeout_ms")
         if missing:
             self.node.log(f"searchers {missing} did not join in time; the run starts without them")
@@ -251,7 +277,15 @@ class Server:
                     self.node.log(f"step {t}: no report from searchers {missing} by the deadline")
                 return
             if self.truth is None and not self.target_alive:
-                raise RunError(f"the target process is gone (step {t})")
+                away_s = now - (self.target_lost_at or now)
+                if away_s >= self.wait_target_s:
+                    raise RunError(f"the target process is gone (step {t})" + (
+                        f" and did not come back within {self.wait_target_s:g} s" if self.wait_target_s > 0 else ""))
+                event = self.node.next_event(self.wait_target_s - away_s)
+                if event is not None:
+                    self.handle(event)
+                deadline = time.monotonic() + self.deadline_s  # the step's deadline runs from the target's return
+                continue
             if now >= deadline:
                 if resent >= MAX_RESENDS:
                     raise RunError(f"no truth from the target for step {t} after {resent} broadcasts")
@@ -264,19 +298,34 @@ class Server:
             if event is not None:
                 self.handle(event)
 
+    def save(self, t: int, *, trace_bytes: int, wall_s: float) -> None:
+        """The checkpoint of the end of step ``t`` (:mod:`common.checkpoint`), once ``b(t+1)`` is out."""
+        write_checkpoint(self.checkpoint, {
+            "role": "server", "id": None, "run_id": self.keys.run_id, "t": t, "model": self.model.state(),
+            "last": {str(j): [tj, *pos] for j, (tj, pos) in self.last.items()},
+            "truth_last": [self.truth_last[0], *self.truth_last[1]], "members": sorted(self.alive),
+            "lost": sorted(self.lost), "trace_bytes": trace_bytes, "wall_s": wall_s,
+        })
+
     def run(self) -> dict:
-        config = self.config
-        with TraceWriter(self.out / "trace.jsonl") as trace:
-            trace.write(header_record(config, mode="run", target_table=self.value.config_hash,
-                                      run_id=self.keys.run_id))
-            self.wait_for_members()
+        config, resume = self.config, self.resume
+        with TraceWriter(self.out / "trace.jsonl",
+                         resume_at_byte=None if resume is None else resume["trace_bytes"]) as trace:
+            if resume is None:
+                trace.write(header_record(config, mode="run", target_table=self.value.config_hash,
+                                          run_id=self.keys.run_id))
+                self.wait_for_members(set(self.ids))
+                t = 0
+            else:  # the members of the step to do again; any other is (or stays) lost
+                self.wait_for_members(set(resume["members"]))
+                t = resume["t"] + 1
+                self.node.log(f"resumed from the checkpoint of step {resume['t']}; broadcasting b({t}) again")
             self.announce("ready")
-            start = time.perf_counter()
+            start = time.perf_counter() - (0.0 if resume is None else resume["wall_s"])
             detected_at = correct = None
-            t = 0
-            self.t = 0
+            self.t = t
             self.node.steps_begin()
-            self.broadcast(0)
+            self.broadcast(t)
             while True:
                 self.collect(t)
                 reports = {}
@@ -300,6 +349,8 @@ class Server:
                 if self.recorder is not None:  # main thread (rerun's set_time is thread-local)
                     self.recorder.server_step(record)
                     self.recorder.flush()  # before the status line: "status t" means step t is on disk
+                if self.checkpoint is not None and not done:
+                    self.save(t, trace_bytes=trace.size(), wall_s=time.perf_counter() - start)
                 if self.status:
                     self.announce("status " + json.dumps({
                         "t": t, "entropy": record["entropy"], "max_cell_entropy": record["max_cell_entropy"],
@@ -341,7 +392,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_endpoint_args(parser, server=True)
     parser.add_argument("--out", metavar="DIR", help="run directory (default: a new folder under runs/)")
     parser.add_argument("--status", action="store_true", help="print one status line per step on stdout")
+    parser.add_argument("--wait-target-s", type=float, default=0.0, metavar="S",
+                        help="when the target's liveliness token goes, wait up to S seconds for it to come back "
+                             "(a restarted target) before the run fails (default 0: fail at once)")
     add_record_args(parser)
+    add_checkpoint_args(parser)
     return parser
 
 
@@ -351,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    check_resume_args(args)
+    resume = read_checkpoint(args.checkpoint, role="server", run_id=args.run_id) if args.resume else None
     loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
     config = resolve_config(args)
     keys = Keys(args.run_id)
@@ -361,8 +418,9 @@ def _serve(args: argparse.Namespace) -> int:
     value = target_value(config, quiet=True)
     node = recorder = None
     try:
+        # resuming: the killed process's listening port may take a moment to be free again
         with open_session(mode="router", listen=args.listen, connect=args.connect, adminspace=True,
-                          options=secure) as session:
+                          options=secure, retry_s=5.0 if resume is not None else 0.0) as session:
             node = Node(session, keys, name="server", faults=faults)
             node.subscribe(keys.report_all, "report")
             node.subscribe(keys.truth, "truth")
@@ -372,7 +430,9 @@ def _serve(args: argparse.Namespace) -> int:
             print("listening " + " ".join(listen_locators(session)), flush=True)
             recorder = open_recorder(args, role="server", role_id=None, config=config)
             loading.join()
-            server = Server(node, config, value, out, status=args.status, recorder=recorder)
+            server = Server(node, config, value, out, status=args.status, recorder=recorder,
+                            checkpoint=args.checkpoint, resume=resume)
+            server.wait_target_s = args.wait_target_s
             try:
                 result = server.run()
             except BaseException:

@@ -8,6 +8,11 @@ of ``t``. A query that arrives before the move for its step waits; a repeated
 query gets the cached answer (idempotence by ``(t, id)``). With ``--record
 DIR``, once the step's queries are answered, it logs the true position to its
 part of the run's Rerun recording, flushed.
+
+With ``--checkpoint FILE`` it writes its checkpoint once it has moved, before
+its truth goes out (so the server never holds a truth that a restarted target
+would draw again); with ``--resume`` it joins again as the run's target and goes
+on from it: the same position, random stream and recent true positions.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import argparse
 from functools import partial
 
 from common.agents import TargetModel, geometry_of
+from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, write_checkpoint
 from common.commands._shared import target_value
 from common.config import DEFAULTS
 from common.errors import DecodeError
@@ -30,7 +36,8 @@ KEEP_STEPS = 4  # answers kept for repeated queries
 
 
 class Target:
-    def __init__(self, node: Node, config: dict, *, recorder=None):
+    def __init__(self, node: Node, config: dict, *, recorder=None, checkpoint: str | None = None,
+                 resume: dict | None = None):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
@@ -44,6 +51,12 @@ class Target:
         self.pending: list[tuple[object, SenseQuery]] = []
         self.answers: dict[tuple[int, int], tuple[tuple, tuple[int, ...]]] = {}  # (t, id) -> (cells, presence)
         self.stop: Stop | None = None
+        self.positions: dict[int, tuple[int, int]] = {}  # the last KEEP_STEPS steps' true positions
+        self.checkpoint = checkpoint
+        if resume is not None:
+            self.model.restore(resume["model"])
+            self.t = resume["t"]
+            self.positions = {int(t): tuple(pos) for t, pos in resume["positions"].items()}
 
     def handle(self, event) -> None:
         tag = event[0]
@@ -64,17 +77,22 @@ class Target:
             Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids))
         if msg is None:
             return
-        if msg.t < self.t:
-            node.late()
-            return
-        if msg.t == self.t:
-            node.duplicate()  # a re-sent broadcast: the server missed our truth
-            node.publish(self.keys.truth, Truth(t=msg.t, pos=self.model.position))
+        if msg.t <= self.t:  # a re-sent broadcast: the server missed our truth, or a restarted one does
+            position = self.positions.get(msg.t)  # that step again
+            if position is None:
+                node.late()
+                return
+            node.duplicate()
+            node.publish(self.keys.truth, Truth(t=msg.t, pos=position))
             return
         node.steps_begin()
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
         self.t = msg.t
+        self.positions[msg.t] = self.model.position
+        self.positions.pop(msg.t - KEEP_STEPS, None)
+        if self.checkpoint is not None:  # before the truth goes out: a truth the server has is never redone
+            self.save()
         node.publish(self.keys.truth, Truth(t=msg.t, pos=self.model.position))
         for old in [k for k in self.answers if k[0] <= self.t - KEEP_STEPS]:
             del self.answers[old]
@@ -84,6 +102,13 @@ class Target:
         if self.recorder is not None:  # main thread (rerun's set_time is thread-local), after the answers
             self.recorder.target_step(msg.t, position=self.model.position)
             self.recorder.flush()
+
+    def save(self) -> None:
+        """The checkpoint of step ``t`` (:mod:`common.checkpoint`): moved, truth not yet sent."""
+        write_checkpoint(self.checkpoint, {
+            "role": "target", "id": None, "run_id": self.keys.run_id, "t": self.t, "model": self.model.state(),
+            "positions": {str(t): list(pos) for t, pos in self.positions.items()},
+        })
 
     def on_sense(self, query) -> None:
         node = self.node
@@ -133,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--join-timeout-ms", type=int, default=DEFAULTS["network"]["join_timeout_ms"],
                         help="how long to wait for the server at start")
     add_record_args(parser)
+    add_checkpoint_args(parser)
     return parser
 
 
@@ -142,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _play(args: argparse.Namespace) -> int:
+    check_resume_args(args)
+    resume = read_checkpoint(args.checkpoint, role="target", run_id=args.run_id) if args.resume else None
     loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0
@@ -149,12 +177,14 @@ def _play(args: argparse.Namespace) -> int:
     try:
         with open_member(args, role="target", node_id=None, retry_s=timeout_s) as session:
             node = Node(session, keys, name="target")
-            reply = node.join(role="target", node_id=None, timeout_s=timeout_s)
+            node.wait_server_s = args.wait_server_s
+            # resuming: until the server has seen the killed process go, it refuses a second target
+            reply = node.join(role="target", node_id=None, timeout_s=timeout_s, patient=resume is not None)
             config = reply.config
             node.faults = load_faults(args.faults, seed=config["seed"], name="target")
             recorder = open_recorder(args, role="target", role_id=None, config=config)
             loading.join()
-            target = Target(node, config, recorder=recorder)
+            target = Target(node, config, recorder=recorder, checkpoint=args.checkpoint, resume=resume)
             node.subscribe(keys.belief, "belief")
             node.subscribe(keys.stop, "stop")
             node.queryable(keys.sense, "sense")

@@ -42,7 +42,7 @@ def add_parser(subparsers) -> None:
                         help="the server (zenoh router) listens here and every role connects here "
                              f"(default {DEFAULT_LISTEN}: a free loopback port)")
     parser.add_argument("--faults", metavar="FILE.toml",
-                        help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause")
+                        help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause/restart")
     parser.add_argument("--secure", metavar="DIR",
                         help="secure mode: TLS, a certificate per role and access control, with the credentials "
                              "of mts security init DIR (the roles then all go through the server's router)")

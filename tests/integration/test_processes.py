@@ -258,6 +258,69 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
 
 
+@pytest.mark.parametrize("victim", ["server", "target"])
+def test_a_killed_server_or_target_restarts_and_the_trace_is_unchanged(victim, tmp_path):
+    """[[process]] kill_at_step + restart_after_s of the server or the target: its peers wait for it
+    (--wait-server-s, --wait-target-s; the searchers ask their sense queries again until the target
+    answers), it resumes from its checkpoint, and the step records are byte-identical to the sim's."""
+    assignments = ("grid=[6,6]", "searchers.count=3", "max_steps=40", "alpha=0.01")
+    faults = tmp_path / "faults.toml"
+    faults.write_text(f'[[process]]\nrole = "{victim}"\nkill_at_step = 5\nrestart_after_s = 0.3\n')
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults),
+                             "--seed", "4", *set_args(*assignments)), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    lines = step_lines(out / "trace.jsonl")
+    assert len(lines) == 40 and lines == _sim_lines(assignments, tmp_path / "sim", 4)
+    summary = json.loads((out / "summary.json").read_text())
+    killed = [p for p in summary["processes"] if p["role"] == victim]
+    assert [p["exit_code"] for p in killed] == [-9, 0] and killed[0]["replaced_by"] == killed[1]["pid"]
+    assert summary["process_faults"] == [f"step 5: SIGKILL {victim}",
+                                         f"0.3 s later: restarted {victim} from its checkpoint"]
+    assert summary["steps"] == 40 and summary["wall_s"] > 0
+    server_log = (out / "logs" / "server.log").read_text()
+    if victim == "server":
+        assert "resumed from the checkpoint of step 5" in server_log
+        for name in ("target", "searcher-0", "searcher-1", "searcher-2"):
+            assert "the server is back after" in (out / "logs" / f"{name}.log").read_text()
+    else:
+        assert "the target is back" in server_log
+
+
+@pytest.mark.parametrize("victim", ["server", "target"])
+def test_a_role_killed_at_any_moment_resumes_by_hand(victim, procs, tmp_path):
+    """Roles by hand: the server or the target, killed whenever the test gets to it (mid-step, mid-write),
+    started again with --resume, goes on from its last whole checkpoint: the trace has no partial or
+    repeated line, and its steps equal the sim's."""
+    assignments = ("grid=[6,6]", "searchers.count=2", "max_steps=300", "alpha=0.01", 'searcher_policy="greedy"')
+    ep, out, rid = f"tcp/127.0.0.1:{free_port()}", tmp_path / "run", "restart"
+    server_argv = role("server", "--out", str(out), "--listen", ep, "--run-id", rid, "--seed", "6",
+                       "--wait-target-s", "60", *set_args(*assignments))
+    target_argv = role("target", "--connect", ep, "--run-id", rid, "--wait-server-s", "60")
+    argv = {"server": server_argv, "target": target_argv}
+    argv[victim] = [*argv[victim], "--checkpoint", str(tmp_path / f"{victim}.json")]
+    roles = {name: procs.start(argv[name], name=name) for name in ("server", "target")}
+    for k in range(2):
+        roles[f"searcher{k}"] = procs.start(role("searcher", "--connect", ep, "--run-id", rid, "--id", str(k),
+                                                 "--wait-server-s", "60"), name=f"searcher{k}")
+    trace = out / "trace.jsonl"
+    wait_for(lambda: count_steps(trace) >= 20, what="twenty steps", procs=[roles[victim]])
+    roles[victim].send_signal(signal.SIGKILL)
+    assert roles[victim].wait(timeout=60) == -signal.SIGKILL
+    assert count_steps(trace) < 300, "the run ended before the kill: nothing was resumed"
+    roles[victim] = procs.start([*argv[victim], "--resume"], name=f"{victim}2")
+    for name, p in roles.items():
+        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log(name if p is not roles[victim] else f"{victim}2")
+    assert step_lines(trace) == _sim_lines(assignments, tmp_path / "sim", 6)
+    _, steps, end = read_trace(trace)  # one header, every step once, one end
+    assert [s["t"] for s in steps] == list(range(300)) and end["steps"] == 300
+    if victim == "server":
+        assert "resumed from the checkpoint of step" in procs.log("server2")
+    else:
+        assert "the target's liveliness token is gone" in procs.log("server")
+
+
 def test_a_dead_target_fails_the_run(tmp_path):
     faults = tmp_path / "faults.toml"
     faults.write_text('[[process]]\nrole = "target"\nkill_at_step = 2\n')

@@ -195,7 +195,6 @@ def test_faults_file_is_validated(tmp_path):
         ("[[process]]\nrole = \"searcher\"\nid = 1\nrestart_after_s = 1\n", "needs kill_at_step"),
         ("[[process]]\nrole = \"searcher\"\nid = 1\nkill_at_step = 2\nrestart_after_s = -1\n",
          r"restart_after_s = -1: must be seconds"),
-        ("[[process]]\nrole = \"target\"\nkill_at_step = 2\nrestart_after_s = 1\n", "a target cannot be restarted"),
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=match):

@@ -331,3 +331,27 @@ def test_an_unwritable_record_folder_is_one_clear_line(started, tmp_path):
     _, err = server.communicate(timeout=RUN_TIMEOUT_S)
     assert server.returncode == 1
     assert err.strip().splitlines()[-1].startswith(f"server: cannot write the recording in {not_a_folder}: ")
+
+
+@pytest.mark.parametrize("victim", ["server", "target"])
+def test_a_restarted_role_records_on_into_the_same_recording(victim, started, tmp_path):
+    """The restarted process records into a new part (the killed one's stays); the merged recording holds
+    every step once per entity, as the trace has it."""
+    faults = tmp_path / "faults.toml"
+    faults.write_text(f'[[process]]\nrole = "{victim}"\nkill_at_step = 4\nrestart_after_s = 0.2\n')
+    out = tmp_path / "run"
+    run = started.run(mts_argv("run", "--quiet", "--out", str(out), "--faults", str(faults), "--seed", "4",
+                               sets=(*LONG, "max_steps=15")))
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["exit_code"] for p in summary["processes"] if p["role"] == victim] == [-9, 0]
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 15
+    rec = Recording(out / "recording.rrd")
+    assert [s.recording_id for s in rec.recordings()] == [summary["recording_id"]]
+    entropy = rec.temporal("/metrics/entropy", "Scalars:scalars")
+    assert sorted(entropy) == list(range(15)) and [entropy[t][0] for t in range(15)] == [s["entropy"] for s in steps]
+    target = rec.temporal("/world/target", "Points2D:positions")
+    assert sorted(target) == list(range(15))
+    for s in steps:
+        np.testing.assert_allclose(target[s["t"]], [cell_xy(s["target"])], atol=XY_TOL)

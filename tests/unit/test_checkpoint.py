@@ -52,6 +52,32 @@ def test_a_searcher_restored_from_its_checkpoint_changes_nothing(policy, tiny_co
     assert lines != plain
 
 
+def test_the_server_and_target_restored_from_their_checkpoints_change_nothing(tiny_config, value_for, tmp_path):
+    """ServerModel and TargetModel state through a checkpoint file, into fresh models, mid-run."""
+    config = tiny_config('target_policy="learned"', "searchers.count=2", "max_steps=25", "alpha=0.01", seed=5)
+    value = value_for(config)
+    plain = [dumps(r) for r in Simulation(config, value).records()]
+
+    def restarted(*, restore: bool) -> list[str]:
+        sim = Simulation(config, value)
+        lines = []
+        for t, record in enumerate(sim.records()):
+            lines.append(dumps(record))
+            if t == 6:
+                write_checkpoint(tmp_path / "s.json", {"role": "server", "id": None, "run_id": "r",
+                                                        "server": sim.server.state(), "target": sim.target.state()})
+                state = read_checkpoint(tmp_path / "s.json", role="server", run_id="r")
+                fresh = Simulation(config, value)  # new models: start state, fresh streams
+                fresh.server.restore(state["server"])
+                if restore:
+                    fresh.target.restore(state["target"])
+                sim.server, sim.target = fresh.server, fresh.target
+        return lines
+
+    assert len(plain) > 7 and restarted(restore=True) == plain
+    assert restarted(restore=False) != plain  # the control: a target started afresh changes the run
+
+
 def test_a_checkpoint_is_replaced_whole(tmp_path):
     path = tmp_path / "c.json"
     write_checkpoint(path, {"role": "searcher", "id": 2, "run_id": "r", "t": 1})
