@@ -16,6 +16,11 @@ from pathlib import Path
 
 import pytest
 
+from rerun.chunk import RrdReader
+
+from common.commands.replay import recording_of
+from common.launcher import PARTS_DIR
+from common.recording import recording_id_for
 from common.trace import read_trace, step_lines
 
 REPO = Path(__file__).resolve().parents[2]
@@ -80,3 +85,18 @@ def test_compose_run_equals_sim(image, tmp_path):
                          timeout=600, cwd=REPO)
     assert sim.returncode == 0, sim.stderr
     assert step_lines(out / "trace.jsonl") == step_lines(sim_out / "trace.jsonl")
+
+    # every container recorded its part under the id of the run id; mts replay's merge joins them
+    parts = sorted(p.name for p in (out / PARTS_DIR).glob("*.rrd"))
+    assert parts == ["searcher-0.rrd", "searcher-1.rrd", "searcher-2.rrd", "server.rrd", "target.rrd"]
+    reader = RrdReader(recording_of(out))
+    assert [r.recording_id for r in reader.recordings()] == [recording_id_for("compose")]
+    rows: dict[str, list] = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        if "step" in batch.schema.names:
+            rows.setdefault(chunk.entity_path, []).extend(batch.column("step").to_pylist())
+    n = len(steps)
+    for entity in ("/metrics/entropy", "/world/belief/posterior", "/world/target",
+                   "/world/searchers/0", "/world/searchers/1", "/world/searchers/2"):
+        assert sorted(rows.get(entity, [])) == list(range(n)), entity
