@@ -254,7 +254,9 @@ def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None,
     wall = summary.get("wall_s")
     timing = f"; {wall:.2f} s for {steps} steps ({1000 * wall / max(steps, 1):.1f} ms/step)" if wall else ""
     m = summary["messages"]
-    print(f"{verdict}{timing}; {len(launcher.roles)} processes; messages sent {m['sent']}, received "
+    restarts = sum(len(r.earlier) for r in launcher.roles)
+    restarted = f" ({restarts} restart{'s' if restarts > 1 else ''})" if restarts else ""
+    print(f"{verdict}{timing}; {len(launcher.roles)} processes{restarted}; messages sent {m['sent']}, received "
           f"{m['received']}, dropped {m['dropped']}, rejected {m['rejected']}, late {m['late']} "
           f"({m['bytes_sent'] / 1e3:.0f} kB sent)")
     if merged is not None:

@@ -222,10 +222,11 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     faults = tmp_path / "faults.toml"
     faults.write_text('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 3\nrestart_after_s = 0.2\n')
     out = tmp_path / "run"
-    run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults), "--seed", "7",
+    run = subprocess.run(mts("run", "--no-record", "--out", str(out), "--faults", str(faults), "--seed", "7",
                              *set_args(*LONG, "max_steps=2500")), capture_output=True, text=True,
                          timeout=RUN_TIMEOUT_S)
     assert run.returncode == 0, run.stderr  # the restarted searcher ended well: no role failed
+    assert "; 5 processes (1 restart); " in run.stdout
     summary = json.loads((out / "summary.json").read_text())
     ones = [p for p in summary["processes"] if p["role"] == "searcher" and p["id"] == 1]
     assert [p["exit_code"] for p in ones] == [-9, 0] and ones[0]["replaced_by"] == ones[1]["pid"]
