@@ -124,6 +124,10 @@ class Searcher:
             if sent is not None:
                 node.duplicate()
                 node.publish(self.keys.report(self.id), sent, channel="report")
+                # and the step's final coverage: with the roles linked only through the server's router
+                # (secure mode), what was sent while a restarted server was down never arrived
+                node.publish(self.keys.coverage(self.id), Coverage(t=msg.t, id=self.id, round=self.K, pos=sent.pos),
+                             channel="coverage")
             elif msg.t < self.t:
                 node.late()
             else:
@@ -242,13 +246,16 @@ class Searcher:
             return False
         peers = [j for j in belief.members if j != self.id]
         if t > 0:
+            # where a peer's final coverage of t - 1 is missing: the server's last known position (its report
+            # of t - 1, the same position, unless that was lost too), else the last coverage received
+            known = {j: (r, c) for j, r, c in belief.positions}
+            fallback = {j: known.get(j, self.last_final[j][1]) for j in peers}
             if self.resumed:  # the peers' coverage of t - 1 went out before this process was up
-                known = {j: (r, c) for j, r, c in belief.positions}
-                prev = {j: known.get(j, self.last_final[j][1]) for j in peers}
+                prev = fallback
                 self.need_seq = self._seq(t - 1, K) + 1
                 self.resumed = False
             else:
-                prev = self.wait_coverage(t - 1, K, peers, {j: self.last_final[j][1] for j in peers}, deadline)
+                prev = self.wait_coverage(t - 1, K, peers, fallback, deadline)
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
             intent = prev
             for rnd in range(K + 1):

@@ -122,6 +122,23 @@ def test_secure_run_matches_sim(credentials, tmp_path):
     assert json.loads((out / "summary.json").read_text())["messages"]["rejected"] == 0
 
 
+@pytest.mark.parametrize("victim", ["server", "target"])
+def test_a_secure_run_survives_a_restart_unchanged(victim, credentials, tmp_path):
+    """In secure mode every message goes through the server's router, so what is sent while a restarted
+    server is down is lost: the re-sent broadcast brings the reports and final coverage again."""
+    faults = tmp_path / "faults.toml"
+    faults.write_text(f'[[process]]\nrole = "{victim}"\nkill_at_step = 5\nrestart_after_s = 0.2\n')
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "3", "--faults",
+                             str(faults), "--secure", str(credentials), *set_args(*ASSIGNMENTS)),
+                         capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert step_lines(out / "trace.jsonl") == _sim_lines(tmp_path / "sim", 3)
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["exit_code"] for p in summary["processes"] if p["role"] == victim] == [-9, 0]
+    assert summary["messages"]["rejected"] == 0
+
+
 def _spoofed_run(procs, tmp_path: Path, *, secure: Path | None, seed: int) -> tuple[list[str], str]:
     """Server, the spoofer (posing as searcher 0), then the target and searchers: the trace's step
     lines and the spoofer's last line."""
