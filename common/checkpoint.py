@@ -15,6 +15,7 @@ pay nothing for it.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -52,6 +53,12 @@ def read_checkpoint(path: str | Path, *, role: str, run_id: str, node_id: int | 
         raise ConfigError(f"--resume: {path} is the checkpoint of {whose[0]} {whose[1]} in run {whose[2]}, "
                           f"not of {role} {node_id} in run {run_id}")
     return record
+
+
+def config_hash(config: dict) -> str:
+    """A digest of a resolved config: a process resumes only the run it checkpointed."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def add_checkpoint_args(parser) -> None:

@@ -33,9 +33,9 @@ from functools import partial
 from pathlib import Path
 
 from common.agents import ServerModel, geometry_of, initial_positions
-from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, write_checkpoint
+from common.checkpoint import add_checkpoint_args, check_resume_args, config_hash, read_checkpoint, write_checkpoint
 from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
-from common.errors import DecodeError, RunError
+from common.errors import ConfigError, DecodeError, RunError
 from common.keys import Keys
 from common.launcher import add_record_args, open_recorder, preload, role_main
 from common.messages import (
@@ -68,7 +68,8 @@ STOP_WAIT_S = 5.0
 
 class Server:
     def __init__(self, node: Node, config: dict, value: TargetValue, out: Path, *, status: bool,
-                 recorder=None, checkpoint: str | None = None, resume: dict | None = None):
+                 recorder=None, checkpoint: str | None = None, resume: dict | None = None,
+                 wait_target_s: float = 0.0):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
@@ -87,7 +88,7 @@ class Server:
         self.back: set[int] = set()  # ... whose token is back: counted again from the next broadcast
         self.target_alive = False
         self.target_lost_at: float | None = None
-        self.wait_target_s = 0.0  # how long a lost target may take to come back (a restarted one)
+        self.wait_target_s = wait_target_s  # how long a lost target may take to come back (a restarted one)
         start = initial_positions(config)
         self.last = {sid: (0, start[sid]) for sid in self.ids}  # last known (t, position)
         self.truth_last = None
@@ -305,6 +306,7 @@ class Server:
             "last": {str(j): [tj, *pos] for j, (tj, pos) in self.last.items()},
             "truth_last": [self.truth_last[0], *self.truth_last[1]], "members": sorted(self.alive),
             "lost": sorted(self.lost), "trace_bytes": trace_bytes, "wall_s": wall_s,
+            "config_hash": config_hash(self.config),
         })
 
     def run(self) -> dict:
@@ -410,6 +412,9 @@ def _serve(args: argparse.Namespace) -> int:
     resume = read_checkpoint(args.checkpoint, role="server", run_id=args.run_id) if args.resume else None
     loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
     config = resolve_config(args)
+    if resume is not None and resume.get("config_hash") != config_hash(config):
+        raise ConfigError(f"--resume: {args.checkpoint} is the checkpoint of a run with another config; "
+                          "resume with the --config, --set and --seed arguments it was started with")
     keys = Keys(args.run_id)
     faults = load_faults(args.faults, seed=config["seed"], name="server")
     args.listen = args.listen or [DEFAULT_ENDPOINT]
@@ -431,8 +436,7 @@ def _serve(args: argparse.Namespace) -> int:
             recorder = open_recorder(args, role="server", role_id=None, config=config)
             loading.join()
             server = Server(node, config, value, out, status=args.status, recorder=recorder,
-                            checkpoint=args.checkpoint, resume=resume)
-            server.wait_target_s = args.wait_target_s
+                            checkpoint=args.checkpoint, resume=resume, wait_target_s=args.wait_target_s)
             try:
                 result = server.run()
             except BaseException:

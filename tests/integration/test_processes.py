@@ -12,9 +12,11 @@ from pathlib import Path
 import pytest
 
 from common import config as config_mod
+from common.commands._shared import target_value
 from common.commands.sim import run_sim
+from common.sim import Simulation
 from common.rng import streams
-from common.trace import read_trace, step_lines
+from common.trace import dumps, read_trace, step_lines
 
 from .conftest import (
     FAST_TRAINING,
@@ -187,20 +189,56 @@ def test_message_faults_are_survived_and_counted(tmp_path):
     assert m["rejected"] == 0  # faults are not invalid messages
 
 
+def _sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool) -> list[str]:
+    """The step lines of the in-process run in which searcher ``dead_id`` dies after step ``gone - 1``:
+    from ``gone`` on it does not move and reports nothing; the others count it as a peer (at its last
+    position) at step ``gone`` too if ``peer_at_gone`` (the broadcast b(gone) went out before the server
+    saw it go), and not from the next step on."""
+    sim = Simulation(config, target_value(config, quiet=True))
+    team, dead = dict(sim.searchers), sim.searchers[dead_id]
+    lines = []
+    for t in range(config["max_steps"]):
+        if t == gone + (1 if peer_at_gone else 0):
+            sim.searchers = {sid: s for sid, s in team.items() if sid != dead_id}
+        if t > 0:
+            still = dead.position
+            sim.move()
+            dead.position = still if t >= gone else dead.position
+        reports = {}
+        for sid, s in team.items():
+            if sid in sim.searchers:
+                bits = s.sense(sim.target.presence(s.coverage()))
+            reports[sid] = (s.position, None if sid == dead_id and t >= gone else bits)
+        record = sim.server.step(t=t, reports=reports, target=sim.target.position)
+        lines.append(dumps(record) + "\n")
+        if record["detected"]:
+            break
+    return lines
+
+
 def test_scheduled_kill_of_a_searcher(tmp_path):
+    """The run goes on without the killed searcher exactly as the in-process model says it should."""
+    assignments = ("grid=[6,6]", "searchers.count=3", "alpha=0.01", "max_steps=80")
     faults = tmp_path / "faults.toml"
     faults.write_text('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 3\n')
     out = tmp_path / "run"
-    run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults),
-                             *set_args(*LONG, "max_steps=300")), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults),
+                             "--seed", "2", *set_args(*assignments)), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
     assert run.returncode == 1  # a role failed (it was killed): mts run says so
     assert "searcher 1 exited with code -9" in run.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert [p["exit_code"] for p in summary["processes"] if p["role"] == "searcher"] == [0, -9, 0]
     _, steps, end = read_trace(out / "trace.jsonl")
-    assert end is not None and len(steps) == 300
+    assert end is not None and len(steps) == 80
     obs_1 = [next(s["obs"] for s in step["searchers"] if s["id"] == 1) for step in steps]
     assert all(o is not None for o in obs_1[:4]) and obs_1[-1] is None
+    gone = obs_1.index(None)
+    config = config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=2)
+    lines = step_lines(out / "trace.jsonl")
+    assert lines in (_sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=True),
+                     _sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=False))
+    assert lines != _sim_lines(assignments, tmp_path / "sim", 2)  # the control: the kill did change the run
 
 
 def _sensor_bits(seed: int, sid: int, steps: list[dict], pd: float, pf: float):
@@ -310,6 +348,10 @@ def test_a_role_killed_at_any_moment_resumes_by_hand(victim, procs, tmp_path):
     roles[victim].send_signal(signal.SIGKILL)
     assert roles[victim].wait(timeout=60) == -signal.SIGKILL
     assert count_steps(trace) < 300, "the run ended before the kill: nothing was resumed"
+    if victim == "server":  # a resume with another config is refused (here: another seed)
+        other = [("7" if a == "6" and argv[victim][k - 1] == "--seed" else a) for k, a in enumerate(argv[victim])]
+        wrong = subprocess.run([*other, "--resume"], capture_output=True, text=True, timeout=120)
+        assert wrong.returncode == 2 and "the checkpoint of a run with another config" in wrong.stderr
     roles[victim] = procs.start([*argv[victim], "--resume"], name=f"{victim}2")
     for name, p in roles.items():
         assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log(name if p is not roles[victim] else f"{victim}2")

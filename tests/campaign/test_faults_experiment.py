@@ -1,0 +1,68 @@
+"""experiments/faults.py end to end: real ``mts run`` processes per scenario and seed, table, JSON, PNG."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common import config as config_mod
+from common.commands._shared import target_value
+from common.sim import Simulation
+
+pytestmark = pytest.mark.integration
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "faults.py"
+SETS = ("grid=[6,6]", "max_steps=80", "training.episodes=4", "training.steps=10", "training.belief_points=21")
+EXACT = ("none", "latency-10ms", "server-restart")  # faults that must not change a single step
+
+
+def _sim_detections(seeds: int) -> list[int | None]:
+    out = []
+    for seed in range(seeds):
+        config = config_mod.load(None, overrides=list(SETS), seed=seed)
+        end = None
+        for end in Simulation(config, target_value(config, quiet=True)).records():
+            pass
+        out.append(end["detected_at"])
+    return out
+
+
+def test_the_faults_experiment(tmp_path):
+    json_path, png_path = tmp_path / "faults.json", tmp_path / "faults.png"
+    argv = [sys.executable, str(SCRIPT), "--seeds", "2", "--scenarios", *EXACT, "report-drop-30%",
+            "--json", str(json_path), "--png", str(png_path)]
+    for item in SETS:
+        argv += ["--set", item]
+    run = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-2000:]
+    table = json.loads(json_path.read_text())["table"]
+    assert list(table) == [*EXACT, "report-drop-30%"]
+    rows = [line for line in run.stdout.splitlines() if line.startswith("| ") and not line.startswith("| scenario")]
+    assert [line.split(" | ")[0][2:] for line in rows] == list(table)
+
+    # latency within the deadline and a restarted server change nothing: each run detects where the sim does
+    expected = _sim_detections(2)
+    assert all(d is not None and d > 10 for d in expected)  # so the server's kill at step 10 came before the end
+    for scenario in EXACT:
+        runs = table[scenario]["per_run"]
+        assert [r["detected_at"] for r in runs] == expected, scenario
+        assert all(r["exit_code"] == 0 and r["missing_reports"] == 0 for r in runs), scenario
+    assert table["latency-10ms"]["median_ms_per_step"] > table["none"]["median_ms_per_step"] + 10  # 4 hops delayed
+    # dropped reports are missing evidence: the runs go on, with reports missing
+    drops = table["report-drop-30%"]["per_run"]
+    assert all(r["exit_code"] == 0 and r["missing_reports"] > 0 and r["dropped"] > 0 for r in drops)
+    assert png_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_an_unknown_scenario_is_one_line_and_exit_code_2():
+    run = subprocess.run([sys.executable, str(SCRIPT), "--scenarios", "meteor"], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "faults.py: unknown scenario 'meteor'; known: " + ", ".join(
+            ["none", "latency-10ms", "report-drop-10%", "report-drop-30%", "report-drop-60%", "searcher-crash",
+             "searcher-restart", "server-restart"])]
