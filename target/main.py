@@ -57,6 +57,8 @@ class Target:
             self.model.restore(resume["model"])
             self.t = resume["t"]
             self.positions = {int(t): tuple(pos) for t, pos in resume["positions"].items()}
+            if recorder is not None:  # the killed process may not have logged it yet (then it is there twice)
+                self.record(self.t)
 
     def handle(self, event) -> None:
         tag = event[0]
@@ -100,8 +102,12 @@ class Target:
         for query, request in waiting:
             self.answer(query, request)
         if self.recorder is not None:  # main thread (rerun's set_time is thread-local), after the answers
-            self.recorder.target_step(msg.t, position=self.model.position)
-            self.recorder.flush()
+            self.record(msg.t)
+
+    def record(self, t: int) -> None:
+        """Log the true position of step ``t`` to this process's part of the recording, flushed."""
+        self.recorder.target_step(t, position=self.positions[t])
+        self.recorder.flush()
 
     def save(self) -> None:
         """The checkpoint of step ``t`` (:mod:`common.checkpoint`): moved, truth not yet sent."""

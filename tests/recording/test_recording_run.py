@@ -351,7 +351,10 @@ def test_a_restarted_role_records_on_into_the_same_recording(victim, started, tm
     assert [s.recording_id for s in rec.recordings()] == [summary["recording_id"]]
     entropy = rec.temporal("/metrics/entropy", "Scalars:scalars")
     assert sorted(entropy) == list(range(15)) and [entropy[t][0] for t in range(15)] == [s["entropy"] for s in steps]
-    target = rec.temporal("/world/target", "Points2D:positions")
-    assert sorted(target) == list(range(15))
-    for s in steps:
-        np.testing.assert_allclose(target[s["t"]], [cell_xy(s["target"])], atol=XY_TOL)
+    # the restarted target logs its checkpoint's step again, in case the killed one had not logged it yet:
+    # that step (and only that one) may have two rows, with the same value
+    rows = [(t, v) for t, v in rec.rows("/world/target", "Points2D:positions") if t is not None]
+    assert sorted({t for t, _ in rows}) == list(range(15))
+    assert len(rows) - 15 <= (1 if victim == "target" else 0)
+    for t, value in rows:
+        np.testing.assert_allclose(value, [cell_xy(steps[t]["target"])], atol=XY_TOL)
