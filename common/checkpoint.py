@@ -15,6 +15,7 @@ pay nothing for it.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -34,11 +35,14 @@ def write_checkpoint(path: str | Path, record: dict) -> None:
     os.replace(tmp, path)
 
 
-def read_checkpoint(path: str | Path, *, role: str, run_id: str, node_id: int | None = None) -> dict:
-    """The checkpoint in ``path`` of this ``role`` (and ``node_id``) in run ``run_id``.
+def read_checkpoint(path: str | Path, *, role: str, run_id: str, node_id: int | None = None,
+                    fields: dict[str, type] | None = None) -> dict:
+    """The checkpoint in ``path`` of this ``role`` (and ``node_id``) in run ``run_id``, holding ``fields``
+    (name -> type).
 
     Raises :class:`ConfigError` naming the file and what is wrong: missing,
-    unreadable, not a checkpoint of this version, or another role's or run's.
+    unreadable, not a checkpoint of this version, another role's or run's, or a
+    field missing or of the wrong type.
     """
     try:
         record = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -52,7 +56,22 @@ def read_checkpoint(path: str | Path, *, role: str, run_id: str, node_id: int | 
     if whose != (role, node_id, run_id):
         raise ConfigError(f"--resume: {path} is the checkpoint of {whose[0]} {whose[1]} in run {whose[2]}, "
                           f"not of {role} {node_id} in run {run_id}")
+    for name, kind in (fields or {}).items():
+        value = record.get(name)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ConfigError(f"--resume: {path}: field {name!r} is missing or not a {kind.__name__}")
     return record
+
+
+@contextlib.contextmanager
+def restoring(path: str | Path):
+    """Around the code that restores a role's state from a checkpoint: a value in it that does not fit
+    (a well-formed file with a broken state) is a :class:`ConfigError` naming the file, not a crash."""
+    try:
+        yield
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise ConfigError(f"--resume: {path} holds a state that does not fit this run: "
+                          f"{type(exc).__name__}: {exc}") from None
 
 
 def config_hash(config: dict) -> str:

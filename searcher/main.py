@@ -35,7 +35,7 @@ import argparse
 import time
 
 from common.agents import SearcherModel, geometry_of, initial_positions
-from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, write_checkpoint
+from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, restoring, write_checkpoint
 from common.config import DEFAULTS
 from common.errors import ConfigError, DecodeError
 from common.keys import Keys
@@ -92,8 +92,9 @@ class Searcher:
         self.checkpoint = checkpoint
         self.resumed = False  # resumed, and not yet stepped as a member since
         if resume is not None:
-            self.model.restore(resume["model"])
-            self.last_final = {int(j): (t, tuple(pos)) for j, (t, *pos) in resume["last_final"].items()}
+            with restoring(checkpoint):
+                self.model.restore(resume["model"])
+                self.last_final = {int(j): (t, tuple(pos)) for j, (t, *pos) in resume["last_final"].items()}
             self.t, self.need_seq, self.resumed = resume["t"], self._seq(resume["t"], self.K) + 1, True
 
     def _seq(self, t: int, rnd: int) -> int:
@@ -339,8 +340,8 @@ def _search(args: argparse.Namespace) -> int:
     check_resume_args(args)
     if args.resume and args.id is None:
         raise ConfigError("--resume needs --id (the searcher to resume)")
-    resume = read_checkpoint(args.checkpoint, role="searcher", node_id=args.id, run_id=args.run_id) \
-        if args.resume else None
+    resume = read_checkpoint(args.checkpoint, role="searcher", node_id=args.id, run_id=args.run_id,
+                             fields={"t": int, "model": dict, "last_final": dict}) if args.resume else None
     loading = preload(warm_up, record=bool(args.record))
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0

@@ -33,7 +33,14 @@ from functools import partial
 from pathlib import Path
 
 from common.agents import ServerModel, geometry_of, initial_positions
-from common.checkpoint import add_checkpoint_args, check_resume_args, config_hash, read_checkpoint, write_checkpoint
+from common.checkpoint import (
+    add_checkpoint_args,
+    check_resume_args,
+    config_hash,
+    read_checkpoint,
+    restoring,
+    write_checkpoint,
+)
 from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
 from common.errors import ConfigError, DecodeError, RunError
 from common.keys import Keys
@@ -62,6 +69,8 @@ from common.transport import (
     secure_args,
 )
 
+SERVER_CHECKPOINT = {"t": int, "model": dict, "last": dict, "truth_last": list, "members": list, "lost": list,
+                     "trace_bytes": int, "wall_s": float, "config_hash": str}
 MAX_RESENDS = 5  # broadcasts of one step while the target's truth is missing
 STOP_WAIT_S = 5.0
 
@@ -98,10 +107,11 @@ class Server:
         self.finishing = False
         self.checkpoint, self.resume = checkpoint, resume
         if resume is not None:
-            self.model.restore(resume["model"])
-            self.last = {int(j): (tj, tuple(pos)) for j, (tj, *pos) in resume["last"].items()}
-            self.truth_last = (resume["truth_last"][0], tuple(resume["truth_last"][1:]))
-            self.lost = set(resume["lost"])
+            with restoring(checkpoint):
+                self.model.restore(resume["model"])
+                self.last = {int(j): (tj, tuple(pos)) for j, (tj, *pos) in resume["last"].items()}
+                self.truth_last = (resume["truth_last"][0], tuple(resume["truth_last"][1:]))
+                self.lost = {int(j) for j in resume["lost"]}
 
     # ------------------------------------------------------------ events
     def handle(self, event) -> None:
@@ -409,7 +419,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     check_resume_args(args)
-    resume = read_checkpoint(args.checkpoint, role="server", run_id=args.run_id) if args.resume else None
+    resume = read_checkpoint(args.checkpoint, role="server", run_id=args.run_id, fields=SERVER_CHECKPOINT) \
+        if args.resume else None
     loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
     config = resolve_config(args)
     if resume is not None and resume.get("config_hash") != config_hash(config):

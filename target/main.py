@@ -21,7 +21,7 @@ import argparse
 from functools import partial
 
 from common.agents import TargetModel, geometry_of
-from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, write_checkpoint
+from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, restoring, write_checkpoint
 from common.commands._shared import target_value
 from common.config import DEFAULTS
 from common.errors import DecodeError
@@ -54,9 +54,12 @@ class Target:
         self.positions: dict[int, tuple[int, int]] = {}  # the last KEEP_STEPS steps' true positions
         self.checkpoint = checkpoint
         if resume is not None:
-            self.model.restore(resume["model"])
+            with restoring(checkpoint):
+                self.model.restore(resume["model"])
+                self.positions = {int(t): tuple(pos) for t, pos in resume["positions"].items()}
+                if resume["t"] not in self.positions:
+                    raise KeyError(f"no position of its own step {resume['t']}")
             self.t = resume["t"]
-            self.positions = {int(t): tuple(pos) for t, pos in resume["positions"].items()}
             if recorder is not None:  # the killed process may not have logged it yet (then it is there twice)
                 self.record(self.t)
 
@@ -175,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _play(args: argparse.Namespace) -> int:
     check_resume_args(args)
-    resume = read_checkpoint(args.checkpoint, role="target", run_id=args.run_id) if args.resume else None
+    resume = read_checkpoint(args.checkpoint, role="target", run_id=args.run_id,
+                             fields={"t": int, "model": dict, "positions": dict}) if args.resume else None
     loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
     keys = Keys(args.run_id)
     timeout_s = args.join_timeout_ms / 1000.0

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from common import config as config_mod
+from common.checkpoint import config_hash, write_checkpoint
 from common.commands._shared import target_value
 from common.commands.sim import run_sim
 from common.sim import Simulation
@@ -392,3 +393,21 @@ def test_a_bad_resume_is_one_line_and_exit_code_2(extra, message, tmp_path):
     assert run.returncode == 2
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"searcher {1 if '1' in extra else '?'}: ") and message in lines[0]
+
+
+def test_a_broken_server_checkpoint_is_one_line_and_exit_code_2(tmp_path):
+    """A checkpoint of the right run and config whose state does not fit: one line, exit 2, no traceback."""
+    config = config_mod.load(None, overrides=[*FAST_TRAINING, "grid=[6,6]"], seed=1)
+    checkpoint = tmp_path / "server.json"
+    write_checkpoint(checkpoint, {
+        "role": "server", "id": None, "run_id": "broken", "t": 3, "model": {"prior": [[0.5]]}, "last": {},
+        "truth_last": [3, 1, 1], "members": [0], "lost": [], "trace_bytes": 0, "wall_s": 0.5,
+        "config_hash": config_hash(config),
+    })
+    run = subprocess.run(role("server", "--out", str(tmp_path / "run"), "--listen", f"tcp/127.0.0.1:{free_port()}",
+                              "--run-id", "broken", "--seed", "1", *set_args("grid=[6,6]"),
+                              "--checkpoint", str(checkpoint), "--resume"),
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("server: --resume: ") and "does not fit this run" in lines[0]

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from common.agents import SearcherModel
-from common.checkpoint import read_checkpoint, write_checkpoint
+from common.checkpoint import read_checkpoint, restoring, write_checkpoint
 from common.errors import ConfigError
 from common.rng import streams
 from common.sim import Simulation
@@ -100,3 +100,28 @@ def test_a_bad_checkpoint_is_one_clear_error(content, match, tmp_path):
         path.write_text(content)
     with pytest.raises(ConfigError, match=match):
         read_checkpoint(path, role="searcher", node_id=2, run_id="r")
+
+
+@pytest.mark.parametrize("fields, match", [
+    ({"run_id": "r"}, "field 't' is missing or not a int"),
+    ({"run_id": "r", "t": "3"}, "field 't' is missing or not a int"),
+    ({"run_id": "r", "t": True}, "field 't' is missing or not a int"),
+    ({"run_id": "r", "t": 3, "model": [1]}, "field 'model' is missing or not a dict"),
+])
+def test_a_checkpoint_missing_its_fields_is_one_clear_error(fields, match, tmp_path):
+    path = tmp_path / "c.json"
+    write_checkpoint(path, {"role": "target", "id": None, **fields})
+    with pytest.raises(ConfigError, match=match):
+        read_checkpoint(path, role="target", run_id="r", fields={"t": int, "model": dict})
+
+
+def test_a_state_that_does_not_fit_is_one_clear_error(tiny_config, value_for, tmp_path):
+    config = tiny_config(seed=1)
+    sim = Simulation(config, value_for(config))
+    state = sim.searchers[0].state()
+    with pytest.raises(ConfigError, match=r"c.json holds a state that does not fit this run: KeyError"):
+        with restoring(tmp_path / "c.json"):
+            sim.searchers[0].restore({k: v for k, v in state.items() if k != "sensor_rng"})
+    with pytest.raises(ConfigError, match=r"does not fit this run: (ValueError|TypeError)"):
+        with restoring(tmp_path / "c.json"):
+            sim.searchers[0].restore({**state, "policy_rng": {"bit_generator": "PCG64", "state": "x"}})
