@@ -84,7 +84,8 @@ class Searcher:
         self.buffer: dict[tuple[int, int, int], tuple[int, int]] = {}  # (t, round, id) -> position
         self.need_seq = -1  # coverage messages ordered before this one are late
         self.beliefs: dict[int, Belief] = {}
-        self.peers_gone: set[int] = set()  # peers whose token went (never waited for again)
+        self.peers_gone: set[int] = set()  # peers whose token went (not waited for, unless it comes back)
+        self.prev_members: tuple[int, ...] = ()  # the members of the last step this searcher did
         self.t = -1
         self.stop: Stop | None = None
         self.sent_reports: dict[int, Report] = {}  # the last KEEP_REPORTS steps' reports, by step
@@ -172,8 +173,8 @@ class Searcher:
 
     def on_alive(self, key: str, alive: bool) -> None:
         change = self.node.member_liveliness(key, alive)
-        if change is not None and change[0] == "searcher" and change[1] != self.id and not alive:
-            self.peers_gone.add(change[1])
+        if change is not None and change[0] == "searcher" and change[1] != self.id:
+            (self.peers_gone.discard if alive else self.peers_gone.add)(change[1])  # back: a restarted peer
 
     def on_stop(self, payload: bytes) -> None:
         stop = self.node.accept(lambda: Stop.from_msgpack(payload))
@@ -255,8 +256,9 @@ class Searcher:
                 prev = fallback
                 self.need_seq = self._seq(t - 1, K) + 1
                 self.resumed = False
-            else:
-                prev = self.wait_coverage(t - 1, K, peers, fallback, deadline)
+            else:  # a peer that was no member at t - 1 (it joined again) sent no final coverage of t - 1
+                self.wait_coverage(t - 1, K, [j for j in peers if j in self.prev_members], fallback, deadline)
+                prev = {j: self.buffer.get((t - 1, K, j), fallback[j]) for j in peers}
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
             intent = prev
             for rnd in range(K + 1):
@@ -266,6 +268,7 @@ class Searcher:
                                       Coverage(t=t, id=self.id, round=rnd, pos=mine), channel="coverage")
                     intent = self.wait_coverage(t, rnd, peers, intent, deadline)
             model.commit(mine)
+        self.prev_members = belief.members
         position = model.position
         cells = model.coverage()
         presence = self.sense(t, cells, deadline)

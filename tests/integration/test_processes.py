@@ -12,11 +12,12 @@ from pathlib import Path
 import pytest
 
 from common import config as config_mod
+from common.agents import SearcherModel
 from common.checkpoint import config_hash, write_checkpoint
 from common.commands._shared import target_value
 from common.commands.sim import run_sim
-from common.sim import Simulation
 from common.rng import streams
+from common.sim import Simulation
 from common.trace import dumps, read_trace, step_lines
 
 from .conftest import (
@@ -190,26 +191,48 @@ def test_message_faults_are_survived_and_counted(tmp_path):
     assert m["rejected"] == 0  # faults are not invalid messages
 
 
-def _sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool) -> list[str]:
-    """The step lines of the in-process run in which searcher ``dead_id`` dies after step ``gone - 1``:
-    from ``gone`` on it does not move and reports nothing; the others count it as a peer (at its last
-    position) at step ``gone`` too if ``peer_at_gone`` (the broadcast b(gone) went out before the server
-    saw it go), and not from the next step on."""
+def _sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool, back: int | None = None,
+                              checkpoint_at: int | None = None) -> list[str]:
+    """The step lines of the in-process run (K = 0) in which searcher ``dead_id`` dies after step ``gone - 1``.
+
+    From ``gone`` on it does not move and reports nothing; the others count it as a peer, at its last
+    reported position, at step ``gone`` too if ``peer_at_gone`` (the broadcast b(gone) went out before the
+    server saw it go). With ``back`` it is a member again from that step on, restarted from its state at
+    the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone, itself
+    included, takes the others' positions from the broadcast (their last reports), as the processes do.
+    """
     sim = Simulation(config, target_value(config, quiet=True))
-    team, dead = dict(sim.searchers), sim.searchers[dead_id]
+    team = dict(sim.searchers)
+    known = {sid: s.position for sid, s in team.items()}  # the server's last known (reported) positions
+    saved = None
     lines = []
     for t in range(config["max_steps"]):
-        if t == gone + (1 if peer_at_gone else 0):
-            sim.searchers = {sid: s for sid, s in team.items() if sid != dead_id}
+        away = t >= gone and (back is None or t < back)
+        if t == back:
+            rngs = streams(config["seed"], sorted(team))
+            team[dead_id] = SearcherModel(config=config, searcher_id=dead_id, sensor_rng=rngs.searcher_sensor[dead_id],
+                                          policy_rng=rngs.searcher_policy[dead_id])
+            if checkpoint_at is not None:
+                team[dead_id].restore(saved)
+        movers = {sid: s for sid, s in team.items() if not (sid == dead_id and away)}
+        members = sorted(set(movers) | ({dead_id} if t == gone and peer_at_gone else set()))
         if t > 0:
-            still = dead.position
-            sim.move()
-            dead.position = still if t >= gone else dead.position
+            prior, pi = sim.server.prior, sim.server.pi
+            for sid, s in movers.items():
+                s.begin_step(prior=prior, pi=pi, others_prev={j: known[j] for j in members if j != sid})
+            moves = {sid: s.propose({j: known[j] for j in members if j != sid}) for sid, s in movers.items()}
+            sim.target.move(prior=prior, searchers_prev=[known[j] for j in members])
+            for sid, s in movers.items():
+                s.commit(moves[sid])
         reports = {}
         for sid, s in team.items():
-            if sid in sim.searchers:
-                bits = s.sense(sim.target.presence(s.coverage()))
-            reports[sid] = (s.position, None if sid == dead_id and t >= gone else bits)
+            if sid in movers:
+                reports[sid] = (s.position, s.sense(sim.target.presence(s.coverage())))
+                known[sid] = s.position
+            else:
+                reports[sid] = (known[sid], None)
+        if t == checkpoint_at:
+            saved = json.loads(json.dumps(team[dead_id].state()))
         record = sim.server.step(t=t, reports=reports, target=sim.target.position)
         lines.append(dumps(record) + "\n")
         if record["detected"]:
@@ -242,28 +265,15 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     assert lines != _sim_lines(assignments, tmp_path / "sim", 2)  # the control: the kill did change the run
 
 
-def _sensor_bits(seed: int, sid: int, steps: list[dict], pd: float, pf: float):
-    """Searcher ``sid``'s report bits for ``steps`` as its sensor stream would draw them, in order
-    (``common.agents.SearcherModel.sense``), from a stream started fresh from ``seed``."""
-    rng = streams(seed, [0, 1, 2]).searcher_sensor[sid]
-    out = []
-    for step in steps:
-        obs = next(s["obs"] for s in step["searchers"] if s["id"] == sid)
-        target = step["target"]
-        draws = rng.random(len(obs))
-        out.append([int(d < (pd if [r, c] == target else pf)) for d, (r, c, _) in zip(draws, obs)])
-    return out
-
-
 def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     """[[process]] kill_at_step + restart_after_s: the searcher is killed, started again with --resume,
     joins again and reports to the end; its sensor stream goes on from its checkpoint, not from the seed."""
     faults = tmp_path / "faults.toml"
     faults.write_text('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 3\nrestart_after_s = 0.2\n')
     out = tmp_path / "run"
+    assignments = (*LONG, 'searcher_policy="lookahead"', "max_steps=1500")  # weak sensors: no detection
     run = subprocess.run(mts("run", "--no-record", "--out", str(out), "--faults", str(faults), "--seed", "7",
-                             *set_args(*LONG, "max_steps=2500")), capture_output=True, text=True,
-                         timeout=RUN_TIMEOUT_S)
+                             *set_args(*assignments)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert run.returncode == 0, run.stderr  # the restarted searcher ended well: no role failed
     assert "; 5 processes (1 restart); " in run.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -272,7 +282,7 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert summary["process_faults"] == ["step 3: SIGKILL searcher 1",
                                          "0.2 s later: restarted searcher 1 from its checkpoint"]
     _, steps, end = read_trace(out / "trace.jsonl")
-    assert end is not None and len(steps) == 2500
+    assert end is not None and len(steps) == 1500
     entries = [next(s for s in step["searchers"] if s["id"] == 1) for step in steps]
     gone = next(k for k, e in enumerate(entries) if e["obs"] is None)
     back = next((k for k in range(gone, len(steps)) if entries[k]["obs"] is not None), None)
@@ -281,19 +291,17 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert all(e["obs"] is not None for e in entries[back:])  # a member again, to the end
     assert max(abs(a - b) for a, b in zip(entries[back]["pos"], entries[gone - 1]["pos"])) <= 1
     assert "searcher 1 joined again" in (out / "logs" / "server.log").read_text()
-    # Its sensor stream: the bits before the kill are the seed's stream; after the restart they go on from
-    # the checkpoint's state. The checkpoint is of the end of step gone - 1, or of gone - 2 if the process
-    # was killed between sending its report and writing its checkpoint (then that step's draws come again).
+    # The whole run is the in-process model's with searcher 1 away from gone to back, then restarted from its
+    # checkpoint: that of the end of step gone - 1, or of gone - 2 if it was killed between sending its report
+    # and writing its checkpoint; b(gone) counted it as a peer or not (did the server see it go first?).
+    config = config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=7)
+    lines = step_lines(out / "trace.jsonl")
+    variants = [dict(peer_at_gone=p, back=back, checkpoint_at=c) for p in (True, False) for c in (gone - 1, gone - 2)]
+    assert any(lines == _sim_with_a_dead_searcher(config, 1, gone, **v) for v in variants)
+    # the control: restarted from the seed instead of its checkpoint, the run would differ
+    assert not any(lines == _sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=back)
+                   for p in (True, False))
     header = json.loads((out / "trace.jsonl").read_text().splitlines()[0])
-    spec = next(s for s in header["config"]["searchers"] if s["id"] == 1)
-    before, after = ([[o for _, _, o in e["obs"]] for e in part] for part in (entries[:gone], entries[back:]))
-
-    def drawn(*parts):
-        return _sensor_bits(7, 1, [step for part in parts for step in part], spec["pd"], spec["pf"])
-
-    assert before + after == drawn(steps[:gone], steps[back:]) or \
-        before[:-1] + after == drawn(steps[:gone - 1], steps[back:])
-    assert after != drawn(steps[back:])  # the control: a stream started again from the seed differs
     checkpoint = json.loads((out / "checkpoints" / "searcher-1.json").read_text())
     assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
 
