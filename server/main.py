@@ -186,8 +186,10 @@ class Server:
                 self.node.log(f"the target's liveliness token is gone at step {self.t}")
             elif back and not self.finishing:
                 self.target_lost_at = None
-                if self.truth is None:  # the restarted target waits for b(t): send it again
-                    self.node.log(f"the target is back; broadcasting b({self.t}) again")
+                again = self.truth is None  # the restarted target waits for b(t): send it again
+                self.node.log(f"the target is back at step {self.t}" + (f"; broadcasting b({self.t}) again" if again
+                                                                        else ""))
+                if again:
                     self.broadcast(self.t)
         elif role == "searcher":
             if node_id not in self.ids:

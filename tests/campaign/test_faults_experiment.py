@@ -16,7 +16,7 @@ from common.sim import Simulation
 pytestmark = pytest.mark.integration
 
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "faults.py"
-SETS = ("grid=[6,6]", "max_steps=80", "training.episodes=4", "training.steps=10", "training.belief_points=21")
+SETS = ("grid=[7,7]", "max_steps=90", "training.episodes=4", "training.steps=10", "training.belief_points=21")
 EXACT = ("none", "latency-10ms", "server-restart")  # faults that must not change a single step
 
 
@@ -46,7 +46,7 @@ def test_the_faults_experiment(tmp_path):
 
     # latency within the deadline and a restarted server change nothing: each run detects where the sim does
     expected = _sim_detections(2)
-    assert all(d is not None and d > 10 for d in expected)  # so the server's kill at step 10 came before the end
+    assert all(d is not None and d > 20 for d in expected)  # so the server's kill at step 10 came well before the end
     for scenario in EXACT:
         runs = table[scenario]["per_run"]
         assert [r["detected_at"] for r in runs] == expected, scenario

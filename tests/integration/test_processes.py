@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -329,7 +330,9 @@ def test_a_killed_server_or_target_restarts_and_the_trace_is_unchanged(victim, t
     assert summary["steps"] == 40 and summary["wall_s"] > 0
     server_log = (out / "logs" / "server.log").read_text()
     if victim == "server":
-        assert "resumed from the checkpoint of step 5" in server_log
+        # the launcher kills it once it reads "status 5", by which time it may have done a step or two more
+        resumed_at = re.search(r"resumed from the checkpoint of step (\d+)", server_log)
+        assert resumed_at is not None and int(resumed_at.group(1)) >= 5, server_log
         for name in ("target", "searcher-0", "searcher-1", "searcher-2"):
             assert "the server is back after" in (out / "logs" / f"{name}.log").read_text()
     else:

@@ -349,12 +349,17 @@ def test_a_restarted_role_records_on_into_the_same_recording(victim, started, tm
     assert end is not None and len(steps) == 15
     rec = Recording(out / "recording.rrd")
     assert [s.recording_id for s in rec.recordings()] == [summary["recording_id"]]
-    entropy = rec.temporal("/metrics/entropy", "Scalars:scalars")
-    assert sorted(entropy) == list(range(15)) and [entropy[t][0] for t in range(15)] == [s["entropy"] for s in steps]
-    # the restarted target logs its checkpoint's step again, in case the killed one had not logged it yet:
-    # that step (and only that one) may have two rows, with the same value
-    rows = [(t, v) for t, v in rec.rows("/world/target", "Points2D:positions") if t is not None]
-    assert sorted({t for t, _ in rows}) == list(range(15))
-    assert len(rows) - 15 <= (1 if victim == "target" else 0)
-    for t, value in rows:
-        np.testing.assert_allclose(value, [cell_xy(steps[t]["target"])], atol=XY_TOL)
+    # A restarted process may log one step again: the server if it was killed between logging a step and
+    # checkpointing it, the target (which logs its checkpoint's step on resuming) if it had logged it already.
+    # Then that one step has two rows, with the same value.
+    extra = 0
+    for entity, component, expected in [
+        ("/metrics/entropy", "Scalars:scalars", lambda s: [s["entropy"]]),
+        ("/world/target", "Points2D:positions", lambda s: [cell_xy(s["target"])]),
+    ]:
+        rows = [(t, v) for t, v in rec.rows(entity, component) if t is not None]
+        assert sorted({t for t, _ in rows}) == list(range(15)), entity
+        extra += len(rows) - 15
+        for t, value in rows:
+            np.testing.assert_allclose(value, expected(steps[t]), atol=XY_TOL)
+    assert extra in (0, 1)
