@@ -112,6 +112,9 @@ class Server:
                 self.last = {int(j): (tj, tuple(pos)) for j, (tj, *pos) in resume["last"].items()}
                 self.truth_last = (resume["truth_last"][0], tuple(resume["truth_last"][1:]))
                 self.lost = {int(j) for j in resume["lost"]}
+            # the step it does again: reports and the truth of it that come in while it waits for the members
+            # (sent once the router was back, before the broadcast is sent again) are taken, not refused
+            self.t = resume["t"] + 1
 
     # ------------------------------------------------------------ events
     def handle(self, event) -> None:
