@@ -439,7 +439,6 @@ class Node:
 FAULT_CHANNELS = ("belief", "coverage", "report", "sense")
 PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s")
 REORDER_HOLD_MS = 20.0
-RESTARTABLE = ("server", "target", "searcher")  # roles that resume from a checkpoint (common.checkpoint)
 
 
 def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]]:
@@ -483,9 +482,6 @@ def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]
             if entry.get("kill_at_step") is None:
                 raise ConfigError(f"invalid faults: {where}.restart_after_s: restarts a killed process; "
                                   "it needs kill_at_step")
-            if entry["role"] not in RESTARTABLE:
-                raise ConfigError(f"invalid faults: {where}.restart_after_s: a {entry['role']} cannot be restarted "
-                                  f"(restartable: {', '.join(RESTARTABLE)})")
         for key in ("kill_at_step", "pause_at_step", "pause_steps"):
             value = entry.get(key)
             if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):

@@ -91,7 +91,7 @@ class Searcher:
         self.sent_reports: dict[int, Report] = {}  # the last KEEP_REPORTS steps' reports, by step
         self.decision_s = self.decision_cpu_s = 0.0  # time in model.propose (wall, this thread's CPU)
         self.checkpoint = checkpoint
-        self.resumed = False  # resumed, and not yet stepped as a member since
+        self.resumed = False  # resumed, and not yet a member since (quiet about not being counted)
         if resume is not None:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
@@ -189,10 +189,13 @@ class Searcher:
             raise _Stopped()
 
     # ------------------------------------------------------------ the step
-    def wait_coverage(self, t: int, rnd: int, peers: list[int], fallback: dict, deadline: float) -> dict:
-        """The peers' coverage ``(t, rnd)``: waits until each is in, its sender gone, or the deadline."""
+    def wait_coverage(self, t: int, rnd: int, peers: list[int], fallback: dict, deadline: float, *,
+                      wait_for=None) -> dict:
+        """The peers' coverage ``(t, rnd)``: waits until each is in (each of ``wait_for``, if given), its
+        sender gone, or the deadline; a peer's ``fallback`` where its coverage is missing."""
+        waited = peers if wait_for is None else [j for j in peers if j in wait_for]
         while True:
-            missing = [j for j in peers if (t, rnd, j) not in self.buffer and j not in self.peers_gone]
+            missing = [j for j in waited if (t, rnd, j) not in self.buffer and j not in self.peers_gone]
             if not missing:
                 break
             remaining = deadline - time.monotonic()
@@ -246,19 +249,16 @@ class Searcher:
             if not self.resumed:
                 self.node.log(f"step {t}: the server does not count this searcher any more")
             return False
+        self.resumed = False
         peers = [j for j in belief.members if j != self.id]
         if t > 0:
             # where a peer's final coverage of t - 1 is missing: the server's last known position (its report
             # of t - 1, the same position, unless that was lost too), else the last coverage received
             known = {j: (r, c) for j, r, c in belief.positions}
             fallback = {j: known.get(j, self.last_final[j][1]) for j in peers}
-            if self.resumed:  # the peers' coverage of t - 1 went out before this process was up
-                prev = fallback
-                self.need_seq = self._seq(t - 1, K) + 1
-                self.resumed = False
-            else:  # a peer that was no member at t - 1 (it joined again) sent no final coverage of t - 1
-                self.wait_coverage(t - 1, K, [j for j in peers if j in self.prev_members], fallback, deadline)
-                prev = {j: self.buffer.get((t - 1, K, j), fallback[j]) for j in peers}
+            # waited for: the peers that were members at t - 1 with this searcher; one that joined again sent
+            # no final coverage of t - 1, and a searcher just resumed has no step t - 1 (prev_members empty)
+            prev = self.wait_coverage(t - 1, K, peers, fallback, deadline, wait_for=self.prev_members)
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
             intent = prev
             for rnd in range(K + 1):

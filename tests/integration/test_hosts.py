@@ -2,8 +2,9 @@
 
 Two Linux network namespaces joined by a veth pair (their own interfaces, addresses,
 routes and loopbacks: two hosts as far as zenoh can tell). Skipped only where
-network namespaces cannot be made (no root, no iproute2): like the docker tests, it
-needs a facility of the machine, and says so.
+network namespaces cannot be made (no root, no iproute2), and like the docker tests
+never where ``MTS_REQUIRE_NETNS=1`` (``.ci/run`` sets it as root with iproute2):
+there a machine that cannot make them fails the test.
 """
 
 from __future__ import annotations
@@ -34,12 +35,18 @@ def _ip(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture
 def two_hosts():
     """``(exec_a, exec_b, address_a)``: command prefixes that run in host A or B, and A's address."""
+    required = os.environ.get("MTS_REQUIRE_NETNS") == "1"
     if shutil.which("ip") is None or os.geteuid() != 0:
+        if required:
+            pytest.fail("MTS_REQUIRE_NETNS=1 but this is not root with iproute2")
         pytest.skip("network namespaces need root and iproute2")
     tag = uuid.uuid4().hex[:6]
     host_a, host_b = f"mtsA{tag}", f"mtsB{tag}"
-    if _ip("netns", "add", host_a).returncode != 0:
-        pytest.skip("this machine cannot make network namespaces")
+    made = _ip("netns", "add", host_a)
+    if made.returncode != 0:
+        if required:
+            pytest.fail(f"MTS_REQUIRE_NETNS=1 but ip netns add failed: {made.stderr.strip()}")
+        pytest.skip(f"this machine cannot make network namespaces: {made.stderr.strip()}")
     try:
         octet = int(tag[:2], 16) % 200 + 20
         steps = [
