@@ -31,7 +31,7 @@ Only the ``sim`` and ``server`` roles embed the default blueprint and send
 the recording name and config property (one copy per merged recording).
 
 How the processes of ``mts run`` use it (each role with ``--record DIR``; see
-:func:`common.launcher.open_recorder`), one call and a flush per step, on the
+:func:`common.runtime.role.open_recorder`), one call and a flush per step, on the
 main loop thread, never in a zenoh callback::
 
     rid = recording.new_recording_id()  # launcher: one id per run, passed to every role in the
@@ -82,7 +82,6 @@ import shutil
 import subprocess
 import sys
 import time
-import uuid
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -103,14 +102,9 @@ finally:
     if _USER_RUST_LOG is None:
         os.environ.pop("RUST_LOG", None)
 
+from common.contract.rundir import PARTS_DIR
 from common.errors import RunError
-from common.geometry import feasible_moves
-from common.launcher import (  # noqa: F401 (re-exported: defined there so roles need no rerun)
-    PARTS_DIR,
-    RECORDING_FILE,
-    RECORDING_ID_ENV,
-    new_recording_id,
-)
+from common.model.geometry import feasible_moves
 
 APPLICATION_ID = "mts"
 TIMELINE = "step"
@@ -124,16 +118,6 @@ SEARCHER_COLORS = (
     (255, 255, 255), (0, 220, 255), (255, 140, 0), (255, 0, 200), (160, 255, 60),
     (255, 230, 0), (120, 120, 255), (0, 255, 160),
 )
-
-
-def recording_id_for(run_id: str) -> str:
-    """The recording id of roles started by hand without one: a UUID derived from the run id.
-
-    Every role of a run is given the same ``--run-id``, so they agree on this
-    id with no extra flag (two runs reusing one run id would then share a
-    recording id too: ``mts run`` gives each run a fresh id instead).
-    """
-    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"mts/v1/{run_id}"))
 
 
 def part_path(run_dir: str | Path, role: str, role_id: int | None = None) -> Path:

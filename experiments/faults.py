@@ -26,11 +26,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from common import config as config_mod
-from common.analysis import group_stats
-from common.commands._shared import target_value
+from common.campaign.analysis import group_stats
+from common.contract import configfile
+from common.contract.trace import read_trace
 from common.errors import MtsError
-from common.trace import read_trace
+from common.runtime.tables import target_value
 
 DROP_DEADLINE = ("network.deadline_ms=50",)
 # name -> (faults file text, extra config overrides)
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
               else f"faults.py: --seeds {args.seeds}: must be at least 1", file=sys.stderr)
         return 2
     try:
-        config = config_mod.load(None, overrides=args.overrides)
+        config = configfile.load(None, overrides=args.overrides)
     except MtsError as exc:
         print(f"faults.py: {exc}", file=sys.stderr)
         return 2
@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump({"overrides": args.overrides, "seeds": args.seeds, "table": table}, handle, indent=1)
     if args.png:
-        from common.figures import boxplot  # noqa: PLC0415 (matplotlib: the campaign extra)
+        from common.campaign.figures import boxplot  # noqa: PLC0415 (matplotlib: the campaign extra)
 
         groups = [{"label": s, "runs": row["runs"], "steps": [r["detected_at"] for r in row["per_run"]
                                                              if r["detected_at"] is not None]}

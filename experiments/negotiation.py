@@ -18,13 +18,13 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from common import config as config_mod
-from common.commands._shared import target_value
-from common.sim import Simulation
+from common.contract import configfile
+from common.model.sim import Simulation
+from common.runtime.tables import target_value
 
 
 def one_run(overrides: tuple[str, ...], seed: int) -> dict:
-    config = config_mod.load(None, overrides=overrides, seed=seed)
+    config = configfile.load(None, overrides=overrides, seed=seed)
     sim = Simulation(config, target_value(config, quiet=True))
     end = None
     for record in sim.records():
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", metavar="FILE")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     args = parser.parse_args(argv)
-    target_value(config_mod.load(None, overrides=args.overrides))  # train once, before the workers
+    target_value(configfile.load(None, overrides=args.overrides))  # train once, before the workers
     jobs = [(tuple([*args.overrides, f"negotiation_rounds={k}"]), seed) for k in args.rounds for seed in range(args.seeds)]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:

@@ -1,7 +1,7 @@
 """A searcher process: decides from the belief broadcast and its neighbours' coverage, senses, reports.
 
-A thin shell around :class:`common.agents.SearcherModel`, calling its methods in
-the order of :mod:`common.sim`. Per step ``t`` (on the broadcast ``b(t)``):
+A thin shell around :class:`common.model.agents.SearcherModel`, calling its methods in
+the order of :mod:`common.model.sim`. Per step ``t`` (on the broadcast ``b(t)``):
 
 1. ``t >= 1``: wait for the neighbours' final coverage of ``t - 1`` (round K),
    ``begin_step``; then for each round ``r = 0..K``: ``propose`` given the
@@ -13,7 +13,7 @@ the order of :mod:`common.sim`. Per step ``t`` (on the broadcast ``b(t)``):
    K)`` (the neighbours need it only at ``t + 1``: off the critical path).
 
 With ``--checkpoint FILE`` it writes its checkpoint at the end of every step
-(:mod:`common.checkpoint`: step, position, both random streams, the others' last
+(:mod:`common.runtime.checkpoint`: step, position, both random streams, the others' last
 known positions); with ``--resume`` too, a restarted searcher joins the running
 run again under its id, goes on from that checkpoint, and is counted again from
 the server's next broadcast on. Its first step back takes the others' positions
@@ -34,13 +34,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from common.agents import SearcherModel, geometry_of, initial_positions
-from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, restoring, write_checkpoint
-from common.config import DEFAULTS
-from common.errors import ConfigError, DecodeError
-from common.keys import Keys
-from common.launcher import add_record_args, open_recorder, preload, role_main
-from common.messages import (
+from common.contract.messages import (
     Belief,
     Coverage,
     Report,
@@ -52,11 +46,16 @@ from common.messages import (
     check_key_id,
     check_sense_reply,
 )
-from common.policies import warm_up
-from common.rng import streams
-from common.transport import Node, add_endpoint_args, load_faults, open_member
+from common.errors import ConfigError, DecodeError
+from common.model.agents import SearcherModel, geometry_of, initial_positions
+from common.model.config import DEFAULTS
+from common.model.rng import streams
+from common.net.node import Endpoint, Event, Liveliness, Sample
+from common.runtime.args import add_endpoint_args, add_record_args
+from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
+from common.runtime.role import RoleProcess, role_main
 
-
+SEARCHER_CHECKPOINT = {"t": int, "model": dict, "last_final": dict}
 KEEP_REPORTS = 2  # a restarted server may do the step before the current one again
 SENSE_RETRY_S = 0.02  # no target answers the sense query (one is restarting): ask again after this
 
@@ -66,7 +65,7 @@ class _Stopped(Exception):
 
 
 class Searcher:
-    def __init__(self, node: Node, config: dict, searcher_id: int, *, recorder=None,
+    def __init__(self, node: Endpoint, config: dict, searcher_id: int, *, recorder=None,
                  checkpoint: str | None = None, resume: dict | None = None):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
@@ -102,16 +101,16 @@ class Searcher:
         return t * (self.K + 1) + rnd
 
     # ------------------------------------------------------------ events
-    def handle(self, event) -> None:
-        tag = event[0]
-        if tag == "coverage":
-            self.on_coverage(event[1], event[2])
-        elif tag == "belief":
-            self.on_belief(event[2])
-        elif tag == "alive":
-            self.on_alive(event[1], event[2])
-        elif tag == "stop":
-            self.on_stop(event[2])
+    def handle(self, event: Event) -> None:
+        match event:
+            case Sample(topic="coverage", key=key, payload=payload):
+                self.on_coverage(key, payload)
+            case Sample(topic="belief", payload=payload):
+                self.on_belief(payload)
+            case Liveliness():
+                self.on_alive(event)
+            case Sample(topic="stop", payload=payload):
+                self.on_stop(payload)
 
     def on_belief(self, payload: bytes) -> None:
         node = self.node
@@ -171,10 +170,10 @@ class Searcher:
         if msg.round == self.K and msg.t > self.last_final[msg.id][0]:
             self.last_final[msg.id] = (msg.t, msg.pos)
 
-    def on_alive(self, key: str, alive: bool) -> None:
-        change = self.node.member_liveliness(key, alive)
+    def on_alive(self, event: Liveliness) -> None:
+        change = self.node.member_liveliness(event)
         if change is not None and change[0] == "searcher" and change[1] != self.id:
-            (self.peers_gone.discard if alive else self.peers_gone.add)(change[1])  # back: a restarted peer
+            (self.peers_gone.discard if event.alive else self.peers_gone.add)(change[1])  # back: a restarted peer
 
     def on_stop(self, payload: bytes) -> None:
         stop = self.node.accept(lambda: Stop.from_msgpack(payload))
@@ -182,9 +181,7 @@ class Searcher:
             self.stop = stop
 
     def pump(self, timeout_s: float | None) -> None:
-        event = self.node.next_event(timeout_s)
-        if event is not None:
-            self.handle(event)
+        self.node.pump(self.handle, timeout_s)
         if self.stop is not None:
             raise _Stopped()
 
@@ -299,7 +296,7 @@ class Searcher:
         self.recorder.flush()
 
     def save(self, t: int) -> None:
-        """The checkpoint of the end of step ``t`` (:mod:`common.checkpoint`)."""
+        """The checkpoint of the end of step ``t`` (:mod:`common.runtime.checkpoint`)."""
         write_checkpoint(self.checkpoint, {
             "role": "searcher", "id": self.id, "run_id": self.keys.run_id, "t": t, "model": self.model.state(),
             "last_final": {str(j): [tj, *pos] for j, (tj, pos) in self.last_final.items()},
@@ -340,48 +337,27 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _search(args: argparse.Namespace) -> int:
-    check_resume_args(args)
     if args.resume and args.id is None:
         raise ConfigError("--resume needs --id (the searcher to resume)")
-    resume = read_checkpoint(args.checkpoint, role="searcher", node_id=args.id, run_id=args.run_id,
-                             fields={"t": int, "model": dict, "last_final": dict}) if args.resume else None
-    loading = preload(warm_up, record=bool(args.record))
-    keys = Keys(args.run_id)
-    timeout_s = args.join_timeout_ms / 1000.0
-    node = recorder = None
-    info = {"role": "searcher", "id": args.id}
-    try:
-        with open_member(args, role="searcher", node_id=args.id, retry_s=timeout_s) as session:
-            node = Node(session, keys, name=f"searcher {args.id if args.id is not None else '?'}")
-            node.wait_server_s = args.wait_server_s
-            # resuming: until the server has seen the killed process go, it refuses the id as taken
-            reply = node.join(role="searcher", node_id=args.id, timeout_s=timeout_s, patient=resume is not None)
-            config = reply.config
-            node.name = f"searcher {reply.id}"
-            node.faults = load_faults(args.faults, seed=config["seed"], name=node.name)
-            info["id"] = reply.id
-            recorder = open_recorder(args, role="searcher", role_id=reply.id, config=config)
-            loading.join()
-            searcher = Searcher(node, config, reply.id, recorder=recorder, checkpoint=args.checkpoint,
-                                resume=resume)
-            node.subscribe(keys.belief, "belief")
-            node.subscribe(keys.coverage_all, "coverage", remote_only=True)
-            node.subscribe(keys.stop, "stop")
-            node.watch_alive()
-            # ready only once the target's presence answers are reachable (else step 0 loses its reports)
-            if not node.wait_queryable(keys.sense, timeout_s=timeout_s):
-                node.log("no route to the target's presence answers yet; joining anyway")
-            node.declare_alive("searcher", reply.id)
-            try:
-                searcher.run()
-            finally:
-                info["lookahead_expectation"] = "monte_carlo" if searcher.model.used_monte_carlo else "exact"
-                info["decision_s"], info["decision_cpu_s"] = searcher.decision_s, searcher.decision_cpu_s
-                if recorder is not None:
-                    info["recording"] = recorder.cost()
-    finally:
-        if recorder is not None:
-            recorder.close()
-        if node is not None:
-            node.write_stats(args.stats, **info)
+    with RoleProcess(args, role="searcher", node_id=args.id, checkpoint_fields=SEARCHER_CHECKPOINT,
+                     lookahead=True) as shell:
+        timeout_s = args.join_timeout_ms / 1000.0
+        reply = shell.join_run(timeout_s=timeout_s)
+        recorder = shell.ready(reply.config)
+        node, keys = shell.node, shell.keys
+        searcher = Searcher(node, reply.config, reply.id, recorder=recorder, checkpoint=args.checkpoint,
+                            resume=shell.resume)
+        node.subscribe(keys.belief, "belief")
+        node.subscribe(keys.coverage_all, "coverage", remote_only=True)
+        node.subscribe(keys.stop, "stop")
+        node.watch_alive()
+        # ready only once the target's presence answers are reachable (else step 0 loses its reports)
+        if not node.wait_queryable(keys.sense, timeout_s=timeout_s):
+            node.log("no route to the target's presence answers yet; joining anyway")
+        node.declare_alive("searcher", reply.id)
+        try:
+            searcher.run()
+        finally:
+            shell.stats["lookahead_expectation"] = "monte_carlo" if searcher.model.used_monte_carlo else "exact"
+            shell.stats["decision_s"], shell.stats["decision_cpu_s"] = searcher.decision_s, searcher.decision_cpu_s
     return 0

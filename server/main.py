@@ -1,18 +1,18 @@
 """The server process: membership by liveliness, the step loop, fusion, prediction, detection, trace.
 
-A thin shell around :class:`common.agents.ServerModel`. It is the zenoh router
+A thin shell around :class:`common.model.agents.ServerModel`. It is the zenoh router
 of the run. Per step ``t``: broadcast ``b(t)`` (with the members it waits for
 and their last known positions), collect the reports of the live members for
 ``t`` until all are in or the deadline passes (a member whose liveliness token
 goes is no longer waited for), collect the target's truth, then call
-``ServerModel.step`` exactly as :mod:`common.sim` does (reports in id order; a
+``ServerModel.step`` exactly as :mod:`common.model.sim` does (reports in id order; a
 missing report is missing evidence, ``obs: null``, at the last known position),
 broadcast ``b(t+1)`` and only then write the trace line (and, with ``--record
 DIR``, log the step to its part of the run's Rerun recording, flushed), so the
 searchers decide while the line is serialised and the step logged.
 
 With ``--checkpoint FILE`` the server writes its checkpoint after each step's
-trace line (:mod:`common.checkpoint`: the beliefs, the members, the last known
+trace line (:mod:`common.runtime.checkpoint`: the beliefs, the members, the last known
 positions, the trace's size), before its status line, so "status t" means step
 ``t`` is on disk. Restarted with ``--resume`` it listens on the same endpoint,
 cuts the trace back to the checkpoint's size, waits for the members to be seen
@@ -29,23 +29,9 @@ import json
 import os
 import sys
 import time
-from functools import partial
 from pathlib import Path
 
-from common.agents import ServerModel, geometry_of, initial_positions
-from common.checkpoint import (
-    add_checkpoint_args,
-    check_resume_args,
-    config_hash,
-    read_checkpoint,
-    restoring,
-    write_checkpoint,
-)
-from common.commands._shared import add_config_args, new_run_dir, resolve_config, target_value, write_json
-from common.errors import ConfigError, DecodeError, RunError
-from common.keys import Keys
-from common.launcher import add_record_args, open_recorder, preload, role_main
-from common.messages import (
+from common.contract.messages import (
     Belief,
     JoinReply,
     JoinRequest,
@@ -56,18 +42,18 @@ from common.messages import (
     check_report,
     check_truth,
 )
-from common.policies import warm_up
-from common.target_learning import TargetValue
-from common.trace import TraceWriter, end_record, header_record
-from common.transport import (
-    DEFAULT_ENDPOINT,
-    Node,
-    add_endpoint_args,
-    listen_locators,
-    load_faults,
-    open_session,
-    secure_args,
-)
+from common.contract.rundir import new_run_dir, write_json
+from common.contract.trace import TraceWriter
+from common.errors import ConfigError, DecodeError, RunError
+from common.model.agents import ServerModel, geometry_of, initial_positions
+from common.model.records import end_record, header_record
+from common.model.target_learning import TargetValue
+from common.net.node import Endpoint, Event, Liveliness, Request, Sample
+from common.net.session import DEFAULT_ENDPOINT, listen_locators, secure_args
+from common.runtime.args import add_config_args, add_endpoint_args, add_record_args, resolve_config
+from common.runtime.checkpoint import add_checkpoint_args, config_hash, restoring, write_checkpoint
+from common.runtime.role import RoleProcess, role_main
+from common.runtime.tables import target_value
 
 SERVER_CHECKPOINT = {"t": int, "model": dict, "last": dict, "truth_last": list, "members": list, "lost": list,
                      "trace_bytes": int, "wall_s": float, "config_hash": str}
@@ -76,7 +62,7 @@ STOP_WAIT_S = 5.0
 
 
 class Server:
-    def __init__(self, node: Node, config: dict, value: TargetValue, out: Path, *, status: bool,
+    def __init__(self, node: Endpoint, config: dict, value: TargetValue, out: Path, *, status: bool,
                  recorder=None, checkpoint: str | None = None, resume: dict | None = None,
                  wait_target_s: float = 0.0):
         self.node, self.keys = node, node.keys
@@ -117,16 +103,16 @@ class Server:
             self.t = resume["t"] + 1
 
     # ------------------------------------------------------------ events
-    def handle(self, event) -> None:
-        tag = event[0]
-        if tag == "report":
-            self.on_report(event[1], event[2])
-        elif tag == "truth":
-            self.on_truth(event[2])
-        elif tag == "alive":
-            self.on_alive(event[1], event[2])
-        elif tag == "join":
-            self.on_join(event[1])
+    def handle(self, event: Event) -> None:
+        match event:
+            case Sample(topic="report", key=key, payload=payload):
+                self.on_report(key, payload)
+            case Sample(topic="truth", payload=payload):
+                self.on_truth(payload)
+            case Liveliness():
+                self.on_alive(event)
+            case Request(topic="join"):
+                self.on_join(event)
 
     def on_report(self, key: str, payload: bytes) -> None:
         node = self.node
@@ -176,11 +162,11 @@ class Server:
             return
         self.truth = msg
 
-    def on_alive(self, key: str, alive: bool) -> None:
-        change = self.node.liveliness(key, alive)
+    def on_alive(self, event: Liveliness) -> None:
+        change = self.node.liveliness(event)
         if change is None:
             return
-        role, node_id = change
+        role, node_id, alive = *change, event.alive
         if role == "target":
             back = alive and not self.target_alive and self.target_lost_at is not None
             self.target_alive = alive
@@ -213,11 +199,11 @@ class Server:
                 if not self.finishing:
                     self.node.log(f"searcher {node_id} lost (liveliness token gone) at step {max(self.t, 0)}")
 
-    def on_join(self, query) -> None:
-        node = self.node
+    def on_join(self, event: Request) -> None:
+        node, query = self.node, event.query
         node.received()
         try:
-            request = JoinRequest.from_msgpack(query.payload.to_bytes() if query.payload else b"")
+            request = JoinRequest.from_msgpack(event.payload)
         except DecodeError as exc:
             node.reject(str(exc))
             node.reply_error(query, str(exc))
@@ -255,9 +241,7 @@ class Server:
             remaining = give_up - time.monotonic()
             if remaining <= 0:
                 break
-            event = self.node.next_event(remaining)
-            if event is not None:
-                self.handle(event)
+            self.node.pump(self.handle, remaining)
         if not self.target_alive:
             raise RunError("no target joined within network.join_timeout_ms")
         missing = sorted(expected - self.alive)
@@ -297,9 +281,7 @@ class Server:
                 if away_s >= self.wait_target_s:
                     raise RunError(f"the target process is gone (step {t})" + (
                         f" and did not come back within {self.wait_target_s:g} s" if self.wait_target_s > 0 else ""))
-                event = self.node.next_event(self.wait_target_s - away_s)
-                if event is not None:
-                    self.handle(event)
+                self.node.pump(self.handle, self.wait_target_s - away_s)
                 deadline = time.monotonic() + self.deadline_s  # the step's deadline runs from the target's return
                 continue
             if now >= deadline:
@@ -310,12 +292,10 @@ class Server:
                 self.broadcast(t)
                 deadline = now + self.deadline_s
                 continue
-            event = self.node.next_event(deadline - now)
-            if event is not None:
-                self.handle(event)
+            self.node.pump(self.handle, deadline - now)
 
     def save(self, t: int, *, trace_bytes: int, wall_s: float) -> None:
-        """The checkpoint of the end of step ``t`` (:mod:`common.checkpoint`), once ``b(t+1)`` is out."""
+        """The checkpoint of the end of step ``t`` (:mod:`common.runtime.checkpoint`), once ``b(t+1)`` is out."""
         write_checkpoint(self.checkpoint, {
             "role": "server", "id": None, "run_id": self.keys.run_id, "t": t, "model": self.model.state(),
             "last": {str(j): [tj, *pos] for j, (tj, pos) in self.last.items()},
@@ -392,11 +372,11 @@ class Server:
         self.node.publish(self.keys.stop, Stop(t=self.t, reason=reason))
         give_up = time.monotonic() + STOP_WAIT_S
         while (self.alive or self.target_alive) and time.monotonic() < give_up:
-            event = self.node.next_event(give_up - time.monotonic())
-            if event is not None and event[0] == "alive":
-                self.on_alive(event[1], event[2])
-            elif event is not None and event[0] == "join":
-                self.node.reply_error(event[1], "the run is over")
+            match self.node.next_event(give_up - time.monotonic()):
+                case Liveliness() as event:
+                    self.on_alive(event)
+                case Request(topic="join", query=query):
+                    self.node.reply_error(query, "the run is over")
 
     def announce(self, line: str) -> None:
         if self.status or not line.startswith("status"):
@@ -423,55 +403,40 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    check_resume_args(args)
-    resume = read_checkpoint(args.checkpoint, role="server", run_id=args.run_id, fields=SERVER_CHECKPOINT) \
-        if args.resume else None
-    loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
-    config = resolve_config(args)
-    if resume is not None and resume.get("config_hash") != config_hash(config):
-        raise ConfigError(f"--resume: {args.checkpoint} is the checkpoint of a run with another config; "
-                          "resume with the --config, --set and --seed arguments it was started with")
-    keys = Keys(args.run_id)
-    faults = load_faults(args.faults, seed=config["seed"], name="server")
-    args.listen = args.listen or [DEFAULT_ENDPOINT]
-    secure = secure_args(args, role="server")
-    out = new_run_dir(args.out)
-    value = target_value(config, quiet=True)
-    node = recorder = None
-    try:
+    with RoleProcess(args, role="server", checkpoint_fields=SERVER_CHECKPOINT, lookahead=False) as shell:
+        resume = shell.resume
+        config = resolve_config(args)
+        if resume is not None and resume.get("config_hash") != config_hash(config):
+            raise ConfigError(f"--resume: {args.checkpoint} is the checkpoint of a run with another config; "
+                              "resume with the --config, --set and --seed arguments it was started with")
+        args.listen = args.listen or [DEFAULT_ENDPOINT]
+        secure = secure_args(args, role="server")
+        out = new_run_dir(args.out)
+        value = target_value(config, quiet=True)
         # resuming: the killed process's listening port may take a moment to be free again
-        with open_session(mode="router", listen=args.listen, connect=args.connect, adminspace=True,
-                          options=secure, retry_s=5.0 if resume is not None else 0.0) as session:
-            node = Node(session, keys, name="server", faults=faults)
-            node.subscribe(keys.report_all, "report")
-            node.subscribe(keys.truth, "truth")
-            node.queryable(keys.join, "join")
-            node.watch_alive()
-            node.declare_alive("server")
-            print("listening " + " ".join(listen_locators(session)), flush=True)
-            recorder = open_recorder(args, role="server", role_id=None, config=config)
-            loading.join()
-            server = Server(node, config, value, out, status=args.status, recorder=recorder,
-                            checkpoint=args.checkpoint, resume=resume, wait_target_s=args.wait_target_s)
-            try:
-                result = server.run()
-            except BaseException:
-                server.finish("interrupted" if not isinstance(sys.exc_info()[1], RunError) else "error")
-                raise
-            summary = {
-                **result,
-                "processes": [{"role": "server", "id": None, "pid": os.getpid(), "exit_code": 0}],
-                "messages": dict(node.counts),
-            }
-            write_json(out / "summary.json", summary)
-            if not args.status:
-                found = (f"detected at step {result['detected_at']}" if result["detected_at"] is not None
-                         else f"not detected within {result['steps']} steps")
-                print(f"done: {found}; trace and summary in {out}", flush=True)
-    finally:
-        if recorder is not None:
-            recorder.close()
-        if node is not None:
-            node.write_stats(args.stats, role="server", id=None,
-                             **({"recording": recorder.cost()} if recorder is not None else {}))
+        node = shell.open_router(config=config, secure=secure, retry_s=5.0 if resume is not None else 0.0)
+        node.subscribe(shell.keys.report_all, "report")
+        node.subscribe(shell.keys.truth, "truth")
+        node.queryable(shell.keys.join, "join")
+        node.watch_alive()
+        node.declare_alive("server")
+        print("listening " + " ".join(listen_locators(node.session)), flush=True)
+        recorder = shell.ready(config)
+        server = Server(node, config, value, out, status=args.status, recorder=recorder,
+                        checkpoint=args.checkpoint, resume=resume, wait_target_s=args.wait_target_s)
+        try:
+            result = server.run()
+        except BaseException:
+            server.finish("interrupted" if not isinstance(sys.exc_info()[1], RunError) else "error")
+            raise
+        summary = {
+            **result,
+            "processes": [{"role": "server", "id": None, "pid": os.getpid(), "exit_code": 0}],
+            "messages": dict(node.counts),
+        }
+        write_json(out / "summary.json", summary)
+        if not args.status:
+            found = (f"detected at step {result['detected_at']}" if result["detected_at"] is not None
+                     else f"not detected within {result['steps']} steps")
+            print(f"done: {found}; trace and summary in {out}", flush=True)
     return 0

@@ -1,7 +1,7 @@
 """The target process: owns the true position, moves by its policy, answers presence.
 
-A thin shell around :class:`common.agents.TargetModel`. On the broadcast ``b(t)``
-(``t >= 1``) it moves exactly as :mod:`common.sim` does, with ``b(t)`` and the
+A thin shell around :class:`common.model.agents.TargetModel`. On the broadcast ``b(t)``
+(``t >= 1``) it moves exactly as :mod:`common.model.sim` does, with ``b(t)`` and the
 searchers' positions of ``t - 1`` carried by the broadcast; then it publishes
 its true position (for the server's trace only) and answers the sense queries
 of ``t``. A query that arrives before the move for its step waits; a repeated
@@ -18,25 +18,24 @@ on from it: the same position, random stream and recent true positions.
 from __future__ import annotations
 
 import argparse
-from functools import partial
 
-from common.agents import TargetModel, geometry_of
-from common.checkpoint import add_checkpoint_args, check_resume_args, read_checkpoint, restoring, write_checkpoint
-from common.commands._shared import target_value
-from common.config import DEFAULTS
+from common.contract.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
 from common.errors import DecodeError
-from common.keys import Keys
-from common.launcher import add_record_args, open_recorder, preload, role_main
-from common.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
-from common.policies import warm_up
-from common.rng import streams
-from common.transport import Node, add_endpoint_args, load_faults, open_member
+from common.model.agents import TargetModel, geometry_of
+from common.model.config import DEFAULTS
+from common.model.rng import streams
+from common.net.node import Endpoint, Event, Liveliness, Request, Sample
+from common.runtime.args import add_endpoint_args, add_record_args
+from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
+from common.runtime.role import RoleProcess, role_main
+from common.runtime.tables import target_value
 
+TARGET_CHECKPOINT = {"t": int, "model": dict, "positions": dict}
 KEEP_STEPS = 4  # answers kept for repeated queries
 
 
 class Target:
-    def __init__(self, node: Node, config: dict, *, recorder=None, checkpoint: str | None = None,
+    def __init__(self, node: Endpoint, config: dict, *, recorder=None, checkpoint: str | None = None,
                  resume: dict | None = None):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
@@ -63,18 +62,18 @@ class Target:
             if recorder is not None:  # the killed process may not have logged it yet (then it is there twice)
                 self.record(self.t)
 
-    def handle(self, event) -> None:
-        tag = event[0]
-        if tag == "belief":
-            self.on_belief(event[2])
-        elif tag == "sense":
-            self.on_sense(event[1])
-        elif tag == "alive":
-            self.on_alive(event[1], event[2])
-        elif tag == "stop":
-            stop = self.node.accept(lambda: Stop.from_msgpack(event[2]))
-            if stop is not None:
-                self.stop = stop
+    def handle(self, event: Event) -> None:
+        match event:
+            case Sample(topic="belief", payload=payload):
+                self.on_belief(payload)
+            case Request(topic="sense"):
+                self.on_sense(event)
+            case Liveliness():
+                self.node.member_liveliness(event)
+            case Sample(topic="stop", payload=payload):
+                stop = self.node.accept(lambda: Stop.from_msgpack(payload))
+                if stop is not None:
+                    self.stop = stop
 
     def on_belief(self, payload: bytes) -> None:
         node = self.node
@@ -113,17 +112,17 @@ class Target:
         self.recorder.flush()
 
     def save(self) -> None:
-        """The checkpoint of step ``t`` (:mod:`common.checkpoint`): moved, truth not yet sent."""
+        """The checkpoint of step ``t`` (:mod:`common.runtime.checkpoint`): moved, truth not yet sent."""
         write_checkpoint(self.checkpoint, {
             "role": "target", "id": None, "run_id": self.keys.run_id, "t": self.t, "model": self.model.state(),
             "positions": {str(t): list(pos) for t, pos in self.positions.items()},
         })
 
-    def on_sense(self, query) -> None:
-        node = self.node
+    def on_sense(self, event: Request) -> None:
+        node, query = self.node, event.query
         node.received()
         try:
-            request = SenseQuery.from_msgpack(query.payload.to_bytes() if query.payload else b"")
+            request = SenseQuery.from_msgpack(event.payload)
             check_sense_query(request, ids=self.ids, shape=self.geo.shape, radius=self.geo.sensing_radius)
         except DecodeError as exc:
             node.reject(str(exc))
@@ -149,14 +148,9 @@ class Target:
             return
         node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense")
 
-    def on_alive(self, key: str, alive: bool) -> None:
-        self.node.member_liveliness(key, alive)
-
     def run(self) -> None:
         while self.stop is None:
-            event = self.node.next_event(None)
-            if event is not None:
-                self.handle(event)
+            self.node.pump(self.handle, None)
         for query, _ in self.pending:
             self.node.reply_error(query, "the run is over")
 
@@ -177,34 +171,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _play(args: argparse.Namespace) -> int:
-    check_resume_args(args)
-    resume = read_checkpoint(args.checkpoint, role="target", run_id=args.run_id,
-                             fields={"t": int, "model": dict, "positions": dict}) if args.resume else None
-    loading = preload(partial(warm_up, lookahead=False), record=bool(args.record))
-    keys = Keys(args.run_id)
-    timeout_s = args.join_timeout_ms / 1000.0
-    node = recorder = None
-    try:
-        with open_member(args, role="target", node_id=None, retry_s=timeout_s) as session:
-            node = Node(session, keys, name="target")
-            node.wait_server_s = args.wait_server_s
-            # resuming: until the server has seen the killed process go, it refuses a second target
-            reply = node.join(role="target", node_id=None, timeout_s=timeout_s, patient=resume is not None)
-            config = reply.config
-            node.faults = load_faults(args.faults, seed=config["seed"], name="target")
-            recorder = open_recorder(args, role="target", role_id=None, config=config)
-            loading.join()
-            target = Target(node, config, recorder=recorder, checkpoint=args.checkpoint, resume=resume)
-            node.subscribe(keys.belief, "belief")
-            node.subscribe(keys.stop, "stop")
-            node.queryable(keys.sense, "sense")
-            node.watch_alive()
-            node.declare_alive("target")
-            target.run()
-    finally:
-        if recorder is not None:
-            recorder.close()
-        if node is not None:
-            node.write_stats(args.stats, role="target", id=None,
-                             **({"recording": recorder.cost()} if recorder is not None else {}))
+    with RoleProcess(args, role="target", checkpoint_fields=TARGET_CHECKPOINT, lookahead=False) as shell:
+        reply = shell.join_run(timeout_s=args.join_timeout_ms / 1000.0)
+        recorder = shell.ready(reply.config)
+        node, keys = shell.node, shell.keys
+        target = Target(node, reply.config, recorder=recorder, checkpoint=args.checkpoint, resume=shell.resume)
+        node.subscribe(keys.belief, "belief")
+        node.subscribe(keys.stop, "stop")
+        node.queryable(keys.sense, "sense")
+        node.watch_alive()
+        node.declare_alive("target")
+        target.run()
     return 0

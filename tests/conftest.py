@@ -19,7 +19,7 @@ import sys
 import pytest
 from hypothesis import settings
 
-from common import compiled
+from common.kernels import compiled
 
 settings.register_profile("mts", max_examples=60, deadline=None)
 settings.register_profile("mts-thorough", max_examples=1000, deadline=None)
@@ -29,7 +29,7 @@ settings.load_profile(os.environ.get("MTS_HYPOTHESIS_PROFILE", "mts"))
 TINY_TRAINING = ("training.episodes=1", "training.steps=2", "training.belief_points=5")
 
 
-# The ahead-of-time kernels (common/compiled.py) stay where scripts/test.sh built them: they are keyed by
+# The ahead-of-time kernels (common/kernels/compiled.py) stay where scripts/test.sh built them: they are keyed by
 # their source, so they cannot be stale, and without them every process of a test compiles just in time.
 # Set for the whole session, before any fixture of any scope starts a process.
 os.environ["MTS_KERNEL_DIR"] = str(compiled.kernel_dir())
@@ -43,7 +43,7 @@ def _private_cache(tmp_path_factory, monkeypatch):
 @pytest.fixture
 def tiny_config():
     """``tiny_config(*overrides, seed=None)``: a resolved config for a quick run."""
-    from common.config import resolve
+    from common.model.config import resolve
 
     def make(*overrides: str, seed: int | None = None) -> dict:
         base = ("grid=[5,5]", "max_steps=20", 'searcher_policy="greedy"', *TINY_TRAINING)
@@ -58,7 +58,7 @@ _VALUES: dict[str, object] = {}
 @pytest.fixture
 def value_for():
     """``value_for(config)``: the Phase 1 table of ``config`` (trained once per session)."""
-    from common.target_learning import train_target_value, training_hash
+    from common.model.target_learning import train_target_value, training_hash
 
     def get(config: dict):
         key = training_hash(config)

@@ -1,8 +1,8 @@
 """Reference lookahead: a frozen copy of the plain implementation (commit 96fc469), for tests only.
 
 ``immediate_values`` and ``lookahead_values`` below are the original, obviously
-correct loops of :mod:`common.policies` (and the belief helpers they used,
-copied from :mod:`common.belief`), kept verbatim so the optimised functions can
+correct loops of :mod:`common.model.policies` (and the belief helpers they used,
+copied from :mod:`common.model.belief`), kept verbatim so the optimised functions can
 be compared with them (tests/unit/test_lookahead_fast.py). Do not optimise this
 file. One change since the freeze, of the convention rather than the algorithm: the
 Monte Carlo uniforms are drawn for the cells some candidate can cover only (a
@@ -20,8 +20,8 @@ from math import comb
 
 import numpy as np
 
-from common.geometry import Position, feasible_moves, window
-from common.policies import SearchGeometry, Team
+from common.model.geometry import Position, feasible_moves, window
+from common.model.policies import SearchGeometry, Team
 
 CAP = 1.0
 Sensor = tuple[float, float]

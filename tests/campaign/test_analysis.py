@@ -1,10 +1,10 @@
-"""The campaign's statistics (common.analysis) on hand-made runs."""
+"""The campaign's statistics (common.campaign.analysis) on hand-made runs."""
 
 from __future__ import annotations
 
 import pytest
 
-from common.analysis import (
+from common.campaign.analysis import (
     censored_quantile,
     curve_band,
     entropy_shape,
@@ -12,7 +12,7 @@ from common.analysis import (
     group_stats,
     theorem_check,
 )
-from common.detection import detectability
+from common.model.detection import detectability
 
 
 def run(detected_at, correct=True, *, steps=None, rho=0.5, cells=20.0, lam=1.2, max_steps=300):

@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from common.campaign import run_campaign
+from common.campaign.runner import run_campaign
 
 distributed = pytest.importorskip("distributed", reason="the dask extra is part of .[test]; install it")
 

@@ -9,8 +9,8 @@ import sys
 
 import pytest
 
-from common.campaign import CSV_COLUMNS, load_experiment, run_campaign, run_seed
-from common.target_learning import training_hash
+from common.campaign.runner import CSV_COLUMNS, load_experiment, run_campaign, run_seed
+from common.model.target_learning import training_hash
 
 REQUIRED = ("experiment", "scenario", "searcher_policy", "target_policy", "pd", "pf", "m", "seed",
             "detected_at", "correct", "final_entropy", "steps", "wall_s")

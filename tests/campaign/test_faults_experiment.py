@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from common import config as config_mod
-from common.commands._shared import target_value
-from common.sim import Simulation
+from common.contract import configfile
+from common.model.sim import Simulation
+from common.runtime.tables import target_value
 
 pytestmark = pytest.mark.integration
 
@@ -23,7 +23,7 @@ EXACT = ("none", "latency-10ms", "server-restart")  # faults that must not chang
 def _sim_detections(seeds: int) -> list[int | None]:
     out = []
     for seed in range(seeds):
-        config = config_mod.load(None, overrides=list(SETS), seed=seed)
+        config = configfile.load(None, overrides=list(SETS), seed=seed)
         end = None
         for end in Simulation(config, target_value(config, quiet=True)).records():
             pass

@@ -15,13 +15,11 @@ import uuid
 from pathlib import Path
 
 import pytest
-
 from rerun.chunk import RrdReader
 
-from common.commands.replay import recording_of
-from common.launcher import PARTS_DIR
-from common.recording import recording_id_for
-from common.trace import read_trace, step_lines
+from common.cli.replay import recording_of
+from common.contract.rundir import PARTS_DIR, recording_id_for
+from common.contract.trace import read_trace, step_lines
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker" / "compose.yaml"

@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from proc_groups import stop_groups
 
 # Phase 1 with small settings: seconds per config instead of a minute (the table is cached by config hash).

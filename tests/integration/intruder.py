@@ -14,10 +14,11 @@ import time
 
 import msgpack
 import numpy as np
+
+from common.contract.keys import Keys
+from common.contract.messages import Belief, Coverage, JoinRequest, Report, SenseQuery, encode_array
 from common.errors import DecodeError
-from common.keys import Keys
-from common.messages import Belief, Coverage, JoinRequest, Report, SenseQuery, encode_array
-from common.transport import open_session
+from common.net.session import open_session
 
 
 def bad_messages(keys: Keys, t: int, shape) -> list[tuple[str, bytes]]:

@@ -13,17 +13,17 @@ server's stop, and prints how many spoofs it sent.
 import sys
 import threading
 
-from common.geometry import coverage_cells
-from common.keys import Keys
-from common.messages import Belief, Coverage, Report
-from common.transport import open_session
+from common.contract.keys import Keys
+from common.contract.messages import Belief, Coverage, Report
+from common.model.geometry import coverage_cells
+from common.net.session import open_session
 
 
 def main() -> int:
     endpoint, run_id = sys.argv[1], sys.argv[2]
     options = None
     if len(sys.argv) > 3:
-        from common import security
+        from common.net import security
 
         options = security.zenoh_options(sys.argv[3], role="searcher", node_id=int(sys.argv[4].split("-")[1]))
     keys = Keys(run_id)

@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from common.commands import bench
+from common.cli import bench
 
 pytestmark = pytest.mark.integration
 

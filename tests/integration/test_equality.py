@@ -7,9 +7,9 @@ import subprocess
 
 import pytest
 
-from common import config as config_mod
-from common.commands.sim import run_sim
-from common.trace import read_trace, step_lines
+from common.cli.sim import run_sim
+from common.contract import configfile
+from common.contract.trace import read_trace, step_lines
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, mts, set_args
 
@@ -35,7 +35,7 @@ CASES = {
 
 
 def _sim(assignments, out) -> None:
-    config = config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=3)
+    config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=3)
     out.mkdir()
     run_sim(config, out)
 

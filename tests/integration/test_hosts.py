@@ -17,9 +17,9 @@ import uuid
 
 import pytest
 
-from common import config as config_mod
-from common.commands.sim import run_sim
-from common.trace import step_lines
+from common.cli.sim import run_sim
+from common.contract import configfile
+from common.contract.trace import step_lines
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, role, set_args, wait_for
 
@@ -106,6 +106,6 @@ def test_roles_on_two_hosts_match_sim(two_hosts, procs, tmp_path):
         assert p.wait(timeout=60) == 0, procs.log(name)
     sim_out = tmp_path / "sim"
     sim_out.mkdir()
-    run_sim(config_mod.load(None, overrides=[*FAST_TRAINING, *ASSIGNMENTS], seed=3), sim_out)
+    run_sim(configfile.load(None, overrides=[*FAST_TRAINING, *ASSIGNMENTS], seed=3), sim_out)
     lines = step_lines(out / "trace.jsonl")
     assert len(lines) == 30 and lines == step_lines(sim_out / "trace.jsonl")

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from common import config as config_mod
-from common.agents import SearcherModel
-from common.checkpoint import config_hash, write_checkpoint
-from common.commands._shared import target_value
-from common.commands.sim import run_sim
-from common.rng import streams
-from common.sim import Simulation
-from common.trace import dumps, read_trace, step_lines
+from common.cli.sim import run_sim
+from common.contract import configfile
+from common.contract.trace import dumps, read_trace, step_lines
+from common.model.agents import SearcherModel
+from common.model.rng import streams
+from common.model.sim import Simulation
+from common.runtime.checkpoint import config_hash, write_checkpoint
+from common.runtime.tables import target_value
 
 from .conftest import (
     FAST_TRAINING,
@@ -43,7 +43,7 @@ LONG = ("grid=[6,6]", "searchers.count=3", "searcher_policy=\"greedy\"", "target
 
 def _sim_lines(assignments, out: Path, seed: int) -> list[str]:
     out.mkdir()
-    run_sim(config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=seed), out)
+    run_sim(configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=seed), out)
     return step_lines(out / "trace.jsonl")
 
 
@@ -259,7 +259,7 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     obs_1 = [next(s["obs"] for s in step["searchers"] if s["id"] == 1) for step in steps]
     assert all(o is not None for o in obs_1[:4]) and obs_1[-1] is None
     gone = obs_1.index(None)
-    config = config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=2)
+    config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=2)
     lines = step_lines(out / "trace.jsonl")
     assert lines in (_sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=True),
                      _sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=False))
@@ -295,7 +295,7 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     # The whole run is the in-process model's with searcher 1 away from gone to back, then restarted from its
     # checkpoint: that of the end of step gone - 1, or of gone - 2 if it was killed between sending its report
     # and writing its checkpoint; b(gone) counted it as a peer or not (did the server see it go first?).
-    config = config_mod.load(None, overrides=[*FAST_TRAINING, *assignments], seed=7)
+    config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=7)
     lines = step_lines(out / "trace.jsonl")
     variants = [dict(peer_at_gone=p, back=back, checkpoint_at=c) for p in (True, False) for c in (gone - 1, gone - 2)]
     assert any(lines == _sim_with_a_dead_searcher(config, 1, gone, **v) for v in variants)
@@ -408,7 +408,7 @@ def test_a_bad_resume_is_one_line_and_exit_code_2(extra, message, tmp_path):
 
 def test_a_broken_server_checkpoint_is_one_line_and_exit_code_2(tmp_path):
     """A checkpoint of the right run and config whose state does not fit: one line, exit 2, no traceback."""
-    config = config_mod.load(None, overrides=[*FAST_TRAINING, "grid=[6,6]"], seed=1)
+    config = configfile.load(None, overrides=[*FAST_TRAINING, "grid=[6,6]"], seed=1)
     checkpoint = tmp_path / "server.json"
     write_checkpoint(checkpoint, {
         "role": "server", "id": None, "run_id": "broken", "t": 3, "model": {"prior": [[0.5]]}, "last": {},

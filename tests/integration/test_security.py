@@ -17,12 +17,12 @@ import pytest
 import zenoh
 from cryptography import x509
 
-from common import config as config_mod
-from common import security
-from common.commands.sim import run_sim
+from common.cli.sim import run_sim
+from common.contract import configfile
+from common.contract.trace import step_lines
 from common.errors import ConfigError, RunError
-from common.trace import step_lines
-from common.transport import open_session
+from common.net import security
+from common.net.session import open_session
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, free_port, mts, role, set_args, wait_for
 
@@ -44,7 +44,7 @@ def credentials(tmp_path_factory) -> Path:
 
 def _sim_lines(out: Path, seed: int) -> list[str]:
     out.mkdir()
-    run_sim(config_mod.load(None, overrides=[*FAST_TRAINING, *ASSIGNMENTS], seed=seed), out)
+    run_sim(configfile.load(None, overrides=[*FAST_TRAINING, *ASSIGNMENTS], seed=seed), out)
     return step_lines(out / "trace.jsonl")
 
 

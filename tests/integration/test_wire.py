@@ -8,9 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.errors import ConfigError, DecodeError
-from common.keys import Keys
-from common.messages import (
+from common.contract.keys import Keys
+from common.contract.messages import (
     Belief,
     Coverage,
     JoinReply,
@@ -24,9 +23,10 @@ from common.messages import (
     check_report,
     check_sense_query,
 )
-from common.config import resolve
-from common.geometry import coverage_cells
-from common.transport import MessageFaults, read_faults_file
+from common.errors import ConfigError, DecodeError
+from common.model.config import resolve
+from common.model.geometry import coverage_cells
+from common.net.faults import MessageFaults, read_faults_file
 
 KEYS = Keys("r1")
 

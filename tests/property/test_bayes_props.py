@@ -8,7 +8,8 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from common.belief import bayes_counts, bayes_update, fuse_report, posterior
+from common.model.belief import bayes_counts, bayes_update, fuse_report, posterior
+
 
 @st.composite
 def belief_value(draw):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from common.config import resolve
+from common.model.config import resolve
 
 
 @st.composite

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
-from common.belief import entropy, kl_bernoulli, phi, total_entropy, transition
-from common.strategies import strategy_family
+from common.model.belief import entropy, kl_bernoulli, phi, total_entropy, transition
+from common.model.strategies import strategy_family
 
 
 @st.composite

@@ -8,9 +8,9 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from common.geometry import feasible_moves
-from common.policies import SearchGeometry, Team, lookahead_values
-from common.strategies import strategy_family
+from common.model.geometry import feasible_moves
+from common.model.policies import SearchGeometry, Team, lookahead_values
+from common.model.strategies import strategy_family
 
 MAPS = {
     "mirror columns": (lambda b: b[:, ::-1], lambda p, s: (p[0], s[1] - 1 - p[1]), lambda pi: pi[:, ::-1]),

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from common.geometry import chebyshev, feasible_moves, window
-from common.policies import SearchGeometry, greedy_choice, max_distance_target_move, random_target_move
+from common.model.geometry import chebyshev, feasible_moves, window
+from common.model.policies import SearchGeometry, greedy_choice, max_distance_target_move, random_target_move
 
 
 @st.composite

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from common.belief import transition
-from common.strategies import strategy_family
+from common.model.belief import transition
+from common.model.strategies import strategy_family
 
 
 @given(radius=st.integers(0, 2), shape=st.tuples(st.integers(1, 7), st.integers(1, 7)), seed=st.integers(0, 2**32 - 1))

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from common.target_learning import value_iteration
+from common.model.target_learning import value_iteration
 
 
 @given(

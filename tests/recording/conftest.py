@@ -1,7 +1,6 @@
 """Fixtures for the recording tests: real ``mts sim`` runs in subprocesses (shared by the session)."""
 
 import pytest
-
 from rec_helpers import sim_run
 
 

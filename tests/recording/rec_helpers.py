@@ -11,7 +11,7 @@ from pathlib import Path
 
 from rerun.chunk import RrdReader
 
-from common.trace import read_trace
+from common.contract.trace import read_trace
 
 HERE = Path(__file__).parent
 

@@ -12,6 +12,7 @@ import sys
 import numpy as np
 
 from common import recording
+from common.contract import rundir
 
 CONFIG = {"grid": [4, 6], "sensing_radius": 1, "searcher_mobility": 1, "alpha": 0.4, "seed": 3,
           "searchers": [{"id": 0, "pd": 0.8, "pf": 0.1}, {"id": 1, "pd": 0.8, "pf": 0.1}]}
@@ -29,7 +30,7 @@ def belief(t: int) -> np.ndarray:
 def main() -> None:
     run_dir, role, role_id, steps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     hang_after = int(sys.argv[6]) if len(sys.argv) > 6 and sys.argv[5] == "--hang-after" else None
-    rid = os.environ[recording.RECORDING_ID_ENV]
+    rid = os.environ[rundir.RECORDING_ID_ENV]
     path = recording.part_path(run_dir, role, None if role != "searcher" else role_id)
     rec = recording.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=CONFIG)
     for t in range(steps):

@@ -7,18 +7,19 @@ import sys
 
 import numpy as np
 import pytest
-
-from common import recording
-from common.errors import RunError
 from proc_groups import stop_groups
 from rec_helpers import HERE, Recording, mts_env
 from role_proc import belief, position
+
+from common import recording
+from common.contract import rundir
+from common.errors import RunError
 
 RID = "run-parts-test-0001"
 
 
 def start_role(run_dir, role, role_id, steps, *extra):
-    env = mts_env(**{recording.RECORDING_ID_ENV: RID})
+    env = mts_env(**{rundir.RECORDING_ID_ENV: RID})
     return subprocess.Popen(
         [sys.executable, str(HERE / "role_proc.py"), str(run_dir), role, str(role_id), str(steps), *extra],
         env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -11,10 +11,10 @@ import time
 import urllib.request
 
 import pytest
+from rec_helpers import mts, mts_env
 
 from common import recording
-from common.commands import replay
-from rec_helpers import mts, mts_env
+from common.cli import replay
 
 READY_DEADLINE_S = 60  # a bound on waiting for readiness, not a speed assertion
 

@@ -19,12 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from common import recording
-from common.commands.replay import recording_of
-from common.trace import read_trace
 from proc_groups import stop_groups
 from rec_helpers import Recording, config_json, mts_env
+
+from common import recording
+from common.cli.replay import recording_of
+from common.contract import rundir
+from common.contract.trace import read_trace
 
 pytestmark = pytest.mark.integration
 
@@ -293,7 +294,7 @@ def test_roles_started_by_hand_record_with_a_shared_id(started, tmp_path):
     out, rid = tmp_path / "run", "by-hand-rec"
     sets = [x for s in (*TRAINING, *LONG, "searchers.count=2", "max_steps=5") for x in ("--set", s)]
     record = ["--run-id", rid, "--record", str(out)]
-    env_free = {k: v for k, v in mts_env().items() if k != recording.RECORDING_ID_ENV}
+    env_free = {k: v for k, v in mts_env().items() if k != rundir.RECORDING_ID_ENV}
     procs = [subprocess.Popen([sys.executable, "-m", "server", "--out", str(out), "--listen", ep, *record, *sets],
                               env=env_free, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, start_new_session=True, text=True)]
@@ -309,7 +310,7 @@ def test_roles_started_by_hand_record_with_a_shared_id(started, tmp_path):
         assert p.returncode == 0, err
     parts = sorted((out / "recording").glob("*.rrd"))
     assert [p.name for p in parts] == ["searcher-0.rrd", "searcher-1.rrd", "server.rrd", "target.rrd"]
-    expected = recording.recording_id_for(rid)
+    expected = rundir.recording_id_for(rid)
     for part in parts:
         assert [s.recording_id for s in Recording(part).recordings()] == [expected], part
     merged = Recording(recording_of(out))

@@ -3,10 +3,10 @@
 import math
 
 import numpy as np
-
-from common.geometry import feasible_moves
-from common.recording import BELIEF_LEVELS
 from rec_helpers import Recording, config_json, mts
+
+from common.model.geometry import feasible_moves
+from common.recording import BELIEF_LEVELS
 
 XY_TOL = 1e-6  # positions are stored as float32
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.belief import bayes_counts, bayes_update, fuse_report, posterior
+from common.model.belief import bayes_counts, bayes_update, fuse_report, posterior
 
 
 def test_single_report_hand_computed():

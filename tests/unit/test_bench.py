@@ -10,7 +10,7 @@ import json
 import subprocess
 import sys
 
-from common.commands import bench
+from common.cli import bench
 
 KEYS = {"name", "mode", "grid", "searchers", "steps", "ms_per_step", "peak_rss_mb",
         "cpu_ms_per_step", "decision_ms_per_searcher", "decision_ms_per_step"}

@@ -1,4 +1,4 @@
-"""Checkpoints (common/checkpoint.py): a model restored from its file goes on exactly as if never stopped."""
+"""Checkpoints (common/runtime/checkpoint.py): a model restored from its file goes on exactly as if never stopped."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import json
 
 import pytest
 
-from common.agents import SearcherModel
-from common.checkpoint import read_checkpoint, restoring, write_checkpoint
+from common.contract.trace import dumps
 from common.errors import ConfigError
-from common.rng import streams
-from common.sim import Simulation
-from common.trace import dumps
+from common.model.agents import SearcherModel
+from common.model.rng import streams
+from common.model.sim import Simulation
+from common.runtime.checkpoint import read_checkpoint, restoring, write_checkpoint
 
 
 def _restarted_searcher(sim: Simulation, sid: int, path) -> SearcherModel:

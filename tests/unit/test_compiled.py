@@ -1,4 +1,4 @@
-"""The ahead-of-time kernels (common/compiled.py): built by ``mts build-kernels``, loaded without numba,
+"""The ahead-of-time kernels (common/kernels/compiled.py): built by ``mts build-kernels``, loaded without numba,
 bit-identical to numba's just-in-time kernels, and never loaded when they are not this machine's build."""
 
 from __future__ import annotations
@@ -11,11 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common import belief, compiled, policies, target_learning
-from common import kernels as jit
-from common.commands._shared import target_value
-from common.config import load
-from common.sim import Simulation
+from common.contract.configfile import load
+from common.kernels import compiled
+from common.kernels import source as jit
+from common.model import belief, policies, target_learning
+from common.model.sim import Simulation
+from common.runtime import warmup
+from common.runtime.tables import target_value
 
 ROOT = Path(__file__).parents[2]
 
@@ -37,7 +39,7 @@ def aot():
 
 
 def test_the_build_loads_without_importing_numba(aot):
-    probe = ("import sys; from common import compiled, policies, belief, target_learning; "
+    probe = ("import sys; from common.kernels import compiled; from common.model import policies, belief, target_learning; "
              "print(compiled.KIND, 'numba' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True)
     assert proc.stdout.split() == ["aot", "False"]
@@ -64,20 +66,23 @@ class _Recording:
 
 def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
     recording = _Recording()
-    for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels")):
+    for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels"),
+                              (warmup, "kernel")):
         monkeypatch.setattr(module, attribute, recording)
-    monkeypatch.setattr(policies, "KERNEL_KIND", "jit")
+    monkeypatch.setattr(warmup, "KERNEL_KIND", "jit")
     # the warm-up (every kernel, the lookahead with both expectations) runs inside the recording whatever this
     # process ran before: an earlier in-process run that warmed the just-in-time kernels left this run's own
     # lookahead calls all Monte Carlo, and the test then failed for its history
-    monkeypatch.setattr(policies, "_WARM", set())
+    monkeypatch.setattr(warmup, "_WARM", set())
     # two sensor types, neighbours overlapping: exact and Monte Carlo expectations both occur
     config = load(None, overrides=[
         "grid=[7,7]", "max_steps=25", "alpha=1e-6", "searchers.count=3",
         'searchers.each=[{id=0,pd=0.8,pf=0.1},{id=1,pd=0.9,pf=0.2},{id=2,pd=0.8,pf=0.1}]', "lookahead.max_outcomes=600",
         "training.episodes=2", "training.steps=5", "training.belief_points=11",
     ])
-    for _ in Simulation(config, target_value(config, quiet=True)).records():
+    value = target_value(config, quiet=True)
+    warmup.warm_up()  # as mts sim does before its first step
+    for _ in Simulation(config, value).records():
         pass
     names = {name for name, _ in recording.calls}
     assert names == set(compiled.KERNEL_NAMES)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from common.config import DEFAULTS, load, resolve
+from common.contract.configfile import load
 from common.errors import ConfigError
+from common.model.config import DEFAULTS, resolve
 
 # (overrides, key the one-line message must name)
 REFUSED = [
@@ -176,7 +177,7 @@ def test_cli_accepts_a_heterogeneous_team(cli, tmp_path):
 
 
 def test_cli_set_grid_and_count(cli, tmp_path):
-    from common.trace import read_trace
+    from common.contract.trace import read_trace
 
     out = tmp_path / "run"
     code, _, err = cli("sim", "--set", "grid=[5,5]", "--set", "searchers.count=4", "--set", "max_steps=3",

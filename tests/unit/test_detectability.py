@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from common.detection import delta_for_alpha, detectability
 from common.errors import MtsError
+from common.model.detection import delta_for_alpha, detectability
 
 
 def h(p: float) -> float:
@@ -161,7 +161,7 @@ def test_cli_missing_argument(cli):
 
 
 def test_empirical_rho_from_steps():
-    from common.detection import empirical_rho
+    from common.model.detection import empirical_rho
 
     steps = [
         # r_s = 1 on 4 x 4: (0, 0) covers 4 cells, (0, 1) covers 6 including those 4.

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.belief import entropy
-from common.detection import argmax_cell, detection, peak_cell
+from common.model.belief import entropy
+from common.model.detection import argmax_cell, detection, peak_cell
 
 
 def grid(fill: float, cells: dict, shape=(4, 4)) -> np.ndarray:

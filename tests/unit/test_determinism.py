@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 
-from common.rng import get_state, set_state, streams
-from common.sim import Simulation
-from common.trace import step_lines
+from common.contract.trace import step_lines
+from common.model.rng import get_state, set_state, streams
+from common.model.sim import Simulation
 
 SIM_ARGS = ["--set", "grid=[5,5]", "--set", "max_steps=20", "--set", 'searcher_policy="greedy"',
             "--set", "training.episodes=1", "--set", "training.steps=2", "--set", "training.belief_points=5",

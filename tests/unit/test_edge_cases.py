@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from common.detection import detection
-from common.sim import Simulation
+from common.model.detection import detection
+from common.model.sim import Simulation
 
 CASES = {
     "no false alarms": ["searchers.pf=0.0"],
@@ -94,8 +94,8 @@ def test_certain_empty_belief_is_never_detected(tiny_config, value_for):
 
 
 def test_learned_target_without_a_table_is_a_model_error(tiny_config):
-    from common.agents import TargetModel
     from common.errors import MtsError
+    from common.model.agents import TargetModel
 
     cfg = tiny_config()
     rng = np.random.default_rng(0)

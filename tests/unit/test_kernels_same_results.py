@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.belief import entropy, kl_bernoulli, transition
-from common.strategies import strategy_family
-from common.target_learning import _interp_rows
+from common.model.belief import entropy, kl_bernoulli, transition
+from common.model.strategies import strategy_family
+from common.model.target_learning import _interp_rows
 
 
 def _beliefs(rng: np.random.Generator, n: int):

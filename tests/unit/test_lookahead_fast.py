@@ -1,4 +1,4 @@
-"""The optimised lookahead (common.policies) against the plain reference (tests/reference_lookahead.py).
+"""The optimised lookahead (common.model.policies) against the plain reference (tests/reference_lookahead.py).
 
 Random beliefs (with exact 0s and 1s), positions in corners, on edges and inside,
 neighbour configurations from none to stacked and overlapping, homogeneous and
@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.geometry import feasible_moves
-from common.policies import TIE_TOLERANCE, SearchGeometry, Team, best_move, immediate_values, lookahead_values
-from common.strategies import strategy_family
+from common.model.geometry import feasible_moves
+from common.model.policies import TIE_TOLERANCE, SearchGeometry, Team, best_move, immediate_values, lookahead_values
+from common.model.strategies import strategy_family
 
 _spec = importlib.util.spec_from_file_location("reference_lookahead", Path(__file__).parents[1] / "reference_lookahead.py")
 ref = importlib.util.module_from_spec(_spec)
@@ -218,7 +218,7 @@ def test_best_move_breaks_rounding_level_ties_by_move_order():
 
 
 def test_vectorised_log2_is_within_two_ulp_of_numpy():
-    from common.kernels import log2_many
+    from common.kernels.source import log2_many
 
     rng = np.random.default_rng(0)
     x = np.concatenate([
@@ -241,7 +241,7 @@ def test_vectorised_log2_at_the_fold_and_over_the_exponent_range():
     """The mantissa fold happens in the bits (no compare): the doubles around sqrt(2) and sqrt(1/2) at
     several exponents, and values over the whole normal range, stay within 3 ulp of numpy.log2 (as the
     series it replaced), exact at powers of 2."""
-    from common.kernels import log2_many
+    from common.kernels.source import log2_many
 
     rng = np.random.default_rng(1)
     around = np.frombuffer(np.arange(-3000, 3000, dtype=np.int64) + np.float64(np.sqrt(2.0)).view(np.int64), np.float64)

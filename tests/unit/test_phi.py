@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from common.belief import entropy, outcome_likelihoods, phi, phi_homogeneous
+from common.model.belief import entropy, outcome_likelihoods, phi, phi_homogeneous
 
 
 def h(p: float) -> float:

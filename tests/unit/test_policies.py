@@ -7,8 +7,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from common.geometry import displacements, feasible_moves
-from common.policies import (
+from common.model.geometry import displacements, feasible_moves
+from common.model.policies import (
     SearchGeometry,
     Team,
     greedy_choice,
@@ -18,7 +18,7 @@ from common.policies import (
     max_distance_target_move,
     random_target_move,
 )
-from common.strategies import uniform_strategy
+from common.model.strategies import uniform_strategy
 
 GEO5 = SearchGeometry((5, 5), 1, 1, 1)
 GEO7 = SearchGeometry((7, 7), 1, 1, 1)

@@ -9,10 +9,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from common import kernels as jit
-from common.belief import move_normaliser, transition
-from common.strategies import strategy_family
-from common.target_learning import TargetValue
+from common.kernels import source as jit
+from common.model.belief import move_normaliser, transition
+from common.model.strategies import strategy_family
+from common.model.target_learning import TargetValue
 
 
 def _bits(x) -> bytes:

@@ -7,8 +7,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from common.belief import transition
-from common.strategies import sample_move, strategy_family, uniform_strategy
+from common.model.belief import transition
+from common.model.strategies import sample_move, strategy_family, uniform_strategy
 
 
 def test_family():

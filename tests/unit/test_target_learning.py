@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.belief import kl_bernoulli, transition
-from common.target_learning import TargetValue, train_target_value, training_hash, value_iteration
+from common.model.belief import kl_bernoulli, transition
+from common.model.target_learning import TargetValue, train_target_value, training_hash, value_iteration
+from common.runtime.tables import load_table, save_table
 
 GRID = np.array([0.0, 0.5, 1.0])
 # Two strategies. next_mean[j, k] is the next average belief from grid[j] under strategy k.
@@ -94,8 +95,8 @@ def test_learned_table_is_consistent(tiny):
 def test_save_and_load_round_trip(tiny, tmp_path):
     value = train_target_value(tiny)
     path = tmp_path / "table.npz"
-    value.save(path)
-    loaded = TargetValue.load(path)
+    save_table(value, path)
+    loaded = load_table(path)
     for key, array in fields(value).items():
         np.testing.assert_array_equal(array, fields(loaded)[key], err_msg=key)
         assert fields(loaded)[key].dtype == array.dtype

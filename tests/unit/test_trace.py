@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from common.belief import entropy, fuse_report, transition
-from common.commands.sim import run_sim
+from common.cli.sim import run_sim
+from common.contract.trace import read_trace
 from common.errors import DecodeError
-from common.geometry import chebyshev, coverage_cells
-from common.trace import read_trace
+from common.model.belief import entropy, fuse_report, transition
+from common.model.geometry import chebyshev, coverage_cells
 
 HEADER_CONFIG_KEYS = {
     "grid", "sensing_radius", "searcher_mobility", "target_mobility", "alpha", "initial_belief", "searchers",

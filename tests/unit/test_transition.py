@@ -5,12 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.belief import (
-    move_normaliser,
-    total_entropy,
-    transition,
-)
-from common.strategies import strategy_family, uniform_strategy
+from common.model.belief import move_normaliser, total_entropy, transition
+from common.model.strategies import strategy_family, uniform_strategy
 
 UNIFORM = uniform_strategy(1)
 

@@ -1,0 +1,363 @@
+"""Statistics of a campaign (pure: plain values and numpy in, plain values out; no I/O).
+
+A *run* here is one row of ``results.csv`` as a dict (see
+:data:`common.campaign.runner.CSV_COLUMNS`): ``detected_at`` is an int or ``None``
+(censored at ``max_steps``), ``correct`` a bool or ``None``.
+
+Conventions (DESIGN.md section 10):
+- detection rate = detected runs / runs; quartiles of the detection step are
+  taken among the detected runs only (numpy's linear interpolation, the same as
+  the box plots);
+- false-detection rate = detections at a cell that is not the target's / detected runs;
+- the *censored median* counts a censored run as "after the limit" (+inf) and
+  takes the middle data point (``inverted_cdf``): it is ``None`` (i.e. "beyond
+  the step limit") when more than half the runs never detected. Comparisons
+  between policies use it, so a policy that often fails cannot look fast on the
+  few runs it detected.
+- entropy curves: a run stops at its detection step (as the paper's plots);
+  the band at step t is over the runs still searching at t.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from common.model.detection import detectability
+
+Q = (25.0, 50.0, 75.0)
+MIN_IQR_DETECTED = 5  # claims about spread use an IQR only when at least this many runs detected
+
+
+def quartiles(values: Sequence[float]) -> tuple[float, float, float] | None:
+    """``(q1, median, q3)`` of ``values`` (linear interpolation), or None when empty."""
+    if len(values) == 0:
+        return None
+    q1, med, q3 = np.percentile(np.asarray(values, dtype=np.float64), Q)
+    return float(q1), float(med), float(q3)
+
+
+def censored_quantile(detected_at: Sequence[int | None], q: float) -> float | None:
+    """The ``q``-quantile of detection steps with censored runs as +inf; None if it is +inf."""
+    if len(detected_at) == 0:
+        return None
+    x = np.array([math.inf if d is None else float(d) for d in detected_at])
+    value = float(np.quantile(x, q, method="inverted_cdf"))
+    return None if math.isinf(value) else value
+
+
+def group_stats(rows: Sequence[dict]) -> dict:
+    """Per cell of a table: detection rate, quartiles among detected, false-detection rate."""
+    n = len(rows)
+    steps = [r["detected_at"] for r in rows if r["detected_at"] is not None]
+    wrong = sum(1 for r in rows if r["detected_at"] is not None and not r["correct"])
+    qs = quartiles(steps)
+    return {
+        "runs": n,
+        "detected": len(steps),
+        "censored": n - len(steps),
+        "detection_rate": len(steps) / n if n else math.nan,
+        "q1": qs[0] if qs else None,
+        "median": qs[1] if qs else None,
+        "q3": qs[2] if qs else None,
+        "iqr": (qs[2] - qs[0]) if qs else None,
+        "false_detections": wrong,
+        "false_detection_rate": wrong / len(steps) if steps else None,
+        "censored_median": censored_quantile([r["detected_at"] for r in rows], 0.5),
+        "max_steps": max((int(r["max_steps"]) for r in rows), default=None),
+        "mean_wall_s": float(np.mean([r["wall_s"] for r in rows])) if rows else None,
+        "mean_cpu_s": float(np.mean([r["cpu_s"] for r in rows])) if rows else None,
+        "mean_steps": float(np.mean([r["steps"] for r in rows])) if rows else None,
+    }
+
+
+def pooled_coverage(rows: Sequence[dict]) -> dict:
+    """Step-weighted means over runs of the per-run ``rho``, ``C`` and ``lambda`` columns.
+
+    ``rho`` = fraction of all steps whose true target cell was covered (the
+    empirical coverage probability of Assumption homogeneous), ``cells`` = mean
+    number of covered cells C, ``lam`` = mean coverage count of covered cells.
+    """
+    total = sum(int(r["steps"]) for r in rows)
+    if total == 0:
+        return {"rho": 0.0, "cells": 0.0, "lam": 0.0, "steps": 0}
+    return {
+        key: sum(float(r[col]) * int(r["steps"]) for r in rows) / total
+        for key, col in (("rho", "rho"), ("cells", "mean_cells"), ("lam", "mean_lambda"))
+    } | {"steps": total}
+
+
+def theorem_check(rows: Sequence[dict], *, pd: float, pf: float, alpha: float) -> dict:
+    """Theorem homogeneous (``eq_supermartingale``) with the empirical rho of ``rows``.
+
+    The theorem assumes every covered cell is covered exactly lambda times and
+    |C(t)| = C at every step; our runs do not, so we use C = the mean number of
+    covered cells rounded to an integer and lambda = the mean coverage count
+    rounded to an integer (at least 1), and rho = the pooled empirical coverage
+    probability (an average, hence an optimistic stand-in for the theorem's
+    uniform lower bound).
+    """
+    cov = pooled_coverage(rows)
+    cells = max(1, int(round(cov["cells"])))
+    lam = max(1, int(round(cov["lam"])))
+    result = detectability(pd=pd, pf=pf, lam=lam, cells=cells, rho=cov["rho"], alpha=alpha)
+    return {"rho": cov["rho"], "mean_cells": cov["cells"], "mean_lambda": cov["lam"],
+            "cells": cells, "lam": lam, **result}
+
+
+def curve_band(curves: Sequence[Sequence[float]], *, min_active: int = 1) -> dict:
+    """Median and quartile band of per-step curves of different lengths.
+
+    A run stops at its detection step, so at step t the statistics are over the
+    runs still searching at t (``active[t]``); steps with fewer than
+    ``min_active`` such runs are left out.
+    """
+    length = max((len(c) for c in curves), default=0)
+    t, q1, med, q3, active = [], [], [], [], []
+    for step in range(length):
+        values = [c[step] for c in curves if len(c) > step]
+        if len(values) < min_active:
+            break
+        a, b, c = np.percentile(values, Q)
+        t.append(step)
+        q1.append(float(a))
+        med.append(float(b))
+        q3.append(float(c))
+        active.append(len(values))
+    return {"t": t, "q1": q1, "median": med, "q3": q3, "active": active}
+
+
+def entropy_shape(entropy: Sequence[float], hits: Sequence[bool], *, early_steps: int = 40,
+                  persist: int = 5) -> dict:
+    """What E1's claim is about, read off one run's total posterior entropy curve.
+
+    ``h0`` = entropy at t = 0; ``early_min`` and ``t_min`` = the lowest entropy in
+    the first ``early_steps`` steps and where; ``rebound`` = the highest rise after
+    ``t_min``; ``rises`` = how many climbs of 5% of ``h0`` or more from a running low,
+    each ended by a fall of as much (cycles of decline and increase); ``first_persistent_hit``
+    = the first t from which the argmax cell is the target for ``persist``
+    consecutive steps (None if never).
+    """
+    h = np.asarray(entropy, dtype=np.float64)
+    if h.size == 0:
+        return {}
+    early = h[: max(1, min(early_steps, h.size))]
+    t_min = int(np.argmin(early))
+    rebound = float(np.max(h[t_min:]) - h[t_min])
+    step_up = 0.05 * h[0]
+    rises, low, high, rising = 0, h[0], h[0], False
+    for value in h[1:]:
+        if rising:
+            high = max(high, value)
+            if high - value >= step_up:  # the climb is over: a new decline
+                rising, low = False, value
+        else:
+            low = min(low, value)
+            if value - low >= step_up:
+                rises += 1
+                rising, high = True, value
+    first = None
+    run = 0
+    for t, hit in enumerate(hits):
+        run = run + 1 if hit else 0
+        if run == persist:
+            first = t - persist + 1
+            break
+    return {"h0": float(h[0]), "early_min": float(early[t_min]), "t_min": t_min, "rebound": rebound,
+            "rises": rises, "first_persistent_hit": first, "hit_steps": int(sum(bool(x) for x in hits)),
+            "final": float(h[-1])}
+
+
+def _fmt(x: float | None, *, limit: int | None = None) -> str:
+    if x is None:
+        return f"> {limit}" if limit is not None else "n/a"
+    return f"{x:g}"
+
+
+def _order_holds(values: Sequence[float | None]) -> bool:
+    """Strictly increasing, None (beyond the limit) counted as +inf; two Nones do not order."""
+    x = [math.inf if v is None else v for v in values]
+    return all(a < b for a, b in zip(x, x[1:]))
+
+
+def _verdict(hits: int, total: int) -> str:
+    """``total`` decidable comparisons, ``hits`` of them as the paper says; none decidable: undecided."""
+    if total == 0:
+        return "undecided"
+    return "agrees" if hits == total else ("disagrees" if hits == 0 else "partly")
+
+
+def _iqr(cell: dict) -> float | None:
+    return cell["iqr"] if cell["detected"] >= MIN_IQR_DETECTED else None
+
+
+def _all_beyond(values) -> bool:
+    return all(v is None for v in values)
+
+
+def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reasons: dict[str, str]) -> list[dict]:
+    """Each claim of the paper's section Numerical Simulations beside our numbers.
+
+    ``stats[experiment][scenario]`` is :func:`group_stats`; ``e1`` holds E1's
+    run (``detected_at``, ``steps``, and :func:`entropy_shape` keys) and
+    optionally ``population``: the fractions of E3 "moderate" runs (E1's config)
+    with a rebound, >= 2 rises, and a persistent argmax hit. Returns
+    dicts with ``id``, ``experiment``, ``paper``, ``ours``, ``criterion``,
+    ``verdict`` (agrees, partly, disagrees; undecided when our numbers
+    cannot tell, e.g. every run censored; not run) and ``reason`` (from
+    ``reasons[id]`` when the verdict is partly or disagrees).
+    """
+    out: list[dict] = []
+
+    def add(cid, experiment, paper, criterion, ours, verdict):
+        out.append({"id": cid, "experiment": experiment, "paper": paper, "criterion": criterion, "ours": ours,
+                    "verdict": verdict,
+                    "reason": reasons.get(cid, "") if verdict in ("partly", "disagrees") else ""})
+
+    # E1
+    if e1:
+        s = e1
+        pop = s.get("population")
+
+        def among(key, what):
+            return (f"; E3 moderate (same config, {pop['runs']} runs): {pop[key]:.0%} of runs {what}"
+                    if pop else "")
+
+        falls = s["early_min"] <= 0.75 * s["h0"]
+        add("E1.falls", "E1", "total posterior entropy drops sharply from its initial value",
+            "lowest entropy within the first 40 steps <= 75% of the entropy at t = 0",
+            f"H(0) = {s['h0']:.1f} bits, lowest {s['early_min']:.1f} bits at step {s['t_min']}",
+            "agrees" if falls else "disagrees")
+        rebound = s["rebound"] >= 0.10 * s["h0"]
+        add("E1.rebounds", "E1", "then rebounds and goes through several cycles of decline and increase",
+            "after that low the entropy rises by >= 10% of H(0); cycles = rises of >= 5% of H(0) from a running low",
+            f"rebound {s['rebound']:.1f} bits, {s['rises']} rises"
+            + among("rebound", "rebound by >= 10% of H(0)") + (f", {pop['cycles']:.0%} show >= 2 rises" if pop else ""),
+            "agrees" if rebound and s["rises"] >= 2 else ("partly" if rebound or s["rises"] >= 1 else "disagrees"))
+        fph = s["first_persistent_hit"]
+        add("E1.argmax", "E1", "the argmax cell first persistently sits on the target around step 30, "
+            "while entropy is still far above the threshold",
+            "first step from which argmax == target for 5 consecutive steps",
+            (f"first at step {fph}, argmax on target at {s['hit_steps']} of {s['steps']} steps"
+             if fph is not None else
+             f"never 5 steps in a row (argmax on target at {s['hit_steps']} of {s['steps']} steps)")
+            + among("persistent_hit", "have 5 such steps in a row"),
+            "agrees" if fph is not None and fph < (s["detected_at"] if s["detected_at"] is not None else s["steps"])
+            else "disagrees")
+        det = s["detected_at"]
+        mod = stats.get("E3", {}).get("moderate")
+        dist = ""
+        if mod and mod["median"] is not None:
+            dist = (f"; E3 moderate (same config, {mod['runs']} runs): median {mod['median']:g} "
+                    f"[{mod['q1']:g}, {mod['q3']:g}] among {mod['detected']} detected")
+        add("E1.detects", "E1", "reaches alpha-detection at step 82",
+            "the run detects (the step of one run is one random draw)",
+            (f"detected at step {det} ({'correct cell' if s['correct'] else 'WRONG cell'})" if det is not None
+             else f"not detected within {s['steps']} steps") + dist,
+            "agrees" if det is not None and s["correct"] else "disagrees")
+    else:
+        add("E1.detects", "E1", "reaches alpha-detection at step 82", "", "E1 not run", "not run")
+
+    # E2
+    e2 = stats.get("E2")
+    searchers, targets = ("lookahead", "greedy", "max_coverage"), ("learned", "random", "max_distance")
+    if e2 and all(f"{s}-{t}" in e2 for s in searchers for t in targets):
+        limit = e2["lookahead-learned"]["max_steps"]
+        rates = {f"{s}-{t}": e2[f"{s}-{t}"]["detection_rate"] for s in searchers for t in targets}
+        add("E2.detects", "E2", f"every pair detects within {limit} steps (the box plots show detection steps for "
+            "all nine pairs)", "each pair detects in >= 50% of its runs (so its median is a detection step)",
+            "detection rates: " + ", ".join(f"{k} {v:.0%}" for k, v in rates.items()),
+            _verdict(sum(v >= 0.5 for v in rates.values()), 9))
+        lows, low_iqr, parts, iqr_parts = 0, 0, [], []
+        decided_med = decided_iqr = 0
+        for t in targets:
+            med = {s: e2[f"{s}-{t}"]["censored_median"] for s in searchers}
+            best = min(math.inf if v is None else v for v in med.values())
+            mine = math.inf if med["lookahead"] is None else med["lookahead"]
+            if not _all_beyond(med.values()):
+                decided_med += 1
+                lows += mine <= best
+            parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(med[s], limit=limit)}" for s in searchers))
+            iqr = {s: _iqr(e2[f"{s}-{t}"]) for s in searchers}
+            rate = {s: e2[f"{s}-{t}"]["detection_rate"] for s in searchers}
+            ok = iqr["lookahead"] is not None and all(
+                iqr[s] is None or iqr["lookahead"] <= iqr[s] or rate[s] < rate["lookahead"] for s in searchers)
+            if not _all_beyond(iqr.values()):
+                decided_iqr += 1
+                low_iqr += ok
+            iqr_parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(iqr[s])} ({rate[s]:.0%} detected)" for s in searchers))
+        add("E2.median", "E2", "the proposed searcher has a relatively low median detection step",
+            "per target policy, the proposed searcher's censored median is the lowest of the three searchers",
+            "censored medians: " + "; ".join(parts), _verdict(lows, decided_med))
+        add("E2.variance", "E2", "... and a relatively low variance",
+            "per target policy, the proposed searcher's IQR (detected runs, counted from >= "
+            f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often", "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
+        hardest, decided, hparts = 0, 0, []
+        for s in searchers:
+            cell = {t: e2[f"{s}-{t}"] for t in targets}
+            key = {t: (cell[t]["detection_rate"], -(math.inf if cell[t]["censored_median"] is None
+                                                      else cell[t]["censored_median"])) for t in targets}
+            if len(set(key.values())) > 1:  # all three equal (e.g. all censored): cannot tell
+                decided += 1
+                hardest += key["learned"] == min(key.values())
+            hparts.append(f"{s}: " + ", ".join(
+                f"{t} {cell[t]['detection_rate']:.0%}/{_fmt(cell[t]['censored_median'], limit=limit)}" for t in targets))
+        add("E2.learned_hardest", "E2", "the learned target is the hardest adversary for every searcher",
+            "per searcher, the learned target has the lowest detection rate (ties: the highest censored median)",
+            "detection rate / censored median: " + "; ".join(hparts), _verdict(hardest, decided))
+    else:
+        add("E2.median", "E2", "proposed has low median and variance; learned target is hardest", "", "E2 not run", "not run")
+
+    # E3
+    e3 = stats.get("E3")
+    if e3 and all(k in e3 for k in ("high", "moderate", "low")):
+        levels = ("high", "moderate", "low")
+        limit = e3["high"]["max_steps"]
+        meds = [e3[k]["censored_median"] for k in levels]
+        add("E3.sooner", "E3", "higher accuracy yields shorter detection times",
+            "censored medians high < moderate < low",
+            ", ".join(f"{k} {_fmt(e3[k]['censored_median'], limit=limit)}" for k in levels),
+            "undecided" if _all_beyond(meds) else
+            "agrees" if _order_holds(meds) else ("partly" if _order_holds(meds[:2]) else "disagrees"))
+        iqrs = [_iqr(e3[k]) for k in ("high", "moderate")]
+        add("E3.variance", "E3", "... and smaller variance",
+            f"IQR of detected runs: high <= moderate (an IQR counts only from >= {MIN_IQR_DETECTED} detected runs)",
+            ", ".join(f"{k} {_fmt(e3[k]['iqr'])} ({e3[k]['detected']} detected)" for k in levels),
+            "undecided" if None in iqrs else "agrees" if iqrs[0] <= iqrs[1] else "disagrees")
+        rates = {k: e3[k]["detection_rate"] for k in levels}
+        ok = (rates["low"] < 0.5) + (rates["high"] >= 0.9 and rates["moderate"] >= 0.9)
+        add("E3.low_fails", "E3", f"only the low-accuracy case fails to detect within {limit} steps",
+            "low detects in < 50% of runs; high and moderate in >= 90%",
+            ", ".join(f"{k} {rates[k]:.0%} detected" for k in levels), _verdict(ok, 2))
+    else:
+        add("E3.sooner", "E3", "higher accuracy detects sooner; low fails", "", "E3 not run", "not run")
+
+    # E4
+    e4 = stats.get("E4")
+    if e4 and all(k in e4 for k in ("m2", "m3", "m4")):
+        sizes = ("m2", "m3", "m4")
+        limit = e4["m2"]["max_steps"]
+        rates = {k: e4[k]["detection_rate"] for k in sizes}
+        ok = (rates["m2"] <= 0.75) + (rates["m3"] >= 0.9 and rates["m4"] >= 0.9)
+        add("E4.m2_fails", "E4", f"only m = 2 frequently fails to detect within {limit} steps",
+            "m = 2 fails in >= 25% of runs; m = 3 and m = 4 detect in >= 90%",
+            ", ".join(f"{k} {rates[k]:.0%} detected" for k in sizes), _verdict(ok, 2))
+        meds = [e4[k]["censored_median"] for k in ("m4", "m3", "m2")]
+        add("E4.sooner", "E4", "increasing the team size accelerates detection",
+            "censored medians m = 4 < m = 3 < m = 2",
+            ", ".join(f"{k} {_fmt(e4[k]['censored_median'], limit=limit)}" for k in sizes),
+            "undecided" if _all_beyond(meds) else "agrees" if _order_holds(meds) else
+            ("partly" if _order_holds(meds[:2]) or _order_holds(meds[1:]) else "disagrees"))
+        iqrs = [_iqr(e4[k]) for k in ("m4", "m3", "m2")]
+        known = [x for x in iqrs if x is not None]
+        add("E4.variance", "E4", "... and reduces variability",
+            f"IQR of detected runs: m = 4 <= m = 3 <= m = 2 (an IQR counts only from >= {MIN_IQR_DETECTED} "
+            "detected runs)",
+            ", ".join(f"{k} {_fmt(e4[k]['iqr'])} ({e4[k]['detected']} detected)" for k in sizes),
+            "undecided" if len(known) < 2 else "agrees" if len(known) == 3 and iqrs[0] <= iqrs[1] <= iqrs[2] else
+            ("partly" if known[0] <= known[1] else "disagrees"))
+    else:
+        add("E4.m2_fails", "E4", "m = 2 often fails; more searchers detect sooner", "", "E4 not run", "not run")
+    return out

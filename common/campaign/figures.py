@@ -1,0 +1,165 @@
+"""The campaign's figures as PNG files (matplotlib, Agg; an edge module: it writes files).
+
+Uses :class:`matplotlib.figure.Figure` directly (no pyplot global state).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from common.campaign.analysis import curve_band
+
+DPI = 120
+COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b")
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def e1_entropy(path: Path, *, entropy, max_cell_entropy, hits, alpha: float, detected_at, title: str) -> Path:
+    """Total posterior entropy over steps with argmax == target marks; max cell entropy with the alpha line."""
+    t = np.arange(len(entropy))
+    fig = Figure(figsize=(8, 5.6))
+    top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    top.plot(t, entropy, color=COLORS[0], lw=1.4, label="total posterior entropy  sum_a h(b~_a(t))")
+    mark = np.flatnonzero(np.asarray(hits, dtype=bool))
+    top.plot(mark, np.asarray(entropy)[mark], "o", color="black", ms=3.2,
+             label=f"argmax_a b~_a(t) is the target's cell ({len(mark)} steps)")
+    bottom.plot(t, max_cell_entropy, color=COLORS[2], lw=1.2, label="max_a h(b~_a(t))")
+    bottom.axhline(alpha, color=COLORS[1], ls="--", lw=1.2, label=f"alpha = {alpha:g}")
+    for ax in (top, bottom):
+        if detected_at is not None:
+            ax.axvline(detected_at, color="grey", ls=":", lw=1.2)
+        ax.grid(alpha=0.3)
+    verdict = f"detected at step {detected_at}" if detected_at is not None else f"not detected in {len(t)} steps"
+    top.set_title(f"{title}: {verdict}")
+    top.set_ylabel("entropy (bits)")
+    top.legend(loc="upper right", fontsize=8)
+    bottom.set_ylabel("bits")
+    bottom.set_xlabel("step t")
+    bottom.set_ylim(0, 1.05)
+    bottom.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def e1_heatmaps(path: Path, *, steps: list[dict], chosen: list[int], sensing_radius: int, title: str) -> Path:
+    """Posterior belief maps at the ``chosen`` steps with searchers (and coverage) and the target."""
+    fig = Figure(figsize=(3.3 * len(chosen) + 0.9, 3.9))
+    axes = fig.subplots(1, len(chosen), squeeze=False)[0]
+    image = None
+    for ax, t in zip(axes, chosen):
+        step = steps[t]
+        post = np.asarray(step["posterior"])
+        image = ax.imshow(post, vmin=0.0, vmax=1.0, cmap="viridis", origin="upper")
+        at: dict[tuple[int, int], list[int]] = {}
+        for s in step["searchers"]:
+            r, c = s["pos"]
+            at.setdefault((r, c), []).append(s["id"])
+            ax.add_patch(Rectangle((c - sensing_radius - 0.5, r - sensing_radius - 0.5), 2 * sensing_radius + 1,
+                                   2 * sensing_radius + 1, fill=False, ec="white", lw=1.0, ls="--"))
+        for (r, c), ids in at.items():
+            ax.plot(c, r, "o", ms=13, mfc=COLORS[3], mec="white", mew=1.2)
+            ax.text(c + 0.32, r - 0.32, ",".join(map(str, ids)), ha="left", va="bottom", fontsize=7,
+                    color="white", fontweight="bold")
+        tr, tc = step["target"]
+        ax.plot(tc, tr, "*", ms=13, mfc=COLORS[1], mec="white", mew=0.8)  # on top: visible inside a searcher
+        label = f"step {t}"
+        if step.get("detected"):
+            label += " (detected)"
+        ax.set_title(label, fontsize=10)
+        ax.set_xticks(range(post.shape[1]))
+        ax.set_yticks(range(post.shape[0]))
+        ax.tick_params(labelsize=6)
+    fig.suptitle(f"{title}: posterior b~(t); orange circles = searchers with their ids (dashed: coverage), "
+                 "red star = target", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.93, 1))
+    cax = fig.add_axes((0.945, 0.15, 0.012, 0.68))
+    fig.colorbar(image, cax=cax, label="b~_a(t)")
+    return _save(fig, path)
+
+
+def boxplot(path: Path, *, groups: list[dict], title: str, xlabel: str, limit: int,
+            colors: list[str] | None = None, legend: list[tuple[str, str]] | None = None,
+            group_labels: list[tuple[float, str]] | None = None) -> Path:
+    """Box plots of detection steps among detected runs, one per group, with detected / censored counts.
+
+    ``groups``: dicts with ``label``, ``steps`` (detection steps of detected
+    runs), ``runs`` and optionally ``position``. Censored runs are not drawn
+    as points: each box is annotated ``detected/runs`` and the censored count.
+    """
+    fig = Figure(figsize=(max(6.0, 0.95 * len(groups) + 2.5), 4.8))
+    ax = fig.subplots()
+    positions = [g.get("position", i + 1) for i, g in enumerate(groups)]
+    data = [g["steps"] if len(g["steps"]) else [np.nan] for g in groups]
+    parts = ax.boxplot(data, positions=positions, widths=0.6, patch_artist=True, showfliers=True,
+                       flierprops={"marker": ".", "ms": 4}, medianprops={"color": "black", "lw": 1.6})
+    for k, box in enumerate(parts["boxes"]):
+        box.set_facecolor((colors[k] if colors else COLORS[0]) + "66")
+    ax.axhline(limit, color="grey", ls=":", lw=1)
+    ax.annotate(f"step\nlimit\n{limit}", xy=(1.0, limit), xycoords=("axes fraction", "data"), xytext=(3, 0),
+                textcoords="offset points", va="center", ha="left", fontsize=7, color="grey")
+    top = limit * 1.16
+    for pos, g in zip(positions, groups):
+        censored = g["runs"] - len(g["steps"])
+        ax.text(pos, limit * 1.02, f"{len(g['steps'])}/{g['runs']}\ndetected", ha="center", va="bottom", fontsize=7)
+        if censored:
+            ax.text(pos, limit * 0.97, f"{censored} censored", ha="center", va="top", fontsize=7, color=COLORS[1])
+        if not len(g["steps"]):
+            ax.text(pos, limit * 0.5, "no\ndetection", ha="center", va="center", fontsize=8, color=COLORS[1])
+    ax.set_ylim(0, top)
+    ax.set_xticks(positions)
+    ax.set_xticklabels([g["label"] for g in groups], fontsize=8)
+    for center, text in group_labels or ():
+        ax.annotate(text, xy=(center, 0), xycoords=("data", "axes fraction"), xytext=(0, -26),
+                    textcoords="offset points", ha="center", va="top", fontsize=9, fontweight="bold")
+    ax.set_xlabel(xlabel, labelpad=22 if group_labels else 4)
+    ax.set_ylabel("detection step (detected runs only)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    if legend:
+        from matplotlib.patches import Patch
+
+        ax.legend(handles=[Patch(fc=c + "66", ec="black", label=name) for name, c in legend], fontsize=8,
+                  loc="lower left", bbox_to_anchor=(1.0, 0.0))
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def entropy_bands(path: Path, *, series: list[dict], title: str, limit: int, min_active: int = 3) -> Path:
+    """Median and quartile band of total posterior entropy per scenario, with runs still searching.
+
+    ``series``: dicts with ``label`` and ``curves`` (one per-step list per run;
+    a run stops at its detection step). At step t the band is over the runs
+    still searching at t, drawn while at least ``min_active`` remain.
+    """
+    fig = Figure(figsize=(8, 5.6))
+    top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    for k, s in enumerate(series):
+        band = curve_band(s["curves"], min_active=1)
+        color = COLORS[k % len(COLORS)]
+        active = np.asarray(band["active"])
+        keep = active >= min_active
+        t = np.asarray(band["t"])[keep]
+        top.fill_between(t, np.asarray(band["q1"])[keep], np.asarray(band["q3"])[keep], color=color, alpha=0.2, lw=0)
+        top.plot(t, np.asarray(band["median"])[keep], color=color, lw=1.5, label=f"{s['label']} (median, IQR band)")
+        bottom.step(band["t"], active, where="post", color=color, lw=1.3, label=s["label"])
+    top.set_ylabel("total posterior entropy (bits)")
+    top.set_title(title, fontsize=10)
+    top.legend(fontsize=8, loc="upper right")
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("runs still searching")
+    bottom.set_xlabel(f"step t (a run stops at its detection step; band over runs still searching, "
+                      f">= {min_active})")
+    bottom.set_xlim(0, limit)
+    bottom.set_ylim(bottom=0)
+    bottom.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,374 @@
+"""The campaign's figures and ``report.md`` from a campaign folder (an edge module: reads and writes files).
+
+The numbers come from :mod:`common.campaign.analysis`; every claim of the paper's
+section Numerical Simulations is stated beside ours with the criterion used.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from common import __version__
+from common.campaign.analysis import entropy_shape, evaluate_claims, group_stats, theorem_check
+from common.contract.trace import read_trace
+
+SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",
+         "learned": "learned", "random": "random", "max_distance": "max-distance"}
+
+# Likeliest reasons when a claim does not hold here (shown only beside a claim that does not agree).
+REASONS = {
+    "E1.falls": "One run is one random draw. Our t = 0 already fuses a full round of reports, and the belief "
+                "outside the coverage only falls as fast as negative evidence accumulates.",
+    "E1.rebounds": "Not only this run: see the share of E3 'moderate' runs (same config) beside it. Our total "
+                   "posterior entropy falls almost monotonically: the independent per-cell beliefs away from the "
+                   "searchers decay with every negative report and the prediction keeps the belief sum, so once "
+                   "the sum is low, spreading a lost peak adds little entropy (a 0.9 cell spread over 9 cells "
+                   "adds about 3.7 bits against a starting 94). The paper does not say what restores the belief "
+                   "mass in its rebounds; its prediction or its plotted quantity may differ from DESIGN.md's "
+                   "reading (sum over cells of the binary entropy of the posterior).",
+    "E1.argmax": "One run is one random draw; the argmax settles on the target only once it has been covered a "
+                 "few times in a row.",
+    "E1.detects": "One run is one random draw: its detection step (or failure) says little; the E3 'moderate' "
+                  "scenario is the same configuration over many runs. The seed is a fixed function of the run "
+                  "index and was not chosen to match the paper.",
+    "E2.detects": "With p_f = 0.3 one step's evidence is weak: a cell covered by all three searchers with three "
+                  "positive reports gains a likelihood ratio of (0.8/0.3)^3 = 19, so it passes 1 - delta = 0.92 "
+                  "(h(delta) = alpha = 0.4) only from a prior of at least 0.38; but the server predicts with the "
+                  "learned strategy, which maximises the spread of the belief (Lemma KL): the strategies it picks "
+                  "(uniform walk, lazy walks with stay 0 or 0.25, as the traces' pi_name shows) keep 1/9, 0 or 1/4 "
+                  "of a cell's posterior on that cell. "
+                  "Evidence cannot build up faster than the prediction spreads it, and every other cell must also "
+                  "be below delta. This is the paper's Theorem homogeneous failing (see its table: the lower "
+                  "bound is far above rho/C). The paper does not say how its runs reached detection here; its "
+                  "prediction step or detection test may differ from DESIGN.md's reading.",
+    "E2.median": "Our baselines follow DESIGN.md section 3 literally (plain heuristics, no inertia or "
+                 "exploration); on a 5x5 grid three 3x3 sensing squares cover most of the grid from almost any "
+                 "position, so the choice of policy matters less than the noise (p_f = 0.3), and the paper's "
+                 "baselines may differ in details it does not give.",
+    "E2.variance": "As for the median: on a 5x5 grid the coverage is almost total for every policy, so the spread "
+                   "of detection steps is set by the sensing noise more than by the searcher policy.",
+    "E2.learned_hardest": "Our learned target picks one of 21 fixed mixed strategies from the public belief only "
+                          "(Phase 1 trained against the weak searcher on the mean belief); it ignores where the "
+                          "searchers are, while max-distance reacts to their positions every step. The paper does "
+                          "not give its strategy family or training details, so its learned target may be "
+                          "stronger.",
+    "E3.sooner": "Detection needs max_a h(b~_a) <= alpha on every cell of the grid, which depends on how fast "
+                 "negative evidence drives the unsearched cells down as much as on the target's cell.",
+    "E3.variance": "With few detected runs the IQR is itself noisy; see the counts in the table.",
+    "E3.low_fails": "The rule needs every cell's entropy below alpha and one cell above 0.5; how often that happens "
+                    "depends on our Phase 1 target and on the belief cap at 1 and boundary renormalisation of the "
+                    "prediction (README: modelling choices), which the paper does not specify.",
+    "E4.m2_fails": "With fewer searchers the coverage probability rho drops (see the Theorem table); how far it "
+                   "must drop before detection fails within 300 steps depends on the target's strategy family and "
+                   "training, which the paper does not specify.",
+    "E4.sooner": "See the detection rates: a team that rarely detects has a censored median beyond the limit, "
+                 "which ties rather than orders.",
+    "E4.variance": "With few detected runs the IQR is itself noisy; see the counts in the table.",
+}
+
+
+def _fmt(x, digits=3):
+    if x is None:
+        return "–"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def _flatten(config: dict) -> dict:
+    out = {}
+    for key, value in config.items():
+        if key == "searchers":
+            pds, pfs = {s["pd"] for s in value}, {s["pf"] for s in value}
+            out["searchers.count"] = len(value)
+            if len(pds) == 1 and len(pfs) == 1:
+                out["searchers.pd"], out["searchers.pf"] = pds.pop(), pfs.pop()
+            else:
+                out["searchers.each"] = json.dumps(value)
+        elif isinstance(value, dict):
+            for sub, v in value.items():
+                out[f"{key}.{sub}"] = v
+        elif key == "initial_belief" and isinstance(value, list):
+            out[key] = "2-D list (see configs.json)"
+        else:
+            out[key] = value
+    return out
+
+
+def _table(header: list[str], rows: list[list]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_fmt(c) if not isinstance(c, str) else c for c in row) + " |" for row in rows]
+    return lines
+
+
+def _select(rows: dict, experiment: str, scenario: str, runs: int) -> list[dict]:
+    return [r for (e, s, k), r in sorted(rows.items()) if e == experiment and s == scenario and k < runs]
+
+
+def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
+    """Figures under ``figures/`` and ``report.md`` for every experiment recorded in ``configs.json``."""
+    from common.campaign import figures
+
+    configs = store.load_configs()
+    rows = store.rows()
+    curves = store.curves()
+    fig_dir = store.out / "figures"
+    pngs: list[Path] = []
+    stats: dict[str, dict[str, dict]] = {}
+    selected: dict[str, dict[str, list[dict]]] = {}
+    for exp_id, exp in configs["experiments"].items():
+        stats[exp_id], selected[exp_id] = {}, {}
+        for name in exp["scenarios"]:
+            chosen = _select(rows, exp_id, name, exp["runs"])
+            selected[exp_id][name] = chosen
+            if chosen:
+                stats[exp_id][name] = group_stats(chosen)
+
+    e1 = None
+    notes: list[str] = []
+    if "E1" in configs["experiments"] and selected["E1"].get("single"):
+        exp = configs["experiments"]["E1"]
+        cfg = exp["scenarios"]["single"]["config"]
+        trace = store.trace_dir("E1", "single", 0) / "trace.jsonl"
+        curve = curves.get(("E1", "single", 0))
+        row = selected["E1"]["single"][0]
+        if curve:
+            hits = [c == "1" for c in curve["hit"]]
+            e1 = {**entropy_shape(curve["entropy"], hits), "detected_at": row["detected_at"],
+                  "correct": row["correct"], "steps": row["steps"], "seed": row["seed"]}
+            pngs.append(figures.e1_entropy(
+                fig_dir / "E1_entropy.png", entropy=curve["entropy"], max_cell_entropy=curve["max_cell_entropy"],
+                hits=hits, alpha=cfg["alpha"], detected_at=row["detected_at"], title=f"E1 (seed {row['seed']})"))
+        if trace.exists():
+            _, steps, _ = read_trace(trace)
+            last = len(steps) - 1
+            chosen = sorted({t for t in exp["heatmap_steps"] if t < last} | {last})
+            if len(chosen) < len(exp["heatmap_steps"]) + 1:  # a short run: evenly spaced steps instead
+                n = min(len(exp["heatmap_steps"]) + 1, last + 1)
+                chosen = sorted({round(last * k / max(1, n - 1)) for k in range(n)})
+            pngs.append(figures.e1_heatmaps(fig_dir / "E1_heatmaps.png", steps=steps, chosen=chosen,
+                                            sensing_radius=cfg["sensing_radius"], title="E1"))
+            if e1:
+                e1["heatmap_steps"] = chosen
+        else:
+            notes.append(f"E1's trace {trace} is missing: no heatmap figure.")
+
+    def groups_of(exp_id, order, label, color=None):
+        exp = configs["experiments"][exp_id]
+        out = []
+        for pos, name in order:
+            if name in stats[exp_id]:
+                chosen = selected[exp_id][name]
+                g = {"label": label(name, exp["scenarios"][name]["label"]), "runs": len(chosen), "position": pos,
+                     "steps": [r["detected_at"] for r in chosen if r["detected_at"] is not None]}
+                out.append(g)
+        return out
+
+    if "E2" in stats and stats["E2"]:
+        limit = configs["experiments"]["E2"]["scenarios"]["lookahead-learned"]["config"]["max_steps"] \
+            if "lookahead-learned" in configs["experiments"]["E2"]["scenarios"] else 400
+        order, colors = [], []
+        searchers, targets = ("lookahead", "greedy", "max_coverage"), ("learned", "random", "max_distance")
+        for j, t in enumerate(targets):
+            for i, s in enumerate(searchers):
+                if f"{s}-{t}" in stats["E2"]:
+                    order.append((j * 4 + i + 1, f"{s}-{t}"))
+                    colors.append(figures.COLORS[i])
+        groups = groups_of("E2", order, lambda n, lab: SHORT[n.split("-")[0]])
+        pngs.append(figures.boxplot(
+            fig_dir / "E2_boxplot.png", groups=groups, colors=colors, limit=limit,
+            title="E2: detection steps, 5x5, p_d = 0.8, p_f = 0.3, m = 3",
+            xlabel="searcher policy, grouped by target policy",
+            legend=[(SHORT[s], figures.COLORS[i]) for i, s in enumerate(searchers)],
+            group_labels=[(j * 4 + 2, f"target: {SHORT[t]}") for j, t in enumerate(targets)]))
+    for exp_id, xlabel, what in (("E3", "sensing accuracy (p_d, p_f)", "sensing accuracy, m = 3"),
+                                 ("E4", "team size", "team size, p_d = 0.8, p_f = 0.1")):
+        if exp_id not in stats or not stats[exp_id]:
+            continue
+        exp = configs["experiments"][exp_id]
+        names = [n for n in exp["scenarios"] if n in stats[exp_id]]
+        limit = max(exp["scenarios"][n]["config"]["max_steps"] for n in names)
+        groups = groups_of(exp_id, list(enumerate(names, 1)), lambda n, lab: lab)
+        pngs.append(figures.boxplot(fig_dir / f"{exp_id}_boxplot.png", groups=groups, limit=limit,
+                                    colors=[figures.COLORS[k] for k in range(len(groups))],
+                                    title=f"{exp_id}: detection steps by {what}", xlabel=xlabel))
+        series = [{"label": exp["scenarios"][n]["label"],
+                   "curves": [curves[(exp_id, n, r["run"])]["entropy"] for r in selected[exp_id][n]
+                              if (exp_id, n, r["run"]) in curves]} for n in names]
+        pngs.append(figures.entropy_bands(fig_dir / f"{exp_id}_entropy.png", series=series, limit=limit,
+                                          title=f"{exp_id}: total posterior entropy by {what}"))
+
+    if e1 and selected.get("E3", {}).get("moderate"):
+        # E3 "moderate" is E1's configuration over many runs: how typical is E1's curve?
+        shapes = [entropy_shape(c["entropy"], [x == "1" for x in c["hit"]]) for c in
+                  (curves.get(("E3", "moderate", r["run"])) for r in selected["E3"]["moderate"]) if c]
+        if shapes:
+            e1["population"] = {
+                "runs": len(shapes),
+                "rebound": sum(sh["rebound"] >= 0.10 * sh["h0"] for sh in shapes) / len(shapes),
+                "cycles": sum(sh["rises"] >= 2 for sh in shapes) / len(shapes),
+                "persistent_hit": sum(sh["first_persistent_hit"] is not None for sh in shapes) / len(shapes),
+            }
+    claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
+    text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
+                  out=store.out, wall_s=wall_s, notes=notes)
+    path = store.out / "report.md"
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path, pngs
+
+
+def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str]) -> str:
+    total = sum(len(v) for exp in selected.values() for v in exp.values())
+    run_s = sum(r["wall_s"] for exp in selected.values() for v in exp.values() for r in v)
+    cpu_s = sum(r["cpu_s"] for exp in selected.values() for v in exp.values() for r in v)
+    L = [
+        "# Campaign report: the paper's numerical simulations",
+        "",
+        f"Written by `mts campaign` (mts {__version__}) on {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} "
+        f"in `{out}`. {total} runs; {run_s:.0f} s of simulation in total (sum of per-run step time), "
+        f"{cpu_s:.0f} s of CPU time (sum of per-run thread CPU time: what the runs cost on idle cores, "
+        f"e.g. {cpu_s / 2:.0f} s on 2); this invocation took {wall_s:.0f} s of wall time (runs already in the "
+        "folder were not redone; Phase 1 training included).",
+        "",
+        "## How the numbers are made",
+        "",
+        "- Each run is one in-process simulation (`mts sim`'s model code). A run ends at the first step where the "
+        "alpha rule holds on the posterior (max_a h(b~_a) <= alpha and exactly one cell above 0.5), or is "
+        "*censored* at `max_steps` (t = 0 .. max_steps-1).",
+        "- Per table cell: detection rate = detected / runs; the median and quartiles (Q1, Q3, numpy linear "
+        "interpolation, as the box plots) of the detection step are over the **detected runs only**; "
+        "false-detection rate = detections at a cell that is not the target's / detected runs; the *censored "
+        "median* counts a censored run as later than the limit (shown `> limit` when more than half the runs never "
+        "detected). Comparisons between policies use the censored median, so a policy that rarely detects "
+        "cannot look fast on its few detections.",
+        "- Box plots show detected runs only; each box is labelled with detected/runs and the number censored. "
+        "Entropy curves: a run stops at its detection step (as in the paper's plots); the median and quartile "
+        "band at step t are over the runs still searching at t (drawn while at least 3 remain), and the lower "
+        "panel shows how many runs are still searching (so survivors' bias is visible).",
+        f"- Seeds: {configs.get('seed_rule', '')}; campaign seed {configs.get('campaign_seed', 0)}. The same seed "
+        "for run k of every scenario of an experiment (common random numbers: paired comparisons). Every run's "
+        "seed is in `results.csv`.",
+        "- Theorem homogeneous: rho = the pooled empirical probability that the true target cell is covered "
+        "(`common.model.detection.empirical_rho` over every step of every run of the cell, step-weighted); "
+        "C = the mean number of covered cells per step rounded to an integer; lambda = the mean coverage count "
+        "of covered cells rounded to an integer (at least 1). The theorem assumes |C(t)| = C and a coverage count "
+        "of exactly lambda on every covered cell at every step, and rho a uniform lower bound; our runs meet "
+        "neither exactly, and an average rho is optimistic.",
+    ]
+    mc = sum(r["monte_carlo"] for exp in selected.values() for v in exp.values() for r in v)
+    L += [f"- The lookahead's expectation over outcomes was exact in {total - mc} runs and Monte Carlo "
+          f"(`lookahead.mc_samples` draws) in {mc} (column `monte_carlo`; exact while the joint outcomes number at "
+          "most `lookahead.max_outcomes`). The target's strategy family is the fixed 21 of `common/model/strategies.py` "
+          "(uniform walk; lazy walks staying with probability 0, .25, .5, .75; drifts toward the 8 directions at "
+          "strengths .4 and .8); the Phase 1 table of each scenario is named by its config hash below.", ""]
+    L += _parameters(configs)
+    L += _per_experiment(configs, stats, e1, pngs, out)
+    L += ["## Detection statistics", "",
+          "Per cell of each table (experiment / scenario).", ""]
+    rows = []
+    for exp_id, exp in configs["experiments"].items():
+        for name, sc in exp["scenarios"].items():
+            s = stats[exp_id].get(name)
+            if not s:
+                rows.append([exp_id, sc["label"], 0, "–", "–", "–", "–", "–", "–"])
+                continue
+            rows.append([
+                exp_id, sc["label"], s["runs"], f"{s['detected']} ({s['detection_rate']:.0%})",
+                _fmt(s["median"]), f"{_fmt(s['q1'])} – {_fmt(s['q3'])}",
+                "> limit" if s["censored_median"] is None else _fmt(s["censored_median"]),
+                "–" if s["false_detection_rate"] is None else f"{s['false_detections']} ({s['false_detection_rate']:.0%})",
+                _fmt(s["mean_cpu_s"]),
+            ])
+    L += _table(["exp", "scenario", "runs", "detected (rate)", "median step (detected)", "Q1 – Q3 (detected)",
+                 "censored median", "false detections (rate of detected)", "mean CPU s / run"], rows)
+    L += ["", "## Theorem homogeneous", "",
+          "`eq_supermartingale`: lower = (1-d) p_f^l / (d p_d^l + (1-d) p_f^l) <= rho/C <= upper = "
+          "rho d (1-p_f)^l / (d (1-p_d)^l + (1-d) (1-p_f)^l), with h(d) = alpha; and alpha >= h(rho/C). "
+          "Sufficient, not necessary: a configuration that fails it may still detect.", ""]
+    trows = []
+    for exp_id, exp in configs["experiments"].items():
+        for name, sc in exp["scenarios"].items():
+            chosen = selected[exp_id].get(name) or []
+            cfg = sc["config"]
+            pds, pfs = {s["pd"] for s in cfg["searchers"]}, {s["pf"] for s in cfg["searchers"]}
+            if not chosen or len(pds) != 1 or len(pfs) != 1:
+                continue
+            th = theorem_check(chosen, pd=pds.pop(), pf=pfs.pop(), alpha=cfg["alpha"])
+            s = stats[exp_id][name]
+            trows.append([exp_id, sc["label"], f"{th['rho']:.3f}", f"{th['mean_cells']:.1f}", f"{th['mean_lambda']:.2f}",
+                          f"{th['cells']}, {th['lam']}", f"{th['delta']:.4f}", f"{th['lower']:.4g}",
+                          f"{th['ratio']:.4g}", f"{th['upper']:.4g}", th["holds"], th["alpha_ok"],
+                          th["detectable"], f"{s['detection_rate']:.0%}"])
+    L += _table(["exp", "scenario", "rho", "mean C", "mean lambda", "C, lambda used", "delta", "lower", "rho/C",
+                 "upper", "holds", "alpha >= h(rho/C)", "theorem says detectable", "detected here"], trows)
+    L += ["", "## The paper's claims beside ours", "",
+          "Each claim of the paper's section Numerical Simulations, the criterion we apply to it, our numbers, "
+          "and the verdict. Nothing was tuned toward the paper.", ""]
+    L += _table(["claim", "paper", "criterion", "ours", "verdict"],
+                [[c["id"], c["paper"], c["criterion"] or "–", c["ours"], f"**{c['verdict']}**"] for c in claims])
+    differing = [c for c in claims if c["reason"]]
+    L += ["", "## Where we differ from the paper, and the likeliest reasons", ""]
+    if differing:
+        L += [f"- **{c['id']}** ({c['verdict']}): {c['reason']}" for c in differing]
+    else:
+        L.append("Every claim that was run agrees with our numbers.")
+    not_run = [c["id"] for c in claims if c["verdict"] == "not run"]
+    if not_run:
+        L += ["", f"Not run in this folder: {', '.join(not_run)}."]
+    if notes:
+        L += ["", *[f"- {n}" for n in notes]]
+    L.append("")
+    return "\n".join(L)
+
+
+def _parameters(configs) -> list[str]:
+    L = ["## Parameters", "",
+         "Every resolved config value (common/model/config.py keys; `network.*` is unused by in-process runs). "
+         "The same for all scenarios of an experiment unless listed per scenario.", ""]
+    for exp_id, exp in configs["experiments"].items():
+        flat = {name: _flatten(sc["config"]) for name, sc in exp["scenarios"].items()}
+        keys = list(next(iter(flat.values())))
+        shared = [k for k in keys if len({json.dumps(f.get(k)) for f in flat.values()}) == 1]
+        varying = [k for k in keys if k not in shared]
+        L += [f"### {exp_id}: {exp['title']} ({exp['runs']} run(s) per scenario)", ""]
+        first = next(iter(flat.values()))
+        L += ["Shared: " + ", ".join(f"`{k}` = {json.dumps(first[k])}" for k in shared) + ".", ""]
+        header = ["scenario", *varying, "Phase 1 table"]
+        L += _table(header, [[exp["scenarios"][n]["label"], *[json.dumps(f[k]) for k in varying],
+                              f"`{exp['scenarios'][n]['training_hash']}`"] for n, f in flat.items()])
+        L.append("")
+    return L
+
+
+def _per_experiment(configs, stats, e1, pngs, out: Path) -> list[str]:
+    L = []
+    names = {p.name for p in pngs}
+
+    def image(name, alt):
+        return [f"![{alt}](figures/{name})", ""] if name in names else []
+
+    if "E1" in configs["experiments"]:
+        L += ["## E1: a single run", "", configs["experiments"]["E1"]["claim"], ""]
+        if e1:
+            det = e1["detected_at"]
+            L += [f"Seed {e1['seed']}: " + (f"detected at step {det} ({'correct' if e1['correct'] else 'WRONG'} cell)"
+                                             if det is not None else f"not detected within {e1['steps']} steps") +
+                  f". Entropy at t = 0: {e1['h0']:.1f} bits; lowest in the first 40 steps {e1['early_min']:.1f} bits "
+                  f"(step {e1['t_min']}); rebound after it {e1['rebound']:.1f} bits; argmax on the target at "
+                  f"{e1['hit_steps']} of {e1['steps']} steps. Heatmaps at steps "
+                  f"{', '.join(str(t) for t in e1.get('heatmap_steps', []))} (the paper's 10, 30, 40 and the "
+                  "detection step, or the last step; evenly spaced steps when the run is shorter than 41 steps).", ""]
+        L += image("E1_entropy.png", "E1 entropy") + image("E1_heatmaps.png", "E1 heatmaps")
+    for exp_id in ("E2", "E3", "E4"):
+        if exp_id in configs["experiments"]:
+            exp = configs["experiments"][exp_id]
+            L += [f"## {exp_id}: {exp['title']}", "", exp["claim"], ""]
+            L += image(f"{exp_id}_boxplot.png", f"{exp_id} box plots") + image(f"{exp_id}_entropy.png",
+                                                                              f"{exp_id} entropy")
+    return L

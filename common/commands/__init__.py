@@ -1,1 +1,0 @@
-"""The ``mts`` subcommands: one module each, with ``add_parser(subparsers)`` and ``main(args)``."""

@@ -1,0 +1,86 @@
+"""Config files (docs/ARCHITECTURE.md, "Config"): a run's TOML file, and the scenarios of a campaign file.
+
+A run config file holds the keys :func:`common.model.config.resolve` knows. A
+campaign (experiment) file, such as ``E1.toml``, holds ``[experiment]``, a
+shared ``[config]`` and ``[[scenario]]`` entries whose keys are merged over it
+(:func:`scenario_configs`). Given to a command that runs one config, a campaign
+file with one scenario is that scenario's config; one with several is refused
+in one line that says what to run instead.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+from common.errors import ConfigError
+from common.model.config import resolve
+
+CAMPAIGN_TABLES = ("experiment", "config", "scenario")
+
+
+def load_file(path: str | Path) -> dict:
+    """The TOML table of ``path``; a missing or malformed file is one :class:`ConfigError`."""
+    try:
+        with open(path, "rb") as handle:
+            return tomllib.load(handle)
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path} is a folder") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def deep_merge(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` merged in, tables key by key (neither is changed)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def is_campaign_file(raw: dict) -> bool:
+    return "experiment" in raw or "scenario" in raw
+
+
+def scenario_configs(raw: dict, *, path: str | Path) -> list[tuple[str, str, dict]]:
+    """``(name, label, unresolved config)`` of every ``[[scenario]]`` of a campaign file, in file order."""
+    unknown = sorted(set(raw) - set(CAMPAIGN_TABLES))
+    if unknown:
+        raise ConfigError(f"{path}: unknown table {unknown[0]!r}; allowed: {', '.join(CAMPAIGN_TABLES)}")
+    entries = raw.get("scenario", [])
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(f"{path}: no [[scenario]] entries")
+    out, names = [], set()
+    for n, entry in enumerate(entries):
+        name = entry.get("name") if isinstance(entry, dict) else None
+        if not isinstance(name, str) or not name or "/" in name or name in names:
+            raise ConfigError(f"{path}: scenario[{n}].name = {name!r}: must be a unique non-empty name without '/'")
+        names.add(name)
+        own = {k: v for k, v in entry.items() if k not in ("name", "label")}
+        out.append((name, str(entry.get("label", name)), deep_merge(raw.get("config", {}), own)))
+    return out
+
+
+def run_table(path: str | Path) -> dict:
+    """The unresolved config of one run in ``path``: a run config file, or a campaign file with one scenario."""
+    raw = load_file(path)
+    if not is_campaign_file(raw):
+        return raw
+    scenarios = scenario_configs(raw, path=path)
+    if len(scenarios) == 1:
+        return scenarios[0][2]
+    experiment = raw.get("experiment", {}).get("id", Path(path).stem)
+    names = ", ".join(name for name, _, _ in scenarios)
+    raise ConfigError(f"{path} is a campaign file with {len(scenarios)} scenarios ({names}), not one run's config: "
+                      f"run `mts campaign {experiment}`, or give one scenario's keys with --set")
+
+
+def load(path: str | Path | None = None, *, overrides=(), seed: int | None = None) -> dict:
+    """Read ``path`` (optional; see :func:`run_table`), apply ``overrides`` and ``seed``, validate."""
+    return resolve(run_table(path) if path else {}, overrides=overrides, seed=seed)

@@ -1,0 +1,418 @@
+"""Wire messages (DESIGN.md section 6, contract): frozen dataclasses <-> msgpack maps.
+
+Every payload is a msgpack map with ``v`` (the protocol version) and ``kind``;
+arrays travel as ``{"shape": [...], "data": <raw little-endian float64 bytes>}``
+so the receiver gets the sender's floats bit for bit. ``from_msgpack`` returns a
+valid object or raises :class:`DecodeError` naming what is wrong (schema, types,
+shapes, value ranges that need no context). The ``check_*`` functions add the
+checks that need the run's context (grid bounds, feasible moves, coverage
+squares, the id in the key); they raise :class:`DecodeError` too, so a receiver
+handles one error type: drop the message, log the reason, count it.
+
+Pure module: msgpack and numpy only, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+
+from common.errors import ConfigError, DecodeError
+from common.model.config import resolve
+from common.model.geometry import Position, chebyshev, coverage_cells, in_grid
+
+PROTOCOL_VERSION = 1
+MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
+_MAX_ID = 10**9
+_MAX_T = 10**9
+
+
+# ---------------------------------------------------------------- field decoders
+
+def _int(m: dict, key: str, lo: int = 0, hi: int = _MAX_T) -> int:
+    value = m.get(key)
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise DecodeError(f"field {key!r}: expected an integer, got {type(value).__name__}")
+    if not lo <= value <= hi:
+        raise DecodeError(f"field {key!r} = {value}: out of range [{lo}, {hi}]")
+    return value
+
+
+def _str(m: dict, key: str, allowed: tuple[str, ...] | None = None) -> str:
+    value = m.get(key)
+    if not isinstance(value, str):
+        raise DecodeError(f"field {key!r}: expected a string, got {type(value).__name__}")
+    if allowed is not None and value not in allowed:
+        raise DecodeError(f"field {key!r} = {value!r}: not one of {', '.join(allowed)}")
+    return value
+
+
+def _pos(value: Any, what: str) -> Position:
+    # ``type(x) is int``: msgpack gives plain ints, and this refuses booleans (hot: every cell of a query)
+    if isinstance(value, (list, tuple)) and len(value) == 2:
+        row, col = value
+        if type(row) is int and type(col) is int and -_MAX_T <= row <= _MAX_T and -_MAX_T <= col <= _MAX_T:
+            return row, col
+    raise DecodeError(f"{what}: expected [row, col] integers, got {value!r:.60}")
+
+
+def _list(m: dict, key: str, max_len: int = 1 << 20) -> list:
+    value = m.get(key)
+    if not isinstance(value, (list, tuple)):
+        raise DecodeError(f"field {key!r}: expected a list, got {type(value).__name__}")
+    if len(value) > max_len:
+        raise DecodeError(f"field {key!r}: {len(value)} entries, at most {max_len}")
+    return list(value)
+
+
+def _bits(m: dict, key: str) -> tuple[int, ...]:
+    values = _list(m, key)
+    if not all(type(x) is int and (x == 0 or x == 1) for x in values):  # plain ints: no booleans
+        raise DecodeError(f"field {key!r}: expected bits 0 or 1")
+    return tuple(values)
+
+
+def encode_array(a: np.ndarray) -> dict:
+    a = np.ascontiguousarray(a, dtype="<f8")
+    return {"shape": list(a.shape), "data": a.tobytes()}
+
+
+def _array(m: dict, key: str, ndim: int) -> np.ndarray:
+    value = m.get(key)
+    if not isinstance(value, dict) or set(value) != {"shape", "data"}:
+        raise DecodeError(f"field {key!r}: expected an array map with shape and data")
+    shape, data = value["shape"], value["data"]
+    if not (isinstance(shape, (list, tuple)) and len(shape) == ndim
+            and all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 1 << 16 for n in shape)):
+        raise DecodeError(f"field {key!r}: shape {shape!r:.40} is not {ndim} positive integers")
+    if not isinstance(data, bytes) or len(data) != 8 * math.prod(shape):
+        raise DecodeError(f"field {key!r}: data is not {math.prod(shape)} float64 values")
+    array = np.frombuffer(data, dtype="<f8").reshape(shape).astype(np.float64, copy=True)
+    if not np.isfinite(array).all():
+        raise DecodeError(f"field {key!r}: holds a value that is not finite")
+    return array
+
+
+# ---------------------------------------------------------------- messages
+
+class Message:
+    """Base of the wire messages: ``to_msgpack`` / ``from_msgpack``."""
+
+    KIND: ClassVar[str] = ""
+
+    def _fields(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+
+    def to_msgpack(self) -> bytes:
+        body = {"v": PROTOCOL_VERSION, "kind": self.KIND}
+        for name, value in self._fields().items():
+            if isinstance(value, np.ndarray):
+                body[name] = encode_array(value)
+            else:
+                body[name] = value
+        return msgpack.packb(body, use_bin_type=True)
+
+    @classmethod
+    def from_msgpack(cls, data: bytes):
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise DecodeError(f"{cls.KIND}: payload is not bytes")
+        if len(data) > MAX_PAYLOAD_BYTES:
+            raise DecodeError(f"{cls.KIND}: payload of {len(data)} bytes is too large")
+        try:
+            m = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True)
+        except (ValueError, TypeError, msgpack.UnpackException) as exc:
+            raise DecodeError(f"{cls.KIND}: not a msgpack payload ({type(exc).__name__})") from None
+        if not isinstance(m, dict):
+            raise DecodeError(f"{cls.KIND}: payload is not a map")
+        if m.get("v") != PROTOCOL_VERSION:
+            raise DecodeError(f"{cls.KIND}: unsupported protocol version {m.get('v')!r:.20}")
+        if m.get("kind") != cls.KIND:
+            raise DecodeError(f"expected a {cls.KIND} message, got kind {m.get('kind')!r:.20}")
+        return cls._decode(m)
+
+    @classmethod
+    def _decode(cls, m: dict):  # pragma: no cover - every subclass overrides
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, eq=False)
+class Belief(Message):
+    """``server/belief``: prior ``b(t)``, the strategy ``pi`` it was predicted with, the deadline.
+
+    Added fields: ``members`` (searcher ids the server waits for at ``t``) and
+    ``positions`` (``(id, row, col)``: their last known positions, those of
+    ``t - 1``; the ``max_distance`` target moves away from them).
+    """
+
+    KIND: ClassVar[str] = "belief"
+    t: int
+    prior: np.ndarray
+    pi: np.ndarray
+    deadline_ms: int
+    members: tuple[int, ...]
+    positions: tuple[tuple[int, int, int], ...]
+
+    @classmethod
+    def _decode(cls, m: dict) -> "Belief":
+        prior = _array(m, "prior", 2)  # finite: min and max bound every value
+        if prior.min() < 0.0 or prior.max() > 1.0:
+            raise DecodeError("field 'prior': a probability outside [0, 1]")
+        pi = _array(m, "pi", 2)
+        if pi.shape[0] != pi.shape[1] or pi.shape[0] % 2 != 1:
+            raise DecodeError(f"field 'pi': shape {pi.shape} is not an odd square")
+        if pi.min() < 0.0 or abs(float(pi.sum()) - 1.0) > 1e-9:
+            raise DecodeError("field 'pi': not a probability distribution")
+        members = tuple(_int({"id": x}, "id", 0, _MAX_ID) for x in _list(m, "members", 1 << 16))
+        if list(members) != sorted(set(members)):
+            raise DecodeError("field 'members': ids must be unique and sorted")
+        positions = []
+        for entry in _list(m, "positions", 1 << 16):
+            if not (isinstance(entry, (list, tuple)) and len(entry) == 3):
+                raise DecodeError("field 'positions': expected [id, row, col] entries")
+            sid = _int({"id": entry[0]}, "id", 0, _MAX_ID)
+            positions.append((sid, *_pos(entry[1:], "field 'positions'")))
+        return cls(t=_int(m, "t"), prior=prior, pi=pi, deadline_ms=_int(m, "deadline_ms", 1),
+                   members=members, positions=tuple(positions))
+
+    def _fields(self) -> dict:
+        out = super()._fields()
+        out["members"] = list(self.members)
+        out["positions"] = [list(p) for p in self.positions]
+        return out
+
+
+@dataclass(frozen=True)
+class Coverage(Message):
+    """``searcher/<id>/coverage``: the position a searcher senses from at ``t`` (``round`` = K),
+    or its intent in negotiation round ``round < K`` (the ``negotiation_rounds`` extension)."""
+
+    KIND: ClassVar[str] = "coverage"
+    t: int
+    id: int
+    round: int
+    pos: Position
+
+    @classmethod
+    def _decode(cls, m: dict) -> "Coverage":
+        return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), round=_int(m, "round", 0, 1 << 16),
+                   pos=_pos(m.get("pos"), "field 'pos'"))
+
+
+@dataclass(frozen=True)
+class Report(Message):
+    """``searcher/<id>/report``: one noisy bit per cell of the coverage square of ``pos`` (row-major)."""
+
+    KIND: ClassVar[str] = "report"
+    t: int
+    id: int
+    pos: Position
+    bits: tuple[int, ...]
+
+    @classmethod
+    def _decode(cls, m: dict) -> "Report":
+        return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), pos=_pos(m.get("pos"), "field 'pos'"),
+                   bits=_bits(m, "bits"))
+
+
+@dataclass(frozen=True)
+class SenseQuery(Message):
+    """``target/sense`` query: is the target in each of ``cells`` (the coverage square of ``pos``) at ``t``?"""
+
+    KIND: ClassVar[str] = "sense"
+    t: int
+    id: int
+    pos: Position
+    cells: tuple[Position, ...]
+
+    @classmethod
+    def _decode(cls, m: dict) -> "SenseQuery":
+        cells = tuple(_pos(c, "field 'cells'") for c in _list(m, "cells"))
+        return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), pos=_pos(m.get("pos"), "field 'pos'"),
+                   cells=cells)
+
+    def _fields(self) -> dict:
+        out = super()._fields()
+        out["cells"] = [list(c) for c in self.cells]
+        return out
+
+
+@dataclass(frozen=True)
+class SenseReply(Message):
+    """The target's answer: presence per cell (1 where it is), after its move for ``t``."""
+
+    KIND: ClassVar[str] = "sense_reply"
+    t: int
+    id: int
+    presence: tuple[int, ...]
+
+    @classmethod
+    def _decode(cls, m: dict) -> "SenseReply":
+        return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), presence=_bits(m, "presence"))
+
+
+@dataclass(frozen=True)
+class Truth(Message):
+    """``target/truth``: the true position at ``t``, for the trace and recorder only."""
+
+    KIND: ClassVar[str] = "truth"
+    t: int
+    pos: Position
+
+    @classmethod
+    def _decode(cls, m: dict) -> "Truth":
+        return cls(t=_int(m, "t"), pos=_pos(m.get("pos"), "field 'pos'"))
+
+
+@dataclass(frozen=True)
+class JoinRequest(Message):
+    """``control/join`` query: a role asks for the run config (``id`` None: hand me one)."""
+
+    KIND: ClassVar[str] = "join"
+    role: str
+    id: int | None
+
+    @classmethod
+    def _decode(cls, m: dict) -> "JoinRequest":
+        role = _str(m, "role", ("searcher", "target"))
+        sid = None if m.get("id") is None else _int(m, "id", 0, _MAX_ID)
+        return cls(role=role, id=sid)
+
+
+@dataclass(frozen=True, eq=False)
+class JoinReply(Message):
+    """The server's answer to a join: the resolved run config, the id, that searcher's ``p_d``, ``p_f``."""
+
+    KIND: ClassVar[str] = "join_reply"
+    role: str
+    id: int
+    config: dict
+    pd: float | None
+    pf: float | None
+
+    @classmethod
+    def _decode(cls, m: dict) -> "JoinReply":
+        if not isinstance(m.get("config"), dict):
+            raise DecodeError("field 'config': expected a map")
+        try:
+            config = resolve(m["config"])
+        except ConfigError as exc:
+            raise DecodeError(f"field 'config': {exc}") from None
+        role = _str(m, "role", ("searcher", "target"))
+        sid = _int(m, "id", 0, _MAX_ID)
+        pd, pf = m.get("pd"), m.get("pf")
+        if role == "searcher":
+            entry = next((s for s in config["searchers"] if s["id"] == sid), None)
+            if entry is None:
+                raise DecodeError(f"join reply: searcher id {sid} is not in the config")
+            if (pd, pf) != (entry["pd"], entry["pf"]):
+                raise DecodeError(f"join reply: pd, pf {pd!r}, {pf!r} differ from the config's")
+        return cls(role=role, id=sid, config=config, pd=pd, pf=pf)
+
+
+@dataclass(frozen=True)
+class Stop(Message):
+    """``control/stop``: the run is over after step ``t`` (``reason``: detected, max_steps, error, interrupted)."""
+
+    KIND: ClassVar[str] = "stop"
+    t: int
+    reason: str
+
+    @classmethod
+    def _decode(cls, m: dict) -> "Stop":
+        return cls(t=_int(m, "t", -1), reason=_str(m, "reason", ("detected", "max_steps", "error", "interrupted")))
+
+
+def as_dict(message: Message) -> dict:
+    """The message as a plain dict (for logs and tests)."""
+    return asdict(message)  # type: ignore[call-overload]
+
+
+# ---------------------------------------------------------------- checks in context
+
+def _reachable(pos: Position, last: tuple[int, Position] | None, *, t: int, mobility: int, what: str) -> None:
+    """``pos`` at ``t`` must be within ``mobility`` per step of the last known ``(t_last, position)``
+    (either way in time: a reordered message may be older than the last known one)."""
+    if last is None:
+        return
+    t_last, prev = last
+    if chebyshev(pos, prev) > mobility * abs(t - t_last):
+        raise DecodeError(f"{what}: {list(pos)} is not a feasible move from {list(prev)} (step {t_last}) at step {t}")
+
+
+def _in_grid(pos: Position, shape: tuple[int, int], what: str) -> None:
+    if not in_grid(pos, shape):
+        raise DecodeError(f"{what}: position {list(pos)} is off the {shape[0]}x{shape[1]} grid")
+
+
+def check_key_id(key_id: int, payload_id: int, what: str) -> None:
+    if key_id != payload_id:
+        raise DecodeError(f"{what}: id {payload_id} in the payload differs from id {key_id} in the key")
+
+
+def check_belief(msg: Belief, *, shape: tuple[int, int], target_mobility: int, ids) -> Belief:
+    """Validate a decoded belief against the run (shapes, ids, positions on the grid); returns it."""
+    if msg.prior.shape != tuple(shape):
+        raise DecodeError(f"belief: prior of shape {msg.prior.shape}, the grid is {tuple(shape)}")
+    size = 2 * target_mobility + 1
+    if msg.pi.shape != (size, size):
+        raise DecodeError(f"belief: pi of shape {msg.pi.shape}, expected {(size, size)}")
+    unknown = set(msg.members) - set(ids)
+    if unknown:
+        raise DecodeError(f"belief: unknown searcher ids {sorted(unknown)}")
+    for sid, r, c in msg.positions:
+        if sid not in ids:
+            raise DecodeError(f"belief: position of unknown searcher {sid}")
+        _in_grid((r, c), shape, "belief")
+    return msg
+
+
+def check_coverage(msg: Coverage, *, key_id: int, ids, shape, mobility: int, rounds: int,
+                   last: tuple[int, Position] | None) -> None:
+    """Key id = payload id, a known searcher, a valid round, on the grid, reachable from its last position."""
+    check_key_id(key_id, msg.id, "coverage")
+    if msg.id not in ids:
+        raise DecodeError(f"coverage: unknown searcher id {msg.id}")
+    if msg.round > rounds:
+        raise DecodeError(f"coverage: round {msg.round} above negotiation_rounds {rounds}")
+    _in_grid(msg.pos, shape, "coverage")
+    _reachable(msg.pos, last, t=msg.t, mobility=mobility, what="coverage")
+
+
+def check_report(msg: Report, *, key_id: int, ids, shape, radius: int, mobility: int,
+                 last: tuple[int, Position] | None) -> None:
+    """Key id = payload id, known searcher, reachable position, one bit per cell of its coverage square."""
+    check_key_id(key_id, msg.id, "report")
+    if msg.id not in ids:
+        raise DecodeError(f"report: unknown searcher id {msg.id}")
+    _in_grid(msg.pos, shape, "report")
+    _reachable(msg.pos, last, t=msg.t, mobility=mobility, what="report")
+    n = len(coverage_cells(msg.pos, radius, tuple(shape)))
+    if len(msg.bits) != n:
+        raise DecodeError(f"report: {len(msg.bits)} bits for a coverage square of {n} cells")
+
+
+def check_sense_query(msg: SenseQuery, *, ids, shape, radius: int) -> None:
+    """A known searcher asking about exactly the coverage square of a position on the grid."""
+    if msg.id not in ids:
+        raise DecodeError(f"sense: unknown searcher id {msg.id}")
+    _in_grid(msg.pos, shape, "sense")
+    if msg.cells != coverage_cells(msg.pos, radius, tuple(shape)):
+        raise DecodeError(f"sense: cells are not the coverage square of {list(msg.pos)}")
+
+
+def check_sense_reply(msg: SenseReply, *, t: int, searcher_id: int, n_cells: int) -> None:
+    if (msg.t, msg.id) != (t, searcher_id):
+        raise DecodeError(f"sense reply for (t={msg.t}, id={msg.id}), asked (t={t}, id={searcher_id})")
+    if len(msg.presence) != n_cells:
+        raise DecodeError(f"sense reply: {len(msg.presence)} values for {n_cells} cells")
+    if sum(msg.presence) > 1:
+        raise DecodeError("sense reply: the target is in more than one cell")
+
+
+def check_truth(msg: Truth, *, shape, mobility: int, last: tuple[int, Position] | None) -> None:
+    _in_grid(msg.pos, shape, "truth")
+    _reachable(msg.pos, last, t=msg.t, mobility=mobility, what="truth")

@@ -1,0 +1,206 @@
+"""The compiled kernels of :mod:`common.kernels.source`, compiled ahead of time where that has been done.
+
+The model modules call the kernels through :data:`kernels` (``kernels.second_kernel(...)``).
+It is one of two things, chosen when this module is imported:
+
+- the **ahead-of-time** build: a C extension that ``numba.pycc`` compiled from the
+  same functions for this machine's CPU (:func:`build`; ``bash scripts/setup.sh``
+  and ``mts run`` build it, ``mts build-kernels`` does it by hand). Loading it takes
+  about a millisecond and does not import numba. Importing numba and loading its
+  cached kernels takes about 0.8 s of CPU per process, and ``mts run`` starts five
+  processes on a two-core machine at once: this is most of its start-up.
+- otherwise numba's just-in-time dispatchers (:mod:`common.kernels.source`), which compile
+  on first use or load numba's on-disk cache (the docker image uses these: building
+  ahead of time needs a C compiler the image does not have).
+
+Both are the same LLVM code of the same functions, built with the host's CPU
+features and no fast-math: a test checks that they give bit-identical values
+and traces.
+
+The build is stored under ``$MTS_CACHE_DIR/kernels`` (``~/.cache/mts/kernels``; ``$MTS_KERNEL_DIR`` if set),
+named by a key over everything its machine code depends on: the source of
+``common/kernels/source.py``, the numba, llvmlite and numpy versions, the Python version
+and this CPU (model and feature flags). A build for another key is never loaded,
+so editing the kernels or moving the cache to another machine falls back to the
+just-in-time kernels until :func:`build` runs again. ``MTS_KERNELS=jit`` forces
+the just-in-time kernels (used by the equality test).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import os
+import sys
+import sysconfig
+import time
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from common.errors import MtsError
+
+KERNEL_NAMES = ("immediate_kernel", "outcome_counts", "second_kernel", "kl_sum_kernel", "transition_kernel",
+                "score_kernel")
+_F2, _I2 = "f8[:,::1]", "i8[:,::1]"
+# The exported signatures: the argument types the callers in common.model.policies and common.model.belief pass.
+SIGNATURES = {
+    "immediate_kernel": f"f8[::1]({_F2}, i8, i8, i8, i8, i8, i8, i8, i8, {_I2}, {_I2}, {_F2})",
+    "outcome_counts": f"i8[::1](i8, i8, i8, i8, i8, i8, i8, i8, {_I2}, {_I2}, {_I2}, {_F2}, i8)",
+    "second_kernel": (f"f8[::1]({_F2}, {_F2}, i8, i8, i8, i8, i8, i8, i8, i8, i8, {_I2}, {_I2}, {_I2}, {_F2}, "
+                      f"b1[::1], {_F2})"),
+    "kl_sum_kernel": f"f8[::1]({_F2}, f8)",
+    "transition_kernel": "f8[:,:,::1](f8[:,::1], f8[:,:,::1], f8[:,:,::1], b1[:,:,::1], b1, f8)",
+    "score_kernel": f"f8[::1]({_F2}, f8[:,:,::1], f8[:,:,::1], b1[:,:,::1], b1, f8, f8[::1], {_F2}, f8[::1], f8)",
+}
+_SOURCE = Path(__file__).with_name("source.py")
+
+
+class KernelBuildError(MtsError):
+    """The ahead-of-time build failed (no C compiler, say); the just-in-time kernels still work."""
+
+
+def cache_root() -> Path:
+    """The project's cache folder: ``$MTS_CACHE_DIR``, else ``~/.cache/mts``."""
+    return Path(os.environ.get("MTS_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "mts"))
+
+
+def kernel_dir() -> Path:
+    """Where the builds live: ``$MTS_KERNEL_DIR``, else ``kernels`` in :func:`cache_root`. (Builds are keyed by
+    their source, so they are never stale; the tests keep one kernel folder while each test's cache is new.)"""
+    return Path(os.environ.get("MTS_KERNEL_DIR") or cache_root() / "kernels")
+
+
+def _cpu_identity() -> str:
+    """This CPU's model name and feature flags (the build uses every feature the CPU has)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as info:
+            lines = [line for line in info if line.startswith(("model name", "flags", "vendor_id"))]
+    except OSError:
+        import platform
+
+        return platform.processor() or platform.machine()
+    return "".join(sorted(set(lines)))
+
+
+def build_key() -> str:
+    """The key of the build this machine and this source would load (hex, 16 digits)."""
+    parts = [_SOURCE.read_bytes(), np.__version__.encode(), sys.version.encode(), _cpu_identity().encode()]
+    for package in ("numba", "llvmlite"):  # their version files, found without importing them (importlib.metadata
+        spec = importlib.util.find_spec(package)  # takes 40 ms, numba 0.25 s)
+        version_file = Path(spec.origin).with_name("_version.py") if spec and spec.origin else None
+        parts.append(version_file.read_bytes() if version_file and version_file.is_file() else b"-")
+    digest = hashlib.sha256()
+    for part in parts:
+        digest.update(len(part).to_bytes(8, "little") + part)
+    return digest.hexdigest()[:16]
+
+
+def _module_name(key: str) -> str:
+    return f"mts_kernels_{key}"
+
+
+def build_path(key: str | None = None) -> Path:
+    """Where the build of ``key`` (default: this machine's) lives."""
+    key = key or build_key()
+    return kernel_dir() / (_module_name(key) + sysconfig.get_config_var("EXT_SUFFIX"))
+
+
+def jit_forced() -> bool:
+    """``MTS_KERNELS=jit``: use numba's just-in-time kernels even where an ahead-of-time build exists."""
+    return os.environ.get("MTS_KERNELS", "").lower() == "jit"
+
+
+def _load_built() -> ModuleType | None:
+    if jit_forced():
+        return None
+    key = build_key()
+    path = build_path(key)
+    if not path.is_file():
+        return None
+    name = _module_name(key)
+    loader = importlib.machinery.ExtensionFileLoader(name, str(path))
+    spec = importlib.util.spec_from_file_location(name, path, loader=loader)
+    try:
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+    except ImportError:  # a damaged file or another numpy ABI: the just-in-time kernels do the same work
+        return None
+    return module
+
+
+def build(*, quiet: bool = False) -> Path:
+    """Compile the kernels ahead of time for this machine, once per :func:`build_key` (about 20 s).
+
+    Idempotent, and safe when several processes call it at once (a file lock; the
+    file appears atomically). Returns the build's path. Raises
+    :class:`KernelBuildError` if numba cannot build (the just-in-time kernels are
+    then used, as before).
+    """
+    import fcntl
+    import tempfile
+
+    path = build_path()
+    if path.is_file():
+        return path
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.parent / ".build.lock", "a")  # noqa: SIM115 - held for the whole build
+    except OSError as exc:
+        raise KernelBuildError(f"cannot write the ahead-of-time kernels to {path.parent}: {exc}") from exc
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if path.is_file():  # another process built it while this one waited
+            return path
+        if not quiet:
+            print("mts: compiling the kernels ahead of time for this machine (once, about 20 s) ...",
+                  file=sys.stderr, flush=True)
+        start = time.perf_counter()
+        with tempfile.TemporaryDirectory(prefix=".build-", dir=path.parent) as tmp:
+            _compile(Path(tmp), _module_name(build_key()))
+            built = Path(tmp) / path.name
+            if not built.is_file():
+                raise KernelBuildError(f"the ahead-of-time kernel build left no {built.name}")
+            os.replace(built, path)
+        if not quiet:
+            print(f"mts: kernels compiled in {time.perf_counter() - start:.1f} s: {path}", file=sys.stderr, flush=True)
+    return path
+
+
+def _compile(out_dir: Path, module_name: str) -> None:
+    import warnings
+
+    from common.kernels import source as jit
+
+    try:
+        from numba.core.errors import NumbaPendingDeprecationWarning
+        from numba.pycc import CC
+    except ImportError as exc:  # numba plans to move pycc out of numba
+        raise KernelBuildError(f"this numba cannot compile ahead of time: {exc}") from exc
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumbaPendingDeprecationWarning)  # pycc's notice that it may move
+        cc = CC(module_name)
+    cc.output_dir = str(out_dir)
+    cc.target_cpu = "host"  # as the just-in-time kernels: the same machine code
+    cc.verbose = False
+    for name in KERNEL_NAMES:
+        cc.export(name, SIGNATURES[name])(getattr(jit, name).py_func)
+    try:
+        cc.compile()
+    except Exception as exc:  # noqa: BLE001 - numba and distutils raise many kinds; one error names it
+        raise KernelBuildError(f"ahead-of-time kernel build failed: {type(exc).__name__}: {exc}") from exc
+
+
+def _select() -> tuple[ModuleType, str]:
+    built = _load_built()
+    if built is not None:
+        return built, "aot"
+    from common.kernels import source as jit
+
+    return jit, "jit"
+
+
+kernels, KIND = _select()  # KIND: "aot" (ahead of time) or "jit"

@@ -1,0 +1,108 @@
+"""Detection rule, detectability criteria and the empirical coverage probability.
+
+- Definition (detection threshold): ``max_a h(b~_a) <= alpha`` and exactly one
+  cell with ``b~_a > 0.5``.
+- Theorem homogeneous (``eq_supermartingale``) and Corollary no false alarm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from common.errors import ModelError
+from common.model.belief import entropy
+from common.model.geometry import coverage_mask
+
+
+def detection(posterior: np.ndarray, alpha: float, *, cell_entropy: np.ndarray | None = None,
+              ) -> tuple[bool, tuple[int, int] | None]:
+    """``(detected, peak)``: the alpha rule on ``b~``; ``peak`` is the unique cell above 0.5 if detected.
+
+    ``cell_entropy``: ``entropy(posterior)`` if the caller has it already."""
+    above = np.argwhere(posterior > 0.5)
+    cell_entropy = entropy(posterior) if cell_entropy is None else cell_entropy
+    ok = float(np.max(cell_entropy)) <= alpha and len(above) == 1
+    return ok, (int(above[0][0]), int(above[0][1])) if ok else None
+
+
+def argmax_cell(posterior: np.ndarray) -> tuple[int, int]:
+    """The cell of highest posterior (first in row-major order on ties)."""
+    r, c = np.unravel_index(int(np.argmax(posterior)), posterior.shape)
+    return int(r), int(c)
+
+
+def peak_cell(posterior: np.ndarray) -> tuple[int, int] | None:
+    """The trace's ``peak``: the argmax cell when its posterior exceeds 0.5, else None."""
+    cell = argmax_cell(posterior)
+    return cell if posterior[cell] > 0.5 else None
+
+
+def delta_for_alpha(alpha: float) -> float:
+    """``delta`` in (0, 0.5] with ``h(delta) = alpha`` (bisection until the interval stops shrinking).
+
+    ``h(delta)`` then equals ``alpha`` to rounding; ``delta`` itself is only as
+    accurate as the inverse of ``h`` is conditioned: near ``alpha = 1`` (``h`` is
+    flat at 0.5) to about ``1e-8``.
+    """
+    if not 0.0 < alpha <= 1.0:
+        raise ModelError(f"alpha must be in (0, 1], got {alpha}")
+    lo, hi = 0.0, 0.5
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if float(entropy(mid)) < alpha:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def detectability(*, pd: float, pf: float, lam: int, cells: int, rho: float, alpha: float) -> dict:
+    """Theorem homogeneous: check ``eq_supermartingale`` and ``alpha >= h(rho / C)``.
+
+    ``lower = (1-delta) p_f^l / (delta p_d^l + (1-delta) p_f^l)``,
+    ``upper = rho delta (1-p_f)^l / (delta (1-p_d)^l + (1-delta) (1-p_f)^l)``,
+    ``holds = lower <= rho/C <= upper``; the game is (sufficiently) alpha-detectable
+    when ``holds`` and ``alpha_ok``. Corollary no false alarm: with ``p_f = 0`` and
+    ``C > 1`` it is alpha-detectable for any ``alpha > h(rho / C)``.
+    """
+    delta = delta_for_alpha(alpha)
+    ratio = rho / cells
+    lower = (1 - delta) * pf**lam / (delta * pd**lam + (1 - delta) * pf**lam)
+    upper = rho * delta * (1 - pf) ** lam / (delta * (1 - pd) ** lam + (1 - delta) * (1 - pf) ** lam)
+    holds = bool(lower <= ratio <= upper)
+    h_ratio = float(entropy(ratio))
+    alpha_ok = bool(alpha >= h_ratio)
+    # Both results assume (Assumption homogeneous) P(target covered) >= rho > 0; with
+    # rho = 0 (e.g. an empirical rho from a run that never covered the target)
+    # eq_supermartingale can hold trivially (p_f = 0: 0 <= 0 <= 0), yet nothing follows.
+    covered = rho > 0.0
+    corollary = bool(covered and pf == 0.0 and cells > 1 and alpha > h_ratio)
+    return {
+        "delta": delta, "lower": lower, "ratio": ratio, "upper": upper, "holds": holds,
+        "alpha_ok": alpha_ok, "h_ratio": h_ratio, "corollary": corollary,
+        "detectable": bool(covered and ((holds and alpha_ok) or corollary)),
+    }
+
+
+def empirical_rho(steps: Iterable[dict], *, sensing_radius: int, shape: tuple[int, int]) -> dict:
+    """From trace step records: ``rho`` = fraction of steps whose true target cell is covered.
+
+    Also the mean number of covered cells ``C`` and the mean coverage count
+    ``lambda`` over covered cells, the other inputs of Theorem homogeneous.
+    """
+    hits = total = 0
+    cells_sum = lam_sum = 0.0
+    for step in steps:
+        count = np.zeros(shape, dtype=np.int64)
+        for s in step["searchers"]:
+            count += coverage_mask(tuple(s["pos"]), sensing_radius, shape)
+        covered = count > 0
+        total += 1
+        hits += bool(covered[tuple(step["target"])])
+        cells_sum += int(covered.sum())
+        lam_sum += float(count[covered].mean()) if covered.any() else 0.0
+    if total == 0:
+        return {"rho": 0.0, "cells": 0.0, "lam": 0.0, "steps": 0}
+    return {"rho": hits / total, "cells": cells_sum / total, "lam": lam_sum / total, "steps": total}

@@ -1,0 +1,384 @@
+"""Searcher and target policies (pure: numpy in, numpy out, explicit Generator).
+
+Searchers:
+- ``lookahead``: the paper's one-step lookahead best response on expected
+  posterior entropy (``eq_lookahead_cost``) under the inertia / epsilon-greedy
+  rule (``eq_action_update``). With ``xi = 0`` it is the weak searcher of Phase 1.
+- ``greedy``: largest prior ``b_a`` over the new coverage, ties by the sum of ``b``.
+- ``max_coverage``: most cells no other searcher covered at ``t-1``, ties toward
+  the cells covered least often so far.
+All remaining ties go to the first move in the fixed move order of
+:mod:`common.model.geometry`; lookahead values equal up to rounding count as tied
+(:func:`best_move`). The two baselines are the paper's plain heuristics: they
+do not use inertia or exploration.
+
+Targets: ``random`` (uniform feasible move), ``max_distance`` (maximise the
+minimum Chebyshev distance to the searchers' last known positions, ties drawn
+uniformly from the target's policy stream) and ``learned`` (see
+:mod:`common.model.target_learning`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property, lru_cache
+
+import numpy as np
+
+from common.kernels.compiled import kernels as kernel
+from common.model.belief import outcome_likelihoods
+from common.model.geometry import Position, chebyshev, feasible_moves, window
+
+
+@dataclass(frozen=True)
+class Team:
+    """The searchers' sensor types: ``types[k] = (p_d, p_f)``; ``type_of[id] = k``."""
+
+    types: tuple[tuple[float, float], ...]
+    type_of: tuple[tuple[int, int], ...]  # (searcher id, type index), sorted by id
+
+    @classmethod
+    def from_sensors(cls, sensors: dict[int, tuple[float, float]]) -> "Team":
+        types = tuple(sorted(set(sensors.values())))
+        return cls(types=types, type_of=tuple((i, types.index(sensors[i])) for i in sorted(sensors)))
+
+    def type_index(self, searcher_id: int) -> int:
+        return self._type_dict[searcher_id]
+
+    @cached_property
+    def _type_dict(self) -> dict[int, int]:
+        return dict(self.type_of)
+
+
+@lru_cache(maxsize=4096)
+def _table(types: tuple[tuple[float, float], ...], key: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    sensors = [types[k] for k, n in enumerate(key) for _ in range(n)]
+    return outcome_likelihoods(sensors)
+
+
+@dataclass(frozen=True)
+class SearchGeometry:
+    shape: tuple[int, int]
+    sensing_radius: int
+    searcher_mobility: int
+    target_mobility: int
+
+
+class _Tables:
+    """The outcome tables ``(L1, L0)`` of coverage keys of one team, as padded arrays.
+
+    A key counts the reports per sensor type on one cell; table 0 is the empty
+    key. ``l1s[i, :n_out[i]]`` are the outcome likelihoods of table ``i``
+    (:func:`common.model.belief.outcome_likelihoods`, the order the Monte Carlo draw
+    uses), padded with zeros (outcomes of probability 0 add nothing to ``Phi``).
+    """
+
+    def __init__(self, types: tuple[tuple[float, float], ...]):
+        self.types = types
+        self.index: dict[tuple[int, ...], int] = {}
+        self._rows: list[tuple[np.ndarray, np.ndarray]] = []
+        self.l1s = self.l0s = self.n_out = self.tab = None
+        self._add([(0,) * len(types)])
+
+    def _add(self, keys) -> None:
+        for key in keys:
+            if key not in self.index:
+                self.index[key] = len(self._rows)
+                self._rows.append(_table(self.types, key))
+        width = max(len(l1) for l1, _ in self._rows)
+        self.l1s = np.zeros((len(self._rows), width))
+        self.l0s = np.zeros((len(self._rows), width))
+        self.n_out = np.array([len(l1) for l1, _ in self._rows], dtype=np.int64)
+        for i, (l1, l0) in enumerate(self._rows):
+            self.l1s[i, : len(l1)] = l1
+            self.l0s[i, : len(l0)] = l0
+        # One array for the compiled kernels: [n, H1, H0, L1 (width), L0 (width)] per table.
+        self.tab = np.zeros((len(self._rows), 3 + 2 * width))
+        self.tab[:, 0] = self.n_out
+        self.tab[:, 1] = [_outcome_entropy(l1) for l1, _ in self._rows]
+        self.tab[:, 2] = [_outcome_entropy(l0) for _, l0 in self._rows]
+        self.tab[:, 3 : 3 + width] = self.l1s
+        self.tab[:, 3 + width :] = self.l0s
+
+    def homogeneous_ids(self, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One sensor type: the table indices of ``counts`` reports per cell, and of one more (``ids``)."""
+        top = int(counts.max(initial=0)) + 1
+        if top >= len(self._rows) or self.index.get((top,)) != top:
+            self._add([(k,) for k in range(top + 1)])
+        return counts, counts + 1
+
+    def ids(self, counts: np.ndarray) -> np.ndarray:
+        """Table index of every cell of ``counts`` (``(types, ...)`` report counts)."""
+        n_types = counts.shape[0]
+        if n_types == 1:  # homogeneous: keys (0,), (1,), ... get indices 0, 1, ... in order
+            top = int(counts.max(initial=0))
+            if top >= len(self._rows) or self.index.get((top,)) != top:
+                self._add([(k,) for k in range(top + 1)])
+            return counts[0].copy()
+        base = int(counts.max(initial=0)) + 1
+        codes = np.zeros(counts.shape[1:], dtype=np.int64)
+        for k in range(n_types - 1, -1, -1):
+            codes = codes * base + counts[k]
+        uniq, inverse = np.unique(codes, return_inverse=True)
+        keys = []
+        for code in uniq.tolist():
+            key = []
+            for _ in range(n_types):
+                code, digit = divmod(code, base)
+                key.append(digit)
+            keys.append(tuple(key))
+        if any(key not in self.index for key in keys):
+            self._add(keys)
+        return np.array([self.index[key] for key in keys], dtype=np.int64)[inverse.reshape(codes.shape)]
+
+
+def _outcome_entropy(p: np.ndarray) -> float:
+    """``-sum_j p_j log2 p_j`` with ``0 log 0 = 0``."""
+    q = p[p > 0.0]
+    return float(-np.sum(q * np.log2(q)))
+
+
+@lru_cache(maxsize=64)
+def _tables_for(types: tuple[tuple[float, float], ...]) -> _Tables:
+    return _Tables(types)
+
+
+@dataclass(frozen=True)
+class _Local:
+    """Everything a decision reads, on the grid-clipped window of ``radius`` around the searcher."""
+
+    r0: int
+    c0: int
+    r1: int
+    c1: int
+    prior: np.ndarray  # b on the window, C-contiguous float64
+    oth_total: np.ndarray  # neighbours' reports per cell
+    kid_oth: np.ndarray  # table of each cell's key (neighbours only)
+    kid_plus: np.ndarray  # ... and with one more report of the own type
+    tables: _Tables
+
+
+def _local(prior, position, own_type, others, team: Team, geo: SearchGeometry, radius: int) -> _Local:
+    rows, cols = geo.shape
+    r0, r1 = max(position[0] - radius, 0), min(position[0] + radius + 1, rows)
+    c0, c1 = max(position[1] - radius, 0), min(position[1] + radius + 1, cols)
+    rs = geo.sensing_radius
+    counts = np.zeros((len(team.types), r1 - r0, c1 - c0), dtype=np.int64)
+    for (qr, qc), kind in others:
+        a0, a1 = max(qr - rs, r0), min(qr + rs + 1, r1)
+        b0, b1 = max(qc - rs, c0), min(qc + rs + 1, c1)
+        if a0 < a1 and b0 < b1:
+            counts[kind, a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] += 1
+    tables = _tables_for(team.types)
+    if len(team.types) == 1:  # homogeneous: the key (k,) has table index k (fewer numpy calls)
+        oth_total = counts[0]
+        kid_oth, kid_plus = tables.homogeneous_ids(oth_total)
+    else:
+        kid_oth = tables.ids(counts)
+        counts[own_type] += 1
+        kid_plus = tables.ids(counts)
+        counts[own_type] -= 1
+        oth_total = counts.sum(axis=0)
+    return _Local(r0, c0, r1, c1, np.ascontiguousarray(prior[r0:r1, c0:c1], dtype=np.float64), oth_total,
+                  kid_oth, kid_plus, tables)
+
+
+def immediate_values(
+    *,
+    prior: np.ndarray,
+    position: Position,
+    own_type: int,
+    others: list[tuple[Position, int]],
+    team: Team,
+    geo: SearchGeometry,
+) -> np.ndarray:
+    """First term of ``eq_lookahead_cost`` for every feasible move ``p`` (fixed move order).
+
+    ``sum_{a in W(v)} Phi(lambda(a), b_a)`` over the window ``W(v)`` of radius
+    ``r_s + r_ms`` around the current position ``v``, where ``lambda`` counts the
+    new coverage ``C(p)`` and the neighbours' last coverage. This is the utility
+    ``u_i`` and, alone, the weak searcher's value.
+    """
+    loc = _local(prior, position, own_type, others, team, geo, geo.sensing_radius + geo.searcher_mobility)
+    return _immediate(loc, position, geo)
+
+
+def _immediate(loc: _Local, position: Position, geo: SearchGeometry) -> np.ndarray:
+    t = loc.tables
+    return kernel.immediate_kernel(
+        loc.prior, loc.r0, loc.c0, geo.shape[0], geo.shape[1], position[0], position[1],
+        geo.sensing_radius, geo.searcher_mobility, loc.kid_oth, loc.kid_plus, t.tab,
+    )
+
+
+def lookahead_values(
+    *,
+    prior: np.ndarray,
+    pi: np.ndarray,
+    position: Position,
+    own_type: int,
+    others: list[tuple[Position, int]],
+    team: Team,
+    geo: SearchGeometry,
+    xi: float,
+    max_outcomes: int,
+    mc_samples: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, bool]:
+    """``eq_lookahead_cost`` for every feasible move (fixed move order); smaller is better.
+
+    ``value(p) = sum_{a in W(v)} Phi(lambda(a), b_a)
+    + xi E_o[ min_{p'} sum_{a in U(v)} Phi(lambda'(a), b'_a(o)) ]`` where ``W(v)`` is
+    the window of radius ``r_s + r_ms`` around the current position ``v``,
+    ``U(v)`` the window of radius ``r_s + 2 r_ms`` around ``v`` (the smallest one
+    holding every next-step coverage ``C(p')``), ``o`` the joint outcome on the
+    covered cells within ``r_mt`` of ``U(v)`` (the cells that matter),
+    ``b'(o) = T(b~(o), pi)``, and ``lambda'`` uses ``p'`` for this searcher and
+    the neighbours' last positions for the others.
+
+    Choices beyond the paper, written down:
+    - The paper writes ``max`` for the inner optimum; searchers *minimise*
+      entropy, so it is a ``min`` here.
+    - The second sum runs over one window shared by all candidates. Summing
+      over the window around each candidate ``p`` (DESIGN.md's first reading)
+      rewards candidates whose window the grid clips, since clipped cells add no
+      entropy: in the E1 scenario all three searchers then parked in corners.
+    - The expectation is exact while the number of joint outcomes is at most
+      ``max_outcomes``, else a Monte Carlo mean over ``mc_samples`` draws from
+      ``rng``; the draws are common to all candidates (common random numbers),
+      so candidates are compared on the same samples. The draws are one array
+      ``rng.random((mc_samples, n))``, one column per cell that some candidate
+      can cover (covered by a neighbour, or within ``r_s + r_ms`` of ``v``) in
+      row-major order over the region of radius ``r_s + 2 r_ms + r_mt``, taken
+      once per decision and only if some candidate needs Monte Carlo; a covered
+      cell's outcome in draw ``s`` is the first whose cumulative probability
+      exceeds ``u * total``.
+
+    The evaluation is local (cost independent of the grid size) and memoised;
+    :mod:`common.kernels.source` says how. ``tests/reference_lookahead.py`` is
+    the plain enumeration it must equal.
+
+    Returns ``(values, used_monte_carlo)``.
+    """
+    rs, rm, rt = geo.sensing_radius, geo.searcher_mobility, geo.target_mobility
+    loc = _local(prior, position, own_type, others, team, geo, rs + 2 * rm + rt)
+    first = _immediate(loc, position, geo)
+    if xi == 0.0:
+        return first, False
+    t = loc.tables
+    rows, cols = geo.shape
+    sizes = kernel.outcome_counts(
+        loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, loc.oth_total, loc.kid_oth,
+        loc.kid_plus, t.tab, int(max_outcomes),
+    )
+    use_mc = sizes > max_outcomes
+    used_mc = bool(use_mc.any())
+    if used_mc:
+        reach = rs + rm  # cells some candidate's coverage C(p) holds
+        coverable = loc.oth_total > 0
+        coverable[max(position[0] - reach - loc.r0, 0) : position[0] + reach + 1 - loc.r0,
+                  max(position[1] - reach - loc.c0, 0) : position[1] + reach + 1 - loc.c0] = True
+        uniforms = rng.random((mc_samples, int(np.count_nonzero(coverable))))
+    else:
+        uniforms = _NO_UNIFORMS
+    second = kernel.second_kernel(
+        loc.prior, np.array(pi, dtype=np.float64, order="C"), loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
+        loc.oth_total, loc.kid_oth, loc.kid_plus, t.tab, use_mc, uniforms,
+    )
+    return first + xi * second, used_mc
+
+
+_NO_UNIFORMS = np.empty((0, 1))
+
+
+
+
+
+
+
+
+TIE_TOLERANCE = 1e-9  # values closer than this (relative, in bits) are ties
+
+
+def best_move(values: np.ndarray) -> int:
+    """Index of the smallest value; ties go to the first move in the fixed move order.
+
+    Values within :data:`TIE_TOLERANCE` (relative to ``max(1, |min|)``) of the
+    minimum count as tied, so that mirror-symmetric situations, whose values are
+    equal in exact arithmetic but not after rounding, still follow the move
+    order rather than the rounding of one implementation.
+    """
+    values = np.asarray(values, dtype=np.float64).tolist()  # a handful of moves: plain floats beat numpy calls
+    low = min(values)
+    tied = low + TIE_TOLERANCE * max(1.0, abs(low))
+    return next(i for i, value in enumerate(values) if value <= tied)
+
+
+def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_moves: int) -> tuple[str, int]:
+    """Draw the branch of ``eq_action_update``: ``("stay", -1)``, ``("explore", k)`` or ``("greedy", -1)``.
+
+    With probability ``beta`` keep the previous coverage (stay); otherwise with
+    probability ``epsilon`` a uniformly random feasible move ``k``; else greedy.
+    """
+    if rng.random() < beta:
+        return "stay", -1
+    if rng.random() < epsilon:
+        return "explore", int(rng.integers(n_moves))
+    return "greedy", -1
+
+
+def greedy_choice(*, prior: np.ndarray, position: Position, geo: SearchGeometry) -> int:
+    """Baseline ``greedy``: the move whose coverage has the largest ``b_a``, ties by the sum of ``b``.
+
+    (The expected posterior equals the prior, so this maximises the highest
+    expected posterior probability.)
+    """
+    best, best_key = 0, None
+    for k, p in enumerate(feasible_moves(position, geo.searcher_mobility, geo.shape)):
+        cells = prior[window(p, geo.sensing_radius, geo.shape)]
+        key = (float(cells.max()), float(cells.sum()))
+        if best_key is None or key > best_key:
+            best, best_key = k, key
+    return best
+
+
+def max_coverage_choice(
+    *, position: Position, others: list[Position], covered_so_far: np.ndarray, geo: SearchGeometry
+) -> int:
+    """Baseline ``max_coverage``: most cells of ``C(p)`` no other searcher covered at ``t-1``.
+
+    Ties go to the coverage with the smallest count of past coverage
+    (``covered_so_far``, all searchers, all earlier steps), then move order.
+    """
+    taken = np.zeros(geo.shape, dtype=bool)
+    for q in others:
+        taken[window(q, geo.sensing_radius, geo.shape)] = True
+    best, best_key = 0, None
+    for k, p in enumerate(feasible_moves(position, geo.searcher_mobility, geo.shape)):
+        sl = window(p, geo.sensing_radius, geo.shape)
+        key = (int((~taken[sl]).sum()), -int(covered_so_far[sl].sum()))
+        if best_key is None or key > best_key:
+            best, best_key = k, key
+    return best
+
+
+def random_target_move(position: Position, mobility: int, shape, rng: np.random.Generator) -> Position:
+    """Target baseline ``random``: a uniformly random feasible move."""
+    moves = feasible_moves(position, mobility, shape)
+    return moves[int(rng.integers(len(moves)))]
+
+
+def max_distance_target_move(
+    position: Position, mobility: int, shape, searchers: list[Position], rng: np.random.Generator
+) -> Position:
+    """Target baseline ``max_distance``: maximise the minimum Chebyshev distance to the searchers.
+
+    Ties are drawn uniformly (one integer draw from ``rng``).
+    """
+    moves = feasible_moves(position, mobility, shape)
+    if not searchers:
+        return moves[int(rng.integers(len(moves)))]
+    score = [min(chebyshev(m, s) for s in searchers) for m in moves]
+    top = max(score)
+    best = [m for m, s in zip(moves, score) if s == top]
+    return best[int(rng.integers(len(best)))]

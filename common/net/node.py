@@ -1,0 +1,413 @@
+"""One process's view of the run: its inbox of typed events, its sends, its counters (docs/ARCHITECTURE.md, "Net").
+
+- Zenoh callbacks only put an event on the inbox (:class:`Sample`, :class:`Request`,
+  :class:`Liveliness`); the role's main loop drains it with :meth:`Endpoint.next_event`,
+  so one thread owns all state and no lock is needed. One slow callback would
+  stall the whole session, so they do no work.
+- Publications are ``express`` (no batching delay) with ``BLOCK`` congestion
+  control: protocol messages are few and must not be dropped by the transport.
+- Counters (``sent``, ``received``, ``dropped``, ``rejected``, ``late``, and the
+  payload ``bytes_sent``, a publication counted once however many receive it) are
+  kept per process and end up in ``summary.json``; a rejected message is logged
+  with its reason (rate-limited) and never changes the run.
+- :class:`Endpoint` is all of that but the transport: :class:`Node` puts it on a
+  zenoh session, :class:`common.net.fake.FakeNode` in one process for unit tests.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import re
+import sys
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from common.contract.keys import Keys
+from common.contract.messages import JoinReply, JoinRequest, Message
+from common.errors import DecodeError, RunError
+from common.net.faults import MessageFaults
+
+COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent")  # bytes_sent: payload bytes
+
+
+# ------------------------------------------------------------------ events
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """A publication on a subscribed key; ``topic`` is the name the role subscribed it under."""
+
+    topic: str
+    key: str
+    payload: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    """A query on a declared queryable; answer it with :meth:`Endpoint.reply` or :meth:`Endpoint.reply_error`."""
+
+    topic: str
+    payload: bytes
+    query: Any  # the transport's handle of the query (zenoh.Query)
+
+
+@dataclass(frozen=True, slots=True)
+class Liveliness:
+    """A liveliness token of the run appeared (``alive``) or went."""
+
+    key: str
+    alive: bool
+
+
+Event = Sample | Request | Liveliness
+
+
+# ------------------------------------------------------------------ the transport-free part
+
+class Endpoint(ABC):
+    """Inbox, counters, faults, logging and the join protocol; the transport is the subclass's."""
+
+    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None, log=None):
+        self.keys = keys
+        self.name = name
+        self.inbox: queue.SimpleQueue[Event] = queue.SimpleQueue()
+        self.counts = dict.fromkeys(COUNTERS, 0)
+        self.faults = faults
+        self._log = log or sys.stderr
+        self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
+        self._cpu_at_steps: float | None = None  # process CPU time when the steps began
+        self.wait_server_s = 0.0  # a member: how long a lost server may take to come back
+        self._server_lost_at: float | None = None
+
+    # -------------------------------------------------------------- the transport (subclasses)
+    @abstractmethod
+    def subscribe(self, key: str, topic: str, *, remote_only: bool = False) -> None:
+        """Samples on ``key`` as :class:`Sample` events of ``topic``; ``remote_only``: not this session's
+        own publications (a searcher's coverage, which it would only drop)."""
+        ...
+
+    @abstractmethod
+    def queryable(self, key: str, topic: str) -> None:
+        """Queries on ``key`` as :class:`Request` events of ``topic``."""
+        ...
+
+    @abstractmethod
+    def watch_alive(self) -> None:
+        """Liveliness changes of the run's tokens (and the ones already alive) as :class:`Liveliness` events."""
+        ...
+
+    @abstractmethod
+    def declare_alive(self, role: str, node_id: int = 0) -> None:
+        """Declare this process's liveliness token (after every subscriber: it means 'ready')."""
+        ...
+
+    @abstractmethod
+    def wait_queryable(self, key: str, *, timeout_s: float) -> bool:
+        """Wait until a queryable for ``key`` is reachable; False at the timeout."""
+        ...
+
+    @abstractmethod
+    def query(self, key: str, message: Message, *, timeout_s: float) -> tuple[list[bytes], list[str]]:
+        """``(ok payloads, error texts)`` of the replies to a query (both empty when nobody answers;
+        a timeout is the error text ``Timeout``)."""
+        ...
+
+    @abstractmethod
+    def _put(self, key: str, payload: bytes) -> None:
+        ...
+
+    @abstractmethod
+    def _reply_now(self, query: Any, key: str, payload: bytes) -> None:
+        ...
+
+    @abstractmethod
+    def _reply_err_now(self, query: Any, reason: str) -> None:
+        ...
+
+    @abstractmethod
+    def _finalize(self, query: Any) -> None:
+        ...
+
+    # -------------------------------------------------------------- receiving
+    def next_event(self, timeout_s: float | None) -> Event | None:
+        """The next inbox event, or None after ``timeout_s`` (None: wait forever).
+
+        Delayed sends of the fault layer are released here. A member that lost the
+        server (:meth:`member_liveliness`) waits at most until ``wait_server_s`` has
+        passed since, then raises :class:`RunError`."""
+        if self._server_lost_at is not None:
+            remaining = self._server_lost_at + self.wait_server_s - time.monotonic()
+            if remaining <= 0:
+                raise RunError(f"lost the server: its liveliness token went and did not come back within "
+                               f"{self.wait_server_s:g} s")
+            timeout_s = remaining if timeout_s is None else min(timeout_s, remaining)
+        if self.faults is not None:
+            self.faults.release_due()
+            wake = self.faults.next_due_s()
+            if wake is not None:
+                timeout_s = wake if timeout_s is None else min(timeout_s, wake)
+        return self._take(timeout_s)
+
+    def _take(self, timeout_s: float | None) -> Event | None:
+        try:
+            if timeout_s is None:
+                return self.inbox.get()
+            return self.inbox.get(timeout=max(timeout_s, 0.0))
+        except queue.Empty:
+            return None
+
+    def pump(self, handle: Callable[[Event], None], timeout_s: float | None) -> None:
+        """Handle the next event, if one comes within ``timeout_s``."""
+        event = self.next_event(timeout_s)
+        if event is not None:
+            handle(event)
+
+    def liveliness(self, event: Liveliness) -> tuple[str, int] | None:
+        """``(role, id)`` of a liveliness change, or None for a key that is not one of this run's
+        (rejected, with its reason)."""
+        try:
+            return self.keys.parse_alive(event.key)
+        except DecodeError as exc:
+            self.reject(str(exc))
+            return None
+
+    def member_liveliness(self, event: Liveliness) -> tuple[str, int] | None:
+        """:meth:`liveliness` for a searcher or the target, which cannot go on without the server:
+        :class:`RunError` when the server's token goes (unless ``wait_server_s`` gives it time to come back)."""
+        change = self.liveliness(event)
+        if change is None or change[0] != "server":
+            return change
+        if event.alive and self._server_lost_at is not None:
+            self.log(f"the server is back after {time.monotonic() - self._server_lost_at:.1f} s")
+            self._server_lost_at = None
+        elif not event.alive and self.wait_server_s <= 0:
+            raise RunError("lost the server: its liveliness token went (it died, or this process was frozen "
+                           "or cut off)")
+        elif not event.alive:
+            self.log(f"lost the server; waiting up to {self.wait_server_s:g} s for it to come back")
+            self._server_lost_at = time.monotonic()
+        return change
+
+    # -------------------------------------------------------------- sending
+    def publish(self, key: str, message: Message, *, channel: str | None = None) -> None:
+        """Publish ``message`` on ``key``, through the fault layer of ``channel`` (if any)."""
+        payload = message.to_msgpack()
+        if self.faults is None or channel is None:
+            self._send(key, payload)
+            return
+        delays = self.faults.plan(channel)
+        if not delays:
+            self.counts["dropped"] += 1
+        for delay_s in delays:
+            self.faults.later(delay_s, lambda: self._send(key, payload))
+
+    def _send(self, key: str, payload: bytes) -> None:
+        self._put(key, payload)
+        self.counts["sent"] += 1
+        self.counts["bytes_sent"] += len(payload)
+
+    def reply(self, query: Any, key: str, message: Message, *, channel: str | None = None) -> None:
+        """Answer a query from the main loop and finalize it (else the asker waits its timeout).
+
+        On a faulty ``channel`` the reply may be dropped (the query is finalized with
+        no reply), sent twice, or delayed (the query is held until then).
+        """
+        payload = message.to_msgpack()
+        delays = [0.0] if self.faults is None or channel is None else self.faults.plan(channel)
+        if not delays:
+            self.counts["dropped"] += 1
+
+        def send() -> None:
+            try:
+                for _ in delays:
+                    self._reply_now(query, key, payload)
+                    self.counts["sent"] += 1
+                    self.counts["bytes_sent"] += len(payload)
+            finally:
+                self._finalize(query)
+
+        if self.faults is None:
+            send()
+        else:
+            self.faults.later(max(delays, default=0.0), send)
+
+    def reply_error(self, query: Any, reason: str) -> None:
+        try:
+            self._reply_err_now(query, reason)
+        finally:
+            self._finalize(query)
+
+    # -------------------------------------------------------------- accounting
+    def received(self) -> None:
+        self.counts["received"] += 1
+
+    def accept(self, decode: Callable[[], Any]) -> Any | None:
+        """Count a received message and run ``decode`` (parse and validate it).
+
+        A :class:`DecodeError` is counted and logged as a rejection (:meth:`reject`)
+        and None returned: every role handles a bad message here, once.
+        """
+        self.received()
+        try:
+            return decode()
+        except DecodeError as exc:
+            self.reject(str(exc))
+            return None
+
+    def reject(self, reason: str) -> None:
+        """Count an invalid message and log why: per kind of reason the first 3, then one line a second."""
+        self.counts["rejected"] += 1
+        kind = re.sub(r"\d+", "#", reason)[:64]  # the reason without its numbers
+        logged, last, suppressed = self._reject_log.get(kind, (0, 0.0, 0))
+        now = time.monotonic()
+        if logged < 3 or now - last >= 1.0:
+            more = f" (+{suppressed} more like it)" if suppressed else ""
+            print(f"{self.name}: rejected a message: {reason}{more}", file=self._log, flush=True)
+            self._reject_log[kind] = (logged + 1, now, 0)
+        else:
+            self._reject_log[kind] = (logged, last, suppressed + 1)
+
+    def late(self) -> None:
+        self.counts["late"] += 1
+
+    def duplicate(self) -> None:
+        self.counts["dropped"] += 1
+
+    def log(self, text: str) -> None:
+        print(f"{self.name}: {text}", file=self._log, flush=True)
+
+    def steps_begin(self) -> None:
+        """Note that the run's steps begin here (once): ``step_cpu_s`` in the stats is this process's
+        CPU time (every thread) from here on, start-up excluded."""
+        if self._cpu_at_steps is None:
+            self._cpu_at_steps = time.process_time()
+
+    def step_cpu_s(self) -> float | None:
+        """This process's CPU time (every thread) since :meth:`steps_begin` (None before it)."""
+        return None if self._cpu_at_steps is None else time.process_time() - self._cpu_at_steps
+
+    def write_stats(self, path: str | None, **extra) -> None:
+        if not path:
+            return
+        with open(path, "w", encoding="utf-8") as handle:
+            json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": self.step_cpu_s(), **extra}, handle)
+
+    # -------------------------------------------------------------- joining
+    def join(self, *, role: str, node_id: int | None, timeout_s: float, patient: bool = False) -> JoinReply:
+        """Ask the server for the run config (retrying until it answers or ``timeout_s`` passes);
+        ``patient``: a refusal is retried too, until ``timeout_s`` (a restarted process, whose
+        previous incarnation the server may not have seen go yet)."""
+        give_up = time.monotonic() + timeout_s
+        request = JoinRequest(role=role, id=node_id)
+        while True:
+            oks, errors = self.query(self.keys.join, request, timeout_s=max(1.0, min(5.0, timeout_s)))
+            refusals = [e for e in errors if e != "Timeout"]
+            if refusals and (not patient or time.monotonic() >= give_up):
+                raise RunError(f"the server refused to let {role} {node_id} join: {refusals[0][:200]}")
+            for payload in oks:
+                self.received()
+                try:
+                    reply = JoinReply.from_msgpack(payload)
+                except DecodeError as exc:
+                    self.reject(str(exc))
+                    continue
+                if reply.role != role or (node_id is not None and reply.id != node_id):
+                    self.reject(f"join reply for {reply.role} {reply.id}, asked {role} {node_id}")
+                    continue
+                return reply
+            if time.monotonic() >= give_up:
+                raise RunError(f"no answer from the server on {self.keys.join} within {timeout_s:.0f} s")
+            time.sleep(0.1)  # start-up only: the server's queryable is not declared yet
+
+
+# ------------------------------------------------------------------ on a zenoh session
+
+class Node(Endpoint):
+    """An :class:`Endpoint` on a zenoh session (:mod:`common.net.session` opens it)."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, *, name: str, faults: MessageFaults | None = None,
+                 log=None):
+        super().__init__(keys, name=name, faults=faults, log=log)
+        self.session = session
+        self._publishers: dict[str, Any] = {}
+        self._handles: list[Any] = []
+
+    def subscribe(self, key: str, topic: str, *, remote_only: bool = False) -> None:
+        put = self.inbox.put
+
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: enqueue only
+            put(Sample(topic, str(sample.key_expr), sample.payload.to_bytes()))
+
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._handles.append(self.session.declare_subscriber(key, on_sample, allowed_origin=origin))
+
+    def queryable(self, key: str, topic: str) -> None:
+        put = self.inbox.put
+
+        def on_query(query: zenoh.Query) -> None:  # zenoh thread: enqueue only (replied by the main loop)
+            put(Request(topic, query.payload.to_bytes() if query.payload is not None else b"", query))
+
+        self._handles.append(self.session.declare_queryable(key, on_query))
+
+    def watch_alive(self) -> None:
+        put = self.inbox.put
+
+        def on_token(sample: zenoh.Sample) -> None:
+            put(Liveliness(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+        self._handles.append(
+            self.session.liveliness().declare_subscriber(self.keys.alive_all, on_token, history=True)
+        )
+
+    def declare_alive(self, role: str, node_id: int = 0) -> None:
+        self._handles.append(self.session.liveliness().declare_token(self.keys.alive(role, node_id)))
+
+    def wait_queryable(self, key: str, *, timeout_s: float) -> bool:
+        """Declarations travel on their own: a query sent before the answerer's declaration has reached
+        this session gets no reply at all (``notes/zenoh-rerun.md`` A3), which a searcher would take for
+        a lost answer; so a member waits for the route first."""
+        querier = self.session.declare_querier(key)
+        try:
+            give_up = time.monotonic() + timeout_s
+            while not querier.matching_status.matching:
+                if time.monotonic() > give_up:
+                    return False
+                time.sleep(0.002)
+            return True
+        finally:
+            querier.undeclare()
+
+    def query(self, key: str, message: Message, *, timeout_s: float) -> tuple[list[bytes], list[str]]:
+        payload = message.to_msgpack()
+        self.counts["sent"] += 1
+        self.counts["bytes_sent"] += len(payload)
+        oks, errors = [], []
+        for reply in self.session.get(key, payload=payload, timeout=timeout_s):
+            if reply.ok is not None:
+                oks.append(reply.ok.payload.to_bytes())
+            else:
+                errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+        return oks, errors
+
+    def _put(self, key: str, payload: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            self._publishers[key] = pub
+        pub.put(payload)
+
+    def _reply_now(self, query: zenoh.Query, key: str, payload: bytes) -> None:
+        query.reply(key, payload)
+
+    def _reply_err_now(self, query: zenoh.Query, reason: str) -> None:
+        query.reply_err(reason.encode())
+
+    def _finalize(self, query: zenoh.Query) -> None:
+        query.drop()

@@ -1,0 +1,119 @@
+"""Zenoh sessions of the roles (docs/ARCHITECTURE.md, "Topology"): hermetic configs, the router, its members.
+
+- Sessions are hermetic: explicit endpoints, multicast scouting off, a short
+  liveliness lease (``LEASE_MS``) so a frozen process is noticed in about a second.
+- The server's session is the router. A searcher or the target on the server's
+  host (a loopback endpoint) is a *peer* that also listens on loopback, so zenoh's
+  gossip links the roles directly and coverage, sense queries and their answers
+  skip the hop through the router (:func:`open_member_session`); elsewhere, and
+  always in secure mode, it is a client of the router.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterable
+from typing import Any
+
+import zenoh
+
+from common.errors import RunError
+from common.net import security
+
+LEASE_MS = 1000
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LOOPBACK_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1", "[::1]": "[::1]"}  # -> its listen host
+PEER_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
+
+
+def session_config(*, mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                   lease_ms: int = LEASE_MS, adminspace: bool = False, peer_retry: bool = False,
+                   options: dict[str, Any] | None = None) -> zenoh.Config:
+    """A hermetic zenoh config (values are JSON5 text, hence ``json.dumps``); ``peer_retry``: a
+    peer re-tries its ``connect`` endpoints every 50 ms at first (zenoh's default is 1 s);
+    ``options``: more entries (the TLS and access control of :func:`common.net.security.zenoh_options`)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
+    if adminspace:
+        conf.insert_json5("adminspace/enabled", "true")
+    if peer_retry:
+        conf.insert_json5("connect/retry", json.dumps(PEER_RETRY))
+    for key, value in (options or {}).items():
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def open_session(*, retry_s: float = 0.0, **conf) -> zenoh.Session:
+    """``zenoh.open(session_config(**conf))``; a client retries for ``retry_s`` seconds while its
+    router is not up yet (a fresh config each time: ``zenoh.open`` consumes it)."""
+    give_up = time.monotonic() + retry_s
+    while True:
+        try:
+            return zenoh.open(session_config(**conf))
+        except zenoh.ZError as exc:
+            if time.monotonic() >= give_up:
+                raise RunError(f"cannot open a zenoh session: {str(exc).splitlines()[0][:200]}") from None
+            time.sleep(0.05)  # start-up only: the router is still starting
+
+
+def _loopback_listen(endpoints: Iterable[str]) -> str | None:
+    """``tcp/<loopback>:0`` when every endpoint is TCP on a loopback address, else None."""
+    hosts = set()
+    for endpoint in endpoints:
+        proto, _, address = endpoint.partition("/")
+        host = address.rpartition(":")[0]
+        if proto != "tcp" or host not in LOOPBACK_HOSTS:
+            return None
+        hosts.add(LOOPBACK_HOSTS[host])
+    return f"tcp/{hosts.pop()}:0" if len(hosts) == 1 else None
+
+
+def open_member_session(*, connect: list[str], listen: list[str], retry_s: float,
+                        secure: dict[str, Any] | None = None) -> zenoh.Session:
+    """The session of a searcher or the target, connected to the server's router at ``connect``.
+
+    With the router on this host (loopback ``connect``, no ``listen`` given) it is a
+    peer listening on a free loopback port: the roles then link to each other
+    directly, which takes the router hop out of the coverage and sense messages
+    (about 0.8 ms a step on E1, 2 cores). A peer's ``open`` does not fail while the
+    router is not up yet: it links in the background (retried every 50 ms, like a
+    client's ``open``), and the join retries meanwhile. Otherwise, and always in secure
+    mode (``secure``: the role's TLS options; the router enforces the access rules only
+    on what passes through it), a client of the router.
+    """
+    local = None if listen or secure else _loopback_listen(connect)
+    if local is None:
+        return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s, options=secure)
+    return open_session(mode="peer", connect=connect, listen=[local], peer_retry=True)
+
+
+def secure_args(args, *, role: str, node_id: int | None = None) -> dict[str, Any] | None:
+    """The zenoh options of ``--secure DIR`` for this role (None without it); its ``--listen``
+    and ``--connect`` endpoints are made TLS ones in place."""
+    if not args.secure:
+        return None
+    options = security.zenoh_options(args.secure, role=role, node_id=node_id)
+    args.listen = [security.secure_endpoint(e) for e in args.listen]
+    args.connect = [security.secure_endpoint(e) for e in args.connect]
+    return options
+
+
+def open_member(args, *, role: str, node_id: int | None, retry_s: float) -> zenoh.Session:
+    """:func:`open_member_session` from a searcher's or the target's command line: ``--connect``
+    (default :data:`DEFAULT_ENDPOINT`), ``--listen`` and ``--secure``."""
+    args.connect = args.connect or [DEFAULT_ENDPOINT]
+    secure = secure_args(args, role=role, node_id=node_id)
+    return open_member_session(connect=args.connect, listen=args.listen, retry_s=retry_s, secure=secure)
+
+
+def listen_locators(session: zenoh.Session) -> list[str]:
+    """The locators a router actually listens on (after ``tcp/...:0``); needs the admin space."""
+    for reply in session.get(f"@/{session.zid()}/router", timeout=5.0):
+        if reply.ok is not None:
+            return list(json.loads(reply.ok.payload.to_string())["locators"])
+    raise RunError("the router did not report its listen locators")

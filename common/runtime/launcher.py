@@ -1,0 +1,311 @@
+"""``mts run``'s launcher: the server, N searchers and the target as OS processes on this machine.
+
+Roles are started by command (``python -m server ...``), never by fork, so no
+child inherits a zenoh runtime. The launcher reads the server's stdout (its
+endpoint, ``ready``, one status line per step) and applies the ``[[process]]``
+faults of ``--faults`` when the server reports their step: SIGKILL, SIGSTOP /
+SIGCONT, and a restart from the role's checkpoint (docs/ARCHITECTURE.md, "Restarts").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.contract.rundir import RECORDING_ID_ENV
+from common.errors import RunError
+from common.runtime.role import PARENT_ENV
+
+STOP_GRACE_S = 10.0
+
+
+def _with_free_port(endpoint: str) -> str:
+    """``tcp/127.0.0.1:0`` -> ``tcp/127.0.0.1:<a free port>``; other endpoints unchanged."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto not in ("tcp", "udp", "tls") or port != "0":
+        return endpoint
+    family = socket.AF_INET6 if host.startswith("[") else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.bind((host.strip("[]"), 0))
+        return f"{proto}/{host}:{probe.getsockname()[1]}"
+
+
+def _connectable(endpoint: str) -> str:
+    """Where clients connect for a listen endpoint (a wildcard address means this host's loopback)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if host in ("0.0.0.0", "[::]"):
+        host = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
+    return f"{proto}/{host}:{port}"
+
+
+@dataclass
+class Role:
+    role: str
+    id: int | None
+    argv: list[str]
+    log_path: Path
+    stats_path: Path
+    proc: subprocess.Popen | None = None
+    exit_code: int | None = None
+    earlier: list[dict] = field(default_factory=list)  # killed and restarted incarnations
+    restart_pending: bool = False  # killed, to be started again
+
+    @property
+    def label(self) -> str:
+        return self.role if self.id is None else f"{self.role} {self.id}"
+
+
+@dataclass
+class ServerOutput:
+    """What the server prints on stdout for the launcher: its endpoint, readiness, per-step status."""
+
+    endpoint: str | None = None
+    listening_at: float | None = None
+    ready_at: float | None = None
+    first_step_at: float | None = None
+    status: dict = field(default_factory=dict)
+    started: threading.Event = field(default_factory=threading.Event)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> None:
+    for line in stream:
+        word, _, rest = line.strip().partition(" ")
+        with out.lock:
+            if word == "listening":
+                out.endpoint = rest.split()[0]
+                out.listening_at = time.monotonic()
+                out.started.set()
+            elif word == "ready":
+                out.ready_at = time.monotonic()
+            elif word == "status":
+                try:
+                    out.status = json.loads(rest)
+                except json.JSONDecodeError:
+                    continue
+                if out.first_step_at is None:
+                    out.first_step_at = time.monotonic()
+            if word == "status":
+                on_step(int(out.status.get("t", -1)))
+    out.started.set()  # the server's stdout closed: stop waiting for it
+
+
+class Launcher:
+    """Start the server, wait for its endpoint, start the target and searchers, wait for all.
+
+    With ``recording_id``, every role records its part of the run's Rerun
+    recording into ``out/recording/`` (``--record out``) under that id (passed
+    in ``$MTS_RECORDING_ID``); merging the parts is the caller's job, once all
+    roles ended.
+    """
+
+    def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
+                 listen: str, faults: str | None, join_timeout_s: float,
+                 process_faults: list[dict] | None = None, recording_id: str | None = None,
+                 secure: str | None = None):
+        self.out = out
+        self.run_id = run_id
+        self.recording_id = recording_id
+        self.config_argv = config_argv
+        self.searcher_ids = searcher_ids
+        self.listen = listen
+        self.secure = secure  # the credentials folder of secure mode: every role gets --secure DIR
+        self.faults = faults
+        self.join_timeout_s = join_timeout_s
+        self.server_out = ServerOutput()
+        self.roles: list[Role] = []
+        self.t_launch = time.monotonic()
+        self.process_faults = [dict(f) for f in process_faults or []]
+        self.fault_log: list[str] = []
+        self._restarts: list[threading.Timer] = []
+        self._lock = threading.Lock()  # the restart timers against stop()
+        self._stopping = False
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+
+    def _role(self, role: str, node_id: int | None, module: str, extra: list[str]) -> Role:
+        stem = role if node_id is None else f"{role}-{node_id}"
+        stats = self.out / "logs" / f"{stem}.stats.json"
+        argv = [sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats), *extra]
+        if self.faults:
+            argv += ["--faults", self.faults]
+        if self.recording_id is not None:
+            argv += ["--record", str(self.out)]
+        if self.secure is not None:
+            argv += ["--secure", self.secure]
+        if self._restart_after(role, node_id) is not None:  # a role to restart checkpoints every step
+            (self.out / "checkpoints").mkdir(exist_ok=True)
+            argv += ["--checkpoint", str(self.out / "checkpoints" / f"{stem}.json")]
+        server_after_s, target_after_s = self._restart_after("server", None), self._restart_after("target", None)
+        if role != "server" and server_after_s is not None:  # the members wait for the restarted server
+            argv += ["--wait-server-s", f"{server_after_s + self.join_timeout_s:g}"]
+        if role == "server" and target_after_s is not None:  # the server waits for the restarted target
+            argv += ["--wait-target-s", f"{target_after_s + self.join_timeout_s:g}"]
+        return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
+
+    def _restart_after(self, role: str, node_id: int | None) -> float | None:
+        """The ``restart_after_s`` of the fault that kills this role, if any."""
+        return next((f["restart_after_s"] for f in self.process_faults
+                     if f["role"] == role and f.get("id") == node_id and f.get("restart_after_s") is not None), None)
+
+    def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL, resume: bool = False) -> None:
+        env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
+        if self.recording_id is not None:
+            env[RECORDING_ID_ENV] = self.recording_id
+        with open(role.log_path, "ab" if resume else "wb") as log:
+            role.proc = subprocess.Popen([*role.argv, *(["--resume"] if resume else [])], stdin=subprocess.DEVNULL,
+                                         stdout=stdout, stderr=log, env=env, text=stdout is subprocess.PIPE)
+        if not resume:
+            self.roles.append(role)
+
+    def _restart(self, role: Role, after_s: float) -> None:
+        """Start ``role`` again from its checkpoint (``restart_after_s`` after it was killed)."""
+        with self._lock:
+            if self._stopping:
+                return
+            killed = role.proc
+            killed.wait()
+            if role.role == "server":  # the launcher reads its endpoint, readiness and status lines
+                self._spawn(role, resume=True, stdout=subprocess.PIPE)
+                self._read(role)
+            else:
+                self._spawn(role, resume=True)
+            role.restart_pending = False
+            role.earlier.append({"pid": killed.pid, "exit_code": killed.returncode, "replaced_by": role.proc.pid})
+            self.fault_log.append(f"{after_s:g} s later: restarted {role.label} from its checkpoint")
+
+    def start(self) -> None:
+        """Start every role at once (their imports overlap the server's); clients retry until it listens.
+
+        A ``:0`` port in the listen endpoint is replaced by a free port picked here, so the
+        clients can be told it up front; if another process takes that port first, the
+        server fails to listen and the whole start is retried with a new port.
+        """
+        for attempt in range(3):
+            endpoint = _with_free_port(self.listen)
+            self.server_out = ServerOutput()
+            server = self._role("server", None, "server", [
+                "--out", str(self.out), "--listen", endpoint, "--status", *self.config_argv,
+            ])
+            self._spawn(server, stdout=subprocess.PIPE)
+            self._read(server)
+            connect = ["--connect", _connectable(endpoint)]
+            self._spawn(self._role("target", None, "target", connect))
+            for sid in self.searcher_ids:
+                self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))
+            if self.server_out.started.wait(self.join_timeout_s) and self.server_out.endpoint is not None:
+                return
+            if server.proc.poll() is None or attempt == 2 or endpoint == self.listen:
+                raise RunError(f"the server did not start listening on {endpoint} ({self.tail(server)})")
+            self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
+            self.roles, self._stopping = [], False
+
+    def _read(self, server: Role) -> None:
+        threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out, self._on_step),
+                         daemon=True).start()
+
+    def _on_step(self, t: int) -> None:
+        """Process faults of ``--faults`` (``[[process]]``), applied when the server reports step ``t``."""
+        for fault in self.process_faults:
+            role = next((r for r in self.roles if r.role == fault["role"]
+                         and (fault["role"] != "searcher" or r.id == fault["id"])), None)
+            if role is None or role.proc.poll() is not None:
+                continue
+            if fault.get("kill_at_step") is not None and t >= fault["kill_at_step"] and not fault.get("_killed"):
+                fault["_killed"] = True
+                after_s = fault.get("restart_after_s")
+                role.restart_pending = after_s is not None  # before the kill: wait() must not end the run
+                role.proc.send_signal(signal.SIGKILL)
+                self.fault_log.append(f"step {t}: SIGKILL {role.label}")
+                if after_s is not None:
+                    timer = threading.Timer(after_s, self._restart, args=(role, after_s))
+                    timer.daemon = True
+                    self._restarts.append(timer)
+                    timer.start()
+            pause = fault.get("pause_at_step")
+            if pause is not None and t >= pause and not fault.get("_paused"):
+                fault["_paused"] = True
+                role.proc.send_signal(signal.SIGSTOP)
+                self.fault_log.append(f"step {t}: SIGSTOP {role.label}")
+            if fault.get("_paused") and not fault.get("_resumed") and t >= pause + fault["pause_steps"]:
+                fault["_resumed"] = True
+                role.proc.send_signal(signal.SIGCONT)
+                self.fault_log.append(f"step {t}: SIGCONT {role.label}")
+
+    def tail(self, role: Role, lines: int = 3) -> str:
+        try:
+            text = role.log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
+        except OSError:
+            text = []
+        return " | ".join(text[-lines:]) or "no output"
+
+    def wait(self, on_status: Callable[[], None] | None = None) -> None:
+        """Wait for the server; then give the others ``STOP_GRACE_S`` to exit, then stop them."""
+        server = self.roles[0]
+        while server.proc.poll() is None or server.restart_pending:  # (a killed server to restart: wait)
+            if on_status is not None:
+                on_status()
+            try:
+                server.proc.wait(timeout=0.25)  # launcher only: refresh the status line
+                if server.restart_pending:
+                    time.sleep(0.05)  # killed, not yet started again
+            except subprocess.TimeoutExpired:
+                pass
+        give_up = time.monotonic() + STOP_GRACE_S
+        for role in self.roles[1:]:
+            try:
+                role.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        self.stop()
+
+    def stop(self, *, grace_s: float = STOP_GRACE_S) -> None:
+        """SIGTERM every role still running, SIGKILL what is left after ``grace_s``; reap all."""
+        with self._lock:  # no restart from now on
+            self._stopping = True
+            for timer in self._restarts:
+                timer.cancel()
+            for role in self.roles:
+                role.restart_pending = False
+        for role in self.roles:
+            if role.proc.poll() is None:
+                try:
+                    role.proc.send_signal(signal.SIGTERM)
+                    role.proc.send_signal(signal.SIGCONT)  # a paused role must run to stop
+                except ProcessLookupError:
+                    pass
+        give_up = time.monotonic() + grace_s
+        for role in self.roles:
+            try:
+                role.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                role.proc.kill()
+                role.proc.wait()
+            role.exit_code = role.proc.returncode
+
+    def processes(self) -> list[dict]:
+        """One entry per process started (a restarted role's killed incarnations name their successor)."""
+        return [{"role": r.role, "id": r.id, **entry} for r in self.roles
+                for entry in [*r.earlier, {"pid": r.proc.pid, "exit_code": r.proc.poll()}]]
+
+    def failed(self) -> list[Role]:
+        return [r for r in self.roles if r.proc.poll() != 0]
+
+    def role_stats(self) -> list[dict]:
+        out = []
+        for role in self.roles:
+            try:
+                out.append(json.loads(role.stats_path.read_text(encoding="utf-8")))
+            except (OSError, json.JSONDecodeError):
+                continue
+        return out

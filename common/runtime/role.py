@@ -1,0 +1,223 @@
+"""The role shell (docs/ARCHITECTURE.md, "The role shell"): what the server, searcher and target processes share.
+
+A role process is this shell around its protocol logic (``server.main.Server``,
+``searcher.main.Searcher``, ``target.main.Target``), which holds the role's
+model and handles typed events (:mod:`common.net.node`)::
+
+    def main(argv=None) -> int:
+        args = build_parser().parse_args(argv)
+        return role_main("target", lambda: _play(args))
+
+    def _play(args) -> int:
+        with RoleProcess(args, role="target", checkpoint_fields=..., lookahead=False) as shell:
+            reply = shell.join_run(node_id=None)           # a member: open its session, join the server
+            recorder = shell.open_recorder(reply.config, role_id=None)
+            target = Target(shell.node, reply.config, recorder=recorder, ...)
+            ...                                            # subscribe, declare alive
+            target.run()
+        return 0
+
+- :func:`role_main`: SIGTERM / SIGINT unwind the main thread, the exit codes are
+  shared (0 done, 1 the run failed, 2 bad input, 128 + n killed by signal n), and
+  a role started by ``mts run`` dies with its launcher.
+- :class:`RoleProcess`: the checkpoint check and read (``--resume``), the kernels
+  and rerun loaded on a thread while the session opens (:func:`preload`), the
+  session and its :class:`~common.net.node.Node`, the recorder, and at the end,
+  whatever happened, the recorder closed, the stats written, the session closed.
+
+Roles are started by command (``python -m server ...``), never by fork, so no
+child inherits a zenoh runtime; ``common`` never imports the role packages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from functools import partial
+
+from common.contract.keys import Keys
+from common.contract.messages import JoinReply
+from common.contract.rundir import RECORDING_ID_ENV, recording_id_for
+from common.errors import MtsError, RunError
+from common.net.faults import load_faults
+from common.net.node import Node
+from common.net.session import open_member, open_session
+from common.runtime.checkpoint import check_resume_args, read_checkpoint
+from common.runtime.warmup import warm_up
+
+PARENT_ENV = "MTS_LAUNCHER_PID"  # set by mts run for every role: the launcher's pid
+
+
+class Interrupted(BaseException):
+    """Raised in a role's main thread by SIGINT / SIGTERM: unwind, close the session, exit 128 + signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, _frame) -> None:
+    raise Interrupted(signum)
+
+
+def die_with_parent() -> None:
+    """If started by ``mts run``, get SIGTERM when the launcher dies (Linux ``PR_SET_PDEATHSIG``)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if str(os.getppid()) != parent:  # the launcher died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def role_main(name: str, body: Callable[[], int]) -> int:
+    """Run a role's body with the shared exit codes: 0 done, 1 run failure, 2 bad input, 128+n signal n."""
+    signal.signal(signal.SIGTERM, _raise_interrupted)
+    signal.signal(signal.SIGINT, _raise_interrupted)
+    # A CPU-bound main thread holds the GIL for the switch interval (5 ms) while a zenoh
+    # thread waits to hand over a sample: make the hand-over prompt (notes A7/A8).
+    sys.setswitchinterval(0.0005)
+    try:
+        die_with_parent()
+        return int(body() or 0)
+    except Interrupted as exc:
+        print(f"{name}: stopped by {exc}", file=sys.stderr, flush=True)
+        return 128 + exc.signum
+    except RunError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        return 1
+    except MtsError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        return 2
+
+
+def preload(kernels: Callable[[], None], *, record: bool) -> threading.Thread:
+    """Load the role's compiled ``kernels`` and, with ``record``, rerun on a thread, started first
+    thing in a role: that work then overlaps the role's session opening and join (and
+    the other roles' start-up) instead of following them on the way to the first step.
+    ``join()`` the thread before building the role's model; the recorder is opened as
+    before (its import waits for this one).
+    """
+
+    def load() -> None:
+        kernels()
+        if record:
+            import common.recording  # noqa: F401 (imported for its cost, off the main thread: rerun is heavy)
+
+    thread = threading.Thread(target=load, name="preload")
+    thread.start()
+    return thread
+
+
+def open_recorder(args, *, role: str, role_id: int | None, config: dict):
+    """This role's :class:`common.recording.Recorder` for ``--record DIR``, or None without it.
+
+    rerun is imported only here (a lazy import for its cost), so a role that does not
+    record never loads it. The id is ``--recording-id``, else ``$MTS_RECORDING_ID``
+    (set by ``mts run``), else :func:`common.contract.rundir.recording_id_for` of the run id.
+    """
+    if not getattr(args, "record", None):
+        return None
+    from common import recording
+
+    rid = args.recording_id or os.environ.get(RECORDING_ID_ENV) or recording_id_for(args.run_id)
+    try:
+        path = recording.part_path(args.record, role, role_id)
+        return recording.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config)
+    except OSError as exc:  # the folder
+        raise RunError(f"cannot write the recording in {args.record}: {exc.strerror or exc}") from None
+    except RuntimeError as exc:  # rerun's file sink ("Failed to create file: ...")
+        raise RunError(f"cannot write the recording in {args.record}: {exc}") from None
+
+
+class RoleProcess:
+    """Start-up and teardown of one role process; ``with RoleProcess(args, ...) as shell:``.
+
+    On entry: ``--resume`` needs ``--checkpoint FILE``, whose checkpoint (of this
+    role, id and run, holding ``checkpoint_fields``) becomes :attr:`resume`; the
+    kernels (with ``lookahead``, the searchers' too) and, when recording, rerun
+    start loading on a thread. On exit, whatever happened: the recorder closed,
+    the stats (``--stats FILE``: the counters and :attr:`stats`) written, the
+    session closed.
+    """
+
+    def __init__(self, args: argparse.Namespace, *, role: str, node_id: int | None = None,
+                 checkpoint_fields: dict[str, type], lookahead: bool):
+        self.args = args
+        self.role = role
+        self.node_id = node_id
+        self.keys = Keys(args.run_id)
+        self.node: Node | None = None
+        self.recorder = None
+        self.stats: dict = {"role": role, "id": node_id}
+        self._stack = contextlib.ExitStack()
+        check_resume_args(args)
+        self.resume: dict | None = read_checkpoint(
+            args.checkpoint, role=role, node_id=node_id, run_id=args.run_id, fields=checkpoint_fields,
+        ) if args.resume else None
+        self._loading = preload(partial(warm_up, lookahead=lookahead), record=bool(args.record))
+
+    @property
+    def name(self) -> str:
+        return self.role if self.node_id is None else f"{self.role} {self.node_id}"
+
+    def __enter__(self) -> RoleProcess:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        with self._stack:  # the session closes last
+            if self.recorder is not None:
+                self.stats["recording"] = self.recorder.cost()
+                self.recorder.close()
+            if self.node is not None:
+                self.node.write_stats(self.args.stats, **self.stats)
+
+    # -------------------------------------------------------------- sessions
+    def open_router(self, *, config: dict, secure: dict | None, retry_s: float = 0.0) -> Node:
+        """The server's session: the run's zenoh router on ``--listen`` (its admin space on, for
+        :func:`common.net.session.listen_locators`), with the message faults of ``--faults``."""
+        args = self.args
+        session = self._stack.enter_context(open_session(
+            mode="router", listen=args.listen, connect=args.connect, adminspace=True, options=secure,
+            retry_s=retry_s,
+        ))
+        self.node = Node(session, self.keys, name=self.name,
+                         faults=load_faults(args.faults, seed=config["seed"], name=self.name))
+        return self.node
+
+    def join_run(self, *, timeout_s: float) -> JoinReply:
+        """A member's session (a client or peer of the router at ``--connect``) and its join: the run's
+        config, and this member's id (handed out by the server when ``--id`` was not given).
+
+        Resuming, a refusal is retried until ``timeout_s``: the server refuses the id as
+        taken until it has seen the killed process go."""
+        args = self.args
+        session = self._stack.enter_context(
+            open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s))
+        self.node = Node(session, self.keys, name=self.name + ("" if self.role == "target" or
+                                                               self.node_id is not None else " ?"))
+        self.node.wait_server_s = args.wait_server_s
+        reply = self.node.join(role=self.role, node_id=self.node_id, timeout_s=timeout_s,
+                               patient=self.resume is not None)
+        if self.role != "target":
+            self.node_id = self.stats["id"] = reply.id
+        self.node.name = self.name
+        self.node.faults = load_faults(args.faults, seed=reply.config["seed"], name=self.name)
+        return reply
+
+    def ready(self, config: dict):
+        """Open the recorder (``--record DIR``; None without it) and wait for the kernels: the role's
+        model can be built now."""
+        self.recorder = open_recorder(self.args, role=self.role, role_id=self.node_id, config=config)
+        self._loading.join()
+        return self.recorder
