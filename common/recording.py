@@ -1,4 +1,4 @@
-"""Rerun recordings of a run (DESIGN.md section 8): an edge module, the only one that imports rerun.
+"""Rerun recordings of a run (docs/ARCHITECTURE.md, "Recording"): an edge module, the only one that imports rerun.
 
 Each process of a run owns one :class:`Recorder`, which streams what that
 process knows into its own ``.rrd`` file (no whole-run buffer: memory stays
@@ -12,13 +12,13 @@ Entity paths, all on the sequence timeline ``step``:
 | ``world/belief/prior``, ``world/belief/posterior`` | server | uint8 ``DepthImage`` with a colormap (value = round(255 b)) |
 | ``world/belief/argmax`` | server | the posterior's argmax cell (``Points2D``) |
 | ``metrics/entropy``, ``metrics/max_cell_entropy``, ``metrics/alpha`` | server | ``Scalars`` |
-| ``metrics/argmax_is_target`` | server | ``Scalars`` = the entropy, only at steps where argmax == truth (markers on the entropy curve) |
+| ``metrics/argmax_is_target`` | server | ``Scalars`` = the entropy where argmax == truth (markers on the curve) |
 | ``events/detection`` | server | ``TextLog`` at the detection step |
 | ``world/searchers/<id>`` | searcher | ``Points2D`` with the id as label |
 | ``world/searchers/<id>/track`` | searcher | ``LineStrips2D``: the segment from the previous cell, one per step |
 | ``world/searchers/<id>/coverage`` | searcher | ``Boxes2D``: the sensed square, clipped to the grid |
-| ``searchers/<id>/values`` | searcher | ``Tensor`` (2 r_ms + 1)^2 of lookahead values by displacement (dr, dc), NaN = infeasible |
-| ``searchers/<id>/value`` | searcher | ``Scalars``: the smallest lookahead value (the chosen move unless inertia/exploration) |
+| ``searchers/<id>/values`` | searcher | ``Tensor`` (2 r_ms + 1)^2 lookahead values by (dr, dc), NaN = infeasible |
+| ``searchers/<id>/value`` | searcher | ``Scalars``: the smallest lookahead value (the move, unless inertia/exploration) |
 | ``world/target``, ``world/target/track`` | target | ``Points2D`` (red, larger), ``LineStrips2D`` segments |
 
 Cell (r, c) is drawn at x = c + 0.5, y = r + 0.5, the centre of pixel (r, c) of
@@ -96,15 +96,15 @@ _USER_RUST_LOG = os.environ.get("RUST_LOG")
 if _USER_RUST_LOG is None:
     os.environ["RUST_LOG"] = "warn,re_log_encoding::rrd::file_sink=error"
 try:
-    import rerun as rr  # noqa: E402
-    import rerun.blueprint as rrb  # noqa: E402
+    import rerun as rr
+    import rerun.blueprint as rrb
 finally:
     if _USER_RUST_LOG is None:
         os.environ.pop("RUST_LOG", None)
 
-from common.contract.rundir import PARTS_DIR
-from common.errors import RunError
-from common.model.geometry import feasible_moves
+from common.contract.rundir import PARTS_DIR  # noqa: E402 - after rerun's import, which must come first (above)
+from common.errors import RunError  # noqa: E402 - as above
+from common.model.geometry import feasible_moves  # noqa: E402 - as above
 
 APPLICATION_ID = "mts"
 TIMELINE = "step"
@@ -271,7 +271,7 @@ class Recorder:
 
     @_costed
     def server_step(self, record: dict) -> None:
-        """The server's view of step ``t`` from its trace step record (DESIGN.md section 5)."""
+        """The server's view of step ``t`` from its trace step record (docs/ARCHITECTURE.md, "Trace")."""
         self._at(record["t"])
         log = self.stream.log
         for name in ("prior", "posterior"):
@@ -370,7 +370,7 @@ class Recorder:
             self._closed = True
             self.stream.disconnect()
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc) -> None:

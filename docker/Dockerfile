@@ -6,7 +6,7 @@ COPY wheels /tmp/wheels
 RUN python3 -m venv /opt/mts \
  && /opt/mts/bin/pip install --no-index --find-links /tmp/wheels mts \
  && rm -rf /tmp/wheels \
- && /opt/mts/bin/python -c "from common.model.policies import warm_up; warm_up()"
+ && /opt/mts/bin/python -c "from common.runtime.warmup import warm_up; warm_up()"
 ENV PATH=/opt/mts/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     MTS_CACHE_DIR=/cache

@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump({"overrides": args.overrides, "seeds": args.seeds, "table": table}, handle, indent=1)
     if args.png:
-        from common.campaign.figures import boxplot  # noqa: PLC0415 (matplotlib: the campaign extra)
+        from common.campaign.figures import boxplot  # lazy: matplotlib: the campaign extra
 
         groups = [{"label": s, "runs": row["runs"], "steps": [r["detected_at"] for r in row["per_run"]
                                                              if r["detected_at"] is not None]}

@@ -64,8 +64,10 @@ def main(argv: list[str] | None = None) -> int:
         table[k] = {**summarise(runs), "per_run": runs}
     print("| K | runs | detected | median step | quartiles | false detections |")
     print("|---|---|---|---|---|---|")
+    def fmt(x) -> str:
+        return "-" if x is None else f"{x:g}"
+
     for k, row in table.items():
-        fmt = (lambda x: "-" if x is None else f"{x:g}")
         fdr = "-" if row["false_detection_rate"] is None else f"{100 * row['false_detection_rate']:.0f} %"
         print(f"| {k} | {row['runs']} | {100 * row['detection_rate']:.0f} % | {fmt(row['median'])} | "
               f"{fmt(row['q1'])} - {fmt(row['q3'])} | {fdr} |")

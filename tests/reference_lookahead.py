@@ -7,7 +7,8 @@ be compared with them (tests/unit/test_lookahead_fast.py). Do not optimise this
 file. One change since the freeze, of the convention rather than the algorithm: the
 Monte Carlo uniforms are drawn for the cells some candidate can cover only (a
 neighbour covers them, or they lie within ``r_s + r_ms`` of the position), one
-column each in row-major order, instead of for every cell of the region. ``team.table`` is replaced by the local ``_table`` so nothing here depends
+column each in row-major order, instead of for every cell of the region. ``team.table`` is replaced by the local
+``_table`` so nothing here depends
 on the optimised code except the small data classes and geometry helpers.
 """
 
@@ -234,7 +235,7 @@ def lookahead_values(
     - The paper writes ``max`` for the inner optimum; searchers *minimise*
       entropy, so it is a ``min`` here.
     - The second sum runs over one window shared by all candidates. Summing
-      over the window around each candidate ``p`` (DESIGN.md's first reading)
+      over the window around each candidate ``p`` (the first reading, docs/modelling.md)
       rewards candidates whose window the grid clips, since clipped cells add no
       entropy: in the E1 scenario all three searchers then parked in corners.
     - The expectation is exact while the number of joint outcomes is at most

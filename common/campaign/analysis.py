@@ -4,7 +4,7 @@ A *run* here is one row of ``results.csv`` as a dict (see
 :data:`common.campaign.runner.CSV_COLUMNS`): ``detected_at`` is an int or ``None``
 (censored at ``max_steps``), ``correct`` a bool or ``None``.
 
-Conventions (DESIGN.md section 10):
+Conventions (docs/ARCHITECTURE.md, "Campaigns"):
 - detection rate = detected runs / runs; quartiles of the detection step are
   taken among the detected runs only (numpy's linear interpolation, the same as
   the box plots);
@@ -293,7 +293,8 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
             "censored medians: " + "; ".join(parts), _verdict(lows, decided_med))
         add("E2.variance", "E2", "... and a relatively low variance",
             "per target policy, the proposed searcher's IQR (detected runs, counted from >= "
-            f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often", "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
+            f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often",
+            "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
         hardest, decided, hparts = 0, 0, []
         for s in searchers:
             cell = {t: e2[f"{s}-{t}"] for t in targets}
@@ -308,7 +309,8 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
             "per searcher, the learned target has the lowest detection rate (ties: the highest censored median)",
             "detection rate / censored median: " + "; ".join(hparts), _verdict(hardest, decided))
     else:
-        add("E2.median", "E2", "proposed has low median and variance; learned target is hardest", "", "E2 not run", "not run")
+        add("E2.median", "E2", "proposed has low median and variance; learned target is hardest", "", "E2 not run",
+            "not run")
 
     # E3
     e3 = stats.get("E3")

@@ -26,8 +26,8 @@ REASONS = {
                    "searchers decay with every negative report and the prediction keeps the belief sum, so once "
                    "the sum is low, spreading a lost peak adds little entropy (a 0.9 cell spread over 9 cells "
                    "adds about 3.7 bits against a starting 94). The paper does not say what restores the belief "
-                   "mass in its rebounds; its prediction or its plotted quantity may differ from DESIGN.md's "
-                   "reading (sum over cells of the binary entropy of the posterior).",
+                   "mass in its rebounds; its prediction or its plotted quantity may differ from this "
+                   "project's reading (sum over cells of the binary entropy of the posterior).",
     "E1.argmax": "One run is one random draw; the argmax settles on the target only once it has been covered a "
                  "few times in a row.",
     "E1.detects": "One run is one random draw: its detection step (or failure) says little; the E3 'moderate' "
@@ -42,8 +42,8 @@ REASONS = {
                   "Evidence cannot build up faster than the prediction spreads it, and every other cell must also "
                   "be below delta. This is the paper's Theorem homogeneous failing (see its table: the lower "
                   "bound is far above rho/C). The paper does not say how its runs reached detection here; its "
-                  "prediction step or detection test may differ from DESIGN.md's reading.",
-    "E2.median": "Our baselines follow DESIGN.md section 3 literally (plain heuristics, no inertia or "
+                  "prediction step or detection test may differ from this project's reading.",
+    "E2.median": "Our baselines follow docs/modelling.md literally (plain heuristics, no inertia or "
                  "exploration); on a 5x5 grid three 3x3 sensing squares cover most of the grid from almost any "
                  "position, so the choice of policy matters less than the noise (p_f = 0.3), and the paper's "
                  "baselines may differ in details it does not give.",

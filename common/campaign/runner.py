@@ -1,4 +1,4 @@
-"""``mts campaign``: the paper's experiments (DESIGN.md section 10) as resumable Monte Carlo runs.
+"""``mts campaign``: the paper's experiments (docs/ARCHITECTURE.md, "Campaigns") as resumable Monte Carlo runs.
 
 This is an edge module (it reads and writes files); the statistics are in
 :mod:`common.campaign.analysis`, the figures in :mod:`common.campaign.figures`, the report text in
@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.campaign.report import write_outputs
 from common.contract import configfile
 from common.contract.rundir import write_json
 from common.contract.trace import dumps
@@ -212,7 +213,7 @@ def fan_out(fn: Callable, tasks: list[tuple], *, jobs: int, dask_address: str | 
     """``fn(*task)`` for every task, yielded as they finish (in any order).
 
     ``jobs == 1`` runs here; otherwise a pool of ``jobs`` *spawned* processes
-    (never forked: see DESIGN.md section 6), or the Dask cluster at
+    (never forked: docs/ARCHITECTURE.md, "Processes"), or the Dask cluster at
     ``dask_address``. Stopping the iteration (Ctrl-C, an error) terminates the
     pool / cancels the cluster's pending tasks.
     """
@@ -277,7 +278,8 @@ def _parse_row(raw: dict) -> dict:
         "detected_at": opt(raw["detected_at"], int),
         "correct": None if raw["correct"] == "" else raw["correct"] == "true",
         "final_entropy": float(raw["final_entropy"]), "steps": int(raw["steps"]), "wall_s": float(raw["wall_s"]),
-        "cpu_s": float(raw["cpu_s"]), "max_steps": int(raw["max_steps"]), "rho": float(raw["rho"]), "mean_cells": float(raw["mean_cells"]),
+        "cpu_s": float(raw["cpu_s"]), "max_steps": int(raw["max_steps"]), "rho": float(raw["rho"]),
+        "mean_cells": float(raw["mean_cells"]),
         "mean_lambda": float(raw["mean_lambda"]), "training_hash": raw["training_hash"],
         "monte_carlo": raw["monte_carlo"] == "true",
     }
@@ -307,7 +309,7 @@ class Store:
         self.results = self.out / "results.csv"
         self.curves_path = self.out / "curves.jsonl"
         self.configs_path = self.out / "configs.json"
-        self._lock = open(self.out / ".campaign.lock", "w")
+        self._lock = open(self.out / ".campaign.lock", "w")  # noqa: SIM115 - held (locked) for the life of the store
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -491,8 +493,6 @@ def run_campaign(
 
         report_path, pngs = None, []
         if figures:
-            from common.campaign.report import write_outputs
-
             report_path, pngs = write_outputs(store, wall_s=time.monotonic() - start)
         return CampaignResult(out=store.out, done_before=len(done), ran=ran, trained=len(to_train),
                               wall_s=time.monotonic() - start, report=report_path, figures=pngs)

@@ -1,4 +1,4 @@
-"""``mts bench``: the performance suite (DESIGN.md section 12), one fresh process per row.
+"""``mts bench``: the performance suite (docs/performance.md), one fresh process per row.
 
 Rows, each measured in its own child process (``python -m common.cli.bench
 --row NAME``) so that its peak RSS is its own:
@@ -216,7 +216,8 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = _measure_floor(name, n, work)
     else:
         result = _measure_run(name, n)
-    # the JSON contract (DESIGN 11) knows two modes: in process (sim) or as processes over zenoh (run, floor)
+    # the JSON contract (docs/ARCHITECTURE.md, "Command line") knows two modes: in process (sim) or as
+    # processes over zenoh (run, floor)
     return {"name": name, "mode": "run" if mode in ("run", "floor") else "sim", "grid": [side, side],
             "searchers": searchers, **result}
 

@@ -60,7 +60,7 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid --seed {args.seed}: must be an integer >= 0")
     if not args.no_figures:
         try:
-            import matplotlib  # noqa: F401
+            import matplotlib  # noqa: F401 - only checks that the optional extra is installed
         except ImportError:
             raise RunError("figures need matplotlib: pip install -e '.[campaign]' (or pass --no-figures)") from None
     extra = configfile.load_file(args.config) if args.config else None

@@ -45,7 +45,7 @@ def recording_of(run_dir: str | Path) -> Path:
     if not parts:
         raise RunError(f"no recording in {run_dir} (no {RECORDING_FILE}; was the run made with --no-record?)")
     print(f"merging {len(parts)} recording part(s) into {path}", file=sys.stderr)
-    from common import recording  # noqa: PLC0415 (heavy: rerun)
+    from common import recording  # lazy: rerun is heavy
 
     return recording.merge_recordings(parts, path)
 
@@ -64,7 +64,7 @@ def _check_port(name: str, value: int) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from common import recording  # noqa: PLC0415 (heavy: rerun)
+    from common import recording  # lazy: rerun is heavy
 
     path = recording_of(args.dir)
     cli = recording.rerun_cli()

@@ -46,7 +46,8 @@ def add_parser(subparsers) -> None:
                         help="the server (zenoh router) listens here and every role connects here "
                              f"(default {DEFAULT_LISTEN}: a free loopback port)")
     parser.add_argument("--faults", metavar="FILE.toml",
-                        help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, [[process]] kill/pause/restart")
+                        help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, "
+                             "[[process]] kill/pause/restart")
     parser.add_argument("--secure", metavar="DIR",
                         help="secure mode: TLS, a certificate per role and access control, with the credentials "
                              "of mts security init DIR (the roles then all go through the server's router)")
@@ -133,9 +134,9 @@ def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
     for stats in launcher.role_stats():
         for key in COUNTERS:
             messages[key] += int(stats.get("messages", {}).get(key, 0))
-        if stats.get("role") == "searcher" and "lookahead_expectation" in stats:
-            if expectation != "monte_carlo":
-                expectation = stats["lookahead_expectation"]
+        if (stats.get("role") == "searcher" and "lookahead_expectation" in stats
+                and expectation != "monte_carlo"):
+            expectation = stats["lookahead_expectation"]
     so = launcher.server_out
     summary = {
         **{k: v for k, v in server_part.items() if k not in ("processes", "messages")},
@@ -230,7 +231,7 @@ def _merge(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | None, st
     """Merge this run's parts into ``out/recording.rrd``: (its path, None) or (None, why not)."""
     if not any(p.stat().st_size > 0 for p in parts):
         return None, f"no process recorded anything ({len(parts)} part file(s) in {out / PARTS_DIR})"
-    from common import recording  # noqa: PLC0415 (heavy: rerun; the launcher needs it only here)
+    from common import recording  # lazy: rerun is heavy, and the launcher needs it only here
 
     try:
         return recording.merge_recordings(parts, out / RECORDING_FILE, remove_parts=not keep), None

@@ -40,7 +40,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     sim = Simulation(config, value)
     rec = recording = None
     if record:
-        from common import recording  # noqa: PLC0415 (heavy: rerun, only when recording)
+        from common import recording  # lazy: rerun is heavy, and needed only when recording
 
         rec = recording.Recorder(recording.part_path(out, "sim"), recording_id=new_recording_id(),
                                  role="sim", config=config)

@@ -1,4 +1,4 @@
-"""Wire messages (DESIGN.md section 6, contract): frozen dataclasses <-> msgpack maps.
+"""Wire messages (docs/ARCHITECTURE.md, "Wire protocol": a contract): frozen dataclasses <-> msgpack maps.
 
 Every payload is a msgpack map with ``v`` (the protocol version) and ``kind``;
 arrays travel as ``{"shape": [...], "data": <raw little-endian float64 bytes>}``
@@ -157,7 +157,7 @@ class Belief(Message):
     positions: tuple[tuple[int, int, int], ...]
 
     @classmethod
-    def _decode(cls, m: dict) -> "Belief":
+    def _decode(cls, m: dict) -> Belief:
         prior = _array(m, "prior", 2)  # finite: min and max bound every value
         if prior.min() < 0.0 or prior.max() > 1.0:
             raise DecodeError("field 'prior': a probability outside [0, 1]")
@@ -197,7 +197,7 @@ class Coverage(Message):
     pos: Position
 
     @classmethod
-    def _decode(cls, m: dict) -> "Coverage":
+    def _decode(cls, m: dict) -> Coverage:
         return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), round=_int(m, "round", 0, 1 << 16),
                    pos=_pos(m.get("pos"), "field 'pos'"))
 
@@ -213,7 +213,7 @@ class Report(Message):
     bits: tuple[int, ...]
 
     @classmethod
-    def _decode(cls, m: dict) -> "Report":
+    def _decode(cls, m: dict) -> Report:
         return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), pos=_pos(m.get("pos"), "field 'pos'"),
                    bits=_bits(m, "bits"))
 
@@ -229,7 +229,7 @@ class SenseQuery(Message):
     cells: tuple[Position, ...]
 
     @classmethod
-    def _decode(cls, m: dict) -> "SenseQuery":
+    def _decode(cls, m: dict) -> SenseQuery:
         cells = tuple(_pos(c, "field 'cells'") for c in _list(m, "cells"))
         return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), pos=_pos(m.get("pos"), "field 'pos'"),
                    cells=cells)
@@ -250,7 +250,7 @@ class SenseReply(Message):
     presence: tuple[int, ...]
 
     @classmethod
-    def _decode(cls, m: dict) -> "SenseReply":
+    def _decode(cls, m: dict) -> SenseReply:
         return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), presence=_bits(m, "presence"))
 
 
@@ -263,7 +263,7 @@ class Truth(Message):
     pos: Position
 
     @classmethod
-    def _decode(cls, m: dict) -> "Truth":
+    def _decode(cls, m: dict) -> Truth:
         return cls(t=_int(m, "t"), pos=_pos(m.get("pos"), "field 'pos'"))
 
 
@@ -276,7 +276,7 @@ class JoinRequest(Message):
     id: int | None
 
     @classmethod
-    def _decode(cls, m: dict) -> "JoinRequest":
+    def _decode(cls, m: dict) -> JoinRequest:
         role = _str(m, "role", ("searcher", "target"))
         sid = None if m.get("id") is None else _int(m, "id", 0, _MAX_ID)
         return cls(role=role, id=sid)
@@ -294,7 +294,7 @@ class JoinReply(Message):
     pf: float | None
 
     @classmethod
-    def _decode(cls, m: dict) -> "JoinReply":
+    def _decode(cls, m: dict) -> JoinReply:
         if not isinstance(m.get("config"), dict):
             raise DecodeError("field 'config': expected a map")
         try:
@@ -322,7 +322,7 @@ class Stop(Message):
     reason: str
 
     @classmethod
-    def _decode(cls, m: dict) -> "Stop":
+    def _decode(cls, m: dict) -> Stop:
         return cls(t=_int(m, "t", -1), reason=_str(m, "reason", ("detected", "max_steps", "error", "interrupted")))
 
 

@@ -1,4 +1,4 @@
-"""``trace.jsonl`` (DESIGN.md section 5, contract): writing and reading.
+"""``trace.jsonl`` (docs/ARCHITECTURE.md, "Trace": a contract): writing and reading.
 
 One JSON object per line: a ``header``, one ``step`` per step, an ``end``.
 Floats are written with ``repr`` precision (JSON round-trips them exactly), with
@@ -74,10 +74,10 @@ class TraceWriter:
     def __init__(self, path: str | Path, *, resume_at_byte: int | None = None):
         self.path = Path(path)
         if resume_at_byte is None:
-            self._handle = open(self.path, "w", encoding="utf-8")
+            self._handle = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - closed by close() / __exit__
             return
         try:
-            self._handle = open(self.path, "a", encoding="utf-8")
+            self._handle = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - closed by close() / __exit__
         except OSError as exc:
             raise DecodeError(f"cannot go on with the trace {self.path}: {exc.strerror or exc}") from None
         size = self.size()
@@ -97,7 +97,7 @@ class TraceWriter:
     def close(self) -> None:
         self._handle.close()
 
-    def __enter__(self) -> "TraceWriter":
+    def __enter__(self) -> TraceWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -172,7 +172,7 @@ def build(*, quiet: bool = False) -> Path:
 def _compile(out_dir: Path, module_name: str) -> None:
     import warnings
 
-    from common.kernels import source as jit
+    from common.kernels import source as jit  # lazy: numba, as in _select
 
     try:
         from numba.core.errors import NumbaPendingDeprecationWarning
@@ -190,7 +190,7 @@ def _compile(out_dir: Path, module_name: str) -> None:
         cc.export(name, SIGNATURES[name])(getattr(jit, name).py_func)
     try:
         cc.compile()
-    except Exception as exc:  # noqa: BLE001 - numba and distutils raise many kinds; one error names it
+    except Exception as exc:  # numba and distutils raise many kinds; one error names it
         raise KernelBuildError(f"ahead-of-time kernel build failed: {type(exc).__name__}: {exc}") from exc
 
 
@@ -198,7 +198,7 @@ def _select() -> tuple[ModuleType, str]:
     built = _load_built()
     if built is not None:
         return built, "aot"
-    from common.kernels import source as jit
+    from common.kernels import source as jit  # lazy: it imports numba (0.8 s of CPU), which the build needs not
 
     return jit, "jit"
 

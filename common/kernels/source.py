@@ -1013,7 +1013,7 @@ def _transition_one(post, rows, cols, pis, zs, positive, all_positive, cap, k, d
     for i in range(size):
         for j in range(size):
             w = pis[k, i, j]
-            if not (w - w == 0.0):
+            if w - w != 0.0:  # nan or infinity
                 finite = False
     zk = zs[k]
     if all_positive and finite:
@@ -1067,10 +1067,7 @@ def _transition_one(post, rows, cols, pis, zs, positive, all_positive, cap, k, d
     q = acc  # rows * cols of it
     pk = positive[k]
     for t in range(n):
-        if all_positive:
-            q[t] = post[t] / zk[t]
-            dst[t] = 0.0
-        elif pk[t]:
+        if all_positive or pk[t]:
             q[t] = post[t] / zk[t]
             dst[t] = 0.0
         else:

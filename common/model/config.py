@@ -135,7 +135,8 @@ def _resolve_searchers(value: Any) -> list[dict]:
                 raise _fail("searchers.count", value["count"], f"must equal the length of searchers.each ({len(each)})")
             for shadowed in ("pd", "pf"):
                 if shadowed in value:
-                    raise _fail(f"searchers.{shadowed}", value[shadowed], "not allowed with searchers.each (give pd, pf per searcher)")
+                    raise _fail(f"searchers.{shadowed}", value[shadowed],
+                                "not allowed with searchers.each (give pd, pf per searcher)")
         else:
             count = _int("searchers.count", value.get("count", 3), 1)
             pd, pf = _sensor("searchers.", value.get("pd", 0.8), value.get("pf", 0.1))

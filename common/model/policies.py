@@ -38,7 +38,7 @@ class Team:
     type_of: tuple[tuple[int, int], ...]  # (searcher id, type index), sorted by id
 
     @classmethod
-    def from_sensors(cls, sensors: dict[int, tuple[float, float]]) -> "Team":
+    def from_sensors(cls, sensors: dict[int, tuple[float, float]]) -> Team:
         types = tuple(sorted(set(sensors.values())))
         return cls(types=types, type_of=tuple((i, types.index(sensors[i])) for i in sorted(sensors)))
 
@@ -240,7 +240,7 @@ def lookahead_values(
     - The paper writes ``max`` for the inner optimum; searchers *minimise*
       entropy, so it is a ``min`` here.
     - The second sum runs over one window shared by all candidates. Summing
-      over the window around each candidate ``p`` (DESIGN.md's first reading)
+      over the window around each candidate ``p`` (the first reading, docs/modelling.md)
       rewards candidates whose window the grid clips, since clipped cells add no
       entropy: in the E1 scenario all three searchers then parked in corners.
     - The expectation is exact while the number of joint outcomes is at most
@@ -282,7 +282,8 @@ def lookahead_values(
     else:
         uniforms = _NO_UNIFORMS
     second = kernel.second_kernel(
-        loc.prior, np.array(pi, dtype=np.float64, order="C"), loc.r0, loc.c0, rows, cols, position[0], position[1], rs, rm, rt,
+        loc.prior, np.array(pi, dtype=np.float64, order="C"), loc.r0, loc.c0, rows, cols, position[0], position[1],
+        rs, rm, rt,
         loc.oth_total, loc.kid_oth, loc.kid_plus, t.tab, use_mc, uniforms,
     )
     return first + xi * second, used_mc

@@ -2,7 +2,7 @@
 
 A strategy is a ``(2 r_mt + 1, 2 r_mt + 1)`` array: ``pi[dr + r][dc + r]`` is the
 probability of displacement ``(dr, dc)`` (the trace's ``pi_next`` layout).
-The family (DESIGN.md section 3) holds: the uniform random walk; lazy walks
+The family (docs/modelling.md) holds: the uniform random walk; lazy walks
 that stay with probability 0, .25, .5 or .75 and otherwise move uniformly to
 one of the other displacements; and drifts toward each of the 8 compass
 directions at two strengths ``s`` (probability ``s`` on the full-mobility step

@@ -41,7 +41,8 @@ from common.model.policies import SearchGeometry, Team, best_move, immediate_val
 from common.model.strategies import sample_move, strategy_family
 
 # Bump when the training procedure changes, so tables cached by an older build are not reused.
-TRAINING_VERSION = 3  # 2: the KL sums are compiled (kernels.kl_sum_kernel), equal to rounding; 3: its log2 is fdlibm's polynomial
+# 2: the KL sums are compiled (kernels.kl_sum_kernel), equal to rounding; 3: its log2 is fdlibm's polynomial
+TRAINING_VERSION = 3
 
 TRAINING_KEYS = (
     "grid", "sensing_radius", "searcher_mobility", "target_mobility", "searchers",

@@ -369,8 +369,8 @@ class Node(Endpoint):
 
     def wait_queryable(self, key: str, *, timeout_s: float) -> bool:
         """Declarations travel on their own: a query sent before the answerer's declaration has reached
-        this session gets no reply at all (``notes/zenoh-rerun.md`` A3), which a searcher would take for
-        a lost answer; so a member waits for the route first."""
+        this session gets no reply at all (zenoh routes a query only to the queryables it knows), which a
+        searcher would take for a lost answer; so a member waits for the route first."""
         querier = self.session.declare_querier(key)
         try:
             give_up = time.monotonic() + timeout_s

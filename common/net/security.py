@@ -1,4 +1,4 @@
-"""Secure mode (DESIGN.md section 7): TLS between processes, a certificate per role, zenoh access control.
+"""Secure mode (docs/ARCHITECTURE.md, "Security"): TLS between processes, a certificate per role, zenoh access control.
 
 ``mts security init DIR`` writes a credentials folder:
 
@@ -48,10 +48,10 @@ def identity(role: str, node_id: int | None = None) -> str:
 
 def _crypto():
     try:
-        from cryptography import x509  # noqa: PLC0415 (only mts security needs it)
-        from cryptography.hazmat.primitives import hashes, serialization  # noqa: PLC0415
-        from cryptography.hazmat.primitives.asymmetric import ec  # noqa: PLC0415
-        from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID  # noqa: PLC0415
+        from cryptography import x509  # lazy: only mts security needs it
+        from cryptography.hazmat.primitives import hashes, serialization
+        from cryptography.hazmat.primitives.asymmetric import ec
+        from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
     except ImportError:
         raise ConfigError("mts security needs the cryptography package: pip install 'mts[security]'") from None
     return x509, hashes, serialization, ec, ExtendedKeyUsageOID, NameOID
@@ -69,7 +69,7 @@ class _Authority:
         self.x509, self.hashes, self.serialization, self.ec, self.usage_oid, self.name_oid = _crypto()
         self.directory = directory
         self.written: list[Path] = []
-        now = datetime.datetime.now(datetime.timezone.utc)
+        now = datetime.datetime.now(datetime.UTC)
         self.start, self.end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=VALID_DAYS)
         x509 = self.x509
         if create:

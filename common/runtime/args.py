@@ -50,7 +50,8 @@ def add_endpoint_args(parser, *, server: bool) -> None:
     parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults ([messages.<channel>])")
 
 def add_record_args(parser) -> None:
-    """``--record DIR`` and ``--recording-id ID``: a role's part of the run's Rerun recording (docs/ARCHITECTURE.md, "Recording")."""
+    """``--record DIR`` and ``--recording-id ID``: a role's part of the run's Rerun recording
+    (docs/ARCHITECTURE.md, "Recording")."""
     parser.add_argument("--record", metavar="DIR",
                         help="write this process's part of the run's Rerun recording to "
                              "DIR/recording/<role>[-<id>].rrd, flushed every step (`mts replay DIR` merges "

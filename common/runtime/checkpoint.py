@@ -1,4 +1,4 @@
-"""Per-process checkpoints (DESIGN.md section 7): what a killed role needs to resume its run.
+"""Per-process checkpoints (docs/ARCHITECTURE.md, "Restarts"): what a killed role needs to resume its run.
 
 A role started with ``--checkpoint FILE`` writes, at the end of every step, one
 JSON object to ``FILE``: written to ``FILE.tmp`` and renamed over ``FILE``
@@ -7,7 +7,7 @@ previous step's checkpoint or this one's, never a partial file. Started again
 with ``--checkpoint FILE --resume`` it reads the file back and goes on from it.
 
 The file is not fsync'ed: it guards against a crashed or killed process, not
-against the machine losing power. DESIGN.md 7 has every process checkpoint
+against the machine losing power. The design has every process checkpoint
 every step; here only a role given ``--checkpoint`` does (in ``mts run``, the
 roles that a ``restart_after_s`` fault names), so that runs without restarts
 pay nothing for it.

@@ -85,7 +85,7 @@ def role_main(name: str, body: Callable[[], int]) -> int:
     signal.signal(signal.SIGTERM, _raise_interrupted)
     signal.signal(signal.SIGINT, _raise_interrupted)
     # A CPU-bound main thread holds the GIL for the switch interval (5 ms) while a zenoh
-    # thread waits to hand over a sample: make the hand-over prompt (notes A7/A8).
+    # thread waits to hand over a sample: make the hand-over prompt (measured: milliseconds per round trip).
     sys.setswitchinterval(0.0005)
     try:
         die_with_parent()
@@ -114,7 +114,7 @@ def preload(kernels: Callable[[], None], *, record: bool) -> threading.Thread:
         if record:
             import common.recording  # noqa: F401 (imported for its cost, off the main thread: rerun is heavy)
 
-    thread = threading.Thread(target=load, name="preload")
+    thread = threading.Thread(target=load, name="preload", daemon=True)  # a role that ends early need not wait for it
     thread.start()
     return thread
 
@@ -128,7 +128,7 @@ def open_recorder(args, *, role: str, role_id: int | None, config: dict):
     """
     if not getattr(args, "record", None):
         return None
-    from common import recording
+    from common import recording  # lazy: rerun is heavy (see above)
 
     rid = args.recording_id or os.environ.get(RECORDING_ID_ENV) or recording_id_for(args.run_id)
     try:

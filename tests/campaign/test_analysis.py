@@ -65,7 +65,8 @@ def test_entropy_shape_finds_fall_rebound_and_persistent_hits():
 
 
 def _cell(rate, med, iqr=10.0, runs=100):
-    return {"detection_rate": rate, "censored_median": med, "median": med, "iqr": iqr, "q1": None if iqr is None else 1, "q3": None if iqr is None else 1 + iqr,
+    return {"detection_rate": rate, "censored_median": med, "median": med, "iqr": iqr,
+            "q1": None if iqr is None else 1, "q3": None if iqr is None else 1 + iqr,
             "runs": runs, "detected": int(rate * runs), "max_steps": 300}
 
 

@@ -24,9 +24,7 @@ def _sim_detections(seeds: int) -> list[int | None]:
     out = []
     for seed in range(seeds):
         config = configfile.load(None, overrides=list(SETS), seed=seed)
-        end = None
-        for end in Simulation(config, target_value(config, quiet=True)).records():
-            pass
+        *_, end = Simulation(config, target_value(config, quiet=True)).records()
         out.append(end["detected_at"])
     return out
 

@@ -111,9 +111,8 @@ class Procs:
         self.started: list[subprocess.Popen] = []
 
     def start(self, argv: list[str], *, name: str, stdout=subprocess.DEVNULL) -> subprocess.Popen:
-        log = open(self.logs / f"{name}.log", "wb")
-        p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=log, start_new_session=True)
-        log.close()
+        with open(self.logs / f"{name}.log", "wb") as log:
+            p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=stdout, stderr=log, start_new_session=True)
         self.started.append(p)
         return p
 

@@ -16,7 +16,8 @@ from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, mts, set_args
 pytestmark = pytest.mark.integration
 
 HETERO_3 = "searchers=[{id=0,pd=0.9,pf=0.05},{id=2,pd=0.7,pf=0.2},{id=5,pd=0.8,pf=0.1}]"
-HETERO_5 = "searchers=[{id=0,pd=0.9,pf=0.1},{id=1,pd=0.8,pf=0.1},{id=2,pd=0.9,pf=0.1},{id=3,pd=0.8,pf=0.1},{id=4,pd=0.7,pf=0.2}]"
+HETERO_5 = ("searchers=[{id=0,pd=0.9,pf=0.1},{id=1,pd=0.8,pf=0.1},{id=2,pd=0.9,pf=0.1},{id=3,pd=0.8,pf=0.1},"
+            "{id=4,pd=0.7,pf=0.2}]")
 
 # Every searcher policy, every target policy, m = 2..6, homogeneous and heterogeneous teams,
 # negotiation rounds K = 0, 1, 2: each value at least once, not the full product.

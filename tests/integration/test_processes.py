@@ -110,7 +110,7 @@ def test_signal_stops_every_role(sig, procs, tmp_path):
     run_id = header["run_id"]
     roles = pids_with(run_id)
     assert sorted(roles) == sorted(child_pids(launcher.pid)) and len(roles) == 5
-    assert all(f"tcp/127.0.0.1:{port}" in " ".join(open(f"/proc/{pid}/cmdline").read().split("\0"))
+    assert all(f"tcp/127.0.0.1:{port}" in " ".join(Path(f"/proc/{pid}/cmdline").read_text().split("\0"))
                for pid in roles)
     os.kill(launcher.pid, sig)
     assert launcher.wait(timeout=120) == 128 + sig

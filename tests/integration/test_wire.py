@@ -211,5 +211,5 @@ def test_message_faults_are_seeded():
     first = plans()
     assert first == plans() and first != plans("searcher 2")
     assert any(p == [] for p in first) and any(len(p) == 2 for p in first)
-    assert all(0.002 <= d for p in first for d in p)
+    assert all(d >= 0.002 for p in first for d in p)
     assert MessageFaults(spec, seed=4, name="searcher 1").plan("belief") == [0.0]

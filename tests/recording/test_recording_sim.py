@@ -77,7 +77,7 @@ def test_coverage_squares_are_the_sensed_cells(greedy_run):
             # the box spans exactly the observed cells: x in [c_min, c_max + 1], y in [r_min, r_max + 1]
             assert math.isclose(cx - hx, min(c for _, c in cells)) and math.isclose(cx + hx, max(c for _, c in cells) + 1)
             assert math.isclose(cy - hy, min(r for r, _ in cells)) and math.isclose(cy + hy, max(r for r, _ in cells) + 1)
-            assert 0 <= cx - hx and cx + hx <= cols and 0 <= cy - hy and cy + hy <= rows
+            assert cx - hx >= 0 and cx + hx <= cols and cy - hy >= 0 and cy + hy <= rows
 
 
 def test_beliefs_decode_to_the_trace_within_the_quantisation_step(greedy_run):
@@ -176,7 +176,8 @@ def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(gree
             queries[path.removesuffix("/ViewContents")] = tuple(rb.column("ViewContents:query").to_pylist()[0])
     spatial = [v for v, (kind, origin) in views.items() if kind == "2D" and origin == "/world"]
     assert len(spatial) == 2
-    assert sorted(queries[v] for v in spatial) == [("+ /world/**", "- /world/belief/posterior"), ("+ /world/**", "- /world/belief/prior")]
+    assert sorted(queries[v] for v in spatial) == [("+ /world/**", "- /world/belief/posterior"),
+                                                   ("+ /world/**", "- /world/belief/prior")]
     tracks = {f"/world/searchers/{s['id']}/track" for s in header["config"]["searchers"]} | {"/world/target/track"}
     for v in spatial:
         assert set(overrides[v]) == tracks

@@ -27,7 +27,7 @@ def test_smallest_row_through_the_cli(tmp_path):
     rows = json.loads(out.read_text(encoding="utf-8"))
     assert isinstance(rows, list) and len(rows) == 1
     row = rows[0]
-    assert KEYS <= set(row)
+    assert set(row) >= KEYS
     assert (row["name"], row["mode"], row["grid"], row["searchers"], row["steps"]) == ("sim-10x10-m3", "sim", [10, 10], 3, 4)
     for key in ("ms_per_step", "peak_rss_mb", "cpu_ms_per_step", "decision_ms_per_searcher", "decision_ms_per_step",
                 "model_ms_per_step", "trace_ms_per_step"):

@@ -119,9 +119,9 @@ def test_a_state_that_does_not_fit_is_one_clear_error(tiny_config, value_for, tm
     config = tiny_config(seed=1)
     sim = Simulation(config, value_for(config))
     state = sim.searchers[0].state()
-    with pytest.raises(ConfigError, match=r"c.json holds a state that does not fit this run: KeyError"):
-        with restoring(tmp_path / "c.json"):
+    with pytest.raises(ConfigError, match=r"c.json holds a state that does not fit this run: KeyError"), \
+            restoring(tmp_path / "c.json"):
             sim.searchers[0].restore({k: v for k, v in state.items() if k != "sensor_rng"})
-    with pytest.raises(ConfigError, match=r"does not fit this run: (ValueError|TypeError)"):
-        with restoring(tmp_path / "c.json"):
+    with pytest.raises(ConfigError, match=r"does not fit this run: (ValueError|TypeError)"), \
+            restoring(tmp_path / "c.json"):
             sim.searchers[0].restore({**state, "policy_rng": {"bit_generator": "PCG64", "state": "x"}})

@@ -1,9 +1,10 @@
-"""Config (DESIGN.md 11, contract): every refusal via resolve and via the CLI, and the accepted forms."""
+"""Config (docs/ARCHITECTURE.md, "Config": a contract): every refusal via resolve and via the CLI, and the accepted forms."""
 
 from __future__ import annotations
 
 import pytest
 
+from common.campaign.runner import default_experiments_dir
 from common.contract.configfile import load
 from common.errors import ConfigError
 from common.model.config import DEFAULTS, resolve
@@ -196,3 +197,17 @@ def test_toml_file_with_duplicate_searcher_ids(cli, tmp_path):
         load(path)
     code, _, err = cli("sim", "--config", str(path))
     assert code == 2 and err.count("\n") == 1 and "searchers.each[1].id" in err
+
+
+def test_a_campaign_file_of_one_scenario_is_that_scenarios_config(cli, tmp_path):
+    e1 = default_experiments_dir() / "E1.toml"
+    config = load(e1)
+    assert (config["grid"], config["searchers"][0]["pf"], config["target_policy"]) == ([10, 10], 0.1, "learned")
+    assert load(e1, overrides=["max_steps=7"])["max_steps"] == 7
+
+
+def test_a_campaign_file_of_several_scenarios_is_refused_in_one_line(cli, tmp_path):
+    with pytest.raises(ConfigError, match=r"E2.toml is a campaign file with 9 scenarios .*run `mts campaign E2`"):
+        load(default_experiments_dir() / "E2.toml")
+    code, _, err = cli("sim", "--config", str(default_experiments_dir() / "E2.toml"), "--out", str(tmp_path / "x"))
+    assert code == 2 and err.count("\n") == 1 and "mts campaign E2" in err

@@ -122,7 +122,8 @@ def test_cli_human_output(cli):
     assert "0.1" in out and "eq_supermartingale holds:           True" in out
     assert "alpha-detectable (sufficient test): True" in out
     assert "Corollary" not in out  # only shown for p_f = 0
-    code, out, _ = cli("detectability", "--pd", "0.7", "--pf", "0", "--lam", "1", "--cells", "5", "--rho", "0.5", "--alpha", "0.9")
+    code, out, _ = cli("detectability", "--pd", "0.7", "--pf", "0", "--lam", "1", "--cells", "5", "--rho", "0.5",
+                       "--alpha", "0.9")
     assert code == 0 and "Corollary (p_f = 0, C > 1):         True" in out
     assert "-0" not in out
 

@@ -1,4 +1,5 @@
-"""Determinism (DESIGN.md 4, contract): the RNG stream layout, and same seed -> byte-identical trace steps."""
+"""Determinism (docs/ARCHITECTURE.md, "Determinism": a contract): the RNG stream layout, and same seed ->
+byte-identical trace steps."""
 
 from __future__ import annotations
 

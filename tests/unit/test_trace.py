@@ -1,4 +1,5 @@
-"""Trace format (DESIGN.md 5, contract): header, step and end records, summary.json; and their consistency."""
+"""Trace format (docs/ARCHITECTURE.md, "Trace": a contract): header, step and end records, summary.json; and
+their consistency."""
 
 from __future__ import annotations
 
@@ -54,7 +55,7 @@ def test_header_record(run):
     cfg, out, _ = run
     header, _, _ = read_trace(out / "trace.jsonl")
     assert header["type"] == "header" and header["version"] == 1
-    assert HEADER_CONFIG_KEYS <= set(header["config"])
+    assert set(header["config"]) >= HEADER_CONFIG_KEYS
     assert header["config"] == cfg  # every resolved parameter
     c = header["config"]
     assert c["grid"] == [4, 5] and isinstance(c["alpha"], float) and isinstance(c["seed"], int)
@@ -68,7 +69,7 @@ def test_step_records(run):
     size = 2 * cfg["target_mobility"] + 1
     assert [s["t"] for s in steps] == list(range(len(steps)))
     for step in steps:
-        assert STEP_KEYS <= set(step), STEP_KEYS - set(step)
+        assert set(step) >= STEP_KEYS, STEP_KEYS - set(step)
         assert type(step["t"]) is int and is_cell(step["target"], shape)
         assert is_grid(step["prior"], shape) and is_grid(step["posterior"], shape)
         pi = np.array(step["pi_next"])
@@ -83,7 +84,7 @@ def test_step_records(run):
                 isinstance(o, list) and len(o) == 3 and all(type(v) is int for v in o) and o[2] in (0, 1)
                 for o in s["obs"]
             )
-    assert END_KEYS == set(end)
+    assert set(end) == END_KEYS
 
 
 def test_steps_follow_the_model(run):

@@ -1,0 +1,268 @@
+"""The roles' protocol logic in one process, on a FakeNode (docs/ARCHITECTURE.md, "The role shell").
+
+The server, a searcher and the target are built exactly as their processes build
+them, on a :class:`common.net.fake.FakeNode` instead of a zenoh session; the tests
+feed them typed events and read what they sent. The peers are played by the test,
+with the same models ``mts sim`` steps, so what a role sends can be checked against
+the in-process model value for value.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.contract.keys import Keys
+from common.contract.messages import (
+    Belief,
+    Coverage,
+    JoinReply,
+    JoinRequest,
+    Report,
+    SenseQuery,
+    SenseReply,
+    Stop,
+    Truth,
+)
+from common.contract.trace import dumps, read_trace
+from common.model.agents import SearcherModel, ServerModel, TargetModel, initial_positions
+from common.model.geometry import coverage_cells
+from common.model.rng import streams
+from common.model.strategies import uniform_strategy
+from common.net.fake import FakeNode
+from searcher.main import Searcher
+from server.main import Server
+from target.main import Target
+
+RUN = "unit"
+
+
+@pytest.fixture
+def config(tiny_config):
+    return tiny_config("max_steps=4", "network.deadline_ms=40", 'target_policy="random"')
+
+
+def belief_for(config, t: int, *, members=None, positions=None, prior=None) -> Belief:
+    ids = [s["id"] for s in config["searchers"]]
+    start = initial_positions(config)
+    members = tuple(ids if members is None else members)
+    return Belief(t=t, prior=np.full(tuple(config["grid"]), 0.5) if prior is None else prior,
+                  pi=uniform_strategy(config["target_mobility"]), deadline_ms=config["network"]["deadline_ms"],
+                  members=members, positions=tuple((j, *start[j]) for j in members) if positions is None
+                  else positions)
+
+
+# ------------------------------------------------------------------ the server
+
+def _server(config, value, tmp_path, node):
+    return Server(node, config, value, tmp_path, status=False)
+
+
+def test_the_server_hands_out_the_config_and_refuses_what_it_must(config, value_for, tmp_path):
+    node = FakeNode(Keys(RUN), name="server")
+    server = _server(config, value_for(config), tmp_path, node)
+    ok = node.deliver_request("join", JoinRequest(role="searcher", id=1))
+    unknown = node.deliver_request("join", JoinRequest(role="searcher", id=7))
+    broken = node.deliver_request("join", b"\x93not a map")
+    while not node.inbox.empty():
+        server.handle(node.next_event(0))
+    [(key, payload)] = ok.oks
+    reply = JoinReply.from_msgpack(payload)
+    assert (key, reply.role, reply.id, reply.config) == (node.keys.join, "searcher", 1, config)
+    assert (reply.pd, reply.pf) == (config["searchers"][1]["pd"], config["searchers"][1]["pf"])
+    assert unknown.oks == [] and "not in the run's config" in unknown.errors[0]
+    assert broken.oks == [] and broken.errors and node.counts["rejected"] == 1
+    assert ok.finalized and unknown.finalized and broken.finalized  # nobody waits for a timeout
+
+
+def test_the_server_rejects_counts_and_drops_bad_reports(config, value_for, tmp_path):
+    node = FakeNode(Keys(RUN), name="server")
+    server = _server(config, value_for(config), tmp_path, node)
+    server.t = 0
+    start = initial_positions(config)
+    bits = (0,) * len(coverage_cells(start[0], config["sensing_radius"], tuple(config["grid"])))
+    good = Report(t=0, id=0, pos=start[0], bits=bits)
+    node.deliver_sample("report", node.keys.report(1), good)  # searcher 0's report on searcher 1's key
+    node.deliver_sample("report", node.keys.report(0), Report(t=3, id=0, pos=start[0], bits=bits))  # later step
+    node.deliver_sample("report", node.keys.report(0), Report(t=0, id=0, pos=start[0], bits=bits[:-1]))  # cells
+    node.deliver_sample("report", node.keys.report(0), good)
+    node.deliver_sample("report", node.keys.report(0), good)  # again
+    while not node.inbox.empty():
+        server.handle(node.next_event(0))
+    assert server.reports == {0: good}
+    assert node.counts["rejected"] == 3 and node.counts["dropped"] == 1 and node.counts["received"] == 5
+    server.t = 1
+    node.deliver_sample("report", node.keys.report(0), good)  # step 0 is over
+    server.handle(node.next_event(0))
+    assert node.counts["late"] == 1
+
+
+def _play_peers(config, node: FakeNode, *, silent: set[int] = frozenset()):
+    """The searchers and the target as ``mts sim`` steps them, answering each broadcast on ``node``."""
+    ids = [s["id"] for s in config["searchers"]]
+    rngs = streams(config["seed"], ids)
+    searchers = {i: SearcherModel(config=config, searcher_id=i, policy_rng=rngs.searcher_policy[i],
+                                  sensor_rng=rngs.searcher_sensor[i]) for i in ids}
+    target = TargetModel(config=config, start_rng=rngs.target_start, policy_rng=rngs.target_policy, value=None)
+    sent: dict[int, dict[int, tuple]] = {}
+
+    def on_send(key: str, payload: bytes) -> None:
+        if key == node.keys.stop:  # the peers go, as processes do on the server's Stop
+            for i in ids:
+                node.deliver_alive("searcher", i, alive=False)
+            node.deliver_alive("target", alive=False)
+        if key != node.keys.belief:
+            return
+        belief = Belief.from_msgpack(payload)
+        t = belief.t
+        if t > 0:
+            others = {i: searchers[i].position for i in ids}
+            for i in ids:
+                searchers[i].begin_step(prior=belief.prior, pi=belief.pi,
+                                        others_prev={j: p for j, p in others.items() if j != i})
+                searchers[i].commit(searchers[i].propose({j: p for j, p in others.items() if j != i}))
+            target.move(prior=belief.prior, searchers_prev=list(others.values()))
+        node.deliver_sample("truth", node.keys.truth, Truth(t=t, pos=target.position))
+        sent[t] = {}
+        for i in ids:
+            bits = tuple(searchers[i].sense(target.presence(searchers[i].coverage())))
+            sent[t][i] = (searchers[i].position, bits)
+            if i not in silent:
+                node.deliver_sample("report", node.keys.report(i), Report(t=t, id=i, pos=searchers[i].position,
+                                                                             bits=bits))
+
+    node.on_send = on_send
+    for i in ids:
+        node.deliver_alive("searcher", i)
+    node.deliver_alive("target")
+    return sent
+
+
+def test_a_server_step_is_the_models_step(config, value_for, tmp_path):
+    """The server's trace, fed the reports of ``mts sim``'s models, is ServerModel's records line for line."""
+    value = value_for(config)
+    node = FakeNode(Keys(RUN), name="server")
+    sent = _play_peers(config, node)
+    result = _server(config, value, tmp_path, node).run()
+    header, steps, end = read_trace(tmp_path / "trace.jsonl")
+    assert header["mode"] == "run" and header["config"] == config
+    model = ServerModel(config=config, value=value)
+    expected = [model.step(t=t, reports={i: (pos, list(bits)) for i, (pos, bits) in sent[t].items()},
+                           target=tuple(steps[t]["target"])) for t in range(len(steps))]
+    assert [dumps(s) for s in steps] == [dumps(e) for e in expected]
+    assert len(steps) == config["max_steps"] and result["steps"] == config["max_steps"]
+    beliefs = node.sent_messages(node.keys.belief, Belief)
+    assert [b.t for b in beliefs] == list(range(config["max_steps"]))  # b(0) .. b(T-1), once each
+    assert node.sent_messages(node.keys.stop, Stop)[0].reason == "max_steps"
+    assert end["steps"] == config["max_steps"]
+
+
+def test_a_missing_report_is_missing_evidence_at_the_deadline(config, value_for, tmp_path):
+    node = FakeNode(Keys(RUN), name="server")
+    _play_peers(config, node, silent={1})
+    _server(config, value_for(config), tmp_path, node).run()
+    _, steps, _ = read_trace(tmp_path / "trace.jsonl")
+    for step in steps:
+        obs = {s["id"]: s["obs"] for s in step["searchers"]}
+        assert obs[1] is None and obs[0] is not None
+
+
+# ------------------------------------------------------------------ a searcher
+
+def _searcher(config, node, sid=0):
+    return Searcher(node, config, sid)
+
+
+def _presence_answer(config, target_cell):
+    def answer(key, message):
+        assert isinstance(message, SenseQuery)
+        presence = tuple(int(tuple(c) == target_cell) for c in message.cells)
+        return [SenseReply(t=message.t, id=message.id, presence=presence).to_msgpack()], []
+    return answer
+
+
+def test_a_searcher_senses_reports_and_publishes_its_coverage(config):
+    node = FakeNode(Keys(RUN), name="searcher 0", answer=_presence_answer(config, (0, 0)))
+    searcher = _searcher(config, node)
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("stop", node.keys.stop, Stop(t=0, reason="max_steps"))
+    searcher.run()
+    rngs = streams(config["seed"], [s["id"] for s in config["searchers"]])
+    model = SearcherModel(config=config, searcher_id=0, policy_rng=rngs.searcher_policy[0],
+                          sensor_rng=rngs.searcher_sensor[0])
+    expected_bits = model.sense([int(tuple(c) == (0, 0)) for c in model.coverage()])
+    [(key, query)] = node.asked
+    assert key == node.keys.sense and query.cells == tuple(model.coverage())
+    [report] = node.sent_messages(node.keys.report(0), Report)
+    assert (report.t, report.pos, list(report.bits)) == (0, model.position, expected_bits)
+    [coverage] = node.sent_messages(node.keys.coverage(0), Coverage)
+    assert (coverage.t, coverage.pos, coverage.round) == (0, model.position, config["negotiation_rounds"])
+
+
+def test_a_resent_broadcast_gets_the_cached_report(config):
+    node = FakeNode(Keys(RUN), name="searcher 0", answer=_presence_answer(config, (4, 4)))
+    searcher = _searcher(config, node)
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("stop", node.keys.stop, Stop(t=0, reason="max_steps"))
+    searcher.run()
+    first, again = node.sent_messages(node.keys.report(0), Report)
+    assert first == again and len(node.asked) == 1  # asked the target once, answered the server twice
+    assert node.counts["dropped"] == 1
+
+
+def test_a_searcher_rejects_what_it_must(config):
+    node = FakeNode(Keys(RUN), name="searcher 0")
+    searcher = _searcher(config, node)
+    start = initial_positions(config)
+    node.deliver_sample("coverage", node.keys.coverage(0), Coverage(t=0, id=0, round=0, pos=start[0]))  # its own key
+    node.deliver_sample("coverage", node.keys.coverage(1), Coverage(t=0, id=2, round=0, pos=start[2]))  # key != id
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0, prior=np.full((3, 3), 0.5)))  # wrong grid
+    node.deliver_sample("belief", node.keys.belief, b"\xc1")  # not msgpack
+    while not node.inbox.empty():
+        searcher.handle(node.next_event(0))
+    assert node.counts["rejected"] == 4 and not searcher.beliefs and not searcher.buffer
+
+
+# ------------------------------------------------------------------ the target
+
+def _target(config, node):
+    return Target(node, config)
+
+
+def test_the_target_moves_tells_the_truth_and_answers_presence(config):
+    node = FakeNode(Keys(RUN), name="target")
+    target = _target(config, node)
+    cells = tuple(coverage_cells((2, 2), config["sensing_radius"], tuple(config["grid"])))
+    early = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(2, 2), cells=cells))  # before b(0)
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    again = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(2, 2), cells=cells))
+    while not node.inbox.empty():
+        target.handle(node.next_event(0))
+    rngs = streams(config["seed"], [s["id"] for s in config["searchers"]])
+    model = TargetModel(config=config, start_rng=rngs.target_start, policy_rng=rngs.target_policy, value=None)
+    [truth] = node.sent_messages(node.keys.truth, Truth)
+    assert (truth.t, truth.pos) == (0, model.position)
+    expected = tuple(model.presence(cells))
+    for query in (early, again):  # the early one was held until the move, the repeated one cached
+        [(key, payload)] = query.oks
+        assert key == node.keys.sense and SenseReply.from_msgpack(payload).presence == expected
+        assert query.finalized
+    assert node.counts["dropped"] == 1
+
+
+def test_the_target_refuses_a_bad_or_stale_query(config):
+    node = FakeNode(Keys(RUN), name="target")
+    target = _target(config, node)
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    target.handle(node.next_event(0))
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 1))
+    target.handle(node.next_event(0))
+    square = tuple(coverage_cells((2, 2), config["sensing_radius"], tuple(config["grid"])))
+    stale = node.deliver_request("sense", SenseQuery(t=0, id=1, pos=(2, 2), cells=square))  # step 0 is over
+    wrong = node.deliver_request("sense", SenseQuery(t=1, id=1, pos=(2, 2), cells=square[:2]))  # not the square
+    while not node.inbox.empty():
+        target.handle(node.next_event(0))
+    assert stale.oks == [] and "is over" in stale.errors[0]
+    assert wrong.oks == [] and wrong.errors and node.counts["rejected"] == 1
+    assert node.counts["late"] == 1
