@@ -12,8 +12,9 @@ docs/ARCHITECTURE.md, "Code map", says what each holds):
 - :mod:`common.campaign`: the paper's experiments as Monte Carlo campaigns, their statistics and report.
 - :mod:`common.cli`: the ``mts`` command line.
 
-The role packages ``server``, ``searcher`` and ``target`` sit below all of these and
-import none of each other; ``common`` never imports them.
+The role packages ``server``, ``searcher`` and ``target`` sit between the runtime and the
+campaign layers and import none of each other; ``common`` never imports them (the launcher
+starts them by command).
 """
 
 __version__ = "0.1.0"

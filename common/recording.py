@@ -1,5 +1,8 @@
 """Rerun recordings of a run (docs/ARCHITECTURE.md, "Recording"): an edge module, the only one that imports rerun.
 
+It may import :mod:`common.errors`, :mod:`common.model` and :mod:`common.contract`; never zenoh
+(:mod:`common.net` is the other edge, at the same layer).
+
 Each process of a run owns one :class:`Recorder`, which streams what that
 process knows into its own ``.rrd`` file (no whole-run buffer: memory stays
 bounded), under the run's shared recording id, so that the viewer, or

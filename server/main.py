@@ -79,6 +79,7 @@ class Server:
         self.alive: set[int] = set()
         self.lost: set[int] = set()
         self.handed: set[int] = set()
+        self.askers: dict[int, str] = {}  # searcher id -> the asker token of the process it was handed to
         self.rejoining: set[int] = set()  # lost searchers the server let join again (a restarted process)
         self.back: set[int] = set()  # ... whose token is back: counted again from the next broadcast
         self.target_alive = False
@@ -215,7 +216,10 @@ class Server:
             node.reply(query, self.keys.join, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
             return
         sid = request.id
-        if sid is None:
+        again = request.asker is not None and request.asker in self.askers.values()
+        if sid is None and again:  # asked again (the first answer came too late): the id it was handed
+            sid = next(j for j, asker in self.askers.items() if asker == request.asker)
+        elif sid is None:
             free = [j for j in self.ids if j not in self.handed and j not in self.alive and j not in self.lost]
             if not free:
                 node.reply_error(query, "no free searcher id in this run")
@@ -226,10 +230,14 @@ class Server:
             return
         if self.t >= 0 and sid in self.lost and sid not in self.back:
             self.rejoining.add(sid)  # a searcher that went away joins again (restarted from its checkpoint)
+        elif again and self.askers.get(sid) == request.asker:
+            pass  # the same process asking again for the id it was handed: the same answer (idempotent)
         elif sid in self.handed or sid in self.alive or sid in self.lost or self.t >= 0:
             node.reply_error(query, f"searcher {sid} cannot join now (taken, lost, or the run has started)")
             return
         self.handed.add(sid)
+        if request.asker is not None:
+            self.askers[sid] = request.asker
         pd, pf = self.sensors[sid]
         node.reply(query, self.keys.join, JoinReply(role="searcher", id=sid, config=self.config, pd=pd, pf=pf))
 

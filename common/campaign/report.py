@@ -59,7 +59,7 @@ REASONS = {
     "E3.variance": "With few detected runs the IQR is itself noisy; see the counts in the table.",
     "E3.low_fails": "The rule needs every cell's entropy below alpha and one cell above 0.5; how often that happens "
                     "depends on our Phase 1 target and on the belief cap at 1 and boundary renormalisation of the "
-                    "prediction (README: modelling choices), which the paper does not specify.",
+                    "prediction (docs/modelling.md), which the paper does not specify.",
     "E4.m2_fails": "With fewer searchers the coverage probability rho drops (see the Theorem table); how far it "
                    "must drop before detection fails within 300 steps depends on the target's strategy family and "
                    "training, which the paper does not specify.",

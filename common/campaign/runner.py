@@ -110,7 +110,7 @@ def load_experiment(experiment_id: str, *, directory: Path | None = None, extra:
     directory = Path(directory) if directory else default_experiments_dir()
     path = directory / f"{experiment_id}.toml"
     if not path.exists():
-        raise ConfigError(f"experiment file not found: {path} (give the folder with --experiments DIR)")
+        raise ConfigError(f"experiment file not found: {path} (give the folder with --experiments-dir DIR)")
     raw = configfile.load_file(path)
     meta = raw.get("experiment", {})
     bad = sorted(set(meta) - _EXPERIMENT_KEYS)

@@ -31,7 +31,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="run on the Dask distributed scheduler at ADDRESS (needs the dask extra)")
     parser.add_argument("--experiments-dir", metavar="DIR", default=None,
-                        help="folder of E1.toml .. E4.toml (default: experiments/ of the source tree)")
+                        help="folder of E1.toml .. E4.toml (default: the ones shipped in the package, "
+                             "common/campaign/experiments/)")
     parser.add_argument("--no-figures", action="store_true", help="skip figures and report (runs only)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no messages")
     add_config_args(parser)

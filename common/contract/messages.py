@@ -269,17 +269,26 @@ class Truth(Message):
 
 @dataclass(frozen=True)
 class JoinRequest(Message):
-    """``control/join`` query: a role asks for the run config (``id`` None: hand me one)."""
+    """``control/join`` query: a role asks for the run config (``id`` None: hand me one).
+
+    Added field: ``asker``, a random token of the asking process (None from older
+    clients), so that a process asking again, after its first answer came too late,
+    gets the same answer instead of being refused as a second claim on its id.
+    """
 
     KIND: ClassVar[str] = "join"
     role: str
     id: int | None
+    asker: str | None = None
 
     @classmethod
     def _decode(cls, m: dict) -> JoinRequest:
         role = _str(m, "role", ("searcher", "target"))
         sid = None if m.get("id") is None else _int(m, "id", 0, _MAX_ID)
-        return cls(role=role, id=sid)
+        asker = m.get("asker")
+        if asker is not None and not (isinstance(asker, str) and 0 < len(asker) <= 64):
+            raise DecodeError("field 'asker': expected a string of 1 to 64 characters")
+        return cls(role=role, id=sid, asker=asker)
 
 
 @dataclass(frozen=True, eq=False)

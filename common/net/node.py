@@ -21,6 +21,7 @@ import queue
 import re
 import sys
 import time
+import uuid
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -303,7 +304,7 @@ class Endpoint(ABC):
         ``patient``: a refusal is retried too, until ``timeout_s`` (a restarted process, whose
         previous incarnation the server may not have seen go yet)."""
         give_up = time.monotonic() + timeout_s
-        request = JoinRequest(role=role, id=node_id)
+        request = JoinRequest(role=role, id=node_id, asker=uuid.uuid4().hex)  # one asker for every retry
         while True:
             oks, errors = self.query(self.keys.join, request, timeout_s=max(1.0, min(5.0, timeout_s)))
             refusals = [e for e in errors if e != "Timeout"]

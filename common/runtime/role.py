@@ -169,7 +169,10 @@ class RoleProcess:
 
     @property
     def name(self) -> str:
-        return self.role if self.node_id is None else f"{self.role} {self.node_id}"
+        """``server``, ``target``, ``searcher <id>`` (``searcher ?`` until the server handed out its id)."""
+        if self.role != "searcher":
+            return self.role
+        return f"searcher {'?' if self.node_id is None else self.node_id}"
 
     def __enter__(self) -> RoleProcess:
         return self
@@ -204,12 +207,11 @@ class RoleProcess:
         args = self.args
         session = self._stack.enter_context(
             open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s))
-        self.node = Node(session, self.keys, name=self.name + ("" if self.role == "target" or
-                                                               self.node_id is not None else " ?"))
+        self.node = Node(session, self.keys, name=self.name)
         self.node.wait_server_s = args.wait_server_s
         reply = self.node.join(role=self.role, node_id=self.node_id, timeout_s=timeout_s,
                                patient=self.resume is not None)
-        if self.role != "target":
+        if self.role == "searcher":
             self.node_id = self.stats["id"] = reply.id
         self.node.name = self.name
         self.node.faults = load_faults(args.faults, seed=reply.config["seed"], name=self.name)

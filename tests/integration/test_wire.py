@@ -64,10 +64,18 @@ def test_belief_round_trip_is_bit_exact():
     SenseReply(t=2, id=0, presence=(0, 1)),
     Truth(t=9, pos=(2, 2)),
     JoinRequest(role="searcher", id=None),
+    JoinRequest(role="searcher", id=3, asker="5f0c2a"),
     Stop(t=4, reason="detected"),
 ])
 def test_round_trip(msg):
     assert type(msg).from_msgpack(msg.to_msgpack()) == msg
+
+
+@pytest.mark.parametrize("asker", ["", "x" * 65, 7, ["a"]])
+def test_a_join_request_with_a_bad_asker_is_refused(asker):
+    payload = msgpack.packb({"v": 1, "kind": "join", "role": "searcher", "id": 1, "asker": asker})
+    with pytest.raises(DecodeError, match="field 'asker'"):
+        JoinRequest.from_msgpack(payload)
 
 
 def test_join_reply_carries_the_resolved_config_and_the_sensor():

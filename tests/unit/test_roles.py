@@ -266,3 +266,21 @@ def test_the_target_refuses_a_bad_or_stale_query(config):
     assert stale.oks == [] and "is over" in stale.errors[0]
     assert wrong.oks == [] and wrong.errors and node.counts["rejected"] == 1
     assert node.counts["late"] == 1
+
+
+def test_a_join_asked_again_by_the_same_process_gets_the_same_answer(config, value_for, tmp_path):
+    """A join whose answer came after the asker's timeout is asked again: the same process (asker) gets the same
+    id again; another process asking for that id is still refused."""
+    node = FakeNode(Keys(RUN), name="server")
+    server = _server(config, value_for(config), tmp_path, node)
+    first = node.deliver_request("join", JoinRequest(role="searcher", id=None, asker="a"))
+    again = node.deliver_request("join", JoinRequest(role="searcher", id=None, asker="a"))
+    other = node.deliver_request("join", JoinRequest(role="searcher", id=None, asker="b"))
+    by_id = node.deliver_request("join", JoinRequest(role="searcher", id=1, asker="b"))
+    by_id_again = node.deliver_request("join", JoinRequest(role="searcher", id=1, asker="b"))
+    stolen = node.deliver_request("join", JoinRequest(role="searcher", id=0, asker="c"))
+    while not node.inbox.empty():
+        server.handle(node.next_event(0))
+    ids = [JoinReply.from_msgpack(q.oks[0][1]).id for q in (first, again, other, by_id, by_id_again)]
+    assert ids == [0, 0, 1, 1, 1]
+    assert stolen.oks == [] and "cannot join now" in stolen.errors[0]
