@@ -8,10 +8,13 @@ why both paths give byte-identical traces for one seed.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from common.errors import ModelError
 from common.model.belief import entropy, fuse_report_in_place, transition
+from common.model.config import TRUTH_STRATEGIES
 from common.model.detection import argmax_cell, detection, peak_cell
 from common.model.geometry import Position, coverage_cells, feasible_moves, start_positions, window
 from common.model.policies import (
@@ -27,7 +30,7 @@ from common.model.policies import (
 )
 from common.model.records import step_record
 from common.model.rng import get_state, set_state
-from common.model.strategies import sample_move, uniform_strategy
+from common.model.strategies import sample_move, strategy_family, uniform_strategy
 from common.model.target_learning import TargetValue
 
 
@@ -217,17 +220,36 @@ class ServerModel:
                 "obs": None if bits is None else [[r, c, int(o)] for (r, c), o in zip(cells, bits)],
             })
         cell_entropy = entropy(post)
-        detected, _ = detection(post, self.config["alpha"], cell_entropy=cell_entropy)
-        k = self.value.choose(post)
-        pi_next = self.value.pis[k]
+        detected, _ = detection(post, self.config["alpha"], rule=self.config["detection_rule"],
+                                cell_entropy=cell_entropy)
+        pi_name, pi_next = self.predict_with(post)
         record = step_record(
             t=t, searchers=entries, target=target, prior=self.prior, posterior=post, pi_next=pi_next,
             entropy=float(cell_entropy.sum()), max_cell_entropy=float(cell_entropy.max()),
-            peak=peak_cell(post), detected=detected, argmax=list(argmax_cell(post)), pi_name=self.value.names[k],
+            peak=peak_cell(post), detected=detected, argmax=list(argmax_cell(post)), pi_name=pi_name,
         )
         self.prior = transition(post, pi_next)
-        self.pi, self.pi_name = pi_next, self.value.names[k]
+        self.pi, self.pi_name = pi_next, pi_name
         return record
+
+    def predict_with(self, posterior: np.ndarray) -> tuple[str, np.ndarray]:
+        """The strategy ``pi_next`` the server predicts ``b(t+1) = T(b~(t), pi_next)`` with, and its name.
+
+        ``prediction = "learned"``: Algorithm 1's choice on ``b~(t)`` (:meth:`TargetValue.choose`);
+        ``"truth"``: the strategy the target really plays (the uniform walk of the ``random`` target;
+        config validation refuses it for the others); else the named strategy of the family, every step.
+        """
+        mode = self.config["prediction"]
+        if mode == "learned":
+            k = self.value.choose(posterior)
+            return self.value.names[k], self.value.pis[k]
+        name = TRUTH_STRATEGIES[self.config["target_policy"]] if mode == "truth" else mode
+        return name, self._family[name]
+
+    @cached_property
+    def _family(self) -> dict[str, np.ndarray]:
+        names, pis = strategy_family(self.config["target_mobility"])
+        return dict(zip(names, pis))
 
     def state(self) -> dict:
         return {"prior": self.prior.tolist(), "pi": self.pi.tolist(), "pi_name": self.pi_name}

@@ -18,9 +18,15 @@ import tomllib
 from typing import Any
 
 from common.errors import ConfigError
+from common.model.strategies import strategy_family
 
 SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage")
 TARGET_POLICIES = ("learned", "random", "max_distance")
+DETECTION_RULES = ("max_cell", "total", "non_peak")  # common.model.detection.detection
+# prediction: "learned" (Algorithm 1), "truth" (the target's own strategy: an oracle bound), or the name of one
+# strategy of the family (common.model.strategies.strategy_family), used every step
+PREDICTIONS = ("learned", "truth")
+TRUTH_STRATEGIES = {"random": "uniform"}  # target_policy -> the family's strategy it plays, where one is defined
 
 DEFAULTS: dict[str, Any] = {
     "grid": [10, 10],
@@ -37,6 +43,8 @@ DEFAULTS: dict[str, Any] = {
     "epsilon": 0.05,
     "xi": 0.5,
     "negotiation_rounds": 0,
+    "detection_rule": "max_cell",
+    "prediction": "learned",
     "searchers": {"count": 3, "pd": 0.8, "pf": 0.1},
     "lookahead": {"max_outcomes": 4096, "mc_samples": 512},
     "training": {
@@ -201,6 +209,16 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
     cfg["epsilon"] = _prob("epsilon", cfg["epsilon"])
     cfg["xi"] = _prob("xi", cfg["xi"], open_high=True)
     cfg["negotiation_rounds"] = _int("negotiation_rounds", cfg["negotiation_rounds"], 0)
+    if cfg["detection_rule"] not in DETECTION_RULES:
+        raise _fail("detection_rule", cfg["detection_rule"], f"must be one of {', '.join(DETECTION_RULES)}")
+    names = strategy_family(cfg["target_mobility"])[0]
+    if cfg["prediction"] not in (*PREDICTIONS, *names):
+        raise _fail("prediction", cfg["prediction"],
+                    f"must be learned, truth, or a strategy of the family ({', '.join(names)})")
+    if cfg["prediction"] == "truth" and cfg["target_policy"] not in TRUTH_STRATEGIES:
+        raise _fail("prediction", "truth", f"the target's own strategy is defined only for target_policy "
+                    f"{' or '.join(TRUTH_STRATEGIES)}: the learned target's depends on the predicted belief itself, "
+                    "the max_distance target's on its cell and the searchers'")
 
     ib = cfg["initial_belief"]
     if isinstance(ib, list):

@@ -1,7 +1,8 @@
 """Detection rule, detectability criteria and the empirical coverage probability.
 
 - Definition (detection threshold): ``max_a h(b~_a) <= alpha`` and exactly one
-  cell with ``b~_a > 0.5``.
+  cell with ``b~_a > 0.5`` (rule ``max_cell``, the paper's definition); the other
+  readings of the paper's text are rules too (``total``, ``non_peak``: :func:`detection`).
 - Theorem homogeneous (``eq_supermartingale``) and Corollary no false alarm.
 """
 
@@ -16,15 +17,33 @@ from common.model.belief import entropy
 from common.model.geometry import coverage_mask
 
 
-def detection(posterior: np.ndarray, alpha: float, *, cell_entropy: np.ndarray | None = None,
-              ) -> tuple[bool, tuple[int, int] | None]:
+def detection(posterior: np.ndarray, alpha: float, *, rule: str = "max_cell",
+              cell_entropy: np.ndarray | None = None) -> tuple[bool, tuple[int, int] | None]:
     """``(detected, peak)``: the alpha rule on ``b~``; ``peak`` is the unique cell above 0.5 if detected.
 
+    Every rule needs exactly one cell with ``b~_a > 0.5``; then, with ``h`` the binary entropy:
+
+    - ``max_cell`` (the paper's Definition detection threshold): ``max_a h(b~_a) <= alpha``;
+    - ``total`` (the E1 text, "the total entropy drops below alpha"): ``sum_a h(b~_a) <= alpha``;
+    - ``non_peak``: ``h(b~_a) <= alpha`` for every cell but that peak (the peak need only exceed 0.5).
+
+    ``total`` implies ``max_cell``, which implies ``non_peak``.
     ``cell_entropy``: ``entropy(posterior)`` if the caller has it already."""
     above = np.argwhere(posterior > 0.5)
+    if len(above) != 1:
+        return False, None
+    peak = (int(above[0][0]), int(above[0][1]))
     cell_entropy = entropy(posterior) if cell_entropy is None else cell_entropy
-    ok = float(np.max(cell_entropy)) <= alpha and len(above) == 1
-    return ok, (int(above[0][0]), int(above[0][1])) if ok else None
+    if rule == "max_cell":
+        ok = float(np.max(cell_entropy)) <= alpha
+    elif rule == "total":
+        ok = float(np.sum(cell_entropy)) <= alpha
+    elif rule == "non_peak":
+        others = np.delete(cell_entropy.ravel(), peak[0] * cell_entropy.shape[1] + peak[1])
+        ok = others.size == 0 or float(np.max(others)) <= alpha
+    else:
+        raise ModelError(f"unknown detection rule {rule!r}")
+    return ok, peak if ok else None
 
 
 def argmax_cell(posterior: np.ndarray) -> tuple[int, int]:

@@ -65,3 +65,40 @@ def test_argmax_ties_go_to_the_first_cell_in_row_major_order():
     b = grid(0.1, {(1, 3): 0.7, (2, 0): 0.7})
     assert argmax_cell(b) == (1, 3)
     assert peak_cell(b) == (1, 3)
+
+
+# ---- the readings of the rule (config key detection_rule)
+
+def test_the_three_rules_on_hand_computed_beliefs():
+    # peak 0.9 (h = 0.469), 15 cells at 0.01 (h = 0.0808 each): max 0.469, non-peak max 0.0808, total 1.68
+    b = grid(0.01, {(1, 2): 0.9})
+    h = entropy(b)
+    assert np.isclose(h.max(), 0.4690, atol=1e-4) and np.isclose(h.sum(), 0.4690 + 15 * 0.0808, atol=1e-3)
+    assert detection(b, 0.4, rule="max_cell") == (False, None)  # the peak itself is too uncertain
+    assert detection(b, 0.4, rule="non_peak") == (True, (1, 2))  # every other cell is within alpha
+    assert detection(b, 0.4, rule="total") == (False, None)
+    assert detection(b, 1.7, rule="total") == (True, (1, 2))
+    assert detection(b, 1.6, rule="total") == (False, None)
+
+
+def test_every_rule_needs_exactly_one_cell_above_half():
+    two = grid(0.0, {(0, 0): 0.999, (3, 3): 0.999})
+    none = grid(0.001, {})
+    for rule in ("max_cell", "total", "non_peak"):
+        assert detection(two, 100.0, rule=rule) == (False, None)
+        assert detection(none, 100.0, rule=rule) == (False, None)
+
+
+def test_total_implies_max_cell_implies_non_peak():
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        b = rng.random((3, 4)) ** 4
+        b[tuple(rng.integers(0, 3, 1)) + tuple(rng.integers(0, 4, 1))] = 0.5 + 0.5 * rng.random()
+        alpha = float(rng.uniform(0.05, 2.0))
+        total, max_cell, non_peak = (detection(b, alpha, rule=r)[0] for r in ("total", "max_cell", "non_peak"))
+        assert (not total or max_cell) and (not max_cell or non_peak)
+
+
+def test_a_single_cell_grid_has_no_other_cell():
+    assert detection(np.full((1, 1), 0.6), 0.01, rule="non_peak") == (True, (0, 0))
+    assert detection(np.full((1, 1), 0.6), 0.01, rule="max_cell") == (False, None)
