@@ -73,6 +73,21 @@ def group_stats(rows: Sequence[dict]) -> dict:
     }
 
 
+def reading_rows(rows: Sequence[dict], curves: dict, *, experiment: str, reading: tuple[str, float]) -> list[dict]:
+    """``rows`` (one scenario's runs) as scored for ``reading = (detection_rule, alpha)``: each row with the
+    ``detected_at`` and ``correct`` of that reading, from its curve line's ``readings``; rows without one are left
+    out. :func:`group_stats` of the result is the reading's cell of the table."""
+    rule, alpha = reading
+    out = []
+    for row in rows:
+        curve = curves.get((experiment, row["scenario"], row["run"]))
+        found = next((r for r in (curve or {}).get("readings", ())
+                      if r["detection_rule"] == rule and r["alpha"] == alpha), None)
+        if found is not None:
+            out.append({**row, "detected_at": found["detected_at"], "correct": found["correct"]})
+    return out
+
+
 def pooled_coverage(rows: Sequence[dict]) -> dict:
     """Step-weighted means over runs of the per-run ``rho``, ``C`` and ``lambda`` columns.
 

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from common import __version__
-from common.campaign.analysis import entropy_shape, evaluate_claims, group_stats, theorem_check
+from common.campaign.analysis import entropy_shape, evaluate_claims, group_stats, reading_rows, theorem_check
 from common.contract.trace import read_trace
 
 SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",
@@ -215,7 +215,7 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
             }
     claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
     text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
-                  out=store.out, wall_s=wall_s, notes=notes)
+                  out=store.out, wall_s=wall_s, notes=notes, curves=curves)
     path = store.out / "report.md"
     tmp = path.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
@@ -223,7 +223,35 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
     return path, pngs
 
 
-def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str]) -> str:
+def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
+    """Per experiment scored for several readings: each scenario under each (detection_rule, alpha)."""
+    L = []
+    for exp_id, exp in configs["experiments"].items():
+        readings = [tuple(r) for r in exp.get("readings", [])]
+        if not readings:
+            continue
+        L += ["", f"### {exp_id}: the same runs under each reading of the detection test", "",
+              "Each run went on after its own detection until every reading below had detected (or its step "
+              "limit), and is scored for the first step that meets each: what a run configured with that "
+              "`detection_rule` and `alpha` reports, from one set of runs.", ""]
+        rows = []
+        for name, sc in exp["scenarios"].items():
+            for rule, alpha in readings:
+                s = group_stats(reading_rows(selected[exp_id].get(name, []), curves, experiment=exp_id,
+                                             reading=(rule, alpha)))
+                if not s["runs"]:
+                    continue
+                rows.append([sc["label"], rule, f"{alpha:g}", s["runs"], f"{s['detected']} ({s['detection_rate']:.0%})",
+                             _fmt(s["median"]),
+                             "–" if s["false_detection_rate"] is None else
+                             f"{s['false_detections']} ({s['false_detection_rate']:.0%})"])
+        L += _table(["scenario", "rule", "alpha", "runs", "detected (rate)", "median step (detected)",
+                     "wrong cell (rate of detected)"], rows)
+    return L
+
+
+def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str],
+           curves: dict) -> str:
     total = sum(len(v) for exp in selected.values() for v in exp.values())
     run_s = sum(r["wall_s"] for exp in selected.values() for v in exp.values() for r in v)
     cpu_s = sum(r["cpu_s"] for exp in selected.values() for v in exp.values() for r in v)
@@ -287,6 +315,7 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
             ])
     L += _table(["exp", "scenario", "runs", "detected (rate)", "median step (detected)", "Q1 – Q3 (detected)",
                  "censored median", "false detections (rate of detected)", "mean CPU s / run"], rows)
+    L += _readings_section(configs, selected, curves)
     L += ["", "## Theorem homogeneous", "",
           "`eq_supermartingale`: lower = (1-d) p_f^l / (d p_d^l + (1-d) p_f^l) <= rho/C <= upper = "
           "rho d (1-p_f)^l / (d (1-p_d)^l + (1-d) (1-p_f)^l), with h(d) = alpha; and alpha >= h(rho/C). "

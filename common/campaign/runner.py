@@ -56,6 +56,7 @@ from common.contract.trace import dumps
 from common.errors import ConfigError, RunError
 from common.model import config as config_mod
 from common.model.detection import argmax_cell, empirical_rho
+from common.model.readings import ReadingScorer
 from common.model.records import header_record
 from common.model.sim import Simulation
 from common.model.target_learning import TargetValue, training_hash
@@ -70,7 +71,7 @@ CSV_COLUMNS = (
     "max_steps", "rho", "mean_cells", "mean_lambda", "training_hash", "monte_carlo",
 )
 
-_EXPERIMENT_KEYS = {"id", "title", "runs", "traces", "claim", "heatmap_steps"}
+_EXPERIMENT_KEYS = {"id", "title", "runs", "traces", "claim", "heatmap_steps", "readings"}
 
 
 def default_experiments_dir() -> Path:
@@ -102,6 +103,26 @@ class Experiment:
     claim: str
     heatmap_steps: tuple[int, ...]
     scenarios: tuple[Scenario, ...] = field(default_factory=tuple)
+    # (detection_rule, alpha) pairs every run is scored for: runs go on after their own detection until each
+    # reading has detected (or max_steps), and their curve lines carry the first step of each (model.readings)
+    readings: tuple[tuple[str, float], ...] = ()
+
+
+def _readings(spec, *, path: Path) -> tuple[tuple[str, float], ...]:
+    """``experiment.readings = {detection_rule = [...], alpha = [...]}``: every pair of the two lists."""
+    if spec is None:
+        return ()
+    if not isinstance(spec, dict) or set(spec) != {"detection_rule", "alpha"}:
+        raise ConfigError(f"{path}: experiment.readings must be a table with the lists detection_rule and alpha")
+    rules, alphas = spec["detection_rule"], spec["alpha"]
+    if not (isinstance(rules, list) and rules and all(r in config_mod.DETECTION_RULES for r in rules)):
+        raise ConfigError(f"{path}: experiment.readings.detection_rule = {rules!r}: must be a non-empty list of "
+                          f"{', '.join(config_mod.DETECTION_RULES)}")
+    if not (isinstance(alphas, list) and alphas and all(
+            isinstance(a, (int, float)) and not isinstance(a, bool) and 0 < a < 1 for a in alphas)):
+        raise ConfigError(f"{path}: experiment.readings.alpha = {alphas!r}: must be a non-empty list of numbers "
+                          "in (0, 1)")
+    return tuple((str(r), float(a)) for r in rules for a in alphas)
 
 
 def load_experiment(experiment_id: str, *, directory: Path | None = None, extra: dict | None = None,
@@ -121,6 +142,7 @@ def load_experiment(experiment_id: str, *, directory: Path | None = None, extra:
     runs = meta.get("runs", 100)
     if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
         raise ConfigError(f"{path}: experiment.runs = {runs!r}: must be an integer >= 1")
+    readings = _readings(meta.get("readings"), path=path)
     scenarios = []
     for name, label, table in configfile.scenario_configs(raw, path=path):
         try:
@@ -132,6 +154,7 @@ def load_experiment(experiment_id: str, *, directory: Path | None = None, extra:
         id=experiment_id, title=str(meta.get("title", experiment_id)), runs=runs,
         traces=bool(meta.get("traces", False)), claim=str(meta.get("claim", "")),
         heatmap_steps=tuple(int(x) for x in meta.get("heatmap_steps", (10, 30, 40))), scenarios=tuple(scenarios),
+        readings=readings,
     )
 
 
@@ -152,15 +175,18 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
     shape = tuple(config["grid"])
     warm_up()  # once per worker process; then a no-op
     sim = Simulation(config, value)
+    scorer = ReadingScorer(spec["readings"]) if spec.get("readings") else None
     keep = spec["keep_trace"]
     lines = [dumps(header_record(config, mode="sim", target_table=value.config_hash))] if keep else None
     entropy, max_h, hits, cover = [], [], [], []
     end = None
     start, cpu_start = time.perf_counter(), time.thread_time()  # this thread's CPU: right in threads too
-    for record in sim.records():
+    for record in sim.records(until=None if scorer is None else lambda r: scorer.done):
         if record["type"] == "end":
             end = record
         else:
+            if scorer is not None:
+                scorer.add(record)
             entropy.append(record["entropy"])
             max_h.append(record["max_cell_entropy"])
             arg = record.get("argmax") or list(argmax_cell(np.asarray(record["posterior"])))
@@ -188,6 +214,8 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
         "entropy": [round(x, 6) for x in entropy], "max_cell_entropy": [round(x, 6) for x in max_h],
         "hit": "".join("1" if h else "0" for h in hits),
     }
+    if scorer is not None:
+        curve["readings"] = scorer.results()
     summary = None
     if keep:
         summary = {
@@ -402,6 +430,7 @@ def register(store: Store, experiments: list[Experiment], *, runs: dict[str, int
         data["experiments"][exp.id] = {
             "title": exp.title, "claim": exp.claim, "runs": runs[exp.id],
             "traces": exp.traces or keep_traces, "heatmap_steps": list(exp.heatmap_steps),
+            "readings": [list(r) for r in exp.readings],
             "scenarios": {sc.name: {"label": sc.label, "training_hash": training_hash(sc.config),
                                     "config": _stored_config(sc.config)} for sc in exp.scenarios},
         }
@@ -451,7 +480,7 @@ def run_campaign(
                         continue
                     cfg = dict(sc.config, seed=run_seed(exp.id, k, campaign_seed=campaign_seed))
                     specs.append({"experiment": exp.id, "scenario": sc.name, "run": k, "config": cfg,
-                                  "keep_trace": exp.traces or keep_traces})
+                                  "keep_trace": exp.traces or keep_traces, "readings": list(exp.readings)})
         # The costly runs first (the lookahead, the longest limits), so the workers finish together.
         specs.sort(key=lambda sp: (sp["config"]["searcher_policy"] != "lookahead", -sp["config"]["max_steps"]))
         log(f"{len(done)} runs already in {store.results}, {len(specs)} to run on "

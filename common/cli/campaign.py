@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from common.campaign.runner import EXPERIMENT_IDS, run_campaign
+from common.campaign.runner import EXPERIMENT_IDS, default_experiments_dir, run_campaign
 from common.contract import configfile
 from common.errors import ConfigError, RunError
 from common.runtime.args import add_config_args
@@ -39,20 +39,26 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(handler=main)
 
 
-def _ids(names: list[str]) -> list[str]:
+def _ids(names: list[str], directory: Path) -> list[str]:
+    """The experiment ids asked for: the paper's (any case), ``all`` of them, or the stem of any experiment file
+    in ``directory`` (your own, with ``--experiments-dir``)."""
     out = []
     for name in names:
-        wanted = list(EXPERIMENT_IDS) if name.lower() == "all" else [name.upper()]
-        for e in wanted:
-            if e not in EXPERIMENT_IDS:
-                raise ConfigError(f"invalid experiment {name!r}: must be one of {', '.join(EXPERIMENT_IDS)} or all")
-            if e not in out:
-                out.append(e)
+        if name.lower() == "all":
+            wanted = list(EXPERIMENT_IDS)
+        elif name.upper() in EXPERIMENT_IDS:
+            wanted = [name.upper()]
+        elif (directory / f"{name}.toml").is_file():
+            wanted = [name]
+        else:
+            raise ConfigError(f"invalid experiment {name!r}: must be one of {', '.join(EXPERIMENT_IDS)}, all, or "
+                              f"an experiment file's name in {directory}")
+        out += [e for e in wanted if e not in out]
     return out
 
 
 def main(args: argparse.Namespace) -> int:
-    ids = _ids(args.experiments)
+    ids = _ids(args.experiments, Path(args.experiments_dir) if args.experiments_dir else default_experiments_dir())
     if args.runs is not None and args.runs < 1:
         raise ConfigError(f"invalid --runs {args.runs}: must be an integer >= 1")
     if args.jobs is not None and args.jobs < 1:

@@ -3,21 +3,23 @@
 A run config file holds the keys :func:`common.model.config.resolve` knows. A
 campaign (experiment) file, such as ``E1.toml``, holds ``[experiment]``, a
 shared ``[config]`` and ``[[scenario]]`` entries whose keys are merged over it
-(:func:`scenario_configs`). Given to a command that runs one config, a campaign
-file with one scenario is that scenario's config; one with several is refused
-in one line that says what to run instead.
+(:func:`scenario_configs`), and optionally a ``[sweep]`` of config keys: each
+scenario is then run for every combination of their values (a cartesian product).
+Given to a command that runs one config, a campaign file with one scenario is that
+scenario's config; one with several is refused in one line that says what to run instead.
 """
 
 from __future__ import annotations
 
 import copy
+import itertools
 import tomllib
 from pathlib import Path
 
 from common.errors import ConfigError
 from common.model.config import resolve
 
-CAMPAIGN_TABLES = ("experiment", "config", "scenario")
+CAMPAIGN_TABLES = ("experiment", "config", "scenario", "sweep")
 
 
 def load_file(path: str | Path) -> dict:
@@ -48,8 +50,34 @@ def is_campaign_file(raw: dict) -> bool:
     return "experiment" in raw or "scenario" in raw
 
 
+def set_key(table: dict, dotted: str, value) -> None:
+    """``table[a][b] = value`` for ``dotted = "a.b"`` (tables made as needed)."""
+    *path, last = dotted.split(".")
+    for part in path:
+        table = table.setdefault(part, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"cannot set {dotted}: {part} is not a table")
+    table[last] = value
+
+
+def sweep_combinations(raw: dict, *, path: str | Path) -> list[tuple[tuple[str, object], ...]]:
+    """The combinations of a campaign file's ``[sweep]`` (``key = [values]``), in file order; ``[()]`` without one."""
+    sweep = raw.get("sweep", {})
+    if not isinstance(sweep, dict):
+        raise ConfigError(f"{path}: sweep must be a table of config keys and lists of values")
+    for key, values in sweep.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{path}: sweep.{key} = {values!r}: must be a non-empty list of values")
+    return [tuple(zip(sweep, combo)) for combo in itertools.product(*sweep.values())]
+
+
+def _value_text(value) -> str:
+    return value if isinstance(value, str) else repr(value)
+
+
 def scenario_configs(raw: dict, *, path: str | Path) -> list[tuple[str, str, dict]]:
-    """``(name, label, unresolved config)`` of every ``[[scenario]]`` of a campaign file, in file order."""
+    """``(name, label, unresolved config)`` of every ``[[scenario]]`` of a campaign file, in file order;
+    with a ``[sweep]``, every scenario once per combination, named ``scenario[key=value,...]``."""
     unknown = sorted(set(raw) - set(CAMPAIGN_TABLES))
     if unknown:
         raise ConfigError(f"{path}: unknown table {unknown[0]!r}; allowed: {', '.join(CAMPAIGN_TABLES)}")
@@ -63,7 +91,13 @@ def scenario_configs(raw: dict, *, path: str | Path) -> list[tuple[str, str, dic
             raise ConfigError(f"{path}: scenario[{n}].name = {name!r}: must be a unique non-empty name without '/'")
         names.add(name)
         own = {k: v for k, v in entry.items() if k not in ("name", "label")}
-        out.append((name, str(entry.get("label", name)), deep_merge(raw.get("config", {}), own)))
+        label = str(entry.get("label", name))
+        for combo in sweep_combinations(raw, path=path):
+            table = deep_merge(raw.get("config", {}), own)
+            for key, value in combo:
+                set_key(table, key, copy.deepcopy(value))
+            tag = ",".join(f"{key}={_value_text(value)}" for key, value in combo)
+            out.append((f"{name}[{tag}]" if tag else name, f"{label} [{tag}]" if tag else label, table))
     return out
 
 

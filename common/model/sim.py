@@ -9,7 +9,7 @@ detection or after ``max_steps`` steps.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 from common.model.agents import SearcherModel, ServerModel, TargetModel
 from common.model.records import end_record
@@ -55,8 +55,15 @@ class Simulation:
             reports[sid] = (s.position, s.sense(self.target.presence(cells)))
         return self.server.step(t=t, reports=reports, target=self.target.position)
 
-    def records(self) -> Iterator[dict]:
-        """Yield every step record, then the end record."""
+    def records(self, *, until: Callable[[dict], bool] | None = None) -> Iterator[dict]:
+        """Yield every step record, then the end record.
+
+        The run stops after the step whose record ``until`` holds for (default: the
+        first detection), or at ``max_steps``. Going on past the detection changes
+        nothing before it: no model reads ``alpha`` or the rule but the server's
+        detection test, so one run that goes on can be scored for several readings
+        (:mod:`common.model.readings`). The end record names the first detection.
+        """
         detected_at = correct = None
         t = -1
         for t in range(self.config["max_steps"]):
@@ -64,7 +71,8 @@ class Simulation:
                 self.move()
             record = self.sense_and_fuse(t)
             yield record
-            if record["detected"]:
+            if record["detected"] and detected_at is None:
                 detected_at, correct = t, record["peak"] == record["target"]
+            if record["detected"] if until is None else until(record):
                 break
         yield end_record(steps=t + 1, detected_at=detected_at, correct=correct)

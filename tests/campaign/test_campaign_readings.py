@@ -1,0 +1,109 @@
+"""A campaign of one's own: a [sweep] of config keys and runs scored for many readings of the detection test."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from common.campaign.runner import load_experiment, run_campaign
+from common.contract import configfile
+from common.errors import ConfigError
+from common.model.sim import Simulation
+from common.runtime.tables import target_value
+
+EXPERIMENT = """
+[experiment]
+id = "S1"
+title = "a sweep with readings"
+runs = 3
+readings = { detection_rule = ["max_cell", "total", "non_peak"], alpha = [0.4, 0.8] }
+
+[config]
+grid = [5, 5]
+max_steps = 40
+searcher_policy = "greedy"
+training = { episodes = 2, steps = 4, belief_points = 5 }
+
+[sweep]
+"searchers.count" = [2, 3]
+"searchers.pf" = [0.1, 0.3]
+
+[[scenario]]
+name = "random"
+target_policy = "random"
+"""
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    d = tmp_path_factory.mktemp("experiments")
+    (d / "S1.toml").write_text(EXPERIMENT)
+    return d
+
+
+def test_a_sweep_is_the_cartesian_product_of_its_values(folder):
+    exp = load_experiment("S1", directory=folder)
+    names = [s.name for s in exp.scenarios]
+    assert names == ["random[searchers.count=2,searchers.pf=0.1]", "random[searchers.count=2,searchers.pf=0.3]",
+                     "random[searchers.count=3,searchers.pf=0.1]", "random[searchers.count=3,searchers.pf=0.3]"]
+    teams = [(len(s.config["searchers"]), s.config["searchers"][0]["pf"]) for s in exp.scenarios]
+    assert teams == [(2, 0.1), (2, 0.3), (3, 0.1), (3, 0.3)]
+    assert len(exp.readings) == 6 and ("non_peak", 0.8) in exp.readings
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (('alpha = [0.4, 0.8]', 'alpha = [1.4]'), r"experiment.readings.alpha = \[1.4\]"),
+    (('"max_cell", "total"', '"max_cell", "sum"'), r"experiment.readings.detection_rule"),
+    (('"searchers.pf" = [0.1, 0.3]', '"searchers.pf" = []'), r"sweep.searchers.pf = \[\]: must be a non-empty list"),
+    (('"searchers.pf" = [0.1, 0.3]', '"searchers.pf" = [0.1, 7]'), r"S1/random\[searchers.count=2,searchers.pf=7\]"),
+])
+def test_bad_sweeps_and_readings_are_refused_in_one_line(tmp_path, edit, match):
+    (tmp_path / "S1.toml").write_text(EXPERIMENT.replace(*edit))
+    with pytest.raises(ConfigError, match=match):
+        load_experiment("S1", directory=tmp_path)
+
+
+def test_the_readings_of_a_campaign_are_what_separate_runs_report(folder, tmp_path, cache_dir):
+    out = tmp_path / "campaign"
+    run_campaign(["S1"], out=out, jobs=2, experiments_dir=folder, progress=False)
+    with open(out / "results.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 4 * 3
+    curves = [json.loads(line) for line in (out / "curves.jsonl").read_text().splitlines()]
+    exp = load_experiment("S1", directory=folder)
+    configs = {s.name: s.config for s in exp.scenarios}
+    checked = 0
+    for curve in curves:
+        assert [(r["detection_rule"], r["alpha"]) for r in curve["readings"]] == list(exp.readings)
+        row = next(r for r in rows if (r["scenario"], int(r["run"])) == (curve["scenario"], curve["run"]))
+        for reading in curve["readings"]:
+            if (curve["run"], reading["alpha"]) != (0, 0.4):
+                continue  # one run and alpha per scenario, every rule: separate runs are the slow part
+            config = {**configs[curve["scenario"]], "seed": int(row["seed"]),
+                      "detection_rule": reading["detection_rule"], "alpha": reading["alpha"]}
+            *_, end = Simulation(config, target_value(config, quiet=True)).records()
+            assert (reading["detected_at"], reading["correct"]) == (end["detected_at"], end["correct"])
+            checked += 1
+    assert checked == 4 * 3
+    report = (out / "report.md").read_text()
+    assert "S1: the same runs under each reading of the detection test" in report
+    assert report.count("| non_peak | 0.8 |") == 4
+
+
+def test_the_cli_runs_an_experiment_file_of_ones_own(folder, tmp_path, cache_dir):
+    done = subprocess.run([sys.executable, "-m", "common.cli", "campaign", "S1", "--experiments-dir", str(folder),
+                           "--out", str(tmp_path / "c"), "--runs", "1", "--quiet", "--no-figures"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    unknown = subprocess.run([sys.executable, "-m", "common.cli", "campaign", "S9", "--experiments-dir", str(folder),
+                              "--out", str(tmp_path / "d")], capture_output=True, text=True, timeout=60)
+    assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1 and "S9" in unknown.stderr
+
+
+def test_a_config_file_with_a_sweep_is_several_scenarios(folder):
+    with pytest.raises(ConfigError, match="campaign file with 4 scenarios"):
+        configfile.load(folder / "S1.toml")
