@@ -63,8 +63,11 @@ def e1_heatmaps(path: Path, *, steps: list[dict], chosen: list[int], sensing_rad
         for s in step["searchers"]:
             r, c = s["pos"]
             at.setdefault((r, c), []).append(s["id"])
-            ax.add_patch(Rectangle((c - sensing_radius - 0.5, r - sensing_radius - 0.5), 2 * sensing_radius + 1,
-                                   2 * sensing_radius + 1, fill=False, ec="white", lw=1.0, ls="--"))
+            # the sensed square, clipped to the grid (as the coverage is): never drawn past its edge
+            r0, c0 = max(r - sensing_radius, 0), max(c - sensing_radius, 0)
+            r1, c1 = min(r + sensing_radius, post.shape[0] - 1), min(c + sensing_radius, post.shape[1] - 1)
+            ax.add_patch(Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0 + 1, r1 - r0 + 1, fill=False, ec="white", lw=1.0,
+                                   ls="--"))
         for (r, c), ids in at.items():
             ax.plot(c, r, "o", ms=13, mfc=COLORS[3], mec="white", mew=1.2)
             ax.text(c + 0.32, r - 0.32, ",".join(map(str, ids)), ha="left", va="bottom", fontsize=7,
@@ -77,6 +80,8 @@ def e1_heatmaps(path: Path, *, steps: list[dict], chosen: list[int], sensing_rad
         ax.set_title(label, fontsize=10)
         ax.set_xticks(range(post.shape[1]))
         ax.set_yticks(range(post.shape[0]))
+        ax.set_xlim(-0.5, post.shape[1] - 0.5)  # the grid and nothing else, whatever is drawn near its edge
+        ax.set_ylim(post.shape[0] - 0.5, -0.5)
         ax.tick_params(labelsize=6)
     fig.suptitle(f"{title}: posterior b~(t); orange circles = searchers with their ids (dashed: coverage), "
                  "red star = target", fontsize=10)

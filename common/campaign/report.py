@@ -179,12 +179,13 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
                     order.append((j * 4 + i + 1, f"{s}-{t}"))
                     colors.append(figures.COLORS[i])
         groups = groups_of("E2", order, lambda n, lab: SHORT[n.split("-")[0]])
-        pngs.append(figures.boxplot(
-            fig_dir / "E2_boxplot.png", groups=groups, colors=colors, limit=limit,
-            title="E2: detection steps, 5x5, p_d = 0.8, p_f = 0.3, m = 3",
-            xlabel="searcher policy, grouped by target policy",
-            legend=[(SHORT[s], figures.COLORS[i]) for i, s in enumerate(searchers)],
-            group_labels=[(j * 4 + 2, f"target: {SHORT[t]}") for j, t in enumerate(targets)]))
+        if any(g["steps"] for g in groups):  # else _per_experiment says that every run was censored
+            pngs.append(figures.boxplot(
+                fig_dir / "E2_boxplot.png", groups=groups, colors=colors, limit=limit,
+                title="E2: detection steps, 5x5, p_d = 0.8, p_f = 0.3, m = 3",
+                xlabel="searcher policy, grouped by target policy",
+                legend=[(SHORT[s], figures.COLORS[i]) for i, s in enumerate(searchers)],
+                group_labels=[(j * 4 + 2, f"target: {SHORT[t]}") for j, t in enumerate(targets)]))
     for exp_id, xlabel, what in (("E3", "sensing accuracy (p_d, p_f)", "sensing accuracy, m = 3"),
                                  ("E4", "team size", "team size, p_d = 0.8, p_f = 0.1")):
         if exp_id not in stats or not stats[exp_id]:
@@ -193,9 +194,10 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         names = [n for n in exp["scenarios"] if n in stats[exp_id]]
         limit = max(exp["scenarios"][n]["config"]["max_steps"] for n in names)
         groups = groups_of(exp_id, list(enumerate(names, 1)), lambda n, lab: lab)
-        pngs.append(figures.boxplot(fig_dir / f"{exp_id}_boxplot.png", groups=groups, limit=limit,
-                                    colors=[figures.COLORS[k] for k in range(len(groups))],
-                                    title=f"{exp_id}: detection steps by {what}", xlabel=xlabel))
+        if any(g["steps"] for g in groups):  # else _per_experiment says that every run was censored
+            pngs.append(figures.boxplot(fig_dir / f"{exp_id}_boxplot.png", groups=groups, limit=limit,
+                                        colors=[figures.COLORS[k] for k in range(len(groups))],
+                                        title=f"{exp_id}: detection steps by {what}", xlabel=xlabel))
         series = [{"label": exp["scenarios"][n]["label"],
                    "curves": [curves[(exp_id, n, r["run"])]["entropy"] for r in selected[exp_id][n]
                               if (exp_id, n, r["run"]) in curves]} for n in names]
@@ -221,6 +223,11 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
     return path, pngs
+
+
+def _seconds(value: float) -> str:
+    """A duration readable at any size: ``0.31 s``, ``12 s``, ``1234 s``."""
+    return f"{value:.2g} s" if value < 10 else f"{value:.0f} s"
 
 
 def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
@@ -259,10 +266,10 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
         "# Campaign report: the paper's numerical simulations",
         "",
         f"Written by `mts campaign` (mts {__version__}) on {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} "
-        f"in `{out}`. {total} runs; {run_s:.0f} s of simulation in total (sum of per-run step time), "
-        f"{cpu_s:.0f} s of CPU time (sum of per-run thread CPU time: what the runs cost on idle cores, "
-        f"e.g. {cpu_s / 2:.0f} s on 2); this invocation took {wall_s:.0f} s of wall time (runs already in the "
-        "folder were not redone; Phase 1 training included).",
+        f"in `{out}`. {total} runs; {_seconds(run_s)} of simulation in total (sum of per-run step time), "
+        f"{_seconds(cpu_s)} of CPU time (sum of per-run thread CPU time: what the runs cost on idle cores, "
+        f"e.g. {_seconds(cpu_s / 2)} on 2); this invocation took {_seconds(wall_s)} of wall time (runs already in "
+        "the folder were not redone; Phase 1 training included).",
         "",
         "## How the numbers are made",
         "",
@@ -398,6 +405,11 @@ def _per_experiment(configs, stats, e1, pngs, out: Path) -> list[str]:
         if exp_id in configs["experiments"]:
             exp = configs["experiments"][exp_id]
             L += [f"## {exp_id}: {exp['title']}", "", exp["claim"], ""]
+            cells = stats.get(exp_id, {}).values()
+            if cells and not any(s["detected"] for s in cells):
+                runs, limit = sum(s["runs"] for s in cells), max(s["max_steps"] for s in cells)
+                L += [f"All {runs} runs were censored: none detected within {limit} steps, so there are no "
+                      "detection steps to plot (the detection statistics below give the rates).", ""]
             L += image(f"{exp_id}_boxplot.png", f"{exp_id} box plots") + image(f"{exp_id}_entropy.png",
                                                                               f"{exp_id} entropy")
     return L

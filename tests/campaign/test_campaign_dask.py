@@ -18,6 +18,7 @@ def _results(out):
 
 
 def test_dask_cluster_runs_the_same_campaign(tmp_path, cache_dir, tiny, png):
+    tiny = [*tiny, "max_steps=30", "alpha=0.95"]  # some runs detect: the box plot has steps to draw
     local = run_campaign(["E2"], out=tmp_path / "local", runs=1, jobs=1, overrides=tiny, progress=False,
                          figures=False)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,

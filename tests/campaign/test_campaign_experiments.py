@@ -94,10 +94,16 @@ def test_e1_keeps_its_trace_and_the_others_only_curves(campaign):
     assert e1["hit"] == "".join("1" if s["argmax"] == s["target"] else "0" for s in steps[:-1])
 
 
+def _expected_figures(out) -> list[str]:
+    """FIGURES, less the box plot of an experiment none of whose runs detected (the report says so instead)."""
+    detected = {r["experiment"] for r in _rows(out) if r["detected_at"] != ""}
+    return [f for f in FIGURES if not (f.endswith("_boxplot.png") and f.split("_")[0] not in detected)]
+
+
 def test_figures_exist_and_are_valid_pngs_of_sensible_size(campaign, png):
     out, result = campaign
-    assert sorted(p.name for p in result.figures) == sorted(FIGURES)
-    for name in FIGURES:
+    assert sorted(p.name for p in result.figures) == sorted(_expected_figures(out))
+    for name in _expected_figures(out):
         width, height = png(out / "figures" / name)
         assert 600 <= width <= 4000 and 300 <= height <= 3000, (name, width, height)
 
@@ -109,8 +115,12 @@ def test_report_has_the_sections_and_every_group(campaign):
                     "## Theorem homogeneous", "## The paper's claims beside ours",
                     "## Where we differ from the paper"):
         assert section in text, section
-    for name in FIGURES:
+    for name in _expected_figures(out):
         assert f"(figures/{name})" in text
+    for name in sorted(set(FIGURES) - set(_expected_figures(out))):  # all censored: a sentence, not a plot
+        exp_id = name.split("_")[0]
+        section = text.split(f"\n## {exp_id}: ")[1].split("\n## ")[0]
+        assert "runs were censored: none detected within 8 steps" in section, exp_id
     for claim in ("E1.detects", "E2.median", "E2.learned_hardest", "E3.sooner", "E3.low_fails", "E4.m2_fails",
                   "E4.sooner"):
         assert f"| {claim} |" in text, claim
@@ -126,7 +136,9 @@ def test_cli_runs_a_campaign_in_spawned_workers(tmp_path, cache_dir, tiny, png):
     done = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert len(_rows(out)) == 3
-    png(out / "figures" / "E4_boxplot.png")
+    png(out / "figures" / "E4_entropy.png")
+    text = (out / "report.md").read_text()
+    assert "(figures/E4_boxplot.png)" in text or "runs were censored: none detected within 8 steps" in text
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -107,3 +107,13 @@ def test_the_cli_runs_an_experiment_file_of_ones_own(folder, tmp_path, cache_dir
 def test_a_config_file_with_a_sweep_is_several_scenarios(folder):
     with pytest.raises(ConfigError, match="campaign file with 4 scenarios"):
         configfile.load(folder / "S1.toml")
+
+
+def test_an_experiment_whose_runs_are_all_censored_gets_a_sentence(tmp_path, cache_dir):
+    out = tmp_path / "censored"
+    run_campaign(["E3"], out=out, runs=2, jobs=1, progress=False,
+                 overrides=["max_steps=3", "alpha=0.01", "training.episodes=2", "training.steps=4"])
+    report = (out / "report.md").read_text()
+    assert "All 6 runs were censored: none detected within 3 steps" in report
+    assert not (out / "figures" / "E3_boxplot.png").exists()
+    assert " s of simulation in total" in report and "; 0 s of simulation" not in report
