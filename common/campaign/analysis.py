@@ -185,6 +185,57 @@ def entropy_shape(entropy: Sequence[float], hits: Sequence[bool], *, early_steps
             "final": float(h[-1])}
 
 
+# E1's claims, as numbers (the paper states them for one run; we test them on E1's runs, each a seed):
+E1_FALL = 0.75  # "drops sharply": the lowest entropy in the first 40 steps is at most this share of H(0)
+E1_REBOUND = 0.10  # "rebounds": after that low the entropy climbs by at least this share of H(0) ...
+E1_CYCLES = 2  # ... "through several cycles": at least this many climbs of 5% of H(0)
+E1_ARGMAX_STEPS = (15, 45)  # "around step 30": the median first persistent argmax hit within this range
+E1_FAR_ABOVE = 10.0  # "while entropy is still far above the threshold": total entropy >= this many alphas
+E1_PAPER_STEP = 82  # "reaches alpha-detection at step 82": the median detection step within a factor 2 of it
+E1_MAJORITY = 0.5  # a claim about the run holds in at least this share of the runs
+
+
+def e1_population(runs: Sequence[dict], *, alpha: float) -> dict:
+    """E1's claims over its runs. Each run: ``shape`` (:func:`entropy_shape` of its curve), ``detected_at``,
+    ``correct`` and ``entropy`` (its total posterior entropy per step). Shares are of all runs (of the detected
+    ones for ``total_within_alpha``); medians and quartiles over the runs that have the value (None if none)."""
+    n = len(runs)
+    shapes = [r["shape"] for r in runs]
+
+    def share(flags) -> float:
+        return sum(bool(f) for f in flags) / n if n else math.nan
+
+    def median(values) -> float | None:
+        values = [v for v in values if v is not None]
+        return float(np.median(values)) if values else None
+
+    persistent = [s["first_persistent_hit"] for s in shapes]
+    at_hit = [r["entropy"][t] for r, t in zip(runs, persistent) if t is not None]
+    detected = [r["detected_at"] for r in runs if r["detected_at"] is not None]
+    at_detection = [r["entropy"][r["detected_at"]] for r in runs if r["detected_at"] is not None]
+    qs = quartiles(detected)
+    hq = quartiles([t for t in persistent if t is not None])
+    return {
+        "runs": n,
+        "falls": share(s["early_min"] <= E1_FALL * s["h0"] for s in shapes),
+        "rebound": share(s["rebound"] >= E1_REBOUND * s["h0"] for s in shapes),
+        "cycles": share(s["rebound"] >= E1_REBOUND * s["h0"] and s["rises"] >= E1_CYCLES for s in shapes),
+        "rebound_bits": median(s["rebound"] for s in shapes),
+        "rises": median(s["rises"] for s in shapes),
+        "persistent_hit": share(t is not None for t in persistent),
+        "first_hit_median": hq[1] if hq else None,
+        "first_hit_q1": hq[0] if hq else None,
+        "first_hit_q3": hq[2] if hq else None,
+        "entropy_at_first_hit": median(at_hit),
+        "detection_rate": len(detected) / n if n else math.nan,
+        "correct": share(r["detected_at"] is not None and r["correct"] for r in runs),
+        "median": qs[1] if qs else None, "q1": qs[0] if qs else None, "q3": qs[2] if qs else None,
+        "entropy_at_detection": median(at_detection),
+        "total_within_alpha": (sum(h <= alpha for h in at_detection) / len(at_detection)) if at_detection else None,
+        "alpha": alpha,
+    }
+
+
 def _fmt(x: float | None, *, limit: int | None = None) -> str:
     if x is None:
         return f"> {limit}" if limit is not None else "n/a"
@@ -231,49 +282,57 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
                     "verdict": verdict,
                     "reason": reasons.get(cid, "") if verdict in ("partly", "disagrees") else ""})
 
-    # E1
-    if e1:
-        s = e1
-        pop = s.get("population")
+    # E1: every claim on E1's runs (``e1["population"]``, :func:`e1_population`), with a numeric criterion
+    pop = (e1 or {}).get("population")
+    if pop and pop["runs"]:
+        n, alpha = pop["runs"], pop["alpha"]
 
-        def among(key, what):
-            return (f"; E3 moderate (same config, {pop['runs']} runs): {pop[key]:.0%} of runs {what}"
-                    if pop else "")
+        def bits(x: float | None) -> str:
+            return "-" if x is None else f"{x:.1f}"
 
-        falls = s["early_min"] <= 0.75 * s["h0"]
+        def verdict(share_ok: float, *, partly: bool = False) -> str:
+            return "agrees" if share_ok >= E1_MAJORITY else ("partly" if partly else "disagrees")
+
         add("E1.falls", "E1", "total posterior entropy drops sharply from its initial value",
-            "lowest entropy within the first 40 steps <= 75% of the entropy at t = 0",
-            f"H(0) = {s['h0']:.1f} bits, lowest {s['early_min']:.1f} bits at step {s['t_min']}",
-            "agrees" if falls else "disagrees")
-        rebound = s["rebound"] >= 0.10 * s["h0"]
+            f"in >= {E1_MAJORITY:.0%} of the runs, the lowest entropy within the first 40 steps <= "
+            f"{E1_FALL:.0%} of H(0)", f"{pop['falls']:.0%} of {n} runs", verdict(pop["falls"]))
         add("E1.rebounds", "E1", "then rebounds and goes through several cycles of decline and increase",
-            "after that low the entropy rises by >= 10% of H(0); cycles = rises of >= 5% of H(0) from a running low",
-            f"rebound {s['rebound']:.1f} bits, {s['rises']} rises"
-            + among("rebound", "rebound by >= 10% of H(0)") + (f", {pop['cycles']:.0%} show >= 2 rises" if pop else ""),
-            "agrees" if rebound and s["rises"] >= 2 else ("partly" if rebound or s["rises"] >= 1 else "disagrees"))
-        fph = s["first_persistent_hit"]
+            f"in >= {E1_MAJORITY:.0%} of the runs, after that low a climb by >= {E1_REBOUND:.0%} of H(0) and "
+            f">= {E1_CYCLES} climbs of 5% of H(0)",
+            f"{pop['cycles']:.0%} of {n} runs ({pop['rebound']:.0%} rebound by >= {E1_REBOUND:.0%} of H(0)); "
+            f"median rebound {bits(pop['rebound_bits'])} bits, median {_fmt(pop['rises'])} climbs",
+            verdict(pop["cycles"], partly=pop["rebound"] >= E1_MAJORITY))
+        lo, hi = E1_ARGMAX_STEPS
+        med, far = pop["first_hit_median"], pop["entropy_at_first_hit"]
+        in_range = med is not None and lo <= med <= hi
+        far_above = far is not None and far >= E1_FAR_ABOVE * alpha
         add("E1.argmax", "E1", "the argmax cell first persistently sits on the target around step 30, "
             "while entropy is still far above the threshold",
-            "first step from which argmax == target for 5 consecutive steps",
-            (f"first at step {fph}, argmax on target at {s['hit_steps']} of {s['steps']} steps"
-             if fph is not None else
-             f"never 5 steps in a row (argmax on target at {s['hit_steps']} of {s['steps']} steps)")
-            + among("persistent_hit", "have 5 such steps in a row"),
-            "agrees" if fph is not None and fph < (s["detected_at"] if s["detected_at"] is not None else s["steps"])
-            else "disagrees")
-        det = s["detected_at"]
-        mod = stats.get("E3", {}).get("moderate")
-        dist = ""
-        if mod and mod["median"] is not None:
-            dist = (f"; E3 moderate (same config, {mod['runs']} runs): median {mod['median']:g} "
-                    f"[{mod['q1']:g}, {mod['q3']:g}] among {mod['detected']} detected")
-        add("E1.detects", "E1", "reaches alpha-detection at step 82",
-            "the run detects (the step of one run is one random draw)",
-            (f"detected at step {det} ({'correct cell' if s['correct'] else 'WRONG cell'})" if det is not None
-             else f"not detected within {s['steps']} steps") + dist,
-            "agrees" if det is not None and s["correct"] else "disagrees")
+            f"in >= {E1_MAJORITY:.0%} of the runs the argmax is the target for 5 steps in a row; the median first "
+            f"such step in [{lo}, {hi}], at a median total entropy >= {E1_FAR_ABOVE:g} alpha",
+            f"{pop['persistent_hit']:.0%} of {n} runs; first at median step {_fmt(med)} "
+            f"[{_fmt(pop['first_hit_q1'])}, {_fmt(pop['first_hit_q3'])}], total entropy there {bits(far)} bits",
+            "agrees" if pop["persistent_hit"] >= E1_MAJORITY and in_range and far_above else
+            ("partly" if pop["persistent_hit"] >= E1_MAJORITY else "disagrees"))
+        med = pop["median"]
+        near = med is not None and E1_PAPER_STEP / 2 <= med <= 2 * E1_PAPER_STEP
+        add("E1.detects", "E1", f"reaches alpha-detection at step {E1_PAPER_STEP}",
+            f"in >= {E1_MAJORITY:.0%} of the runs it detects the target's cell; the median detection step within a "
+            f"factor 2 of {E1_PAPER_STEP} ([{E1_PAPER_STEP // 2}, {2 * E1_PAPER_STEP}])",
+            f"{pop['correct']:.0%} of {n} runs detect the right cell ({pop['detection_rate']:.0%} detect); median "
+            f"step {_fmt(med)} [{_fmt(pop['q1'])}, {_fmt(pop['q3'])}]",
+            "agrees" if pop["correct"] >= E1_MAJORITY and near else
+            ("partly" if pop["correct"] >= E1_MAJORITY else "disagrees"))
+        within = pop["total_within_alpha"]
+        add("E1.total", "E1", "at detection the total entropy has dropped below alpha",
+            f"in >= {E1_MAJORITY:.0%} of the detected runs the total posterior entropy at the detection step "
+            "<= alpha (the paper's definition bounds each cell's entropy, not their sum)",
+            "no run detected" if within is None else
+            f"{within:.0%} of the detected runs; median total entropy at detection "
+            f"{bits(pop['entropy_at_detection'])} bits (alpha = {alpha:g})",
+            "undecided" if within is None else verdict(within))
     else:
-        add("E1.detects", "E1", "reaches alpha-detection at step 82", "", "E1 not run", "not run")
+        add("E1.detects", "E1", f"reaches alpha-detection at step {E1_PAPER_STEP}", "", "E1 not run", "not run")
 
     # E2
     e2 = stats.get("E2")

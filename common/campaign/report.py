@@ -11,7 +11,14 @@ import time
 from pathlib import Path
 
 from common import __version__
-from common.campaign.analysis import entropy_shape, evaluate_claims, group_stats, reading_rows, theorem_check
+from common.campaign.analysis import (
+    e1_population,
+    entropy_shape,
+    evaluate_claims,
+    group_stats,
+    reading_rows,
+    theorem_check,
+)
 from common.contract.trace import read_trace
 
 SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",
@@ -19,20 +26,22 @@ SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-cover
 
 # Likeliest reasons when a claim does not hold here (shown only beside a claim that does not agree).
 REASONS = {
-    "E1.falls": "One run is one random draw. Our t = 0 already fuses a full round of reports, and the belief "
-                "outside the coverage only falls as fast as negative evidence accumulates.",
-    "E1.rebounds": "Not only this run: see the share of E3 'moderate' runs (same config) beside it. Our total "
-                   "posterior entropy falls almost monotonically: the independent per-cell beliefs away from the "
-                   "searchers decay with every negative report and the prediction keeps the belief sum, so once "
-                   "the sum is low, spreading a lost peak adds little entropy (a 0.9 cell spread over 9 cells "
-                   "adds about 3.7 bits against a starting 94). The paper does not say what restores the belief "
-                   "mass in its rebounds; its prediction or its plotted quantity may differ from this "
+    "E1.falls": "Our t = 0 already fuses a full round of reports, and the belief outside the coverage only "
+                "falls as fast as negative evidence accumulates.",
+    "E1.rebounds": "Our total posterior entropy falls almost monotonically: the independent per-cell beliefs away "
+                   "from the searchers decay with every negative report and the prediction keeps the belief sum, "
+                   "so once the sum is low, spreading a lost peak adds little entropy (a 0.9 cell spread over 9 "
+                   "cells adds about 3.7 bits against a starting 94). The paper does not say what restores the "
+                   "belief mass in its rebounds; its prediction or its plotted quantity may differ from this "
                    "project's reading (sum over cells of the binary entropy of the posterior).",
-    "E1.argmax": "One run is one random draw; the argmax settles on the target only once it has been covered a "
-                 "few times in a row.",
-    "E1.detects": "One run is one random draw: its detection step (or failure) says little; the E3 'moderate' "
-                  "scenario is the same configuration over many runs. The seed is a fixed function of the run "
-                  "index and was not chosen to match the paper.",
+    "E1.argmax": "The argmax settles on the target only once it has been covered a few times in a row; when and "
+                 "at what entropy depends on where the target starts (the seed).",
+    "E1.detects": "The paper shows one run; the seeds here are a fixed function of the run index, not chosen to "
+                  "match it, and the spread of the detection step over seeds is wide.",
+    "E1.total": "The paper's E1 text says the total entropy drops below alpha at detection; its definition of "
+                "detection (and ours, detection_rule = max_cell) bounds each cell's entropy instead, so the sum "
+                "over 100 cells is far above alpha when the rule first holds. detection_rule = total is the "
+                "text's reading; it detects much later, if at all (see a campaign with readings).",
     "E2.detects": "With p_f = 0.3 one step's evidence is weak: a cell covered by all three searchers with three "
                   "positive reports gains a likelihood ratio of (0.8/0.3)^3 = 19, so it passes 1 - delta = 0.92 "
                   "(h(delta) = alpha = 0.4) only from a prior of at least 0.38; but the server predicts with the "
@@ -204,17 +213,15 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         pngs.append(figures.entropy_bands(fig_dir / f"{exp_id}_entropy.png", series=series, limit=limit,
                                           title=f"{exp_id}: total posterior entropy by {what}"))
 
-    if e1 and selected.get("E3", {}).get("moderate"):
-        # E3 "moderate" is E1's configuration over many runs: how typical is E1's curve?
-        shapes = [entropy_shape(c["entropy"], [x == "1" for x in c["hit"]]) for c in
-                  (curves.get(("E3", "moderate", r["run"])) for r in selected["E3"]["moderate"]) if c]
-        if shapes:
-            e1["population"] = {
-                "runs": len(shapes),
-                "rebound": sum(sh["rebound"] >= 0.10 * sh["h0"] for sh in shapes) / len(shapes),
-                "cycles": sum(sh["rises"] >= 2 for sh in shapes) / len(shapes),
-                "persistent_hit": sum(sh["first_persistent_hit"] is not None for sh in shapes) / len(shapes),
-            }
+    if e1:  # E1's claims, over all its runs (seeds)
+        runs = []
+        for r in selected["E1"]["single"]:
+            c = curves.get(("E1", "single", r["run"]))
+            if c:
+                runs.append({"shape": entropy_shape(c["entropy"], [x == "1" for x in c["hit"]]),
+                             "detected_at": r["detected_at"], "correct": r["correct"], "entropy": c["entropy"]})
+        alpha = configs["experiments"]["E1"]["scenarios"]["single"]["config"]["alpha"]
+        e1["population"] = e1_population(runs, alpha=alpha)
     claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
     text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
                   out=store.out, wall_s=wall_s, notes=notes, curves=curves)
@@ -400,6 +407,14 @@ def _per_experiment(configs, stats, e1, pngs, out: Path) -> list[str]:
                   f"{e1['hit_steps']} of {e1['steps']} steps. Heatmaps at steps "
                   f"{', '.join(str(t) for t in e1.get('heatmap_steps', []))} (the paper's 10, 30, 40 and the "
                   "detection step, or the last step; evenly spaced steps when the run is shorter than 41 steps).", ""]
+            pop = e1.get("population")
+            if pop and pop["runs"] > 1:
+                L += [f"The figures show that run (run 0); the paper's claims are tested on all {pop['runs']} runs "
+                      f"(one seed each): {pop['correct']:.0%} detect the right cell, median step {_fmt(pop['median'])} "
+                      f"[{_fmt(pop['q1'])}, {_fmt(pop['q3'])}]; total entropy at detection median "
+                      f"{_fmt(pop['entropy_at_detection'])} bits; {pop['cycles']:.0%} rebound with >= 2 climbs; "
+                      f"the argmax first sits on the target for 5 steps at median step "
+                      f"{_fmt(pop['first_hit_median'])}. Criteria and verdicts: see the claims table.", ""]
         L += image("E1_entropy.png", "E1 entropy") + image("E1_heatmaps.png", "E1 heatmaps")
     for exp_id in ("E2", "E3", "E4"):
         if exp_id in configs["experiments"]:

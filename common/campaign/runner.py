@@ -458,7 +458,7 @@ def run_campaign(
     """Run (or complete) the campaign of ``experiment_ids`` into ``out``, then write figures and the report.
 
     ``runs`` caps the runs per scenario (each experiment's own count is the
-    default; E1 is a single run). ``jobs`` defaults to the core count.
+    default; E1 has 30, the paper one). ``jobs`` defaults to the core count.
     """
     from tqdm import tqdm
 

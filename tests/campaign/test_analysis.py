@@ -7,6 +7,7 @@ import pytest
 from common.campaign.analysis import (
     censored_quantile,
     curve_band,
+    e1_population,
     entropy_shape,
     evaluate_claims,
     group_stats,
@@ -105,3 +106,33 @@ def test_learned_hardest_needs_a_difference_to_decide():
     assert _verdicts(e2(_cell(0.5, None), _cell(0.9, 80)))["E2.learned_hardest"] == "agrees"
     assert _verdicts(e2(_cell(0.95, 50), _cell(0.9, 80)))["E2.learned_hardest"] == "disagrees"
     assert _verdicts(e2(_cell(0.0, None, None), _cell(0.0, None, None)))["E2.learned_hardest"] == "undecided"
+
+
+def _e1_run(entropy, hits, detected_at, correct=True):
+    return {"shape": entropy_shape(entropy, hits, early_steps=40, persist=5), "detected_at": detected_at,
+            "correct": correct, "entropy": entropy}
+
+
+def test_e1_claims_are_tested_on_every_run_with_numeric_criteria():
+    falling = [94.0 - 2 * t for t in range(40)] + [14.0] * 60  # falls, never rebounds
+    cycling = [94.0 - 3 * t for t in range(25)] + [30.0, 40.0, 28.0, 26.0, 45.0, 30.0] + [25.0] * 9 + [0.3] * 60
+    hit_at_30 = [t >= 30 for t in range(100)]
+    runs = [_e1_run(falling, hit_at_30, 80), _e1_run(cycling, hit_at_30, 90), _e1_run(cycling, [False] * 100, None)]
+    pop = e1_population(runs, alpha=0.4)
+    assert pop["runs"] == 3 and pop["falls"] == 1.0 and pop["cycles"] == pytest.approx(2 / 3)
+    assert pop["persistent_hit"] == pytest.approx(2 / 3) and pop["first_hit_median"] == 30
+    assert pop["detection_rate"] == pytest.approx(2 / 3) and pop["median"] == 85
+    assert pop["entropy_at_detection"] == pytest.approx((14.0 + 0.3) / 2)
+    assert pop["total_within_alpha"] == 0.5  # the cycling run's 0.3 bits, not the falling run's 14
+    claims = {c["id"]: c for c in evaluate_claims({}, e1={"population": pop}, reasons={})}
+    assert claims["E1.falls"]["verdict"] == claims["E1.rebounds"]["verdict"] == "agrees"
+    assert claims["E1.argmax"]["verdict"] == "agrees"  # median step 30, at >= 10 alpha (34 and 30 bits there)
+    assert claims["E1.detects"]["verdict"] == "agrees"  # 2 of 3 detect the right cell, median 85 in [41, 164]
+    assert claims["E1.total"]["verdict"] == "agrees"  # half the detected runs are within alpha
+    assert "in >= 50% of the runs" in claims["E1.falls"]["criterion"]
+    long = falling + [14.0] * 200
+    late = e1_population([_e1_run(long, hit_at_30, 200), _e1_run(long, hit_at_30, 250, correct=False)], alpha=0.4)
+    late_claims = {c["id"]: c["verdict"] for c in evaluate_claims({}, e1={"population": late}, reasons={})}
+    assert late_claims["E1.detects"] == "partly"  # half detect the right cell, but the median 225 is beyond 164
+    assert late_claims["E1.total"] == "disagrees"
+    assert late_claims["E1.rebounds"] == "disagrees"

@@ -37,7 +37,7 @@ def test_results_csv_has_one_row_per_run_with_the_columns(campaign):
     out, result = campaign
     rows = _rows(out)
     assert set(REQUIRED) <= set(CSV_COLUMNS) == set(rows[0])
-    expected = sum(n * (1 if e == "E1" else 2) for e, n in SCENARIOS.items())
+    expected = sum(n * 2 for n in SCENARIOS.values())  # --runs 2 caps every experiment, E1's 30 too
     assert len(rows) == expected == result.ran
     keys = {(r["experiment"], r["scenario"], r["run"]) for r in rows}
     assert len(keys) == expected
@@ -83,7 +83,7 @@ def test_configs_json_holds_the_resolved_config_of_every_scenario(campaign):
 def test_e1_keeps_its_trace_and_the_others_only_curves(campaign):
     out, _ = campaign
     traces = sorted(p.relative_to(out).as_posix() for p in (out / "traces").rglob("trace.jsonl"))
-    assert traces == ["traces/E1/single/run-0000/trace.jsonl"]
+    assert traces == ["traces/E1/single/run-0000/trace.jsonl", "traces/E1/single/run-0001/trace.jsonl"]
     lines = (out / traces[0]).read_text().splitlines()
     header, steps = json.loads(lines[0]), [json.loads(x) for x in lines[1:]]
     assert header["type"] == "header" and steps[-1]["type"] == "end"
@@ -121,7 +121,8 @@ def test_report_has_the_sections_and_every_group(campaign):
         exp_id = name.split("_")[0]
         section = text.split(f"\n## {exp_id}: ")[1].split("\n## ")[0]
         assert "runs were censored: none detected within 8 steps" in section, exp_id
-    for claim in ("E1.detects", "E2.median", "E2.learned_hardest", "E3.sooner", "E3.low_fails", "E4.m2_fails",
+    for claim in ("E1.falls", "E1.rebounds", "E1.argmax", "E1.detects", "E1.total",
+                  "E2.median", "E2.learned_hardest", "E3.sooner", "E3.low_fails", "E4.m2_fails",
                   "E4.sooner"):
         assert f"| {claim} |" in text, claim
     stats = text.split("## Detection statistics")[1].split("## Theorem homogeneous")[0]
