@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -103,6 +104,53 @@ def detectability(*, pd: float, pf: float, lam: int, cells: int, rho: float, alp
         "alpha_ok": alpha_ok, "h_ratio": h_ratio, "corollary": corollary,
         "detectable": bool(covered and ((holds and alpha_ok) or corollary)),
     }
+
+
+def prediction_weights(pi: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``w_a``: the share of a cell's own belief that the prediction ``T(., pi)`` leaves on it (``eq_transition``).
+
+    ``w_a = pi[r, r] / sum of pi over the displacements feasible from a`` (pi restricted to the grid and
+    renormalised, ``r = r_mt``). The uniform walk with ``r_mt = 1``: 1/9 inside, 1/6 on an edge, 1/4 in a corner.
+    """
+    pi = np.asarray(pi, dtype=np.float64)
+    r = pi.shape[0] // 2
+    rows, cols = shape
+    out = np.empty(shape)
+    for a in range(rows):
+        for c in range(cols):
+            feasible = pi[max(0, r - a): r + rows - a, max(0, r - c): r + cols - c]
+            total = float(feasible.sum())
+            out[a, c] = pi[r, r] / total if total > 0.0 else 1.0
+    return out
+
+
+def sensors_to_detect(*, pd: float, pf: float, alpha: float, weight: float) -> float:
+    """How many positive reports ``lambda*`` one fusion needs to lift a cell to ``1 - delta`` (``h(delta) = alpha``).
+
+    After a prediction a cell keeps at most the share ``w`` of its own belief (:func:`prediction_weights`; the
+    inflow from neighbours, which hold little mass once a peak stands out, is neglected), so its prior is at most
+    ``w``. ``lambda`` positive reports multiply its odds by ``(p_d / p_f)^lambda`` (``eq_posterior``), and its
+    entropy is within ``alpha`` only from ``b~ >= 1 - delta``:
+
+        w (p_d/p_f)^lambda / (1 - w) >= (1 - delta) / delta
+        <=>  lambda >= ln((1 - delta) (1 - w) / (delta w)) / ln(p_d / p_f).
+
+    A team that cannot put ``lambda*`` sensors on one cell in one step never meets the ``max_cell`` rule under
+    that prediction, whatever it does (p_d = 0.8, p_f = 0.3, alpha = 0.4, the uniform walk: 3.6 in a corner,
+    4.1 on an edge, 4.6 inside). ``inf`` when ``p_d <= p_f`` (reports carry no evidence for the target).
+    """
+    if not (0.0 < weight <= 1.0 and 0.0 <= pf < 1.0 and 0.0 < pd <= 1.0):
+        raise ModelError(f"sensors_to_detect needs 0 < weight <= 1, 0 <= pf < 1, 0 < pd <= 1; got weight={weight}, "
+                         f"pd={pd}, pf={pf}")
+    delta = delta_for_alpha(alpha)
+    need = (1.0 - delta) * (1.0 - weight) / (delta * weight)
+    if need <= 1.0:
+        return 0.0
+    if pf == 0.0:
+        return 1.0  # one positive report is proof (no false alarms)
+    if pd <= pf:
+        return math.inf
+    return math.log(need) / math.log(pd / pf)
 
 
 def empirical_rho(steps: Iterable[dict], *, sensing_radius: int, shape: tuple[int, int]) -> dict:

@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from common.model.belief import entropy
-from common.model.detection import argmax_cell, detection, peak_cell
+from common.model.detection import (
+    argmax_cell,
+    delta_for_alpha,
+    detection,
+    peak_cell,
+    prediction_weights,
+    sensors_to_detect,
+)
+from common.model.strategies import strategy_family
 
 
 def grid(fill: float, cells: dict, shape=(4, 4)) -> np.ndarray:
@@ -102,3 +112,26 @@ def test_total_implies_max_cell_implies_non_peak():
 def test_a_single_cell_grid_has_no_other_cell():
     assert detection(np.full((1, 1), 0.6), 0.01, rule="non_peak") == (True, (0, 0))
     assert detection(np.full((1, 1), 0.6), 0.01, rule="max_cell") == (False, None)
+
+
+# ---- the one-fusion test behind E2 (sensors_to_detect)
+
+def test_prediction_weights_of_the_uniform_walk_and_a_lazy_walk():
+    names, pis = strategy_family(1)
+    w = prediction_weights(pis[names.index("uniform")], (5, 5))
+    assert np.allclose([w[0, 0], w[4, 4], w[0, 2], w[2, 0], w[2, 2]], [1 / 4, 1 / 4, 1 / 6, 1 / 6, 1 / 9])
+    lazy = prediction_weights(pis[names.index("lazy0.5")], (5, 5))
+    assert np.isclose(lazy[2, 2], 0.5) and np.isclose(lazy[0, 0], 0.5 / (0.5 + 3 * 0.5 / 8))
+
+
+def test_sensors_to_detect_by_hand():
+    delta = delta_for_alpha(0.4)  # 0.0794
+    for weight, expected in ((1 / 4, 3.6188), (1 / 6, 4.1396), (1 / 9, 4.6188)):
+        lam = sensors_to_detect(pd=0.8, pf=0.3, alpha=0.4, weight=weight)
+        assert math.isclose(lam, expected, abs_tol=1e-3)
+        # lam reports from the prior w land exactly at 1 - delta
+        odds = weight / (1 - weight) * (0.8 / 0.3) ** lam
+        assert math.isclose(odds / (1 + odds), 1 - delta, rel_tol=1e-9)
+    assert sensors_to_detect(pd=0.8, pf=0.0, alpha=0.4, weight=0.1) == 1.0
+    assert sensors_to_detect(pd=0.3, pf=0.3, alpha=0.4, weight=0.1) == math.inf
+    assert sensors_to_detect(pd=0.8, pf=0.3, alpha=0.4, weight=1.0) == 0.0
