@@ -9,8 +9,10 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 from rerun.chunk import RrdReader
 
+from common import recording
 from common.contract.trace import read_trace
 
 HERE = Path(__file__).parent
@@ -44,6 +46,11 @@ class Recording:
 
     def entities(self) -> set[str]:
         return {c.entity_path for c in self.chunks}
+
+    def components(self, entity: str) -> set[str]:
+        """The component columns ever logged on one entity (``Archetype:field``)."""
+        return {name for c in self.chunks if c.entity_path == entity for name in c.to_record_batch().schema.names
+                if ":" in name}
 
     def rows(self, entity: str, component: str) -> list[tuple[int | None, object]]:
         """(step, value) rows of one component of one entity (static rows have step None), sorted by step."""
@@ -81,3 +88,17 @@ def config_json(rec: Recording) -> dict:
     rows = rec.rows("/__properties/config", "json")
     assert len(rows) == 1, rows
     return json.loads(rows[0][1][0])
+
+
+def assert_beliefs_decode(levels, belief) -> None:
+    """Logged belief levels decode to ``belief`` within the log scale's stated precision.
+
+    For b >= ``BELIEF_FLOOR`` (1e-4): a relative error of at most ``BELIEF_REL_TOL`` (half a level,
+    1.8 %); smaller beliefs are level 0 (the colour bar's "<= 1e-4").
+    """
+    levels = np.asarray(levels)
+    b = np.asarray(belief, dtype=np.float64).reshape(levels.shape)
+    above = b >= recording.BELIEF_FLOOR
+    np.testing.assert_allclose(recording.dequantise_belief(levels[above]), b[above], atol=0,
+                               rtol=recording.BELIEF_REL_TOL * (1 + 1e-9))
+    assert (levels[~above] == 0).all(), levels[~above]

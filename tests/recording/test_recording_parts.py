@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 from proc_groups import stop_groups
-from rec_helpers import HERE, Recording, mts_env
+from rec_helpers import HERE, Recording, assert_beliefs_decode, mts_env
 from role_proc import belief, position
 
 from common import recording
@@ -80,8 +80,7 @@ def test_parts_share_one_id_and_merge_even_after_sigkill(tmp_path, procs):
     assert {t: v[0] for t, v in entropy.items()} == {t: 10.0 - t for t in range(6)}
     posterior = rec.temporal("/world/belief/posterior", "DepthImage:buffer")
     for t in range(6):
-        decoded = np.asarray(posterior[t][0], dtype=np.float64).reshape(4, 6) / recording.BELIEF_LEVELS
-        np.testing.assert_allclose(decoded, belief(t + 1), atol=0.5 / recording.BELIEF_LEVELS + 1e-12)
+        assert_beliefs_decode(np.asarray(posterior[t][0]).reshape(4, 6), belief(t + 1))
     target = rec.temporal("/world/target", "Points2D:positions")
     assert sorted(target) == list(range(6))
     assert "/events/detection" not in rec.entities()

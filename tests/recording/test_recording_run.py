@@ -20,9 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from proc_groups import stop_groups
-from rec_helpers import Recording, config_json, mts_env
+from rec_helpers import Recording, assert_beliefs_decode, config_json, mts_env
 
-from common import recording
 from common.cli.replay import recording_of
 from common.contract import rundir
 from common.contract.trace import read_trace
@@ -187,9 +186,7 @@ def test_logged_values_equal_the_trace(run_and_sim):
             np.testing.assert_allclose(points[s["t"]], [cell_xy(entry["pos"])], atol=XY_TOL)
     posterior = rec.temporal("/world/belief/posterior", "DepthImage:buffer")
     for s in steps:
-        decoded = np.asarray(posterior[s["t"]][0], dtype=np.float64).reshape(rows, cols) / recording.BELIEF_LEVELS
-        np.testing.assert_allclose(decoded, np.asarray(s["posterior"]), rtol=0,
-                                   atol=0.5 / recording.BELIEF_LEVELS + 1e-12)
+        assert_beliefs_decode(np.asarray(posterior[s["t"]][0]).reshape(rows, cols), s["posterior"])
 
 
 def test_a_sigkilled_searcher_keeps_its_flushed_steps(started, tmp_path):

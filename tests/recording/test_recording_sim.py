@@ -3,12 +3,18 @@
 import math
 
 import numpy as np
-from rec_helpers import Recording, config_json, mts
+from rec_helpers import Recording, assert_beliefs_decode, config_json, mts
 
+from common import recording
 from common.model.geometry import feasible_moves
-from common.recording import BELIEF_LEVELS
 
 XY_TOL = 1e-6  # positions are stored as float32
+COLLAPSED = 2  # rerun.blueprint.components.PanelState.Collapsed, as stored
+
+
+def packed(rgb) -> int:
+    """An opaque colour as rerun stores it (0xRRGGBBAA)."""
+    return (rgb[0] << 24) | (rgb[1] << 16) | (rgb[2] << 8) | 0xFF
 
 
 def cell_xy(cell):
@@ -26,6 +32,7 @@ def test_one_recording_with_its_config_and_a_blueprint(greedy_run):
     ids = [s["id"] for s in header["config"]["searchers"]]
     expected = {"/world/belief/prior", "/world/belief/posterior", "/world/belief/argmax", "/metrics/entropy",
                 "/metrics/max_cell_entropy", "/metrics/alpha", "/world/target", "/world/target/track"}
+    expected |= {f"/world/legend/{part}" for part in ("card", "scale", "ticks", "key", "labels")}
     for sid in ids:
         expected |= {f"/world/searchers/{sid}", f"/world/searchers/{sid}/track", f"/world/searchers/{sid}/coverage"}
     assert expected <= rec.entities()
@@ -58,6 +65,10 @@ def test_positions_and_tracks_equal_to_the_trace(greedy_run):
         assert sorted(points) == list(range(len(steps)))
         for t, cell in enumerate(cells):
             np.testing.assert_allclose(points[t], [cell_xy(cell)], atol=XY_TOL)
+        if entity != "/world/target":  # a ring around the searcher's cell centre, its radius by id
+            rings = rec.temporal(entity, "Ellipses2D:centers")
+            for t, cell in enumerate(cells):
+                np.testing.assert_allclose(rings[t], [cell_xy(cell)] * 2, atol=XY_TOL)
         strips = rec.temporal(f"{entity}/track", "LineStrips2D:strips")
         assert sorted(strips) == list(range(1, len(steps)))  # one segment per move
         for t in range(1, len(steps)):
@@ -91,8 +102,30 @@ def test_beliefs_decode_to_the_trace_within_the_quantisation_step(greedy_run):
         for s in steps:
             fmt = formats[s["t"]][0]
             assert (fmt["height"], fmt["width"]) == (rows, cols)
-            decoded = np.asarray(buffers[s["t"]][0], dtype=np.float64).reshape(rows, cols) / BELIEF_LEVELS
-            np.testing.assert_allclose(decoded, np.asarray(s[name]), rtol=0, atol=0.5 / BELIEF_LEVELS + 1e-12)
+            assert_beliefs_decode(np.asarray(buffers[s["t"]][0]).reshape(rows, cols), s[name])
+
+
+def test_belief_levels_are_a_log_scale_from_1e_4_to_1():
+    """round(255 (log10 b + 4) / 4): 0.01 and 0.1 are 64 levels apart (a linear scale had them 23 apart,
+    both in the colormap's darkest tenth); beliefs at or below 1e-4 are level 0, 1 is level 255."""
+    b = np.array([0.0, 1e-6, 1e-4, 1e-3, 0.01, 0.1, 0.5, 1.0])
+    assert recording.quantise_belief(b).tolist() == [0, 0, 0, 64, 128, 191, 236, 255]
+    grid = np.logspace(-4, 0, 2001)
+    levels = recording.quantise_belief(grid)
+    assert (np.diff(levels.astype(int)) >= 0).all() and levels.dtype == np.uint8
+    np.testing.assert_allclose(recording.dequantise_belief(levels), grid, rtol=recording.BELIEF_REL_TOL * (1 + 1e-9))
+    assert recording.BELIEF_REL_TOL < 0.019
+    assert recording.dequantise_belief(np.arange(256)).tolist() == sorted(recording.dequantise_belief(np.arange(256)))
+
+
+def test_markers_never_hide_the_target_or_each_other():
+    """Co-located searchers are concentric rings (distinct radii, halos apart), the target's disc sits inside
+    the smallest, and the draw order puts the target over the rings and the rings over the argmax outline."""
+    radii = sorted(recording.searcher_ring(sid) for sid in range(4))
+    assert len(set(radii)) == 4 and radii[-1] + 0.05 < 0.5
+    assert min(b - a for a, b in zip(radii, radii[1:])) >= 2 * 0.03  # the coloured bands do not touch
+    assert radii[0] - 0.05 > recording.TARGET_RADIUS
+    assert recording.DRAW_TARGET > recording.DRAW_SEARCHER > recording.DRAW_ARGMAX > recording.DRAW_TRACK
 
 
 def test_argmax_marks_and_the_detection_event(greedy_run):
@@ -103,9 +136,12 @@ def test_argmax_marks_and_the_detection_event(greedy_run):
     hits = [s for s in steps if s["argmax"] == s["target"]]
     assert sorted(marks) == [s["t"] for s in hits]
     assert all(marks[s["t"]][0] == s["entropy"] for s in hits)  # drawn on the entropy curve
-    argmax = rec.temporal("/world/belief/argmax", "Points2D:positions")
-    for s in steps:
-        np.testing.assert_allclose(argmax[s["t"]], [cell_xy(s["argmax"])], atol=XY_TOL)
+    centers = rec.temporal("/world/belief/argmax", "Boxes2D:centers")
+    halves = rec.temporal("/world/belief/argmax", "Boxes2D:half_sizes")
+    for s in steps:  # an outline around the argmax cell, just inside it (it hides nothing there)
+        np.testing.assert_allclose(centers[s["t"]], [cell_xy(s["argmax"])], atol=XY_TOL)
+        assert all(0.4 <= h < 0.5 for h in halves[s["t"]][0])
+    assert not any("Points2D" in name for name in rec.components("/world/belief/argmax"))
     events = rec.temporal("/events/detection", "TextLog:text")
     assert list(events) == [end["detected_at"]]
     peak = steps[-1]["peak"]
@@ -147,6 +183,10 @@ def test_lookahead_values_are_recorded_and_explain_each_move(lookahead_run):
             assert math.isclose(scalars[t][0], float(np.nanmin(square)), rel_tol=1e-6)
     # P(no lookahead in 3 searchers x 3+ steps) = (1 - 0.8 * 0.95) ** 9 < 1e-5 at the default beta, epsilon
     assert computed > 0
+    for sid in [s["id"] for s in config["searchers"]]:  # each searcher's series in its colour of the grid views
+        (_, colors), = rec.rows(f"/searchers/{sid}/value", "SeriesLines:colors")
+        (_, rings), = rec.rows(f"/world/searchers/{sid}", "Ellipses2D:colors")[:1]
+        assert colors == [packed(recording.searcher_color(sid))] == rings[1:]
 
 
 def test_no_record_writes_no_recording(tmp_path):
@@ -161,7 +201,7 @@ def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(gree
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")
     (store,) = rec.reader.blueprints()
-    views, queries, overrides = {}, {}, {}
+    views, queries, overrides, panels = {}, {}, {}, {}
     for chunk in rec.reader.stream(store=store):
         rb = chunk.to_record_batch()
         path = chunk.entity_path
@@ -174,6 +214,8 @@ def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(gree
                 rb.column("VisibleTimeRanges:ranges").to_pylist()[0]
         elif "ViewContents:query" in rb.schema.names:
             queries[path.removesuffix("/ViewContents")] = tuple(rb.column("ViewContents:query").to_pylist()[0])
+        elif "TimePanelBlueprint:state" in rb.schema.names:
+            panels[path] = rb.column("TimePanelBlueprint:state").to_pylist()[0][0]
     spatial = [v for v, (kind, origin) in views.items() if kind == "2D" and origin == "/world"]
     assert len(spatial) == 2
     assert sorted(queries[v] for v in spatial) == [("+ /world/**", "- /world/belief/posterior"),
@@ -181,6 +223,7 @@ def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(gree
     tracks = {f"/world/searchers/{s['id']}/track" for s in header["config"]["searchers"]} | {"/world/target/track"}
     for v in spatial:
         assert set(overrides[v]) == tracks
-        for ranges in overrides[v].values():  # everything from the start up to the time cursor
-            assert ranges == [{"timeline": "step", "range": {"start": None, "end": 0}}]
+        for ranges in overrides[v].values():  # the last TRACK_STEPS steps up to the time cursor
+            assert ranges == [{"timeline": "step", "range": {"start": -recording.TRACK_STEPS, "end": 0}}]
     assert any(kind == "TimeSeries" and "+ /metrics/entropy" in queries[v] for v, (kind, _) in views.items())
+    assert panels["/time_panel"] == COLLAPSED  # one row of controls, not a third of a 720-pixel window
