@@ -95,7 +95,8 @@ def test_mts_sim_takes_the_installed_campaign_file_of_one_scenario(installed):
 
 def test_a_small_campaign_runs_from_the_wheel(installed):
     out = installed[3] / "campaign"
-    proc = _run(installed, "mts", "campaign", "E1", "--out", str(out), "--quiet", *_sets(), timeout_s=600)
+    proc = _run(installed, "mts", "campaign", "E1", "--out", str(out), "--runs", "1", "--quiet", *_sets(),
+                timeout_s=600)
     assert proc.returncode == 0, proc.stderr
     rows = (out / "results.csv").read_text().strip().splitlines()
     assert len(rows) == 2 and rows[1].startswith("E1,")
