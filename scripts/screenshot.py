@@ -385,23 +385,11 @@ class Deadline:
             raise RunError(f"timed out after {self.seconds:g} s waiting for {waiting_for}")
 
 
-def _replay_options() -> set[str]:
-    """The option strings of ``mts replay`` (its ``--grpc-port`` is passed only where it has one)."""
-    from common.cli import replay
-
-    subparsers = argparse.ArgumentParser().add_subparsers()
-    replay.add_parser(subparsers)
-    return {opt for action in subparsers.choices["replay"]._actions for opt in action.option_strings}
-
-
 def serve(run_dir: Path, log: Path, deadline: Deadline, stack: contextlib.ExitStack) -> str:
     """``mts replay run_dir --web`` on free ports, stopped when ``stack`` closes; the viewer's URL once it listens."""
-    with_grpc = "--grpc-port" in _replay_options()
     for attempt in range(3):  # a port taken between choosing and binding it: choose again
-        ports = free_ports(2 if with_grpc else 1)
+        ports = free_ports(1)
         cmd = [sys.executable, "-m", "common.cli", "replay", str(run_dir), "--web", "--port", str(ports[0])]
-        if with_grpc:
-            cmd += ["--grpc-port", str(ports[1])]
         with log.open("w") as out:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                                     start_new_session=True)
