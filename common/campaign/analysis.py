@@ -25,10 +25,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from common.model.detection import detectability
+from common.model.detection import delta_for_alpha, detectability, prediction_weights, sensors_to_detect
+from common.model.strategies import strategy_family
 
 Q = (25.0, 50.0, 75.0)
 MIN_IQR_DETECTED = 5  # claims about spread use an IQR only when at least this many runs detected
+E2_SEARCHERS = ("lookahead", "greedy", "max_coverage")  # E2's pairs are named "<searcher>-<target>"
+E2_TARGETS = ("learned", "random", "max_distance")
 
 
 def quartiles(values: Sequence[float]) -> tuple[float, float, float] | None:
@@ -336,52 +339,8 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
 
     # E2
     e2 = stats.get("E2")
-    searchers, targets = ("lookahead", "greedy", "max_coverage"), ("learned", "random", "max_distance")
-    if e2 and all(f"{s}-{t}" in e2 for s in searchers for t in targets):
-        limit = e2["lookahead-learned"]["max_steps"]
-        rates = {f"{s}-{t}": e2[f"{s}-{t}"]["detection_rate"] for s in searchers for t in targets}
-        add("E2.detects", "E2", f"every pair detects within {limit} steps (the box plots show detection steps for "
-            "all nine pairs)", "each pair detects in >= 50% of its runs (so its median is a detection step)",
-            "detection rates: " + ", ".join(f"{k} {v:.0%}" for k, v in rates.items()),
-            _verdict(sum(v >= 0.5 for v in rates.values()), 9))
-        lows, low_iqr, parts, iqr_parts = 0, 0, [], []
-        decided_med = decided_iqr = 0
-        for t in targets:
-            med = {s: e2[f"{s}-{t}"]["censored_median"] for s in searchers}
-            best = min(math.inf if v is None else v for v in med.values())
-            mine = math.inf if med["lookahead"] is None else med["lookahead"]
-            if not _all_beyond(med.values()):
-                decided_med += 1
-                lows += mine <= best
-            parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(med[s], limit=limit)}" for s in searchers))
-            iqr = {s: _iqr(e2[f"{s}-{t}"]) for s in searchers}
-            rate = {s: e2[f"{s}-{t}"]["detection_rate"] for s in searchers}
-            ok = iqr["lookahead"] is not None and all(
-                iqr[s] is None or iqr["lookahead"] <= iqr[s] or rate[s] < rate["lookahead"] for s in searchers)
-            if not _all_beyond(iqr.values()):
-                decided_iqr += 1
-                low_iqr += ok
-            iqr_parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(iqr[s])} ({rate[s]:.0%} detected)" for s in searchers))
-        add("E2.median", "E2", "the proposed searcher has a relatively low median detection step",
-            "per target policy, the proposed searcher's censored median is the lowest of the three searchers",
-            "censored medians: " + "; ".join(parts), _verdict(lows, decided_med))
-        add("E2.variance", "E2", "... and a relatively low variance",
-            "per target policy, the proposed searcher's IQR (detected runs, counted from >= "
-            f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often",
-            "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
-        hardest, decided, hparts = 0, 0, []
-        for s in searchers:
-            cell = {t: e2[f"{s}-{t}"] for t in targets}
-            key = {t: (cell[t]["detection_rate"], -(math.inf if cell[t]["censored_median"] is None
-                                                      else cell[t]["censored_median"])) for t in targets}
-            if len(set(key.values())) > 1:  # all three equal (e.g. all censored): cannot tell
-                decided += 1
-                hardest += key["learned"] == min(key.values())
-            hparts.append(f"{s}: " + ", ".join(
-                f"{t} {cell[t]['detection_rate']:.0%}/{_fmt(cell[t]['censored_median'], limit=limit)}" for t in targets))
-        add("E2.learned_hardest", "E2", "the learned target is the hardest adversary for every searcher",
-            "per searcher, the learned target has the lowest detection rate (ties: the highest censored median)",
-            "detection rate / censored median: " + "; ".join(hparts), _verdict(hardest, decided))
+    if e2 and all(f"{s}-{t}" in e2 for s in E2_SEARCHERS for t in E2_TARGETS):
+        out += e2_claims(e2, reasons=reasons)
     else:
         add("E2.median", "E2", "proposed has low median and variance; learned target is hardest", "", "E2 not run",
             "not run")
@@ -437,3 +396,193 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
     else:
         add("E4.m2_fails", "E4", "m = 2 often fails; more searchers detect sooner", "", "E4 not run", "not run")
     return out
+
+
+def e2_claims(e2: dict[str, dict], *, reasons: dict[str, str], experiment: str = "E2") -> list[dict]:
+    """E2's four claims (detects, median, variance, learned hardest) on ``e2["<searcher>-<target>"]``
+    (:func:`group_stats` of the nine pairs); dicts as :func:`evaluate_claims`'. E5 applies them to each of its
+    readings."""
+    out: list[dict] = []
+    searchers, targets = E2_SEARCHERS, E2_TARGETS
+
+    def add(cid, _experiment, paper, criterion, ours, verdict):
+        out.append({"id": cid, "experiment": experiment, "paper": paper, "criterion": criterion, "ours": ours,
+                    "verdict": verdict,
+                    "reason": reasons.get(cid, "") if verdict in ("partly", "disagrees") else ""})
+
+    limit = e2["lookahead-learned"]["max_steps"]
+    rates = {f"{s}-{t}": e2[f"{s}-{t}"]["detection_rate"] for s in searchers for t in targets}
+    add("E2.detects", "E2", f"every pair detects within {limit} steps (the box plots show detection steps for "
+        "all nine pairs)", "each pair detects in >= 50% of its runs (so its median is a detection step)",
+        "detection rates: " + ", ".join(f"{k} {v:.0%}" for k, v in rates.items()),
+        _verdict(sum(v >= 0.5 for v in rates.values()), 9))
+    lows, low_iqr, parts, iqr_parts = 0, 0, [], []
+    decided_med = decided_iqr = 0
+    for t in targets:
+        med = {s: e2[f"{s}-{t}"]["censored_median"] for s in searchers}
+        best = min(math.inf if v is None else v for v in med.values())
+        mine = math.inf if med["lookahead"] is None else med["lookahead"]
+        if not _all_beyond(med.values()):
+            decided_med += 1
+            lows += mine <= best
+        parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(med[s], limit=limit)}" for s in searchers))
+        iqr = {s: _iqr(e2[f"{s}-{t}"]) for s in searchers}
+        rate = {s: e2[f"{s}-{t}"]["detection_rate"] for s in searchers}
+        ok = iqr["lookahead"] is not None and all(
+            iqr[s] is None or iqr["lookahead"] <= iqr[s] or rate[s] < rate["lookahead"] for s in searchers)
+        if not _all_beyond(iqr.values()):
+            decided_iqr += 1
+            low_iqr += ok
+        iqr_parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(iqr[s])} ({rate[s]:.0%} detected)" for s in searchers))
+    add("E2.median", "E2", "the proposed searcher has a relatively low median detection step",
+        "per target policy, the proposed searcher's censored median is the lowest of the three searchers",
+        "censored medians: " + "; ".join(parts), _verdict(lows, decided_med))
+    add("E2.variance", "E2", "... and a relatively low variance",
+        "per target policy, the proposed searcher's IQR (detected runs, counted from >= "
+        f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often",
+        "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
+    hardest, decided, hparts = 0, 0, []
+    for s in searchers:
+        cell = {t: e2[f"{s}-{t}"] for t in targets}
+        key = {t: (cell[t]["detection_rate"], -(math.inf if cell[t]["censored_median"] is None
+                                                  else cell[t]["censored_median"])) for t in targets}
+        if len(set(key.values())) > 1:  # all three equal (e.g. all censored): cannot tell
+            decided += 1
+            hardest += key["learned"] == min(key.values())
+        hparts.append(f"{s}: " + ", ".join(
+            f"{t} {cell[t]['detection_rate']:.0%}/{_fmt(cell[t]['censored_median'], limit=limit)}" for t in targets))
+    add("E2.learned_hardest", "E2", "the learned target is the hardest adversary for every searcher",
+        "per searcher, the learned target has the lowest detection rate (ties: the highest censored median)",
+        "detection rate / censored median: " + "; ".join(hparts), _verdict(hardest, decided))
+    return out
+
+
+# E5, the sensitivity study (docs/experiments.md, "E5")
+
+def one_fusion_test(*, pd: float, pf: float, alpha: float, pi: np.ndarray, shape: tuple[int, int],
+                    sensors: int) -> dict:
+    """Can one fusion lift a cell to ``1 - delta`` (``h(delta) = alpha``) under the prediction ``pi``?
+
+    Per cell ``a``: ``lambda*_a`` = :func:`common.model.detection.sensors_to_detect` with the weight
+    ``w_a`` of :func:`common.model.detection.prediction_weights`. The ``max_cell`` rule (and ``total``, which
+    implies it) can hold only at a cell the team can put ``lambda*_a`` sensors on in one step: with ``sensors``
+    (the team size, every searcher covering the cell) the test is *open* iff ``sensors >= min_a lambda*_a``,
+    else *barred*. It neglects the belief that flows in from the neighbours (small once one peak stands out), so
+    it is the test of the issue's analysis, not a theorem; E5 sets it beside the measured rates.
+    ``prior_needed`` is the prior from which ``sensors`` positive reports reach ``1 - delta``
+    (``odds = (1 - delta) / delta / (p_d / p_f)^sensors``), to set beside ``w_max``, the most the prediction
+    leaves on any cell: the gap is what the neglected inflow would have to supply.
+    """
+    weights = prediction_weights(pi, shape)
+    need = np.array([[sensors_to_detect(pd=pd, pf=pf, alpha=alpha, weight=float(w)) for w in row] for row in weights])
+    rows, cols = shape
+    corner, edge, inside = float(need[0, 0]), float(need[0, cols // 2]), float(need[rows // 2, cols // 2])
+    delta = delta_for_alpha(alpha)
+    odds = (1.0 - delta) / delta / ((pd / pf) ** sensors if pf > 0.0 else math.inf)
+    return {"min": float(need.min()), "max": float(need.max()), "corner": corner, "edge": edge, "inside": inside,
+            "sensors": sensors, "open": bool(sensors >= need.min()), "prior_needed": odds / (1.0 + odds),
+            "w_max": float(weights.max())}
+
+
+def _reading_stats(rows: Sequence[dict], curves: dict, experiment: str, reading: tuple[str, float]) -> dict:
+    return group_stats(reading_rows(rows, curves, experiment=experiment, reading=reading))
+
+
+def e5_summary(scenarios: dict[str, dict], selected: dict[str, list[dict]], curves: dict, *,
+               readings: Sequence[tuple[str, float]], reasons: dict[str, str], experiment: str = "E5") -> dict:
+    """E5's numbers from its runs, each scored for every reading.
+
+    ``scenarios[name]`` holds ``label`` and ``config`` (as ``configs.json``); ``selected[name]`` the runs. A
+    scenario whose config is E2's (3 searchers, p_f 0.3) with a base name ``<searcher>-<target>`` is a *pair*
+    cell, keyed by its ``prediction``; one named ``team[...]`` a *team* cell, keyed by ``(m, p_f)``. Returns:
+
+    - ``pairs[prediction][reading][pair]`` and ``team[(m, pf)][reading]``: :func:`group_stats`;
+    - ``claims[prediction][reading]``: :func:`e2_claims` on that prediction's nine pairs under that reading;
+    - ``reproduces``: the ``(prediction, rule, alpha)`` under which all four E2 claims agree;
+    - ``analytic``: per prediction and alpha, :func:`one_fusion_test` for the team of three (for ``learned``,
+      per strategy the server predicted with, and the share of steps whose strategy leaves the test open),
+      beside the measured ``max_cell`` and ``total`` detection rates (the best pair) and whether they agree:
+      a barred reading must never detect;
+    - ``team_analytic[(m, pf)][alpha]``: the same test for the team sweep (learned prediction).
+    """
+    readings = [tuple(r) for r in readings]
+    pairs: dict[str, dict] = {}
+    team: dict[tuple[int, float], dict] = {}
+    pair_runs: dict[str, list[dict]] = {}
+    team_runs: dict[tuple[int, float], tuple[dict, list[dict]]] = {}
+    some_config = None
+    for name, sc in scenarios.items():
+        cfg, rows = sc["config"], selected.get(name, [])
+        base = name.split("[", 1)[0]
+        if base == "team":
+            key = (len(cfg["searchers"]), float(cfg["searchers"][0]["pf"]))
+            team[key] = {r: _reading_stats(rows, curves, experiment, r) for r in readings}
+            team_runs[key] = (cfg, rows)
+        else:
+            some_config = cfg
+            pred = cfg["prediction"]
+            pair_runs.setdefault(pred, []).extend(rows)
+            for r in readings:
+                pairs.setdefault(pred, {}).setdefault(r, {})[base] = _reading_stats(rows, curves, experiment, r)
+    claims, reproduces = {}, []
+    for pred, by_reading in pairs.items():
+        for reading, cells in by_reading.items():
+            if all(f"{s}-{t}" in cells and cells[f"{s}-{t}"]["runs"] for s in E2_SEARCHERS for t in E2_TARGETS):
+                found = e2_claims(cells, reasons=reasons, experiment=experiment)
+                claims.setdefault(pred, {})[reading] = found
+                if all(c["verdict"] == "agrees" for c in found):
+                    reproduces.append((pred, *reading))
+    alphas = sorted({a for _, a in readings})
+    analytic = []
+    if some_config is not None:
+        shape = tuple(some_config["grid"])
+        names, pis = strategy_family(some_config["target_mobility"])
+        family = dict(zip(names, pis))
+        sensor = some_config["searchers"][0]
+        m = len(some_config["searchers"])
+        for pred in pairs:
+            for alpha in alphas:
+                row = {"prediction": pred, "alpha": alpha, "sensors": m}
+                if pred == "learned":
+                    used = _strategy_steps(pair_runs[pred], curves, experiment)
+                    total = sum(used.values())
+                    tests = {n: one_fusion_test(pd=sensor["pd"], pf=sensor["pf"], alpha=alpha, pi=family[n],
+                                                shape=shape, sensors=m) for n in used}
+                    row["open_share"] = (sum(c for n, c in used.items() if tests[n]["open"]) / total) if total else 0.0
+                    row["open"] = row["open_share"] > 0.0
+                    row["strategies"] = {n: {"steps": c, **tests[n]} for n, c in used.items()}
+                else:
+                    row.update(one_fusion_test(pd=sensor["pd"], pf=sensor["pf"], alpha=alpha, pi=family[pred],
+                                               shape=shape, sensors=m))
+                for rule in ("max_cell", "total"):
+                    cells = pairs[pred].get((rule, alpha), {})
+                    row[rule] = max((c["detection_rate"] for c in cells.values() if c["runs"]), default=None)
+                measured = [row[r] for r in ("max_cell", "total") if row[r] is not None]
+                row["agrees"] = None if not measured else (row["open"] or all(x == 0.0 for x in measured))
+                analytic.append(row)
+    team_analytic: dict[tuple[int, float], dict] = {}
+    for (m, pf), (cfg, rows) in team_runs.items():
+        names, pis = strategy_family(cfg["target_mobility"])
+        family = dict(zip(names, pis))
+        used = _strategy_steps(rows, curves, experiment)
+        total = sum(used.values())
+        for alpha in alphas:
+            def test(name, alpha=alpha, cfg=cfg, pf=pf, m=m, family=family):
+                return one_fusion_test(pd=cfg["searchers"][0]["pd"], pf=pf, alpha=alpha, pi=family[name],
+                                       shape=tuple(cfg["grid"]), sensors=m)
+
+            opened = sum(c for n, c in used.items() if test(n)["open"])
+            uniform = test("uniform")
+            team_analytic.setdefault((m, pf), {})[alpha] = {
+                "open_share": opened / total if total else 0.0, "uniform": uniform}
+    return {"pairs": pairs, "team": team, "claims": claims, "reproduces": reproduces, "analytic": analytic,
+            "team_analytic": team_analytic, "readings": readings, "alphas": alphas}
+
+
+def _strategy_steps(rows: Sequence[dict], curves: dict, experiment: str) -> dict[str, int]:
+    """Steps per strategy the server predicted with, over ``rows`` (their curve lines' ``pi_names``)."""
+    used: dict[str, int] = {}
+    for row in rows:
+        for name, count in (curves.get((experiment, row["scenario"], row["run"])) or {}).get("pi_names", {}).items():
+            used[name] = used.get(name, 0) + int(count)
+    return used

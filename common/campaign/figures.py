@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import PercentFormatter
 
 from common.campaign.analysis import curve_band
 
@@ -167,4 +168,45 @@ def entropy_bands(path: Path, *, series: list[dict], title: str, limit: int, min
     bottom.set_ylim(bottom=0)
     bottom.grid(alpha=0.3)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def rate_heatmaps(path: Path, *, panels: list[dict], title: str, xlabel: str, ylabel: str,
+                  colorbar: str) -> Path:
+    """Side-by-side heatmaps of rates in [0, 1], each cell annotated with its value in percent (grey: no value).
+
+    Each panel: ``title``, ``values`` (rows x columns, NaN for no value), ``xticks``, ``yticks`` and optionally
+    ``marks`` (same shape, bool: cells drawn with a hatch, e.g. the ones a test says cannot detect) and
+    ``groups`` (row indices after which a thicker line separates groups of rows)."""
+    n_rows = max(len(p["yticks"]) for p in panels)
+    n_cols = sum(len(p["xticks"]) for p in panels)
+    fig = Figure(figsize=(2.4 + 0.62 * n_cols + 1.6 * len(panels), 1.6 + 0.34 * n_rows))
+    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
+    image = None
+    for ax, panel in zip(axes, panels):
+        values = np.asarray(panel["values"], dtype=np.float64)
+        masked = np.ma.masked_invalid(values)
+        image = ax.imshow(masked, cmap="viridis", vmin=0.0, vmax=1.0, aspect="auto")
+        ax.set_facecolor("#d9d9d9")
+        marks = panel.get("marks")
+        for i in range(values.shape[0]):
+            for j in range(values.shape[1]):
+                v = values[i, j]
+                if marks is not None and marks[i][j]:
+                    ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", edgecolor="white",
+                                           lw=0))
+                text = "–" if np.isnan(v) else f"{100 * v:.0f}"
+                ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                        color="black" if not np.isnan(v) and v > 0.6 else "white")
+        for g in panel.get("groups", ()):
+            ax.axhline(g + 0.5, color="white", lw=2.5)
+        ax.set_xticks(range(len(panel["xticks"])), panel["xticks"], fontsize=8)
+        ax.set_yticks(range(len(panel["yticks"])), panel["yticks"], fontsize=8)
+        ax.set_title(panel["title"], fontsize=10)
+        ax.set_xlabel(xlabel, fontsize=9)
+    axes[0].set_ylabel(ylabel, fontsize=9)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout(rect=(0, 0, 0.93, 1))
+    cax = fig.add_axes((0.945, 0.15, 0.012, 0.7))
+    fig.colorbar(image, cax=cax, label=colorbar, format=PercentFormatter(1.0))
     return _save(fig, path)

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from common import __version__
+from common.campaign import sensitivity
 from common.campaign.analysis import (
     e1_population,
     entropy_shape,
@@ -19,6 +20,8 @@ from common.campaign.analysis import (
     reading_rows,
     theorem_check,
 )
+from common.campaign.markdown import fmt as _fmt
+from common.campaign.markdown import table as _table
 from common.contract.trace import read_trace
 
 SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",
@@ -78,16 +81,6 @@ REASONS = {
 }
 
 
-def _fmt(x, digits=3):
-    if x is None:
-        return "–"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float):
-        return f"{x:.{digits}g}"
-    return str(x)
-
-
 def _flatten(config: dict) -> dict:
     out = {}
     for key, value in config.items():
@@ -108,12 +101,6 @@ def _flatten(config: dict) -> dict:
     return out
 
 
-def _table(header: list[str], rows: list[list]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(c) if not isinstance(c, str) else c for c in row) + " |" for row in rows]
-    return lines
-
-
 def _select(rows: dict, experiment: str, scenario: str, runs: int) -> list[dict]:
     return [r for (e, s, k), r in sorted(rows.items()) if e == experiment and s == scenario and k < runs]
 
@@ -132,7 +119,7 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
     for exp_id, exp in configs["experiments"].items():
         stats[exp_id], selected[exp_id] = {}, {}
         for name in exp["scenarios"]:
-            chosen = _select(rows, exp_id, name, exp["runs"])
+            chosen = _select(rows, exp_id, name, exp["scenarios"][name].get("runs", exp["runs"]))
             selected[exp_id][name] = chosen
             if chosen:
                 stats[exp_id][name] = group_stats(chosen)
@@ -223,8 +210,13 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         alpha = configs["experiments"]["E1"]["scenarios"]["single"]["config"]["alpha"]
         e1["population"] = e1_population(runs, alpha=alpha)
     claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
+    e5_lines: list[str] = []
+    if "E5" in configs["experiments"] and any(selected["E5"].values()):
+        e5_lines, e5_pngs = sensitivity.section(configs["experiments"]["E5"], selected["E5"], curves, fig_dir=fig_dir,
+                                                reasons=REASONS)
+        pngs += e5_pngs
     text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
-                  out=store.out, wall_s=wall_s, notes=notes, curves=curves)
+                  out=store.out, wall_s=wall_s, notes=notes, curves=curves, sections=e5_lines)
     path = store.out / "report.md"
     tmp = path.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
@@ -242,7 +234,7 @@ def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
     L = []
     for exp_id, exp in configs["experiments"].items():
         readings = [tuple(r) for r in exp.get("readings", [])]
-        if not readings:
+        if not readings or exp_id == "E5":  # E5's own section has them, as heatmaps
             continue
         L += ["", f"### {exp_id}: the same runs under each reading of the detection test", "",
               "Each run went on after its own detection until every reading below had detected (or its step "
@@ -265,7 +257,7 @@ def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
 
 
 def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str],
-           curves: dict) -> str:
+           curves: dict, sections: list[str] = ()) -> str:
     total = sum(len(v) for exp in selected.values() for v in exp.values())
     run_s = sum(r["wall_s"] for exp in selected.values() for v in exp.values() for r in v)
     cpu_s = sum(r["cpu_s"] for exp in selected.values() for v in exp.values() for r in v)
@@ -311,6 +303,7 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
           "strengths .4 and .8); the Phase 1 table of each scenario is named by its config hash below.", ""]
     L += _parameters(configs)
     L += _per_experiment(configs, stats, e1, pngs, out)
+    L += list(sections)
     L += ["## Detection statistics", "",
           "Per cell of each table (experiment / scenario).", ""]
     rows = []

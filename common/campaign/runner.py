@@ -26,8 +26,8 @@ This is an edge module (it reads and writes files); the statistics are in
 
 Output folder: ``results.csv`` (one row per run, :data:`CSV_COLUMNS`),
 ``curves.jsonl`` (per run: total posterior entropy, max cell entropy and
-argmax == target per step), ``configs.json`` (the resolved configs per
-scenario), ``traces/<E>/<scenario>/run-NNNN/trace.jsonl`` for runs that keep
+argmax == target per step, the steps per predicted strategy, the readings' scores),
+``configs.json`` (the resolved configs per scenario), ``traces/<E>/<scenario>/run-NNNN/trace.jsonl`` for runs that keep
 their trace (E1, or all with ``--traces``), ``figures/*.png`` and ``report.md``.
 """
 
@@ -63,7 +63,8 @@ from common.model.target_learning import TargetValue, training_hash
 from common.runtime.tables import cache_dir, load_table, save_table, target_value
 from common.runtime.warmup import warm_up
 
-EXPERIMENT_IDS = ("E1", "E2", "E3", "E4")
+PAPER_IDS = ("E1", "E2", "E3", "E4")  # the paper's experiments: ``mts campaign all``
+EXPERIMENT_IDS = (*PAPER_IDS, "E5")  # and the sensitivity study beyond the paper (docs/experiments.md)
 
 CSV_COLUMNS = (
     "experiment", "scenario", "run", "searcher_policy", "target_policy", "pd", "pf", "m", "seed",
@@ -92,6 +93,7 @@ class Scenario:
     name: str
     label: str
     config: dict  # resolved, with seed 0 (each run sets its own)
+    runs: int  # runs of this scenario (its own ``runs``, else the experiment's)
 
 
 @dataclass(frozen=True)
@@ -144,12 +146,13 @@ def load_experiment(experiment_id: str, *, directory: Path | None = None, extra:
         raise ConfigError(f"{path}: experiment.runs = {runs!r}: must be an integer >= 1")
     readings = _readings(meta.get("readings"), path=path)
     scenarios = []
-    for name, label, table in configfile.scenario_configs(raw, path=path):
+    for entry in configfile.scenario_configs(raw, path=path):
         try:
-            resolved = config_mod.resolve(configfile.deep_merge(table, extra or {}), overrides=list(overrides), seed=0)
+            resolved = config_mod.resolve(configfile.deep_merge(entry.table, extra or {}), overrides=list(overrides),
+                                          seed=0)
         except ConfigError as exc:
-            raise ConfigError(f"{experiment_id}/{name}: {exc}") from None
-        scenarios.append(Scenario(experiment_id, name, label, resolved))
+            raise ConfigError(f"{experiment_id}/{entry.name}: {exc}") from None
+        scenarios.append(Scenario(experiment_id, entry.name, entry.label, resolved, entry.runs or runs))
     return Experiment(
         id=experiment_id, title=str(meta.get("title", experiment_id)), runs=runs,
         traces=bool(meta.get("traces", False)), claim=str(meta.get("claim", "")),
@@ -178,7 +181,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
     scorer = ReadingScorer(spec["readings"]) if spec.get("readings") else None
     keep = spec["keep_trace"]
     lines = [dumps(header_record(config, mode="sim", target_table=value.config_hash))] if keep else None
-    entropy, max_h, hits, cover = [], [], [], []
+    entropy, max_h, hits, cover, pi_names = [], [], [], [], {}
     end = None
     start, cpu_start = time.perf_counter(), time.thread_time()  # this thread's CPU: right in threads too
     for record in sim.records(until=None if scorer is None else lambda r: scorer.done):
@@ -192,6 +195,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
             arg = record.get("argmax") or list(argmax_cell(np.asarray(record["posterior"])))
             hits.append(list(arg) == record["target"])
             cover.append({"searchers": record["searchers"], "target": record["target"]})
+            pi_names[record["pi_name"]] = pi_names.get(record["pi_name"], 0) + 1
         if keep:
             lines.append(dumps(record))
     wall_s, cpu_s = time.perf_counter() - start, time.thread_time() - cpu_start
@@ -213,6 +217,7 @@ def execute_run(spec: dict, value: TargetValue) -> dict:
         "experiment": spec["experiment"], "scenario": spec["scenario"], "run": spec["run"],
         "entropy": [round(x, 6) for x in entropy], "max_cell_entropy": [round(x, 6) for x in max_h],
         "hit": "".join("1" if h else "0" for h in hits),
+        "pi_names": pi_names,  # how many steps the server predicted with each strategy
     }
     if scorer is not None:
         curve["readings"] = scorer.results()
@@ -411,7 +416,7 @@ def _first_difference(a: dict, b: dict, prefix: str = "") -> str:
     return ""
 
 
-def register(store: Store, experiments: list[Experiment], *, runs: dict[str, int], campaign_seed: int,
+def register(store: Store, experiments: list[Experiment], *, runs: dict[tuple[str, str], int], campaign_seed: int,
              keep_traces: bool) -> dict:
     """Check the folder's stored configs agree with these (resume safety) and record them."""
     data = store.load_configs()
@@ -428,10 +433,11 @@ def register(store: Store, experiments: list[Experiment], *, runs: dict[str, int
                 raise RunError(f"{store.out} holds {exp.id}/{sc.name} runs of another config ({diff}); "
                                "use a new --out folder")
         data["experiments"][exp.id] = {
-            "title": exp.title, "claim": exp.claim, "runs": runs[exp.id],
+            "title": exp.title, "claim": exp.claim, "runs": max(runs[exp.id, sc.name] for sc in exp.scenarios),
             "traces": exp.traces or keep_traces, "heatmap_steps": list(exp.heatmap_steps),
             "readings": [list(r) for r in exp.readings],
-            "scenarios": {sc.name: {"label": sc.label, "training_hash": training_hash(sc.config),
+            "scenarios": {sc.name: {"label": sc.label, "runs": runs[exp.id, sc.name],
+                                    "training_hash": training_hash(sc.config),
                                     "config": _stored_config(sc.config)} for sc in exp.scenarios},
         }
     store.save_configs(data)
@@ -457,7 +463,7 @@ def run_campaign(
 ) -> CampaignResult:
     """Run (or complete) the campaign of ``experiment_ids`` into ``out``, then write figures and the report.
 
-    ``runs`` caps the runs per scenario (each experiment's own count is the
+    ``runs`` caps the runs per scenario (each scenario's own count is the
     default; E1 has 30, the paper one). ``jobs`` defaults to the core count.
     """
     from tqdm import tqdm
@@ -466,7 +472,7 @@ def run_campaign(
     jobs = jobs or os.cpu_count() or 1
     experiments = [load_experiment(e, directory=experiments_dir, extra=extra, overrides=overrides)
                    for e in experiment_ids]
-    counts = {e.id: min(e.runs, runs) if runs else e.runs for e in experiments}
+    counts = {(e.id, sc.name): min(sc.runs, runs) if runs else sc.runs for e in experiments for sc in e.scenarios}
     store = Store(out)
     try:
         register(store, experiments, runs=counts, campaign_seed=campaign_seed, keep_traces=keep_traces)
@@ -475,7 +481,7 @@ def run_campaign(
         specs = []
         for exp in experiments:
             for sc in exp.scenarios:
-                for k in range(counts[exp.id]):
+                for k in range(counts[exp.id, sc.name]):
                     if (exp.id, sc.name, k) in done:
                         continue
                     cfg = dict(sc.config, seed=run_seed(exp.id, k, campaign_seed=campaign_seed))
@@ -507,18 +513,29 @@ def run_campaign(
                     _cache(value)
                     bar.update(1)
 
+        # Runs of the very same config, seed and readings (a scenario that is another's cell, such as E5's team
+        # m = 3, p_f = 0.3 and its pair proposed / learned) are simulated once and recorded under each name.
+        same: dict[tuple[str, str, int], list[dict]] = {}
+        by_key: dict[str, tuple[str, str, int]] = {}
+        for spec in specs:
+            key = json.dumps([spec["config"], spec["readings"], spec["keep_trace"]], sort_keys=True)
+            first = by_key.setdefault(key, (spec["experiment"], spec["scenario"], spec["run"]))
+            same.setdefault(first, []).append(spec)
+        if len(same) < len(specs):
+            log(f"{len(specs) - len(same)} run(s) share another's config and seed: simulated once, recorded twice")
         ran = 0
         if specs:
             bar = tqdm(total=len(specs), desc="runs", unit="run", disable=None if progress is None else not progress,
                        smoothing=0.05)
-            tasks = [(spec, values[training_hash(spec["config"])]) for spec in specs]
+            tasks = [(group[0], values[training_hash(group[0]["config"])]) for group in same.values()]
             with bar, contextlib.closing(fan_out(execute_run, tasks, jobs=jobs, dask_address=dask_address)) as results:
                 for result in results:
-                    store.record(result)
-                    ran += 1
                     r = result["row"]
+                    for spec in same[r["experiment"], r["scenario"], r["run"]]:
+                        store.record(_renamed(result, spec))
+                        ran += 1
+                        bar.update(1)
                     bar.set_postfix_str(f"{r['experiment']}/{r['scenario']}#{r['run']}", refresh=False)
-                    bar.update(1)
 
         report_path, pngs = None, []
         if figures:
@@ -527,6 +544,12 @@ def run_campaign(
                               wall_s=time.monotonic() - start, report=report_path, figures=pngs)
     finally:
         store.close()
+
+
+def _renamed(result: dict, spec: dict) -> dict:
+    """``result`` recorded as the run of ``spec`` (same config and seed, another scenario name)."""
+    names = {k: spec[k] for k in ("experiment", "scenario", "run")}
+    return {**result, "row": {**result["row"], **names}, "curve": {**result["curve"], **names}}
 
 
 def _cache(value: TargetValue) -> None:

@@ -1,4 +1,5 @@
-"""``mts campaign E1|E2|E3|E4|all --out DIR``: the paper's experiments, figures and a report.
+"""``mts campaign E1|E2|E3|E4|E5|all --out DIR``: the paper's experiments (all: E1-E4), the sensitivity study E5,
+figures and a report.
 
 Runs are resumable: rerunning into the same folder skips every finished run.
 """
@@ -10,7 +11,7 @@ import os
 import sys
 from pathlib import Path
 
-from common.campaign.runner import EXPERIMENT_IDS, default_experiments_dir, run_campaign
+from common.campaign.runner import EXPERIMENT_IDS, PAPER_IDS, default_experiments_dir, run_campaign
 from common.contract import configfile
 from common.errors import ConfigError, RunError
 from common.runtime.args import add_config_args
@@ -20,10 +21,11 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "campaign", help="the paper's experiments: results table, figures, report", description=__doc__
     )
-    parser.add_argument("experiments", nargs="+", metavar="E", help=f"{', '.join(EXPERIMENT_IDS)} or all")
+    parser.add_argument("experiments", nargs="+", metavar="E",
+                        help=f"{', '.join(EXPERIMENT_IDS)}, or all (the paper's: {', '.join(PAPER_IDS)})")
     parser.add_argument("--out", required=True, metavar="DIR", help="campaign folder (created; reused to resume)")
     parser.add_argument("--runs", type=int, default=None, metavar="N",
-                        help="runs per scenario, at most each experiment's own count (E1: 1, others: 100)")
+                        help="runs per scenario, at most each scenario's own count (E1: 30, E5's sweep: 30, others: 100)")
     parser.add_argument("--jobs", type=int, default=None, metavar="J",
                         help=f"worker processes (default: the core count, {os.cpu_count()})")
     parser.add_argument("--traces", action="store_true",
@@ -31,7 +33,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="run on the Dask distributed scheduler at ADDRESS (needs the dask extra)")
     parser.add_argument("--experiments-dir", metavar="DIR", default=None,
-                        help="folder of E1.toml .. E4.toml (default: the ones shipped in the package, "
+                        help="folder of E1.toml .. E5.toml, or your own (default: the ones shipped in the package, "
                              "common/campaign/experiments/)")
     parser.add_argument("--no-figures", action="store_true", help="skip figures and report (runs only)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no messages")
@@ -45,7 +47,7 @@ def _ids(names: list[str], directory: Path) -> list[str]:
     out = []
     for name in names:
         if name.lower() == "all":
-            wanted = list(EXPERIMENT_IDS)
+            wanted = list(PAPER_IDS)
         elif name.upper() in EXPERIMENT_IDS:
             wanted = [name.upper()]
         elif (directory / f"{name}.toml").is_file():

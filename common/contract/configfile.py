@@ -5,6 +5,8 @@ campaign (experiment) file, such as ``E1.toml``, holds ``[experiment]``, a
 shared ``[config]`` and ``[[scenario]]`` entries whose keys are merged over it
 (:func:`scenario_configs`), and optionally a ``[sweep]`` of config keys: each
 scenario is then run for every combination of their values (a cartesian product).
+A scenario may carry its own ``sweep`` (merged key by key over the file's) and its own
+``runs`` (over ``experiment.runs``); neither is a config key.
 Given to a command that runs one config, a campaign file with one scenario is that
 scenario's config; one with several is refused in one line that says what to run instead.
 """
@@ -15,6 +17,7 @@ import copy
 import itertools
 import tomllib
 from pathlib import Path
+from typing import NamedTuple
 
 from common.errors import ConfigError
 from common.model.config import resolve
@@ -60,14 +63,13 @@ def set_key(table: dict, dotted: str, value) -> None:
     table[last] = value
 
 
-def sweep_combinations(raw: dict, *, path: str | Path) -> list[tuple[tuple[str, object], ...]]:
-    """The combinations of a campaign file's ``[sweep]`` (``key = [values]``), in file order; ``[()]`` without one."""
-    sweep = raw.get("sweep", {})
+def sweep_combinations(sweep, *, path: str | Path, where: str = "sweep") -> list[tuple[tuple[str, object], ...]]:
+    """The combinations of a sweep table (``key = [values]``), in its order; ``[()]`` for an empty one."""
     if not isinstance(sweep, dict):
-        raise ConfigError(f"{path}: sweep must be a table of config keys and lists of values")
+        raise ConfigError(f"{path}: {where} must be a table of config keys and lists of values")
     for key, values in sweep.items():
         if not isinstance(values, list) or not values:
-            raise ConfigError(f"{path}: sweep.{key} = {values!r}: must be a non-empty list of values")
+            raise ConfigError(f"{path}: {where}.{key} = {values!r}: must be a non-empty list of values")
     return [tuple(zip(sweep, combo)) for combo in itertools.product(*sweep.values())]
 
 
@@ -75,29 +77,49 @@ def _value_text(value) -> str:
     return value if isinstance(value, str) else repr(value)
 
 
-def scenario_configs(raw: dict, *, path: str | Path) -> list[tuple[str, str, dict]]:
-    """``(name, label, unresolved config)`` of every ``[[scenario]]`` of a campaign file, in file order;
-    with a ``[sweep]``, every scenario once per combination, named ``scenario[key=value,...]``."""
+class ScenarioEntry(NamedTuple):
+    name: str
+    label: str
+    table: dict  # the unresolved config
+    runs: int | None  # the scenario's own run count; None: the experiment's
+
+
+_SCENARIO_META = ("name", "label", "sweep", "runs")
+
+
+def scenario_configs(raw: dict, *, path: str | Path) -> list[ScenarioEntry]:
+    """Every ``[[scenario]]`` of a campaign file, in file order; with a sweep (the file's ``[sweep]`` with the
+    scenario's own ``sweep`` merged over it), the scenario once per combination, named ``scenario[key=value,...]``."""
     unknown = sorted(set(raw) - set(CAMPAIGN_TABLES))
     if unknown:
         raise ConfigError(f"{path}: unknown table {unknown[0]!r}; allowed: {', '.join(CAMPAIGN_TABLES)}")
     entries = raw.get("scenario", [])
     if not isinstance(entries, list) or not entries:
         raise ConfigError(f"{path}: no [[scenario]] entries")
+    shared_sweep = raw.get("sweep", {})
+    sweep_combinations(shared_sweep, path=path)  # checked even when every scenario overrides it
     out, names = [], set()
     for n, entry in enumerate(entries):
         name = entry.get("name") if isinstance(entry, dict) else None
         if not isinstance(name, str) or not name or "/" in name or name in names:
             raise ConfigError(f"{path}: scenario[{n}].name = {name!r}: must be a unique non-empty name without '/'")
         names.add(name)
-        own = {k: v for k, v in entry.items() if k not in ("name", "label")}
+        runs = entry.get("runs")
+        if runs is not None and (not isinstance(runs, int) or isinstance(runs, bool) or runs < 1):
+            raise ConfigError(f"{path}: scenario {name}: runs = {runs!r}: must be an integer >= 1")
+        own_sweep = entry.get("sweep", {})
+        if not isinstance(own_sweep, dict):
+            raise ConfigError(f"{path}: scenario {name}: sweep must be a table of config keys and lists of values")
+        combos = sweep_combinations({**shared_sweep, **own_sweep}, path=path, where=f"scenario {name}: sweep")
+        own = {k: v for k, v in entry.items() if k not in _SCENARIO_META}
         label = str(entry.get("label", name))
-        for combo in sweep_combinations(raw, path=path):
+        for combo in combos:
             table = deep_merge(raw.get("config", {}), own)
             for key, value in combo:
                 set_key(table, key, copy.deepcopy(value))
             tag = ",".join(f"{key}={_value_text(value)}" for key, value in combo)
-            out.append((f"{name}[{tag}]" if tag else name, f"{label} [{tag}]" if tag else label, table))
+            out.append(ScenarioEntry(f"{name}[{tag}]" if tag else name, f"{label} [{tag}]" if tag else label,
+                                     table, runs))
     return out
 
 
@@ -108,9 +130,9 @@ def run_table(path: str | Path) -> dict:
         return raw
     scenarios = scenario_configs(raw, path=path)
     if len(scenarios) == 1:
-        return scenarios[0][2]
+        return scenarios[0].table
     experiment = raw.get("experiment", {}).get("id", Path(path).stem)
-    names = ", ".join(name for name, _, _ in scenarios)
+    names = ", ".join(entry.name for entry in scenarios)
     raise ConfigError(f"{path} is a campaign file with {len(scenarios)} scenarios ({names}), not one run's config: "
                       f"run `mts campaign {experiment}`, or give one scenario's keys with --set")
 

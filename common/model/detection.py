@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from functools import lru_cache
 
 import numpy as np
 
 from common.errors import ModelError
 from common.model.belief import entropy
-from common.model.geometry import coverage_mask
+from common.model.geometry import coverage_cells
 
 
 def detection(posterior: np.ndarray, alpha: float, *, rule: str = "max_cell",
@@ -30,21 +31,29 @@ def detection(posterior: np.ndarray, alpha: float, *, rule: str = "max_cell",
 
     ``total`` implies ``max_cell``, which implies ``non_peak``.
     ``cell_entropy``: ``entropy(posterior)`` if the caller has it already."""
+    peak, statistic = rule_statistic(posterior, rule=rule, cell_entropy=cell_entropy)
+    ok = peak is not None and statistic <= alpha
+    return ok, peak if ok else None
+
+
+def rule_statistic(posterior: np.ndarray, *, rule: str,
+                   cell_entropy: np.ndarray | None = None) -> tuple[tuple[int, int] | None, float]:
+    """``(peak, statistic)`` of :func:`detection`: the rule holds for ``alpha`` iff ``peak`` is not None and
+    ``statistic <= alpha`` (one statistic scores every ``alpha`` of a rule: :mod:`common.model.readings`).
+    ``peak`` is None (and the statistic ``inf``) unless exactly one cell has ``b~_a > 0.5``."""
     above = np.argwhere(posterior > 0.5)
     if len(above) != 1:
-        return False, None
+        return None, math.inf
     peak = (int(above[0][0]), int(above[0][1]))
     cell_entropy = entropy(posterior) if cell_entropy is None else cell_entropy
     if rule == "max_cell":
-        ok = float(np.max(cell_entropy)) <= alpha
-    elif rule == "total":
-        ok = float(np.sum(cell_entropy)) <= alpha
-    elif rule == "non_peak":
+        return peak, float(np.max(cell_entropy))
+    if rule == "total":
+        return peak, float(np.sum(cell_entropy))
+    if rule == "non_peak":
         others = np.delete(cell_entropy.ravel(), peak[0] * cell_entropy.shape[1] + peak[1])
-        ok = others.size == 0 or float(np.max(others)) <= alpha
-    else:
-        raise ModelError(f"unknown detection rule {rule!r}")
-    return ok, peak if ok else None
+        return peak, float(np.max(others)) if others.size else -math.inf
+    raise ModelError(f"unknown detection rule {rule!r}")
 
 
 def argmax_cell(posterior: np.ndarray) -> tuple[int, int]:
@@ -59,6 +68,7 @@ def peak_cell(posterior: np.ndarray) -> tuple[int, int] | None:
     return cell if posterior[cell] > 0.5 else None
 
 
+@lru_cache(maxsize=1024)
 def delta_for_alpha(alpha: float) -> float:
     """``delta`` in (0, 0.5] with ``h(delta) = alpha`` (bisection until the interval stops shrinking).
 
@@ -137,11 +147,14 @@ def sensors_to_detect(*, pd: float, pf: float, alpha: float, weight: float) -> f
 
     A team that cannot put ``lambda*`` sensors on one cell in one step never meets the ``max_cell`` rule under
     that prediction, whatever it does (p_d = 0.8, p_f = 0.3, alpha = 0.4, the uniform walk: 3.6 in a corner,
-    4.1 on an edge, 4.6 inside). ``inf`` when ``p_d <= p_f`` (reports carry no evidence for the target).
+    4.1 on an edge, 4.6 inside). ``inf`` when ``p_d <= p_f`` (reports carry no evidence for the target) or
+    ``w = 0`` (a prediction that never stays, such as ``lazy0``, leaves the cell none of its own belief).
     """
-    if not (0.0 < weight <= 1.0 and 0.0 <= pf < 1.0 and 0.0 < pd <= 1.0):
-        raise ModelError(f"sensors_to_detect needs 0 < weight <= 1, 0 <= pf < 1, 0 < pd <= 1; got weight={weight}, "
+    if not (0.0 <= weight <= 1.0 and 0.0 <= pf < 1.0 and 0.0 < pd <= 1.0):
+        raise ModelError(f"sensors_to_detect needs 0 <= weight <= 1, 0 <= pf < 1, 0 < pd <= 1; got weight={weight}, "
                          f"pd={pd}, pf={pf}")
+    if weight == 0.0:
+        return math.inf
     delta = delta_for_alpha(alpha)
     need = (1.0 - delta) * (1.0 - weight) / (delta * weight)
     if need <= 1.0:
@@ -158,18 +171,17 @@ def empirical_rho(steps: Iterable[dict], *, sensing_radius: int, shape: tuple[in
 
     Also the mean number of covered cells ``C`` and the mean coverage count
     ``lambda`` over covered cells, the other inputs of Theorem homogeneous.
+    Counted on cell sets (exact integers), a few microseconds a step: a campaign does it for every run.
     """
     hits = total = 0
     cells_sum = lam_sum = 0.0
     for step in steps:
-        count = np.zeros(shape, dtype=np.int64)
-        for s in step["searchers"]:
-            count += coverage_mask(tuple(s["pos"]), sensing_radius, shape)
-        covered = count > 0
+        squares = [coverage_cells(tuple(s["pos"]), sensing_radius, shape) for s in step["searchers"]]
+        covered = set().union(*squares)
         total += 1
-        hits += bool(covered[tuple(step["target"])])
-        cells_sum += int(covered.sum())
-        lam_sum += float(count[covered].mean()) if covered.any() else 0.0
+        hits += tuple(step["target"]) in covered
+        cells_sum += len(covered)
+        lam_sum += sum(len(sq) for sq in squares) / len(covered) if covered else 0.0
     if total == 0:
         return {"rho": 0.0, "cells": 0.0, "lam": 0.0, "steps": 0}
     return {"rho": hits / total, "cells": cells_sum / total, "lam": lam_sum / total, "steps": total}

@@ -18,7 +18,7 @@ import numpy as np
 from common.errors import ModelError
 from common.model.belief import entropy
 from common.model.config import DETECTION_RULES
-from common.model.detection import detection
+from common.model.detection import rule_statistic
 
 Reading = tuple[str, float]  # (detection_rule, alpha)
 
@@ -46,12 +46,15 @@ class ReadingScorer:
         posterior = np.asarray(record["posterior"], dtype=np.float64)
         cell_entropy = entropy(posterior)
         target = tuple(record["target"])
+        statistics: dict[str, tuple] = {}  # per rule, computed once for all its alphas
         for reading in self.readings:
             if reading in self._found:
                 continue
             rule, alpha = reading
-            detected, peak = detection(posterior, alpha, rule=rule, cell_entropy=cell_entropy)
-            if detected:
+            if rule not in statistics:
+                statistics[rule] = rule_statistic(posterior, rule=rule, cell_entropy=cell_entropy)
+            peak, statistic = statistics[rule]
+            if peak is not None and statistic <= alpha:
                 self._found[reading] = (t, peak == target)
 
     @property

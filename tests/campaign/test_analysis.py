@@ -5,15 +5,21 @@ from __future__ import annotations
 import pytest
 
 from common.campaign.analysis import (
+    E2_SEARCHERS,
+    E2_TARGETS,
     censored_quantile,
     curve_band,
     e1_population,
+    e5_summary,
     entropy_shape,
     evaluate_claims,
     group_stats,
+    one_fusion_test,
     theorem_check,
 )
+from common.model.config import resolve
 from common.model.detection import detectability
+from common.model.strategies import strategy_family
 
 
 def run(detected_at, correct=True, *, steps=None, rho=0.5, cells=20.0, lam=1.2, max_steps=300):
@@ -136,3 +142,67 @@ def test_e1_claims_are_tested_on_every_run_with_numeric_criteria():
     assert late_claims["E1.detects"] == "partly"  # half detect the right cell, but the median 225 is beyond 164
     assert late_claims["E1.total"] == "disagrees"
     assert late_claims["E1.rebounds"] == "disagrees"
+
+
+# ---- E5: the one-fusion test and the summary of many readings
+
+def _family():
+    names, pis = strategy_family(1)
+    return dict(zip(names, pis))
+
+
+def test_the_one_fusion_test_bars_three_sensors_under_the_uniform_walk():
+    family = _family()
+    test = one_fusion_test(pd=0.8, pf=0.3, alpha=0.4, pi=family["uniform"], shape=(5, 5), sensors=3)
+    assert not test["open"]
+    assert (round(test["corner"], 2), round(test["edge"], 2), round(test["inside"], 2)) == (3.62, 4.14, 4.62)
+    assert test["min"] == test["corner"] and test["max"] == test["inside"]
+    assert one_fusion_test(pd=0.8, pf=0.3, alpha=0.4, pi=family["uniform"], shape=(5, 5), sensors=4)["open"]
+    assert one_fusion_test(pd=0.8, pf=0.3, alpha=0.4, pi=family["lazy0.75"], shape=(5, 5), sensors=1)["open"]
+    assert not one_fusion_test(pd=0.8, pf=0.3, alpha=0.9, pi=family["lazy0"], shape=(5, 5), sensors=6)["open"]
+
+
+def _e5_inputs(detect: dict):
+    """Nine E2 pairs under the uniform prediction, 6 runs each, scored for (max_cell, 0.4) and (non_peak, 0.4):
+    ``detect[(rule, searcher, target)]`` = the detection steps of the detected runs (the rest censored)."""
+    scenarios, selected, curves = {}, {}, {}
+    for s in E2_SEARCHERS:
+        for t in E2_TARGETS:
+            name = f"{s}-{t}[prediction=uniform]"
+            cfg = resolve({"grid": [5, 5], "max_steps": 400, "searchers": {"count": 3, "pd": 0.8, "pf": 0.3},
+                           "searcher_policy": s, "target_policy": t, "prediction": "uniform"}, seed=0)
+            scenarios[name] = {"label": name, "config": cfg}
+            selected[name] = []
+            for k in range(6):
+                selected[name].append({**run(None, max_steps=400), "scenario": name, "run": k})
+                scored = []
+                for rule in ("max_cell", "non_peak"):
+                    steps = detect.get((rule, s, t), [])
+                    at = steps[k] if k < len(steps) else None
+                    scored.append({"detection_rule": rule, "alpha": 0.4, "detected_at": at,
+                                   "correct": None if at is None else True})
+                curves[("E5", name, k)] = {"readings": scored, "pi_names": {"uniform": 400}}
+    return scenarios, selected, curves
+
+
+def test_e5_summary_finds_the_readings_that_reproduce_e2_and_checks_the_test_against_the_rates():
+    detect = {}
+    for s, base in zip(E2_SEARCHERS, (10, 30, 50)):  # the proposed searcher fastest and steadiest
+        for t, late in zip(E2_TARGETS, (40, 0, 20)):  # the learned target the hardest
+            spread = 1 if s == "lookahead" else 10
+            detect[("non_peak", s, t)] = [base + late + spread * k for k in range(5)]
+    scenarios, selected, curves = _e5_inputs(detect)
+    summary = e5_summary(scenarios, selected, curves, readings=[("max_cell", 0.4), ("non_peak", 0.4)], reasons={})
+    claims = {c["id"]: c["verdict"] for c in summary["claims"]["uniform"][("non_peak", 0.4)]}
+    assert claims == {"E2.detects": "agrees", "E2.median": "agrees", "E2.variance": "agrees",
+                      "E2.learned_hardest": "agrees"}
+    assert summary["reproduces"] == [("uniform", "non_peak", 0.4)]  # max_cell never detects: undecided/disagrees
+    row = next(r for r in summary["analytic"] if r["prediction"] == "uniform" and r["alpha"] == 0.4)
+    assert (row["open"], row["max_cell"], row["agrees"]) == (False, 0.0, True)
+    assert summary["pairs"]["uniform"][("non_peak", 0.4)]["lookahead-learned"]["detected"] == 5
+
+    detect[("max_cell", "greedy", "random")] = [7]  # a barred reading that detects once: the test disagrees
+    scenarios, selected, curves = _e5_inputs(detect)
+    summary = e5_summary(scenarios, selected, curves, readings=[("max_cell", 0.4), ("non_peak", 0.4)], reasons={})
+    row = next(r for r in summary["analytic"] if r["prediction"] == "uniform" and r["alpha"] == 0.4)
+    assert row["max_cell"] == pytest.approx(1 / 6) and row["agrees"] is False

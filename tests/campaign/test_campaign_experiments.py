@@ -89,7 +89,7 @@ def test_e1_keeps_its_trace_and_the_others_only_curves(campaign):
     assert header["type"] == "header" and steps[-1]["type"] == "end"
     curves = [json.loads(x) for x in (out / "curves.jsonl").read_text().splitlines()]
     assert len(curves) == len(_rows(out))
-    e1 = next(c for c in curves if c["experiment"] == "E1")
+    e1 = next(c for c in curves if (c["experiment"], c["run"]) == ("E1", 0))  # the workers finish in any order
     assert e1["entropy"] == pytest.approx([s["entropy"] for s in steps[:-1]], abs=1e-6)
     assert e1["hit"] == "".join("1" if s["argmax"] == s["target"] else "0" for s in steps[:-1])
 

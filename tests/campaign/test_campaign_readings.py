@@ -104,6 +104,64 @@ def test_the_cli_runs_an_experiment_file_of_ones_own(folder, tmp_path, cache_dir
     assert unknown.returncode == 2 and unknown.stderr.count("\n") == 1 and "S9" in unknown.stderr
 
 
+OWN_SWEEP = """
+[experiment]
+id = "S2"
+runs = 3
+
+[config]
+grid = [5, 5]
+max_steps = 5
+searcher_policy = "greedy"
+target_policy = "random"
+training = { episodes = 2, steps = 4, belief_points = 5 }
+
+[sweep]
+prediction = ["learned", "uniform"]
+
+[[scenario]]
+name = "pairs"
+
+[[scenario]]
+name = "team"
+runs = 2
+sweep = { prediction = ["lazy0.75"], "searchers.count" = [2, 4] }
+"""
+
+
+def test_a_scenario_has_its_own_sweep_merged_over_the_files_and_its_own_runs(tmp_path, cache_dir):
+    (tmp_path / "S2.toml").write_text(OWN_SWEEP)
+    exp = load_experiment("S2", directory=tmp_path)
+    assert [(s.name, s.runs) for s in exp.scenarios] == [
+        ("pairs[prediction=learned]", 3), ("pairs[prediction=uniform]", 3),
+        ("team[prediction=lazy0.75,searchers.count=2]", 2), ("team[prediction=lazy0.75,searchers.count=4]", 2)]
+    assert [len(s.config["searchers"]) for s in exp.scenarios] == [3, 3, 2, 4]
+    out = tmp_path / "c"
+    run_campaign(["S2"], out=out, jobs=1, experiments_dir=tmp_path, progress=False, figures=False)
+    with open(out / "results.csv", newline="") as handle:
+        runs = sorted((r["scenario"], int(r["run"])) for r in csv.DictReader(handle))
+    assert len(runs) == 3 + 3 + 2 + 2 and ("team[prediction=lazy0.75,searchers.count=4]", 1) in runs
+    configs = json.loads((out / "configs.json").read_text())["experiments"]["S2"]
+    assert configs["scenarios"]["team[prediction=lazy0.75,searchers.count=2]"]["runs"] == 2
+    # --runs caps every scenario's count
+    capped = run_campaign(["S2"], out=tmp_path / "d", runs=1, jobs=1, experiments_dir=tmp_path, progress=False,
+                          figures=False)
+    assert capped.ran == 4
+
+
+@pytest.mark.parametrize(("edit", "match"), [
+    (("runs = 2", "runs = 0"), r"scenario team: runs = 0: must be an integer >= 1"),
+    (('sweep = { prediction = ["lazy0.75"]', 'sweep = { prediction = []'),
+     r"scenario team: sweep.prediction = \[\]: must be a non-empty list"),
+    (('sweep = { prediction = ["lazy0.75"], "searchers.count" = [2, 4] }', 'sweep = 3'),
+     r"scenario team: sweep must be a table"),
+])
+def test_bad_scenario_sweeps_and_runs_are_refused_in_one_line(tmp_path, edit, match):
+    (tmp_path / "S2.toml").write_text(OWN_SWEEP.replace(*edit))
+    with pytest.raises(ConfigError, match=match):
+        load_experiment("S2", directory=tmp_path)
+
+
 def test_a_config_file_with_a_sweep_is_several_scenarios(folder):
     with pytest.raises(ConfigError, match="campaign file with 4 scenarios"):
         configfile.load(folder / "S1.toml")

@@ -176,6 +176,23 @@ def test_empirical_rho_from_steps():
     assert empirical_rho([], sensing_radius=1, shape=(4, 4))["rho"] == 0.0
 
 
+def test_empirical_rho_equals_the_coverage_counts_on_the_grid():
+    import numpy as np
+
+    from common.model.detection import empirical_rho
+    from common.model.geometry import coverage_count
+
+    rng = np.random.default_rng(5)
+    shape = (6, 7)
+    steps = [{"searchers": [{"pos": [int(rng.integers(6)), int(rng.integers(7))]} for _ in range(int(rng.integers(1, 5)))],
+              "target": [int(rng.integers(6)), int(rng.integers(7))]} for _ in range(300)]
+    counts = [coverage_count([tuple(s["pos"]) for s in step["searchers"]], 2, shape) for step in steps]
+    r = empirical_rho(steps, sensing_radius=2, shape=shape)
+    assert r["rho"] == sum(bool(c[tuple(st["target"])]) for c, st in zip(counts, steps)) / 300
+    assert r["cells"] == sum(float((c > 0).sum()) for c in counts) / 300
+    assert r["lam"] == sum(float(c[c > 0].mean()) for c in counts) / 300  # bit for bit: exact integer counts
+
+
 def test_rho_zero_claims_nothing():
     # With p_f = 0 and rho = 0 both sides of eq_supermartingale are 0, so it "holds",
     # but Assumption homogeneous (rho > 0) fails and no detectability follows.

@@ -13,6 +13,7 @@ from common.model.detection import (
     detection,
     peak_cell,
     prediction_weights,
+    rule_statistic,
     sensors_to_detect,
 )
 from common.model.strategies import strategy_family
@@ -135,3 +136,13 @@ def test_sensors_to_detect_by_hand():
     assert sensors_to_detect(pd=0.8, pf=0.0, alpha=0.4, weight=0.1) == 1.0
     assert sensors_to_detect(pd=0.3, pf=0.3, alpha=0.4, weight=0.1) == math.inf
     assert sensors_to_detect(pd=0.8, pf=0.3, alpha=0.4, weight=1.0) == 0.0
+    assert sensors_to_detect(pd=0.8, pf=0.3, alpha=0.4, weight=0.0) == math.inf  # lazy0 keeps nothing on a cell
+
+
+def test_rule_statistics_by_hand():
+    post = grid(0.01, {(1, 2): 0.97, (3, 3): 0.2})
+    h = entropy(post)
+    assert rule_statistic(post, rule="max_cell") == ((1, 2), float(h[3, 3]))  # 0.2 is the most uncertain cell
+    assert rule_statistic(post, rule="total") == ((1, 2), float(h.sum()))
+    assert rule_statistic(post, rule="non_peak") == ((1, 2), float(h[3, 3]))
+    assert rule_statistic(grid(0.01, {(0, 0): 0.8, (1, 1): 0.9}), rule="max_cell") == (None, math.inf)
