@@ -44,7 +44,7 @@ REASONS = {
     "E1.total": "The paper's E1 text says the total entropy drops below alpha at detection; its definition of "
                 "detection (and ours, detection_rule = max_cell) bounds each cell's entropy instead, so the sum "
                 "over 100 cells is far above alpha when the rule first holds. detection_rule = total is the "
-                "text's reading; it detects much later, if at all (see a campaign with readings).",
+                "text's reading; it detects much later, if at all (`mts campaign E5` scores the readings).",
     "E2.detects": "With p_f = 0.3 one step's evidence is weak: a cell covered by all three searchers with three "
                   "positive reports gains a likelihood ratio of (0.8/0.3)^3 = 19, so it passes 1 - delta = 0.92 "
                   "(h(delta) = alpha = 0.4) only from a prior of at least 0.38; but the server predicts with the "
@@ -54,7 +54,8 @@ REASONS = {
                   "Evidence cannot build up faster than the prediction spreads it, and every other cell must also "
                   "be below delta. This is the paper's Theorem homogeneous failing (see its table: the lower "
                   "bound is far above rho/C). The paper does not say how its runs reached detection here; its "
-                  "prediction step or detection test may differ from this project's reading.",
+                  "prediction step or detection test may differ from this project's reading. `mts campaign E5` "
+                  "scores these pairs for 18 readings and three predictions beside the one-fusion test.",
     "E2.median": "Our baselines follow docs/modelling.md literally (plain heuristics, no inertia or "
                  "exploration); on a 5x5 grid three 3x3 sensing squares cover most of the grid from almost any "
                  "position, so the choice of policy matters less than the noise (p_f = 0.3), and the paper's "

@@ -117,6 +117,15 @@ def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, re
             undecided = sum(any(c["id"] == cid and c["verdict"] == "undecided" for c in found) for *_, found in scored)
             L.append(f"- {letter} ({cid}) agrees in {len(where)}" + (f" ({', '.join(where)})" if len(where) <= 8 else "")
                      + f"; undecided in {undecided}.")
+    pooled = []
+    for rule in RULES:
+        cells = [c for by_reading in summary["pairs"].values() for (r, _), by_pair in by_reading.items() if r == rule
+                 for c in by_pair.values()]
+        detected, wrong = sum(c["detected"] for c in cells), sum(c["false_detections"] for c in cells)
+        if detected:
+            pooled.append(f"{rule} {wrong / detected:.0%} of {detected}")
+    if pooled:
+        L += ["", "Detections at a wrong cell, pooled over the pairs, predictions and alphas: " + ", ".join(pooled) + "."]
     default = summary["claims"].get("learned", {}).get(("max_cell", 0.4))
     if default:
         L += ["", "Under the paper's own reading (learned prediction, rule max_cell, alpha 0.4): " + "; ".join(

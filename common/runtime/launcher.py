@@ -60,6 +60,9 @@ class Role:
     exit_code: int | None = None
     earlier: list[dict] = field(default_factory=list)  # killed and restarted incarnations
     restart_pending: bool = False  # killed, to be started again
+    # the run's end overtook a planned restart: killed and not yet started again, or started again and still
+    # running (joining, catching up) when the server had ended; either way the fault was survived
+    restart_overtaken: bool = False
 
     @property
     def label(self) -> str:
@@ -275,7 +278,10 @@ class Launcher:
             self._stopping = True
             for timer in self._restarts:
                 timer.cancel()
+            ended = bool(self.roles) and self.roles[0].proc.poll() == 0  # the server finished the run
             for role in self.roles:
+                if ended and (role.restart_pending or (role.earlier and role.proc.poll() is None)):
+                    role.restart_overtaken = True
                 role.restart_pending = False
         for role in self.roles:
             if role.proc.poll() is None:
@@ -296,10 +302,13 @@ class Launcher:
     def processes(self) -> list[dict]:
         """One entry per process started (a restarted role's killed incarnations name their successor)."""
         return [{"role": r.role, "id": r.id, **entry} for r in self.roles
-                for entry in [*r.earlier, {"pid": r.proc.pid, "exit_code": r.proc.poll()}]]
+                for entry in [*r.earlier, {"pid": r.proc.pid, "exit_code": r.proc.poll(),
+                                           **({"restart_overtaken": True} if r.restart_overtaken else {})}]]
 
     def failed(self) -> list[Role]:
-        return [r for r in self.roles if r.proc.poll() != 0]
+        """The roles that exited non-zero, but for those whose planned restart the run's end overtook (a run
+        that survived its faults has not failed)."""
+        return [r for r in self.roles if r.proc.poll() != 0 and not r.restart_overtaken]
 
     def role_stats(self) -> list[dict]:
         out = []

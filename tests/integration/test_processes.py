@@ -307,6 +307,29 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
 
 
+@pytest.mark.parametrize(("kill_at", "restart_after_s"), [(3, 0.05), (2, 60.0)])
+def test_a_run_that_ends_before_a_restarted_searcher_is_back_survived_its_fault(kill_at, restart_after_s, tmp_path):
+    """The run's end overtakes a planned restart: the searcher, started again, is still starting when the server
+    ends (the launcher stops it), or its restart is not due yet. Nothing failed: mts run exits 0."""
+    faults = tmp_path / "faults.toml"
+    faults.write_text(f'[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = {kill_at}\n'
+                      f"restart_after_s = {restart_after_s}\n")
+    out = tmp_path / "run"
+    # the last step after the kill waits 0.3 s for the missing report: less than a new process needs to start
+    assignments = ("grid=[6,6]", "alpha=0.01", "max_steps=5", "network.deadline_ms=300")
+    run = subprocess.run(mts("run", "--no-record", "--out", str(out), "--faults", str(faults), "--seed", "3",
+                             *set_args(*assignments)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert "exited with code" not in run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    ones = [p for p in summary["processes"] if p["role"] == "searcher" and p["id"] == 1]
+    assert ones[0]["exit_code"] == -9 and ones[-1].get("restart_overtaken") is True
+    assert len(ones) == (2 if restart_after_s < 1 else 1)  # started again, or never (the run ended first)
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 5
+    assert next(s for s in steps[-1]["searchers"] if s["id"] == 1)["obs"] is None  # not back before the end
+
+
 @pytest.mark.parametrize("victim", ["server", "target"])
 def test_a_killed_server_or_target_restarts_and_the_trace_is_unchanged(victim, tmp_path):
     """[[process]] kill_at_step + restart_after_s of the server or the target: its peers wait for it
