@@ -47,7 +47,7 @@ def add_parser(subparsers) -> None:
                              f"(default {DEFAULT_LISTEN}: a free loopback port)")
     parser.add_argument("--faults", metavar="FILE.toml",
                         help="seeded faults: [messages.<channel>] drop/delay/duplicate/reorder, "
-                             "[[process]] kill/pause/restart")
+                             "[[process]] kill/pause/restart/stall")
     parser.add_argument("--secure", metavar="DIR",
                         help="secure mode: TLS, a certificate per role and access control, with the credentials "
                              "of mts security init DIR (the roles then all go through the server's router)")

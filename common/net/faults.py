@@ -3,7 +3,7 @@
 ``[messages.<channel>]`` tables (``drop``, ``delay_ms``, ``jitter_ms``,
 ``duplicate``, ``reorder``) act where a process sends (:class:`MessageFaults`,
 used by :class:`common.net.node.Endpoint`); ``[[process]]`` entries are the
-launcher's (:mod:`common.runtime.launcher`: kill, pause, restart).
+launcher's (:mod:`common.runtime.launcher`: kill, pause, restart, stall every step).
 """
 
 from __future__ import annotations
@@ -21,7 +21,9 @@ from common.contract.keys import ROLES
 from common.errors import ConfigError
 
 FAULT_CHANNELS = ("belief", "coverage", "report", "sense")
-PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s")
+PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s",
+                      "stall_ms", "stall_from_step")
+MAX_STALL_MS = 800  # a stall must end within the 1 s liveliness lease, or the others see the role die
 REORDER_HOLD_MS = 20.0
 
 
@@ -72,6 +74,19 @@ def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]
                 raise ConfigError(f"invalid faults: {where}.{key} = {value!r}: must be an integer >= 0")
         if ("pause_at_step" in entry) != ("pause_steps" in entry):
             raise ConfigError(f"invalid faults: {where}: pause_at_step and pause_steps go together")
+        if "stall_ms" in entry:
+            stall = entry["stall_ms"]
+            if not isinstance(stall, (int, float)) or isinstance(stall, bool) or not 0 < stall <= MAX_STALL_MS:
+                raise ConfigError(f"invalid faults: {where}.stall_ms = {stall!r}: must be milliseconds in "
+                                  f"(0, {MAX_STALL_MS}] (a longer stall outlasts the 1 s liveliness lease)")
+            if "pause_at_step" in entry:
+                raise ConfigError(f"invalid faults: {where}: stall_ms and pause_at_step cannot share an entry "
+                                  "(a stall's SIGCONT would end the pause)")
+        elif "stall_from_step" in entry:
+            raise ConfigError(f"invalid faults: {where}.stall_from_step: needs stall_ms")
+        value = entry.get("stall_from_step")
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+            raise ConfigError(f"invalid faults: {where}.stall_from_step = {value!r}: must be an integer >= 0")
     return messages, processes
 
 

@@ -82,6 +82,14 @@ class ServerOutput:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
+def _resume(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        try:
+            proc.send_signal(signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+
+
 def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> None:
     for line in stream:
         word, _, rest = line.strip().partition(" ")
@@ -131,7 +139,7 @@ class Launcher:
         self.t_launch = time.monotonic()
         self.process_faults = [dict(f) for f in process_faults or []]
         self.fault_log: list[str] = []
-        self._restarts: list[threading.Timer] = []
+        self._timers: list[threading.Timer] = []  # restarts and the ends of stalls, cancelled by stop()
         self._lock = threading.Lock()  # the restart timers against stop()
         self._stopping = False
         (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -233,8 +241,14 @@ class Launcher:
                 if after_s is not None:
                     timer = threading.Timer(after_s, self._restart, args=(role, after_s))
                     timer.daemon = True
-                    self._restarts.append(timer)
+                    self._timers.append(timer)
                     timer.start()
+            stall_ms = fault.get("stall_ms")
+            if stall_ms is not None and t >= fault.get("stall_from_step", 0):
+                self._stall(role, stall_ms / 1000.0)
+                if not fault.get("_stalled"):
+                    fault["_stalled"] = True
+                    self.fault_log.append(f"step {t}: {role.label} stalls {stall_ms:g} ms every step from here")
             pause = fault.get("pause_at_step")
             if pause is not None and t >= pause and not fault.get("_paused"):
                 fault["_paused"] = True
@@ -244,6 +258,21 @@ class Launcher:
                 fault["_resumed"] = True
                 role.proc.send_signal(signal.SIGCONT)
                 self.fault_log.append(f"step {t}: SIGCONT {role.label}")
+
+    def _stall(self, role: Role, seconds: float) -> None:
+        """A slow role: SIGSTOP now, SIGCONT ``seconds`` later (once per server status line, i.e. per step)."""
+        proc = role.proc
+        with self._lock:
+            if self._stopping:
+                return
+            try:
+                proc.send_signal(signal.SIGSTOP)
+            except ProcessLookupError:
+                return
+            timer = threading.Timer(seconds, _resume, args=(proc,))
+            timer.daemon = True
+            self._timers.append(timer)  # stop() cancels it and sends SIGCONT itself
+            timer.start()
 
     def tail(self, role: Role, lines: int = 3) -> str:
         try:
@@ -276,7 +305,7 @@ class Launcher:
         """SIGTERM every role still running, SIGKILL what is left after ``grace_s``; reap all."""
         with self._lock:  # no restart from now on
             self._stopping = True
-            for timer in self._restarts:
+            for timer in self._timers:
                 timer.cancel()
             ended = bool(self.roles) and self.roles[0].proc.poll() == 0  # the server finished the run
             for role in self.roles:

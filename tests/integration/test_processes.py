@@ -307,6 +307,26 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
 
 
+@pytest.mark.parametrize("victim", ["target", "searcher"])
+def test_a_slow_role_slows_the_run_and_changes_nothing_else(victim, tmp_path):
+    """[[process]] stall_ms: the role is stopped for that long after every step's status line from
+    stall_from_step on. Its peers wait for it (within the deadline): the step lines are the clean run's."""
+    faults = tmp_path / "faults.toml"
+    who = 'role = "searcher"\nid = 0\n' if victim == "searcher" else 'role = "target"\n'
+    faults.write_text(f"[[process]]\n{who}stall_ms = 150\nstall_from_step = 2\n")
+    assignments = ("grid=[6,6]", "searchers.count=2", "alpha=0.01", "max_steps=12")
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults), "--seed", "4",
+                             *set_args(*assignments)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert step_lines(out / "trace.jsonl") == _sim_lines(assignments, tmp_path / "sim", 4)
+    summary = json.loads((out / "summary.json").read_text())
+    label = "searcher 0" if victim == "searcher" else "target"
+    assert summary["process_faults"][0].endswith(f"{label} stalls 150 ms every step from here")
+    # steps 3 .. 11 each wait out one stall of the role they need (the kill-like lag of a status line aside)
+    assert summary["wall_s"] >= 0.150 * 8
+
+
 @pytest.mark.parametrize(("kill_at", "restart_after_s"), [(3, 0.05), (2, 60.0)])
 def test_a_run_that_ends_before_a_restarted_searcher_is_back_survived_its_fault(kill_at, restart_after_s, tmp_path):
     """The run's end overtakes a planned restart: the searcher, started again, is still starting when the server

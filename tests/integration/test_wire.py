@@ -194,6 +194,8 @@ def test_faults_file_is_validated(tmp_path):
     assert processes == [{"role": "searcher", "id": 1, "kill_at_step": 4}]
     path.write_text("[[process]]\nrole = \"searcher\"\nid = 0\nkill_at_step = 2\nrestart_after_s = 0.5\n")
     assert read_faults_file(str(path))[1] == [{"role": "searcher", "id": 0, "kill_at_step": 2, "restart_after_s": 0.5}]
+    path.write_text("[[process]]\nrole = \"server\"\nstall_ms = 40\nstall_from_step = 5\n")
+    assert read_faults_file(str(path))[1] == [{"role": "server", "stall_ms": 40, "stall_from_step": 5}]
     for text, match in [
         ("[messages.radio]\ndrop = 0.1\n", "unknown channel"),
         ("[messages.report]\ndrop = 1.5\n", r"messages.report.drop = 1.5"),
@@ -203,6 +205,11 @@ def test_faults_file_is_validated(tmp_path):
         ("[[process]]\nrole = \"searcher\"\nid = 1\nrestart_after_s = 1\n", "needs kill_at_step"),
         ("[[process]]\nrole = \"searcher\"\nid = 1\nkill_at_step = 2\nrestart_after_s = -1\n",
          r"restart_after_s = -1: must be seconds"),
+        ("[[process]]\nrole = \"target\"\nstall_ms = 0\n", r"stall_ms = 0: must be milliseconds in \(0, 800\]"),
+        ("[[process]]\nrole = \"target\"\nstall_ms = 1200\n", "outlasts the 1 s liveliness lease"),
+        ("[[process]]\nrole = \"target\"\nstall_ms = 50\npause_at_step = 1\npause_steps = 2\n", "cannot share"),
+        ("[[process]]\nrole = \"target\"\nstall_from_step = 3\n", "needs stall_ms"),
+        ("[[process]]\nrole = \"target\"\nstall_ms = 50\nstall_from_step = -1\n", "stall_from_step = -1"),
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=match):
