@@ -19,7 +19,9 @@ cuts the trace back to the checkpoint's size, waits for the members to be seen
 again and broadcasts the next step again. Its peers keep their last reports and
 truths, so a re-sent broadcast gets the same answers: the trace of a run whose
 server was killed and restarted is byte-identical to an uninterrupted one's, as
-long as the members waited (``--wait-server-s``).
+long as the members waited (``--wait-server-s``). A server killed after its trace's
+end record (while it was telling the members to stop) finds the run over when it
+resumes: it keeps the trace, publishes Stop again and exits 0.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from common.contract.messages import (
     check_truth,
 )
 from common.contract.rundir import new_run_dir, write_json
-from common.contract.trace import TraceWriter
+from common.contract.trace import TraceWriter, read_trace
 from common.errors import ConfigError, DecodeError, RunError
 from common.model.agents import ServerModel, geometry_of, initial_positions
 from common.model.records import end_record, header_record
@@ -314,6 +316,15 @@ class Server:
 
     def run(self) -> dict:
         config, resume = self.config, self.resume
+        if resume is not None:
+            ended = _ended_trace(self.out / "trace.jsonl", after_byte=resume["trace_bytes"])
+            if ended is not None:  # killed after the end record: the run is over, the members may still wait
+                self.node.log(f"the run was already over when this server was killed (its trace ends at step "
+                              f"{ended['steps'] - 1}); keeping the trace and telling the members to stop again")
+                self.t = ended["steps"] - 1
+                self.announce("ready")
+                self.finish("detected" if ended["detected_at"] is not None else "max_steps")
+                return {**{k: v for k, v in ended.items() if k != "type"}, "wall_s": None, "already_over": True}
         with TraceWriter(self.out / "trace.jsonl",
                          resume_at_byte=None if resume is None else resume["trace_bytes"]) as trace:
             if resume is None:
@@ -437,14 +448,37 @@ def _serve(args: argparse.Namespace) -> int:
         except BaseException:
             server.finish("interrupted" if not isinstance(sys.exc_info()[1], RunError) else "error")
             raise
+        already_over = result.pop("already_over", False)
         summary = {
             **result,
             "processes": [{"role": "server", "id": None, "pid": os.getpid(), "exit_code": 0}],
             "messages": dict(node.counts),
         }
-        write_json(out / "summary.json", summary)
+        if not (already_over and _summary_of(out / "summary.json", result)):  # the killed server's, if it wrote it
+            write_json(out / "summary.json", summary)
         if not args.status:
             found = (f"detected at step {result['detected_at']}" if result["detected_at"] is not None
                      else f"not detected within {result['steps']} steps")
             print(f"done: {found}; trace and summary in {out}", flush=True)
     return 0
+
+
+def _ended_trace(path: Path, *, after_byte: int) -> dict | None:
+    """The end record of the trace at ``path`` if the trace holds one beyond ``after_byte`` (the checkpoint's
+    size), else None (the run was not over: resume it)."""
+    try:
+        if path.stat().st_size <= after_byte:
+            return None
+        _, _, end = read_trace(path)
+    except (OSError, DecodeError):
+        return None
+    return end
+
+
+def _summary_of(path: Path, result: dict) -> bool:
+    """``path`` holds the summary of the run whose end is ``result`` (written before the kill)."""
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and all(summary.get(k) == result[k] for k in ("steps", "detected_at", "correct"))

@@ -307,6 +307,34 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
 
 
+def test_a_server_killed_while_it_stops_the_run_finds_it_over_when_it_comes_back(tmp_path):
+    """Killed at the last step's status line (in practice while it tells the members to stop, after the trace's
+    end record), restarted: the run exits 0 with the sim's trace. Then, by hand and deterministically, a server
+    resumed on that finished run keeps the trace, says the run is over and exits 0 at once."""
+    assignments = ("grid=[6,6]", "searchers.count=2", "max_steps=8", "alpha=0.01")
+    faults = tmp_path / "faults.toml"
+    faults.write_text('[[process]]\nrole = "server"\nkill_at_step = 7\nrestart_after_s = 0.2\n')
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults),
+                             "--seed", "5", *set_args(*assignments)), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert step_lines(out / "trace.jsonl") == _sim_lines(assignments, tmp_path / "sim", 5)
+    server_log = (out / "logs" / "server.log").read_text()
+    assert "the run was already over" in server_log or "resumed from the checkpoint of step 6" in server_log
+    header, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 8
+    trace_bytes = (out / "trace.jsonl").read_bytes()
+    again = subprocess.run(
+        [sys.executable, "-m", "server", "--run-id", header["run_id"], "--out", str(out),
+         "--listen", f"tcp/127.0.0.1:{free_port()}", "--checkpoint", str(out / "checkpoints" / "server.json"),
+         "--resume", "--seed", "5", *set_args(*assignments)], capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert "the run was already over when this server was killed (its trace ends at step 7)" in again.stderr
+    assert (out / "trace.jsonl").read_bytes() == trace_bytes  # not cut back to the checkpoint
+    assert json.loads((out / "summary.json").read_text())["steps"] == 8
+
+
 @pytest.mark.parametrize("victim", ["target", "searcher"])
 def test_a_slow_role_slows_the_run_and_changes_nothing_else(victim, tmp_path):
     """[[process]] stall_ms: the role is stopped for that long after every step's status line from
