@@ -4,6 +4,8 @@
 :mod:`common.net.security` for what the folder holds and what each role may do.
 ``mts security add DIR --searchers N`` adds the missing credentials of searchers
 0 .. N-1 with the folder's own CA (restart a running server to let them in).
+``mts security compose DIR --file FILE`` writes a docker compose file of the secure swarm:
+one service per role and per searcher, each with only its own credentials mounted.
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from pathlib import Path
 from common.errors import ConfigError
 from common.model.config import DEFAULTS
 from common.net import security
+from common.runtime import compose
+
+compose_doc = compose.__doc__
 
 
 def add_parser(subparsers) -> None:
@@ -31,13 +36,24 @@ def add_parser(subparsers) -> None:
     add.add_argument("dir", metavar="DIR", help="a folder made by mts security init")
     add.add_argument("--searchers", type=int, metavar="N", required=True,
                      help="the folder then holds credentials for searchers 0 .. N-1")
+    compose = actions.add_parser("compose", help="write a docker compose file of the secure swarm of DIR",
+                                 description=compose_doc)
+    compose.add_argument("dir", metavar="DIR", help="a folder made by mts security init")
+    compose.add_argument("--file", required=True, metavar="FILE", help="the compose file to write")
     parser.set_defaults(handler=main, parser=parser)
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.action not in ("init", "add"):
+    if args.action not in ("init", "add", "compose"):
         args.parser.print_help()
         return 2
+    if args.action == "compose":
+        text = compose.compose_text(Path(args.dir))
+        Path(args.file).write_text(text, encoding="utf-8")
+        print(f"wrote {args.file}: server, target and searchers {security.searcher_ids(args.dir)}, each with only "
+              f"its own credentials from {args.dir}. Run: MTS_OUT=$PWD/runs/secure docker-compose -f {args.file} up "
+              "--abort-on-container-exit --exit-code-from server")
+        return 0
     if args.searchers < 1:
         raise ConfigError(f"invalid --searchers {args.searchers}: must be an integer >= 1")
     directory, ids = Path(args.dir), list(range(args.searchers))

@@ -172,6 +172,11 @@ def add_searchers(directory: Path, *, searcher_ids: list[int]) -> list[Path]:
     return authority.written
 
 
+def searcher_ids(directory: str | Path) -> list[int]:
+    """The searcher ids the credentials folder was made for (its manifest's)."""
+    return _manifest(Path(directory), f"--secure {directory}")["searchers"]
+
+
 def _manifest(directory: Path, label: str = "") -> dict:
     """The folder's manifest (``label``: how the folder was named to the user, for errors)."""
     label = label or str(directory)

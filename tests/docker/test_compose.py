@@ -98,3 +98,38 @@ def test_compose_run_equals_sim(image, tmp_path):
     for entity in ("/metrics/entropy", "/world/belief/posterior", "/world/target",
                    "/world/searchers/0", "/world/searchers/1", "/world/searchers/2"):
         assert sorted(rows.get(entity, [])) == list(range(n)), entity
+
+
+def test_the_secure_swarm_under_compose_equals_sim(image, tmp_path):
+    """`mts security compose`: one service per searcher, each with only its own credentials; TLS and the access
+    rules in containers; the trace is mts sim's."""
+    creds, compose_file, out = tmp_path / "creds", tmp_path / "secure.yaml", tmp_path / "out"
+    out.mkdir()
+    for argv in (["security", "init", str(creds), "--searchers", "2"],
+                 ["security", "compose", str(creds), "--file", str(compose_file)]):
+        done = subprocess.run([sys.executable, "-m", "common.cli", *argv], capture_output=True, text=True,
+                              timeout=120, cwd=REPO)
+        assert done.returncode == 0, done.stderr
+    text = compose_file.read_text()
+    mounts = [line for line in text.splitlines() if ":/secure/" in line]
+    assert not any("ca.key" in line for line in mounts)  # the CA's key stays on the host
+    assert [sum(f"{who}.key" in line for line in mounts) for who in ("server", "target", "searcher-0", "searcher-1")] \
+        == [1, 1, 1, 1] and len(mounts) == 4 * 4  # each service: ca.pem, the manifest, its own .pem and .key
+    project = f"mtssec{uuid.uuid4().hex[:8]}"
+    env = {**os.environ, "MTS_IMAGE": image, "MTS_OUT": str(out), "MTS_SEED": "6", "MTS_SET": " ".join(SETTINGS),
+           "MTS_RECORD_ARGS": ""}
+    base = _compose_cmd() + ["-p", project, "-f", str(compose_file)]
+    try:
+        up = subprocess.run(base + ["up", "--abort-on-container-exit", "--exit-code-from", "server"], env=env,
+                            capture_output=True, text=True, timeout=600)
+        assert up.returncode == 0, f"compose up failed:\n{up.stdout[-4000:]}\n{up.stderr[-4000:]}"
+    finally:
+        subprocess.run(base + ["down", "-v", "--remove-orphans"], env=env, capture_output=True, timeout=300)
+    header, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and [s["id"] for s in header["config"]["searchers"]] == [0, 1]
+    sim_out = tmp_path / "sim"
+    sim = subprocess.run([sys.executable, "-m", "common.cli", "sim", "--quiet", "--no-record", "--out", str(sim_out),
+                          "--seed", "6", "--set", "searchers.count=2", *SETTINGS], capture_output=True, text=True,
+                         timeout=600, cwd=REPO)
+    assert sim.returncode == 0, sim.stderr
+    assert step_lines(out / "trace.jsonl") == step_lines(sim_out / "trace.jsonl")

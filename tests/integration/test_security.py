@@ -112,6 +112,29 @@ def test_bad_secure_arguments_are_one_line_errors(credentials, tmp_path):
         security.secure_endpoint("udp/127.0.0.1:7447")
 
 
+def test_the_compose_file_has_a_service_per_searcher_and_refuses_a_folder_that_lacks_one(credentials, tmp_path):
+    compose_file = tmp_path / "secure.yaml"
+    done = subprocess.run(mts("security", "compose", str(credentials), "--file", str(compose_file)),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    text = compose_file.read_text()
+    services = [line.strip()[:-1] for line in text.splitlines() if line.startswith("  ") and not line.startswith("   ")
+                and line.endswith(":")]
+    assert services == ["server", "target", "searcher-0", "searcher-1", "searcher-2", "mts-cache"]
+    assert "--set searchers.count=3" in text and text.count("--id ") == 3 and "ca.key" not in text.replace(
+        str(credentials), "")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for path in credentials.iterdir():
+        if path.name != "searcher-1.key":
+            (broken / path.name).write_bytes(path.read_bytes())
+    refused = subprocess.run(mts("security", "compose", str(broken), "--file", str(tmp_path / "b.yaml")),
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "no credentials for searcher-1 (searcher-1.key is missing" in refused.stderr
+    assert not (tmp_path / "b.yaml").exists()
+
+
 def test_secure_run_matches_sim(credentials, tmp_path):
     out = tmp_path / "run"
     run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "3",
