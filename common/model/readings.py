@@ -18,7 +18,7 @@ import numpy as np
 from common.errors import ModelError
 from common.model.belief import entropy
 from common.model.config import DETECTION_RULES
-from common.model.detection import rule_statistic
+from common.model.detection import argmax_cell, rule_statistic
 
 Reading = tuple[str, float]  # (detection_rule, alpha)
 
@@ -44,15 +44,24 @@ class ReadingScorer:
         if self.done:
             return
         posterior = np.asarray(record["posterior"], dtype=np.float64)
-        cell_entropy = entropy(posterior)
+        if np.count_nonzero(posterior > 0.5) != 1:
+            return  # every rule needs exactly one cell above 0.5
         target = tuple(record["target"])
+        # The step record carries max_a h(b~_a) and sum_a h(b~_a), computed by the server from the same values
+        # (common.model.agents.ServerModel.step): the max_cell and total statistics without recomputing the
+        # entropies; non_peak needs them.
         statistics: dict[str, tuple] = {}  # per rule, computed once for all its alphas
         for reading in self.readings:
             if reading in self._found:
                 continue
             rule, alpha = reading
             if rule not in statistics:
-                statistics[rule] = rule_statistic(posterior, rule=rule, cell_entropy=cell_entropy)
+                if rule == "max_cell":
+                    statistics[rule] = (argmax_cell(posterior), float(record["max_cell_entropy"]))
+                elif rule == "total":
+                    statistics[rule] = (argmax_cell(posterior), float(record["entropy"]))
+                else:
+                    statistics[rule] = rule_statistic(posterior, rule=rule, cell_entropy=entropy(posterior))
             peak, statistic = statistics[rule]
             if peak is not None and statistic <= alpha:
                 self._found[reading] = (t, peak == target)
