@@ -58,6 +58,10 @@ from common.runtime.role import RoleProcess, role_main
 SEARCHER_CHECKPOINT = {"t": int, "model": dict, "last_final": dict}
 KEEP_REPORTS = 2  # a restarted server may do the step before the current one again
 SENSE_RETRY_S = 0.02  # no target answers the sense query (one is restarting): ask again after this
+# One attempt of a sense query waits at most this long: a query that the target took with it when it was
+# killed times out and is asked again (a restarted target answers it from its checkpointed truth), instead
+# of waiting out the whole step's deadline and losing the report.
+SENSE_ATTEMPT_S = 0.5
 
 
 class _Stopped(Exception):
@@ -206,12 +210,14 @@ class Searcher:
     def sense(self, t: int, cells, deadline: float) -> list[int] | None:
         """The target's presence answer for ``cells`` at ``t`` (None if it never comes by the deadline).
 
-        No reply at all means no target answers now (a restarted one is on its way): the query is
-        asked again every ``SENSE_RETRY_S`` until the deadline, handling events meanwhile."""
+        No reply at all means no target answers now (a restarted one is on its way), and a timeout of one
+        attempt (``SENSE_ATTEMPT_S``) that the query was lost with a killed target: either way the query is
+        asked again (after ``SENSE_RETRY_S``, handling events meanwhile) until the deadline. An invalid
+        answer or a refusal ends it."""
         query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells))
         errors: list[str] = []
         while (remaining := deadline - time.monotonic()) > 0:
-            oks, errors = self.node.query(self.keys.sense, query, timeout_s=remaining)
+            oks, errors = self.node.query(self.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
                 self.node.received()
                 try:
@@ -221,7 +227,7 @@ class Searcher:
                     self.node.reject(str(exc))
                     continue
                 return list(reply.presence)
-            if oks or errors:  # an invalid answer, a refusal or a timeout: asking again would not help
+            if oks or any(e != "Timeout" for e in errors):  # an invalid answer or a refusal: asking again won't help
                 break
             self.pump(min(SENSE_RETRY_S, max(deadline - time.monotonic(), 0.0)))
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")

@@ -199,6 +199,30 @@ def test_a_searcher_senses_reports_and_publishes_its_coverage(config):
     assert (coverage.t, coverage.pos, coverage.round) == (0, model.position, config["negotiation_rounds"])
 
 
+@pytest.mark.parametrize(("first", "asks", "reported"), [
+    (([], ["Timeout"]), 2, True),  # lost with a killed target: asked again, and the report goes out
+    (([], []), 2, True),  # nobody answers yet (a target restarting): asked again
+    (([], ["the query is stale"]), 1, False),  # a refusal: asking again would not help
+])
+def test_a_sense_query_that_times_out_is_asked_again(config, first, asks, reported):
+    answers = [first]
+    presence = _presence_answer(config, (0, 0))
+
+    def answer(key, message):
+        assert node.asked[-1][1] == message  # the same query every time (idempotent by (t, id))
+        return answers.pop(0) if answers else presence(key, message)
+
+    node = FakeNode(Keys(RUN), name="searcher 0", answer=answer)
+    searcher = _searcher(config, node)
+    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    # the Stop comes once the step is over (its final coverage out): not while the query is being asked again
+    node.on_send = lambda key, _: key == node.keys.coverage(0) and node.deliver_sample(
+        "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
+    searcher.run()
+    assert len(node.asked) == asks
+    assert len(node.sent_messages(node.keys.report(0), Report)) == (1 if reported else 0)
+
+
 def test_a_resent_broadcast_gets_the_cached_report(config):
     node = FakeNode(Keys(RUN), name="searcher 0", answer=_presence_answer(config, (4, 4)))
     searcher = _searcher(config, node)
