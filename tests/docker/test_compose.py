@@ -41,6 +41,15 @@ def _compose_cmd() -> list[str]:
     return ["docker", "compose"]
 
 
+def _sim_step_lines(out: Path, *, seed: int, searchers: int) -> list[str]:
+    """The step lines of ``mts sim`` for SETTINGS with this seed and team size."""
+    sim = subprocess.run([sys.executable, "-m", "common.cli", "sim", "--quiet", "--no-record", "--out", str(out),
+                          "--seed", str(seed), "--set", f"searchers.count={searchers}", *SETTINGS],
+                         capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert sim.returncode == 0, sim.stderr
+    return step_lines(out / "trace.jsonl")
+
+
 @pytest.fixture(scope="module")
 def image():
     if not _engine_ok():
@@ -77,12 +86,7 @@ def test_compose_run_equals_sim(image, tmp_path):
     assert [s["id"] for s in header["config"]["searchers"]] == [0, 1, 2]
     assert all(all(s["obs"] is not None for s in step["searchers"]) for step in steps)
 
-    sim_out = tmp_path / "sim"
-    sim = subprocess.run([sys.executable, "-m", "common.cli", "sim", "--quiet", "--no-record", "--out", str(sim_out),
-                          "--seed", "4", "--set", "searchers.count=3", *SETTINGS], capture_output=True, text=True,
-                         timeout=600, cwd=REPO)
-    assert sim.returncode == 0, sim.stderr
-    assert step_lines(out / "trace.jsonl") == step_lines(sim_out / "trace.jsonl")
+    assert step_lines(out / "trace.jsonl") == _sim_step_lines(tmp_path / "sim", seed=4, searchers=3)
 
     # every container recorded its part under the id of the run id; mts replay's merge joins them
     parts = sorted(p.name for p in (out / PARTS_DIR).glob("*.rrd"))
@@ -127,9 +131,4 @@ def test_the_secure_swarm_under_compose_equals_sim(image, tmp_path):
         subprocess.run(base + ["down", "-v", "--remove-orphans"], env=env, capture_output=True, timeout=300)
     header, steps, end = read_trace(out / "trace.jsonl")
     assert end is not None and [s["id"] for s in header["config"]["searchers"]] == [0, 1]
-    sim_out = tmp_path / "sim"
-    sim = subprocess.run([sys.executable, "-m", "common.cli", "sim", "--quiet", "--no-record", "--out", str(sim_out),
-                          "--seed", "6", "--set", "searchers.count=2", *SETTINGS], capture_output=True, text=True,
-                         timeout=600, cwd=REPO)
-    assert sim.returncode == 0, sim.stderr
-    assert step_lines(out / "trace.jsonl") == step_lines(sim_out / "trace.jsonl")
+    assert step_lines(out / "trace.jsonl") == _sim_step_lines(tmp_path / "sim", seed=6, searchers=2)

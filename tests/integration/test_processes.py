@@ -47,6 +47,17 @@ def _sim_lines(assignments, out: Path, seed: int) -> list[str]:
     return step_lines(out / "trace.jsonl")
 
 
+def _run_with_faults(tmp_path: Path, faults: str, *, seed: int, assignments) -> tuple[Path, subprocess.CompletedProcess]:
+    """``mts run --quiet --no-record`` with ``faults`` (the faults file's text): its folder and the process."""
+    path = tmp_path / "faults.toml"
+    path.write_text(faults)
+    out = tmp_path / "run"
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(path),
+                             "--seed", str(seed), *set_args(*assignments)), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    return out, run
+
+
 def _stats(path: Path) -> dict:
     return json.loads(path.read_text())
 
@@ -312,12 +323,8 @@ def test_a_server_killed_while_it_stops_the_run_finds_it_over_when_it_comes_back
     end record), restarted: the run exits 0 with the sim's trace. Then, by hand and deterministically, a server
     resumed on that finished run keeps the trace, says the run is over and exits 0 at once."""
     assignments = ("grid=[6,6]", "searchers.count=2", "max_steps=8", "alpha=0.01")
-    faults = tmp_path / "faults.toml"
-    faults.write_text('[[process]]\nrole = "server"\nkill_at_step = 7\nrestart_after_s = 0.2\n')
-    out = tmp_path / "run"
-    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults),
-                             "--seed", "5", *set_args(*assignments)), capture_output=True, text=True,
-                         timeout=RUN_TIMEOUT_S)
+    out, run = _run_with_faults(tmp_path, '[[process]]\nrole = "server"\nkill_at_step = 7\nrestart_after_s = 0.2\n',
+                                seed=5, assignments=assignments)
     assert run.returncode == 0, run.stderr
     assert step_lines(out / "trace.jsonl") == _sim_lines(assignments, tmp_path / "sim", 5)
     server_log = (out / "logs" / "server.log").read_text()
@@ -339,13 +346,10 @@ def test_a_server_killed_while_it_stops_the_run_finds_it_over_when_it_comes_back
 def test_a_slow_role_slows_the_run_and_changes_nothing_else(victim, tmp_path):
     """[[process]] stall_ms: the role is stopped for that long after every step's status line from
     stall_from_step on. Its peers wait for it (within the deadline): the step lines are the clean run's."""
-    faults = tmp_path / "faults.toml"
     who = 'role = "searcher"\nid = 0\n' if victim == "searcher" else 'role = "target"\n'
-    faults.write_text(f"[[process]]\n{who}stall_ms = 150\nstall_from_step = 2\n")
     assignments = ("grid=[6,6]", "searchers.count=2", "alpha=0.01", "max_steps=12")
-    out = tmp_path / "run"
-    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults), "--seed", "4",
-                             *set_args(*assignments)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    out, run = _run_with_faults(tmp_path, f"[[process]]\n{who}stall_ms = 150\nstall_from_step = 2\n", seed=4,
+                                assignments=assignments)
     assert run.returncode == 0, run.stderr
     assert step_lines(out / "trace.jsonl") == _sim_lines(assignments, tmp_path / "sim", 4)
     summary = json.loads((out / "summary.json").read_text())
@@ -359,14 +363,11 @@ def test_a_slow_role_slows_the_run_and_changes_nothing_else(victim, tmp_path):
 def test_a_run_that_ends_before_a_restarted_searcher_is_back_survived_its_fault(kill_at, restart_after_s, tmp_path):
     """The run's end overtakes a planned restart: the searcher, started again, is still starting when the server
     ends (the launcher stops it), or its restart is not due yet. Nothing failed: mts run exits 0."""
-    faults = tmp_path / "faults.toml"
-    faults.write_text(f'[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = {kill_at}\n'
-                      f"restart_after_s = {restart_after_s}\n")
-    out = tmp_path / "run"
     # the last step after the kill waits 0.3 s for the missing report: less than a new process needs to start
     assignments = ("grid=[6,6]", "alpha=0.01", "max_steps=5", "network.deadline_ms=300")
-    run = subprocess.run(mts("run", "--no-record", "--out", str(out), "--faults", str(faults), "--seed", "3",
-                             *set_args(*assignments)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    out, run = _run_with_faults(
+        tmp_path, f'[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = {kill_at}\nrestart_after_s = {restart_after_s}\n',
+        seed=3, assignments=assignments)
     assert run.returncode == 0, run.stderr
     assert "exited with code" not in run.stderr
     summary = json.loads((out / "summary.json").read_text())
