@@ -180,7 +180,9 @@ def rate_heatmaps(path: Path, *, panels: list[dict], title: str, xlabel: str, yl
     ``groups`` (row indices after which a thicker line separates groups of rows)."""
     n_rows = max(len(p["yticks"]) for p in panels)
     n_cols = sum(len(p["xticks"]) for p in panels)
-    fig = Figure(figsize=(2.4 + 0.62 * n_cols + 1.6 * len(panels), 1.6 + 0.34 * n_rows))
+    title_lines = title.count("\n") + 1
+    height = 1.6 + 0.34 * n_rows + 0.22 * title_lines
+    fig = Figure(figsize=(2.4 + 0.62 * n_cols + 1.6 * len(panels), height))
     axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
     image = None
     for ax, panel in zip(axes, panels):
@@ -206,7 +208,7 @@ def rate_heatmaps(path: Path, *, panels: list[dict], title: str, xlabel: str, yl
         ax.set_xlabel(xlabel, fontsize=9)
     axes[0].set_ylabel(ylabel, fontsize=9)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0, 0.93, 1))
+    fig.tight_layout(rect=(0, 0, 0.93, 1 - 0.2 * (title_lines - 1) / height))  # room for the title's extra lines
     cax = fig.add_axes((0.945, 0.15, 0.012, 0.7))
     fig.colorbar(image, cax=cax, label=colorbar, format=PercentFormatter(1.0))
     return _save(fig, path)

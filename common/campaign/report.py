@@ -260,13 +260,17 @@ def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
 def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str],
            curves: dict, sections: list[str] = ()) -> str:
     total = sum(len(v) for exp in selected.values() for v in exp.values())
-    run_s = sum(r["wall_s"] for exp in selected.values() for v in exp.values() for r in v)
-    cpu_s = sum(r["cpu_s"] for exp in selected.values() for v in exp.values() for r in v)
+    # a run two scenarios share (the same config and seed) was simulated once: its time counts once
+    simulated = {(r["experiment"], r["seed"], r["wall_s"], r["cpu_s"]): r
+                 for exp in selected.values() for v in exp.values() for r in v}.values()
+    run_s = sum(r["wall_s"] for r in simulated)
+    cpu_s = sum(r["cpu_s"] for r in simulated)
     L = [
         "# Campaign report: the paper's numerical simulations",
         "",
         f"Written by `mts campaign` (mts {__version__}) on {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} "
-        f"in `{out}`. {total} runs; {_seconds(run_s)} of simulation in total (sum of per-run step time), "
+        f"in `{out}`. {total} runs ({len(simulated)} simulated); {_seconds(run_s)} of simulation in total "
+        "(sum of per-run step time), "
         f"{_seconds(cpu_s)} of CPU time (sum of per-run thread CPU time: what the runs cost on idle cores, "
         f"e.g. {_seconds(cpu_s / 2)} on 2); this invocation took {_seconds(wall_s)} of wall time (runs already in "
         "the folder were not redone; Phase 1 training included).",
@@ -373,7 +377,9 @@ def _parameters(configs) -> list[str]:
         keys = list(next(iter(flat.values())))
         shared = [k for k in keys if len({json.dumps(f.get(k)) for f in flat.values()}) == 1]
         varying = [k for k in keys if k not in shared]
-        L += [f"### {exp_id}: {exp['title']} ({exp['runs']} run(s) per scenario)", ""]
+        counts = sorted({sc.get("runs", exp["runs"]) for sc in exp["scenarios"].values()})
+        per = str(counts[0]) if len(counts) == 1 else f"{counts[0]} to {counts[-1]}"
+        L += [f"### {exp_id}: {exp['title']} ({per} run(s) per scenario)", ""]
         first = next(iter(flat.values()))
         L += ["Shared: " + ", ".join(f"`{k}` = {json.dumps(first[k])}" for k in shared) + ".", ""]
         header = ["scenario", *varying, "Phase 1 table"]

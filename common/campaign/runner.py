@@ -27,8 +27,8 @@ This is an edge module (it reads and writes files); the statistics are in
 Output folder: ``results.csv`` (one row per run, :data:`CSV_COLUMNS`),
 ``curves.jsonl`` (per run: total posterior entropy, max cell entropy and
 argmax == target per step, the steps per predicted strategy, the readings' scores),
-``configs.json`` (the resolved configs per scenario), ``traces/<E>/<scenario>/run-NNNN/trace.jsonl`` for runs that keep
-their trace (E1, or all with ``--traces``), ``figures/*.png`` and ``report.md``.
+``configs.json`` (the resolved configs per scenario), ``traces/<E>/<scenario>/run-NNNN/trace.jsonl``
+for runs that keep their trace (E1, or all with ``--traces``), ``figures/*.png`` and ``report.md``.
 """
 
 from __future__ import annotations
@@ -515,12 +515,11 @@ def run_campaign(
 
         # Runs of the very same config, seed and readings (a scenario that is another's cell, such as E5's team
         # m = 3, p_f = 0.3 and its pair proposed / learned) are simulated once and recorded under each name.
-        same: dict[tuple[str, str, int], list[dict]] = {}
-        by_key: dict[str, tuple[str, str, int]] = {}
+        groups: dict[str, list[dict]] = {}
         for spec in specs:
-            key = json.dumps([spec["config"], spec["readings"], spec["keep_trace"]], sort_keys=True)
-            first = by_key.setdefault(key, (spec["experiment"], spec["scenario"], spec["run"]))
-            same.setdefault(first, []).append(spec)
+            groups.setdefault(json.dumps([spec["config"], spec["readings"], spec["keep_trace"]], sort_keys=True),
+                              []).append(spec)
+        same = {(g[0]["experiment"], g[0]["scenario"], g[0]["run"]): g for g in groups.values()}  # by the run done
         if len(same) < len(specs):
             log(f"{len(specs) - len(same)} run(s) share another's config and seed: simulated once, recorded twice")
         ran = 0

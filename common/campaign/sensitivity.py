@@ -77,7 +77,7 @@ def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, re
             pngs.append(figures.rate_heatmaps(
                 fig_dir / name, panels=panels, xlabel="alpha", ylabel="prediction: searcher / target",
                 colorbar=what,
-                title=f"E5: {what} of E2's pairs (5x5, m = 3, p_d 0.8, p_f 0.3, 400 steps); "
+                title=f"E5: {what} of E2's pairs (5x5, m = 3, p_d 0.8, p_f 0.3, 400 steps)\n"
                       "hatched: the one-fusion test says it cannot detect"))
     if summary["team"]:
         ms = sorted({m for m, _ in summary["team"]})
@@ -93,7 +93,7 @@ def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, re
                            "xticks": [f"{pf:g}" for pf in pfs], "yticks": [str(m) for m in ms]})
         pngs.append(figures.rate_heatmaps(
             fig_dir / "E5_team.png", panels=panels, xlabel="p_f", ylabel="searchers m", colorbar="detection rate",
-            title="E5: proposed vs learned target by team size and false alarms (5x5, p_d 0.8); hatched: the "
+            title="E5: proposed vs learned target by team size and false alarms (5x5, p_d 0.8)\nhatched: the "
                   "one-fusion test bars it under the uniform walk (the learned prediction's commonest strategy)"))
 
     # the verdict

@@ -65,6 +65,7 @@ def test_a_run_two_scenarios_share_is_simulated_once_and_recorded_under_both(e5)
     pair = rows["lookahead-learned[prediction=learned]"]
     team = rows["team[prediction=learned,searchers.count=3,searchers.pf=0.3]"]
     assert {**pair, "scenario": ""} == {**team, "scenario": ""}  # wall and CPU seconds too: one simulation
+    assert "39 runs (38 simulated)" in (out / "report.md").read_text()  # and its time counts once
     curves = {json.loads(line)["scenario"]: json.loads(line) for line in (out / "curves.jsonl").read_text().splitlines()}
     assert curves["lookahead-learned[prediction=learned]"]["readings"] == \
         curves["team[prediction=learned,searchers.count=3,searchers.pf=0.3]"]["readings"]
