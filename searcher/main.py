@@ -23,10 +23,12 @@ With ``--record DIR``, once the report is out (off the critical path), the
 searcher logs its position, track, coverage and, when it computed them this
 step, its lookahead values to its part of the run's Rerun recording, flushed.
 
-Neighbours are the members of the broadcast (the searchers the server still
-counts); a neighbour whose liveliness token is gone is not waited for, and a
-message that does not arrive by the deadline is replaced by the last known
-position (or the previous intent).
+Neighbours come with the belief (protocol v2, docs/ARCHITECTURE.md, "Wire protocol"): its
+``peers`` are the searchers whose coverage can touch this step's decision (the
+server's neighbour sets, :mod:`common.model.neighbours`), its ``send_to`` those to
+send this step's coverage to. A neighbour whose liveliness token is gone is not
+waited for, and a message that does not arrive by the deadline is replaced by the
+last known position (or the previous intent).
 """
 
 from __future__ import annotations
@@ -45,10 +47,12 @@ from common.contract.messages import (
     check_coverage,
     check_key_id,
     check_sense_reply,
+    check_window,
 )
 from common.errors import ConfigError, DecodeError
 from common.model.agents import SearcherModel, geometry_of, initial_positions
 from common.model.config import DEFAULTS
+from common.model.neighbours import radii_of
 from common.model.rng import streams
 from common.net.node import Endpoint, Event, Liveliness, Sample
 from common.runtime.args import add_endpoint_args, add_record_args
@@ -81,6 +85,7 @@ class Searcher:
                                    policy_rng=rngs.searcher_policy[searcher_id],
                                    sensor_rng=rngs.searcher_sensor[searcher_id])
         self.geo = geometry_of(config)
+        _, self.belief_radius = radii_of(config)
         self.K = config["negotiation_rounds"]
         start = initial_positions(config)
         self.last_final = {j: (0, start[j]) for j in self.ids}  # others' last known (t, position)
@@ -88,18 +93,18 @@ class Searcher:
         self.need_seq = -1  # coverage messages ordered before this one are late
         self.beliefs: dict[int, Belief] = {}
         self.peers_gone: set[int] = set()  # peers whose token went (not waited for, unless it comes back)
-        self.prev_members: tuple[int, ...] = ()  # the members of the last step this searcher did
+        self.prev_send_to: tuple[int, ...] = ()  # whom it sent the coverage of its last step to (they send theirs)
+        self.send_to: dict[int, tuple[int, ...]] = {}  # ... of the steps of sent_reports, by step
         self.t = -1
         self.stop: Stop | None = None
         self.sent_reports: dict[int, Report] = {}  # the last KEEP_REPORTS steps' reports, by step
         self.decision_s = self.decision_cpu_s = 0.0  # time in model.propose (wall, this thread's CPU)
         self.checkpoint = checkpoint
-        self.resumed = False  # resumed, and not yet a member since (quiet about not being counted)
         if resume is not None:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
                 self.last_final = {int(j): (t, tuple(pos)) for j, (t, *pos) in resume["last_final"].items()}
-            self.t, self.need_seq, self.resumed = resume["t"], self._seq(resume["t"], self.K) + 1, True
+            self.t, self.need_seq = resume["t"], self._seq(resume["t"], self.K) + 1
 
     def _seq(self, t: int, rnd: int) -> int:
         return t * (self.K + 1) + rnd
@@ -119,9 +124,16 @@ class Searcher:
     def on_belief(self, payload: bytes) -> None:
         node = self.node
         msg = node.accept(lambda: check_belief(
-            Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids))
+            Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids,
+            searcher_id=self.id))
         if msg is None:
             return
+        if msg.t > self.t and msg.t not in self.beliefs:
+            try:  # the window holds what the decision reads (the position is that of the step before)
+                check_window(msg, position=self.model.position, radius=self.belief_radius, shape=self.geo.shape)
+            except DecodeError as exc:
+                node.reject(str(exc))
+                return
         if msg.t <= self.t or msg.t in self.beliefs:
             # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
             # or a restarted server does that step again
@@ -131,8 +143,8 @@ class Searcher:
                 node.publish(self.keys.report(self.id), sent, channel="report")
                 # and the step's final coverage: with the roles linked only through the server's router
                 # (secure mode), what was sent while a restarted server was down never arrived
-                node.publish(self.keys.coverage(self.id), Coverage(t=msg.t, id=self.id, round=self.K, pos=sent.pos),
-                             channel="coverage")
+                self.publish_coverage(self.send_to.get(msg.t, ()), Coverage(t=msg.t, id=self.id, round=self.K,
+                                                                            pos=sent.pos))
             elif msg.t < self.t:
                 node.late()
             else:
@@ -144,12 +156,12 @@ class Searcher:
         node = self.node
         node.received()
         try:
-            key_id = self.keys.searcher_id(key)
+            key_id, to_id = self.keys.parse_coverage(key)
         except DecodeError as exc:
             node.reject(str(exc))
             return
-        if key_id == self.id:  # the subscription is remote-only: another process on this searcher's key
-            node.reject(f"coverage on the key of searcher {self.id} (this one) from another process")
+        if key_id == self.id or to_id != self.id:  # the subscription is remote-only and this one's mailbox
+            node.reject(f"coverage on the key {key!r} is not for searcher {self.id} from another searcher")
             return
         try:
             msg = Coverage.from_msgpack(payload)
@@ -233,6 +245,11 @@ class Searcher:
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
         return None
 
+    def publish_coverage(self, to_ids, coverage: Coverage) -> None:
+        """``coverage`` into the mailbox of each of ``to_ids`` (its neighbours)."""
+        for j in to_ids:
+            self.node.publish(self.keys.coverage(self.id, j), coverage, channel="coverage")
+
     def propose(self, intent: dict):
         """``model.propose``, timed (``mts bench`` reports the decision time over processes)."""
         wall0, cpu0 = time.perf_counter(), time.thread_time()
@@ -242,36 +259,30 @@ class Searcher:
             self.decision_s += time.perf_counter() - wall0
             self.decision_cpu_s += time.thread_time() - cpu0
 
-    def step(self, belief: Belief) -> bool:
-        """Step ``belief.t``; False if the server no longer counts this searcher (nothing done)."""
+    def step(self, belief: Belief) -> None:
+        """Step ``belief.t`` (the server sends a belief only to the searchers it counts)."""
         t, model, K = belief.t, self.model, self.K
         self.node.steps_begin()
         self.t = t
         deadline = time.monotonic() + belief.deadline_ms / 1000.0
-        if self.id not in belief.members:
-            if not self.resumed:
-                self.node.log(f"step {t}: the server does not count this searcher any more")
-            return False
-        self.resumed = False
-        peers = [j for j in belief.members if j != self.id]
+        peers = [j for j, _, _ in belief.peers]
         if t > 0:
             # where a peer's final coverage of t - 1 is missing: the server's last known position (its report
-            # of t - 1, the same position, unless that was lost too), else the last coverage received
-            known = {j: (r, c) for j, r, c in belief.positions}
-            fallback = {j: known.get(j, self.last_final[j][1]) for j in peers}
-            # waited for: the peers that were members at t - 1 with this searcher; one that joined again sent
-            # no final coverage of t - 1, and a searcher just resumed has no step t - 1 (prev_members empty)
-            prev = self.wait_coverage(t - 1, K, peers, fallback, deadline, wait_for=self.prev_members)
-            model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev)
+            # of t - 1, the same position, unless that was lost too)
+            fallback = {j: (r, c) for j, r, c in belief.peers}
+            # waited for: the peers it told at t - 1 to send their coverage here (they were members with this
+            # searcher); one that joined again sent no final coverage of t - 1, and a searcher just resumed
+            # has no step t - 1 (prev_send_to empty)
+            prev = self.wait_coverage(t - 1, K, peers, fallback, deadline, wait_for=self.prev_send_to)
+            model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev, origin=belief.origin)
             intent = prev
             for rnd in range(K + 1):
                 mine = self.propose(intent)
                 if rnd < K:
-                    self.node.publish(self.keys.coverage(self.id),
-                                      Coverage(t=t, id=self.id, round=rnd, pos=mine), channel="coverage")
+                    self.publish_coverage(peers, Coverage(t=t, id=self.id, round=rnd, pos=mine))
                     intent = self.wait_coverage(t, rnd, peers, intent, deadline)
             model.commit(mine)
-        self.prev_members = belief.members
+        self.prev_send_to = belief.send_to
         position = model.position
         cells = model.coverage()
         presence = self.sense(t, cells, deadline)
@@ -280,12 +291,12 @@ class Searcher:
             report = self.sent_reports[t] = Report(t=t, id=self.id, pos=position, bits=tuple(bits))
             self.node.publish(self.keys.report(self.id), report, channel="report")
             self.sent_reports.pop(t - KEEP_REPORTS, None)
+        self.send_to[t] = belief.send_to
+        self.send_to.pop(t - KEEP_REPORTS, None)
         # After the report: the neighbours need it only at t + 1, and the server is waiting for the report.
-        self.node.publish(self.keys.coverage(self.id), Coverage(t=t, id=self.id, round=K, pos=position),
-                          channel="coverage")
+        self.publish_coverage(belief.send_to, Coverage(t=t, id=self.id, round=K, pos=position))
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
-        return True
 
     def record(self, t: int, previous: tuple[int, int], values_before) -> None:
         """Log step ``t`` (main thread: rerun's ``set_time`` is thread-local) and flush.
@@ -315,10 +326,10 @@ class Searcher:
                     self.pump(None)
                 t = min(self.beliefs)
                 previous, values_before = self.model.position, self.model.last_values
-                stepped = self.step(self.beliefs.pop(t))
-                if stepped and self.recorder is not None:
+                self.step(self.beliefs.pop(t))
+                if self.recorder is not None:
                     self.record(t, previous, values_before)
-                if stepped and self.checkpoint is not None:
+                if self.checkpoint is not None:
                     self.save(t)
                 for old in [s for s in self.beliefs if s <= t]:
                     del self.beliefs[old]
@@ -353,8 +364,8 @@ def _search(args: argparse.Namespace) -> int:
         node, keys = shell.node, shell.keys
         searcher = Searcher(node, reply.config, reply.id, recorder=recorder, checkpoint=args.checkpoint,
                             resume=shell.resume)
-        node.subscribe(keys.belief, "belief")
-        node.subscribe(keys.coverage_all, "coverage", remote_only=True)
+        node.subscribe(keys.belief(reply.id), "belief")
+        node.subscribe(keys.coverage_inbox(reply.id), "coverage", remote_only=True)
         node.subscribe(keys.stop, "stop")
         node.watch_alive()
         # ready only once the target's presence answers are reachable (else step 0 loses its reports)

@@ -39,6 +39,7 @@ from common.contract.messages import (
     JoinRequest,
     Report,
     Stop,
+    TargetBelief,
     Truth,
     check_key_id,
     check_report,
@@ -48,6 +49,8 @@ from common.contract.rundir import new_run_dir, write_json
 from common.contract.trace import TraceWriter, read_trace
 from common.errors import ConfigError, DecodeError, RunError
 from common.model.agents import ServerModel, geometry_of, initial_positions
+from common.model.geometry import window
+from common.model.neighbours import neighbour_sets, radii_of
 from common.model.records import end_record, header_record
 from common.model.target_learning import TargetValue
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
@@ -78,6 +81,7 @@ class Server:
         self.ids = [s["id"] for s in config["searchers"]]
         self.sensors = {s["id"]: (s["pd"], s["pf"]) for s in config["searchers"]}
         self.deadline_s = config["network"]["deadline_ms"] / 1000.0
+        self.decision_radius, self.belief_radius = radii_of(config)
         self.alive: set[int] = set()
         self.lost: set[int] = set()
         self.handed: set[int] = set()
@@ -262,10 +266,30 @@ class Server:
             self.lost.update(missing)
 
     def broadcast(self, t: int) -> None:
-        members = tuple(sorted(self.alive))
-        self.node.publish(self.keys.belief, Belief(
-            t=t, prior=self.model.prior, pi=self.model.pi, deadline_ms=self.config["network"]["deadline_ms"],
-            members=members, positions=tuple((j, *self.last[j][1]) for j in members),
+        """Send ``b(t)``: each member its window and neighbours (docs/ARCHITECTURE.md, "Wire protocol"),
+        the target what its policy reads.
+
+        From the last known positions (``t_j``, ``q_j``): a searcher's window has the belief radius plus
+        ``r_ms (t - 1 - t_j)`` (it may have moved since), its ``peers`` are the members within the decision
+        radius at ``t - 1`` and its ``send_to`` those at ``t`` (:func:`common.model.neighbours.neighbour_sets`).
+        """
+        members = sorted(self.alive)
+        known = {j: self.last[j] for j in members}
+        mobility, shape, prior = self.geo.searcher_mobility, self.geo.shape, self.model.prior
+        now = neighbour_sets(known, horizon=t - 1, radius=self.decision_radius, mobility=mobility)
+        then = neighbour_sets(known, horizon=t, radius=self.decision_radius, mobility=mobility)
+        deadline_ms = self.config["network"]["deadline_ms"]
+        for j in members:
+            t_j, q_j = known[j]
+            rows, cols = window(q_j, self.belief_radius + mobility * max(t - 1 - t_j, 0), shape)
+            self.node.publish(self.keys.belief(j), Belief(
+                t=t, origin=(rows.start, cols.start), prior=prior[rows, cols], pi=self.model.pi,
+                deadline_ms=deadline_ms, peers=tuple((k, *known[k][1]) for k in now[j]), send_to=then[j],
+            ), channel="belief")
+        policy = self.config["target_policy"]
+        self.node.publish(self.keys.target_belief, TargetBelief(
+            t=t, prior=prior if policy == "learned" else None,
+            positions=tuple((j, *known[j][1]) for j in members) if policy == "max_distance" else (),
         ), channel="belief")
 
     def collect(self, t: int) -> None:

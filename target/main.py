@@ -1,8 +1,9 @@
 """The target process: owns the true position, moves by its policy, answers presence.
 
-A thin shell around :class:`common.model.agents.TargetModel`. On the broadcast ``b(t)``
-(``t >= 1``) it moves exactly as :mod:`common.model.sim` does, with ``b(t)`` and the
-searchers' positions of ``t - 1`` carried by the broadcast; then it publishes
+A thin shell around :class:`common.model.agents.TargetModel`. On its message of ``b(t)``
+(``server/belief/target``; ``t >= 1``) it moves exactly as :mod:`common.model.sim` does, with what its
+policy reads carried by that message (the whole prior for the learned target, the searchers' positions
+of ``t - 1`` for ``max_distance``); then it publishes
 its true position (for the server's trace only) and answers the sense queries
 of ``t``. A query that arrives before the move for its step waits; a repeated
 query gets the cached answer (idempotence by ``(t, id)``). With ``--record
@@ -19,7 +20,15 @@ from __future__ import annotations
 
 import argparse
 
-from common.contract.messages import Belief, SenseQuery, SenseReply, Stop, Truth, check_belief, check_sense_query
+from common.contract.messages import (
+    SenseQuery,
+    SenseReply,
+    Stop,
+    TargetBelief,
+    Truth,
+    check_sense_query,
+    check_target_belief,
+)
 from common.errors import DecodeError
 from common.model.agents import TargetModel, geometry_of
 from common.model.config import DEFAULTS
@@ -77,8 +86,9 @@ class Target:
 
     def on_belief(self, payload: bytes) -> None:
         node = self.node
-        msg = node.accept(lambda: check_belief(
-            Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids))
+        msg = node.accept(lambda: check_target_belief(
+            TargetBelief.from_msgpack(payload), shape=self.geo.shape, ids=self.ids,
+            needs_prior=self.model.policy == "learned"))
         if msg is None:
             return
         if msg.t <= self.t:  # a re-sent broadcast: the server missed our truth, or a restarted one does
@@ -176,7 +186,7 @@ def _play(args: argparse.Namespace) -> int:
         recorder = shell.ready(reply.config)
         node, keys = shell.node, shell.keys
         target = Target(node, reply.config, recorder=recorder, checkpoint=args.checkpoint, resume=shell.resume)
-        node.subscribe(keys.belief, "belief")
+        node.subscribe(keys.target_belief, "belief")
         node.subscribe(keys.stop, "stop")
         node.queryable(keys.sense, "sense")
         node.watch_alive()

@@ -1,7 +1,11 @@
 """Zenoh key expressions of the wire protocol (docs/ARCHITECTURE.md, "Wire protocol": a contract), built only here.
 
-Every key starts with ``mts/v1/<run_id>/``. The run id separates runs that
+Every key starts with ``mts/v2/<run_id>/``. The run id separates runs that
 share a router; it is one key chunk of letters, digits, ``-`` and ``_``.
+Protocol v2 is scoped by space: each searcher has its own belief key (the window
+of the belief it reads) and a coverage mailbox per receiver
+(``searcher/<from>/coverage/<to>``), so zenoh delivers a message only to the
+processes that need it.
 """
 
 from __future__ import annotations
@@ -10,21 +14,20 @@ import re
 
 from common.errors import ConfigError, DecodeError
 
-PREFIX = "mts/v1"
+PREFIX = "mts/v2"
 ROLES = ("server", "searcher", "target")
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
 class Keys:
-    """The keys of one run (``Keys("r1").report(2) == "mts/v1/r1/searcher/2/report"``)."""
+    """The keys of one run (``Keys("r1").report(2) == "mts/v2/r1/searcher/2/report"``)."""
 
     def __init__(self, run_id: str):
         if not isinstance(run_id, str) or not _RUN_ID.match(run_id):
             raise ConfigError(f"invalid run id {run_id!r}: 1 to 64 letters, digits, '-' or '_'")
         self.run_id = run_id
         self.root = f"{PREFIX}/{run_id}"
-        self.belief = f"{self.root}/server/belief"
-        self.coverage_all = f"{self.root}/searcher/*/coverage"
+        self.target_belief = f"{self.root}/server/belief/target"
         self.report_all = f"{self.root}/searcher/*/report"
         self.sense = f"{self.root}/target/sense"
         self.truth = f"{self.root}/target/truth"
@@ -32,8 +35,26 @@ class Keys:
         self.stop = f"{self.root}/control/stop"
         self.alive_all = f"{self.root}/alive/**"
 
-    def coverage(self, searcher_id: int) -> str:
-        return f"{self.root}/searcher/{int(searcher_id)}/coverage"
+    def belief(self, searcher_id: int) -> str:
+        """Searcher ``searcher_id``'s belief window, from the server."""
+        return f"{self.root}/server/belief/searcher/{int(searcher_id)}"
+
+    def coverage(self, from_id: int, to_id: int) -> str:
+        """The coverage (or intent) of searcher ``from_id``, for its neighbour ``to_id``."""
+        return f"{self.root}/searcher/{int(from_id)}/coverage/{int(to_id)}"
+
+    def coverage_inbox(self, searcher_id: int) -> str:
+        """Everything sent to searcher ``searcher_id``'s coverage mailbox."""
+        return f"{self.root}/searcher/*/coverage/{int(searcher_id)}"
+
+    def parse_coverage(self, key: str) -> tuple[int, int]:
+        """``(from_id, to_id)`` of a coverage key; :class:`DecodeError` if it is not one."""
+        parts = str(key).split("/")
+        head = self.root.split("/")
+        n = len(head)
+        if len(parts) != n + 4 or parts[:n] != head or parts[n] != "searcher" or parts[n + 2] != "coverage":
+            raise DecodeError(f"key {key!r} is not a coverage key of run {self.run_id}")
+        return _int_chunk(parts[n + 1], key), _int_chunk(parts[n + 3], key)
 
     def report(self, searcher_id: int) -> str:
         return f"{self.root}/searcher/{int(searcher_id)}/report"

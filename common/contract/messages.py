@@ -23,9 +23,9 @@ import numpy as np
 
 from common.errors import ConfigError, DecodeError
 from common.model.config import resolve
-from common.model.geometry import Position, chebyshev, coverage_cells, in_grid
+from common.model.geometry import Position, chebyshev, coverage_cells, in_grid, window
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
 _MAX_ID = 10**9
 _MAX_T = 10**9
@@ -139,55 +139,100 @@ class Message:
         raise NotImplementedError
 
 
+def _positions(m: dict, key: str) -> tuple[tuple[int, int, int], ...]:
+    """``[[id, row, col], ...]`` with unique ids in increasing order."""
+    positions = []
+    for entry in _list(m, key, 1 << 16):
+        if not (isinstance(entry, (list, tuple)) and len(entry) == 3):
+            raise DecodeError(f"field {key!r}: expected [id, row, col] entries")
+        sid = _int({"id": entry[0]}, "id", 0, _MAX_ID)
+        positions.append((sid, *_pos(entry[1:], f"field {key!r}")))
+    ids = [p[0] for p in positions]
+    if ids != sorted(set(ids)):
+        raise DecodeError(f"field {key!r}: ids must be unique and sorted")
+    return tuple(positions)
+
+
+def _ids(m: dict, key: str) -> tuple[int, ...]:
+    ids = tuple(_int({"id": x}, "id", 0, _MAX_ID) for x in _list(m, key, 1 << 16))
+    if list(ids) != sorted(set(ids)):
+        raise DecodeError(f"field {key!r}: ids must be unique and sorted")
+    return ids
+
+
+def _probabilities(m: dict, key: str) -> np.ndarray:
+    prior = _array(m, key, 2)  # finite: min and max bound every value
+    if prior.min() < 0.0 or prior.max() > 1.0:
+        raise DecodeError(f"field {key!r}: a probability outside [0, 1]")
+    return prior
+
+
 @dataclass(frozen=True, eq=False)
 class Belief(Message):
-    """``server/belief``: prior ``b(t)``, the strategy ``pi`` it was predicted with, the deadline.
+    """``server/belief/searcher/<id>``: one searcher's window of the prior ``b(t)``, the strategy ``pi``
+    it was predicted with, the deadline, and its neighbours.
 
-    Added fields: ``members`` (searcher ids the server waits for at ``t``) and
-    ``positions`` (``(id, row, col)``: their last known positions, those of
-    ``t - 1``; the ``max_distance`` target moves away from them).
+    - ``origin``, ``prior``: the window of ``b(t)`` whose first cell is ``origin`` (bit for bit the
+      server's values), at least what the decision of step ``t`` reads;
+    - ``peers``: ``(id, row, col)`` of the searchers whose coverage of ``t - 1`` (and intents of ``t``)
+      may touch this searcher's decision at ``t``, at their last known positions (the server's);
+    - ``send_to``: the searchers to send the coverage of ``t`` to (they wait for it at ``t + 1``).
+    Only the searchers the server counts at ``t`` get one.
     """
 
     KIND: ClassVar[str] = "belief"
     t: int
+    origin: Position
     prior: np.ndarray
     pi: np.ndarray
     deadline_ms: int
-    members: tuple[int, ...]
-    positions: tuple[tuple[int, int, int], ...]
+    peers: tuple[tuple[int, int, int], ...]
+    send_to: tuple[int, ...]
 
     @classmethod
     def _decode(cls, m: dict) -> Belief:
-        prior = _array(m, "prior", 2)  # finite: min and max bound every value
-        if prior.min() < 0.0 or prior.max() > 1.0:
-            raise DecodeError("field 'prior': a probability outside [0, 1]")
+        prior = _probabilities(m, "prior")
         pi = _array(m, "pi", 2)
         if pi.shape[0] != pi.shape[1] or pi.shape[0] % 2 != 1:
             raise DecodeError(f"field 'pi': shape {pi.shape} is not an odd square")
         if pi.min() < 0.0 or abs(float(pi.sum()) - 1.0) > 1e-9:
             raise DecodeError("field 'pi': not a probability distribution")
-        members = tuple(_int({"id": x}, "id", 0, _MAX_ID) for x in _list(m, "members", 1 << 16))
-        if list(members) != sorted(set(members)):
-            raise DecodeError("field 'members': ids must be unique and sorted")
-        positions = []
-        for entry in _list(m, "positions", 1 << 16):
-            if not (isinstance(entry, (list, tuple)) and len(entry) == 3):
-                raise DecodeError("field 'positions': expected [id, row, col] entries")
-            sid = _int({"id": entry[0]}, "id", 0, _MAX_ID)
-            positions.append((sid, *_pos(entry[1:], "field 'positions'")))
-        return cls(t=_int(m, "t"), prior=prior, pi=pi, deadline_ms=_int(m, "deadline_ms", 1),
-                   members=members, positions=tuple(positions))
+        return cls(t=_int(m, "t"), origin=_pos(m.get("origin"), "field 'origin'"), prior=prior, pi=pi,
+                   deadline_ms=_int(m, "deadline_ms", 1), peers=_positions(m, "peers"), send_to=_ids(m, "send_to"))
 
     def _fields(self) -> dict:
         out = super()._fields()
-        out["members"] = list(self.members)
+        out["origin"] = list(self.origin)
+        out["peers"] = [list(p) for p in self.peers]
+        out["send_to"] = list(self.send_to)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class TargetBelief(Message):
+    """``server/belief/target``: step ``t`` begins. What the target's policy reads comes with it: the whole
+    prior ``b(t)`` for the ``learned`` target (else None), the members' last known positions (those of
+    ``t - 1``) for ``max_distance`` (else empty)."""
+
+    KIND: ClassVar[str] = "target_belief"
+    t: int
+    prior: np.ndarray | None
+    positions: tuple[tuple[int, int, int], ...]
+
+    @classmethod
+    def _decode(cls, m: dict) -> TargetBelief:
+        prior = None if m.get("prior") is None else _probabilities(m, "prior")
+        return cls(t=_int(m, "t"), prior=prior, positions=_positions(m, "positions"))
+
+    def _fields(self) -> dict:
+        out = super()._fields()
         out["positions"] = [list(p) for p in self.positions]
         return out
 
 
 @dataclass(frozen=True)
 class Coverage(Message):
-    """``searcher/<id>/coverage``: the position a searcher senses from at ``t`` (``round`` = K),
+    """``searcher/<id>/coverage/<to>``: the position a searcher senses from at ``t`` (``round`` = K),
     or its intent in negotiation round ``round < K`` (the ``negotiation_rounds`` extension)."""
 
     KIND: ClassVar[str] = "coverage"
@@ -362,20 +407,47 @@ def check_key_id(key_id: int, payload_id: int, what: str) -> None:
         raise DecodeError(f"{what}: id {payload_id} in the payload differs from id {key_id} in the key")
 
 
-def check_belief(msg: Belief, *, shape: tuple[int, int], target_mobility: int, ids) -> Belief:
-    """Validate a decoded belief against the run (shapes, ids, positions on the grid); returns it."""
-    if msg.prior.shape != tuple(shape):
-        raise DecodeError(f"belief: prior of shape {msg.prior.shape}, the grid is {tuple(shape)}")
+def _window_in_grid(origin: Position, shape_of: tuple[int, ...], grid: tuple[int, int], what: str) -> None:
+    r0, c0 = origin
+    if r0 < 0 or c0 < 0 or r0 + shape_of[0] > grid[0] or c0 + shape_of[1] > grid[1]:
+        raise DecodeError(f"{what}: a window of shape {list(shape_of)} at {list(origin)} is off the "
+                          f"{grid[0]}x{grid[1]} grid")
+
+
+def check_belief(msg: Belief, *, shape: tuple[int, int], target_mobility: int, ids, searcher_id: int) -> Belief:
+    """Validate a decoded belief against the run (window on the grid, pi's shape, known ids other than
+    the receiver's own, positions on the grid); returns it."""
+    _window_in_grid(msg.origin, msg.prior.shape, tuple(shape), "belief")
     size = 2 * target_mobility + 1
     if msg.pi.shape != (size, size):
         raise DecodeError(f"belief: pi of shape {msg.pi.shape}, expected {(size, size)}")
-    unknown = set(msg.members) - set(ids)
-    if unknown:
-        raise DecodeError(f"belief: unknown searcher ids {sorted(unknown)}")
+    for sid in [p[0] for p in msg.peers] + list(msg.send_to):
+        if sid not in ids or sid == searcher_id:
+            raise DecodeError(f"belief: neighbour {sid} is not another searcher of the run")
+    for _, r, c in msg.peers:
+        _in_grid((r, c), shape, "belief")
+    return msg
+
+
+def check_window(msg: Belief, *, position: Position, radius: int, shape: tuple[int, int]) -> None:
+    """The window holds every cell within ``radius`` of ``position`` (on the grid): what the decision reads."""
+    rows, cols = window(position, radius, tuple(shape))
+    r0, c0 = msg.origin
+    if rows.start < r0 or cols.start < c0 or rows.stop > r0 + msg.prior.shape[0] or cols.stop > c0 + msg.prior.shape[1]:
+        raise DecodeError(f"belief: the window at {list(msg.origin)} of shape {list(msg.prior.shape)} does not hold "
+                          f"the cells within {radius} of {list(position)}")
+
+
+def check_target_belief(msg: TargetBelief, *, shape: tuple[int, int], ids, needs_prior: bool) -> TargetBelief:
+    """Validate a decoded target belief against the run (the prior if its policy reads it, positions)."""
+    if needs_prior and msg.prior is None:
+        raise DecodeError("target belief: no prior, and the learned target reads it")
+    if msg.prior is not None and msg.prior.shape != tuple(shape):
+        raise DecodeError(f"target belief: prior of shape {msg.prior.shape}, the grid is {tuple(shape)}")
     for sid, r, c in msg.positions:
         if sid not in ids:
-            raise DecodeError(f"belief: position of unknown searcher {sid}")
-        _in_grid((r, c), shape, "belief")
+            raise DecodeError(f"target belief: position of unknown searcher {sid}")
+        _in_grid((r, c), shape, "target belief")
     return msg
 
 

@@ -83,15 +83,21 @@ class SearcherModel:
         self._mode: tuple[str, int] = ("stay", -1)
         self._prior: np.ndarray | None = None
         self._pi: np.ndarray | None = None
+        self._origin: Position = (0, 0)
         self.last_values: np.ndarray | None = None
 
-    def begin_step(self, *, prior: np.ndarray, pi: np.ndarray, others_prev: dict[int, Position]) -> None:
-        """Start step ``t >= 1`` with the broadcast ``b(t)``, its ``pi`` and the others' ``t-1`` positions."""
+    def begin_step(self, *, prior: np.ndarray, pi: np.ndarray, others_prev: dict[int, Position],
+                   origin: Position = (0, 0)) -> None:
+        """Start step ``t >= 1`` with the broadcast ``b(t)``, its ``pi`` and the others' ``t-1`` positions.
+
+        ``prior`` is the grid, or the window of it whose first cell is ``origin`` (protocol v2: the window
+        the decision reads, :func:`common.model.neighbours.belief_radius`); ``others_prev``: the neighbours
+        whose coverage can touch the decision (any superset gives the same decision)."""
         if self.policy == "max_coverage":  # the one policy that reads the coverage history
             rs = self.geo.sensing_radius
             for pos in [self.position, *others_prev.values()]:
                 self.covered_so_far[window(pos, rs, self.geo.shape)] += 1
-        self._prior, self._pi = prior, pi
+        self._prior, self._pi, self._origin = prior, pi, origin
         n_moves = len(feasible_moves(self.position, self.geo.searcher_mobility, self.geo.shape))
         if self.policy == "lookahead":
             self._mode = inertia_mode(
@@ -109,7 +115,7 @@ class SearcherModel:
         if mode == "explore":
             return moves[k]
         if self.policy == "greedy":
-            return moves[greedy_choice(prior=self._prior, position=self.position, geo=self.geo)]
+            return moves[greedy_choice(prior=self._prior, position=self.position, geo=self.geo, origin=self._origin)]
         if self.policy == "max_coverage":
             return moves[max_coverage_choice(
                 position=self.position, others=list(others.values()), covered_so_far=self.covered_so_far, geo=self.geo
@@ -119,7 +125,7 @@ class SearcherModel:
             others=[(pos, self.team.type_index(j)) for j, pos in sorted(others.items())],
             team=self.team, geo=self.geo, xi=self.config["xi"],
             max_outcomes=self.config["lookahead"]["max_outcomes"],
-            mc_samples=self.config["lookahead"]["mc_samples"], rng=self.policy_rng,
+            mc_samples=self.config["lookahead"]["mc_samples"], rng=self.policy_rng, origin=self._origin,
         )
         self.used_monte_carlo |= used_mc
         self.last_values = values

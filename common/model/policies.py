@@ -25,6 +25,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from common.errors import ModelError
 from common.kernels.compiled import kernels as kernel
 from common.model.belief import outcome_likelihoods
 from common.model.geometry import Position, chebyshev, feasible_moves, window
@@ -158,7 +159,19 @@ class _Local:
     tables: _Tables
 
 
-def _local(prior, position, own_type, others, team: Team, geo: SearchGeometry, radius: int) -> _Local:
+def prior_region(prior: np.ndarray, origin: Position, rows: slice, cols: slice) -> np.ndarray:
+    """The cells ``rows x cols`` (grid coordinates) of ``prior``, a window of the grid whose first cell is
+    ``origin`` (``(0, 0)``: the whole grid); :class:`ModelError` if the window does not hold them all."""
+    a0, b0 = rows.start - origin[0], cols.start - origin[1]
+    a1, b1 = rows.stop - origin[0], cols.stop - origin[1]
+    if a0 < 0 or b0 < 0 or a1 > prior.shape[0] or b1 > prior.shape[1]:
+        raise ModelError(f"the prior window at {list(origin)} of shape {list(prior.shape)} does not hold the cells "
+                         f"[{rows.start}:{rows.stop}, {cols.start}:{cols.stop}] the decision reads")
+    return prior[a0:a1, b0:b1]
+
+
+def _local(prior, position, own_type, others, team: Team, geo: SearchGeometry, radius: int,
+           origin: Position = (0, 0)) -> _Local:
     rows, cols = geo.shape
     r0, r1 = max(position[0] - radius, 0), min(position[0] + radius + 1, rows)
     c0, c1 = max(position[1] - radius, 0), min(position[1] + radius + 1, cols)
@@ -179,7 +192,8 @@ def _local(prior, position, own_type, others, team: Team, geo: SearchGeometry, r
         kid_plus = tables.ids(counts)
         counts[own_type] -= 1
         oth_total = counts.sum(axis=0)
-    return _Local(r0, c0, r1, c1, np.ascontiguousarray(prior[r0:r1, c0:c1], dtype=np.float64), oth_total,
+    local_prior = prior_region(prior, origin, slice(r0, r1), slice(c0, c1))
+    return _Local(r0, c0, r1, c1, np.ascontiguousarray(local_prior, dtype=np.float64), oth_total,
                   kid_oth, kid_plus, tables)
 
 
@@ -191,15 +205,17 @@ def immediate_values(
     others: list[tuple[Position, int]],
     team: Team,
     geo: SearchGeometry,
+    origin: Position = (0, 0),
 ) -> np.ndarray:
     """First term of ``eq_lookahead_cost`` for every feasible move ``p`` (fixed move order).
 
     ``sum_{a in W(v)} Phi(lambda(a), b_a)`` over the window ``W(v)`` of radius
     ``r_s + r_ms`` around the current position ``v``, where ``lambda`` counts the
     new coverage ``C(p)`` and the neighbours' last coverage. This is the utility
-    ``u_i`` and, alone, the weak searcher's value.
+    ``u_i`` and, alone, the weak searcher's value. ``prior`` may be a window of the grid whose first cell
+    is ``origin`` (:func:`prior_region`).
     """
-    loc = _local(prior, position, own_type, others, team, geo, geo.sensing_radius + geo.searcher_mobility)
+    loc = _local(prior, position, own_type, others, team, geo, geo.sensing_radius + geo.searcher_mobility, origin)
     return _immediate(loc, position, geo)
 
 
@@ -224,6 +240,7 @@ def lookahead_values(
     max_outcomes: int,
     mc_samples: int,
     rng: np.random.Generator,
+    origin: Position = (0, 0),
 ) -> tuple[np.ndarray, bool]:
     """``eq_lookahead_cost`` for every feasible move (fixed move order); smaller is better.
 
@@ -258,10 +275,13 @@ def lookahead_values(
     :mod:`common.kernels.source` says how. ``tests/reference_lookahead.py`` is
     the plain enumeration it must equal.
 
+    ``prior`` may be a window of the grid whose first cell is ``origin`` (protocol v2 sends each searcher
+    the window of radius ``r_s + 2 r_ms + r_mt`` it reads: :mod:`common.model.neighbours`).
+
     Returns ``(values, used_monte_carlo)``.
     """
     rs, rm, rt = geo.sensing_radius, geo.searcher_mobility, geo.target_mobility
-    loc = _local(prior, position, own_type, others, team, geo, rs + 2 * rm + rt)
+    loc = _local(prior, position, own_type, others, team, geo, rs + 2 * rm + rt, origin)
     first = _immediate(loc, position, geo)
     if xi == 0.0:
         return first, False
@@ -290,12 +310,6 @@ def lookahead_values(
 
 
 _NO_UNIFORMS = np.empty((0, 1))
-
-
-
-
-
-
 
 
 TIE_TOLERANCE = 1e-9  # values closer than this (relative, in bits) are ties
@@ -328,15 +342,15 @@ def inertia_mode(rng: np.random.Generator, *, beta: float, epsilon: float, n_mov
     return "greedy", -1
 
 
-def greedy_choice(*, prior: np.ndarray, position: Position, geo: SearchGeometry) -> int:
+def greedy_choice(*, prior: np.ndarray, position: Position, geo: SearchGeometry, origin: Position = (0, 0)) -> int:
     """Baseline ``greedy``: the move whose coverage has the largest ``b_a``, ties by the sum of ``b``.
 
     (The expected posterior equals the prior, so this maximises the highest
-    expected posterior probability.)
+    expected posterior probability.) ``prior``: the grid, or a window of it whose first cell is ``origin``.
     """
     best, best_key = 0, None
     for k, p in enumerate(feasible_moves(position, geo.searcher_mobility, geo.shape)):
-        cells = prior[window(p, geo.sensing_radius, geo.shape)]
+        cells = prior_region(prior, origin, *window(p, geo.sensing_radius, geo.shape))
         key = (float(cells.max()), float(cells.sum()))
         if best_key is None or key > best_key:
             best, best_key = k, key

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 
 from common.model.agents import SearcherModel, ServerModel, TargetModel
+from common.model.neighbours import neighbour_sets, radii_of
 from common.model.records import end_record
 from common.model.rng import streams
 from common.model.target_learning import TargetValue
@@ -33,17 +34,20 @@ class Simulation:
             )
             for sid in sorted(ids)
         }
+        self.decision_radius, _ = radii_of(config)
 
-    def move(self) -> None:
+    def move(self, t: int) -> None:
+        """Step ``t >= 1``'s moves. A searcher reads the neighbours that protocol v2 gives it
+        (:func:`common.model.neighbours.neighbour_sets` on the positions of ``t - 1``), as the processes do."""
         prev = {sid: s.position for sid, s in self.searchers.items()}
         prior, pi = self.server.prior, self.server.pi
+        peers = neighbour_sets({sid: (t - 1, p) for sid, p in prev.items()}, horizon=t - 1,
+                               radius=self.decision_radius, mobility=self.config["searcher_mobility"])
         for sid, s in self.searchers.items():
-            s.begin_step(prior=prior, pi=pi, others_prev={j: p for j, p in prev.items() if j != sid})
+            s.begin_step(prior=prior, pi=pi, others_prev={j: prev[j] for j in peers[sid]})
         intent = prev
         for _ in range(1 + self.config["negotiation_rounds"]):
-            intent = {
-                sid: s.propose({j: p for j, p in intent.items() if j != sid}) for sid, s in self.searchers.items()
-            }
+            intent = {sid: s.propose({j: intent[j] for j in peers[sid]}) for sid, s in self.searchers.items()}
         self.target.move(prior=prior, searchers_prev=list(prev.values()))
         for sid, s in self.searchers.items():
             s.commit(intent[sid])
@@ -68,7 +72,7 @@ class Simulation:
         t = -1
         for t in range(self.config["max_steps"]):
             if t > 0:
-                self.move()
+                self.move(t)
             record = self.sense_and_fuse(t)
             yield record
             if record["detected"] and detected_at is None:

@@ -34,7 +34,7 @@ from common.contract.messages import JoinReply, JoinRequest, Message
 from common.errors import DecodeError, RunError
 from common.net.faults import MessageFaults
 
-COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent")  # bytes_sent: payload bytes
+COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent", "bytes_received")  # payload bytes
 
 
 # ------------------------------------------------------------------ events
@@ -156,11 +156,12 @@ class Endpoint(ABC):
 
     def _take(self, timeout_s: float | None) -> Event | None:
         try:
-            if timeout_s is None:
-                return self.inbox.get()
-            return self.inbox.get(timeout=max(timeout_s, 0.0))
+            event = self.inbox.get() if timeout_s is None else self.inbox.get(timeout=max(timeout_s, 0.0))
         except queue.Empty:
             return None
+        if not isinstance(event, Liveliness):
+            self.counts["bytes_received"] += len(event.payload)
+        return event
 
     def pump(self, handle: Callable[[Event], None], timeout_s: float | None) -> None:
         """Handle the next event, if one comes within ``timeout_s``."""
@@ -391,6 +392,7 @@ class Node(Endpoint):
         for reply in self.session.get(key, payload=payload, timeout=timeout_s):
             if reply.ok is not None:
                 oks.append(reply.ok.payload.to_bytes())
+                self.counts["bytes_received"] += len(oks[-1])
             else:
                 errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
         return oks, errors

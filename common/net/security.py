@@ -15,12 +15,14 @@ With ``--secure DIR`` the server's router listens on TLS with mutual authenticat
 control rules; every other role is a zenoh *client* of it (zenoh enforces the rules
 on the node that holds them, so in secure mode the roles do not link to each other
 directly). The rules deny by default and let each identity publish only its own keys:
-searcher ``i`` puts only on ``searcher/<i>/coverage`` and ``searcher/<i>/report`` and
-declares only ``alive/searcher/<i>``; the target puts only ``target/truth``, answers
-only ``target/sense`` and declares only ``alive/target/*``; every member may subscribe
-to the broadcast and the stop, ask to join and watch liveliness, and searchers may
-subscribe to coverage and ask the target. The server is the router: its own
-publications are local. Keys are matched for any run id (``mts/v1/*/...``).
+searcher ``i`` puts only its own coverage, into any neighbour's mailbox
+(``searcher/<i>/coverage/*``), and ``searcher/<i>/report``, reads only its own belief
+window (``server/belief/searcher/<i>``) and mailbox (``searcher/*/coverage/<i>``), and
+declares only ``alive/searcher/<i>``; the target puts only ``target/truth``, reads only
+``server/belief/target``, answers only ``target/sense`` and declares only
+``alive/target/*``; every member may subscribe to the stop, ask to join and watch
+liveliness, and searchers may ask the target. The server is the router: its own
+publications are local. Keys are matched for any run id (``mts/v2/*/...``).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ DEFAULT_HOSTS = ("localhost", "127.0.0.1", "server")  # "server": the router's n
 VALID_DAYS = 365
 _ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                  "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
-_ROOT = "mts/v1/*"
+_ROOT = "mts/v2/*"
 
 
 def identity(role: str, node_id: int | None = None) -> str:
@@ -193,7 +195,7 @@ def _manifest(directory: Path, label: str = "") -> dict:
 
 
 def _allow(rule_id: str, messages: list[str], *keys: str, flow: str = "ingress") -> dict:
-    """One allow rule: ``messages`` on ``flow`` for the key expressions ``keys`` (under ``mts/v1/<any run>/``)."""
+    """One allow rule: ``messages`` on ``flow`` for the key expressions ``keys`` (under ``mts/v2/<any run>/``)."""
     return {"id": rule_id, "flows": [flow], "permission": "allow", "messages": messages,
             "key_exprs": [f"{_ROOT}/{key}" for key in keys]}
 
@@ -202,24 +204,27 @@ def access_control(searcher_ids: list[int]) -> dict:
     """The router's zenoh ``access_control`` config: deny by default, each identity its own keys."""
     rules = [
         _allow("deliver", _ALL_MESSAGES, "**", flow="egress"),  # the router forwards what it let in
-        _allow("member", ["declare_subscriber"], "server/belief", "control/stop"),
+        _allow("member", ["declare_subscriber"], "control/stop"),
         _allow("join", ["query"], "control/join"),
         _allow("watch_alive", ["declare_liveliness_subscriber", "liveliness_query"], "alive/**"),
-        _allow("searcher", ["declare_subscriber"], "searcher/*/coverage"),
         _allow("ask_target", ["query"], "target/sense"),
         _allow("target_put", ["put"], "target/truth"),
+        _allow("target_belief", ["declare_subscriber"], "server/belief/target"),
         _allow("target_answer", ["declare_queryable", "reply"], "target/sense"),
         _allow("target_alive", ["liveliness_token"], "alive/target/*"),
     ]
     common = ["deliver", "member", "join", "watch_alive"]
     subjects = [{"id": "target", "cert_common_names": [identity("target")]}]
-    policies = [{"rules": [*common, "target_put", "target_answer", "target_alive"], "subjects": ["target"]}]
+    policies = [{"rules": [*common, "target_put", "target_belief", "target_answer", "target_alive"],
+                 "subjects": ["target"]}]
     for sid in searcher_ids:
         name = identity("searcher", sid)
-        rules.append(_allow(f"{name}_own", ["put"], f"searcher/{sid}/coverage", f"searcher/{sid}/report"))
+        rules.append(_allow(f"{name}_own", ["put"], f"searcher/{sid}/coverage/*", f"searcher/{sid}/report"))
+        rules.append(_allow(f"{name}_reads", ["declare_subscriber"], f"server/belief/searcher/{sid}",
+                            f"searcher/*/coverage/{sid}"))
         rules.append(_allow(f"{name}_alive", ["liveliness_token"], f"alive/searcher/{sid}"))
         subjects.append({"id": name, "cert_common_names": [name]})
-        policies.append({"rules": [*common, "searcher", "ask_target", f"{name}_own", f"{name}_alive"],
+        policies.append({"rules": [*common, "ask_target", f"{name}_own", f"{name}_reads", f"{name}_alive"],
                          "subjects": [name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

@@ -1,0 +1,339 @@
+"""Routing neighbour coverage by zenoh key expressions: per-neighbour mailboxes or spatial tiles?
+
+usage: cd /work/main && .venv/bin/python experiments/routing.py [--scenarios 128x32 256x64] [--steps 100]
+       [--variants mailbox-peer mailbox-client tiles8-peer tiles16-peer] [--lookahead 8] [--json FILE]
+
+Only the message pattern of a step, no model: one zenoh router process and m searcher processes on loopback
+(peers linked by gossip, or clients). Searchers start on row 0 and random-walk (seeded, biased downwards);
+the neighbours of a searcher at step t are the others within Chebyshev R = 7 at t - 1. Each step a searcher
+publishes its coverage ({t, id, pos}, msgpack) and waits for the step-t coverage of all its neighbours; no
+central clock (positions are deterministic from the seed).
+- mailbox: j puts once per neighbour i on ``mts/v2/<run>/searcher/<j>/coverage/<i>``; i has one subscriber
+  ``searcher/*/coverage/<i>``. ``-client``: every session a client, all traffic through the router.
+- tilesS: j puts once on ``coverage/<tile_row>/<tile_col>/<j>`` (tiles of side S); i subscribes to each tile
+  within R + 1 of its position of t - 1 (+1: a neighbour may step out of the box before it publishes), for
+  the steps t .. t + lookahead: declared ahead, since a searcher may be steps ahead of a new neighbour.
+Measured after the warm-up: wall ms per step (step t ends when its last searcher has all its neighbours'
+coverage), coverage received per searcher per step and of those from non-neighbours, subscriber declares +
+undeclares per searcher per step, CPU ms per step of all our processes (searchers' ``process_time`` over the
+steps + the router's), the machine's busy CPU meanwhile (/proc/stat: other load shows here), and start-up
+(launch to all ready). A coverage missing 0.5 s after a searcher began to wait is fetched from its sender's
+history queryable ("recovered": a message lost to a subscription not yet known to its sender).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import socket
+import statistics
+import subprocess
+import sys
+import time
+
+import msgpack
+import numpy as np
+
+R = 7
+STALL_S = 0.5
+READY_TIMEOUT_S = 300.0
+HERE = os.path.dirname(os.path.abspath(__file__))
+COLUMNS = [("grid", "", ""), ("m", "", ""), ("variant", "", ""), ("ms/step median", "wall_ms_median", ".2f"),
+           ("mean", "wall_ms_mean", ".2f"), ("recv/searcher/step", "received_per_searcher_step", ".2f"),
+           ("from non-nbrs", "non_neighbour_per_searcher_step", ".2f"),
+           ("sub (un)declares/searcher/step", "sub_changes_per_searcher_step", ".3f"),
+           ("CPU ms/step", "cpu_ms_per_step", ".1f"), ("of which router", "router_cpu_ms_per_step", ".1f"),
+           ("machine busy ms/step", "machine_busy_ms_per_step", ".0f"), ("start-up s", "startup_s", ".1f"),
+           ("recovered", "recovered", "d")]
+
+
+def positions(rows: int, m: int, steps: int, seed: int) -> np.ndarray:
+    """(steps, m, 2) positions: row 0 and evenly spread columns at t = 0, then one random move a step."""
+    rng = np.random.default_rng(seed)
+    pos = np.empty((steps, m, 2), dtype=np.int64)
+    pos[0, :, 0], pos[0, :, 1] = 0, [int((k + 0.5) * rows / m) for k in range(m)]
+    for t in range(1, steps):
+        dr = rng.choice([-1, 0, 1], size=m, p=[0.2, 0.3, 0.5])  # spread downwards
+        dc = rng.integers(-1, 2, size=m)
+        pos[t] = np.clip(pos[t - 1] + np.stack([dr, dc], axis=1), 0, rows - 1)
+    return pos
+
+
+def neighbours(pos: np.ndarray, i: int) -> list[frozenset[int]]:
+    """The neighbours of ``i`` at each step t: within Chebyshev R at t - 1 (the start positions at t = 0)."""
+    out = []
+    for t in range(len(pos)):
+        prev = pos[max(t - 1, 0)]
+        near = np.flatnonzero(np.abs(prev - prev[i]).max(axis=1) <= R)
+        out.append(frozenset(int(j) for j in near if j != i))
+    return out
+
+
+def busy_s() -> float:
+    """The machine's busy CPU seconds so far (all processes, all cores)."""
+    with open("/proc/stat", encoding="ascii") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return (sum(v[:8]) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def router(a) -> None:
+    import zenoh
+
+    from common.net.session import open_session
+    root = f"mts/v2/{a.run}"
+    q: queue.SimpleQueue = queue.SimpleQueue()
+    with open_session(mode="router", listen=[f"tcp/127.0.0.1:{a.port}"]) as session:
+        sub = session.liveliness().declare_subscriber(
+            f"{root}/alive/**", lambda s: q.put((str(s.key_expr), s.kind == zenoh.SampleKind.PUT)), history=True)
+        print("ready", flush=True)
+        seen: dict[str, set[str]] = {"ready": set(), "done": set()}
+        cpu0 = cpu1 = busy0 = None
+        while cpu1 is None:
+            key, alive = q.get(timeout=READY_TIMEOUT_S + 60 * a.steps)
+            if alive:
+                seen[key.split("/")[-2]].add(key)
+            if cpu0 is None and len(seen["ready"]) == a.m:
+                cpu0, busy0 = time.process_time(), busy_s()
+            if len(seen["done"]) == a.m:
+                cpu1, busy1 = time.process_time(), busy_s()
+        sub.undeclare()
+    print(json.dumps({"router_cpu_s": cpu1 - cpu0, "machine_busy_s": busy1 - busy0}), flush=True)
+
+
+def searcher(a) -> None:
+    import zenoh
+
+    from common.net.session import open_session
+    root, i, m, total = f"mts/v2/{a.run}", a.id, a.m, a.warmup + a.steps
+    pos = positions(a.rows, m, total, a.seed)
+    nbrs = neighbours(pos, i)
+    tiles, mode = a.variant.startswith("tiles"), a.variant.split("-")[1]
+    side = int(a.variant[5:].split("-")[0]) if tiles else 0
+    endpoint = f"tcp/127.0.0.1:{a.port}"
+    if mode == "peer":
+        session = open_session(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], peer_retry=True)
+    else:
+        session = open_session(mode="client", connect=[endpoint], retry_s=READY_TIMEOUT_S)
+    q: queue.SimpleQueue = queue.SimpleQueue()
+    pubs: dict[str, object] = {}
+    handles: list = []
+    remote = zenoh.Locality.REMOTE
+
+    def on_sample(s) -> None:  # zenoh thread: enqueue only
+        q.put(("s", s.payload.to_bytes()))
+
+    def pub(key: str):
+        if key not in pubs:
+            pubs[key] = session.declare_publisher(key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
+        return pubs[key]
+
+    def tiles_of(t: int) -> set[tuple[int, int]]:  # tiles within R + 1 of the position of t - 1
+        r, c = pos[max(t - 1, 0), i]
+        lo = [max(v - R - 1, 0) // side for v in (r, c)]
+        hi = [min(v + R + 1, a.rows - 1) // side for v in (r, c)]
+        return {(tr, tc) for tr in range(lo[0], hi[0] + 1) for tc in range(lo[1], hi[1] + 1)}
+
+    subs: dict[tuple[int, int], object] = {}
+
+    def update_tiles(t: int) -> None:
+        want = set().union(*(tiles_of(s) for s in range(t, min(t + a.lookahead + 1, total))))
+        for tile in set(subs) - want:
+            subs.pop(tile).undeclare()
+        for tile in want - set(subs):
+            subs[tile] = session.declare_subscriber(f"{root}/coverage/{tile[0]}/{tile[1]}/*", on_sample,
+                                                    allowed_origin=remote)
+
+    try:
+        if tiles:
+            update_tiles(0)
+        else:
+            handles.append(session.declare_subscriber(f"{root}/searcher/*/coverage/{i}", on_sample, allowed_origin=remote))
+        handles.append(session.declare_queryable(f"{root}/searcher/{i}/history/*", lambda qr: q.put(("q", qr))))
+        seen: dict[str, set[str]] = {"ready": set(), "done": set()}
+        handles.append(session.liveliness().declare_subscriber(
+            f"{root}/alive/**", lambda s: q.put(("l", str(s.key_expr))) if s.kind == zenoh.SampleKind.PUT else None,
+            history=True))
+        give_up = time.monotonic() + READY_TIMEOUT_S
+        if mode == "peer":  # the gossip mesh: a direct link to every other searcher
+            while len(list(session.info.peers_zid())) < m - 1 and time.monotonic() < give_up:
+                time.sleep(0.005)
+        if not tiles:  # the routes to every mailbox are known
+            others = [pub(f"{root}/searcher/{i}/coverage/{j}") for j in range(m) if j != i]
+            while not all(p.matching_status.matching for p in others) and time.monotonic() < give_up:
+                time.sleep(0.005)
+        mesh = len(list(session.info.peers_zid()))
+        handles.append(session.liveliness().declare_token(f"{root}/alive/ready/{i}"))
+        sent: dict[int, bytes] = {}
+        got: dict[int, set[int]] = {}
+        counts = {"received": 0, "non_neighbour": 0, "recovered": 0, "duplicates": 0}
+
+        def handle(ev) -> None:
+            kind, body = ev
+            if kind == "l":
+                seen[body.split("/")[-2]].add(body)
+            elif kind == "q":
+                t = int(str(body.key_expr).split("/")[-1])
+                if t in sent:
+                    body.reply(body.key_expr, sent[t])
+                body.drop()
+            else:
+                msg = msgpack.unpackb(body)
+                t, j = msg["t"], msg["id"]
+                box = got.setdefault(t, set())
+                if j in box:
+                    counts["duplicates"] += 1
+                    return
+                box.add(j)
+                if kind == "r":
+                    counts["recovered"] += 1
+                elif t >= a.warmup:
+                    counts["received"] += 1
+                    counts["non_neighbour"] += j not in nbrs[t]
+
+        def wait(done) -> None:
+            while not done():
+                try:
+                    handle(q.get(timeout=max(give_up - time.monotonic(), 0.001)))
+                except queue.Empty:
+                    raise RuntimeError(f"searcher {i}: timed out") from None
+
+        wait(lambda: len(seen["ready"]) == m)
+        ready_wall = time.time()
+        finish, cpu0, changes, held = [], time.process_time(), 0, 0
+        for t in range(total):
+            if t == a.warmup:
+                cpu0, changes, held = time.process_time(), 0, 0
+            if tiles:
+                before = set(subs)
+                update_tiles(t)
+                changes += len(before ^ set(subs))
+                held += len(subs)
+            payload = msgpack.packb({"t": t, "id": i, "pos": [int(pos[t, i, 0]), int(pos[t, i, 1])]})
+            sent[t] = payload
+            if tiles:
+                pub(f"{root}/coverage/{pos[t, i, 0] // side}/{pos[t, i, 1] // side}/{i}").put(payload)
+            else:
+                for j in nbrs[t]:
+                    pub(f"{root}/searcher/{i}/coverage/{j}").put(payload)
+            give_up = time.monotonic() + 60.0
+            stall = time.monotonic() + STALL_S
+            while not nbrs[t] <= got.get(t, set()):
+                try:
+                    handle(q.get(timeout=max(stall - time.monotonic(), 0.0)))
+                except queue.Empty:
+                    if time.monotonic() > give_up:
+                        raise RuntimeError(f"searcher {i}: stuck at step {t}") from None
+                    for j in nbrs[t] - got.get(t, set()):
+                        session.get(f"{root}/searcher/{j}/history/{t}", timeout=1.0,
+                                    handler=lambda rep: q.put(("r", rep.ok.payload.to_bytes())) if rep.ok else None)
+                    stall = time.monotonic() + STALL_S
+            finish.append(time.time())
+            got.pop(t - 2, None)
+        cpu = time.process_time() - cpu0
+        handles.append(session.liveliness().declare_token(f"{root}/alive/done/{i}"))
+        give_up = time.monotonic() + 60.0
+        wait(lambda: len(seen["done"]) == m)  # still answering history queries meanwhile
+        print(json.dumps({"id": i, "ready_wall": ready_wall, "finish": finish, "cpu_s": cpu, "changes": changes,
+                          "held": held, "mesh": mesh, **counts}), flush=True)
+    finally:
+        session.close()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_variant(variant: str, rows: int, m: int, a) -> dict:
+    port, run = free_port(), f"{variant}-{rows}-{m}-{os.getpid()}"
+    base = [sys.executable, os.path.join(HERE, "routing.py"), "--port", str(port), "--run", run, "--m", str(m),
+            "--rows", str(rows), "--steps", str(a.steps), "--warmup", str(a.warmup), "--seed", str(a.seed),
+            "--variant", variant, "--lookahead", str(a.lookahead)]
+    procs: list[subprocess.Popen] = []
+    load = os.getloadavg()[0]
+    try:
+        launch = time.time()
+        rt = subprocess.Popen([*base, "--role", "router"], stdout=subprocess.PIPE, text=True, cwd=os.path.dirname(HERE))
+        procs.append(rt)
+        if rt.stdout.readline().strip() != "ready":
+            raise RuntimeError("the router did not start")
+        for k in range(m):
+            procs.append(subprocess.Popen([*base, "--role", "searcher", "--id", str(k)], stdout=subprocess.PIPE,
+                                          text=True, cwd=os.path.dirname(HERE)))
+        results = []
+        for p in procs[1:]:
+            out, _ = p.communicate(timeout=READY_TIMEOUT_S + 60 * (a.steps + a.warmup))
+            if p.returncode != 0:
+                raise RuntimeError(f"a searcher exited with {p.returncode}")
+            results.append(json.loads(out.strip().splitlines()[-1]))
+        out, _ = rt.communicate(timeout=30)
+        rtr = json.loads(out.strip().splitlines()[-1])
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    total = a.warmup + a.steps
+    walk = positions(rows, m, total, a.seed)
+    ends = np.array([r["finish"] for r in results]).max(axis=0)  # step t ends when its last searcher is done
+    step_ms = 1e3 * np.diff(ends[a.warmup - 1:])
+    per = m * a.steps
+    return {
+        "variant": variant, "grid": f"{rows}x{rows}", "m": m, "steps": a.steps, "warmup": a.warmup, "seed": a.seed,
+        "lookahead": a.lookahead if variant.startswith("tiles") else None,
+        "wall_ms_median": float(np.median(step_ms)), "wall_ms_mean": float(step_ms.mean()),
+        "received_per_searcher_step": sum(r["received"] for r in results) / per,
+        "non_neighbour_per_searcher_step": sum(r["non_neighbour"] for r in results) / per,
+        "sub_changes_per_searcher_step": sum(r["changes"] for r in results) / per,
+        "tiles_held_per_searcher": sum(r["held"] for r in results) / per,
+        "cpu_ms_per_step": 1e3 * (sum(r["cpu_s"] for r in results) / a.steps + rtr["router_cpu_s"] / total),
+        "router_cpu_ms_per_step": 1e3 * rtr["router_cpu_s"] / total,
+        "machine_busy_ms_per_step": 1e3 * rtr["machine_busy_s"] / total, "loadavg_1m_before": load,
+        "startup_s": max(r["ready_wall"] for r in results) - launch,
+        "recovered": sum(r["recovered"] for r in results), "duplicates": sum(r["duplicates"] for r in results),
+        "mesh_min": min(r["mesh"] for r in results),
+        "neighbours_per_searcher_step": statistics.mean(
+            len(n) for k in range(m) for n in neighbours(walk, k)[a.warmup:]),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--role", choices=("main", "router", "searcher"), default="main")
+    p.add_argument("--scenarios", nargs="+", default=["128x32", "256x64"], help="ROWSxM")
+    p.add_argument("--variants", nargs="+", default=["mailbox-peer", "mailbox-client", "tiles8-peer", "tiles16-peer"])
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--warmup", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lookahead", type=int, default=8, help="tiles: steps ahead a searcher declares its tiles")
+    p.add_argument("--json", default=os.path.join(HERE, "routing-results.json"))
+    for name, kind in (("port", int), ("id", int), ("m", int), ("rows", int), ("run", str), ("variant", str)):
+        p.add_argument(f"--{name}", type=kind, default=kind(), help=argparse.SUPPRESS)  # the children's
+    a = p.parse_args(argv)
+    if a.role != "main":
+        (router if a.role == "router" else searcher)(a)
+        return 0
+    rows_out = []
+    for scenario in a.scenarios:
+        rows, m = (int(v) for v in scenario.split("x"))
+        for variant in a.variants:
+            try:
+                row = run_variant(variant, rows, m, a)
+            except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
+                row = {"variant": variant, "grid": f"{rows}x{rows}", "m": m, "error": str(exc)[:300]}
+            rows_out.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
+            with open(a.json, "w", encoding="utf-8") as f:
+                json.dump(rows_out, f, indent=1)
+    print("| " + " | ".join(head for head, _, _ in COLUMNS) + " |\n|" + "---|" * len(COLUMNS))
+    for r in rows_out:
+        cells = [r["error"]] if "error" in r else [format(r[key], fmt) for _, key, fmt in COLUMNS[3:]]
+        print("| " + " | ".join([r["grid"], str(r["m"]), r["variant"], *cells]) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
