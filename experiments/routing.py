@@ -107,19 +107,15 @@ def searcher(a) -> None:
 
     from common.net.session import open_session
     root, i, m, total = f"mts/v2/{a.run}", a.id, a.m, a.warmup + a.steps
-    pos = positions(a.rows, m, total, a.seed)
-    nbrs = neighbours(pos, i)
-    tiles, mode = a.variant.startswith("tiles"), a.variant.split("-")[1]
-    side = int(a.variant[5:].split("-")[0]) if tiles else 0
+    pos, tiles, peer = positions(a.rows, m, total, a.seed), a.variant.startswith("tiles"), a.variant.endswith("-peer")
+    nbrs, side = neighbours(pos, i), int(a.variant[5:].split("-")[0]) if tiles else 0
     endpoint = f"tcp/127.0.0.1:{a.port}"
-    if mode == "peer":
-        session = open_session(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], peer_retry=True)
-    else:
-        session = open_session(mode="client", connect=[endpoint], retry_s=READY_TIMEOUT_S)
+    session = (open_session(mode="peer", connect=[endpoint], listen=["tcp/127.0.0.1:0"], peer_retry=True) if peer
+               else open_session(mode="client", connect=[endpoint], retry_s=READY_TIMEOUT_S))
     q: queue.SimpleQueue = queue.SimpleQueue()
-    pubs: dict[str, object] = {}
-    handles: list = []
-    remote = zenoh.Locality.REMOTE
+    pubs, subs, sent, got, handles = {}, {}, {}, {}, []
+    seen: dict[str, set[str]] = {"ready": set(), "done": set()}
+    counts = {"received": 0, "non_neighbour": 0, "recovered": 0, "duplicates": 0}
 
     def on_sample(s) -> None:  # zenoh thread: enqueue only
         q.put(("s", s.payload.to_bytes()))
@@ -130,111 +126,94 @@ def searcher(a) -> None:
         return pubs[key]
 
     def tiles_of(t: int) -> set[tuple[int, int]]:  # tiles within R + 1 of the position of t - 1
-        r, c = pos[max(t - 1, 0), i]
-        lo = [max(v - R - 1, 0) // side for v in (r, c)]
-        hi = [min(v + R + 1, a.rows - 1) // side for v in (r, c)]
+        lo, hi = (np.clip(pos[max(t - 1, 0), i] + d, 0, a.rows - 1) // side for d in (-R - 1, R + 1))
         return {(tr, tc) for tr in range(lo[0], hi[0] + 1) for tc in range(lo[1], hi[1] + 1)}
 
-    subs: dict[tuple[int, int], object] = {}
-
-    def update_tiles(t: int) -> None:
+    def update_tiles(t: int) -> int:  # the declares + undeclares
         want = set().union(*(tiles_of(s) for s in range(t, min(t + a.lookahead + 1, total))))
+        change = len(want ^ set(subs))
         for tile in set(subs) - want:
             subs.pop(tile).undeclare()
         for tile in want - set(subs):
             subs[tile] = session.declare_subscriber(f"{root}/coverage/{tile[0]}/{tile[1]}/*", on_sample,
-                                                    allowed_origin=remote)
+                                                    allowed_origin=zenoh.Locality.REMOTE)
+        return change
+
+    def handle(kind, body) -> None:
+        if kind == "l":  # a liveliness token: ready/<id> or done/<id>
+            seen[body.split("/")[-2]].add(body)
+        elif kind == "q":  # a history query: answered if this searcher has published that step
+            t = int(str(body.key_expr).split("/")[-1])
+            if t in sent:
+                body.reply(body.key_expr, sent[t])
+            body.drop()
+        else:  # a coverage: "s" from a subscriber, "r" a history reply
+            msg = msgpack.unpackb(body)
+            t, j = msg["t"], msg["id"]
+            if j in got.setdefault(t, set()):
+                counts["duplicates"] += 1
+                return
+            got[t].add(j)
+            counts["recovered"] += kind == "r"
+            if kind == "s" and t >= a.warmup:
+                counts["received"] += 1
+                counts["non_neighbour"] += j not in nbrs[t]
+
+    def pump(done, timeout_s: float, stalled=None) -> None:
+        give_up = time.monotonic() + timeout_s
+        stall = time.monotonic() + STALL_S if stalled else give_up
+        while not done():
+            try:
+                handle(*q.get(timeout=max(min(stall, give_up) - time.monotonic(), 1e-4)))
+            except queue.Empty:
+                if time.monotonic() > give_up:
+                    raise RuntimeError(f"searcher {i}: timed out") from None
+                if stalled and time.monotonic() >= stall:
+                    stalled()
+                    stall = time.monotonic() + STALL_S
 
     try:
         if tiles:
             update_tiles(0)
         else:
-            handles.append(session.declare_subscriber(f"{root}/searcher/*/coverage/{i}", on_sample, allowed_origin=remote))
+            handles.append(session.declare_subscriber(f"{root}/searcher/*/coverage/{i}", on_sample,
+                                                      allowed_origin=zenoh.Locality.REMOTE))
         handles.append(session.declare_queryable(f"{root}/searcher/{i}/history/*", lambda qr: q.put(("q", qr))))
-        seen: dict[str, set[str]] = {"ready": set(), "done": set()}
         handles.append(session.liveliness().declare_subscriber(
             f"{root}/alive/**", lambda s: q.put(("l", str(s.key_expr))) if s.kind == zenoh.SampleKind.PUT else None,
             history=True))
+        mailboxes = [] if tiles else [pub(f"{root}/searcher/{i}/coverage/{j}") for j in range(m) if j != i]
         give_up = time.monotonic() + READY_TIMEOUT_S
-        if mode == "peer":  # the gossip mesh: a direct link to every other searcher
-            while len(list(session.info.peers_zid())) < m - 1 and time.monotonic() < give_up:
-                time.sleep(0.005)
-        if not tiles:  # the routes to every mailbox are known
-            others = [pub(f"{root}/searcher/{i}/coverage/{j}") for j in range(m) if j != i]
-            while not all(p.matching_status.matching for p in others) and time.monotonic() < give_up:
-                time.sleep(0.005)
+        while time.monotonic() < give_up and not (  # ready: a direct link to every peer, a route to every mailbox
+                (not peer or len(list(session.info.peers_zid())) >= m - 1)
+                and all(p.matching_status.matching for p in mailboxes)):
+            time.sleep(0.005)
         mesh = len(list(session.info.peers_zid()))
         handles.append(session.liveliness().declare_token(f"{root}/alive/ready/{i}"))
-        sent: dict[int, bytes] = {}
-        got: dict[int, set[int]] = {}
-        counts = {"received": 0, "non_neighbour": 0, "recovered": 0, "duplicates": 0}
-
-        def handle(ev) -> None:
-            kind, body = ev
-            if kind == "l":
-                seen[body.split("/")[-2]].add(body)
-            elif kind == "q":
-                t = int(str(body.key_expr).split("/")[-1])
-                if t in sent:
-                    body.reply(body.key_expr, sent[t])
-                body.drop()
-            else:
-                msg = msgpack.unpackb(body)
-                t, j = msg["t"], msg["id"]
-                box = got.setdefault(t, set())
-                if j in box:
-                    counts["duplicates"] += 1
-                    return
-                box.add(j)
-                if kind == "r":
-                    counts["recovered"] += 1
-                elif t >= a.warmup:
-                    counts["received"] += 1
-                    counts["non_neighbour"] += j not in nbrs[t]
-
-        def wait(done) -> None:
-            while not done():
-                try:
-                    handle(q.get(timeout=max(give_up - time.monotonic(), 0.001)))
-                except queue.Empty:
-                    raise RuntimeError(f"searcher {i}: timed out") from None
-
-        wait(lambda: len(seen["ready"]) == m)
-        ready_wall = time.time()
-        finish, cpu0, changes, held = [], time.process_time(), 0, 0
+        pump(lambda: len(seen["ready"]) == m, READY_TIMEOUT_S)
+        ready_wall, finish, cpu0, changes, held = time.time(), [], 0.0, 0, 0
         for t in range(total):
             if t == a.warmup:
                 cpu0, changes, held = time.process_time(), 0, 0
             if tiles:
-                before = set(subs)
-                update_tiles(t)
-                changes += len(before ^ set(subs))
+                changes += update_tiles(t)
                 held += len(subs)
-            payload = msgpack.packb({"t": t, "id": i, "pos": [int(pos[t, i, 0]), int(pos[t, i, 1])]})
-            sent[t] = payload
+            sent[t] = msgpack.packb({"t": t, "id": i, "pos": [int(pos[t, i, 0]), int(pos[t, i, 1])]})
             if tiles:
-                pub(f"{root}/coverage/{pos[t, i, 0] // side}/{pos[t, i, 1] // side}/{i}").put(payload)
-            else:
-                for j in nbrs[t]:
-                    pub(f"{root}/searcher/{i}/coverage/{j}").put(payload)
-            give_up = time.monotonic() + 60.0
-            stall = time.monotonic() + STALL_S
-            while not nbrs[t] <= got.get(t, set()):
-                try:
-                    handle(q.get(timeout=max(stall - time.monotonic(), 0.0)))
-                except queue.Empty:
-                    if time.monotonic() > give_up:
-                        raise RuntimeError(f"searcher {i}: stuck at step {t}") from None
-                    for j in nbrs[t] - got.get(t, set()):
-                        session.get(f"{root}/searcher/{j}/history/{t}", timeout=1.0,
-                                    handler=lambda rep: q.put(("r", rep.ok.payload.to_bytes())) if rep.ok else None)
-                    stall = time.monotonic() + STALL_S
+                pub(f"{root}/coverage/{pos[t, i, 0] // side}/{pos[t, i, 1] // side}/{i}").put(sent[t])
+            for j in [] if tiles else nbrs[t]:
+                pub(f"{root}/searcher/{i}/coverage/{j}").put(sent[t])
+
+            def recover(t=t) -> None:  # ask each missing neighbour for its step-t coverage
+                for j in nbrs[t] - got.get(t, set()):
+                    session.get(f"{root}/searcher/{j}/history/{t}", timeout=1.0,
+                                handler=lambda rep: q.put(("r", rep.ok.payload.to_bytes())) if rep.ok else None)
+
+            pump(lambda t=t: nbrs[t] <= got.get(t, set()), 60.0, recover)
             finish.append(time.time())
-            got.pop(t - 2, None)
         cpu = time.process_time() - cpu0
         handles.append(session.liveliness().declare_token(f"{root}/alive/done/{i}"))
-        give_up = time.monotonic() + 60.0
-        wait(lambda: len(seen["done"]) == m)  # still answering history queries meanwhile
+        pump(lambda: len(seen["done"]) == m, 60.0)  # still answering history queries meanwhile
         print(json.dumps({"id": i, "ready_wall": ready_wall, "finish": finish, "cpu_s": cpu, "changes": changes,
                           "held": held, "mesh": mesh, **counts}), flush=True)
     finally:

@@ -52,25 +52,38 @@ from common.errors import ConfigError, MtsError, RunError
 
 NO_DETECTION = "alpha=1e-6"
 SHORT_PHASE1 = ("training.episodes=2", "training.steps=4")
+# m + 2 processes start at once on the machine's cores: give the big runs' joins time (start-up only)
+SLOW_START = ("network.join_timeout_ms=180000",)
 
-# name -> (mode, grid side, searchers, steps, quick steps, extra overrides)
+# name -> (mode, grid side, searchers, steps, quick steps, extra overrides); a run row next to its sim row
 ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "sim-10x10-m3": ("sim", 10, 3, 300, 100, ()),
-    "sim-32x32-m8": ("sim", 32, 8, 100, 30, SHORT_PHASE1),
-    "sim-64x64-m16": ("sim", 64, 16, 50, 15, SHORT_PHASE1),
-    "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
-    "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
     "run-10x10-m3": ("run", 10, 3, 300, 100, ()),
     "floor-10x10-m3": ("floor", 10, 3, 300, 100, ()),
+    "sim-32x32-m8": ("sim", 32, 8, 100, 30, SHORT_PHASE1),
+    "run-32x32-m8": ("run", 32, 8, 100, 30, (*SHORT_PHASE1, *SLOW_START)),
+    "sim-64x64-m16": ("sim", 64, 16, 50, 15, SHORT_PHASE1),
+    "run-64x64-m16": ("run", 64, 16, 50, 15, (*SHORT_PHASE1, *SLOW_START)),
+    "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
+    "run-128x128-m32": ("run", 128, 32, 30, 8, (*SHORT_PHASE1, *SLOW_START)),
+    "floor-128x128-m32": ("floor", 128, 32, 30, 8, SHORT_PHASE1),
+    "sim-256x256-m64": ("sim", 256, 64, 15, 0, SHORT_PHASE1),
+    "run-256x256-m64": ("run", 256, 64, 15, 0, (*SHORT_PHASE1, *SLOW_START)),
+    "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
 }
+FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
 FLOOR_WORK = ("model_ms_per_step", "decision_ms_per_step", "decision_ms_per_searcher", "trace_ms_per_step")
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="the performance suite", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="fewer steps per row (about a minute in all)")
-    parser.add_argument("--json", metavar="FILE", help="also write the rows as a JSON list")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"fewer steps per row, without {' and '.join(FULL_ONLY)} (about 3 minutes in all)")
+    parser.add_argument("--json", metavar="FILE", help="also write the rows as a JSON list (and their figure beside "
+                                                         "it, FILE with .png, unless --png says where)")
+    parser.add_argument("--png", metavar="FILE", help="draw the rows (ms per step and messages taken in per searcher "
+                                                      "against m) into this PNG file")
     parser.add_argument("--only", metavar="ROW", action="append", default=[],
                         help=f"run only this row (repeatable): {', '.join(ROWS)}")
     parser.add_argument("--steps", type=int, default=None, help="override every row's step count")
@@ -83,6 +96,23 @@ def add_parser(subparsers) -> None:
 def _overrides(name: str, steps: int) -> list[str]:
     _, side, searchers, _, _, extra = ROWS[name]
     return [f"grid=[{side},{side}]", f"searchers.count={searchers}", f"max_steps={steps}", NO_DETECTION, *extra]
+
+
+def sim_row_of(name: str) -> str:
+    """The sim row of the same grid and team as a run or floor row (``run-32x32-m8`` -> ``sim-32x32-m8``)."""
+    return "sim-" + name.split("-", 1)[1]
+
+
+def _per_searcher(roles: list[dict], steps: int) -> dict:
+    """What the searcher processes took in per step, the mean over them (``messages.received`` and
+    ``messages.bytes_received`` of their stats; kB = 1000 bytes)."""
+    searchers = [r for r in roles if r.get("role") == "searcher"]
+    m, steps = max(len(searchers), 1), max(steps, 1)
+    return {
+        "received_per_searcher_per_step": sum(int(r["messages"]["received"]) for r in searchers) / (m * steps),
+        "kb_received_per_searcher_per_step": sum(int(r["messages"]["bytes_received"]) for r in searchers)
+        / (m * steps) / 1e3,
+    }
 
 
 def _peak_rss_mb(who: int = resource.RUSAGE_SELF) -> float:
@@ -152,10 +182,14 @@ def _measure_phase1() -> dict:
 
 
 def _measure_run(name: str, steps: int) -> dict:
+    from common.cli.bench_floor import Plan
+    from common.contract import configfile
+
+    assignments = _overrides(name, steps)
     with tempfile.TemporaryDirectory(prefix="mts-bench-run-") as tmp:
         out = Path(tmp) / "run"
         command = [sys.executable, "-m", "common.cli", "run", "--no-record", "--quiet", "--out", str(out), "--seed", "0"]
-        for assignment in _overrides(name, steps):
+        for assignment in assignments:
             command += ["--set", assignment]
         proc = subprocess.run(command, capture_output=True, text=True, check=False)
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)  # for the largest process's peak RSS
@@ -166,11 +200,13 @@ def _measure_run(name: str, steps: int) -> dict:
             summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
             wall_s, done = float(summary["wall_s"]), int(summary["steps"])
             messages = summary["messages"]
+            startup_s = summary.get("startup_s")
             roles = [json.loads(path.read_text(encoding="utf-8")) for path in sorted((out / "logs").glob("*.stats.json"))]
             step_cpu_s = sum(float(r["step_cpu_s"] or 0.0) for r in roles)
             searchers = [r for r in roles if r.get("role") == "searcher"]
             decision_s = sum(float(s["decision_s"]) for s in searchers)
             decision_cpu_s = sum(float(s["decision_cpu_s"]) for s in searchers)
+            received = _per_searcher(roles, done)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise RunError(f"mts run left no usable summary.json or role stats in {out}: {exc}") from None
     m = max(len(searchers), 1)
@@ -183,6 +219,10 @@ def _measure_run(name: str, steps: int) -> dict:
         "decision_cpu_ms_per_searcher": 1e3 * decision_cpu_s / (done * m),
         "messages_per_step": messages["sent"] / done,  # a publication counts once, however many receive it
         "bytes_per_step": messages["bytes_sent"] / done,
+        **received,
+        # the mean send_to at the start positions (the goal of the messages a searcher takes: 3 + this)
+        "neighbours_per_searcher": Plan(configfile.load(None, overrides=assignments)).mean_neighbours(),
+        "startup_s": None if startup_s is None else float(startup_s),  # launch to the first step
         "steps": done,
         "processes": len(summary.get("processes", [])),
         "peak_rss_mb": usage.ru_maxrss / 1024.0,  # the largest process of the run
@@ -193,8 +233,8 @@ def _measure_floor(name: str, steps: int, work: dict | None) -> dict:
     from common.cli import bench_floor
     from common.contract import configfile
 
-    if work is None:
-        work = _measure_sim("sim-10x10-m3", steps)
+    if work is None:  # the sim row of the same grid and team, measured here
+        work = _measure_sim(sim_row_of(name), steps)
     work = {key: float(work[key]) for key in FLOOR_WORK}
     config = configfile.load(None, overrides=_overrides(name, steps))
     row = bench_floor.measure(config=config, steps=steps, work=work)
@@ -202,8 +242,8 @@ def _measure_floor(name: str, steps: int, work: dict | None) -> dict:
 
 
 def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict | None = None) -> dict:
-    """Measure one row in this process (the child side of :func:`main`); ``work``: the sim
-    row's times for the floor row (None: it measures them)."""
+    """Measure one row in this process (the child side of :func:`main`); ``work``: the times of the
+    floor row's sim row (:func:`sim_row_of`; None: it measures them)."""
     if name not in ROWS:
         raise ConfigError(f"unknown bench row {name!r}: expected one of {', '.join(ROWS)}")
     mode, side, searchers, full, short, _ = ROWS[name]
@@ -255,89 +295,128 @@ def _median_run(measured: list[dict]) -> dict:
     return row
 
 
+def _num(r: dict, key: str, fmt: str, scale: float = 1.0) -> str:
+    value = r.get(key)
+    return "-" if value is None else format(value * scale, fmt)
+
+
 def _table(rows: list[dict]) -> str:
-    head = ("row", "mode", "grid", "m", "steps", "ms/step", "cpu ms/step", "decide ms/searcher", "msgs/step",
-            "kB/step", "RSS MB")
+    head = ("row", "mode", "grid", "m", "steps", "ms/step", "x sim", "cpu ms/step", "decide ms/searcher", "msgs/step",
+            "kB/step", "recv/searcher", "kB/searcher", "start s", "RSS MB")
     lines = []
     for r in rows:
         if r["name"].startswith("phase1"):
             decide = f"Phase 1 {r['phase1_s']:.2f} s"
         else:
-            decide = f"{r['decision_ms_per_searcher']:.3f}" if "decision_ms_per_searcher" in r else "-"
+            decide = _num(r, "decision_ms_per_searcher", ".3f")
         lines.append((
             r["name"], r["mode"], "x".join(map(str, r["grid"])), str(r["searchers"]), str(r["steps"]),
             f"{r['ms_per_step']:.2f}" + (f" ({r['ms_per_step_runs'][0]:.2f}-{r['ms_per_step_runs'][-1]:.2f})"
                                          if "ms_per_step_runs" in r else ""),
-            f"{r['cpu_ms_per_step']:.2f}", decide,
-            f"{r['messages_per_step']:.1f}" if "messages_per_step" in r else "-",
-            f"{r['bytes_per_step'] / 1e3:.2f}" if "bytes_per_step" in r else "-", f"{r['peak_rss_mb']:.0f}",
+            _num(r, "overhead_vs_sim", ".2f"), f"{r['cpu_ms_per_step']:.2f}", decide,
+            _num(r, "messages_per_step", ".1f"), _num(r, "bytes_per_step", ".2f", 1e-3),
+            _num(r, "received_per_searcher_per_step", ".2f"), _num(r, "kb_received_per_searcher_per_step", ".2f"),
+            _num(r, "startup_s", ".1f"), f"{r['peak_rss_mb']:.0f}",
         ))
     widths = [max(len(x) for x in col) for col in zip(head, *lines)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
     return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*x) for x in lines])
 
 
-def main(args: argparse.Namespace) -> int:
-    from common.contract.rundir import write_json
+def _size(row: dict) -> str:
+    return f"{row['grid'][0]}x{row['grid'][1]} m={row['searchers']}"
 
-    names = args.only or list(ROWS)
+
+def ratio_notes(by_name: dict[str, dict]) -> list[str]:
+    """Set ``overhead_vs_sim`` on every run and floor row whose sim row (:func:`sim_row_of`) was measured,
+    and ``overhead_vs_floor`` on every run row whose floor row was; the notes that say so."""
+    notes = []
+    cpus = os.cpu_count() or 1
+    for name, row in by_name.items():
+        mode = ROWS[name][0]
+        sim = by_name.get(sim_row_of(name)) if mode in ("run", "floor") else None
+        if sim is None:
+            continue
+        row["overhead_vs_sim"] = ratio = row["ms_per_step"] / sim["ms_per_step"]
+        extra = row["ms_per_step"] - sim["ms_per_step"]
+        if mode == "run":
+            text = (f"mts run / mts sim ({_size(row)}, ms per step): {ratio:.2f}; the run's extra {extra:.2f} ms per "
+                    f"step goes to its {row['messages_per_step']:.1f} messages ("
+                    f"{row.get('received_per_searcher_per_step', 0.0):.1f} taken in per searcher) and their hand-overs "
+                    f"between processes (its decisions: {row['decision_ms_per_searcher']:.3f} ms per searcher, of which "
+                    f"{row['decision_cpu_ms_per_searcher']:.3f} ms on a CPU); its processes kept "
+                    f"{row['cpu_ms_per_step'] / (row['ms_per_step'] * cpus):.0%} of the {cpus} CPUs busy")
+            floor = by_name.get("floor-" + name.split("-", 1)[1])
+            if floor is not None:
+                row["overhead_vs_floor"] = row["ms_per_step"] / floor["ms_per_step"]
+                text += (f"; mts run / protocol floor: {row['overhead_vs_floor']:.2f} (mts run adds "
+                         f"{row['ms_per_step'] - floor['ms_per_step']:.2f} ms per step to the floor: validation, "
+                         f"bookkeeping, the real model in processes)")
+        else:
+            text = (f"protocol floor / mts sim ({_size(row)}): {ratio:.2f}, the lowest mts run's ratio can be on this "
+                    f"machine ({row['ms_per_step']:.2f} ms per step for the same {row['messages_per_step']:.1f} "
+                    f"messages with the sim's work as busy loops and nothing else)")
+        notes.append(text)
+    return notes
+
+
+def select_rows(only: list[str], *, quick: bool) -> tuple[list[str], list[str]]:
+    """The rows to measure, in table order, and the notes on those left out (``--quick`` leaves out
+    :data:`FULL_ONLY`; a run row needs ``mts run``)."""
+    names = list(only) or list(ROWS)
     unknown = [n for n in names if n not in ROWS]
     if unknown:
         raise ConfigError(f"unknown bench row {unknown[0]!r}: expected one of {', '.join(ROWS)}")
-    if args.steps is not None and args.steps < 1:
-        raise ConfigError(f"invalid --steps {args.steps}: must be an integer >= 1")
-    repeat = args.repeat
-    if repeat < 1:
-        raise ConfigError(f"invalid --repeat {repeat}: must be an integer >= 1")
     notes = []
+    if quick and any(n in FULL_ONLY for n in names):
+        skipped = [n for n in names if n in FULL_ONLY]
+        names = [n for n in names if n not in FULL_ONLY]
+        notes.append(f"{', '.join(skipped)} skipped with --quick (the full suite only: run without --quick)")
     if any(ROWS[n][0] == "run" for n in names):
         ok, why = run_available()
         if not ok:
             names = [n for n in names if ROWS[n][0] != "run"]
             notes.append(f"run row skipped: {why}")
-    # the floor spends the E1 sim row's times of the same round: measure that row first
-    names = sorted(names, key=lambda n: ROWS[n][0] == "floor")
+    return names, notes
+
+
+def main(args: argparse.Namespace) -> int:
+    from common.contract.rundir import write_json
+
+    if args.steps is not None and args.steps < 1:
+        raise ConfigError(f"invalid --steps {args.steps}: must be an integer >= 1")
+    repeat = args.repeat
+    if repeat < 1:
+        raise ConfigError(f"invalid --repeat {repeat}: must be an integer >= 1")
+    names, notes = select_rows(args.only, quick=args.quick)
+    # a floor row spends the times of its sim row of the same round: measure the floor rows last
+    order = sorted(names, key=lambda n: ROWS[n][0] == "floor")
     runs: dict[str, list[dict]] = {name: [] for name in names}
     start = time.monotonic()
-    total = len(names) * repeat
+    total = len(order) * repeat
     for k in range(total):  # rounds over all rows: a drift of the machine's speed hits every row alike
-        name = names[k % len(names)]
+        name = order[k % len(order)]
         sys.stderr.write(f"mts bench [{k + 1}/{total}] {name} ...")
         sys.stderr.flush()
-        sim = runs.get("sim-10x10-m3")
-        work = sim[-1] if ROWS[name][0] == "floor" and sim else None
+        sim = runs.get(sim_row_of(name)) if ROWS[name][0] == "floor" else None
+        work = sim[-1] if sim else None
         runs[name].append(_child(name, quick=args.quick, steps=args.steps, work=work))
         sys.stderr.write(f" done ({time.monotonic() - start:.0f} s so far)\n")
     rows = [_median_run(runs[name]) for name in names]
-    by_name = {r["name"]: r for r in rows}
-    if "run-10x10-m3" in by_name and "sim-10x10-m3" in by_name:
-        run, sim = by_name["run-10x10-m3"], by_name["sim-10x10-m3"]
-        ratio = run["ms_per_step"] / sim["ms_per_step"]
-        run["overhead_vs_sim"] = ratio
-        notes.append(f"mts run / mts sim (E1, ms per step): {ratio:.2f}; the run's extra "
-                     f"{run['ms_per_step'] - sim['ms_per_step']:.2f} ms per step goes to its "
-                     f"{run['messages_per_step']:.1f} messages and their hand-overs between processes (its decisions: "
-                     f"{run['decision_ms_per_searcher']:.3f} ms per searcher, of which "
-                     f"{run['decision_cpu_ms_per_searcher']:.3f} ms on a CPU); its processes kept "
-                     f"{run['cpu_ms_per_step'] / (run['ms_per_step'] * (os.cpu_count() or 1)):.0%} of the "
-                     f"{os.cpu_count()} CPUs busy")
-    if "floor-10x10-m3" in by_name and "sim-10x10-m3" in by_name:
-        floor, sim = by_name["floor-10x10-m3"], by_name["sim-10x10-m3"]
-        floor["overhead_vs_sim"] = floor["ms_per_step"] / sim["ms_per_step"]
-        text = (f"protocol floor / mts sim (E1): {floor['overhead_vs_sim']:.2f}, the lowest mts run's ratio can be "
-                f"on this machine ({floor['ms_per_step']:.2f} ms per step for the same "
-                f"{floor['messages_per_step']:.1f} messages with the sim's work as busy loops and nothing else)")
-        if "run-10x10-m3" in by_name:
-            text += (f"; mts run adds {by_name['run-10x10-m3']['ms_per_step'] - floor['ms_per_step']:.2f} ms per "
-                     f"step to it (validation, bookkeeping, the real model in processes)")
-        notes.append(text)
+    notes += ratio_notes({r["name"]: r for r in rows})
     print(_table(rows))
     for note in notes:
         print(note)
     print(f"({os.cpu_count()} CPUs; ms/step is wall time, cpu ms/step the CPU time of the row's processes, for "
-          f"mts run all of them together: in a sim row their gap is contention)")
+          f"mts run all of them together: in a sim row their gap is contention; recv/searcher and kB/searcher: "
+          f"messages and payload kB each searcher process took in per step)")
     if args.json:
         write_json(Path(args.json), rows)
+    png = getattr(args, "png", None) or (str(Path(args.json).with_suffix(".png")) if args.json else None)
+    if png:
+        from common.cli.bench_plot import plot
+
+        print(f"figure: {plot(rows, Path(png))}")
     return 0
 
 

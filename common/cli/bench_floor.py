@@ -1,18 +1,34 @@
-"""The protocol floor (``mts bench`` row ``floor-10x10-m3``): what the wire protocol alone costs here.
+"""The protocol floor (``mts bench`` rows ``floor-RxC-mM``): what the wire protocol v2 alone costs here.
 
 N + 2 bare processes, a server, N searchers and a target, open the roles' zenoh
 sessions (:mod:`common.net.node`: the same router and peers, publishers, inbox
-and queries) and play an E1 step in the order of the real roles, with real
-encoded messages (:mod:`common.contract.messages`, the run's shapes):
+and queries) and play a step in the order of the real roles, with real encoded
+messages of protocol v2 (:mod:`common.contract.messages`, the run's shapes):
 
-- the server broadcasts ``b(t)``, then spends the sim row's trace time;
-- a searcher, on ``b(t)``, waits for its peers' coverage of ``t - 1``, spends the
-  sim row's decision time per searcher, queries the target's presence, then
-  publishes its report and its coverage;
-- the target, on ``b(t)``, publishes its truth and answers the queries of ``t``;
+- the server publishes to each searcher ``j`` its own ``Belief`` of ``t`` on
+  ``server/belief/searcher/<j>`` (the window of radius ``belief_radius`` around
+  its position, its ``peers`` and ``send_to``), then one ``TargetBelief`` (the
+  whole prior for the ``learned`` target, the default), then spends the sim row's
+  trace time;
+- a searcher, on its belief of ``t``, waits for the coverage of ``t - 1`` of the
+  peers it waits for in a run (those of its ``peers`` that it told to send theirs
+  at ``t - 1``, ``searcher/<id>.../coverage``), spends the sim row's decision time
+  per searcher, queries the target's presence, then publishes its report and its
+  coverage of ``t`` into the mailbox of each of its ``send_to``;
+- the target, on its belief of ``t``, publishes its truth and answers the queries of ``t``;
 - the server, once every report and the truth of ``t`` are in, spends the rest of
   the sim row's model time per step (fusion, prediction, and the target's move,
-  which in a real run overlaps the decisions), then broadcasts ``b(t + 1)``.
+  which in a real run overlaps the decisions), then publishes the beliefs of ``t + 1``.
+
+**The searchers stay at their start positions** for the whole floor run (nobody
+decides anything): the server knows each of them, at step ``t``, at its start
+position as of step ``t - 1`` (as of step 0 at ``t = 0``), as a real server does
+whose searchers report every step and never move. :class:`Plan` is what
+``Server.broadcast`` sends then: every window has the belief radius
+(:func:`common.model.geometry.window` on the start position), ``peers`` and
+``send_to`` are :func:`common.model.neighbours.neighbour_sets` of those known positions with
+horizons ``t - 1`` and ``t`` (the same sets at every ``t >= 1``). A floor row at
+scale thus sends the messages of a run whose team is spread as at its start.
 
 "Spends" is a busy loop until this thread has used that much CPU time, holding
 the GIL as the model's kernels do. Receivers read only ``t`` from a payload: no
@@ -20,7 +36,8 @@ validation, no counters of bad input, no model, no trace. Since ``mts run`` send
 the same messages through the same layer and does all that work besides, the row
 is a lower bound for ``mts run`` on this machine, and its ratio over the sim row
 the best ``mts run``'s ratio could be here without fewer messages per step or
-more CPUs.
+more CPUs. Every process counts the messages it takes (``received``; the payload
+bytes as ``bytes_received``) as the roles do.
 """
 
 from __future__ import annotations
@@ -30,19 +47,20 @@ import json
 import subprocess
 import sys
 import time
-from dataclasses import replace
 
 import msgpack
 import numpy as np
 
 from common.contract.keys import Keys
-from common.contract.messages import Belief, Coverage, Report, SenseQuery, SenseReply, Stop, Truth
-from common.errors import RunError
+from common.contract.messages import Belief, Coverage, Report, SenseQuery, SenseReply, Stop, TargetBelief, Truth
+from common.errors import DecodeError, RunError
 from common.model.agents import geometry_of, initial_positions
+from common.model.geometry import coverage_cells, window
+from common.model.neighbours import neighbour_sets, radii_of
 from common.net.node import Liveliness, Node, Request, Sample
 from common.net.session import listen_locators, open_member_session, open_session
 
-READY_TIMEOUT_S = 60.0
+READY_TIMEOUT_S = 120.0  # N + 2 processes start on a shared machine (34 of them for 128x128 m = 32)
 QUERY_TIMEOUT_S = 5.0
 
 
@@ -57,23 +75,76 @@ def _t(payload: bytes) -> int:
     return int(msgpack.unpackb(payload)["t"])
 
 
-class _Step:
-    """The messages of one step with the run's shapes (``at(t)`` re-stamps them)."""
+class Plan:
+    """The messages of the floor's steps with the run's shapes: what ``Server.broadcast`` sends when
+    the searchers stay at their start positions (and report every step), and the searchers' and the
+    target's answers."""
 
     def __init__(self, config: dict):
         geo = geometry_of(config)
-        self.ids = [s["id"] for s in config["searchers"]]
+        self.config = config
+        self.ids = sorted(s["id"] for s in config["searchers"])
         self.start = initial_positions(config)
-        rows, cols = geo.shape
+        self.shape = rows, cols = geo.shape
+        self.mobility = geo.searcher_mobility
+        self.decision_radius, self.belief_radius = radii_of(config)
+        self.deadline_ms = config["network"]["deadline_ms"]
         side = 2 * geo.target_mobility + 1
-        self.belief = Belief(t=0, prior=np.full((rows, cols), 1.0 / (rows * cols)),
-                             pi=np.full((side, side), 1.0 / side**2), deadline_ms=config["network"]["deadline_ms"],
-                             members=tuple(self.ids), positions=tuple((j, *self.start[j]) for j in self.ids))
-        r = geo.sensing_radius
-        self.cells = tuple((rows // 2 + dr, cols // 2 + dc) for dr in range(-r, r + 1) for dc in range(-r, r + 1))
+        self.prior = np.full((rows, cols), 1.0 / (rows * cols))
+        self.pi = np.full((side, side), 1.0 / side**2)
+        self.windows = {j: window(self.start[j], self.belief_radius, self.shape) for j in self.ids}
+        self.cells = {j: coverage_cells(self.start[j], geo.sensing_radius, self.shape) for j in self.ids}
+        policy = config["target_policy"]
+        self.target_prior = self.prior if policy == "learned" else None
+        self.target_positions = tuple((j, *self.start[j]) for j in self.ids) if policy == "max_distance" else ()
+        self.final_round = config["negotiation_rounds"]  # the round of a final coverage (the floor plays no intents)
+        # known as of t - 1 at every t >= 1: the sets of step 1 are those of every later step
+        self._sets = {0: self._neighbours(0), 1: self._neighbours(1)}
+
+    def known(self, t: int) -> dict[int, tuple[int, tuple[int, int]]]:
+        """The server's last known ``(t_j, q_j)`` at the broadcast of ``t``: the start positions, reported at
+        ``t - 1`` (at step 0, as of step 0)."""
+        return {j: (max(t - 1, 0), self.start[j]) for j in self.ids}
+
+    def _neighbours(self, t: int) -> tuple[dict[int, tuple[int, ...]], dict[int, tuple[int, ...]]]:
+        """``(peers, send_to)`` of every searcher at ``t``, as ``Server.broadcast`` computes them."""
+        known = self.known(t)
+        now = neighbour_sets(known, horizon=t - 1, radius=self.decision_radius, mobility=self.mobility)
+        then = neighbour_sets(known, horizon=t, radius=self.decision_radius, mobility=self.mobility)
+        return now, then
+
+    def peers(self, j: int, t: int) -> tuple[int, ...]:
+        """The ids in searcher ``j``'s ``peers`` at ``t`` (the decision radius at ``t - 1``)."""
+        return self._sets[min(t, 1)][0][j]
+
+    def send_to(self, j: int, t: int) -> tuple[int, ...]:
+        """Searcher ``j``'s ``send_to`` at ``t``: whom it sends its coverage of ``t`` to."""
+        return self._sets[min(t, 1)][1][j]
+
+    def waits_for(self, j: int, t: int) -> tuple[int, ...]:
+        """Whose coverage of ``t - 1`` searcher ``j`` waits for at ``t`` (as ``Searcher.step``: its peers
+        that it told at ``t - 1`` to send theirs here)."""
+        if t <= 0:
+            return ()
+        told = set(self.send_to(j, t - 1))
+        return tuple(k for k in self.peers(j, t) if k in told)
+
+    def belief(self, j: int, t: int) -> Belief:
+        rows, cols = self.windows[j]
+        return Belief(t=t, origin=(rows.start, cols.start), prior=self.prior[rows, cols], pi=self.pi,
+                      deadline_ms=self.deadline_ms, peers=tuple((k, *self.start[k]) for k in self.peers(j, t)),
+                      send_to=self.send_to(j, t))
+
+    def target_belief(self, t: int) -> TargetBelief:
+        return TargetBelief(t=t, prior=self.target_prior, positions=self.target_positions)
+
+    def mean_neighbours(self) -> float:
+        """The mean size of ``send_to`` over the searchers at a step ``t >= 1``: how many coverage messages
+        a searcher sends, and takes, per step."""
+        return sum(len(self.send_to(j, 1)) for j in self.ids) / max(len(self.ids), 1)
 
 
-def _server(args, keys: Keys, step: _Step, work: dict) -> dict:
+def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
     with open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True) as session:
         node = Node(session, keys, name="floor server")
         node.subscribe(keys.report_all, "report")
@@ -81,115 +152,141 @@ def _server(args, keys: Keys, step: _Step, work: dict) -> dict:
         node.watch_alive()
         print("ready", listen_locators(session)[0], flush=True)
         alive, give_up = set(), time.monotonic() + READY_TIMEOUT_S
-        while len(alive) < len(step.ids) + 1:
+        while len(alive) < len(plan.ids) + 1:
             event = node.next_event(max(give_up - time.monotonic(), 0.0))
             if event is None:
-                raise RunError(f"floor: only {len(alive)} of {len(step.ids) + 1} roles came up")
+                raise RunError(f"floor: only {len(alive)} of {len(plan.ids) + 1} roles came up")
             if isinstance(event, Liveliness) and event.alive:
                 alive.add(event.key)
         pre_ms = work["model_ms_per_step"] - work["decision_ms_per_step"]
         node.steps_begin()
+        first_step_at = time.time()
         wall0 = time.perf_counter()
         for t in range(args.steps):
-            node.publish(keys.belief, replace(step.belief, t=t))
+            for j in plan.ids:
+                node.publish(keys.belief(j), plan.belief(j, t))
+            node.publish(keys.target_belief, plan.target_belief(t))
             spend(work["trace_ms_per_step"])  # the trace line of t - 1, written after the broadcast
             reports, truth = set(), False
-            while len(reports) < len(step.ids) or not truth:
+            while len(reports) < len(plan.ids) or not truth:
                 event = node.next_event(QUERY_TIMEOUT_S)
                 if event is None:
                     raise RunError(f"floor: step {t} got {len(reports)} reports, truth {truth}")
-                if isinstance(event, Sample) and event.topic in ("report", "truth") and _t(event.payload) == t:
+                if isinstance(event, Sample) and event.topic in ("report", "truth"):
                     node.received()
+                    if _t(event.payload) != t:
+                        continue
                     if event.topic == "truth":
                         truth = True
                     else:
                         reports.add(event.key)
             spend(pre_ms)
         wall = time.perf_counter() - wall0
-        node.publish(keys.stop, Stop(t=args.steps, reason="floor done"))
-        return {"wall_s": wall, "cpu_s": node.step_cpu_s(), **node.counts}
+        node.publish(keys.stop, Stop(t=args.steps - 1, reason="max_steps"))
+        return {"role": "server", "wall_s": wall, "first_step_at": first_step_at, "cpu_s": node.step_cpu_s(),
+                **node.counts}
 
 
-def _searcher(args, keys: Keys, step: _Step, work: dict) -> dict:
+def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
+    me = args.id
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S) as session:
-        node = Node(session, keys, name=f"floor searcher {args.id}")
-        node.subscribe(keys.belief, "belief")
-        node.subscribe(keys.coverage_all, "coverage", remote_only=True)
+        node = Node(session, keys, name=f"floor searcher {me}")
+        node.subscribe(keys.belief(me), "belief")
+        node.subscribe(keys.coverage_inbox(me), "coverage", remote_only=True)
         node.subscribe(keys.stop, "stop")
         if not node.wait_queryable(keys.sense, timeout_s=READY_TIMEOUT_S):
             raise RunError("floor: the target's sense queryable never appeared")
-        node.declare_alive("searcher", args.id)
-        peers = [j for j in step.ids if j != args.id]
-        coverage: set[tuple[int, int]] = set()  # (t, id)
-        pos = step.start[args.id]
+        node.declare_alive("searcher", me)
+        coverage: set[tuple[int, int]] = set()  # (t, from id)
+        pos, cells = plan.start[me], plan.cells[me]
+
+        def take_coverage(sample: Sample) -> None:
+            node.received()
+            try:
+                coverage.add((_t(sample.payload), keys.parse_coverage(sample.key)[0]))
+            except DecodeError:
+                pass
+
+        steps = 0
         while True:
             event = node.next_event(None)
             if not isinstance(event, Sample):
                 continue
             if event.topic == "stop":
+                node.received()
                 break
             if event.topic == "coverage":
-                coverage.add((_t(event.payload), keys.searcher_id(event.key)))
+                take_coverage(event)
                 continue
             if event.topic != "belief":
                 continue
+            node.received()
             t = _t(event.payload)
             node.steps_begin()
-            while t > 0 and any((t - 1, j) not in coverage for j in peers):
+            steps += 1
+            waited = plan.waits_for(me, t)
+            while any((t - 1, j) not in coverage for j in waited):
                 more = node.next_event(QUERY_TIMEOUT_S)
                 if more is None:
-                    raise RunError(f"floor: searcher {args.id} missed coverage of step {t - 1}")
+                    raise RunError(f"floor: searcher {me} missed coverage of step {t - 1}")
                 if isinstance(more, Sample) and more.topic == "coverage":
-                    coverage.add((_t(more.payload), keys.searcher_id(more.key)))
+                    take_coverage(more)
             spend(work["decision_ms_per_searcher"])
-            oks, _ = node.query(keys.sense, SenseQuery(t=t, id=args.id, pos=pos, cells=step.cells),
-                                timeout_s=QUERY_TIMEOUT_S)
+            oks, _ = node.query(keys.sense, SenseQuery(t=t, id=me, pos=pos, cells=cells), timeout_s=QUERY_TIMEOUT_S)
             if not oks:
-                raise RunError(f"floor: searcher {args.id} got no presence answer at step {t}")
+                raise RunError(f"floor: searcher {me} got no presence answer at step {t}")
             node.received()
-            node.publish(keys.report(args.id), Report(t=t, id=args.id, pos=pos, bits=(0,) * len(step.cells)))
-            node.publish(keys.coverage(args.id), Coverage(t=t, id=args.id, round=0, pos=pos))
+            node.publish(keys.report(me), Report(t=t, id=me, pos=pos, bits=(0,) * len(cells)))
+            final = Coverage(t=t, id=me, round=plan.final_round, pos=pos)
+            for j in plan.send_to(me, t):
+                node.publish(keys.coverage(me, j), final)
             coverage = {c for c in coverage if c[0] >= t - 1}
-        return {"cpu_s": node.step_cpu_s(), **node.counts}
+        return {"role": "searcher", "id": me, "steps": steps, "cpu_s": node.step_cpu_s(), **node.counts}
 
 
-def _target(args, keys: Keys, step: _Step, work: dict) -> dict:
+def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S) as session:
         node = Node(session, keys, name="floor target")
-        node.subscribe(keys.belief, "belief")
+        node.subscribe(keys.target_belief, "belief")
         node.queryable(keys.sense, "sense")
         node.subscribe(keys.stop, "stop")
         node.declare_alive("target")
         moved, pending = -1, []
 
-        def answer(query, request_t: int) -> None:
-            node.reply(query, keys.sense, SenseReply(t=request_t, id=0, presence=(0,) * len(step.cells)))
+        def answer(query, request_t: int, searcher_id: int) -> None:
+            presence = (0,) * len(plan.cells.get(searcher_id, ()))
+            node.reply(query, keys.sense, SenseReply(t=request_t, id=searcher_id, presence=presence))
 
         while True:
             event = node.next_event(None)
             if isinstance(event, Sample) and event.topic == "stop":
+                node.received()
                 break
             if isinstance(event, Sample) and event.topic == "belief":
+                node.received()
                 node.steps_begin()
                 moved = _t(event.payload)
                 node.publish(keys.truth, Truth(t=moved, pos=(0, 0)))
-                for query, request_t in pending:
-                    answer(query, request_t)
+                for query, request_t, searcher_id in pending:
+                    answer(query, request_t, searcher_id)
                 pending = []
             elif isinstance(event, Request) and event.topic == "sense":
-                request_t = _t(event.payload)
+                node.received()
+                body = msgpack.unpackb(event.payload)
+                request_t, searcher_id = int(body["t"]), int(body["id"])
                 if request_t <= moved:
-                    answer(event.query, request_t)
+                    answer(event.query, request_t, searcher_id)
                 else:
-                    pending.append((event.query, request_t))
-        return {"cpu_s": node.step_cpu_s(), **node.counts}
+                    pending.append((event.query, request_t, searcher_id))
+        return {"role": "target", "cpu_s": node.step_cpu_s(), **node.counts}
 
 
 def measure(*, config: dict, steps: int, work: dict) -> dict:
     """Run the floor for ``steps`` steps with the sim row's ``work`` times; its bench row fields."""
     base_argv = [sys.executable, "-m", "common.cli.bench_floor", "--steps", str(steps),
-              "--work", json.dumps(work), "--config", json.dumps(config)]
+                 "--work", json.dumps(work), "--config", json.dumps(config)]
     procs: list[subprocess.Popen] = []
+    launched_at = time.time()
     try:
         server = subprocess.Popen([*base_argv, "--role", "server"], stdout=subprocess.PIPE, text=True)
         procs.append(server)
@@ -211,13 +308,20 @@ def measure(*, config: dict, steps: int, work: dict) -> dict:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    wall_s = results[0]["wall_s"]
+    server_row = results[0]
+    searchers = [r for r in results if r["role"] == "searcher"]
+    m = max(len(searchers), 1)
     return {
-        "ms_per_step": 1e3 * wall_s / steps,
+        "ms_per_step": 1e3 * server_row["wall_s"] / steps,
         "cpu_ms_per_step": 1e3 * sum(r["cpu_s"] for r in results) / steps,
         "decision_ms_per_searcher": work["decision_ms_per_searcher"],
         "messages_per_step": sum(r["sent"] for r in results) / steps,
         "bytes_per_step": sum(r["bytes_sent"] for r in results) / steps,
+        # messages (and payload bytes) each searcher took per step, the mean over the searchers
+        "received_per_searcher_per_step": sum(r["received"] / steps for r in searchers) / m,
+        "kb_received_per_searcher_per_step": sum(r["bytes_received"] / steps for r in searchers) / m / 1e3,
+        "neighbours_per_searcher": Plan(config).mean_neighbours(),
+        "startup_s": server_row["first_step_at"] - launched_at,
         "steps": steps,
         "processes": len(procs),
         "work": work,
@@ -225,7 +329,8 @@ def measure(*, config: dict, steps: int, work: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m common.cli.bench_floor", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m common.cli.bench_floor", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--role", required=True, choices=("server", "searcher", "target"))
     parser.add_argument("--id", type=int, default=0)
     parser.add_argument("--steps", type=int, required=True)
@@ -236,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     config, work = json.loads(args.config), json.loads(args.work)
     keys = Keys("floor")
     role = {"server": _server, "searcher": _searcher, "target": _target}[args.role]
-    print(json.dumps(role(args, keys, _Step(config), work)), flush=True)
+    print(json.dumps(role(args, keys, Plan(config), work)), flush=True)
     return 0
 
 

@@ -4,7 +4,7 @@ usage: python intruder.py ENDPOINT RUN_ID ROWS COLS
 
 Every message it sends must be rejected by its receiver (schema, types, shapes,
 bounds, feasible move, coverage square, key id = payload id); none may change
-the run. It learns the current step from the belief broadcast so that its
+the run. It learns the current step from searcher 0's belief so that its
 reports are for the step being collected (and reach the checks, not the
 late/duplicate filter).
 """
@@ -16,7 +16,7 @@ import msgpack
 import numpy as np
 
 from common.contract.keys import Keys
-from common.contract.messages import Belief, Coverage, JoinRequest, Report, SenseQuery, encode_array
+from common.contract.messages import Belief, Coverage, JoinRequest, Report, SenseQuery, TargetBelief, encode_array
 from common.errors import DecodeError
 from common.net.session import open_session
 
@@ -27,7 +27,7 @@ def bad_messages(keys: Keys, t: int, shape) -> list[tuple[str, bytes]]:
         (keys.report(0), b"\xc1 not msgpack"),
         (keys.report(0), msgpack.packb({"v": 99, "kind": "report", "t": t})),
         (keys.report(0), msgpack.packb([1, 2, 3])),
-        (keys.report(0), msgpack.packb({"v": 1, "kind": "report", "t": "seven", "id": 0, "pos": [0, 0], "bits": []})),
+        (keys.report(0), msgpack.packb({"v": 2, "kind": "report", "t": "seven", "id": 0, "pos": [0, 0], "bits": []})),
         (keys.report(0), Report(t=t, id=1, pos=(0, 0), bits=(0,) * 4).to_msgpack()),        # key id 0, payload id 1
         (keys.report(0), Report(t=t, id=0, pos=(rows + 3, 0), bits=(0,) * 4).to_msgpack()),  # off the grid
         (keys.report(0), Report(t=t, id=0, pos=(0, 0), bits=(1,) * 7).to_msgpack()),        # not the coverage size
@@ -35,17 +35,20 @@ def bad_messages(keys: Keys, t: int, shape) -> list[tuple[str, bytes]]:
         (keys.report(0), b""),
         (f"{keys.root}/searcher/x1/report", Report(t=t, id=0, pos=(0, 0), bits=(0,) * 4).to_msgpack()),
         (keys.report(77), Report(t=t, id=77, pos=(0, 0), bits=(0,) * 4).to_msgpack()),      # unknown searcher
-        (keys.coverage(0), Coverage(t=t, id=0, round=0, pos=(-1, 2)).to_msgpack()),
-        (keys.coverage(0), Coverage(t=t, id=2, round=0, pos=(0, 0)).to_msgpack()),
-        (keys.coverage(1), Coverage(t=t, id=1, round=50, pos=(0, 0)).to_msgpack()),
-        (keys.belief, Belief(t=t + 1, prior=np.full((rows + 1, cols), 0.5), pi=np.full((3, 3), 1 / 9),
-                             deadline_ms=100, members=(0,), positions=()).to_msgpack()),
-        (keys.belief, Belief(t=t + 1, prior=np.full((rows, cols), 1.5), pi=np.full((3, 3), 1 / 9),
-                             deadline_ms=100, members=(0,), positions=()).to_msgpack()),
-        (keys.belief, msgpack.packb({"v": 1, "kind": "belief", "t": t + 1, "prior": {"shape": [rows, cols], "data": b"x"},
-                                     "pi": encode_array(np.full((3, 3), 1 / 9)), "deadline_ms": 5,
-                                     "members": [], "positions": []})),
-        (keys.truth, msgpack.packb({"v": 1, "kind": "truth", "t": t, "pos": [rows, cols]})),
+        (keys.coverage(0, 1), Coverage(t=t, id=0, round=0, pos=(-1, 2)).to_msgpack()),
+        (keys.coverage(0, 1), Coverage(t=t, id=2, round=0, pos=(0, 0)).to_msgpack()),
+        (keys.coverage(1, 2), Coverage(t=t, id=1, round=50, pos=(0, 0)).to_msgpack()),
+        (keys.coverage(0, 0), Coverage(t=t, id=0, round=0, pos=(0, 0)).to_msgpack()),  # into its own mailbox
+        (keys.belief(0), Belief(t=t + 1, origin=(0, 0), prior=np.full((rows + 1, cols), 0.5), pi=np.full((3, 3), 1 / 9),
+                                deadline_ms=100, peers=(), send_to=()).to_msgpack()),
+        (keys.belief(1), Belief(t=t + 1, origin=(0, 0), prior=np.full((rows, cols), 1.5), pi=np.full((3, 3), 1 / 9),
+                                deadline_ms=100, peers=(), send_to=()).to_msgpack()),
+        (keys.belief(2), msgpack.packb({"v": 2, "kind": "belief", "t": t + 1, "origin": [0, 0],
+                                        "prior": {"shape": [rows, cols], "data": b"x"},
+                                        "pi": encode_array(np.full((3, 3), 1 / 9)), "deadline_ms": 5,
+                                        "peers": [], "send_to": []})),
+        (keys.target_belief, TargetBelief(t=t + 1, prior=np.full((rows + 1, cols), 0.5), positions=()).to_msgpack()),
+        (keys.truth, msgpack.packb({"v": 2, "kind": "truth", "t": t, "pos": [rows, cols]})),
     ]
     return out
 
@@ -61,11 +64,11 @@ def main() -> int:
             b = Belief.from_msgpack(sample.payload.to_bytes())
         except DecodeError:  # our own garbage arrives here too
             return
-        if b.prior.shape == shape:  # the server's, not one of ours
+        if b.prior.shape[0] <= shape[0]:  # the server's, not one of ours
             state["t"] = max(state["t"], b.t)
 
     with open_session(mode="client", connect=[endpoint], retry_s=60.0) as session:
-        session.declare_subscriber(keys.belief, on_belief)
+        session.declare_subscriber(keys.belief(0), on_belief)
         session.declare_subscriber(keys.stop, lambda s: state.update(stop=True))
         state["token"] = session.liveliness().declare_token(f"{keys.root}/alive/searcher/99")  # kept alive
         print("ready", flush=True)
@@ -77,7 +80,7 @@ def main() -> int:
             for cells in ([(0, 0)], [(0, 0), (0, 1), (1, 0), (1, 1), (9, 9)]):
                 q = SenseQuery(t=state["t"], id=0, pos=(0, 0), cells=tuple(cells))
                 list(session.get(keys.sense, payload=q.to_msgpack(), timeout=2.0))
-            list(session.get(keys.join, payload=msgpack.packb({"v": 1, "kind": "join", "role": "king"}), timeout=2.0))
+            list(session.get(keys.join, payload=msgpack.packb({"v": 2, "kind": "join", "role": "king"}), timeout=2.0))
             list(session.get(keys.join, payload=JoinRequest(role="searcher", id=42).to_msgpack(), timeout=2.0))
             time.sleep(0.005)
         print(f"sent {sent}", flush=True)

@@ -1,10 +1,13 @@
-"""An intruder that poses as searcher 0: on every belief broadcast it publishes a valid-looking report
-(every covered cell a detection, at searcher 0's last known position) and coverage for searcher 0.
+"""An intruder that poses as searcher 0: on every step it publishes a valid-looking report for searcher 0
+(every covered cell a detection, at searcher 0's last known position) and coverage into the other
+searchers' mailboxes as searcher 0.
 
-usage: python spoofer.py ENDPOINT RUN_ID [CREDENTIALS_DIR CERT_NAME]
+usage: python spoofer.py ENDPOINT RUN_ID ROWS COLS SEARCHERS [CREDENTIALS_DIR CERT_NAME]
 
-With a credentials folder it connects over TLS with that folder's certificate CERT_NAME (a real
-searcher's, say): secure mode's access control must then drop everything it publishes. Without
+It follows the steps on the belief of searcher 1 (the one its certificate may read, in secure mode) and
+learns searcher 0's position from its reports where it can read them (open mode; else the start
+position). With a credentials folder it connects over TLS with that folder's certificate CERT_NAME (a
+real searcher's, say): secure mode's access control must then drop everything it publishes. Without
 one it is a plain client, and its reports beat searcher 0's to the server and change the run (the
 control that shows the spoof would matter). It prints ``ready`` once subscribed, runs until the
 server's stop, and prints how many spoofs it sent.
@@ -15,34 +18,38 @@ import threading
 
 from common.contract.keys import Keys
 from common.contract.messages import Belief, Coverage, Report
-from common.model.geometry import coverage_cells
+from common.model.geometry import coverage_cells, start_positions
 from common.net.session import open_session
 
 
 def main() -> int:
     endpoint, run_id = sys.argv[1], sys.argv[2]
+    shape, m = (int(sys.argv[3]), int(sys.argv[4])), int(sys.argv[5])
     options = None
-    if len(sys.argv) > 3:
+    if len(sys.argv) > 6:
         from common.net import security
 
-        options = security.zenoh_options(sys.argv[3], role="searcher", node_id=int(sys.argv[4].split("-")[1]))
+        options = security.zenoh_options(sys.argv[6], role="searcher", node_id=int(sys.argv[7].split("-")[1]))
     keys = Keys(run_id)
     stop, sent = threading.Event(), [0]
+    where = {"pos": start_positions(m, shape)[0]}
     with open_session(mode="client", connect=[endpoint], retry_s=60.0, options=options) as session:
         report = session.declare_publisher(keys.report(0))
-        coverage = session.declare_publisher(keys.coverage(0))
+        coverage = [session.declare_publisher(keys.coverage(0, j)) for j in range(1, m)]
+
+        def on_report(sample) -> None:
+            where["pos"] = Report.from_msgpack(sample.payload.to_bytes()).pos
 
         def on_belief(sample) -> None:
-            belief = Belief.from_msgpack(sample.payload.to_bytes())
-            pos = next(((r, c) for sid, r, c in belief.positions if sid == 0), None)
-            if pos is None:
-                return
-            cells = coverage_cells(pos, 1, belief.prior.shape)
+            belief, pos = Belief.from_msgpack(sample.payload.to_bytes()), where["pos"]
+            cells = coverage_cells(pos, 1, shape)
             report.put(Report(t=belief.t, id=0, pos=pos, bits=(1,) * len(cells)).to_msgpack())
-            coverage.put(Coverage(t=belief.t, id=0, round=0, pos=pos).to_msgpack())
+            for publisher in coverage:
+                publisher.put(Coverage(t=belief.t, id=0, round=0, pos=pos).to_msgpack())
             sent[0] += 1
 
-        session.declare_subscriber(keys.belief, on_belief)
+        session.declare_subscriber(keys.belief(1), on_belief)
+        session.declare_subscriber(keys.report(0), on_report)
         session.declare_subscriber(keys.stop, lambda sample: stop.set())
         print("ready", flush=True)
         stop.wait(600)

@@ -10,12 +10,15 @@ import pytest
 from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
+from common.model.neighbours import radii_of
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, mts, set_args
 
 pytestmark = pytest.mark.integration
 
 HETERO_3 = "searchers=[{id=0,pd=0.9,pf=0.05},{id=2,pd=0.7,pf=0.2},{id=5,pd=0.8,pf=0.1}]"
+HETERO_6 = ("searchers=[{id=0,pd=0.9,pf=0.1},{id=1,pd=0.8,pf=0.1},{id=2,pd=0.9,pf=0.1},{id=3,pd=0.8,pf=0.1},"
+            "{id=4,pd=0.7,pf=0.2},{id=7,pd=0.8,pf=0.2}]")
 HETERO_5 = ("searchers=[{id=0,pd=0.9,pf=0.1},{id=1,pd=0.8,pf=0.1},{id=2,pd=0.9,pf=0.1},{id=3,pd=0.8,pf=0.1},"
             "{id=4,pd=0.7,pf=0.2}]")
 
@@ -32,6 +35,12 @@ CASES = {
     "m3-K1-lookahead-learned": ("grid=[6,6]", "searchers.count=3", "negotiation_rounds=1", "max_steps=20"),
     "m3-K2-maxcov-learned": ("grid=[5,5]", "searchers.count=3", "negotiation_rounds=2",
                              "searcher_policy=\"max_coverage\"", "max_steps=20", "searchers.pf=0.2"),
+    # at scale, where protocol v2 cuts: every searcher has a few neighbours and a window of the belief
+    "m16-64x64-lookahead-learned": ("grid=[64,64]", "searchers.count=16", "max_steps=12", "alpha=1e-6"),
+    "m6-24x24-hetero-K1-maxdist": ("grid=[24,24]", HETERO_6, "negotiation_rounds=1",
+                                   "target_policy=\"max_distance\"", "max_steps=20", "alpha=1e-6"),
+    "m8-32x32-greedy-random": ("grid=[32,32]", "searchers.count=8", "searcher_policy=\"greedy\"",
+                               "target_policy=\"random\"", "max_steps=20", "alpha=1e-6"),
 }
 
 
@@ -69,6 +78,11 @@ def test_run_matches_sim(case, tmp_path):
     assert messages["rejected"] == messages["late"] == messages["dropped"] == 0
     # every searcher reported every step: one report per searcher and step at least
     assert messages["sent"] >= len(ids) * len(steps)
-    # every step's broadcast carries the prior's float64 bytes
+    # protocol v2: a searcher receives its window of the belief, not the grid (bytes per step, with 200 bytes
+    # a message for the rest: keys are not counted, only payloads)
+    _, window_radius = radii_of(header["config"])
     rows, cols = header["config"]["grid"]
-    assert messages["bytes_sent"] >= 8 * rows * cols * len(steps)
+    window_bytes = 8 * min(rows, 2 * window_radius + 1) * min(cols, 2 * window_radius + 1)
+    for path in (tmp_path / "run" / "logs").glob("searcher-*.stats.json"):
+        counts = json.loads(path.read_text())["messages"]
+        assert counts["bytes_received"] <= len(steps) * window_bytes + 200 * counts["received"], path.name

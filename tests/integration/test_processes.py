@@ -166,7 +166,7 @@ def test_invalid_messages_are_rejected_and_change_nothing(procs, tmp_path):
     assert "prior of shape" in target_log
     searcher_logs = "".join(procs.log(f"searcher{k}") for k in range(3))
     for reason in ("a probability outside [0, 1]", "above negotiation_rounds", "differs from id 0 in the key",
-                   "coverage on the key of searcher 0 (this one) from another process"):
+                   "is not for searcher 0 from another searcher"):
         assert reason in searcher_logs, reason
     summary = json.loads((out / "summary.json").read_text())
     assert summary["messages"]["rejected"] == counts["server"]["rejected"]

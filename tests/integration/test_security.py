@@ -172,7 +172,7 @@ def _spoofed_run(procs, tmp_path: Path, *, secure: Path | None, seed: int) -> tu
                               "--seed", str(seed), *extra, *set_args(*ASSIGNMENTS)), name="server")
     spoof_out = tmp_path / "spoofer.out"
     with open(spoof_out, "wb") as handle:
-        spoofer = procs.start([sys.executable, str(SPOOFER), endpoint, rid,
+        spoofer = procs.start([sys.executable, str(SPOOFER), endpoint, rid, "6", "6", "3",
                                *([str(secure), "searcher-1"] if secure else [])], name="spoofer", stdout=handle)
     wait_for(lambda: "ready" in spoof_out.read_text(), what="the spoofer", procs=[server, spoofer])
     members = [procs.start(role("target", "--connect", endpoint, "--run-id", rid, *extra), name="target")]

@@ -18,10 +18,14 @@ from common.contract.messages import (
     SenseQuery,
     SenseReply,
     Stop,
+    TargetBelief,
     Truth,
+    check_belief,
     check_coverage,
     check_report,
     check_sense_query,
+    check_target_belief,
+    check_window,
 )
 from common.errors import ConfigError, DecodeError
 from common.model.config import resolve
@@ -32,17 +36,24 @@ KEYS = Keys("r1")
 
 
 def test_keys_have_the_contract_layout():
-    assert KEYS.belief == "mts/v1/r1/server/belief"
-    assert KEYS.coverage(3) == "mts/v1/r1/searcher/3/coverage"
-    assert KEYS.report(0) == "mts/v1/r1/searcher/0/report"
-    assert KEYS.sense == "mts/v1/r1/target/sense" and KEYS.truth == "mts/v1/r1/target/truth"
-    assert KEYS.join == "mts/v1/r1/control/join"
-    assert KEYS.alive("searcher", 4) == "mts/v1/r1/alive/searcher/4"
+    assert KEYS.belief(2) == "mts/v2/r1/server/belief/searcher/2"
+    assert KEYS.target_belief == "mts/v2/r1/server/belief/target"
+    assert KEYS.coverage(3, 5) == "mts/v2/r1/searcher/3/coverage/5"
+    assert KEYS.coverage_inbox(5) == "mts/v2/r1/searcher/*/coverage/5"
+    assert KEYS.report(0) == "mts/v2/r1/searcher/0/report"
+    assert KEYS.sense == "mts/v2/r1/target/sense" and KEYS.truth == "mts/v2/r1/target/truth"
+    assert KEYS.join == "mts/v2/r1/control/join"
+    assert KEYS.alive("searcher", 4) == "mts/v2/r1/alive/searcher/4"
     assert KEYS.searcher_id(KEYS.report(12)) == 12
+    assert KEYS.parse_coverage(KEYS.coverage(3, 5)) == (3, 5)
     assert KEYS.parse_alive(KEYS.alive("target")) == ("target", 0)
-    for bad in ("mts/v1/r2/searcher/1/report", "mts/v1/r1/searcher/-1/report", "mts/v1/r1/searcher/1"):
+    for bad in ("mts/v2/r2/searcher/1/report", "mts/v2/r1/searcher/-1/report", "mts/v2/r1/searcher/1"):
         with pytest.raises(DecodeError):
             KEYS.searcher_id(bad)
+    for bad in ("mts/v2/r1/searcher/1/coverage", "mts/v1/r1/searcher/1/coverage/2", "mts/v2/r1/searcher/1/report/2",
+                "mts/v2/r1/searcher/1/coverage/x"):
+        with pytest.raises(DecodeError):
+            KEYS.parse_coverage(bad)
     with pytest.raises(ConfigError):
         Keys("a/b")
 
@@ -50,11 +61,34 @@ def test_keys_have_the_contract_layout():
 def test_belief_round_trip_is_bit_exact():
     rng = np.random.default_rng(1)
     prior = rng.random((4, 7))
-    msg = Belief(t=3, prior=prior, pi=np.full((3, 3), 1 / 9), deadline_ms=50, members=(0, 2),
-                 positions=((0, 1, 1), (2, 3, 6)))
+    msg = Belief(t=3, origin=(2, 0), prior=prior, pi=np.full((3, 3), 1 / 9), deadline_ms=50,
+                 peers=((0, 1, 1), (2, 3, 6)), send_to=(0, 4))
     back = Belief.from_msgpack(msg.to_msgpack())
     assert back.prior.tobytes() == prior.tobytes() and back.prior.shape == (4, 7)
-    assert back.members == (0, 2) and back.positions == ((0, 1, 1), (2, 3, 6)) and back.t == 3
+    assert back.peers == ((0, 1, 1), (2, 3, 6)) and back.send_to == (0, 4) and back.t == 3 and back.origin == (2, 0)
+    target = TargetBelief(t=3, prior=prior, positions=((0, 1, 1),))
+    assert TargetBelief.from_msgpack(target.to_msgpack()).prior.tobytes() == prior.tobytes()
+    assert TargetBelief.from_msgpack(TargetBelief(t=1, prior=None, positions=()).to_msgpack()).prior is None
+
+
+def test_belief_context_checks():
+    shape = (10, 10)
+    msg = Belief(t=3, origin=(2, 2), prior=np.full((5, 5), 0.5), pi=np.full((3, 3), 1 / 9), deadline_ms=50,
+                 peers=((0, 1, 1),), send_to=(0, 2))
+    assert check_belief(msg, shape=shape, target_mobility=1, ids=[0, 1, 2], searcher_id=1) is msg
+    check_window(msg, position=(4, 4), radius=2, shape=shape)
+    with pytest.raises(DecodeError, match="does not hold the cells within 2 of"):
+        check_window(msg, position=(5, 4), radius=2, shape=shape)
+    for kw, match in [(dict(searcher_id=0), "neighbour 0 is not another searcher"),
+                      (dict(ids=[0, 1]), "neighbour 2 is not another searcher"),
+                      (dict(shape=(6, 10)), "off the 6x10 grid"), (dict(target_mobility=2), "pi of shape")]:
+        with pytest.raises(DecodeError, match=match):
+            check_belief(msg, **{**dict(shape=shape, target_mobility=1, ids=[0, 1, 2], searcher_id=1), **kw})
+    target = TargetBelief(t=1, prior=None, positions=((4, 0, 0),))
+    with pytest.raises(DecodeError, match="no prior"):
+        check_target_belief(target, shape=shape, ids=[4], needs_prior=True)
+    with pytest.raises(DecodeError, match="unknown searcher"):
+        check_target_belief(target, shape=shape, ids=[0], needs_prior=False)
 
 
 @pytest.mark.parametrize("msg", [
@@ -73,7 +107,7 @@ def test_round_trip(msg):
 
 @pytest.mark.parametrize("asker", ["", "x" * 65, 7, ["a"]])
 def test_a_join_request_with_a_bad_asker_is_refused(asker):
-    payload = msgpack.packb({"v": 1, "kind": "join", "role": "searcher", "id": 1, "asker": asker})
+    payload = msgpack.packb({"v": 2, "kind": "join", "role": "searcher", "id": 1, "asker": asker})
     with pytest.raises(DecodeError, match="field 'asker'"):
         JoinRequest.from_msgpack(payload)
 
@@ -92,17 +126,17 @@ def test_join_reply_carries_the_resolved_config_and_the_sensor():
 @pytest.mark.parametrize("payload, match", [
     (b"\xc1", "not a msgpack payload"),
     (msgpack.packb([1]), "not a map"),
-    (msgpack.packb({"v": 2, "kind": "report"}), "unsupported protocol version"),
-    (msgpack.packb({"v": 1, "kind": "truth"}), "expected a report"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": -1, "id": 0, "pos": [0, 0], "bits": []}), "out of range"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": True, "id": 0, "pos": [0, 0], "bits": []}), "integer"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0], "bits": []}), "row, col"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [2]}), "bits"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [True, 0], "bits": []}), "row, col"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0.5], "bits": []}), "row, col"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 10**10], "bits": []}), "row, col"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [True]}), "bits"),
-    (msgpack.packb({"v": 1, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [1.0]}), "bits"),
+    (msgpack.packb({"v": 1, "kind": "report"}), "unsupported protocol version"),
+    (msgpack.packb({"v": 2, "kind": "truth"}), "expected a report"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": -1, "id": 0, "pos": [0, 0], "bits": []}), "out of range"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": True, "id": 0, "pos": [0, 0], "bits": []}), "integer"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [0], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [2]}), "bits"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [True, 0], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [0, 0.5], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [0, 10**10], "bits": []}), "row, col"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [True]}), "bits"),
+    (msgpack.packb({"v": 2, "kind": "report", "t": 0, "id": 0, "pos": [0, 0], "bits": [1.0]}), "bits"),
 ])
 def test_bad_reports_raise_decode_error(payload, match):
     with pytest.raises(DecodeError, match=match):
@@ -110,8 +144,8 @@ def test_bad_reports_raise_decode_error(payload, match):
 
 
 def _belief_map(**changes):
-    good = Belief(t=0, prior=np.full((2, 2), 0.5), pi=np.full((3, 3), 1 / 9), deadline_ms=5, members=(),
-                  positions=())
+    good = Belief(t=0, origin=(0, 0), prior=np.full((2, 2), 0.5), pi=np.full((3, 3), 1 / 9), deadline_ms=5,
+                  peers=(), send_to=())
     m = msgpack.unpackb(good.to_msgpack())
     m.update(changes)
     return msgpack.packb(m)
@@ -126,7 +160,10 @@ def _belief_map(**changes):
     ({"pi": {"shape": [3, 3], "data": np.array([0.5, -0.25, 0.75] + [0.0] * 6).tobytes()}}, "distribution"),
     ({"pi": {"shape": [2, 2], "data": np.full(4, 0.25).tobytes()}}, "odd square"),
     ({"pi": {"shape": [3, 3], "data": np.full(9, 0.2).tobytes()}}, "distribution"),
-    ({"members": [2, 1]}, "sorted"),
+    ({"send_to": [2, 1]}, "sorted"),
+    ({"peers": [[1, 0, 0], [1, 2, 2]]}, "sorted"),
+    ({"peers": [[1, 0]]}, r"\[id, row, col\]"),
+    ({"origin": [0]}, "row, col"),
     ({"deadline_ms": 0}, "out of range"),
 ])
 def test_bad_beliefs_raise_decode_error(changes, match):
@@ -137,7 +174,7 @@ def test_bad_beliefs_raise_decode_error(changes, match):
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=200))
 def test_arbitrary_bytes_decode_or_raise_decode_error(data):
-    for cls in (Belief, Coverage, Report, SenseQuery, SenseReply, Truth, JoinRequest, JoinReply, Stop):
+    for cls in (Belief, TargetBelief, Coverage, Report, SenseQuery, SenseReply, Truth, JoinRequest, JoinReply, Stop):
         try:
             cls.from_msgpack(data)
         except DecodeError:
@@ -145,12 +182,13 @@ def test_arbitrary_bytes_decode_or_raise_decode_error(data):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.dictionaries(st.sampled_from(["v", "kind", "t", "id", "pos", "bits", "round", "cells", "prior"]),
+@given(st.dictionaries(st.sampled_from(["v", "kind", "t", "id", "pos", "bits", "round", "cells", "prior", "origin",
+                                        "peers", "send_to", "positions"]),
                        st.one_of(st.integers(-3, 3), st.text(max_size=3), st.lists(st.integers(-1, 2), max_size=3),
                                  st.none(), st.booleans()), max_size=9))
 def test_arbitrary_maps_decode_or_raise_decode_error(fields):
-    data = msgpack.packb({"v": 1, **fields})
-    for cls in (Belief, Coverage, Report, SenseQuery, Truth):
+    data = msgpack.packb({"v": 2, **fields})
+    for cls in (Belief, TargetBelief, Coverage, Report, SenseQuery, Truth):
         try:
             cls.from_msgpack(data)
         except DecodeError:

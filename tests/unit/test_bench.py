@@ -82,3 +82,181 @@ def test_repeat_below_one_is_a_one_line_error():
     proc = _mts("bench", "--only", "sim-10x10-m3", "--repeat", "0")
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == ["mts bench: invalid --repeat 0: must be an integer >= 1"]
+
+
+# ---------------------------------------------------------------- the rows at scale, the columns, the figure
+
+SCALE_ROWS = {  # name -> (mode, side, m)
+    "run-32x32-m8": ("run", 32, 8), "run-64x64-m16": ("run", 64, 16), "run-128x128-m32": ("run", 128, 32),
+    "sim-256x256-m64": ("sim", 256, 64), "run-256x256-m64": ("run", 256, 64),
+    "floor-10x10-m3": ("floor", 10, 3), "floor-128x128-m32": ("floor", 128, 32),
+}
+
+
+def test_the_rows_at_scale_exist_with_their_modes_and_sim_rows():
+    for name, (mode, side, m) in SCALE_ROWS.items():
+        row_mode, row_side, row_m, steps, _, extra = bench.ROWS[name]
+        assert (row_mode, row_side, row_m) == (mode, side, m), name
+        assert steps >= 1, name
+        if side > 10:
+            assert set(bench.SHORT_PHASE1) <= set(extra), name  # only the step cost is measured there
+    for name, (mode, *_) in bench.ROWS.items():
+        if mode in ("run", "floor"):  # every run and floor row has its sim row for its ratio
+            sim = bench.sim_row_of(name)
+            assert bench.ROWS[sim][0] == "sim" and bench.ROWS[sim][1:3] == bench.ROWS[name][1:3], name
+    assert bench.sim_row_of("floor-128x128-m32") == "sim-128x128-m32"
+
+
+def test_quick_mode_skips_the_256_rows_with_a_note(monkeypatch):
+    monkeypatch.setattr(bench, "run_available", lambda: (True, ""))
+    names, notes = bench.select_rows([], quick=True)
+    assert not set(bench.FULL_ONLY) & set(names)
+    assert set(names) == set(bench.ROWS) - set(bench.FULL_ONLY)
+    assert len(notes) == 1 and all(name in notes[0] for name in bench.FULL_ONLY) and "--quick" in notes[0]
+    names, notes = bench.select_rows(["sim-256x256-m64", "sim-10x10-m3"], quick=True)
+    assert names == ["sim-10x10-m3"] and "sim-256x256-m64" in notes[0]
+    names, notes = bench.select_rows([], quick=False)
+    assert names == list(bench.ROWS) and notes == []
+
+
+def _fabricated_rows() -> list[dict]:
+    rows = []
+    for side, m, sim_ms, run_ms, floor_ms in ((10, 3, 3.0, 5.5, 4.3), (32, 8, 8.8, 20.0, None),
+                                                 (128, 32, 52.6, 110.0, 80.0), (256, 64, 120.0, 260.0, None)):
+        size = f"{side}x{side}-m{m}"
+        common = {"grid": [side, side], "searchers": m, "steps": 5, "cpu_ms_per_step": 1.0, "peak_rss_mb": 90.0,
+                  "decision_ms_per_searcher": 0.5}
+        rows.append({"name": f"sim-{size}", "mode": "sim", "ms_per_step": sim_ms, **common})
+        message_fields = {"messages_per_step": 4.0 * m, "bytes_per_step": 1234.0 * m, "neighbours_per_searcher": 1.9,
+                          "received_per_searcher_per_step": 3.93, "kb_received_per_searcher_per_step": 0.876}
+        rows.append({"name": f"run-{size}", "mode": "run", "ms_per_step": run_ms, "startup_s": 12.34,
+                     "decision_cpu_ms_per_searcher": 0.4, **message_fields, **common})
+        if floor_ms is not None:
+            rows.append({"name": f"floor-{size}", "mode": "run", "ms_per_step": floor_ms, "startup_s": 3.21,
+                         **message_fields, **common})
+    return rows
+
+
+def test_the_table_shows_messages_taken_in_per_searcher_and_the_start_up():
+    rows = _fabricated_rows()
+    by_name = {r["name"]: r for r in rows}
+    bench.ratio_notes(by_name)
+    table = bench._table(rows).splitlines()
+    head = table[0].split("  ")
+    for column in ("recv/searcher", "kB/searcher", "start s", "x sim", "RSS MB"):
+        assert column in [h.strip() for h in head if h.strip()], column
+    run = next(line for line in table if line.startswith("run-128x128-m32"))
+    assert "3.93" in run and "0.88" in run and "12.3" in run and "2.09" in run  # 110 / 52.6
+    sim = next(line for line in table if line.startswith("sim-128x128-m32"))
+    assert "3.93" not in sim and sim.count(" - ") >= 3  # a sim row takes no messages in
+
+
+def test_every_run_and_floor_row_gets_its_ratio_over_its_sim_row():
+    rows = _fabricated_rows()
+    by_name = {r["name"]: r for r in rows}
+    notes = bench.ratio_notes(by_name)
+    assert by_name["run-32x32-m8"]["overhead_vs_sim"] == 20.0 / 8.8
+    assert by_name["floor-128x128-m32"]["overhead_vs_sim"] == 80.0 / 52.6
+    assert by_name["run-128x128-m32"]["overhead_vs_floor"] == 110.0 / 80.0
+    assert by_name["run-10x10-m3"]["overhead_vs_floor"] == 5.5 / 4.3
+    assert "overhead_vs_floor" not in by_name["run-256x256-m64"] and "overhead_vs_sim" not in by_name["sim-10x10-m3"]
+    assert len(notes) == 6 and any("256x256 m=64" in n for n in notes)
+    del by_name["sim-32x32-m8"]
+    by_name["run-32x32-m8"].pop("overhead_vs_sim")
+    bench.ratio_notes(by_name)
+    assert "overhead_vs_sim" not in by_name["run-32x32-m8"]  # no sim row, no ratio
+
+
+def test_the_figure_is_a_png(tmp_path):
+    from common.cli.bench_plot import plot
+
+    out = plot(_fabricated_rows(), tmp_path / "figures" / "bench.png")
+    data = out.read_bytes()
+    assert out == tmp_path / "figures" / "bench.png" and len(data) > 1000
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    empty = plot([{"name": "phase1-10x10", "mode": "sim", "grid": [10, 10], "searchers": 3, "ms_per_step": 1.0}],
+                 tmp_path / "empty.png")
+    assert empty.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # no sim, run or floor rows: still a figure
+
+
+def _floor_plan_128():
+    from common.cli.bench_floor import Plan
+    from common.contract import configfile
+
+    return Plan(configfile.load(None, overrides=bench._overrides("floor-128x128-m32", 30)))
+
+
+def test_the_floor_sends_what_the_server_sends_at_128x128_m32():
+    from common.contract.messages import Belief, TargetBelief, check_belief, check_target_belief, check_window
+    from common.model.agents import initial_positions
+    from common.model.geometry import window
+    from common.model.neighbours import neighbour_sets, radii_of
+
+    plan = _floor_plan_128()
+    config = plan.config
+    shape = tuple(config["grid"])
+    start = initial_positions(config)
+    decision_radius, belief_radius = radii_of(config)
+    ids = sorted(start)
+    assert len(ids) == 32 and shape == (128, 128)
+    for t in (0, 1, 2, 29):
+        known = {j: (max(t - 1, 0), start[j]) for j in ids}  # reported at t - 1, from the start position
+        peers = neighbour_sets(known, horizon=t - 1, radius=decision_radius, mobility=config["searcher_mobility"])
+        send_to = neighbour_sets(known, horizon=t, radius=decision_radius, mobility=config["searcher_mobility"])
+        for j in ids:
+            msg = Belief.from_msgpack(plan.belief(j, t).to_msgpack())  # a valid v2 message
+            check_belief(msg, shape=shape, target_mobility=config["target_mobility"], ids=ids, searcher_id=j)
+            check_window(msg, position=start[j], radius=belief_radius, shape=shape)
+            rows, cols = window(start[j], belief_radius, shape)
+            assert msg.t == t and msg.origin == (rows.start, cols.start)
+            assert msg.prior.shape == (rows.stop - rows.start, cols.stop - cols.start)
+            assert msg.peers == tuple((k, *start[k]) for k in peers[j])
+            assert msg.send_to == send_to[j]
+            assert plan.waits_for(j, t) == (() if t == 0 else tuple(k for k in peers[j] if k in plan.send_to(j, t - 1)))
+        target = TargetBelief.from_msgpack(plan.target_belief(t).to_msgpack())
+        check_target_belief(target, shape=shape, ids=ids, needs_prior=True)
+        assert target.prior.shape == shape  # the learned target (the default) reads the whole prior
+    assert config["target_policy"] == "learned"
+    # a team spread along the first row: the inner searchers have a neighbour on each side
+    assert max(len(plan.send_to(j, 1)) for j in ids) == 2 and 1.9 < plan.mean_neighbours() < 2.0
+    # the coverage goes back along the same sets: whom j sends to send to j
+    assert all(j in plan.send_to(k, 1) for j in ids for k in plan.send_to(j, 1))
+
+
+def test_the_floor_plan_matches_server_broadcast_itself():
+    """``Server.broadcast`` on a server whose searchers all reported from their start positions at t - 1."""
+    from types import SimpleNamespace
+
+    from common.contract.keys import Keys
+    from common.model.agents import geometry_of
+    from server.main import Server
+
+    plan = _floor_plan_128()
+    keys = Keys("floor")
+    sent: dict = {}
+    node = SimpleNamespace(publish=lambda key, message, channel=None: sent.__setitem__(key, message))
+    for t in (0, 1, 5):
+        sent.clear()
+        server = SimpleNamespace(
+            alive=set(plan.ids), last=plan.known(t), geo=geometry_of(plan.config), config=plan.config, keys=keys,
+            node=node, model=SimpleNamespace(prior=plan.prior, pi=plan.pi), decision_radius=plan.decision_radius,
+            belief_radius=plan.belief_radius)
+        Server.broadcast(server, t)
+        assert set(sent) == {keys.belief(j) for j in plan.ids} | {keys.target_belief}
+        for j in plan.ids:
+            ours, theirs = plan.belief(j, t), sent[keys.belief(j)]
+            assert ours.to_msgpack() == theirs.to_msgpack(), (t, j)
+        assert plan.target_belief(t).to_msgpack() == sent[keys.target_belief].to_msgpack()
+
+
+def test_the_floor_row_through_the_cli(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = _mts("bench", "--only", "floor-10x10-m3", "--steps", "3", "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(out.read_text(encoding="utf-8"))
+    assert (row["name"], row["mode"], row["steps"], row["processes"]) == ("floor-10x10-m3", "run", 3, 5)
+    # each searcher takes its belief, its presence answer and a neighbour's coverage (or two) per step
+    assert 2.0 < row["received_per_searcher_per_step"] < 6.0
+    assert row["kb_received_per_searcher_per_step"] > 0.0 and row["startup_s"] > 0.0
+    assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the figure beside the JSON
+    assert "recv/searcher" in proc.stdout

@@ -22,6 +22,7 @@ from common.contract.messages import (
     SenseQuery,
     SenseReply,
     Stop,
+    TargetBelief,
     Truth,
 )
 from common.contract.trace import dumps, read_trace
@@ -42,14 +43,18 @@ def config(tiny_config):
     return tiny_config("max_steps=4", "network.deadline_ms=40", 'target_policy="random"')
 
 
-def belief_for(config, t: int, *, members=None, positions=None, prior=None) -> Belief:
-    ids = [s["id"] for s in config["searchers"]]
+def belief_for(config, t: int, *, sid: int = 0, prior=None, origin=(0, 0), peers=None) -> Belief:
+    """Searcher ``sid``'s belief of ``t``: the whole grid (or ``prior`` at ``origin``), every other searcher
+    a peer at its start (or ``peers``: ids), to send to."""
     start = initial_positions(config)
-    members = tuple(ids if members is None else members)
-    return Belief(t=t, prior=np.full(tuple(config["grid"]), 0.5) if prior is None else prior,
+    peers = tuple(j for j in start if j != sid) if peers is None else tuple(peers)
+    return Belief(t=t, origin=origin, prior=np.full(tuple(config["grid"]), 0.5) if prior is None else prior,
                   pi=uniform_strategy(config["target_mobility"]), deadline_ms=config["network"]["deadline_ms"],
-                  members=members, positions=tuple((j, *start[j]) for j in members) if positions is None
-                  else positions)
+                  peers=tuple((j, *start[j]) for j in peers), send_to=peers)
+
+
+def target_belief_for(config, t: int) -> TargetBelief:
+    return TargetBelief(t=t, prior=None, positions=tuple((j, *p) for j, p in initial_positions(config).items()))
 
 
 # ------------------------------------------------------------------ the server
@@ -105,23 +110,28 @@ def _play_peers(config, node: FakeNode, *, silent: set[int] = frozenset()):
                                   sensor_rng=rngs.searcher_sensor[i]) for i in ids}
     target = TargetModel(config=config, start_rng=rngs.target_start, policy_rng=rngs.target_policy, value=None)
     sent: dict[int, dict[int, tuple]] = {}
+    windows: dict[int, Belief] = {}  # each searcher's belief of the step being sent
 
     def on_send(key: str, payload: bytes) -> None:
         if key == node.keys.stop:  # the peers go, as processes do on the server's Stop
             for i in ids:
                 node.deliver_alive("searcher", i, alive=False)
             node.deliver_alive("target", alive=False)
-        if key != node.keys.belief:
+        for i in ids:
+            if key == node.keys.belief(i):
+                windows[i] = Belief.from_msgpack(payload)
+        if key != node.keys.target_belief:  # sent last: every searcher has its window
             return
-        belief = Belief.from_msgpack(payload)
-        t = belief.t
+        t = TargetBelief.from_msgpack(payload).t
         if t > 0:
             others = {i: searchers[i].position for i in ids}
             for i in ids:
-                searchers[i].begin_step(prior=belief.prior, pi=belief.pi,
-                                        others_prev={j: p for j, p in others.items() if j != i})
-                searchers[i].commit(searchers[i].propose({j: p for j, p in others.items() if j != i}))
-            target.move(prior=belief.prior, searchers_prev=list(others.values()))
+                belief = windows[i]
+                assert belief.t == t
+                peers = {j: others[j] for j, _, _ in belief.peers}
+                searchers[i].begin_step(prior=belief.prior, pi=belief.pi, others_prev=peers, origin=belief.origin)
+                searchers[i].commit(searchers[i].propose(peers))
+            target.move(prior=None, searchers_prev=list(others.values()))
         node.deliver_sample("truth", node.keys.truth, Truth(t=t, pos=target.position))
         sent[t] = {}
         for i in ids:
@@ -151,8 +161,14 @@ def test_a_server_step_is_the_models_step(config, value_for, tmp_path):
                            target=tuple(steps[t]["target"])) for t in range(len(steps))]
     assert [dumps(s) for s in steps] == [dumps(e) for e in expected]
     assert len(steps) == config["max_steps"] and result["steps"] == config["max_steps"]
-    beliefs = node.sent_messages(node.keys.belief, Belief)
-    assert [b.t for b in beliefs] == list(range(config["max_steps"]))  # b(0) .. b(T-1), once each
+    for sid in [s["id"] for s in config["searchers"]]:  # b(0) .. b(T-1), once each, to every searcher
+        beliefs = node.sent_messages(node.keys.belief(sid), Belief)
+        assert [b.t for b in beliefs] == list(range(config["max_steps"]))
+        # the window of the server's prior, bit for bit: that of b(t) = the prior of step t's record
+        for b in beliefs:
+            (r0, c0), (rows, cols) = b.origin, b.prior.shape
+            assert np.array_equal(np.array(steps[b.t]["prior"])[r0:r0 + rows, c0:c0 + cols], b.prior)
+    assert [b.t for b in node.sent_messages(node.keys.target_belief, TargetBelief)] == list(range(config["max_steps"]))
     assert node.sent_messages(node.keys.stop, Stop)[0].reason == "max_steps"
     assert end["steps"] == config["max_steps"]
 
@@ -184,7 +200,7 @@ def _presence_answer(config, target_cell):
 def test_a_searcher_senses_reports_and_publishes_its_coverage(config):
     node = FakeNode(Keys(RUN), name="searcher 0", answer=_presence_answer(config, (0, 0)))
     searcher = _searcher(config, node)
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0))
     node.deliver_sample("stop", node.keys.stop, Stop(t=0, reason="max_steps"))
     searcher.run()
     rngs = streams(config["seed"], [s["id"] for s in config["searchers"]])
@@ -195,8 +211,9 @@ def test_a_searcher_senses_reports_and_publishes_its_coverage(config):
     assert key == node.keys.sense and query.cells == tuple(model.coverage())
     [report] = node.sent_messages(node.keys.report(0), Report)
     assert (report.t, report.pos, list(report.bits)) == (0, model.position, expected_bits)
-    [coverage] = node.sent_messages(node.keys.coverage(0), Coverage)
-    assert (coverage.t, coverage.pos, coverage.round) == (0, model.position, config["negotiation_rounds"])
+    for j in belief_for(config, 0).send_to:  # into each neighbour's mailbox
+        [coverage] = node.sent_messages(node.keys.coverage(0, j), Coverage)
+        assert (coverage.t, coverage.pos, coverage.round) == (0, model.position, config["negotiation_rounds"])
 
 
 @pytest.mark.parametrize(("first", "asks", "reported"), [
@@ -214,9 +231,9 @@ def test_a_sense_query_that_times_out_is_asked_again(config, first, asks, report
 
     node = FakeNode(Keys(RUN), name="searcher 0", answer=answer)
     searcher = _searcher(config, node)
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0))
     # the Stop comes once the step is over (its final coverage out): not while the query is being asked again
-    node.on_send = lambda key, _: key == node.keys.coverage(0) and node.deliver_sample(
+    node.on_send = lambda key, _: key == node.keys.coverage(0, 1) and node.deliver_sample(
         "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
     searcher.run()
     assert len(node.asked) == asks
@@ -226,12 +243,13 @@ def test_a_sense_query_that_times_out_is_asked_again(config, first, asks, report
 def test_a_resent_broadcast_gets_the_cached_report(config):
     node = FakeNode(Keys(RUN), name="searcher 0", answer=_presence_answer(config, (4, 4)))
     searcher = _searcher(config, node)
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0))
     node.deliver_sample("stop", node.keys.stop, Stop(t=0, reason="max_steps"))
     searcher.run()
     first, again = node.sent_messages(node.keys.report(0), Report)
     assert first == again and len(node.asked) == 1  # asked the target once, answered the server twice
+    assert len(node.sent_messages(node.keys.coverage(0, 1), Coverage)) == 2  # and its neighbours again
     assert node.counts["dropped"] == 1
 
 
@@ -239,13 +257,19 @@ def test_a_searcher_rejects_what_it_must(config):
     node = FakeNode(Keys(RUN), name="searcher 0")
     searcher = _searcher(config, node)
     start = initial_positions(config)
-    node.deliver_sample("coverage", node.keys.coverage(0), Coverage(t=0, id=0, round=0, pos=start[0]))  # its own key
-    node.deliver_sample("coverage", node.keys.coverage(1), Coverage(t=0, id=2, round=0, pos=start[2]))  # key != id
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0, prior=np.full((3, 3), 0.5)))  # wrong grid
-    node.deliver_sample("belief", node.keys.belief, b"\xc1")  # not msgpack
+    rows, cols = config["grid"]
+    node.deliver_sample("coverage", node.keys.coverage(0, 0), Coverage(t=0, id=0, round=0, pos=start[0]))  # its own
+    node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=0, id=2, round=0, pos=start[2]))  # key != id
+    node.deliver_sample("coverage", node.keys.coverage(1, 2), Coverage(t=0, id=1, round=0, pos=start[1]))  # not for it
+    node.deliver_sample("coverage", f"{node.keys.root}/searcher/1/coverage", b"")  # a v1 key
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, prior=np.full((rows + 1, cols), 0.5)))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, prior=np.full((1, 1), 0.5),
+                                                                 origin=(rows - 1, cols - 1)))  # not its window
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, peers=[0, 1]))  # itself a peer
+    node.deliver_sample("belief", node.keys.belief(0), b"\xc1")  # not msgpack
     while not node.inbox.empty():
         searcher.handle(node.next_event(0))
-    assert node.counts["rejected"] == 4 and not searcher.beliefs and not searcher.buffer
+    assert node.counts["rejected"] == 8 and not searcher.beliefs and not searcher.buffer
 
 
 # ------------------------------------------------------------------ the target
@@ -259,7 +283,7 @@ def test_the_target_moves_tells_the_truth_and_answers_presence(config):
     target = _target(config, node)
     cells = tuple(coverage_cells((2, 2), config["sensing_radius"], tuple(config["grid"])))
     early = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(2, 2), cells=cells))  # before b(0)
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 0))
     again = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(2, 2), cells=cells))
     while not node.inbox.empty():
         target.handle(node.next_event(0))
@@ -278,9 +302,9 @@ def test_the_target_moves_tells_the_truth_and_answers_presence(config):
 def test_the_target_refuses_a_bad_or_stale_query(config):
     node = FakeNode(Keys(RUN), name="target")
     target = _target(config, node)
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 0))
+    node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 0))
     target.handle(node.next_event(0))
-    node.deliver_sample("belief", node.keys.belief, belief_for(config, 1))
+    node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 1))
     target.handle(node.next_event(0))
     square = tuple(coverage_cells((2, 2), config["sensing_radius"], tuple(config["grid"])))
     stale = node.deliver_request("sense", SenseQuery(t=0, id=1, pos=(2, 2), cells=square))  # step 0 is over
