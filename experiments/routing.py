@@ -115,6 +115,7 @@ def searcher(a) -> None:
     q: queue.SimpleQueue = queue.SimpleQueue()
     pubs, subs, sent, got, handles = {}, {}, {}, {}, []
     seen: dict[str, set[str]] = {"ready": set(), "done": set()}
+    matched: set[int] = set()
     counts = {"received": 0, "non_neighbour": 0, "recovered": 0, "duplicates": 0}
 
     def on_sample(s) -> None:  # zenoh thread: enqueue only
@@ -142,6 +143,8 @@ def searcher(a) -> None:
     def handle(kind, body) -> None:
         if kind == "l":  # a liveliness token: ready/<id> or done/<id>
             seen[body.split("/")[-2]].add(body)
+        elif kind == "m":  # a mailbox's subscriber became known
+            matched.add(body)
         elif kind == "q":  # a history query: answered if this searcher has published that step
             t = int(str(body.key_expr).split("/")[-1])
             if t in sent:
@@ -183,11 +186,14 @@ def searcher(a) -> None:
             f"{root}/alive/**", lambda s: q.put(("l", str(s.key_expr))) if s.kind == zenoh.SampleKind.PUT else None,
             history=True))
         mailboxes = [] if tiles else [pub(f"{root}/searcher/{i}/coverage/{j}") for j in range(m) if j != i]
+        listeners = [mailbox.declare_matching_listener(lambda st, k=k: q.put(("m", k)) if st.matching else None)
+                     for k, mailbox in enumerate(mailboxes)]  # ready: a route to every mailbox (no polling)
         give_up = time.monotonic() + READY_TIMEOUT_S
-        while time.monotonic() < give_up and not (  # ready: a direct link to every peer, a route to every mailbox
-                (not peer or len(list(session.info.peers_zid())) >= m - 1)
-                and all(p.matching_status.matching for p in mailboxes)):
-            time.sleep(0.005)
+        while peer and len(list(session.info.peers_zid())) < m - 1 and time.monotonic() < give_up:
+            time.sleep(0.02)  # ready: a direct link to every other peer (gossip has no event for it)
+        pump(lambda: len(matched) == len(mailboxes), READY_TIMEOUT_S)
+        for listener in listeners:
+            listener.undeclare()
         mesh = len(list(session.info.peers_zid()))
         handles.append(session.liveliness().declare_token(f"{root}/alive/ready/{i}"))
         pump(lambda: len(seen["ready"]) == m, READY_TIMEOUT_S)

@@ -91,6 +91,9 @@ class Searcher:
         self.last_final = {j: (0, start[j]) for j in self.ids}  # others' last known (t, position)
         self.buffer: dict[tuple[int, int, int], tuple[int, int]] = {}  # (t, round, id) -> position
         self.need_seq = -1  # coverage messages ordered before this one are late
+        # (t, id): final coverage of t that id was told to send here, but that no decision reads (id is not a peer
+        # at t + 1: it moved out of reach); not late when it comes after the decision
+        self.unneeded: set[tuple[int, int]] = set()
         self.beliefs: dict[int, Belief] = {}
         self.peers_gone: set[int] = set()  # peers whose token went (not waited for, unless it comes back)
         self.prev_send_to: tuple[int, ...] = ()  # whom it sent the coverage of its last step to (they send theirs)
@@ -169,7 +172,8 @@ class Searcher:
         except DecodeError as exc:
             node.reject(str(exc))
             return
-        if self._seq(msg.t, min(msg.round, self.K)) < self.need_seq:
+        unneeded = msg.round == self.K and (msg.t, msg.id) in self.unneeded
+        if self._seq(msg.t, min(msg.round, self.K)) < self.need_seq and not unneeded:
             node.late()
             return
         try:
@@ -177,6 +181,10 @@ class Searcher:
                            mobility=self.geo.searcher_mobility, rounds=self.K, last=self.last_final.get(msg.id))
         except DecodeError as exc:
             node.reject(str(exc))
+            return
+        if unneeded:  # sent here on a guess of the server's that turned out wide: its position is news, no more
+            self.unneeded.discard((msg.t, msg.id))
+            self.last_final[msg.id] = max(self.last_final[msg.id], (msg.t, msg.pos))
             return
         slot = (msg.t, msg.round, msg.id)
         if slot in self.buffer:
@@ -273,6 +281,7 @@ class Searcher:
             # waited for: the peers it told at t - 1 to send their coverage here (they were members with this
             # searcher); one that joined again sent no final coverage of t - 1, and a searcher just resumed
             # has no step t - 1 (prev_send_to empty)
+            self.unneeded = {(t - 1, j) for j in self.prev_send_to if j not in fallback}
             prev = self.wait_coverage(t - 1, K, peers, fallback, deadline, wait_for=self.prev_send_to)
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev, origin=belief.origin)
             intent = prev

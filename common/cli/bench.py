@@ -4,26 +4,35 @@ Rows, each measured in its own child process (``python -m common.cli.bench
 --row NAME``) so that its peak RSS is its own:
 
 - ``sim-RxC-mM``: the in-process model (:class:`common.model.sim.Simulation`) writing
-  its trace like ``mts sim``, for 10x10 m=3 (E1) up to 128x128 m=32.
+  its trace like ``mts sim``, for 10x10 m=3 (E1) up to 256x256 m=64.
   ``ms_per_step`` is the wall time of the steps (trace writing included, start-up
   and compilation excluded: ``summary.json``'s ``wall_s`` per step), next to the
   CPU time per step (on a shared machine the gap is contention), the time of the
   searchers' decisions per searcher and per step, and of the trace writing.
 - ``phase1-10x10``: Phase 1 (``train_target_value``) on the E1 defaults.
-- ``run-10x10-m3``: ``mts run --no-record`` (N + 2 OS processes; the sim rows do not record either) on E1, its
-  ``summary.json`` and the roles' stats read back: the overhead ratio over the sim row, the CPU
-  time per step of all the roles together (every thread, from the first step: above the wall
-  time when processes work in parallel, near twice it when two cores are full), the
-  decision time per searcher over processes (wall, and the CPU time of the deciding thread: their
-  gap is the wait for a CPU), and the messages and payload bytes sent per step (a publication
-  counts once, however many processes receive it).
-- ``floor-10x10-m3``: the protocol floor (:mod:`common.cli.bench_floor`): the run row's
-  messages between N + 2 bare processes over the same zenoh sessions, with the sim row's model
-  and trace times spent as CPU busy loops and nothing else (no validation, bookkeeping or model).
-  ``mts run`` sends the same messages through the same layer and does more, so the row is a lower
-  bound for it and its ratio over the sim row the best ``mts run``'s could be on this machine;
-  ``mts run`` minus the floor is what the roles' own work adds. It takes the sim row's times
-  from the same round (or measures the sim row itself when that row is not asked for).
+- ``run-RxC-mM``: ``mts run --no-record`` (m + 2 OS processes; the sim rows do not record either) on
+  the grid and team of the sim row ``sim-RxC-mM``, its ``summary.json`` and the roles' stats read
+  back: the overhead ratio over that sim row, the CPU time per step of all the roles together (every
+  thread, from the first step: above the wall time when processes work in parallel, near twice it
+  when two cores are full), the decision time per searcher over processes (wall, and the CPU time of
+  the deciding thread: their gap is the wait for a CPU), the messages and payload bytes sent per step
+  (a publication counts once, however many processes receive it), the messages and payload kB each
+  searcher process took in per step (the mean over them of ``messages.received`` and
+  ``bytes_received`` per step), and the start-up (``summary.json``'s ``startup_s``: launch to the
+  first step).
+- ``floor-RxC-mM``: the protocol floor (:mod:`common.cli.bench_floor`): the run row's
+  messages of protocol v2 between m + 2 bare processes over the same zenoh sessions (the searchers
+  stay at their start positions), with the sim row's model and trace times spent as CPU busy loops
+  and nothing else (no validation, bookkeeping or model). ``mts run`` sends the same messages
+  through the same layer and does more, so the row is a lower bound for it and its ratio over the
+  sim row the best ``mts run``'s could be on this machine; ``mts run`` minus the floor is what the
+  roles' own work adds. It takes the times of the sim row ``sim-RxC-mM`` from the same round (or
+  measures that sim row itself when it is not asked for).
+
+Every run and floor row gets ``overhead_vs_sim`` (its ms per step over its sim row's), and a run
+row ``overhead_vs_floor`` where its floor row was measured too. ``sim-256x256-m64`` and
+``run-256x256-m64`` are left out with ``--quick``. ``--png FILE`` (or ``--json FILE``, beside it)
+draws the rows (:mod:`common.cli.bench_plot`).
 
 With ``--repeat N`` every row is measured N times, in rounds over all the rows (so that a
 drift of a shared machine's speed hits every row alike), and the table and JSON give each
@@ -33,7 +42,7 @@ ratio is that of the medians.
 Every row runs the scenario's defaults with ``alpha = 1e-6`` so that no run stops
 at a detection and the step counts are the ones asked for; the big grids train
 their (cached) Phase 1 table on 2 short episodes, since only the step cost is
-measured there.
+measured there, and their runs wait up to 3 minutes for the m + 2 processes to join.
 """
 
 from __future__ import annotations
@@ -67,8 +76,8 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
     "run-128x128-m32": ("run", 128, 32, 30, 8, (*SHORT_PHASE1, *SLOW_START)),
     "floor-128x128-m32": ("floor", 128, 32, 30, 8, SHORT_PHASE1),
-    "sim-256x256-m64": ("sim", 256, 64, 15, 0, SHORT_PHASE1),
-    "run-256x256-m64": ("run", 256, 64, 15, 0, (*SHORT_PHASE1, *SLOW_START)),
+    "sim-256x256-m64": ("sim", 256, 64, 20, 5, SHORT_PHASE1),  # not in --quick (FULL_ONLY)
+    "run-256x256-m64": ("run", 256, 64, 20, 5, (*SHORT_PHASE1, *SLOW_START)),
     "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
 }
 FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
@@ -354,8 +363,8 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
                          f"bookkeeping, the real model in processes)")
         else:
             text = (f"protocol floor / mts sim ({_size(row)}): {ratio:.2f}, the lowest mts run's ratio can be on this "
-                    f"machine ({row['ms_per_step']:.2f} ms per step for the same {row['messages_per_step']:.1f} "
-                    f"messages with the sim's work as busy loops and nothing else)")
+                    f"machine ({row['ms_per_step']:.2f} ms per step for its {row['messages_per_step']:.1f} messages, "
+                    f"the run's pattern with the searchers at their start, and the sim's work as busy loops)")
         notes.append(text)
     return notes
 
@@ -392,6 +401,7 @@ def main(args: argparse.Namespace) -> int:
     # a floor row spends the times of its sim row of the same round: measure the floor rows last
     order = sorted(names, key=lambda n: ROWS[n][0] == "floor")
     runs: dict[str, list[dict]] = {name: [] for name in names}
+    failed: dict[str, str] = {}  # row -> why its first failed measurement failed
     start = time.monotonic()
     total = len(order) * repeat
     for k in range(total):  # rounds over all rows: a drift of the machine's speed hits every row alike
@@ -400,10 +410,16 @@ def main(args: argparse.Namespace) -> int:
         sys.stderr.flush()
         sim = runs.get(sim_row_of(name)) if ROWS[name][0] == "floor" else None
         work = sim[-1] if sim else None
-        runs[name].append(_child(name, quick=args.quick, steps=args.steps, work=work))
+        try:
+            runs[name].append(_child(name, quick=args.quick, steps=args.steps, work=work))
+        except RunError as exc:  # the other rows go on (a big run may not start on a loaded machine)
+            failed.setdefault(name, str(exc))
+            sys.stderr.write(f" failed ({time.monotonic() - start:.0f} s so far)\n")
+            continue
         sys.stderr.write(f" done ({time.monotonic() - start:.0f} s so far)\n")
-    rows = [_median_run(runs[name]) for name in names]
+    rows = [_median_run(runs[name]) for name in names if runs[name]]
     notes += ratio_notes({r["name"]: r for r in rows})
+    notes += [why + ("" if runs[name] else " (no measurement of it)") for name, why in failed.items()]
     print(_table(rows))
     for note in notes:
         print(note)
@@ -417,6 +433,9 @@ def main(args: argparse.Namespace) -> int:
         from common.cli.bench_plot import plot
 
         print(f"figure: {plot(rows, Path(png))}")
+    if failed:
+        print(f"mts bench: {len(failed)} row(s) failed: {', '.join(failed)}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -46,7 +46,9 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -285,29 +287,45 @@ def measure(*, config: dict, steps: int, work: dict) -> dict:
     """Run the floor for ``steps`` steps with the sim row's ``work`` times; its bench row fields."""
     base_argv = [sys.executable, "-m", "common.cli.bench_floor", "--steps", str(steps),
                  "--work", json.dumps(work), "--config", json.dumps(config)]
-    procs: list[subprocess.Popen] = []
+    procs: list[tuple[str, subprocess.Popen]] = []
     launched_at = time.time()
-    try:
-        server = subprocess.Popen([*base_argv, "--role", "server"], stdout=subprocess.PIPE, text=True)
-        procs.append(server)
-        words = (server.stdout.readline() or "(exited)").split()
-        if words[0] != "ready":
-            raise RunError(f"floor: the server did not start ({' '.join(words)})")
-        for role, ids in (("target", [0]), ("searcher", [s["id"] for s in config["searchers"]])):
-            for node_id in ids:
-                procs.append(subprocess.Popen([*base_argv, "--role", role, "--id", str(node_id), "--connect", words[1]],
-                                              stdout=subprocess.PIPE, text=True))
-        results = []
-        for proc in procs:
-            out, _ = proc.communicate(timeout=READY_TIMEOUT_S + steps * QUERY_TIMEOUT_S)
-            if proc.returncode != 0:
-                raise RunError(f"floor: a role exited with {proc.returncode}")
-            results.append(json.loads(out.strip().splitlines()[-1]))
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+    with tempfile.TemporaryDirectory(prefix="mts-floor-") as tmp:
+        def spawn(label: str, argv: list[str]) -> subprocess.Popen:
+            with open(Path(tmp) / f"{label}.err", "w", encoding="utf-8") as err:  # the child keeps its own copy
+                proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True)
+            procs.append((label, proc))
+            return proc
+
+        def why(label: str) -> str:
+            lines = (Path(tmp) / f"{label}.err").read_text(encoding="utf-8", errors="replace").strip().splitlines()
+            return lines[-1] if lines else "(no output)"
+
+        try:
+            server = spawn("server", [*base_argv, "--role", "server"])
+            words = (server.stdout.readline() or "(exited)").split()
+            if words[0] != "ready":
+                raise RunError(f"floor: the server did not start ({' '.join(words)}; {why('server')})")
+            for role, ids in (("target", [0]), ("searcher", [s["id"] for s in config["searchers"]])):
+                for node_id in ids:
+                    spawn(f"{role}-{node_id}", [*base_argv, "--role", role, "--id", str(node_id),
+                                                "--connect", words[1]])
+            results, failed = [], []
+            for label, proc in procs:
+                try:
+                    out, _ = proc.communicate(timeout=READY_TIMEOUT_S + steps * QUERY_TIMEOUT_S)
+                except subprocess.TimeoutExpired:
+                    raise RunError(f"floor: {label} did not finish ({why(label)})") from None
+                if proc.returncode != 0:
+                    failed.append(f"{label} exited with {proc.returncode}: {why(label)}")
+                else:
+                    results.append(json.loads(out.strip().splitlines()[-1]))
+            if failed:
+                raise RunError(f"floor: {len(failed)} role(s) failed; " + "; ".join(failed[:3]))
+        finally:
+            for _, proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
     server_row = results[0]
     searchers = [r for r in results if r["role"] == "searcher"]
     m = max(len(searchers), 1)

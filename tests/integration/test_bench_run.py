@@ -12,7 +12,8 @@ import sys
 
 import pytest
 
-from common.cli import bench
+from common.cli import bench, bench_floor
+from common.contract import configfile
 
 pytestmark = pytest.mark.integration
 
@@ -31,7 +32,7 @@ def test_run_row_reports_decisions_and_traffic_over_processes():
     # per step at least: the broadcast, and per searcher a sense query, its answer and a report
     assert row["messages_per_step"] >= 1 + 3 * 3
     side = bench.ROWS["run-10x10-m3"][1]
-    assert row["bytes_per_step"] >= 8 * side * side  # the broadcast's prior alone
+    assert row["bytes_per_step"] >= 8 * side * side  # the learned target's prior alone
     json.dumps(row)  # the --json output
 
 
@@ -42,11 +43,16 @@ def test_floor_row_plays_the_protocol_with_the_sim_rows_work():
     row = bench.measure_row("floor-10x10-m3", quick=True, steps=steps, work=work)
     assert (row["name"], row["mode"], row["steps"], row["processes"]) == ("floor-10x10-m3", "run", steps, 5)
     assert row["work"] == work
-    # exactly the run row's messages: the broadcast, the truth, and per searcher a query, its answer,
-    # a report and a coverage; plus the one stop message of the whole run
-    assert row["messages_per_step"] == pytest.approx(2 + 3 * 4 + 1 / steps)
+    # exactly the run row's messages (protocol v2): a belief per searcher and the target's, the truth, per
+    # searcher a query, its answer, a report and its coverage into each neighbour's mailbox (at t = 0 the
+    # server knows the positions exactly: 2 pairs of neighbours, later 3); plus the run's one stop message
+    config = configfile.load(None, overrides=bench._overrides("floor-10x10-m3", steps))
+    plan = bench_floor.Plan(config)
+    coverage = sum(len(plan.send_to(j, t)) for j in plan.ids for t in range(steps))
+    assert coverage == 4 + 6 * (steps - 1)
+    assert row["messages_per_step"] == pytest.approx(4 + 1 + 3 * 3 + (coverage + 1) / steps)
     side = bench.ROWS["floor-10x10-m3"][1]
-    assert row["bytes_per_step"] >= 8 * side * side  # the broadcast's prior alone
+    assert row["bytes_per_step"] >= 8 * side * side  # the learned target's prior alone
     # every role's CPU holds the busy loops: 3 decisions, the server's model and trace times; and the
     # steps' CPU (start-up excluded) fits in the CPUs for the steps' wall time
     assert 3 * 0.5 + (2.0 - 1.5) + 0.25 <= row["cpu_ms_per_step"] <= row["ms_per_step"] * os.cpu_count()
@@ -69,8 +75,8 @@ def test_floor_row_after_the_sim_row_of_its_round_through_the_cli(tmp_path):
                            "sim-10x10-m3", "--steps", "4", "--json", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    sim, floor = json.loads(out.read_text(encoding="utf-8"))
+    floor, sim = json.loads(out.read_text(encoding="utf-8"))  # in the order asked
     assert (sim["name"], floor["name"]) == ("sim-10x10-m3", "floor-10x10-m3")
     assert floor["work"] == {key: sim[key] for key in bench.FLOOR_WORK}
     assert floor["overhead_vs_sim"] == pytest.approx(floor["ms_per_step"] / sim["ms_per_step"])
-    assert f"protocol floor / mts sim (E1): {floor['overhead_vs_sim']:.2f}" in proc.stdout
+    assert f"protocol floor / mts sim (10x10 m=3): {floor['overhead_vs_sim']:.2f}" in proc.stdout

@@ -260,3 +260,28 @@ def test_the_floor_row_through_the_cli(tmp_path):
     assert row["kb_received_per_searcher_per_step"] > 0.0 and row["startup_s"] > 0.0
     assert (tmp_path / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the figure beside the JSON
     assert "recv/searcher" in proc.stdout
+
+
+def test_a_failed_row_is_a_note_and_the_others_are_still_reported(tmp_path, monkeypatch, capsys):
+    from common.errors import RunError
+
+    fabricated = {r["name"]: r for r in _fabricated_rows()}
+
+    def child(name, *, quick, steps, work=None):
+        if name == "run-256x256-m64":
+            raise RunError(f"bench row {name} failed (exit 2): no target joined")
+        return fabricated[name]
+
+    monkeypatch.setattr(bench, "_child", child)
+    monkeypatch.setattr(bench, "run_available", lambda: (True, ""))
+    out = tmp_path / "bench.json"
+    args = argparse.Namespace(quick=False, json=str(out), png=None, steps=3, repeat=1,
+                              only=["sim-256x256-m64", "run-256x256-m64", "sim-128x128-m32", "run-128x128-m32"])
+    assert bench.main(args) == 2
+    captured = capsys.readouterr()
+    assert "bench row run-256x256-m64 failed (exit 2): no target joined (no measurement of it)" in captured.out
+    assert "run-128x128-m32" in captured.out and "1 row(s) failed: run-256x256-m64" in captured.err
+    rows = json.loads(out.read_text(encoding="utf-8"))
+    assert [r["name"] for r in rows] == ["sim-256x256-m64", "sim-128x128-m32", "run-128x128-m32"]
+    assert rows[2]["overhead_vs_sim"] == 110.0 / 52.6
+    assert (tmp_path / "bench.png").stat().st_size > 0
