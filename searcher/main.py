@@ -131,12 +131,6 @@ class Searcher:
             searcher_id=self.id))
         if msg is None:
             return
-        if msg.t > self.t and msg.t not in self.beliefs:
-            try:  # the window holds what the decision reads (the position is that of the step before)
-                check_window(msg, position=self.model.position, radius=self.belief_radius, shape=self.geo.shape)
-            except DecodeError as exc:
-                node.reject(str(exc))
-                return
         if msg.t <= self.t or msg.t in self.beliefs:
             # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
             # or a restarted server does that step again
@@ -267,9 +261,15 @@ class Searcher:
             self.decision_s += time.perf_counter() - wall0
             self.decision_cpu_s += time.thread_time() - cpu0
 
-    def step(self, belief: Belief) -> None:
-        """Step ``belief.t`` (the server sends a belief only to the searchers it counts)."""
+    def step(self, belief: Belief) -> bool:
+        """Step ``belief.t`` (the server sends a belief only to the searchers it counts); False if the
+        belief's window does not hold what the decision reads (rejected: nothing done)."""
         t, model, K = belief.t, self.model, self.K
+        try:  # checked now, not on receipt: a belief may come in while the step before is still deciding
+            check_window(belief, position=model.position, radius=self.belief_radius, shape=self.geo.shape)
+        except DecodeError as exc:
+            self.node.reject(str(exc))
+            return False
         self.node.steps_begin()
         self.t = t
         deadline = time.monotonic() + belief.deadline_ms / 1000.0
@@ -306,6 +306,7 @@ class Searcher:
         self.publish_coverage(belief.send_to, Coverage(t=t, id=self.id, round=K, pos=position))
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
+        return True
 
     def record(self, t: int, previous: tuple[int, int], values_before) -> None:
         """Log step ``t`` (main thread: rerun's ``set_time`` is thread-local) and flush.
@@ -335,10 +336,10 @@ class Searcher:
                     self.pump(None)
                 t = min(self.beliefs)
                 previous, values_before = self.model.position, self.model.last_values
-                self.step(self.beliefs.pop(t))
-                if self.recorder is not None:
+                stepped = self.step(self.beliefs.pop(t))
+                if stepped and self.recorder is not None:
                     self.record(t, previous, values_before)
-                if self.checkpoint is not None:
+                if stepped and self.checkpoint is not None:
                     self.save(t)
                 for old in [s for s in self.beliefs if s <= t]:
                     del self.beliefs[old]

@@ -10,7 +10,7 @@ position). With a credentials folder it connects over TLS with that folder's cer
 real searcher's, say): secure mode's access control must then drop everything it publishes. Without
 one it is a plain client, and its reports beat searcher 0's to the server and change the run (the
 control that shows the spoof would matter). It prints ``ready`` once subscribed, runs until the
-server's stop, and prints how many spoofs it sent.
+server's stop, and prints how many spoofs it sent and how many of searcher 0's beliefs it overheard.
 """
 
 import sys
@@ -31,7 +31,7 @@ def main() -> int:
 
         options = security.zenoh_options(sys.argv[6], role="searcher", node_id=int(sys.argv[7].split("-")[1]))
     keys = Keys(run_id)
-    stop, sent = threading.Event(), [0]
+    stop, sent, overheard = threading.Event(), [0], [0]
     where = {"pos": start_positions(m, shape)[0]}
     with open_session(mode="client", connect=[endpoint], retry_s=60.0, options=options) as session:
         report = session.declare_publisher(keys.report(0))
@@ -50,10 +50,12 @@ def main() -> int:
 
         session.declare_subscriber(keys.belief(1), on_belief)
         session.declare_subscriber(keys.report(0), on_report)
+        # searcher 0's own belief window: another searcher's certificate may not read it
+        session.declare_subscriber(keys.belief(0), lambda sample: overheard.__setitem__(0, overheard[0] + 1))
         session.declare_subscriber(keys.stop, lambda sample: stop.set())
         print("ready", flush=True)
         stop.wait(600)
-    print(f"spoofed {sent[0]} steps", flush=True)
+    print(f"spoofed {sent[0]} steps, overheard {overheard[0]} beliefs of searcher 0", flush=True)
     return 0
 
 

@@ -179,7 +179,7 @@ def _spoofed_run(procs, tmp_path: Path, *, secure: Path | None, seed: int) -> tu
     members += [procs.start(role("searcher", "--connect", endpoint, "--run-id", rid, "--id", str(k), *extra),
                             name=f"searcher{k}") for k in range(3)]
     for p in [server, *members]:
-        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server")
+        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server") + procs.log("searcher0")
     assert spoofer.wait(timeout=60) == 0, procs.log("spoofer")
     return step_lines(out / "trace.jsonl"), spoof_out.read_text().strip().splitlines()[-1]
 
@@ -187,6 +187,7 @@ def _spoofed_run(procs, tmp_path: Path, *, secure: Path | None, seed: int) -> tu
 def test_an_impostor_changes_an_open_run(procs, tmp_path):
     lines, spoofed = _spoofed_run(procs, tmp_path, secure=None, seed=4)
     assert spoofed.startswith("spoofed ") and int(spoofed.split()[1]) >= 1
+    assert int(spoofed.split()[4]) >= 1  # an open run lets anyone read searcher 0's window
     assert lines != _sim_lines(tmp_path / "sim", 4)
 
 
@@ -214,6 +215,7 @@ def test_secure_mode_refuses_strangers_and_impostors(procs, tmp_path, credential
     lines, spoofed = _spoofed_run(procs, tmp_path, secure=credentials, seed=4)
     assert spoofed.startswith("spoofed ") and int(spoofed.split()[1]) >= 1  # it tried, at every step
     assert lines == _sim_lines(tmp_path / "sim", 4)  # and the router dropped all of it
+    assert int(spoofed.split()[4]) == 0  # searcher 1's certificate reads only searcher 1's window
 
 
 def test_zenoh_rejects_nothing_of_the_generated_access_control():

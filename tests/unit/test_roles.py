@@ -263,13 +263,26 @@ def test_a_searcher_rejects_what_it_must(config):
     node.deliver_sample("coverage", node.keys.coverage(1, 2), Coverage(t=0, id=1, round=0, pos=start[1]))  # not for it
     node.deliver_sample("coverage", f"{node.keys.root}/searcher/1/coverage", b"")  # a v1 key
     node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, prior=np.full((rows + 1, cols), 0.5)))
-    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, prior=np.full((1, 1), 0.5),
-                                                                 origin=(rows - 1, cols - 1)))  # not its window
     node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, peers=[0, 1]))  # itself a peer
     node.deliver_sample("belief", node.keys.belief(0), b"\xc1")  # not msgpack
     while not node.inbox.empty():
         searcher.handle(node.next_event(0))
-    assert node.counts["rejected"] == 8 and not searcher.beliefs and not searcher.buffer
+    assert node.counts["rejected"] == 7 and not searcher.beliefs and not searcher.buffer
+
+
+def test_a_belief_whose_window_misses_the_decision_is_rejected_at_its_step(config):
+    """Checked when its step comes (a belief may arrive while the step before is still deciding): nothing
+    done for it, the next one is stepped."""
+    node = FakeNode(Keys(RUN), name="searcher 0", answer=_presence_answer(config, (0, 0)))
+    searcher = _searcher(config, node)
+    rows, cols = config["grid"]
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0, prior=np.full((1, 1), 0.5),
+                                                                 origin=(rows - 1, cols - 1)))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 1))
+    node.deliver_sample("stop", node.keys.stop, Stop(t=1, reason="max_steps"))
+    searcher.run()
+    assert node.counts["rejected"] == 1
+    assert [r.t for r in node.sent_messages(node.keys.report(0), Report)] == [1]
 
 
 # ------------------------------------------------------------------ the target
