@@ -1,24 +1,22 @@
 """Routing neighbour coverage by zenoh key expressions: per-neighbour mailboxes or spatial tiles?
 
 usage: cd /work/main && .venv/bin/python experiments/routing.py [--scenarios 128x32 256x64] [--steps 100]
-       [--variants mailbox-peer mailbox-client tiles8-peer tiles16-peer] [--lookahead 8] [--json FILE]
+       [--variants mailbox-peer mailbox-client tiles8-peer ...] [--lookahead 8] [--json FILE]
 
-Only the message pattern of a step, no model: one zenoh router process and m searcher processes on loopback
-(peers linked by gossip, or clients). Searchers start on row 0 and random-walk (seeded, biased downwards);
-the neighbours of a searcher at step t are the others within Chebyshev R = 7 at t - 1. Each step a searcher
-publishes its coverage ({t, id, pos}, msgpack) and waits for the step-t coverage of all its neighbours; no
-central clock (positions are deterministic from the seed).
-- mailbox: j puts once per neighbour i on ``mts/v2/<run>/searcher/<j>/coverage/<i>``; i has one subscriber
-  ``searcher/*/coverage/<i>``. ``-client``: every session a client, all traffic through the router.
-- tilesS: j puts once on ``coverage/<tile_row>/<tile_col>/<j>`` (tiles of side S); i subscribes to each tile
-  within R + 1 of its position of t - 1 (+1: a neighbour may step out of the box before it publishes), for
-  the steps t .. t + lookahead: declared ahead, since a searcher may be steps ahead of a new neighbour.
-Measured after the warm-up: wall ms per step (step t ends when its last searcher has all its neighbours'
-coverage), coverage received per searcher per step and of those from non-neighbours, subscriber declares +
-undeclares per searcher per step, CPU ms per step of all our processes (searchers' ``process_time`` over the
-steps + the router's), the machine's busy CPU meanwhile (/proc/stat: other load shows here), and start-up
-(launch to all ready). A coverage missing 0.5 s after a searcher began to wait is fetched from its sender's
-history queryable ("recovered": a message lost to a subscription not yet known to its sender).
+The message pattern of a step, no model: a zenoh router process and m searcher processes (peers linked by
+gossip, or clients) on loopback. Searchers start on row 0 and random-walk (seeded, biased downwards); i's
+neighbours at step t are the searchers within Chebyshev R = 7 of it at t - 1. A searcher publishes its
+coverage ({t, id, pos}) and waits for the step-t coverage of all its neighbours; no central clock.
+- mailbox: j puts once per neighbour i on ``mts/v2/<run>/searcher/<j>/coverage/<i>``; i subscribes once to
+  ``searcher/*/coverage/<i>``. ``-client``: all sessions clients, all traffic through the router.
+- tilesS: j puts once on ``coverage/<tile_row>/<tile_col>/<j>`` (side S); i subscribes to each tile within
+  R + 1 (a neighbour moves before it publishes) of its positions of t - 1 .. t - 1 + lookahead (declared
+  ahead: a searcher can be steps ahead of a new neighbour, and would publish before i's subscriber reached it).
+Measures, after the warm-up: wall ms per step (step t ends when its last searcher has all its neighbours'),
+coverage received per searcher per step (and from non-neighbours), subscriber (un)declares per searcher per
+step, CPU ms per step of all our processes, the machine's busy CPU meanwhile (/proc/stat: shows other load)
+and start-up (launch to all ready). A coverage missing for 0.5 s is fetched from its sender's history
+queryable ("recovered": lost to a subscription its sender did not know yet).
 """
 
 from __future__ import annotations
@@ -28,25 +26,24 @@ import json
 import os
 import queue
 import socket
-import statistics
 import subprocess
 import sys
 import time
+from collections import Counter
 
 import msgpack
 import numpy as np
 
 R = 7
 STALL_S = 0.5
-READY_TIMEOUT_S = 300.0
+READY_TIMEOUT_S = 150.0
 HERE = os.path.dirname(os.path.abspath(__file__))
-COLUMNS = [("grid", "", ""), ("m", "", ""), ("variant", "", ""), ("ms/step median", "wall_ms_median", ".2f"),
-           ("mean", "wall_ms_mean", ".2f"), ("recv/searcher/step", "received_per_searcher_step", ".2f"),
-           ("from non-nbrs", "non_neighbour_per_searcher_step", ".2f"),
-           ("sub (un)declares/searcher/step", "sub_changes_per_searcher_step", ".3f"),
-           ("CPU ms/step", "cpu_ms_per_step", ".1f"), ("of which router", "router_cpu_ms_per_step", ".1f"),
-           ("machine busy ms/step", "machine_busy_ms_per_step", ".0f"), ("start-up s", "startup_s", ".1f"),
-           ("recovered", "recovered", "d")]
+VARIANTS = ["mailbox-peer", "mailbox-client", "tiles8-peer", "tiles16-peer", "tiles8-client", "tiles16-client"]
+COLUMNS = [("ms/step median", "wall_ms_median", ".2f"), ("mean", "wall_ms_mean", ".2f"),
+           ("recv/searcher/step", "received_per_searcher_step", ".2f"), ("from non-nbrs", "non_neighbour_per_searcher_step",
+           ".2f"), ("sub (un)declares/searcher/step", "sub_changes_per_searcher_step", ".3f"), ("CPU ms/step",
+           "cpu_ms_per_step", ".1f"), ("of which router", "router_cpu_ms_per_step", ".1f"), ("machine busy ms/step",
+           "machine_busy_ms_per_step", ".0f"), ("start-up s", "startup_s", ".1f"), ("recovered", "recovered", "d")]
 
 
 def positions(rows: int, m: int, steps: int, seed: int) -> np.ndarray:
@@ -118,6 +115,9 @@ def searcher(a) -> None:
     matched: set[int] = set()
     counts = {"received": 0, "non_neighbour": 0, "recovered": 0, "duplicates": 0}
 
+    def mesh() -> int:
+        return len(list(session.info.peers_zid()))
+
     def on_sample(s) -> None:  # zenoh thread: enqueue only
         q.put(("s", s.payload.to_bytes()))
 
@@ -162,7 +162,7 @@ def searcher(a) -> None:
                 counts["received"] += 1
                 counts["non_neighbour"] += j not in nbrs[t]
 
-    def pump(done, timeout_s: float, stalled=None) -> None:
+    def pump(done, timeout_s: float, stalled=None, what=lambda: "") -> None:
         give_up = time.monotonic() + timeout_s
         stall = time.monotonic() + STALL_S if stalled else give_up
         while not done():
@@ -170,7 +170,7 @@ def searcher(a) -> None:
                 handle(*q.get(timeout=max(min(stall, give_up) - time.monotonic(), 1e-4)))
             except queue.Empty:
                 if time.monotonic() > give_up:
-                    raise RuntimeError(f"searcher {i}: timed out") from None
+                    raise RuntimeError(f"timed out {what()}") from None
                 if stalled and time.monotonic() >= stall:
                     stalled()
                     stall = time.monotonic() + STALL_S
@@ -189,14 +189,14 @@ def searcher(a) -> None:
         listeners = [mailbox.declare_matching_listener(lambda st, k=k: q.put(("m", k)) if st.matching else None)
                      for k, mailbox in enumerate(mailboxes)]  # ready: a route to every mailbox (no polling)
         give_up = time.monotonic() + READY_TIMEOUT_S
-        while peer and len(list(session.info.peers_zid())) < m - 1 and time.monotonic() < give_up:
+        while peer and mesh() < m - 1 and time.monotonic() < give_up:
             time.sleep(0.02)  # ready: a direct link to every other peer (gossip has no event for it)
-        pump(lambda: len(matched) == len(mailboxes), READY_TIMEOUT_S)
+        pump(lambda: len(matched) == len(mailboxes), READY_TIMEOUT_S,
+             what=lambda: f"before ready: no route to {len(mailboxes) - len(matched)} mailboxes, mesh {mesh()}")
         for listener in listeners:
             listener.undeclare()
-        mesh = len(list(session.info.peers_zid()))
         handles.append(session.liveliness().declare_token(f"{root}/alive/ready/{i}"))
-        pump(lambda: len(seen["ready"]) == m, READY_TIMEOUT_S)
+        pump(lambda: len(seen["ready"]) == m, READY_TIMEOUT_S, what=lambda: "waiting for the others to be ready")
         ready_wall, finish, cpu0, changes, held = time.time(), [], 0.0, 0, 0
         for t in range(total):
             if t == a.warmup:
@@ -215,13 +215,13 @@ def searcher(a) -> None:
                     session.get(f"{root}/searcher/{j}/history/{t}", timeout=1.0,
                                 handler=lambda rep: q.put(("r", rep.ok.payload.to_bytes())) if rep.ok else None)
 
-            pump(lambda t=t: nbrs[t] <= got.get(t, set()), 60.0, recover)
+            pump(lambda t=t: nbrs[t] <= got.get(t, set()), 60.0, recover, lambda: "in a step")
             finish.append(time.time())
         cpu = time.process_time() - cpu0
         handles.append(session.liveliness().declare_token(f"{root}/alive/done/{i}"))
         pump(lambda: len(seen["done"]) == m, 60.0)  # still answering history queries meanwhile
         print(json.dumps({"id": i, "ready_wall": ready_wall, "finish": finish, "cpu_s": cpu, "changes": changes,
-                          "held": held, "mesh": mesh, **counts}), flush=True)
+                          "held": held, "mesh": mesh(), **counts}), flush=True)
     finally:
         session.close()
 
@@ -248,12 +248,12 @@ def run_variant(variant: str, rows: int, m: int, a) -> dict:
         for k in range(m):
             procs.append(subprocess.Popen([*base, "--role", "searcher", "--id", str(k)], stdout=subprocess.PIPE,
                                           text=True, cwd=os.path.dirname(HERE)))
-        results = []
-        for p in procs[1:]:
-            out, _ = p.communicate(timeout=READY_TIMEOUT_S + 60 * (a.steps + a.warmup))
-            if p.returncode != 0:
-                raise RuntimeError(f"a searcher exited with {p.returncode}")
-            results.append(json.loads(out.strip().splitlines()[-1]))
+        results = [json.loads((p.communicate(timeout=READY_TIMEOUT_S + 60 * (a.steps + a.warmup))[0].strip()
+                                or '{"error": "no output"}').splitlines()[-1]) for p in procs[1:]]
+        errors = Counter(r["error"] for r in results if "error" in r)
+        if errors:
+            raise RuntimeError(f"{sum(errors.values())} of {m} searchers failed: "
+                               + "; ".join(f"{n} x {e}" for e, n in errors.most_common(3)))
         out, _ = rt.communicate(timeout=30)
         rtr = json.loads(out.strip().splitlines()[-1])
     finally:
@@ -266,22 +266,23 @@ def run_variant(variant: str, rows: int, m: int, a) -> dict:
     ends = np.array([r["finish"] for r in results]).max(axis=0)  # step t ends when its last searcher is done
     step_ms = 1e3 * np.diff(ends[a.warmup - 1:])
     per = m * a.steps
+
+    def mean(key: str) -> float:  # per searcher per step
+        return sum(r[key] for r in results) / per
+
     return {
         "variant": variant, "grid": f"{rows}x{rows}", "m": m, "steps": a.steps, "warmup": a.warmup, "seed": a.seed,
         "lookahead": a.lookahead if variant.startswith("tiles") else None,
         "wall_ms_median": float(np.median(step_ms)), "wall_ms_mean": float(step_ms.mean()),
-        "received_per_searcher_step": sum(r["received"] for r in results) / per,
-        "non_neighbour_per_searcher_step": sum(r["non_neighbour"] for r in results) / per,
-        "sub_changes_per_searcher_step": sum(r["changes"] for r in results) / per,
-        "tiles_held_per_searcher": sum(r["held"] for r in results) / per,
+        "received_per_searcher_step": mean("received"), "non_neighbour_per_searcher_step": mean("non_neighbour"),
+        "sub_changes_per_searcher_step": mean("changes"), "tiles_held_per_searcher": mean("held"),
         "cpu_ms_per_step": 1e3 * (sum(r["cpu_s"] for r in results) / a.steps + rtr["router_cpu_s"] / total),
         "router_cpu_ms_per_step": 1e3 * rtr["router_cpu_s"] / total,
         "machine_busy_ms_per_step": 1e3 * rtr["machine_busy_s"] / total, "loadavg_1m_before": load,
         "startup_s": max(r["ready_wall"] for r in results) - launch,
         "recovered": sum(r["recovered"] for r in results), "duplicates": sum(r["duplicates"] for r in results),
         "mesh_min": min(r["mesh"] for r in results),
-        "neighbours_per_searcher_step": statistics.mean(
-            len(n) for k in range(m) for n in neighbours(walk, k)[a.warmup:]),
+        "neighbours_per_searcher_step": sum(len(n) for k in range(m) for n in neighbours(walk, k)[a.warmup:]) / per,
     }
 
 
@@ -289,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--role", choices=("main", "router", "searcher"), default="main")
     p.add_argument("--scenarios", nargs="+", default=["128x32", "256x64"], help="ROWSxM")
-    p.add_argument("--variants", nargs="+", default=["mailbox-peer", "mailbox-client", "tiles8-peer", "tiles16-peer"])
+    p.add_argument("--variants", nargs="+", default=VARIANTS, choices=VARIANTS)
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
@@ -299,7 +300,11 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument(f"--{name}", type=kind, default=kind(), help=argparse.SUPPRESS)  # the children's
     a = p.parse_args(argv)
     if a.role != "main":
-        (router if a.role == "router" else searcher)(a)
+        try:
+            (router if a.role == "router" else searcher)(a)
+        except RuntimeError as exc:
+            print(json.dumps({"id": a.id, "error": str(exc)}), flush=True)
+            return 1
         return 0
     rows_out = []
     for scenario in a.scenarios:
@@ -313,9 +318,9 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(row), file=sys.stderr, flush=True)
             with open(a.json, "w", encoding="utf-8") as f:
                 json.dump(rows_out, f, indent=1)
-    print("| " + " | ".join(head for head, _, _ in COLUMNS) + " |\n|" + "---|" * len(COLUMNS))
+    print("| grid | m | variant | " + " | ".join(head for head, _, _ in COLUMNS) + " |\n|" + "---|" * (3 + len(COLUMNS)))
     for r in rows_out:
-        cells = [r["error"]] if "error" in r else [format(r[key], fmt) for _, key, fmt in COLUMNS[3:]]
+        cells = [r["error"]] if "error" in r else [format(r[key], fmt) for _, key, fmt in COLUMNS]
         print("| " + " | ".join([r["grid"], str(r["m"]), r["variant"], *cells]) + " |")
     return 0
 

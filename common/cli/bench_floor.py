@@ -61,6 +61,7 @@ from common.model.geometry import coverage_cells, window
 from common.model.neighbours import neighbour_sets, radii_of
 from common.net.node import Liveliness, Node, Request, Sample
 from common.net.session import listen_locators, open_member_session, open_session
+from common.runtime.launcher import PEER_MESH_MAX
 
 READY_TIMEOUT_S = 120.0  # N + 2 processes start on a shared machine (34 of them for 128x128 m = 32)
 QUERY_TIMEOUT_S = 5.0
@@ -99,6 +100,8 @@ class Plan:
         policy = config["target_policy"]
         self.target_prior = self.prior if policy == "learned" else None
         self.target_positions = tuple((j, *self.start[j]) for j in self.ids) if policy == "max_distance" else ()
+        # the members' links as mts run makes them: peers in a mesh for a small team, else clients of the router
+        self.link = "client" if len(self.ids) + 1 > PEER_MESH_MAX else "auto"
         self.final_round = config["negotiation_rounds"]  # the round of a final coverage (the floor plays no intents)
         # known as of t - 1 at every t >= 1: the sets of step 1 are those of every later step
         self._sets = {0: self._neighbours(0), 1: self._neighbours(1)}
@@ -191,7 +194,7 @@ def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
     me = args.id
-    with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S) as session:
+    with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name=f"floor searcher {me}")
         node.subscribe(keys.belief(me), "belief")
         node.subscribe(keys.coverage_inbox(me), "coverage", remote_only=True)
@@ -247,7 +250,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 
 def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
-    with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S) as session:
+    with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name="floor target")
         node.subscribe(keys.target_belief, "belief")
         node.queryable(keys.sense, "sense")

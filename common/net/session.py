@@ -73,8 +73,11 @@ def _loopback_listen(endpoints: Iterable[str]) -> str | None:
     return f"tcp/{hosts.pop()}:0" if len(hosts) == 1 else None
 
 
+LINKS = ("auto", "client")  # a member's --link (common.runtime.launcher.PEER_MESH_MAX says when mts run picks client)
+
+
 def open_member_session(*, connect: list[str], listen: list[str], retry_s: float,
-                        secure: dict[str, Any] | None = None) -> zenoh.Session:
+                        secure: dict[str, Any] | None = None, link: str = "auto") -> zenoh.Session:
     """The session of a searcher or the target, connected to the server's router at ``connect``.
 
     With the router on this host (loopback ``connect``, no ``listen`` given) it is a
@@ -84,9 +87,9 @@ def open_member_session(*, connect: list[str], listen: list[str], retry_s: float
     router is not up yet: it links in the background (retried every 50 ms, like a
     client's ``open``), and the join retries meanwhile. Otherwise, and always in secure
     mode (``secure``: the role's TLS options; the router enforces the access rules only
-    on what passes through it), a client of the router.
+    on what passes through it), and with ``link = "client"``, a client of the router.
     """
-    local = None if listen or secure else _loopback_listen(connect)
+    local = None if listen or secure or link == "client" else _loopback_listen(connect)
     if local is None:
         return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s, options=secure)
     return open_session(mode="peer", connect=connect, listen=[local], peer_retry=True)
@@ -108,7 +111,8 @@ def open_member(args, *, role: str, node_id: int | None, retry_s: float) -> zeno
     (default :data:`DEFAULT_ENDPOINT`), ``--listen`` and ``--secure``."""
     args.connect = args.connect or [DEFAULT_ENDPOINT]
     secure = secure_args(args, role=role, node_id=node_id)
-    return open_member_session(connect=args.connect, listen=args.listen, retry_s=retry_s, secure=secure)
+    return open_member_session(connect=args.connect, listen=args.listen, retry_s=retry_s, secure=secure,
+                               link=args.link)
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:

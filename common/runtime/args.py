@@ -10,7 +10,7 @@ import argparse
 
 from common.contract import configfile
 from common.contract.rundir import RECORDING_ID_ENV
-from common.net.session import DEFAULT_ENDPOINT
+from common.net.session import DEFAULT_ENDPOINT, LINKS
 
 
 def add_config_args(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +28,7 @@ def resolve_config(args: argparse.Namespace) -> dict:
 
 
 def add_endpoint_args(parser, *, server: bool) -> None:
-    parser.add_argument("--run-id", default="default", help="run id: the key prefix is mts/v1/<run_id>/")
+    parser.add_argument("--run-id", default="default", help="run id: the key prefix is mts/v2/<run_id>/")
     if server:
         parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                             help=f"endpoint this router listens on (default {DEFAULT_ENDPOINT}; port 0: a free one)")
@@ -40,6 +40,10 @@ def add_endpoint_args(parser, *, server: bool) -> None:
         parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                             help="endpoints this role also listens on, as a client of the router (default: with "
                                  "the server on this host, a free loopback port, to link the roles directly)")
+        parser.add_argument("--link", choices=LINKS, default="auto",
+                            help="auto (default): with the server on this host, a zenoh peer linked directly to the "
+                                 "other roles; client: a client of the server's router only (mts run picks it for "
+                                 "a big team: a full mesh of peers costs more than the router's hop)")
         parser.add_argument("--wait-server-s", type=float, default=0.0, metavar="S",
                             help="when the server's liveliness token goes, wait up to S seconds for it to come "
                                  "back (a restarted server) before giving up (default 0: give up at once)")

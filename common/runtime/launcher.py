@@ -25,6 +25,12 @@ from common.contract.rundir import RECORDING_ID_ENV
 from common.errors import RunError
 from common.runtime.role import PARENT_ENV
 
+# Members on the server's host are zenoh peers that link to each other in a full mesh, and every link costs its
+# keep-alives: measured here (2 cores), an idle peer in a mesh of 33 uses 30 ms of CPU a second, a client of the
+# router 3 ms. Above this many members (searchers and the target) the roles are clients (--link client): the
+# router's hop costs less than the mesh (docs/ARCHITECTURE.md, "Topology").
+PEER_MESH_MAX = 8
+
 STOP_GRACE_S = 10.0
 
 
@@ -211,6 +217,8 @@ class Launcher:
             self._spawn(server, stdout=subprocess.PIPE)
             self._read(server)
             connect = ["--connect", _connectable(endpoint)]
+            if len(self.searcher_ids) + 1 > PEER_MESH_MAX:  # a big team: a star through the router, not a mesh
+                connect += ["--link", "client"]
             self._spawn(self._role("target", None, "target", connect))
             for sid in self.searcher_ids:
                 self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))
