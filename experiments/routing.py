@@ -1,7 +1,7 @@
 """Routing neighbour coverage by zenoh key expressions: per-neighbour mailboxes or spatial tiles?
 
 usage: cd /work/main && .venv/bin/python experiments/routing.py [--scenarios 128x32 256x64] [--steps 100]
-       [--variants mailbox-peer mailbox-client tiles8-peer ...] [--lookahead 8] [--json FILE]
+       [--variants mailbox-peer mailbox-client tiles8-peer ...] [--lookahead 8] [--repeats 3] [--json FILE]
 
 The message pattern of a step, no model: a zenoh router process and m searcher processes (peers linked by
 gossip, or clients) on loopback. Searchers start on row 0 and random-walk (seeded, biased downwards); i's
@@ -219,7 +219,8 @@ def searcher(a) -> None:
             finish.append(time.time())
         cpu = time.process_time() - cpu0
         handles.append(session.liveliness().declare_token(f"{root}/alive/done/{i}"))
-        pump(lambda: len(seen["done"]) == m, 60.0)  # still answering history queries meanwhile
+        pump(lambda: len(seen["done"]) == m, 60.0,  # still answering history queries meanwhile
+             what=lambda: f"waiting for the others to finish ({len(seen['done'])} of {m} done)")
         print(json.dumps({"id": i, "ready_wall": ready_wall, "finish": finish, "cpu_s": cpu, "changes": changes,
                           "held": held, "mesh": mesh(), **counts}), flush=True)
     finally:
@@ -294,6 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--warmup", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--lookahead", type=int, default=8, help="tiles: steps ahead a searcher declares its tiles")
     p.add_argument("--json", default=os.path.join(HERE, "routing-results.json"))
     for name, kind in (("port", int), ("id", int), ("m", int), ("rows", int), ("run", str), ("variant", str)):
@@ -307,17 +309,23 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         return 0
     rows_out = []
-    for scenario in a.scenarios:
+    for scenario in a.scenarios:  # each variant --repeats times, interleaved; a row holds the medians of its runs
         rows, m = (int(v) for v in scenario.split("x"))
-        for variant in a.variants:
-            try:
-                row = run_variant(variant, rows, m, a)
-            except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
-                row = {"variant": variant, "grid": f"{rows}x{rows}", "m": m, "error": str(exc)[:300]}
-            rows_out.append(row)
-            print(json.dumps(row), file=sys.stderr, flush=True)
-            with open(a.json, "w", encoding="utf-8") as f:
-                json.dump(rows_out, f, indent=1)
+        runs: dict[str, list[dict]] = {v: [] for v in a.variants}
+        for _ in range(a.repeats):
+            for variant in [v for v in a.variants if not runs[v] or "error" not in runs[v][0]]:
+                try:
+                    runs[variant].append(run_variant(variant, rows, m, a))
+                except (RuntimeError, subprocess.TimeoutExpired, ValueError) as exc:
+                    runs[variant].append({"variant": variant, "grid": f"{rows}x{rows}", "m": m, "error": str(exc)[:400]})
+                print(json.dumps(runs[variant][-1]), file=sys.stderr, flush=True)
+        for rs in runs.values():  # recovered, duplicates: the sums over the runs
+            ok = [r for r in rs if "error" not in r] or rs
+            rows_out.append({k: float(np.median([r[k] for r in ok])) if isinstance(v, float) else
+                             sum(r[k] for r in ok) if k in ("recovered", "duplicates") else v
+                             for k, v in ok[0].items()} | {"repeats": len(ok), "runs": rs})
+        with open(a.json, "w", encoding="utf-8") as f:
+            json.dump(rows_out, f, indent=1)
     print("| grid | m | variant | " + " | ".join(head for head, _, _ in COLUMNS) + " |\n|" + "---|" * (3 + len(COLUMNS)))
     for r in rows_out:
         cells = [r["error"]] if "error" in r else [format(r[key], fmt) for _, key, fmt in COLUMNS]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import queue
 import re
+import resource
 import sys
 import time
 import uuid
@@ -297,7 +298,8 @@ class Endpoint(ABC):
         if not path:
             return
         with open(path, "w", encoding="utf-8") as handle:
-            json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": self.step_cpu_s(), **extra}, handle)
+            json.dump({"name": self.name, "messages": self.counts, "step_cpu_s": self.step_cpu_s(),
+                       "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, **extra}, handle)
 
     # -------------------------------------------------------------- joining
     def join(self, *, role: str, node_id: int | None, timeout_s: float, patient: bool = False) -> JoinReply:
