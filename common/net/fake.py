@@ -5,7 +5,7 @@ A unit test builds a role's logic (``server.main.Server``, ``searcher.main.Searc
 sent::
 
     node = FakeNode(Keys("t"), name="target")
-    node.deliver_sample("belief", node.keys.belief, Belief(...))
+    node.deliver_sample("belief", node.keys.belief(0), Belief(...))
     target.handle(node.next_event(0))
     [truth] = node.sent_messages(node.keys.truth, Truth)
 
