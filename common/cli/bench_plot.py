@@ -59,6 +59,21 @@ def _annotate(ax, ms: list[int], values: list[float], fmt: str, colour: str, *, 
                     color=colour)
 
 
+def _lines(ax, rows: list[dict], key: str, kinds: tuple[str, ...], fmt: str, *, floor_labels: str,
+           run_labels: str = "right") -> list[int]:
+    """One line (points for the floor) of ``key`` against m per row kind, annotated; the m values drawn."""
+    drawn: list[int] = []
+    for kind in kinds:
+        ms, values = _series(rows, kind, key)
+        if not ms:
+            continue
+        label, colour, marker, style = STYLE[kind]
+        ax.plot(ms, values, marker=marker, ls=style, color=colour, lw=1.4, ms=5, label=label)
+        _annotate(ax, ms, values, fmt, colour, where=floor_labels if kind == "floor" else run_labels)
+        drawn += ms
+    return drawn
+
+
 def plot(rows: list[dict], path: Path, *, title: str | None = None) -> Path:
     """Draw the two panels of ``rows`` (the bench's row dicts) into the PNG ``path``; returns ``path``."""
     fig = Figure(figsize=(11.5, 4.6))
@@ -67,14 +82,7 @@ def plot(rows: list[dict], path: Path, *, title: str | None = None) -> Path:
     all_m: list[int] = []
     grids = {int(r["searchers"]): "x".join(map(str, r["grid"])) for r in rows if "grid" in r and "searchers" in r}
 
-    for kind in ("sim", "run", "floor"):
-        ms, values = _series(rows, kind, "ms_per_step")
-        if not ms:
-            continue
-        label, colour, marker, style = STYLE[kind]
-        left.plot(ms, values, marker=marker, ls=style, color=colour, lw=1.4, ms=5, label=label)
-        _annotate(left, ms, values, ".3g", colour, where="left" if kind == "floor" else "right")
-        all_m += ms
+    all_m += _lines(left, rows, "ms_per_step", ("sim", "run", "floor"), ".3g", floor_labels="left")
     left.set_yscale("log")
     left.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
     left.yaxis.set_minor_locator(NullLocator())
@@ -90,15 +98,8 @@ def plot(rows: list[dict], path: Path, *, title: str | None = None) -> Path:
     else:
         left.text(0.5, 0.5, "no sim, run or floor rows", ha="center", va="center", transform=left.transAxes)
 
-    right_m: list[int] = []
-    for kind in ("run", "floor"):
-        ms, values = _series(rows, kind, "received_per_searcher_per_step")
-        if not ms:
-            continue
-        label, colour, marker, style = STYLE[kind]
-        right.plot(ms, values, marker=marker, ls=style, color=colour, lw=1.4, ms=5, label=label)
-        _annotate(right, ms, values, ".1f", colour, where="below" if kind == "floor" else "right")
-        right_m += ms
+    right_m = _lines(right, rows, "received_per_searcher_per_step", ("run", "floor"), ".1f", floor_labels="below",
+                     run_labels="above")
     goal: dict[int, float] = {}
     for r in rows:
         if str(r.get("name", "")).startswith(("run-", "floor-")) and r.get("neighbours_per_searcher") is not None:
