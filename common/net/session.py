@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Iterable
 from typing import Any
@@ -113,6 +114,17 @@ def open_member(args, *, role: str, node_id: int | None, retry_s: float) -> zeno
     secure = secure_args(args, role=role, node_id=node_id)
     return open_member_session(connect=args.connect, listen=args.listen, retry_s=retry_s, secure=secure,
                                link=args.link)
+
+
+def close_session(session: zenoh.Session, *, name: str) -> None:
+    """Close ``session``. A close that times out (``close operation timed out``: zenoh #2675, seen here on a
+    machine loaded with 60 processes) is logged, not raised: the role's work is done by then, and its exit
+    code must say how the run went, not how the goodbye did."""
+    try:
+        session.close()
+    except zenoh.ZError as exc:
+        print(f"{name}: closing the zenoh session: {str(exc).splitlines()[0][:200] if str(exc) else 'failed'}",
+              file=sys.stderr, flush=True)
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:

@@ -47,7 +47,7 @@ from common.contract.rundir import RECORDING_ID_ENV, recording_id_for
 from common.errors import MtsError, RunError
 from common.net.faults import load_faults
 from common.net.node import Node
-from common.net.session import open_member, open_session
+from common.net.session import close_session, open_member, open_session
 from common.runtime.checkpoint import check_resume_args, read_checkpoint
 from common.runtime.warmup import warm_up
 
@@ -190,10 +190,9 @@ class RoleProcess:
         """The server's session: the run's zenoh router on ``--listen`` (its admin space on, for
         :func:`common.net.session.listen_locators`), with the message faults of ``--faults``."""
         args = self.args
-        session = self._stack.enter_context(open_session(
-            mode="router", listen=args.listen, connect=args.connect, adminspace=True, options=secure,
-            retry_s=retry_s,
-        ))
+        session = open_session(mode="router", listen=args.listen, connect=args.connect, adminspace=True,
+                               options=secure, retry_s=retry_s)
+        self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
         self.node = Node(session, self.keys, name=self.name,
                          faults=load_faults(args.faults, seed=config["seed"], name=self.name))
         return self.node
@@ -205,8 +204,8 @@ class RoleProcess:
         Resuming, a refusal is retried until ``timeout_s``: the server refuses the id as
         taken until it has seen the killed process go."""
         args = self.args
-        session = self._stack.enter_context(
-            open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s))
+        session = open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s)
+        self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
         self.node = Node(session, self.keys, name=self.name)
         self.node.wait_server_s = args.wait_server_s
         reply = self.node.join(role=self.role, node_id=self.node_id, timeout_s=timeout_s,
