@@ -90,10 +90,18 @@ def open_member_session(*, connect: list[str], listen: list[str], retry_s: float
     mode (``secure``: the role's TLS options; the router enforces the access rules only
     on what passes through it), and with ``link = "client"``, a client of the router.
     """
-    local = None if listen or secure or link == "client" else _loopback_listen(connect)
+    local = None if member_mode(connect=connect, listen=listen, secure=bool(secure), link=link) == "client" \
+        else _loopback_listen(connect)
     if local is None:
         return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s, options=secure)
     return open_session(mode="peer", connect=connect, listen=[local], peer_retry=True)
+
+
+def member_mode(*, connect: list[str], listen: list[str], secure: bool, link: str) -> str:
+    """``peer`` or ``client``: the zenoh mode :func:`open_member_session` opens a member's session in."""
+    if listen or secure or link == "client" or _loopback_listen(connect) is None:
+        return "client"
+    return "peer"
 
 
 def secure_args(args, *, role: str, node_id: int | None = None) -> dict[str, Any] | None:

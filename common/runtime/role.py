@@ -47,7 +47,7 @@ from common.contract.rundir import RECORDING_ID_ENV, recording_id_for
 from common.errors import MtsError, RunError
 from common.net.faults import load_faults
 from common.net.node import Node
-from common.net.session import close_session, open_member, open_session
+from common.net.session import close_session, member_mode, open_member, open_session
 from common.runtime.checkpoint import check_resume_args, read_checkpoint
 from common.runtime.warmup import warm_up
 
@@ -206,6 +206,8 @@ class RoleProcess:
         args = self.args
         session = open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s)
         self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
+        self.stats["zenoh_mode"] = member_mode(connect=args.connect, listen=args.listen, secure=bool(args.secure),
+                                               link=args.link)
         self.node = Node(session, self.keys, name=self.name)
         self.node.wait_server_s = args.wait_server_s
         reply = self.node.join(role=self.role, node_id=self.node_id, timeout_s=timeout_s,

@@ -11,6 +11,7 @@ from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
 from common.model.neighbours import radii_of
+from common.runtime.launcher import PEER_MESH_MAX
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, mts, set_args
 
@@ -84,5 +85,8 @@ def test_run_matches_sim(case, tmp_path):
     rows, cols = header["config"]["grid"]
     window_bytes = 8 * min(rows, 2 * window_radius + 1) * min(cols, 2 * window_radius + 1)
     for path in (tmp_path / "run" / "logs").glob("searcher-*.stats.json"):
-        counts = json.loads(path.read_text())["messages"]
+        stats = json.loads(path.read_text())
+        counts = stats["messages"]
         assert counts["bytes_received"] <= len(steps) * window_bytes + 200 * counts["received"], path.name
+        # a small team links as a mesh of peers, a big one (more than 8 members) as clients of the router
+        assert stats["zenoh_mode"] == ("client" if len(ids) + 1 > PEER_MESH_MAX else "peer"), path.name
