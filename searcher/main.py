@@ -249,8 +249,7 @@ class Searcher:
 
     def publish_coverage(self, to_ids, coverage: Coverage) -> None:
         """``coverage`` into the mailbox of each of ``to_ids`` (its neighbours)."""
-        for j in to_ids:
-            self.node.publish(self.keys.coverage(self.id, j), coverage, channel="coverage")
+        self.node.publish_to([self.keys.coverage(self.id, j) for j in to_ids], coverage, channel="coverage")
 
     def propose(self, intent: dict):
         """``model.propose``, timed (``mts bench`` reports the decision time over processes)."""

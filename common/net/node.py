@@ -199,15 +199,20 @@ class Endpoint(ABC):
     # -------------------------------------------------------------- sending
     def publish(self, key: str, message: Message, *, channel: str | None = None) -> None:
         """Publish ``message`` on ``key``, through the fault layer of ``channel`` (if any)."""
+        self.publish_to((key,), message, channel=channel)
+
+    def publish_to(self, keys, message: Message, *, channel: str | None = None) -> None:
+        """Publish ``message`` on each of ``keys`` (encoded once; each a message of its own to the fault layer)."""
         payload = message.to_msgpack()
-        if self.faults is None or channel is None:
-            self._send(key, payload)
-            return
-        delays = self.faults.plan(channel)
-        if not delays:
-            self.counts["dropped"] += 1
-        for delay_s in delays:
-            self.faults.later(delay_s, lambda: self._send(key, payload))
+        for key in keys:
+            if self.faults is None or channel is None:
+                self._send(key, payload)
+                continue
+            delays = self.faults.plan(channel)
+            if not delays:
+                self.counts["dropped"] += 1
+            for delay_s in delays:
+                self.faults.later(delay_s, lambda key=key: self._send(key, payload))
 
     def _send(self, key: str, payload: bytes) -> None:
         self._put(key, payload)
