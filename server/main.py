@@ -1,13 +1,14 @@
 """The server process: membership by liveliness, the step loop, fusion, prediction, detection, trace.
 
 A thin shell around :class:`common.model.agents.ServerModel`. It is the zenoh router
-of the run. Per step ``t``: broadcast ``b(t)`` (with the members it waits for
-and their last known positions), collect the reports of the live members for
+of the run. Per step ``t``: send ``b(t)`` (protocol v2, :meth:`Server.broadcast`: each
+member searcher its window of the belief and its neighbours, the target what its
+policy reads), collect the reports of the live members for
 ``t`` until all are in or the deadline passes (a member whose liveliness token
 goes is no longer waited for), collect the target's truth, then call
 ``ServerModel.step`` exactly as :mod:`common.model.sim` does (reports in id order; a
 missing report is missing evidence, ``obs: null``, at the last known position),
-broadcast ``b(t+1)`` and only then write the trace line (and, with ``--record
+send ``b(t+1)`` and only then write the trace line (and, with ``--record
 DIR``, log the step to its part of the run's Rerun recording, flushed), so the
 searchers decide while the line is serialised and the step logged.
 
