@@ -96,8 +96,7 @@ class Searcher:
         self.unneeded: set[tuple[int, int]] = set()
         self.beliefs: dict[int, Belief] = {}
         self.peers_gone: set[int] = set()  # peers whose token went (not waited for, unless it comes back)
-        self.prev_send_to: tuple[int, ...] = ()  # whom it sent the coverage of its last step to (they send theirs)
-        self.send_to: dict[int, tuple[int, ...]] = {}  # ... of the steps of sent_reports, by step
+        self.send_to: dict[int, tuple[int, ...]] = {}  # whom it sent its coverage of a recent step to, by step
         self.t = -1
         self.stop: Stop | None = None
         self.sent_reports: dict[int, Report] = {}  # the last KEEP_REPORTS steps' reports, by step
@@ -277,11 +276,12 @@ class Searcher:
             # where a peer's final coverage of t - 1 is missing: the server's last known position (its report
             # of t - 1, the same position, unless that was lost too)
             fallback = {j: (r, c) for j, r, c in belief.peers}
-            # waited for: the peers it told at t - 1 to send their coverage here (they were members with this
-            # searcher); one that joined again sent no final coverage of t - 1, and a searcher just resumed
-            # has no step t - 1 (prev_send_to empty)
-            self.unneeded = {(t - 1, j) for j in self.prev_send_to if j not in fallback}
-            prev = self.wait_coverage(t - 1, K, peers, fallback, deadline, wait_for=self.prev_send_to)
+            # waited for: the peers it sent its coverage of t - 1 to (the relation is symmetric: they send it
+            # theirs); one that joined again sent no final coverage of t - 1, and a searcher just resumed did
+            # no step t - 1 (no send_to of it)
+            told = self.send_to.get(t - 1, ())
+            self.unneeded = {(t - 1, j) for j in told if j not in fallback}
+            prev = self.wait_coverage(t - 1, K, peers, fallback, deadline, wait_for=told)
             model.begin_step(prior=belief.prior, pi=belief.pi, others_prev=prev, origin=belief.origin)
             intent = prev
             for rnd in range(K + 1):
@@ -290,7 +290,6 @@ class Searcher:
                     self.publish_coverage(peers, Coverage(t=t, id=self.id, round=rnd, pos=mine))
                     intent = self.wait_coverage(t, rnd, peers, intent, deadline)
             model.commit(mine)
-        self.prev_send_to = belief.send_to
         position = model.position
         cells = model.coverage()
         presence = self.sense(t, cells, deadline)

@@ -107,9 +107,9 @@ def _overrides(name: str, steps: int) -> list[str]:
     return [f"grid=[{side},{side}]", f"searchers.count={searchers}", f"max_steps={steps}", NO_DETECTION, *extra]
 
 
-def sim_row_of(name: str) -> str:
-    """The sim row of the same grid and team as a run or floor row (``run-32x32-m8`` -> ``sim-32x32-m8``)."""
-    return "sim-" + name.split("-", 1)[1]
+def sim_row_of(name: str, mode: str = "sim") -> str:
+    """The row of ``mode`` of the same grid and team as ``name`` (``run-32x32-m8`` -> ``sim-32x32-m8``)."""
+    return f"{mode}-{name.split('-', 1)[1]}"
 
 
 def _per_searcher(roles: list[dict], steps: int) -> dict:
@@ -355,7 +355,7 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
                     f"between processes (its decisions: {row['decision_ms_per_searcher']:.3f} ms per searcher, of which "
                     f"{row['decision_cpu_ms_per_searcher']:.3f} ms on a CPU); its processes kept "
                     f"{row['cpu_ms_per_step'] / (row['ms_per_step'] * cpus):.0%} of the {cpus} CPUs busy")
-            floor = by_name.get("floor-" + name.split("-", 1)[1])
+            floor = by_name.get(sim_row_of(name, "floor"))
             if floor is not None:
                 row["overhead_vs_floor"] = row["ms_per_step"] / floor["ms_per_step"]
                 text += (f"; mts run / protocol floor: {row['overhead_vs_floor']:.2f} (mts run adds "
@@ -428,14 +428,14 @@ def main(args: argparse.Namespace) -> int:
           f"messages and payload kB each searcher process took in per step)")
     if args.json:
         write_json(Path(args.json), rows)
-    png = getattr(args, "png", None) or (str(Path(args.json).with_suffix(".png")) if args.json else None)
+    png = args.png or (str(Path(args.json).with_suffix(".png")) if args.json else None)
     if png:
         from common.cli.bench_plot import plot
 
         print(f"figure: {plot(rows, Path(png))}")
     if failed:
         print(f"mts bench: {len(failed)} row(s) failed: {', '.join(failed)}", file=sys.stderr)
-        return 2
+        return 1  # a run failure, as the roles' exit codes say (2 is bad input)
     return 0
 
 

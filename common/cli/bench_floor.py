@@ -61,7 +61,7 @@ from common.model.geometry import coverage_cells, window
 from common.model.neighbours import neighbour_sets, radii_of
 from common.net.node import Liveliness, Node, Request, Sample
 from common.net.session import listen_locators, open_member_session, open_session
-from common.runtime.launcher import PEER_MESH_MAX
+from common.runtime.launcher import member_link
 
 READY_TIMEOUT_S = 120.0  # N + 2 processes start on a shared machine (34 of them for 128x128 m = 32)
 QUERY_TIMEOUT_S = 5.0
@@ -101,7 +101,7 @@ class Plan:
         self.target_prior = self.prior if policy == "learned" else None
         self.target_positions = tuple((j, *self.start[j]) for j in self.ids) if policy == "max_distance" else ()
         # the members' links as mts run makes them: peers in a mesh for a small team, else clients of the router
-        self.link = "client" if len(self.ids) + 1 > PEER_MESH_MAX else "auto"
+        self.link = member_link(len(self.ids))
         self.final_round = config["negotiation_rounds"]  # the round of a final coverage (the floor plays no intents)
         # known as of t - 1 at every t >= 1: the sets of step 1 are those of every later step
         self._sets = {0: self._neighbours(0), 1: self._neighbours(1)}
@@ -243,8 +243,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
             node.received()
             node.publish(keys.report(me), Report(t=t, id=me, pos=pos, bits=(0,) * len(cells)))
             final = Coverage(t=t, id=me, round=plan.final_round, pos=pos)
-            for j in plan.send_to(me, t):
-                node.publish(keys.coverage(me, j), final)
+            node.publish_to([keys.coverage(me, j) for j in plan.send_to(me, t)], final)
             coverage = {c for c in coverage if c[0] >= t - 1}
         return {"role": "searcher", "id": me, "steps": steps, "cpu_s": node.step_cpu_s(), **node.counts}
 

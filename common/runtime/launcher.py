@@ -31,6 +31,11 @@ from common.runtime.role import PARENT_ENV
 # router's hop costs less than the mesh (docs/ARCHITECTURE.md, "Topology").
 PEER_MESH_MAX = 8
 
+
+def member_link(searchers: int) -> str:
+    """The ``--link`` of a run's members: ``auto`` (peers, on the server's host) for a small team, else ``client``."""
+    return "client" if searchers + 1 > PEER_MESH_MAX else "auto"
+
 STOP_GRACE_S = 10.0
 
 
@@ -216,9 +221,7 @@ class Launcher:
             ])
             self._spawn(server, stdout=subprocess.PIPE)
             self._read(server)
-            connect = ["--connect", _connectable(endpoint)]
-            if len(self.searcher_ids) + 1 > PEER_MESH_MAX:  # a big team: a star through the router, not a mesh
-                connect += ["--link", "client"]
+            connect = ["--connect", _connectable(endpoint), "--link", member_link(len(self.searcher_ids))]
             self._spawn(self._role("target", None, "target", connect))
             for sid in self.searcher_ids:
                 self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))

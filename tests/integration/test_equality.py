@@ -11,7 +11,7 @@ from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
 from common.model.neighbours import radii_of
-from common.runtime.launcher import PEER_MESH_MAX
+from common.runtime.launcher import PEER_MESH_MAX, member_link
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, mts, set_args
 
@@ -90,3 +90,4 @@ def test_run_matches_sim(case, tmp_path):
         assert counts["bytes_received"] <= len(steps) * window_bytes + 200 * counts["received"], path.name
         # a small team links as a mesh of peers, a big one (more than 8 members) as clients of the router
         assert stats["zenoh_mode"] == ("client" if len(ids) + 1 > PEER_MESH_MAX else "peer"), path.name
+        assert member_link(len(ids)) == ("client" if stats["zenoh_mode"] == "client" else "auto")

@@ -45,7 +45,7 @@ def test_unknown_row_is_a_one_line_error():
 def test_run_row_is_skipped_with_the_reason_when_mts_run_is_missing(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(bench, "run_available", lambda: (False, "`mts run` is not registered"))
     out = tmp_path / "bench.json"
-    args = argparse.Namespace(quick=True, json=str(out), only=["run-10x10-m3"], steps=None, repeat=1)
+    args = argparse.Namespace(quick=True, json=str(out), png=None, only=["run-10x10-m3"], steps=None, repeat=1)
     assert bench.main(args) == 0
     assert "run row skipped: `mts run` is not registered" in capsys.readouterr().out
     assert json.loads(out.read_text(encoding="utf-8")) == []
@@ -277,7 +277,7 @@ def test_a_failed_row_is_a_note_and_the_others_are_still_reported(tmp_path, monk
     out = tmp_path / "bench.json"
     args = argparse.Namespace(quick=False, json=str(out), png=None, steps=3, repeat=1,
                               only=["sim-256x256-m64", "run-256x256-m64", "sim-128x128-m32", "run-128x128-m32"])
-    assert bench.main(args) == 2
+    assert bench.main(args) == 1  # a run failure (2 is bad input)
     captured = capsys.readouterr()
     assert "bench row run-256x256-m64 failed (exit 2): no target joined (no measurement of it)" in captured.out
     assert "run-128x128-m32" in captured.out and "1 row(s) failed: run-256x256-m64" in captured.err
