@@ -88,7 +88,7 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="the performance suite", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true",
-                        help=f"fewer steps per row, without {' and '.join(FULL_ONLY)} (about 3 minutes in all)")
+                        help=f"fewer steps per row, without {' and '.join(FULL_ONLY)}")
     parser.add_argument("--json", metavar="FILE", help="also write the rows as a JSON list (and their figure beside "
                                                          "it, FILE with .png, unless --png says where)")
     parser.add_argument("--png", metavar="FILE", help="draw the rows (ms per step and messages taken in per searcher "
