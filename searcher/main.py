@@ -37,6 +37,7 @@ import argparse
 import time
 
 from common.contract.messages import (
+    Ask,
     Belief,
     Coverage,
     Report,
@@ -54,14 +55,15 @@ from common.model.agents import SearcherModel, geometry_of, initial_positions
 from common.model.config import DEFAULTS
 from common.model.neighbours import radii_of
 from common.model.rng import streams
-from common.net.node import Endpoint, Event, Liveliness, Sample
+from common.net.node import Endpoint, Event, Liveliness, Request, Sample
+from common.net.recovery import MAX_ASK_GAP_S, Asks, Patience
 from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
 
 SEARCHER_CHECKPOINT = {"t": int, "model": dict, "last_final": dict}
 KEEP_REPORTS = 2  # a restarted server may do the step before the current one again
-SENSE_RETRY_S = 0.02  # no target answers the sense query (one is restarting): ask again after this
+SENSE_RETRY_S = 0.02  # without network.recover: no answer to the sense query (lost, or no target): ask again after this
 # One attempt of a sense query waits at most this long: a query that the target took with it when it was
 # killed times out and is asked again (a restarted target answers it from its checkpointed truth), instead
 # of waiting out the whole step's deadline and losing the report.
@@ -100,7 +102,14 @@ class Searcher:
         self.t = -1
         self.stop: Stop | None = None
         self.sent_reports: dict[int, Report] = {}  # the last KEEP_REPORTS steps' reports, by step
+        self.sent_coverage: dict[tuple[int, int], bytes] = {}  # (t, round) -> the coverage it put, recent steps
         self.decision_s = self.decision_cpu_s = 0.0  # time in model.propose (wall, this thread's CPU)
+        net = config["network"]
+        self.recover, self.recover_s = net["recover"], net["recover_ms"] / 1000.0
+        self.belief_patience = Patience(recover_s=self.recover_s)  # how long its beliefs usually take
+        self.coverage_patience = Patience(recover_s=self.recover_s)  # ... and its neighbours' coverage
+        self.asks: Asks | None = None  # the recovery asks of the coverage it waits for now
+        self.belief_asks: Asks | None = None  # ... of the belief it waits for now (of step self.t + 1)
         self.checkpoint = checkpoint
         if resume is not None:
             with restoring(checkpoint):
@@ -114,23 +123,29 @@ class Searcher:
     # ------------------------------------------------------------ events
     def handle(self, event: Event) -> None:
         match event:
-            case Sample(topic="coverage", key=key, payload=payload):
-                self.on_coverage(key, payload)
-            case Sample(topic="belief", payload=payload):
-                self.on_belief(payload)
+            case Sample(topic="coverage", key=key, payload=payload, recovered=recovered):
+                self.on_coverage(key, payload, recovered=recovered)
+            case Sample(topic="belief", payload=payload, recovered=recovered):
+                self.on_belief(payload, recovered=recovered)
+            case Request(topic="ask_report"):
+                self.on_ask_report(event)
+            case Request(topic="ask_coverage"):
+                self.on_ask_coverage(event)
             case Liveliness():
                 self.on_alive(event)
             case Sample(topic="stop", payload=payload):
                 self.on_stop(payload)
 
-    def on_belief(self, payload: bytes) -> None:
+    def on_belief(self, payload: bytes, *, recovered: bool = False) -> None:
         node = self.node
         msg = node.accept(lambda: check_belief(
             Belief.from_msgpack(payload), shape=self.geo.shape, target_mobility=self.geo.target_mobility, ids=self.ids,
             searcher_id=self.id))
         if msg is None:
             return
-        if msg.t <= self.t or msg.t in self.beliefs:
+        if (msg.t <= self.t or msg.t in self.beliefs) and recovered:
+            node.duplicate()  # the answer to an ask that the broadcast itself overtook
+        elif msg.t <= self.t or msg.t in self.beliefs:
             # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
             # or a restarted server does that step again
             sent = self.sent_reports.get(msg.t)
@@ -147,8 +162,10 @@ class Searcher:
                 node.duplicate()
         else:
             self.beliefs[msg.t] = msg
+            if recovered:
+                node.recovered()
 
-    def on_coverage(self, key: str, payload: bytes) -> None:
+    def on_coverage(self, key: str, payload: bytes, *, recovered: bool = False) -> None:
         node = self.node
         node.received()
         try:
@@ -186,6 +203,49 @@ class Searcher:
         self.buffer[slot] = msg.pos
         if msg.round == self.K and msg.t > self.last_final[msg.id][0]:
             self.last_final[msg.id] = (msg.t, msg.pos)
+        if recovered:
+            node.recovered()
+        now = time.monotonic()
+        if self.asks is not None:
+            self.asks.arrived(slot, now)
+        if self.belief_asks is not None and msg.t > self.t:  # a neighbour decided step t: b(t) is out
+            self.belief_asks.hurry(self.t + 1, now)
+
+    def on_ask_report(self, event: Request) -> None:
+        """The server asks again for the report of step ``t`` (recovery): the cached one, or none yet."""
+        ask = self._ask_of(event)
+        if ask is None:
+            return
+        report = self.sent_reports.get(ask.t)
+        if report is None:
+            self.node.no_reply(event.query)
+            if self.belief_asks is not None and ask.t > self.t:  # the server is at step t: b(t) is out
+                self.belief_asks.hurry(self.t + 1, time.monotonic())
+        else:
+            self.node.reply(event.query, self.keys.report(self.id), report, channel="report")
+
+    def on_ask_coverage(self, event: Request) -> None:
+        """A neighbour asks again for the coverage ``(t, round)`` it waits for (recovery)."""
+        ask = self._ask_of(event)
+        if ask is None:
+            return
+        try:
+            from_id, to_id = self.keys.parse_coverage(event.key)
+        except DecodeError as exc:
+            self.node.reject(str(exc))
+            self.node.reply_error(event.query, str(exc))
+            return
+        payload = self.sent_coverage.get((ask.t, ask.round))
+        if payload is None or from_id != self.id or to_id == self.id:
+            self.node.no_reply(event.query)
+        else:
+            self.node.reply(event.query, event.key, payload, channel="coverage")
+
+    def _ask_of(self, event: Request) -> Ask | None:
+        ask = self.node.accept(lambda: Ask.from_msgpack(event.payload))
+        if ask is None:
+            self.node.reply_error(event.query, "not an ask message")
+        return ask
 
     def on_alive(self, event: Liveliness) -> None:
         change = self.node.member_liveliness(event)
@@ -206,17 +266,33 @@ class Searcher:
     def wait_coverage(self, t: int, rnd: int, peers: list[int], fallback: dict, deadline: float, *,
                       wait_for=None) -> dict:
         """The peers' coverage ``(t, rnd)``: waits until each is in (each of ``wait_for``, if given), its
-        sender gone, or the deadline; a peer's ``fallback`` where its coverage is missing."""
+        sender gone, or the deadline; a peer's ``fallback`` where its coverage is missing. With
+        ``network.recover``, one that is late by the usual wait is asked for again (:mod:`common.net.recovery`)."""
         waited = peers if wait_for is None else [j for j in peers if j in wait_for]
-        while True:
-            missing = [j for j in waited if (t, rnd, j) not in self.buffer and j not in self.peers_gone]
-            if not missing:
-                break
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                self.node.log(f"step {t} round {rnd}: no coverage from {missing} by the deadline")
-                break
-            self.pump(remaining)
+        slots = [(t, rnd, j) for j in waited]
+        if self.recover:
+            for _ in range(sum(s in self.buffer for s in slots)):  # in before the wait began: a wait of 0
+                self.coverage_patience.sample(0.0)
+            self.asks = Asks(self.coverage_patience, [s for s in slots if s not in self.buffer], now=time.monotonic())
+        try:
+            while True:
+                missing = [s for s in slots if s not in self.buffer and s[2] not in self.peers_gone]
+                if not missing:
+                    break
+                now = time.monotonic()
+                remaining = deadline - now
+                if remaining <= 0:
+                    self.node.log(f"step {t} round {rnd}: no coverage from {[s[2] for s in missing]} by the deadline")
+                    break
+                if self.asks is not None:
+                    for _, _, j in self.asks.due(missing, now):
+                        self.node.ask(self.keys.coverage(j, self.id), Ask(t=t, round=rnd), topic="coverage",
+                                      channel="coverage")
+                    wake_s = self.asks.wake_s(missing, now)
+                    remaining = remaining if wake_s is None else min(remaining, wake_s)
+                self.pump(remaining)
+        finally:
+            self.asks = None
         self.need_seq = self._seq(t, rnd) + 1
         return {j: self.buffer.get((t, rnd, j), fallback[j]) for j in peers}
 
@@ -229,6 +305,7 @@ class Searcher:
         answer or a refusal ends it."""
         query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells))
         errors: list[str] = []
+        retry_s = self.recover_s if self.recover else SENSE_RETRY_S  # with recovery: doubling, as an ask's
         while (remaining := deadline - time.monotonic()) > 0:
             oks, errors = self.node.query(self.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
@@ -242,13 +319,16 @@ class Searcher:
                 return list(reply.presence)
             if oks or any(e != "Timeout" for e in errors):  # an invalid answer or a refusal: asking again won't help
                 break
-            self.pump(min(SENSE_RETRY_S, max(deadline - time.monotonic(), 0.0)))
+            self.pump(min(retry_s, max(deadline - time.monotonic(), 0.0)))
+            if self.recover:
+                retry_s = min(2.0 * retry_s, MAX_ASK_GAP_S)
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
         return None
 
     def publish_coverage(self, to_ids, coverage: Coverage) -> None:
-        """``coverage`` into the mailbox of each of ``to_ids`` (its neighbours)."""
-        self.node.publish_to([self.keys.coverage(self.id, j) for j in to_ids], coverage, channel="coverage")
+        """``coverage`` into the mailbox of each of ``to_ids`` (its neighbours), kept to answer recovery asks."""
+        payload = self.sent_coverage[(coverage.t, coverage.round)] = coverage.to_msgpack()
+        self.node.publish_to([self.keys.coverage(self.id, j) for j in to_ids], payload, channel="coverage")
 
     def propose(self, intent: dict):
         """``model.propose``, timed (``mts bench`` reports the decision time over processes)."""
@@ -304,6 +384,8 @@ class Searcher:
         self.publish_coverage(belief.send_to, Coverage(t=t, id=self.id, round=K, pos=position))
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
+        for sent in [s for s in self.sent_coverage if s[0] <= t - KEEP_REPORTS]:
+            del self.sent_coverage[sent]
         return True
 
     def record(self, t: int, previous: tuple[int, int], values_before) -> None:
@@ -327,11 +409,29 @@ class Searcher:
             "last_final": {str(j): [tj, *pos] for j, (tj, pos) in self.last_final.items()},
         })
 
+    def wait_belief(self) -> None:
+        """Until a belief is in; with ``network.recover``, one that is late by the usual wait (or whose step a
+        neighbour's coverage shows is out) is asked for again (:mod:`common.net.recovery`)."""
+        want = self.t + 1
+        if not self.recover:
+            while not self.beliefs:
+                self.pump(None)
+            return
+        asks = self.belief_asks = Asks(self.belief_patience, [want], now=time.monotonic())
+        try:
+            while not self.beliefs:
+                now = time.monotonic()
+                if asks.due([want], now):
+                    self.node.ask(self.keys.belief(self.id), Ask(t=want), topic="belief", channel="belief")
+                self.pump(asks.wake_s([want], now))
+            asks.arrived(want, time.monotonic())
+        finally:
+            self.belief_asks = None
+
     def run(self) -> None:
         try:
             while True:
-                while not self.beliefs:
-                    self.pump(None)
+                self.wait_belief()
                 t = min(self.beliefs)
                 previous, values_before = self.model.position, self.model.last_values
                 stepped = self.step(self.beliefs.pop(t))
@@ -375,6 +475,8 @@ def _search(args: argparse.Namespace) -> int:
         node.subscribe(keys.belief(reply.id), "belief")
         node.subscribe(keys.coverage_inbox(reply.id), "coverage", remote_only=True)
         node.subscribe(keys.stop, "stop")
+        node.queryable(keys.report(reply.id), "ask_report")
+        node.queryable(keys.coverage_outbox(reply.id), "ask_coverage")
         node.watch_alive()
         # ready only once the target's presence answers are reachable (else step 0 loses its reports)
         if not node.wait_queryable(keys.sense, timeout_s=timeout_s):

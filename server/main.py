@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from common.contract.messages import (
+    Ask,
     Belief,
     JoinReply,
     JoinRequest,
@@ -55,6 +56,7 @@ from common.model.neighbours import neighbour_sets, radii_of
 from common.model.records import end_record, header_record
 from common.model.target_learning import TargetValue
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
+from common.net.recovery import Asks, Patience
 from common.net.session import DEFAULT_ENDPOINT, listen_locators, secure_args
 from common.runtime.args import add_config_args, add_endpoint_args, add_record_args, resolve_config
 from common.runtime.checkpoint import add_checkpoint_args, config_hash, restoring, write_checkpoint
@@ -82,6 +84,11 @@ class Server:
         self.ids = [s["id"] for s in config["searchers"]]
         self.sensors = {s["id"]: (s["pd"], s["pf"]) for s in config["searchers"]}
         self.deadline_s = config["network"]["deadline_ms"] / 1000.0
+        self.recover = config["network"]["recover"]  # ask the members for their missing reports
+        self.report_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
+        self.asks: Asks | None = None  # the recovery asks of the reports of step asks_step
+        self.asks_step = -1
+        self.beliefs_sent: dict[int | None, tuple[int, bytes]] = {}  # the last broadcast, by member (None: target)
         self.decision_radius, self.belief_radius = radii_of(config)
         self.alive: set[int] = set()
         self.lost: set[int] = set()
@@ -113,16 +120,18 @@ class Server:
     # ------------------------------------------------------------ events
     def handle(self, event: Event) -> None:
         match event:
-            case Sample(topic="report", key=key, payload=payload):
-                self.on_report(key, payload)
+            case Sample(topic="report", key=key, payload=payload, recovered=recovered):
+                self.on_report(key, payload, recovered=recovered)
             case Sample(topic="truth", payload=payload):
                 self.on_truth(payload)
             case Liveliness():
                 self.on_alive(event)
             case Request(topic="join"):
                 self.on_join(event)
+            case Request(topic="ask_belief"):
+                self.on_ask_belief(event)
 
-    def on_report(self, key: str, payload: bytes) -> None:
+    def on_report(self, key: str, payload: bytes, *, recovered: bool = False) -> None:
         node = self.node
         node.received()
         try:
@@ -148,6 +157,28 @@ class Server:
             node.duplicate()
             return
         self.reports[msg.id] = msg
+        if recovered:
+            node.recovered()
+        if self.asks is not None:
+            self.asks.arrived(msg.id, time.monotonic())
+
+    def on_ask_belief(self, event: Request) -> None:
+        """A member asks again for its message of ``b(t)`` (recovery): the last one sent to it, if it is of
+        step ``t`` or later; no answer while there is none (the server is still collecting ``t - 1``)."""
+        node = self.node
+        node.received()
+        try:
+            ask = Ask.from_msgpack(event.payload)
+            who = self.keys.parse_belief(event.key)
+        except DecodeError as exc:
+            node.reject(str(exc))
+            node.reply_error(event.query, str(exc))
+            return
+        sent = self.beliefs_sent.get(who)
+        if sent is None or sent[0] < ask.t:
+            node.no_reply(event.query)
+            return
+        node.reply(event.query, event.key, sent[1], channel="belief")
 
     def on_truth(self, payload: bytes) -> None:
         node = self.node
@@ -280,35 +311,47 @@ class Server:
         now = neighbour_sets(known, horizon=t - 1, radius=self.decision_radius, mobility=mobility)
         then = neighbour_sets(known, horizon=t, radius=self.decision_radius, mobility=mobility)
         deadline_ms = self.config["network"]["deadline_ms"]
+        if self.recover and self.asks_step != t:  # not for a re-sent broadcast: its step's asks go on
+            self.asks, self.asks_step = Asks(self.report_patience, members, now=time.monotonic()), t
+        self.beliefs_sent = {}
         for j in members:
             t_j, q_j = known[j]
             rows, cols = window(q_j, self.belief_radius + mobility * max(t - 1 - t_j, 0), shape)
-            self.node.publish(self.keys.belief(j), Belief(
+            payload = Belief(
                 t=t, origin=(rows.start, cols.start), prior=prior[rows, cols], pi=self.model.pi,
                 deadline_ms=deadline_ms, peers=tuple((k, *known[k][1]) for k in now[j]), send_to=then[j],
-            ), channel="belief")
+            ).to_msgpack()
+            self.beliefs_sent[j] = (t, payload)
+            self.node.publish(self.keys.belief(j), payload, channel="belief")
         policy = self.config["target_policy"]
-        self.node.publish(self.keys.target_belief, TargetBelief(
+        payload = TargetBelief(
             t=t, prior=prior if policy == "learned" else None,
             positions=tuple((j, *known[j][1]) for j in members) if policy == "max_distance" else (),
-        ), channel="belief")
+        ).to_msgpack()
+        self.beliefs_sent[None] = (t, payload)
+        self.node.publish(self.keys.target_belief, payload, channel="belief")
 
     def collect(self, t: int) -> None:
         """Handle events until the truth for ``t`` is in and every live member reported (or the deadline).
 
-        A missing report at the deadline is missing evidence. A missing truth means
-        the target missed the broadcast: it is sent again (idempotent by ``t``: the
-        target re-sends its truth, a searcher its cached report), up to
-        ``MAX_RESENDS`` times.
+        With ``network.recover`` a report that is late by this server's usual wait is asked for again
+        (:mod:`common.net.recovery`). A missing report at the deadline is missing evidence. A missing
+        truth means the target missed the broadcast: it is sent again (idempotent by ``t``: the
+        target re-sends its truth, a searcher its cached report), up to ``MAX_RESENDS`` times.
         """
         deadline = time.monotonic() + self.deadline_s
         resent = 0
         while True:
-            have_all = all(j in self.reports for j in self.alive)
+            missing = [j for j in sorted(self.alive) if j not in self.reports]
+            have_all = not missing
             now = time.monotonic()
+            wake_s = None
+            if self.asks is not None and missing:
+                for j in self.asks.due(missing, now):
+                    self.node.ask(self.keys.report(j), Ask(t=t), topic="report", channel="report")
+                wake_s = self.asks.wake_s(missing, now)
             if self.truth is not None and (have_all or now >= deadline):
                 if not have_all:
-                    missing = sorted(self.alive - set(self.reports))
                     self.node.log(f"step {t}: no report from searchers {missing} by the deadline")
                 return
             if self.truth is None and not self.target_alive:
@@ -327,7 +370,7 @@ class Server:
                 self.broadcast(t)
                 deadline = now + self.deadline_s
                 continue
-            self.node.pump(self.handle, deadline - now)
+            self.node.pump(self.handle, deadline - now if wake_s is None else min(wake_s, deadline - now))
 
     def save(self, t: int, *, trace_bytes: int, wall_s: float) -> None:
         """The checkpoint of the end of step ``t`` (:mod:`common.runtime.checkpoint`), once ``b(t+1)`` is out."""
@@ -462,6 +505,7 @@ def _serve(args: argparse.Namespace) -> int:
         node.subscribe(shell.keys.report_all, "report")
         node.subscribe(shell.keys.truth, "truth")
         node.queryable(shell.keys.join, "join")
+        node.queryable(shell.keys.belief_all, "ask_belief")
         node.watch_alive()
         node.declare_alive("server")
         print("listening " + " ".join(listen_locators(node.session)), flush=True)

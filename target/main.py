@@ -19,8 +19,10 @@ on from it: the same position, random stream and recent true positions.
 from __future__ import annotations
 
 import argparse
+import time
 
 from common.contract.messages import (
+    Ask,
     SenseQuery,
     SenseReply,
     Stop,
@@ -34,6 +36,7 @@ from common.model.agents import TargetModel, geometry_of
 from common.model.config import DEFAULTS
 from common.model.rng import streams
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
+from common.net.recovery import Asks, Patience
 from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
@@ -61,6 +64,9 @@ class Target:
         self.stop: Stop | None = None
         self.positions: dict[int, tuple[int, int]] = {}  # the last KEEP_STEPS steps' true positions
         self.checkpoint = checkpoint
+        self.recover = config["network"]["recover"]
+        self.belief_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
+        self.belief_asks: Asks | None = None  # the recovery asks of the belief it waits for (of step t + 1)
         if resume is not None:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
@@ -73,8 +79,8 @@ class Target:
 
     def handle(self, event: Event) -> None:
         match event:
-            case Sample(topic="belief", payload=payload):
-                self.on_belief(payload)
+            case Sample(topic="belief", payload=payload, recovered=recovered):
+                self.on_belief(payload, recovered=recovered)
             case Request(topic="sense"):
                 self.on_sense(event)
             case Liveliness():
@@ -84,12 +90,15 @@ class Target:
                 if stop is not None:
                     self.stop = stop
 
-    def on_belief(self, payload: bytes) -> None:
+    def on_belief(self, payload: bytes, *, recovered: bool = False) -> None:
         node = self.node
         msg = node.accept(lambda: check_target_belief(
             TargetBelief.from_msgpack(payload), shape=self.geo.shape, ids=self.ids,
             needs_prior=self.model.policy == "learned"))
         if msg is None:
+            return
+        if msg.t <= self.t and recovered:  # the answer to an ask that the broadcast itself overtook
+            node.duplicate()
             return
         if msg.t <= self.t:  # a re-sent broadcast: the server missed our truth, or a restarted one does
             position = self.positions.get(msg.t)  # that step again
@@ -99,6 +108,8 @@ class Target:
             node.duplicate()
             node.publish(self.keys.truth, Truth(t=msg.t, pos=position))
             return
+        if recovered:
+            node.recovered()
         node.steps_begin()
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
@@ -144,6 +155,8 @@ class Target:
         node = self.node
         if request.t > self.t:
             self.pending.append((query, request))  # answered right after the move for its step
+            if self.belief_asks is not None:  # a searcher has b(t): it is out
+                self.belief_asks.hurry(self.t + 1, time.monotonic())
             return
         cached = self.answers.get((request.t, request.id))
         if cached is not None and cached[0] == request.cells:
@@ -159,8 +172,21 @@ class Target:
         node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense")
 
     def run(self) -> None:
+        """Until the stop. With ``network.recover`` a belief that is late by the usual wait (or whose step a
+        searcher's sense query shows is out) is asked for again (:mod:`common.net.recovery`)."""
         while self.stop is None:
-            self.node.pump(self.handle, None)
+            if not self.recover:
+                self.node.pump(self.handle, None)
+                continue
+            want = self.t + 1
+            asks = self.belief_asks = Asks(self.belief_patience, [want], now=time.monotonic())
+            while self.stop is None and self.t < want:
+                now = time.monotonic()
+                if asks.due([want], now):
+                    self.node.ask(self.keys.target_belief, Ask(t=want), topic="belief", channel="belief")
+                self.node.pump(self.handle, asks.wake_s([want], now))
+            asks.arrived(want, time.monotonic())
+        self.belief_asks = None
         for query, _ in self.pending:
             self.node.reply_error(query, "the run is over")
 

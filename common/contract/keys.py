@@ -28,6 +28,7 @@ class Keys:
         self.run_id = run_id
         self.root = f"{PREFIX}/{run_id}"
         self.target_belief = f"{self.root}/server/belief/target"
+        self.belief_all = f"{self.root}/server/belief/**"  # the server answers recovery asks for any belief here
         self.report_all = f"{self.root}/searcher/*/report"
         self.sense = f"{self.root}/target/sense"
         self.truth = f"{self.root}/target/truth"
@@ -43,6 +44,10 @@ class Keys:
         """The coverage (or intent) of searcher ``from_id``, for its neighbour ``to_id``."""
         return f"{self.root}/searcher/{int(from_id)}/coverage/{int(to_id)}"
 
+    def coverage_outbox(self, searcher_id: int) -> str:
+        """Every mailbox searcher ``searcher_id`` puts its coverage into (it answers recovery asks here)."""
+        return f"{self.root}/searcher/{int(searcher_id)}/coverage/*"
+
     def coverage_inbox(self, searcher_id: int) -> str:
         """Everything sent to searcher ``searcher_id``'s coverage mailbox."""
         return f"{self.root}/searcher/*/coverage/{int(searcher_id)}"
@@ -55,6 +60,17 @@ class Keys:
         if len(parts) != n + 4 or parts[:n] != head or parts[n] != "searcher" or parts[n + 2] != "coverage":
             raise DecodeError(f"key {key!r} is not a coverage key of run {self.run_id}")
         return _int_chunk(parts[n + 1], key), _int_chunk(parts[n + 3], key)
+
+    def parse_belief(self, key: str) -> int | None:
+        """The searcher id of a belief key, None for the target's; :class:`DecodeError` if it is neither."""
+        if str(key) == self.target_belief:
+            return None
+        parts = str(key).split("/")
+        head = self.root.split("/")
+        n = len(head)
+        if len(parts) != n + 4 or parts[:n] != head or parts[n:n + 3] != ["server", "belief", "searcher"]:
+            raise DecodeError(f"key {key!r} is not a belief key of run {self.run_id}")
+        return _int_chunk(parts[n + 3], key)
 
     def report(self, searcher_id: int) -> str:
         return f"{self.root}/searcher/{int(searcher_id)}/report"

@@ -368,6 +368,21 @@ class JoinReply(Message):
 
 
 @dataclass(frozen=True)
+class Ask(Message):
+    """A recovery query on the key a message was put on: "send me again your message of step ``t``"
+    (negotiation round ``round`` of a coverage; 0 otherwise). The answer is that message, exactly as it
+    was put, or no reply while there is none yet (docs/ARCHITECTURE.md, "Recovery")."""
+
+    KIND: ClassVar[str] = "ask"
+    t: int
+    round: int = 0
+
+    @classmethod
+    def _decode(cls, m: dict) -> Ask:
+        return cls(t=_int(m, "t"), round=_int(m, "round", 0, 1 << 16))
+
+
+@dataclass(frozen=True)
 class Stop(Message):
     """``control/stop``: the run is over after step ``t`` (``reason``: detected, max_steps, error, interrupted)."""
 

@@ -55,7 +55,7 @@ DEFAULTS: dict[str, Any] = {
         "max_iterations": 100000,
         "seed": 0,
     },
-    "network": {"deadline_ms": 5000, "join_timeout_ms": 20000},
+    "network": {"deadline_ms": 5000, "join_timeout_ms": 20000, "recover": True, "recover_ms": 2},
 }
 
 _TABLES = ("lookahead", "training", "network")
@@ -248,6 +248,9 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
     net = cfg["network"]
     _int("network.deadline_ms", net["deadline_ms"], 1)
     _int("network.join_timeout_ms", net["join_timeout_ms"], 1)
+    if not isinstance(net["recover"], bool):
+        raise _fail("network.recover", net["recover"], "must be true or false")
+    _int("network.recover_ms", net["recover_ms"], 1, 10_000)
     return cfg
 
 

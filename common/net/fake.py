@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from common.contract.keys import Keys
-from common.contract.messages import Message
+from common.contract.messages import Ask, Message
 from common.errors import RunError
 from common.net.faults import MessageFaults
 from common.net.node import Endpoint, Liveliness, Request, Sample
@@ -53,6 +53,7 @@ class FakeNode(Endpoint):
         super().__init__(keys, name=name, faults=faults, log=log)
         self.sent: list[tuple[str, bytes]] = []  # (key, payload) of every publication, in order
         self.asked: list[tuple[str, Message]] = []  # (key, message) of every query
+        self.recovery_asks: list[tuple[str, Ask]] = []  # (key, message) of every recovery ask
         self.subscriptions: dict[str, str] = {}  # key -> topic
         self.queryables: dict[str, str] = {}
         self.tokens: list[str] = []
@@ -66,10 +67,10 @@ class FakeNode(Endpoint):
         payload = message if isinstance(message, bytes) else message.to_msgpack()
         self.inbox.put(Sample(topic, key, payload))
 
-    def deliver_request(self, topic: str, message: Message | bytes) -> FakeQuery:
+    def deliver_request(self, topic: str, message: Message | bytes, *, key: str = "") -> FakeQuery:
         payload = message if isinstance(message, bytes) else message.to_msgpack()
         query = FakeQuery(next(self._numbers))
-        self.inbox.put(Request(topic, payload, query))
+        self.inbox.put(Request(topic, payload, query, key))
         return query
 
     def deliver_alive(self, role: str, node_id: int = 0, *, alive: bool = True) -> None:
@@ -111,6 +112,15 @@ class FakeNode(Endpoint):
             raise RunError(f"{self.name} waits forever on an empty inbox")
         time.sleep(min(max(timeout_s, 0.0), 0.001))
         return None if self.inbox.empty() else self.inbox.get_nowait()
+
+    def _get(self, key: str, payload: bytes, topic: str, *, timeout_s: float) -> None:
+        """A recovery ask: kept in :attr:`recovery_asks`; ``answer(key, message)``'s ok payloads, if given,
+        come back on the inbox as recovered samples of ``topic``."""
+        message = Ask.from_msgpack(payload)
+        self.recovery_asks.append((key, message))
+        if self.answer is not None:
+            for reply in self.answer(key, message)[0]:
+                self.inbox.put(Sample(topic, key, reply, True))
 
     def _put(self, key: str, payload: bytes) -> None:
         self.sent.append((key, payload))

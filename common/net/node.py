@@ -29,33 +29,39 @@ from dataclasses import dataclass
 from typing import Any
 
 import zenoh
+from zenoh.handlers import Callback
 
 from common.contract.keys import Keys
 from common.contract.messages import JoinReply, JoinRequest, Message
 from common.errors import DecodeError, RunError
 from common.net.faults import MessageFaults
 
-COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent", "bytes_received")  # payload bytes
+# payload bytes; ``asked``: recovery asks sent, ``recovered``: messages that came as the answer to one and were news
+COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent", "bytes_received", "asked", "recovered")
 
 
 # ------------------------------------------------------------------ events
 
 @dataclass(frozen=True, slots=True)
 class Sample:
-    """A publication on a subscribed key; ``topic`` is the name the role subscribed it under."""
+    """A publication on a subscribed key; ``topic`` is the name the role subscribed it under.
+    ``recovered``: it came as the answer to a recovery ask (:meth:`Endpoint.ask`), not as a publication."""
 
     topic: str
     key: str
     payload: bytes
+    recovered: bool = False
 
 
 @dataclass(frozen=True, slots=True)
 class Request:
-    """A query on a declared queryable; answer it with :meth:`Endpoint.reply` or :meth:`Endpoint.reply_error`."""
+    """A query on a declared queryable (on ``key``); answer it with :meth:`Endpoint.reply`,
+    :meth:`Endpoint.reply_error` or :meth:`Endpoint.no_reply`."""
 
     topic: str
     payload: bytes
     query: Any  # the transport's handle of the query (zenoh.Query)
+    key: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +123,11 @@ class Endpoint(ABC):
     def query(self, key: str, message: Message, *, timeout_s: float) -> tuple[list[bytes], list[str]]:
         """``(ok payloads, error texts)`` of the replies to a query (both empty when nobody answers;
         a timeout is the error text ``Timeout``)."""
+        ...
+
+    @abstractmethod
+    def _get(self, key: str, payload: bytes, topic: str, *, timeout_s: float) -> None:
+        """Send a query and return at once; each ok reply comes as a recovered :class:`Sample` of ``topic``."""
         ...
 
     @abstractmethod
@@ -201,31 +212,51 @@ class Endpoint(ABC):
         """Publish ``message`` on ``key``, through the fault layer of ``channel`` (if any)."""
         self.publish_to((key,), message, channel=channel)
 
-    def publish_to(self, keys, message: Message, *, channel: str | None = None) -> None:
-        """Publish ``message`` on each of ``keys`` (encoded once; each a message of its own to the fault layer)."""
-        payload = message.to_msgpack()
+    def publish_to(self, keys, message: Message | bytes, *, channel: str | None = None) -> None:
+        """Publish ``message`` (or its encoding) on each of ``keys`` (encoded once; each a message of its own to
+        the fault layer)."""
+        payload = message if isinstance(message, bytes) else message.to_msgpack()
         for key in keys:
-            if self.faults is None or channel is None:
-                self._send(key, payload)
-                continue
-            delays = self.faults.plan(channel)
-            if not delays:
-                self.counts["dropped"] += 1
-            for delay_s in delays:
-                self.faults.later(delay_s, lambda key=key: self._send(key, payload))
+            self._through_faults(channel, lambda key=key: self._send(key, payload))
+
+    def _through_faults(self, channel: str | None, send: Callable[[], None]) -> None:
+        if self.faults is None or channel is None:
+            send()
+            return
+        delays = self.faults.plan(channel)
+        if not delays:
+            self.counts["dropped"] += 1
+        for delay_s in delays:
+            self.faults.later(delay_s, send)
 
     def _send(self, key: str, payload: bytes) -> None:
         self._put(key, payload)
         self.counts["sent"] += 1
         self.counts["bytes_sent"] += len(payload)
 
-    def reply(self, query: Any, key: str, message: Message, *, channel: str | None = None) -> None:
+    def ask(self, key: str, message: Message, *, topic: str, channel: str | None = None,
+            timeout_s: float = 1.0) -> None:
+        """A recovery ask (docs/ARCHITECTURE.md, "Recovery"): query ``key`` for a message again, and go on at
+        once. The answer comes later, as a recovered :class:`Sample` of ``topic``, and is handled as the
+        publication it replaces; no answer means there is none yet. The ask is a message of ``channel`` to
+        the fault layer (dropped, delayed, sent twice), as the answer is to the answerer's."""
+        payload = message.to_msgpack()
+        self.counts["asked"] += 1
+
+        def send() -> None:
+            self._get(key, payload, topic, timeout_s=timeout_s)
+            self.counts["sent"] += 1
+            self.counts["bytes_sent"] += len(payload)
+
+        self._through_faults(channel, send)
+
+    def reply(self, query: Any, key: str, message: Message | bytes, *, channel: str | None = None) -> None:
         """Answer a query from the main loop and finalize it (else the asker waits its timeout).
 
         On a faulty ``channel`` the reply may be dropped (the query is finalized with
         no reply), sent twice, or delayed (the query is held until then).
         """
-        payload = message.to_msgpack()
+        payload = message if isinstance(message, bytes) else message.to_msgpack()
         delays = [0.0] if self.faults is None or channel is None else self.faults.plan(channel)
         if not delays:
             self.counts["dropped"] += 1
@@ -249,6 +280,10 @@ class Endpoint(ABC):
             self._reply_err_now(query, reason)
         finally:
             self._finalize(query)
+
+    def no_reply(self, query: Any) -> None:
+        """Finalize a query without an answer (a recovery ask for a message there is none of yet)."""
+        self._finalize(query)
 
     # -------------------------------------------------------------- accounting
     def received(self) -> None:
@@ -282,6 +317,10 @@ class Endpoint(ABC):
 
     def late(self) -> None:
         self.counts["late"] += 1
+
+    def recovered(self) -> None:
+        """A message that came as the answer to a recovery ask was news (not a duplicate)."""
+        self.counts["recovered"] += 1
 
     def duplicate(self) -> None:
         self.counts["dropped"] += 1
@@ -359,7 +398,8 @@ class Node(Endpoint):
         put = self.inbox.put
 
         def on_query(query: zenoh.Query) -> None:  # zenoh thread: enqueue only (replied by the main loop)
-            put(Request(topic, query.payload.to_bytes() if query.payload is not None else b"", query))
+            put(Request(topic, query.payload.to_bytes() if query.payload is not None else b"", query,
+                        str(query.key_expr)))
 
         self._handles.append(self.session.declare_queryable(key, on_query))
 
@@ -403,6 +443,16 @@ class Node(Endpoint):
             else:
                 errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
         return oks, errors
+
+    def _get(self, key: str, payload: bytes, topic: str, *, timeout_s: float) -> None:
+        put = self.inbox.put
+
+        def on_reply(reply: zenoh.Reply) -> None:  # zenoh's own thread (not indirect): enqueue only
+            if reply.ok is not None:
+                put(Sample(topic, str(reply.ok.key_expr), reply.ok.payload.to_bytes(), True))
+
+        self.session.get(key, handler=Callback(on_reply, indirect=False), payload=payload,
+                         timeout=timeout_s)
 
     def _put(self, key: str, payload: bytes) -> None:
         pub = self._publishers.get(key)

@@ -21,7 +21,9 @@ window (``server/belief/searcher/<i>``) and mailbox (``searcher/*/coverage/<i>``
 declares only ``alive/searcher/<i>``; the target puts only ``target/truth``, reads only
 ``server/belief/target``, answers only ``target/sense`` and declares only
 ``alive/target/*``; every member may subscribe to the stop, ask to join and watch
-liveliness, and searchers may ask the target. The server is the router: its own
+liveliness, and searchers may ask the target. Recovery asks follow the same lines:
+searcher ``i`` answers asks only on its own report and coverage keys and asks only for
+its own belief and into its own mailbox, and the target asks only for its own belief. The server is the router: its own
 publications are local. Keys are matched for any run id (``mts/v2/*/...``).
 """
 
@@ -210,12 +212,13 @@ def access_control(searcher_ids: list[int]) -> dict:
         _allow("ask_target", ["query"], "target/sense"),
         _allow("target_put", ["put"], "target/truth"),
         _allow("target_belief", ["declare_subscriber"], "server/belief/target"),
+        _allow("target_asks", ["query"], "server/belief/target"),  # recovery: its belief again
         _allow("target_answer", ["declare_queryable", "reply"], "target/sense"),
         _allow("target_alive", ["liveliness_token"], "alive/target/*"),
     ]
     common = ["deliver", "member", "join", "watch_alive"]
     subjects = [{"id": "target", "cert_common_names": [identity("target")]}]
-    policies = [{"rules": [*common, "target_put", "target_belief", "target_answer", "target_alive"],
+    policies = [{"rules": [*common, "target_put", "target_belief", "target_asks", "target_answer", "target_alive"],
                  "subjects": ["target"]}]
     for sid in searcher_ids:
         name = identity("searcher", sid)
@@ -223,8 +226,13 @@ def access_control(searcher_ids: list[int]) -> dict:
         rules.append(_allow(f"{name}_reads", ["declare_subscriber"], f"server/belief/searcher/{sid}",
                             f"searcher/*/coverage/{sid}"))
         rules.append(_allow(f"{name}_alive", ["liveliness_token"], f"alive/searcher/{sid}"))
+        # recovery: it answers asks for its own report and coverage, and asks for its own belief and mailbox
+        rules.append(_allow(f"{name}_answers", ["declare_queryable", "reply"], f"searcher/{sid}/report",
+                            f"searcher/{sid}/coverage/*"))
+        rules.append(_allow(f"{name}_asks", ["query"], f"server/belief/searcher/{sid}", f"searcher/*/coverage/{sid}"))
         subjects.append({"id": name, "cert_common_names": [name]})
-        policies.append({"rules": [*common, "ask_target", f"{name}_own", f"{name}_reads", f"{name}_alive"],
+        policies.append({"rules": [*common, "ask_target", f"{name}_own", f"{name}_reads", f"{name}_alive",
+                                   f"{name}_answers", f"{name}_asks"],
                          "subjects": [name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

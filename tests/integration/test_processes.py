@@ -191,7 +191,7 @@ def test_message_faults_are_survived_and_counted(tmp_path):
     )
     out = tmp_path / "run"
     run = subprocess.run(mts("run", "--quiet", "--out", str(out), "--faults", str(faults),
-                             *set_args(*LONG, "max_steps=40", "network.deadline_ms=400")),
+                             *set_args(*LONG, "max_steps=40", "network.deadline_ms=400", "network.recover=false")),
                          capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert run.returncode == 0, run.stderr
     _, steps, end = read_trace(out / "trace.jsonl")

@@ -240,13 +240,13 @@ def test_the_floor_plan_matches_server_broadcast_itself():
         server = SimpleNamespace(
             alive=set(plan.ids), last=plan.known(t), geo=geometry_of(plan.config), config=plan.config, keys=keys,
             node=node, model=SimpleNamespace(prior=plan.prior, pi=plan.pi), decision_radius=plan.decision_radius,
-            belief_radius=plan.belief_radius)
+            belief_radius=plan.belief_radius, recover=False, asks_step=-1)
         Server.broadcast(server, t)
         assert set(sent) == {keys.belief(j) for j in plan.ids} | {keys.target_belief}
         for j in plan.ids:
             ours, theirs = plan.belief(j, t), sent[keys.belief(j)]
-            assert ours.to_msgpack() == theirs.to_msgpack(), (t, j)
-        assert plan.target_belief(t).to_msgpack() == sent[keys.target_belief].to_msgpack()
+            assert ours.to_msgpack() == theirs, (t, j)  # the server publishes each belief's encoding
+        assert plan.target_belief(t).to_msgpack() == sent[keys.target_belief]
 
 
 def test_the_floor_row_through_the_cli(tmp_path):

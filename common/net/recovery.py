@@ -1,0 +1,109 @@
+"""Recovery (docs/ARCHITECTURE.md, "Recovery"): when a role asks again for a message it waits for.
+
+A role waiting for a message of step ``t`` (the server a report, a searcher its belief
+or a neighbour's coverage, the target its belief) asks the sender for it again with an
+:class:`common.contract.messages.Ask` query on the key the message was put on, and the
+sender answers with that message from its cache. It asks once it has waited twice as
+long as this kind of wait usually takes, plus ``recover_s`` (``network.recover_ms``)::
+
+    first_s = recover_s + 2 * median(the last SAMPLES waits)
+
+The waits are sampled only from messages that came without being asked for (Karn's
+rule for TCP's retransmission timer: the wait of an asked one says nothing about the
+sender), and the median, unlike TCP's smoothed mean and deviation (RFC 6298), is not
+dragged up by the waits that a loss upstream made long: under loss, long waits would
+otherwise make the next recoveries slower, and those the next waits longer. Until the
+first sample it is ``recover_s + INITIAL_WAIT_S``. An ask or its answer may be lost
+too: the same message is asked for again ``recover_s`` later (an ask's round trip is
+short, whatever the wait), then twice that, and so on, at most ``MAX_ASK_GAP_S`` apart.
+
+Evidence that a message exists asks at once (:meth:`Asks.hurry`): a neighbour's
+coverage of ``t``, or the server asking for the report of ``t``, means ``b(t)`` is out,
+and a searcher's sense query of ``t`` tells the target so. So do the other messages of
+a wait: once half of them are in, the missing ones are late when they are later than
+the spread of those (:meth:`Asks.arrived`).
+
+Pure: the caller passes the clock's ``now`` in seconds.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+from collections.abc import Hashable, Iterable
+
+INITIAL_WAIT_S = 0.05
+SAMPLES = 16
+MAX_ASK_GAP_S = 0.032
+
+
+class Patience:
+    """The usual wait of one kind of wait: the median of its last ``SAMPLES`` unasked waits."""
+
+    def __init__(self, *, recover_s: float):
+        self.recover_s = recover_s
+        self.waits_s: deque[float] = deque(maxlen=SAMPLES)
+
+    def first_s(self) -> float:
+        """How long a wait goes before its first ask."""
+        if not self.waits_s:
+            return self.recover_s + INITIAL_WAIT_S
+        return self.recover_s + 2.0 * statistics.median(self.waits_s)
+
+    def sample(self, waited_s: float) -> None:
+        """One wait that ended without an ask."""
+        self.waits_s.append(max(waited_s, 0.0))
+
+
+class Asks:
+    """The asks of one wait that began at ``now`` for ``items`` (the messages missing then)."""
+
+    def __init__(self, patience: Patience, items: Iterable[Hashable], *, now: float):
+        self.patience = patience
+        self.began = now
+        self.items = set(items)
+        first = now + patience.first_s()
+        # item -> (when to ask next, the gap after that ask)
+        self._next: dict[Hashable, tuple[float, float]] = {item: (first, patience.recover_s) for item in self.items}
+        self.asked: set[Hashable] = set()
+        self._first_in: float | None = None  # when the first item came in
+        self._in = 0
+
+    def due(self, missing: Iterable[Hashable], now: float) -> list[Hashable]:
+        """The ``missing`` items to ask for now; each one's next ask is then twice as far off."""
+        out = []
+        for item in missing:
+            at, gap = self._next.get(item, (None, 0.0))
+            if at is not None and now >= at:
+                out.append(item)
+                self.asked.add(item)
+                self._next[item] = (now + gap, min(2.0 * gap, MAX_ASK_GAP_S))
+        return out
+
+    def wake_s(self, missing: Iterable[Hashable], now: float) -> float | None:
+        """Seconds until the next ask among ``missing`` (None: nothing of them to ask for)."""
+        times = [self._next[item][0] for item in missing if item in self._next]
+        return None if not times else max(0.0, min(times) - now)
+
+    def hurry(self, item: Hashable, now: float) -> None:
+        """Evidence that ``item`` exists: ask for it at once (if it was not asked for yet)."""
+        if item in self._next and item not in self.asked:
+            self._next[item] = (now, self._next[item][1])
+
+    def arrived(self, item: Hashable, now: float) -> None:
+        """``item`` came in: a wait that needed no ask is a sample of this kind of wait. Once at least half of
+        the wait's items are in, the ones still missing are late as soon as they are later than the spread of
+        those (the senders do the same work): each is asked for ``recover_s`` after ``now`` plus that spread,
+        if that comes before its ask was due."""
+        if item not in self._next:
+            return
+        del self._next[item]
+        if item not in self.asked:
+            self.patience.sample(now - self.began)
+        self._first_in = now if self._first_in is None else self._first_in
+        self._in += 1
+        if 2 * self._in >= len(self.items):
+            soon = now + self.patience.recover_s + (now - self._first_in)
+            for other, (at, gap) in self._next.items():
+                if other not in self.asked and soon < at:
+                    self._next[other] = (soon, gap)

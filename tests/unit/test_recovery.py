@@ -1,0 +1,196 @@
+"""Recovery (common/net/recovery.py and the roles' answers to asks): when a role asks again, and what it gets."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from common.contract.keys import Keys
+from common.contract.messages import Ask, Belief, Coverage, Report, SenseQuery, Stop, TargetBelief, Truth
+from common.model.agents import initial_positions
+from common.model.geometry import coverage_cells
+from common.net.fake import FakeNode
+from common.net.recovery import INITIAL_WAIT_S, MAX_ASK_GAP_S, Asks, Patience
+from searcher.main import Searcher
+from server.main import Server
+from target.main import Target
+from tests.unit.test_roles import _presence_answer, belief_for, target_belief_for
+
+RUN = "rec"
+
+
+@pytest.fixture
+def config(tiny_config):
+    return tiny_config("max_steps=4", "network.deadline_ms=400", 'target_policy="random"')
+
+
+# ------------------------------------------------------------------ the timing
+
+def test_the_first_ask_waits_twice_the_median_unasked_wait():
+    patience = Patience(recover_s=0.002)
+    assert patience.first_s() == pytest.approx(0.002 + INITIAL_WAIT_S)  # no sample yet
+    for waited_s in (0.010, 0.011, 0.5, 0.009, 0.012):  # one wait made long by a loss upstream
+        patience.sample(waited_s)
+    assert patience.first_s() == pytest.approx(0.002 + 2 * 0.011)  # the median: the long one does not count
+
+
+def test_asks_come_when_due_and_then_ever_further_apart():
+    patience = Patience(recover_s=0.002)
+    patience.sample(0.010)
+    asks = Asks(patience, ["a", "b"], now=0.0)
+    assert asks.due(["a", "b"], 0.021) == []
+    assert asks.wake_s(["a", "b"], 0.021) == pytest.approx(0.001)
+    times = []
+    now = 0.022
+    while now < 1.0:
+        if asks.due(["a"], now):
+            times.append(now)
+        now = round(now + 0.0005, 6)
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert times[0] == pytest.approx(0.022)
+    assert gaps[:4] == pytest.approx([0.002, 0.004, 0.008, 0.016], abs=6e-4)
+    assert max(gaps) <= MAX_ASK_GAP_S + 6e-4 and gaps[-1] == pytest.approx(MAX_ASK_GAP_S, abs=6e-4)
+
+
+def test_only_unasked_arrivals_are_samples_and_evidence_hurries():
+    patience = Patience(recover_s=0.002)
+    asks = Asks(patience, ["belief"], now=0.0)
+    asks.hurry("belief", 0.001)  # a neighbour's coverage of the step: the belief is out
+    assert asks.due(["belief"], 0.001) == ["belief"]
+    asks.arrived("belief", 0.004)
+    assert list(patience.waits_s) == []  # Karn's rule: an asked one says nothing about the usual wait
+    asks = Asks(patience, ["belief"], now=1.0)
+    asks.arrived("belief", 1.003)
+    assert list(patience.waits_s) == pytest.approx([0.003])
+
+
+def test_once_half_are_in_the_missing_ones_are_late_after_their_spread():
+    patience = Patience(recover_s=0.002)
+    for _ in range(5):
+        patience.sample(0.100)  # usually slow: the first ask would be at 0.202
+    asks = Asks(patience, [0, 1, 2, 3], now=0.0)
+    asks.arrived(0, 0.010)
+    assert asks.wake_s([1, 2, 3], 0.010) == pytest.approx(0.192)
+    asks.arrived(1, 0.014)  # half in, 4 ms apart: the others are late at 0.014 + 0.002 + 0.004
+    assert asks.due([2, 3], 0.0199) == []
+    assert asks.due([2, 3], 0.020) == [2, 3]
+
+
+# ------------------------------------------------------------------ the answers
+
+def test_the_server_answers_an_ask_for_a_belief_it_sent_and_only_then(config, value_for, tmp_path):
+    node = FakeNode(Keys(RUN), name="server")
+    server = Server(node, config, value_for(config), tmp_path, status=False)
+    server.alive = {0, 1, 2}
+    server.target_alive = True
+    early = node.deliver_request("ask_belief", Ask(t=0), key=node.keys.belief(1))
+    server.handle(node.next_event(0))
+    assert early.finalized and not early.oks and not early.errors  # no b(0) yet: no answer, not an error
+    server.t = 0
+    server.broadcast(0)
+    for key, kind in ((node.keys.belief(1), Belief), (node.keys.target_belief, TargetBelief)):
+        query = node.deliver_request("ask_belief", Ask(t=0), key=key)
+        server.handle(node.next_event(0))
+        [(reply_key, payload)] = query.oks
+        assert reply_key == key and payload == dict(node.sent)[key]  # the very bytes it put
+        assert kind.from_msgpack(payload).t == 0
+    later = node.deliver_request("ask_belief", Ask(t=1), key=node.keys.belief(1))
+    server.handle(node.next_event(0))
+    assert not later.oks
+    bad = node.deliver_request("ask_belief", Ask(t=0), key=f"mts/v2/{RUN}/server/belief/searcher/x")
+    server.handle(node.next_event(0))
+    assert bad.errors and node.counts["rejected"] == 1
+
+
+def test_the_server_asks_for_a_missing_report_and_counts_it_recovered(config, value_for, tmp_path):
+    reports = {}
+
+    def answer(key, message):  # searcher 2's report was lost; asked, it sends it again
+        return ([reports[key]] if key in reports else []), []
+
+    node = FakeNode(Keys(RUN), name="server", answer=answer)
+    server = Server(node, config, value_for(config), tmp_path, status=False)
+    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.report_patience.sample(0.001)
+    server.broadcast(0)
+    for j, pos in initial_positions(config).items():
+        bits = (0,) * len(coverage_cells(pos, config["sensing_radius"], tuple(config["grid"])))
+        report = Report(t=0, id=j, pos=pos, bits=bits)
+        if j < 2:
+            node.deliver_sample("report", node.keys.report(j), report)
+        else:
+            reports[node.keys.report(j)] = report.to_msgpack()
+    node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
+    server.collect(0)
+    assert set(server.reports) == {0, 1, 2}
+    assert [k for k, _ in node.recovery_asks] == [node.keys.report(2)]
+    assert node.counts["recovered"] == 1 and node.counts["asked"] == 1
+
+
+def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config):
+    config = tiny_config("max_steps=4", "network.deadline_ms=30", 'target_policy="random"', "network.recover=false")
+    node = FakeNode(Keys(RUN), name="server", answer=lambda key, message: ([], []))
+    server = Server(node, config, value_for(config), tmp_path, status=False)
+    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.broadcast(0)
+    node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
+    server.collect(0)  # nobody reports: the deadline
+    assert server.reports == {} and node.recovery_asks == [] and node.counts["asked"] == 0
+
+
+def test_a_searcher_answers_asks_for_its_report_and_coverage_from_its_cache(config):
+    presence = _presence_answer(config, (0, 0))
+    node = FakeNode(Keys(RUN), name="searcher 0",  # it may ask for b(1) before the Stop: no answer
+                    answer=lambda key, message: ([], []) if isinstance(message, Ask) else presence(key, message))
+    searcher = Searcher(node, config, 0)
+    early = node.deliver_request("ask_report", Ask(t=0), key=node.keys.report(0))
+    node.deliver_sample("belief", node.keys.belief(0), belief_for(config, 0))
+    asked_report = node.deliver_request("ask_report", Ask(t=0), key=node.keys.report(0))
+    asked_coverage = node.deliver_request("ask_coverage", Ask(t=0), key=node.keys.coverage(0, 1))
+    asked_wrong = node.deliver_request("ask_coverage", Ask(t=0), key=node.keys.coverage(1, 2))
+    node.deliver_sample("stop", node.keys.stop, Stop(t=0, reason="max_steps"))
+    searcher.run()
+    assert early.finalized and not early.oks  # before its step: none yet
+    [report] = node.sent_messages(node.keys.report(0), Report)
+    assert asked_report.oks == [(node.keys.report(0), report.to_msgpack())]
+    [coverage] = node.sent_messages(node.keys.coverage(0, 1), Coverage)
+    assert asked_coverage.oks == [(node.keys.coverage(0, 1), coverage.to_msgpack())]
+    assert asked_wrong.finalized and not asked_wrong.oks  # not its own mailbox key
+
+
+def test_a_searcher_asks_for_a_lost_belief_and_steps_on_the_answer(config):
+    def answer(key, message):
+        if isinstance(message, Ask):
+            assert key == node.keys.belief(0) and message.t == 0
+            return [belief_for(config, 0).to_msgpack()], []
+        return _presence_answer(config, (0, 0))(key, message)
+
+    node = FakeNode(Keys(RUN), name="searcher 0", answer=answer)
+    searcher = Searcher(node, config, 0)
+    searcher.belief_patience.sample(0.0)  # usually at once: the first ask comes after recover_ms
+    node.on_send = lambda key, _: key == node.keys.coverage(0, 1) and node.deliver_sample(
+        "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
+    searcher.run()
+    assert len(node.recovery_asks) == 1
+    assert len(node.sent_messages(node.keys.report(0), Report)) == 1 and node.counts["recovered"] == 1
+
+
+def test_the_target_asks_at_once_when_a_sense_query_shows_its_belief_is_out(config):
+    def answer(key, message):
+        assert key == node.keys.target_belief and message.t == 0
+        return [target_belief_for(config, 0).to_msgpack()], []
+
+    node = FakeNode(Keys(RUN), name="target", answer=answer,  # stopped once its truth of step 0 is out
+                    on_send=lambda key, _: key == node.keys.truth and node.deliver_sample(
+                        "stop", node.keys.stop, Stop(t=0, reason="max_steps")))
+    target = Target(node, config)
+    for _ in range(5):
+        target.belief_patience.sample(10.0)  # usually a long wait: only the evidence makes it ask now
+    cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
+    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells))
+    started = time.monotonic()
+    target.run()
+    assert time.monotonic() - started < 5.0  # not the usual wait's 20 s: at once
+    assert len(node.recovery_asks) == 1 and target.t == 0 and node.counts["recovered"] == 1
+    assert len(query.oks) == 1  # and the query that waited for the move is answered
