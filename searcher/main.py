@@ -110,6 +110,7 @@ class Searcher:
         self.coverage_patience = Patience(recover_s=self.recover_s)  # ... and its neighbours' coverage
         self.asks: Asks | None = None  # the recovery asks of the coverage it waits for now
         self.belief_asks: Asks | None = None  # ... of the belief it waits for now (of step self.t + 1)
+        self.belief_recovered = False  # the last new belief came as the answer to an ask
         self.checkpoint = checkpoint
         if resume is not None:
             with restoring(checkpoint):
@@ -162,6 +163,7 @@ class Searcher:
                 node.duplicate()
         else:
             self.beliefs[msg.t] = msg
+            self.belief_recovered = recovered
             if recovered:
                 node.recovered()
 
@@ -207,7 +209,7 @@ class Searcher:
             node.recovered()
         now = time.monotonic()
         if self.asks is not None:
-            self.asks.arrived(slot, now)
+            self.asks.arrived(slot, now, recovered=recovered)
         if self.belief_asks is not None and msg.t > self.t:  # a neighbour decided step t: b(t) is out
             self.belief_asks.hurry(self.t + 1, now)
 
@@ -424,7 +426,7 @@ class Searcher:
                 if asks.due([want], now):
                     self.node.ask(self.keys.belief(self.id), Ask(t=want), topic="belief", channel="belief")
                 self.pump(asks.wake_s([want], now))
-            asks.arrived(want, time.monotonic())
+            asks.arrived(want, time.monotonic(), recovered=self.belief_recovered)
         finally:
             self.belief_asks = None
 

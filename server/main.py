@@ -160,7 +160,7 @@ class Server:
         if recovered:
             node.recovered()
         if self.asks is not None:
-            self.asks.arrived(msg.id, time.monotonic())
+            self.asks.arrived(msg.id, time.monotonic(), recovered=recovered)
 
     def on_ask_belief(self, event: Request) -> None:
         """A member asks again for its message of ``b(t)`` (recovery): the last one sent to it, if it is of

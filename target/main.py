@@ -67,6 +67,7 @@ class Target:
         self.recover = config["network"]["recover"]
         self.belief_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
         self.belief_asks: Asks | None = None  # the recovery asks of the belief it waits for (of step t + 1)
+        self.belief_recovered = False  # the last new belief came as the answer to an ask
         if resume is not None:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
@@ -108,6 +109,7 @@ class Target:
             node.duplicate()
             node.publish(self.keys.truth, Truth(t=msg.t, pos=position))
             return
+        self.belief_recovered = recovered
         if recovered:
             node.recovered()
         node.steps_begin()
@@ -185,7 +187,7 @@ class Target:
                 if asks.due([want], now):
                     self.node.ask(self.keys.target_belief, Ask(t=want), topic="belief", channel="belief")
                 self.node.pump(self.handle, asks.wake_s([want], now))
-            asks.arrived(want, time.monotonic())
+            asks.arrived(want, time.monotonic(), recovered=self.belief_recovered)
         self.belief_asks = None
         for query, _ in self.pending:
             self.node.reply_error(query, "the run is over")

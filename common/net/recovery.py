@@ -8,11 +8,14 @@ long as this kind of wait usually takes, plus ``recover_s`` (``network.recover_m
 
     first_s = recover_s + 2 * median(the last SAMPLES waits)
 
-The waits are sampled only from messages that came without being asked for (Karn's
-rule for TCP's retransmission timer: the wait of an asked one says nothing about the
-sender), and the median, unlike TCP's smoothed mean and deviation (RFC 6298), is not
-dragged up by the waits that a loss upstream made long: under loss, long waits would
-otherwise make the next recoveries slower, and those the next waits longer. Until the
+The waits are sampled from the messages that came as their publication, asked for or
+not; one that came as the answer to an ask says how long the ask took, not how long
+the sender does, and is left out (Karn's rule for TCP's retransmission timer). Unlike
+TCP, the receiver knows which copy came, so a wait whose ask was premature (the
+sender was slow, not lost) still teaches it the longer wait. The median, unlike TCP's
+smoothed mean and deviation (RFC 6298), is not dragged up by the waits that a loss
+upstream made long: under loss, long waits would otherwise make the next recoveries
+slower, and those the next waits longer. Until the
 first sample it is ``recover_s + INITIAL_WAIT_S``. An ask or its answer may be lost
 too: the same message is asked for again ``recover_s`` later (an ask's round trip is
 short, whatever the wait), then twice that, and so on, at most ``MAX_ASK_GAP_S`` apart.
@@ -38,7 +41,7 @@ MAX_ASK_GAP_S = 0.032
 
 
 class Patience:
-    """The usual wait of one kind of wait: the median of its last ``SAMPLES`` unasked waits."""
+    """The usual wait of one kind of wait: the median of its last ``SAMPLES`` waits for a publication."""
 
     def __init__(self, *, recover_s: float):
         self.recover_s = recover_s
@@ -90,15 +93,16 @@ class Asks:
         if item in self._next and item not in self.asked:
             self._next[item] = (now, self._next[item][1])
 
-    def arrived(self, item: Hashable, now: float) -> None:
-        """``item`` came in: a wait that needed no ask is a sample of this kind of wait. Once at least half of
+    def arrived(self, item: Hashable, now: float, *, recovered: bool = False) -> None:
+        """``item`` came in: as its publication, a sample of this kind of wait; ``recovered`` (as the answer to an
+        ask), not one. Once at least half of
         the wait's items are in, the ones still missing are late as soon as they are later than the spread of
         those (the senders do the same work): each is asked for ``recover_s`` after ``now`` plus that spread,
         if that comes before its ask was due."""
         if item not in self._next:
             return
         del self._next[item]
-        if item not in self.asked:
+        if not recovered:
             self.patience.sample(now - self.began)
         self._first_in = now if self._first_in is None else self._first_in
         self._in += 1

@@ -53,16 +53,18 @@ def test_asks_come_when_due_and_then_ever_further_apart():
     assert max(gaps) <= MAX_ASK_GAP_S + 6e-4 and gaps[-1] == pytest.approx(MAX_ASK_GAP_S, abs=6e-4)
 
 
-def test_only_unasked_arrivals_are_samples_and_evidence_hurries():
+def test_only_publications_are_samples_and_evidence_hurries():
     patience = Patience(recover_s=0.002)
     asks = Asks(patience, ["belief"], now=0.0)
     asks.hurry("belief", 0.001)  # a neighbour's coverage of the step: the belief is out
     assert asks.due(["belief"], 0.001) == ["belief"]
-    asks.arrived("belief", 0.004)
-    assert list(patience.waits_s) == []  # Karn's rule: an asked one says nothing about the usual wait
+    asks.arrived("belief", 0.004, recovered=True)
+    assert list(patience.waits_s) == []  # the answer to the ask: says how long the ask took, not the sender
     asks = Asks(patience, ["belief"], now=1.0)
-    asks.arrived("belief", 1.003)
-    assert list(patience.waits_s) == pytest.approx([0.003])
+    asks.hurry("belief", 1.001)
+    assert asks.due(["belief"], 1.001) == ["belief"]  # premature: the sender was slow, not lost
+    asks.arrived("belief", 1.030)  # ... and its publication came: a sample all the same
+    assert list(patience.waits_s) == pytest.approx([0.030])
 
 
 def test_once_half_are_in_the_missing_ones_are_late_after_their_spread():
@@ -124,8 +126,9 @@ def test_the_server_asks_for_a_missing_report_and_counts_it_recovered(config, va
     node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
     server.collect(0)
     assert set(server.reports) == {0, 1, 2}
-    assert [k for k, _ in node.recovery_asks] == [node.keys.report(2)]
-    assert node.counts["recovered"] == 1 and node.counts["asked"] == 1
+    asked = [k for k, _ in node.recovery_asks]  # once, or again if its answer took 2 ms on a loaded machine
+    assert asked and set(asked) == {node.keys.report(2)} and node.counts["asked"] == len(asked)
+    assert node.counts["recovered"] == 1
 
 
 def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config):
