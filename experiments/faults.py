@@ -10,14 +10,18 @@ detects is censored at max_steps), false detections, the reports missing per run
 (lost, or from a dead searcher) and the wall time per step. ``--png`` draws the
 detection steps as box plots (matplotlib: the ``campaign`` extra).
 
-The drop scenarios run with ``network.deadline_ms = 50``: the server waits that
-long for a report that will never come (the default 5 s would make them slow,
-not different); every other scenario keeps the defaults.
+Recovery (``network.recover``, on by default) asks again for every lost message.
+The scenarios marked ``no-recovery`` turn it off and run with ``network.deadline_ms
+= 50``: the server waits that long for a report that will never come (the default
+5 s would make them slow, not different), and a lost message is missing evidence.
+The column ``= clean`` counts the runs whose step lines are byte-identical to the
+``none`` run of the same seed (run first whenever any scenario is asked for).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -28,22 +32,33 @@ from tqdm import tqdm
 
 from common.campaign.analysis import group_stats
 from common.contract import configfile
-from common.contract.trace import read_trace
+from common.contract.trace import read_trace, step_lines
 from common.errors import MtsError
 from common.runtime.tables import target_value
 
-DROP_DEADLINE = ("network.deadline_ms=50",)
+NO_RECOVERY = ("network.recover=false", "network.deadline_ms=50")
+CHANNELS = ("belief", "coverage", "report", "sense")
+
+
+def _every_channel(**spec) -> str:
+    return "".join(f"[messages.{c}]\n" + "".join(f"{k} = {v}\n" for k, v in spec.items()) for c in CHANNELS)
+
+
 # name -> (faults file text, extra config overrides)
 SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "none": ("", ()),
-    "latency-10ms": ("".join(f"[messages.{c}]\ndelay_ms = 10\njitter_ms = 5\n"
-                             for c in ("belief", "coverage", "report", "sense")), ()),
-    "report-drop-10%": ("[messages.report]\ndrop = 0.1\n", DROP_DEADLINE),
-    "report-drop-30%": ("[messages.report]\ndrop = 0.3\n", DROP_DEADLINE),
-    "report-drop-60%": ("[messages.report]\ndrop = 0.6\n", DROP_DEADLINE),
+    "latency-10ms": (_every_channel(delay_ms=10, jitter_ms=5), ()),
+    "report-drop-30%, no-recovery": ("[messages.report]\ndrop = 0.3\n", NO_RECOVERY),
+    "report-drop-30%": ("[messages.report]\ndrop = 0.3\n", ()),
+    "all-drop-30%, no-recovery": (_every_channel(drop=0.3), NO_RECOVERY),
+    "all-drop-30%": (_every_channel(drop=0.3), ()),
+    "all-drop-50%": (_every_channel(drop=0.5), ()),
+    "all-drop-30%+dup+reorder": (_every_channel(drop=0.3, duplicate=0.2, reorder=0.2, delay_ms=1, jitter_ms=2), ()),
+    "slow-target-50ms": ('[[process]]\nrole = "target"\nstall_ms = 50\n', ()),
     "searcher-crash": ('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 10\n', ()),
     "searcher-restart": ('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
     "server-restart": ('[[process]]\nrole = "server"\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
+    "target-restart": ('[[process]]\nrole = "target"\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
 }
 
 
@@ -78,6 +93,8 @@ def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path) -> di
         "detected_at": end["detected_at"], "correct": end["correct"], "max_steps": header["config"]["max_steps"],
         "wall_s": summary["wall_s"], "cpu_s": cpu_s, "ms_per_step": 1000 * summary["wall_s"] / end["steps"],
         "missing_reports": missing, "dropped": summary["messages"]["dropped"], "late": summary["messages"]["late"],
+        "recovered": summary["messages"].get("recovered", 0),
+        "steps_sha256": hashlib.sha256("".join(step_lines(out / "trace.jsonl")).encode()).hexdigest(),
     }
 
 
@@ -107,24 +124,28 @@ def main(argv: list[str] | None = None) -> int:
     target_value(config)  # Phase 1 once, before the runs (mts run would train it in the first run)
     rows = []
     with tempfile.TemporaryDirectory(prefix="mts-faults-") as tmp:
-        jobs = [(s, seed) for s in args.scenarios for seed in range(args.seeds)]
+        scenarios = ["none", *[s for s in args.scenarios if s != "none"]]  # the clean runs to compare with
+        jobs = [(s, seed) for s in scenarios for seed in range(args.seeds)]
         for scenario, seed in tqdm(jobs, desc="mts run", unit="run"):
             rows.append(one_run(scenario, seed, args.overrides, Path(tmp)))
     table = {}
-    for scenario in args.scenarios:
+    clean = {r["seed"]: r["steps_sha256"] for r in rows if r["scenario"] == "none"}
+    for scenario in scenarios:
         runs = [r for r in rows if r["scenario"] == scenario]
         stats = group_stats(runs)
         table[scenario] = {**stats, "mean_missing_reports": sum(r["missing_reports"] for r in runs) / len(runs),
                            "median_ms_per_step": sorted(r["ms_per_step"] for r in runs)[len(runs) // 2],
+                           "mean_recovered": sum(r["recovered"] for r in runs) / len(runs),
+                           "same_as_clean": sum(r["steps_sha256"] == clean[r["seed"]] for r in runs),
+                           "nonzero_exits": sum(r["exit_code"] != 0 for r in runs),
                            "per_run": runs}
-    print("| scenario | runs | detected | median step | quartiles | false detections | missing reports / run "
-          "| ms / step |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| scenario | runs | = clean | detected | median step | quartiles | missing reports / run "
+          "| recovered / run | ms / step | exit != 0 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for scenario, row in table.items():
-        fdr = "-" if row["false_detection_rate"] is None else f"{100 * row['false_detection_rate']:.0f} %"
-        print(f"| {scenario} | {row['runs']} | {100 * row['detection_rate']:.0f} % | {_fmt(row['median'])} | "
-              f"{_fmt(row['q1'])} - {_fmt(row['q3'])} | {fdr} | {row['mean_missing_reports']:.1f} | "
-              f"{row['median_ms_per_step']:.1f} |")
+        print(f"| {scenario} | {row['runs']} | {row['same_as_clean']} | {100 * row['detection_rate']:.0f} % | "
+              f"{_fmt(row['median'])} | {_fmt(row['q1'])} - {_fmt(row['q3'])} | {row['mean_missing_reports']:.1f} | "
+              f"{row['mean_recovered']:.1f} | {row['median_ms_per_step']:.1f} | {row['nonzero_exits']} |")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump({"overrides": args.overrides, "seeds": args.seeds, "table": table}, handle, indent=1)

@@ -3,7 +3,8 @@
 ``[messages.<channel>]`` tables (``drop``, ``delay_ms``, ``jitter_ms``,
 ``duplicate``, ``reorder``) act where a process sends (:class:`MessageFaults`,
 used by :class:`common.net.node.Endpoint`); ``[[process]]`` entries are the
-launcher's (:mod:`common.runtime.launcher`: kill, pause, restart, stall every step).
+launcher's (:mod:`common.runtime.launcher`: kill, pause, restart, stall every step, cut off
+from everyone for a while: :class:`Partition`).
 """
 
 from __future__ import annotations
@@ -22,17 +23,19 @@ from common.errors import ConfigError
 
 FAULT_CHANNELS = ("belief", "coverage", "report", "sense")
 PROCESS_FAULT_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s",
-                      "stall_ms", "stall_from_step")
+                      "stall_ms", "stall_from_step", "partition_at_step", "partition_ms")
+MAX_PARTITION_MS = 600_000
 MAX_STALL_MS = 800  # a stall must end within the 1 s liveliness lease, or the others see the role die
 REORDER_HOLD_MS = 20.0
 
 
 def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]]:
-    """``--faults FILE`` (TOML): ``[messages.<channel>]`` tables and ``[[process]]`` entries, validated."""
+    """``--faults FILE`` (TOML): ``[messages.<channel>]`` tables and ``[[process]]`` entries, validated.
+    ``[[container]]`` entries are ``mts compose``'s (:mod:`common.runtime.compose_faults`): ignored here."""
     raw = configfile.load_file(path)
-    unknown = sorted(set(raw) - {"messages", "process"})
+    unknown = sorted(set(raw) - {"messages", "process", "container"})
     if unknown:
-        raise ConfigError(f"{path}: unknown table {unknown[0]!r}; allowed: messages, process")
+        raise ConfigError(f"{path}: unknown table {unknown[0]!r}; allowed: messages, process, container")
     messages: dict[str, dict[str, float]] = {}
     for channel, table in (raw.get("messages") or {}).items():
         if channel not in FAULT_CHANNELS:
@@ -87,6 +90,16 @@ def read_faults_file(path: str) -> tuple[dict[str, dict[str, float]], list[dict]
         value = entry.get("stall_from_step")
         if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
             raise ConfigError(f"invalid faults: {where}.stall_from_step = {value!r}: must be an integer >= 0")
+        if ("partition_at_step" in entry) != ("partition_ms" in entry):
+            raise ConfigError(f"invalid faults: {where}: partition_at_step and partition_ms go together")
+        value = entry.get("partition_at_step")
+        if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+            raise ConfigError(f"invalid faults: {where}.partition_at_step = {value!r}: must be an integer >= 0")
+        value = entry.get("partition_ms")
+        if value is not None and (not isinstance(value, (int, float)) or isinstance(value, bool)
+                                  or not 0 < value <= MAX_PARTITION_MS):
+            raise ConfigError(f"invalid faults: {where}.partition_ms = {value!r}: must be milliseconds in "
+                              f"(0, {MAX_PARTITION_MS}]")
     return messages, processes
 
 
@@ -139,6 +152,23 @@ class MessageFaults:
 
     def next_due_s(self) -> float | None:
         return None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic())
+
+
+class Partition:
+    """Whether this process is cut off from every other (``[[process]]`` ``partition_at_step``, ``partition_ms``).
+
+    The launcher starts a cut with SIGUSR1 and ends it with SIGUSR2 (:mod:`common.runtime.role` sets
+    :data:`PARTITION`). While it lasts, :class:`common.net.node.Endpoint` drops everything the process
+    sends (publications, asks, replies, queries) and everything it receives (samples and queries; a
+    query is ended with no reply), and counts them in ``dropped``. Liveliness tokens are left alone: a
+    real cut shorter than the 1 s lease does not cost them either.
+    """
+
+    def __init__(self) -> None:
+        self.active = False
+
+
+PARTITION = Partition()  # one per process
 
 
 def load_faults(path: str | None, *, seed: int, name: str) -> MessageFaults | None:

@@ -34,7 +34,7 @@ from zenoh.handlers import Callback
 from common.contract.keys import Keys
 from common.contract.messages import JoinReply, JoinRequest, Message
 from common.errors import DecodeError, RunError
-from common.net.faults import MessageFaults
+from common.net.faults import PARTITION, MessageFaults
 
 # payload bytes; ``asked``: recovery asks sent, ``recovered``: messages that came as the answer to one and were news
 COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent", "bytes_received", "asked", "recovered")
@@ -172,6 +172,11 @@ class Endpoint(ABC):
         except queue.Empty:
             return None
         if not isinstance(event, Liveliness):
+            if PARTITION.active:  # cut off: it never came (a query is ended with no reply)
+                self.counts["dropped"] += 1
+                if isinstance(event, Request):
+                    self._finalize(event.query)
+                return None
             self.counts["bytes_received"] += len(event.payload)
         return event
 
@@ -230,6 +235,9 @@ class Endpoint(ABC):
             self.faults.later(delay_s, send)
 
     def _send(self, key: str, payload: bytes) -> None:
+        if PARTITION.active:
+            self.counts["dropped"] += 1
+            return
         self._put(key, payload)
         self.counts["sent"] += 1
         self.counts["bytes_sent"] += len(payload)
@@ -244,6 +252,9 @@ class Endpoint(ABC):
         self.counts["asked"] += 1
 
         def send() -> None:
+            if PARTITION.active:
+                self.counts["dropped"] += 1
+                return
             self._get(key, payload, topic, timeout_s=timeout_s)
             self.counts["sent"] += 1
             self.counts["bytes_sent"] += len(payload)
@@ -263,6 +274,9 @@ class Endpoint(ABC):
 
         def send() -> None:
             try:
+                if PARTITION.active:
+                    self.counts["dropped"] += 1
+                    return
                 for _ in delays:
                     self._reply_now(query, key, payload)
                     self.counts["sent"] += 1
@@ -432,6 +446,10 @@ class Node(Endpoint):
             querier.undeclare()
 
     def query(self, key: str, message: Message, *, timeout_s: float) -> tuple[list[bytes], list[str]]:
+        if PARTITION.active:  # cut off: no answer
+            self.counts["dropped"] += 1
+            time.sleep(min(timeout_s, 0.001))
+            return [], []
         payload = message.to_msgpack()
         self.counts["sent"] += 1
         self.counts["bytes_sent"] += len(payload)

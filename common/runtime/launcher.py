@@ -93,12 +93,17 @@ class ServerOutput:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
+def _signal(proc: subprocess.Popen, signum: int) -> None:
+    """Send ``signum`` to ``proc`` if it is still running."""
+    try:
+        proc.send_signal(signum)
+    except ProcessLookupError:
+        pass
+
+
 def _resume(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
-        try:
-            proc.send_signal(signal.SIGCONT)
-        except ProcessLookupError:
-            pass
+        _signal(proc, signal.SIGCONT)
 
 
 def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> None:
@@ -269,6 +274,15 @@ class Launcher:
                 fault["_resumed"] = True
                 role.proc.send_signal(signal.SIGCONT)
                 self.fault_log.append(f"step {t}: SIGCONT {role.label}")
+            cut = fault.get("partition_at_step")
+            if cut is not None and t >= cut and not fault.get("_cut"):
+                fault["_cut"] = True
+                role.proc.send_signal(signal.SIGUSR1)
+                self.fault_log.append(f"step {t}: cut {role.label} off from everyone for {fault['partition_ms']:g} ms")
+                timer = threading.Timer(fault["partition_ms"] / 1000.0, _signal, args=(role.proc, signal.SIGUSR2))
+                timer.daemon = True
+                self._timers.append(timer)
+                timer.start()
 
     def _stall(self, role: Role, seconds: float) -> None:
         """A slow role: SIGSTOP now, SIGCONT ``seconds`` later (once per server status line, i.e. per step)."""

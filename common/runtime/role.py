@@ -45,7 +45,7 @@ from common.contract.keys import Keys
 from common.contract.messages import JoinReply
 from common.contract.rundir import RECORDING_ID_ENV, recording_id_for
 from common.errors import MtsError, RunError
-from common.net.faults import load_faults
+from common.net.faults import PARTITION, load_faults
 from common.net.node import Node
 from common.net.session import close_session, member_mode, open_member, open_session
 from common.runtime.checkpoint import check_resume_args, read_checkpoint
@@ -84,6 +84,9 @@ def role_main(name: str, body: Callable[[], int]) -> int:
     """Run a role's body with the shared exit codes: 0 done, 1 run failure, 2 bad input, 128+n signal n."""
     signal.signal(signal.SIGTERM, _raise_interrupted)
     signal.signal(signal.SIGINT, _raise_interrupted)
+    # a partition fault: the launcher cuts this process off from every other, and lets it back
+    signal.signal(signal.SIGUSR1, lambda signum, frame: setattr(PARTITION, "active", True))
+    signal.signal(signal.SIGUSR2, lambda signum, frame: setattr(PARTITION, "active", False))
     # A CPU-bound main thread holds the GIL for the switch interval (5 ms) while a zenoh
     # thread waits to hand over a sample: make the hand-over prompt (measured: milliseconds per round trip).
     sys.setswitchinterval(0.0005)

@@ -65,3 +65,15 @@ def test_recovery_works_in_secure_mode_under_its_access_rules(tmp_path):
     clean, _, _ = _run(tmp_path, "clean")
     lossy, summary, _ = _run(tmp_path, "secure", faults=LOSS.format(drop=0.3), secure=folder)
     assert lossy == clean and summary["messages"]["recovered"] > 0
+
+
+@pytest.mark.parametrize("victim", ['role = "searcher"\nid = 1', 'role = "target"', 'role = "server"'])
+def test_a_role_cut_off_for_a_while_changes_nothing_with_recovery(victim, tmp_path):
+    """[[process]] partition_at_step + partition_ms: everything the role sends and receives is lost for 300 ms,
+    well inside the deadline; asked again once the cut ends, every message comes, and the trace is the clean one."""
+    clean, _, _ = _run(tmp_path, "clean")
+    cut, summary, _ = _run(tmp_path, "cut", faults=f"[[process]]\n{victim}\npartition_at_step = 5\npartition_ms = 300\n")
+    assert cut == clean
+    [line] = summary["process_faults"]
+    assert "cut" in line and "off from everyone for 300 ms" in line
+    assert summary["messages"]["dropped"] > 0 and summary["messages"]["recovered"] > 0

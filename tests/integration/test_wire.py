@@ -232,6 +232,8 @@ def test_faults_file_is_validated(tmp_path):
     assert processes == [{"role": "searcher", "id": 1, "kill_at_step": 4}]
     path.write_text("[[process]]\nrole = \"searcher\"\nid = 0\nkill_at_step = 2\nrestart_after_s = 0.5\n")
     assert read_faults_file(str(path))[1] == [{"role": "searcher", "id": 0, "kill_at_step": 2, "restart_after_s": 0.5}]
+    path.write_text("[[process]]\nrole = \"target\"\npartition_at_step = 4\npartition_ms = 250\n")
+    assert read_faults_file(str(path))[1] == [{"role": "target", "partition_at_step": 4, "partition_ms": 250}]
     path.write_text("[[process]]\nrole = \"server\"\nstall_ms = 40\nstall_from_step = 5\n")
     assert read_faults_file(str(path))[1] == [{"role": "server", "stall_ms": 40, "stall_from_step": 5}]
     for text, match in [
@@ -248,6 +250,10 @@ def test_faults_file_is_validated(tmp_path):
         ("[[process]]\nrole = \"target\"\nstall_ms = 50\npause_at_step = 1\npause_steps = 2\n", "cannot share"),
         ("[[process]]\nrole = \"target\"\nstall_from_step = 3\n", "needs stall_ms"),
         ("[[process]]\nrole = \"target\"\nstall_ms = 50\nstall_from_step = -1\n", "stall_from_step = -1"),
+        ("[[process]]\nrole = \"server\"\npartition_at_step = 3\n", "partition_at_step and partition_ms go together"),
+        ("[[process]]\nrole = \"server\"\npartition_at_step = 3\npartition_ms = 0\n",
+         r"partition_ms = 0: must be milliseconds in \(0, 600000\]"),
+        ("[[process]]\nrole = \"server\"\npartition_at_step = -2\npartition_ms = 10\n", "partition_at_step = -2"),
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=match):
