@@ -14,8 +14,8 @@ from common import __version__
 from common.errors import MtsError
 
 # subcommand module names, in the order ``mts --help`` lists them
-COMMANDS = ("sim", "run", "train_target", "detectability", "campaign", "replay", "bench", "build_kernels",
-            "security")
+COMMANDS = ("sim", "run", "compose", "train_target", "detectability", "campaign", "replay", "bench",
+            "build_kernels", "security")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -164,6 +164,9 @@ def main(args: argparse.Namespace) -> int:
         overrides.append(f"searchers.count={args.searchers}")
     config = configfile.load(args.config, overrides=overrides, seed=args.seed)
     _, process_faults = read_faults_file(args.faults) if args.faults else ({}, [])
+    if args.faults and configfile.load_file(args.faults).get("container"):
+        raise ConfigError(f"{args.faults}: [[container]] faults act on docker containers: they need mts compose "
+                          "(mts run takes [[process]] entries)")
     ids = [s["id"] for s in config["searchers"]]
     for fault in process_faults:
         if fault["role"] == "searcher" and fault["id"] not in ids:

@@ -11,15 +11,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from model_variants import sim_with_a_dead_searcher
 
 from common.cli.sim import run_sim
 from common.contract import configfile
-from common.contract.trace import dumps, read_trace, step_lines
-from common.model.agents import SearcherModel
-from common.model.rng import streams
-from common.model.sim import Simulation
+from common.contract.trace import read_trace, step_lines
 from common.runtime.checkpoint import config_hash, write_checkpoint
-from common.runtime.tables import target_value
 
 from .conftest import (
     FAST_TRAINING,
@@ -203,55 +200,6 @@ def test_message_faults_are_survived_and_counted(tmp_path):
     assert m["rejected"] == 0  # faults are not invalid messages
 
 
-def _sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool, back: int | None = None,
-                              checkpoint_at: int | None = None) -> list[str]:
-    """The step lines of the in-process run (K = 0) in which searcher ``dead_id`` dies after step ``gone - 1``.
-
-    From ``gone`` on it does not move and reports nothing; the others count it as a peer, at its last
-    reported position, at step ``gone`` too if ``peer_at_gone`` (the broadcast b(gone) went out before the
-    server saw it go). With ``back`` it is a member again from that step on, restarted from its state at
-    the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone, itself
-    included, takes the others' positions from the broadcast (their last reports), as the processes do.
-    """
-    sim = Simulation(config, target_value(config, quiet=True))
-    team = dict(sim.searchers)
-    known = {sid: s.position for sid, s in team.items()}  # the server's last known (reported) positions
-    saved = None
-    lines = []
-    for t in range(config["max_steps"]):
-        away = t >= gone and (back is None or t < back)
-        if t == back:
-            rngs = streams(config["seed"], sorted(team))
-            team[dead_id] = SearcherModel(config=config, searcher_id=dead_id, sensor_rng=rngs.searcher_sensor[dead_id],
-                                          policy_rng=rngs.searcher_policy[dead_id])
-            if checkpoint_at is not None:
-                team[dead_id].restore(saved)
-        movers = {sid: s for sid, s in team.items() if not (sid == dead_id and away)}
-        members = sorted(set(movers) | ({dead_id} if t == gone and peer_at_gone else set()))
-        if t > 0:
-            prior, pi = sim.server.prior, sim.server.pi
-            for sid, s in movers.items():
-                s.begin_step(prior=prior, pi=pi, others_prev={j: known[j] for j in members if j != sid})
-            moves = {sid: s.propose({j: known[j] for j in members if j != sid}) for sid, s in movers.items()}
-            sim.target.move(prior=prior, searchers_prev=[known[j] for j in members])
-            for sid, s in movers.items():
-                s.commit(moves[sid])
-        reports = {}
-        for sid, s in team.items():
-            if sid in movers:
-                reports[sid] = (s.position, s.sense(sim.target.presence(s.coverage())))
-                known[sid] = s.position
-            else:
-                reports[sid] = (known[sid], None)
-        if t == checkpoint_at:
-            saved = json.loads(json.dumps(team[dead_id].state()))
-        record = sim.server.step(t=t, reports=reports, target=sim.target.position)
-        lines.append(dumps(record) + "\n")
-        if record["detected"]:
-            break
-    return lines
-
-
 def test_scheduled_kill_of_a_searcher(tmp_path):
     """The run goes on without the killed searcher exactly as the in-process model says it should."""
     assignments = ("grid=[6,6]", "searchers.count=3", "alpha=0.01", "max_steps=80")
@@ -272,8 +220,8 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     gone = obs_1.index(None)
     config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=2)
     lines = step_lines(out / "trace.jsonl")
-    assert lines in (_sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=True),
-                     _sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=False))
+    assert lines in (sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=True),
+                     sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=False))
     assert lines != _sim_lines(assignments, tmp_path / "sim", 2)  # the control: the kill did change the run
 
 
@@ -309,9 +257,9 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=7)
     lines = step_lines(out / "trace.jsonl")
     variants = [dict(peer_at_gone=p, back=back, checkpoint_at=c) for p in (True, False) for c in (gone - 1, gone - 2)]
-    assert any(lines == _sim_with_a_dead_searcher(config, 1, gone, **v) for v in variants)
+    assert any(lines == sim_with_a_dead_searcher(config, 1, gone, **v) for v in variants)
     # the control: restarted from the seed instead of its checkpoint, the run would differ
-    assert not any(lines == _sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=back)
+    assert not any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=back)
                    for p in (True, False))
     header = json.loads((out / "trace.jsonl").read_text().splitlines()[0])
     checkpoint = json.loads((out / "checkpoints" / "searcher-1.json").read_text())

@@ -1,0 +1,192 @@
+"""``mts compose``: the swarm under docker compose, with real faults applied to its containers.
+
+``mts compose --out DIR --faults FILE.toml`` writes ``DIR/compose.yaml`` (one service per role and per
+searcher, each with its checkpoint on a named volume), brings the project up, follows the server's status
+lines and, at the step each ``[[container]]`` entry names, runs ``docker kill`` (and ``docker start`` after
+``restart_after_s``), ``docker pause`` / ``unpause`` or ``docker network disconnect`` / ``connect`` on
+that container. It waits for the server's container to exit, keeps ``trace.jsonl``, ``summary.json``
+(with ``container_faults``, the faults as applied) and every container's log in ``DIR/logs``, and always
+tears the project down (``down -v``). Exit code 0 if the server and every container's last incarnation
+exited 0, 1 if not, 2 for bad input. The image is ``bash docker/build.sh``'s (``--image``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import secrets
+import signal
+import sys
+import time
+from pathlib import Path
+
+from common.contract import configfile
+from common.contract.rundir import write_json
+from common.contract.trace import read_trace
+from common.errors import ConfigError, DecodeError
+from common.runtime import compose_faults as cf
+from common.runtime.args import add_config_args
+from common.runtime.tables import cache_dir, target_value
+
+DEFAULT_IMAGE = "mts:local"
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser("compose", help="the swarm under docker compose, with container faults",
+                                   description=__doc__)
+    add_config_args(parser)
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="run directory: compose.yaml, trace.jsonl, summary.json, logs/ (a new or empty folder)")
+    parser.add_argument("--faults", metavar="FILE.toml",
+                        help="[[container]] entries: service, kill_at_step (+ restart_after_s), pause_at_step + "
+                             "pause_steps, disconnect_at_step + disconnect_steps; [messages.<channel>] tables too")
+    parser.add_argument("--searchers", type=int, metavar="N", help="number of searchers (overrides searchers.count)")
+    parser.add_argument("--image", default=DEFAULT_IMAGE,
+                        help=f"the mts image (default {DEFAULT_IMAGE}; bash docker/build.sh builds it)")
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.set_defaults(handler=main)
+
+
+class _Signalled(BaseException):
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, _frame) -> None:
+    raise _Signalled(signum)
+
+
+def _out_dir(path: str) -> Path:
+    """``--out DIR``, checked: a new or empty folder (a run's files are not mixed with another's)."""
+    out = Path(path).resolve()
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"invalid --out {path}: not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        raise ConfigError(f"invalid --out {path}: the folder is not empty (give a new or empty one)")
+    return out
+
+
+def main(args: argparse.Namespace) -> int:
+    overrides = list(args.overrides)
+    if args.searchers is not None:
+        overrides.append(f"searchers.count={args.searchers}")
+    config = configfile.load(args.config, overrides=overrides, seed=args.seed)
+    ids = [s["id"] for s in config["searchers"]]
+    messages, faults = cf.read_compose_faults(args.faults, searcher_ids=ids) if args.faults else ({}, [])
+    out = _out_dir(args.out)
+    compose = cf.check_docker(args.image)
+    out.mkdir(parents=True, exist_ok=True)
+    target_value(config, quiet=args.quiet)  # Phase 1 here, once, into the tables the containers mount
+    tables = cache_dir()
+    tables.mkdir(parents=True, exist_ok=True)
+    messages_file = None
+    if messages:  # the roles apply the message faults: they get only those tables
+        messages_file = out / "message-faults.toml"
+        messages_file.write_text(cf.messages_toml(messages), encoding="utf-8")
+    restart_s = max((f["restart_after_s"] for f in faults if f["restart_after_s"] is not None), default=0.0)
+    wait_s = restart_s + config["network"]["join_timeout_ms"] / 1000.0 + cf.CONTAINER_START_S
+    target_comes_back = any(f["service"] == "target" and (f["kind"] != "kill" or f["restart_after_s"] is not None)
+                            for f in faults)
+    project = cf.new_project()
+    swarm = cf.Swarm(
+        project=project, image=args.image, out=out, tables=tables.resolve(), run_id=f"compose-{secrets.token_hex(4)}",
+        searcher_ids=ids,
+        server_args=(["--config", "/config.toml"] if args.config else [])
+        + [item for o in overrides for item in ("--set", o)] + (["--seed", str(args.seed)] if args.seed is not None
+                                                                 else []),
+        config_file=Path(args.config).resolve() if args.config else None, messages_file=messages_file,
+        wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0,
+    )
+    compose_file = out / "compose.yaml"
+    (out / "logs").mkdir(exist_ok=True)
+    tty = not args.quiet and sys.stderr.isatty()
+    total = config["max_steps"]
+
+    shown = [None, 0.0]  # the line on the terminal, when it was drawn
+
+    def status(t: int) -> None:
+        line = f"\rstep {t + 1}/{total}  fault actions {len(run.fault_log)} "
+        if tty and t >= 0 and line != shown[0] and time.monotonic() - shown[1] >= 0.1:
+            sys.stderr.write(line)
+            sys.stderr.flush()
+            shown[:] = [line, time.monotonic()]
+
+    def say(line: str) -> None:
+        if not args.quiet:
+            print(("\n" if tty else "") + line, flush=True)
+
+    run = cf.ComposeRun(swarm, compose_file, faults, compose=compose, say=say, status=status)
+    if not args.quiet:
+        print(f"project {project}: {len(ids) + 2} containers from {args.image}; compose file {compose_file}",
+              flush=True)
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    signum, problem = None, None
+    started = time.monotonic()
+    try:
+        try:
+            run.run()
+        except _Signalled as exc:
+            signum = exc.signum
+        except cf.ComposeFailed as exc:
+            problem = str(exc)
+    except _Signalled as exc:  # a second signal while tearing down: down -v ran or is running
+        signum = signum or exc.signum
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if tty:
+        sys.stderr.write("\n")
+    summary = _summary(run, out, interrupted=signum is not None, elapsed_s=time.monotonic() - started)
+    if signum is not None:
+        print(f"mts compose: stopped by {signal.Signals(signum).name}; the project {project} is down", file=sys.stderr)
+        return 128 + signum
+    if problem is not None:
+        print(f"mts compose: {problem}", file=sys.stderr)
+        return 1
+    failed = run.failed()
+    for c in failed:
+        print(f"mts compose: {c.service} exited with code {c.exit_code} (its log: {out / 'logs' / c.service}.log)",
+              file=sys.stderr)
+    if not args.quiet:
+        _report(summary, out)
+    return 1 if failed else 0
+
+
+def _summary(run: cf.ComposeRun, out: Path, *, interrupted: bool, elapsed_s: float) -> dict:
+    """``summary.json``: the server's own (or what the trace says), the containers and the faults as applied."""
+    try:
+        server_part = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        try:
+            _, steps, end = read_trace(out / "trace.jsonl")
+        except (OSError, DecodeError):
+            steps, end = [], None
+        server_part = {"steps": len(steps), "detected_at": None, "correct": None, "wall_s": None}
+        if end is not None:
+            server_part.update({k: v for k, v in end.items() if k != "type"})
+    summary = {
+        **{k: v for k, v in server_part.items() if k != "processes"},
+        "compose_project": run.swarm.project,
+        "image": run.swarm.image,
+        "containers": run.containers_summary(),
+        "container_faults": run.fault_log,
+        "startup_s": None if run.first_step_at is None or run.t_up is None else run.first_step_at - run.t_up,
+        "elapsed_s": elapsed_s,
+        "interrupted": interrupted,
+    }
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def _report(summary: dict, out: Path) -> None:
+    steps = summary.get("steps") or 0
+    if summary.get("detected_at") is not None:
+        verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
+    else:
+        verdict = f"not detected within {steps} steps"
+    wall = summary.get("wall_s")
+    timing = f"; {wall:.2f} s for {steps} steps" if wall else ""
+    restarts = sum(len(c["earlier_exit_codes"]) for c in summary["containers"])
+    print(f"{verdict}{timing}; {len(summary['containers'])} containers, {restarts} restarted; "
+          f"{len(summary['container_faults'])} fault actions; run directory {out}")

@@ -1,0 +1,589 @@
+"""Real container faults under docker compose (``mts compose``): the ``[[container]]`` entries and the run.
+
+``mts compose --out DIR --faults FILE.toml`` writes ``DIR/compose.yaml`` (:func:`compose_text`): one
+service per role and per searcher (each searcher with its fixed ``--id``, so each has its own checkpoint),
+every role with ``--checkpoint /state/<role>[-<id>].json`` on the project's named volume ``state`` and a
+start command that adds ``--resume`` when that file exists, so a container started again resumes its run.
+The members wait for a server that went away (``--wait-server-s``), the server for a target that did
+(``--wait-target-s``). :class:`ComposeRun` brings the project up (``docker-compose -p <project> up -d``),
+follows the server container's stdout (one ``status {json}`` line per step) and, when it reports the step a
+fault names, applies the fault to the container itself:
+
+- ``kill_at_step``: ``docker kill`` (SIGKILL to the container), and with ``restart_after_s`` a
+  ``docker start`` that many seconds later (the container resumes from its checkpoint);
+- ``pause_at_step`` + ``pause_steps``: ``docker pause`` (the cgroup freezer), ``docker unpause`` once the
+  server has done ``pause_steps`` more steps;
+- ``disconnect_at_step`` + ``disconnect_steps``: ``docker network disconnect`` from the project's
+  network, ``docker network connect`` (with the same IP address and the service's name) once the server
+  has done ``disconnect_steps`` more steps.
+
+A killed container is started again by this module, not by a restart policy: on Docker Engine 20.10 a
+``docker kill`` marks the container as stopped by hand, and every restart policy (``on-failure``,
+``always``, ``unless-stopped``) then leaves it stopped (measured; the same container killed by a SIGKILL
+from outside the engine is restarted). The services have ``restart: "no"``, so a role that fails stays
+failed and its exit code counts. See docs/faults.md, "Container faults (docker compose)".
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import math
+import secrets
+import shlex
+import shutil
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.contract import configfile
+from common.errors import ConfigError, RunError
+from common.net.faults import read_faults_file
+
+PORT = 7447
+CONTAINER_FAULT_KEYS = ("service", "kill_at_step", "restart_after_s", "pause_at_step", "pause_steps",
+                        "disconnect_at_step", "disconnect_steps")
+# each fault's step key -> (its kind, the key of its length in steps)
+FAULT_KINDS = {"kill_at_step": ("kill", None), "pause_at_step": ("pause", "pause_steps"),
+               "disconnect_at_step": ("disconnect", "disconnect_steps")}
+MAX_RESTART_AFTER_S = 3600
+MAX_SEARCHERS = 240  # the containers' fixed addresses: .10 on in the project's /24
+# what a container started again needs before its role is back (docker start, Python and the kernels loaded,
+# the zenoh session, the join), on top of restart_after_s and network.join_timeout_ms: the peers' waits
+CONTAINER_START_S = 30.0
+# A pause's or a cut's steps count from the last status line read this long after its docker call returned: the
+# server ran on while the call was under way, and its status lines of those steps were still on their way here
+SETTLE_S = 0.2
+STOP_GRACE_S = 15.0  # after the server's exit, how long the members get to exit by themselves
+DOCKER_TIMEOUT_S = 120.0  # one docker CLI call (a loaded machine: seconds, not minutes)
+IMAGE_HINT = "bash docker/build.sh builds it (MTS_IMAGE={image} bash docker/build.sh for that tag)"
+
+
+class ComposeFailed(RunError):
+    """The project could not be brought up (a one-line reason): the run failed, exit code 1."""
+
+
+# ---------------------------------------------------------------- the faults file
+def read_compose_faults(path: str, *, searcher_ids: list[int]) -> tuple[dict[str, dict[str, float]], list[dict]]:
+    """``--faults FILE`` of ``mts compose``: its ``[messages.<channel>]`` tables (checked by
+    :func:`common.net.faults.read_faults_file`, applied by the roles) and its ``[[container]]`` entries,
+    validated here. ``[[process]]`` entries are ``mts run``'s and are refused."""
+    messages, processes = read_faults_file(path)
+    if processes:
+        raise ConfigError(f"{path}: [[process]] faults are mts run's (signals to its own processes); "
+                          "under mts compose write [[container]] entries")
+    entries = configfile.load_file(path).get("container", [])
+    if not isinstance(entries, list):
+        raise ConfigError(f"{path}: container must be a list of [[container]] tables")
+    services = service_names(searcher_ids)
+    if len(searcher_ids) > MAX_SEARCHERS:
+        raise ConfigError(f"invalid searchers.count = {len(searcher_ids)}: mts compose runs at most {MAX_SEARCHERS} "
+                          "searchers (one address each in the project's /24 network)")
+    faults = []
+    for n, entry in enumerate(entries):
+        where = f"container[{n}]"
+        bad = sorted(set(entry) - set(CONTAINER_FAULT_KEYS)) if isinstance(entry, dict) else ["<not a table>"]
+        if bad:
+            raise ConfigError(f"{path}: {where}.{bad[0]}: unknown key; allowed: {', '.join(CONTAINER_FAULT_KEYS)}")
+        service = entry.get("service")
+        if service not in services:
+            raise ConfigError(f"invalid faults: {where}.service = {service!r}: must be one of {', '.join(services)}")
+        for key in ("kill_at_step", "pause_at_step", "pause_steps", "disconnect_at_step", "disconnect_steps"):
+            value = entry.get(key)
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+                raise ConfigError(f"invalid faults: {where}.{key} = {value!r}: must be an integer >= 0")
+        kinds = [key for key in FAULT_KINDS if key in entry]
+        if len(kinds) != 1:
+            raise ConfigError(f"invalid faults: {where}: needs exactly one of kill_at_step, pause_at_step, "
+                              f"disconnect_at_step (one fault per entry){f'; it has {kinds}' if kinds else ''}")
+        for at_key, (_, length_key) in FAULT_KINDS.items():
+            if length_key is not None and (at_key in entry) != (length_key in entry):
+                raise ConfigError(f"invalid faults: {where}: {at_key} and {length_key} go together")
+            if length_key is not None and service in ("server", "target") and entry.get(length_key, 0) != 0:
+                raise ConfigError(f"invalid faults: {where}.{length_key} = {entry[length_key]!r}: must be 0 for "
+                                  f"the {service} (the server does no step while the {service} is "
+                                  f"{'paused' if at_key == 'pause_at_step' else 'cut off'})")
+        if "restart_after_s" in entry:
+            after_s = entry["restart_after_s"]
+            ok = isinstance(after_s, (int, float)) and not isinstance(after_s, bool) and math.isfinite(after_s)
+            if not ok or not 0 <= after_s <= MAX_RESTART_AFTER_S:
+                raise ConfigError(f"invalid faults: {where}.restart_after_s = {after_s!r}: must be seconds in "
+                                  f"[0, {MAX_RESTART_AFTER_S}]")
+            if "kill_at_step" not in entry:
+                raise ConfigError(f"invalid faults: {where}.restart_after_s: starts a killed container again; "
+                                  "it needs kill_at_step")
+        at_key = kinds[0]
+        kind, length_key = FAULT_KINDS[at_key]
+        faults.append({"service": service, "kind": kind, "at_step": entry[at_key],
+                       "steps": entry.get(length_key) if length_key else None,
+                       "restart_after_s": entry.get("restart_after_s")})
+    return messages, faults
+
+
+def service_names(searcher_ids: list[int]) -> list[str]:
+    """The services of the swarm: ``server``, ``target``, ``searcher-<id>`` for each searcher."""
+    return ["server", "target", *(f"searcher-{i}" for i in searcher_ids)]
+
+
+def messages_toml(messages: dict[str, dict[str, float]]) -> str:
+    """The ``[messages.<channel>]`` tables as TOML: the faults file the roles read (they apply message faults)."""
+    lines = []
+    for channel, spec in messages.items():
+        lines.append(f"[messages.{channel}]")
+        lines.extend(f"{key} = {value!r}" for key, value in spec.items())
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- the compose file
+@dataclass
+class Swarm:
+    """What the compose file of one ``mts compose`` run is made of."""
+
+    project: str
+    image: str
+    out: Path  # the host folder mounted at /out: trace.jsonl, summary.json, logs/
+    tables: Path  # the host's Phase 1 tables, mounted at /cache/targets (trained there before the run)
+    run_id: str
+    searcher_ids: list[int]
+    server_args: list[str]  # --config /config.toml, --set ..., --seed ...
+    config_file: Path | None = None  # mounted read-only at /config.toml
+    messages_file: Path | None = None  # mounted read-only at /faults.toml (the roles' message faults)
+    wait_server_s: float = 0.0
+    wait_target_s: float = 0.0
+    subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
+
+    @property
+    def network(self) -> str:
+        return f"{self.project}-net"
+
+    def container(self, service: str) -> str:
+        return f"{self.project}-{service}"
+
+    def address(self, service: str) -> str:
+        """The fixed IPv4 address of ``service`` (``.10`` on: the server, the target, the searchers)."""
+        net = ipaddress.ip_network(self.subnet)
+        return str(net.network_address + 10 + service_names(self.searcher_ids).index(service))
+
+
+def _yaml(text: str) -> str:
+    """A YAML double-quoted scalar (JSON's string syntax) with ``$`` escaped from compose's interpolation."""
+    return json.dumps(text.replace("$", "$$"))
+
+
+def role_command(argv: list[str], checkpoint: str) -> str:
+    """The container's start command: ``argv`` plus ``--resume`` if its checkpoint file is already there
+    (a container started again after a kill), ``exec``'ed so the role is the container's process 1."""
+    cmd = " ".join(shlex.quote(a) for a in argv)
+    return f'set -- {cmd}; if [ -f {shlex.quote(checkpoint)} ]; then exec "$@" --resume; else exec "$@"; fi'
+
+
+def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
+    """Each service's role command line (without ``--resume``)."""
+    faults = ["--faults", "/faults.toml"] if swarm.messages_file is not None else []
+
+    def common(stem: str) -> list[str]:
+        return ["--run-id", swarm.run_id, "--checkpoint", f"/state/{stem}.json",
+                "--stats", f"/out/logs/{stem}.stats.json", *faults]
+
+    member = ["--connect", f"tcp/server:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}"]
+    argvs = {
+        "server": ["mts-server", *common("server"), "--listen", f"tcp/0.0.0.0:{PORT}", "--out", "/out", "--status",
+                   "--wait-target-s", f"{swarm.wait_target_s:g}", *swarm.server_args],
+        "target": ["mts-target", *common("target"), *member],
+    }
+    for i in swarm.searcher_ids:
+        argvs[f"searcher-{i}"] = ["mts-searcher", *common(f"searcher-{i}"), "--id", str(i), *member]
+    return argvs
+
+
+def compose_text(swarm: Swarm) -> str:
+    """The compose file (YAML text) of the swarm, one service per role and per searcher."""
+    lines = [
+        "# The swarm under docker compose for container faults, written by `mts compose` (one service per",
+        "# searcher, checkpoints on the volume `state`, a start command that resumes from them).",
+        'version: "3.7"',
+        "",
+        "services:",
+    ]
+    mounts = [f"{swarm.out}:/out", f"{swarm.tables}:/cache/targets", "state:/state"]
+    if swarm.config_file is not None:
+        mounts.append(f"{swarm.config_file}:/config.toml:ro")
+    if swarm.messages_file is not None:
+        mounts.append(f"{swarm.messages_file}:/faults.toml:ro")
+    for service, argv in role_argvs(swarm).items():
+        stem = service
+        lines.extend([
+            f"  {service}:",
+            f"    image: {_yaml(swarm.image)}",
+            f"    container_name: {_yaml(swarm.container(service))}",
+            '    restart: "no"',
+            "    environment:",
+            "      MTS_CACHE_DIR: /cache",
+            '      PYTHONUNBUFFERED: "1"',
+            "    volumes:",
+            *(f"      - {_yaml(m)}" for m in mounts),
+            "    networks:",
+            "      mts:",
+            f"        ipv4_address: {swarm.address(service)}",
+        ])
+        if service != "server":
+            lines.append("    depends_on: [server]")
+        lines.extend(["    command:", "      - sh", "      - -c",
+                      f"      - {_yaml(role_command(argv, f'/state/{stem}.json'))}"])
+    lines.extend([
+        "", "networks:", "  mts:", f"    name: {_yaml(swarm.network)}", "    ipam:", "      config:",
+        f"        - subnet: {swarm.subnet}", "", "volumes:", "  state:", "",
+    ])
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- docker
+def compose_command() -> list[str] | None:
+    """``docker-compose`` (v1) if installed, else ``docker compose`` (v2) if it answers, else None."""
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True,
+                                                 timeout=DOCKER_TIMEOUT_S).returncode == 0:
+        return ["docker", "compose"]
+    return None
+
+
+def check_docker(image: str) -> list[str]:
+    """The compose command, once a Docker engine answers and ``image`` is there; else a :class:`ConfigError`."""
+    if shutil.which("docker") is None:
+        raise ConfigError("no docker command on this machine: mts compose needs a Docker engine and docker-compose")
+    info = subprocess.run(["docker", "info", "--format", "{{.ServerVersion}}"], capture_output=True, text=True,
+                          timeout=DOCKER_TIMEOUT_S)
+    if info.returncode != 0:
+        why = (info.stderr.strip().splitlines() or ["no answer"])[-1]
+        raise ConfigError(f"no Docker engine answers `docker info` ({why[:160]})")
+    compose = compose_command()
+    if compose is None:
+        raise ConfigError("neither docker-compose nor `docker compose` is installed: mts compose needs one")
+    if subprocess.run(["docker", "image", "inspect", image], capture_output=True,
+                      timeout=DOCKER_TIMEOUT_S).returncode != 0:
+        raise ConfigError(f"no Docker image {image}: {IMAGE_HINT.format(image=image)}")
+    return compose
+
+
+def free_subnet() -> str:
+    """A /24 in 10.200.0.0/13 that no Docker network of this engine uses (a project network has its own)."""
+    names = subprocess.run(["docker", "network", "ls", "-q"], capture_output=True, text=True,
+                           timeout=DOCKER_TIMEOUT_S).stdout.split()
+    used = []
+    if names:
+        inspect = subprocess.run(["docker", "network", "inspect", "-f",
+                                  "{{range .IPAM.Config}}{{.Subnet}} {{end}}", *names],
+                                 capture_output=True, text=True, timeout=DOCKER_TIMEOUT_S)
+        for word in inspect.stdout.split():
+            try:
+                used.append(ipaddress.ip_network(word, strict=False))
+            except ValueError:
+                continue
+    for _ in range(64):
+        candidate = ipaddress.ip_network(f"10.{200 + secrets.randbelow(8)}.{secrets.randbelow(256)}.0/24")
+        if not any(candidate.overlaps(u) for u in used if u.version == 4):
+            return str(candidate)
+    raise ComposeFailed("no free /24 in 10.200.0.0/13 for the project's network (see docker network ls)")
+
+
+def _docker(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["docker", *args], capture_output=True, text=True, timeout=DOCKER_TIMEOUT_S,
+                          stdin=subprocess.DEVNULL)
+
+
+def _why(done: subprocess.CompletedProcess) -> str:
+    return (done.stderr.strip().splitlines() or done.stdout.strip().splitlines() or ["no output"])[-1][:200]
+
+
+# ---------------------------------------------------------------- the run
+@dataclass
+class Container:
+    """One service's container across its incarnations (a killed one started again is the same container)."""
+
+    service: str
+    name: str
+    earlier_exit_codes: list[int] = field(default_factory=list)  # of the incarnations a kill ended
+    restart_at: float | None = None  # monotonic time of a planned docker start
+    paused: bool = False
+    cut: bool = False  # disconnected from the project's network
+    exit_code: int | None = None  # the last incarnation's, once the run is over
+    overtaken: bool = False  # the run's end overtook its fault's end (a planned restart, an unpause, a connect)
+
+
+class ComposeRun:
+    """Write the compose file, bring the project up, apply the container faults at their steps, wait for the
+    server, tear it down.
+
+    ``say(line)`` prints a line of progress (a fault applied); ``status(t)`` shows the step. :meth:`run`
+    returns once the project is down (also after an error or Ctrl-C: :meth:`down` runs in ``finally``).
+    """
+
+    def __init__(self, swarm: Swarm, compose_file: Path, faults: list[dict], *, compose: list[str],
+                 say: Callable[[str], None] = print, status: Callable[[int], None] | None = None):
+        self.swarm = swarm
+        self.compose_file = compose_file
+        self.compose = [*compose, "-p", swarm.project, "-f", str(compose_file)]
+        self.faults = [dict(f) for f in faults]
+        self.say = say
+        self.status = status
+        self.containers = {s: Container(s, swarm.container(s)) for s in service_names(swarm.searcher_ids)}
+        self.fault_log: list[str] = []
+        self.t = -1  # the last step the server reported
+        self.first_step_at: float | None = None
+        self.t_up: float | None = None
+        self._changed = threading.Event()
+        self._lock = threading.Lock()
+        self._generation = 0  # server incarnations started (the follower follows each)
+        self._stopped_generation = -1  # the incarnation whose stdout the follower saw end
+        self._following_done = threading.Event()
+        self._follower: threading.Thread | None = None
+
+    # ------------------------------------------------------------ compose
+    def up(self) -> None:
+        """Write the compose file and bring the project up (with another subnet if another network took this
+        one meanwhile); then follow the server's stdout."""
+        for attempt in range(3):
+            self.swarm.subnet = free_subnet()
+            self.compose_file.write_text(compose_text(self.swarm), encoding="utf-8")
+            done = subprocess.run([*self.compose, "up", "-d", "--no-color"], capture_output=True, text=True,
+                                  timeout=600, stdin=subprocess.DEVNULL)
+            if done.returncode == 0:
+                break
+            if "overlap" not in done.stderr or attempt == 2:
+                raise ComposeFailed(f"docker-compose up failed: {_why(done)}")
+            subprocess.run([*self.compose, "down", "-v"], capture_output=True, timeout=600, stdin=subprocess.DEVNULL)
+        self.t_up = time.monotonic()
+        self._follower = threading.Thread(target=self._follow, name="server-stdout", daemon=True)
+        self._follower.start()
+
+    def down(self) -> None:
+        """``down -v``: the containers, the network and the checkpoints' volume go (the folder stays)."""
+        self._following_done.set()
+        for c in self.containers.values():  # a paused container cannot be stopped
+            if c.paused:
+                _docker("unpause", c.name)
+        subprocess.run([*self.compose, "down", "-v", "--remove-orphans", "-t", "5"], capture_output=True,
+                       timeout=600, stdin=subprocess.DEVNULL)
+
+    # ------------------------------------------------------------ the server's stdout
+    def _follow(self) -> None:
+        """Read the server container's stdout (every incarnation's, in order) for its status lines."""
+        seen = 0
+        generation = 0
+        server = self.containers["server"].name
+        while not self._following_done.is_set():
+            proc = subprocess.Popen(["docker", "logs", "-f", server], stdout=subprocess.PIPE,
+                                    stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
+            n = 0
+            for line in proc.stdout:
+                n += 1
+                if n <= seen:  # an earlier incarnation's line, read again
+                    continue
+                seen = n
+                self._on_line(line)
+            proc.wait()
+            with self._lock:
+                self._stopped_generation = generation
+            self._changed.set()
+            while not self._following_done.is_set():  # the container stopped: a restart, or the end
+                with self._lock:
+                    if self._generation > generation:
+                        generation = self._generation
+                        break
+                time.sleep(0.05)
+
+    def _on_line(self, line: str) -> None:
+        word, _, rest = line.strip().partition(" ")
+        if word != "status":
+            return
+        try:
+            t = int(json.loads(rest)["t"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with self._lock:
+            self.t = max(self.t, t)
+            if self.first_step_at is None:
+                self.first_step_at = time.monotonic()
+        self._changed.set()
+
+    def _server_over(self) -> bool:
+        """The server container stopped and no restart of it is planned."""
+        server = self.containers["server"]
+        with self._lock:
+            stopped = self._stopped_generation == self._generation
+        return stopped and server.restart_at is None
+
+    # ------------------------------------------------------------ faults
+    def _log(self, line: str) -> None:
+        self.fault_log.append(line)
+        self.say(line)
+
+    def apply_due(self, t: int) -> None:
+        """Apply what is due at step ``t`` and now: the faults' starts, their ends, the planned restarts."""
+        for fault in self.faults:
+            c = self.containers[fault["service"]]
+            if "applied_at" not in fault and t >= fault["at_step"]:
+                fault["applied_at"] = t
+                self._start_fault(fault, c, t)
+            elif "settles_s" in fault and "ends_at" not in fault and time.monotonic() >= fault["settles_s"]:
+                fault["ends_at"] = t + fault["steps"]  # the steps count from here (see SETTLE_S)
+            if fault.get("ends_at") is not None and not fault.get("ended") and t >= fault["ends_at"]:
+                fault["ended"] = True
+                self._end_fault(fault, c, t)
+        now = time.monotonic()
+        for c in self.containers.values():
+            if c.restart_at is not None and now >= c.restart_at:
+                self._restart(c)
+
+    def _start_fault(self, fault: dict, c: Container, t: int) -> None:
+        kind = fault["kind"]
+        if kind == "kill":
+            after_s = fault["restart_after_s"]
+            if after_s is not None:
+                c.restart_at = math.inf  # before the kill: the run must not look over meanwhile
+            done = _docker("kill", c.name)
+            if done.returncode != 0:
+                c.restart_at = None
+                self._log(f"step {t}: docker kill {c.service} failed: {_why(done)}")
+                return
+            self._log(f"step {t}: docker kill {c.service}")
+            if after_s is not None:
+                c.restart_at = time.monotonic() + after_s
+                fault["killed_s"] = time.monotonic()
+            return
+        if kind == "pause":
+            done = _docker("pause", c.name)
+            what = "docker pause"
+        else:
+            done = _docker("network", "disconnect", self.swarm.network, c.name)
+            what = "docker network disconnect"
+        if done.returncode != 0:
+            self._log(f"step {t}: {what} {c.service} failed: {_why(done)}")
+            return
+        if kind == "pause":
+            c.paused = True
+        else:
+            c.cut = True
+        fault["took_hold_s"] = time.monotonic()
+        fault["settles_s"] = fault["took_hold_s"] + SETTLE_S
+        self._log(f"step {t}: {what} {c.service}")
+
+    def _end_fault(self, fault: dict, c: Container, t: int) -> None:
+        if fault["kind"] == "pause":
+            done, what = _docker("unpause", c.name), "docker unpause"
+            c.paused = c.paused and done.returncode != 0
+        else:
+            done = _docker("network", "connect", "--ip", self.swarm.address(c.service), "--alias", c.service,
+                           self.swarm.network, c.name)
+            what = "docker network connect"
+            c.cut = c.cut and done.returncode != 0
+        lasted = time.monotonic() - fault["took_hold_s"]
+        if done.returncode != 0:
+            self._log(f"step {t}: {what} {c.service} failed: {_why(done)}")
+        else:
+            self._log(f"step {t}: {what} {c.service} ({lasted:.2f} s after the {fault['kind']})")
+
+    def _restart(self, c: Container) -> None:
+        c.restart_at = None
+        code = _docker("inspect", "-f", "{{.State.ExitCode}}", c.name).stdout.strip()
+        started_s = time.monotonic()
+        done = _docker("start", c.name)
+        if done.returncode != 0:
+            self._log(f"docker start {c.service} failed: {_why(done)}")
+            return
+        c.earlier_exit_codes.append(int(code) if code.lstrip("-").isdigit() else -1)
+        if c.service == "server":
+            with self._lock:
+                self._generation += 1
+        fault = next(f for f in self.faults if f["service"] == c.service and f["kind"] == "kill" and "killed_s" in f
+                     and not f.get("restarted"))
+        fault["restarted"] = True
+        self._log(f"{started_s - fault['killed_s']:.1f} s after the kill: docker start {c.service} "
+                  f"(it resumes from its checkpoint)")
+
+    # ------------------------------------------------------------ the run
+    def run(self) -> None:
+        """Up, the faults at their steps until the server's container has stopped for good, the members'
+        exits, down. Raises :class:`ComposeFailed` if the project cannot be brought up."""
+        try:
+            self.up()
+            while not self._server_over():
+                with self._lock:
+                    t = self.t
+                self.apply_due(t)
+                if self.status is not None:
+                    self.status(t)
+                self._changed.wait(0.05)
+                self._changed.clear()
+            self._finish()
+        finally:
+            self.collect_logs()
+            self.down()
+
+    def _finish(self) -> None:
+        """The server is over: the faults still under way end (they were overtaken), the members get
+        ``STOP_GRACE_S`` to exit, then are stopped; every container's last exit code is read."""
+        for fault in self.faults:
+            c = self.containers[fault["service"]]
+            if c.restart_at is not None:
+                c.restart_at, c.overtaken = None, True
+                self._log(f"the run ended before the planned docker start of {c.service}")
+            if "took_hold_s" in fault and not fault.get("ended"):  # paused or cut off still: undone now
+                fault["ended"] = True
+                c.overtaken = True
+                self._end_fault(fault, c, self.t)
+            if "applied_at" not in fault:
+                self._log(f"not applied: the run ended at step {self.t}, before the {fault['kind']} of "
+                          f"{c.service} at step {fault['at_step']}")
+        give_up = time.monotonic() + STOP_GRACE_S
+        running = self._running()
+        while running and time.monotonic() < give_up:
+            time.sleep(0.25)
+            running = self._running()
+        faulty = {f["service"] for f in self.faults if "applied_at" in f}
+        for c in self.containers.values():
+            if c.service in running:
+                # started again, or paused or cut off, and not back (still joining, or reconnecting) when the
+                # run ended: its fault's effects outlasted the run, which survived it
+                c.overtaken = c.overtaken or c.service in faulty
+                _docker("stop", "-t", "5", c.name)
+            code = _docker("inspect", "-f", "{{.State.ExitCode}}", c.name).stdout.strip()
+            c.exit_code = int(code) if code.lstrip("-").isdigit() else None
+
+    def _running(self) -> set[str]:
+        names = [c.name for c in self.containers.values()]
+        done = _docker("inspect", "-f", "{{.Name}} {{.State.Running}}", *names)
+        running = {line.split()[0].lstrip("/") for line in done.stdout.splitlines() if line.endswith(" true")}
+        return {c.service for c in self.containers.values() if c.name in running}
+
+    def collect_logs(self) -> None:
+        """Every container's output (all its incarnations, each line with its time) into ``out/logs/<service>.log``."""
+        logs = self.swarm.out / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        for c in self.containers.values():
+            done = subprocess.run(["docker", "logs", "--timestamps", c.name], capture_output=True, text=True,
+                                  timeout=DOCKER_TIMEOUT_S, stdin=subprocess.DEVNULL)
+            if done.returncode == 0:
+                (logs / f"{c.service}.log").write_text(done.stdout + done.stderr, encoding="utf-8")
+
+    # ------------------------------------------------------------ the verdict
+    def failed(self) -> list[Container]:
+        """The containers whose last incarnation did not exit 0, but for those whose fault's end the run's
+        end overtook (a run that survived its faults has not failed); the server always counts."""
+        return [c for c in self.containers.values()
+                if c.exit_code != 0 and not (c.overtaken and c.service != "server")]
+
+    def containers_summary(self) -> list[dict]:
+        """``summary.json``'s ``containers``: per service its last exit code and those of the killed incarnations."""
+        return [{"service": c.service, "exit_code": c.exit_code, "earlier_exit_codes": c.earlier_exit_codes,
+                 **({"overtaken": True} if c.overtaken else {})} for c in self.containers.values()]
+
+
+def new_project() -> str:
+    """A compose project name no other run uses (lower-case letters and digits, as compose wants)."""
+    return f"mtsfaults{secrets.token_hex(4)}"
+

@@ -1,0 +1,63 @@
+"""In-process variants of the model that real runs with faults are checked against, byte for byte.
+
+Shared by the process tests (tests/integration) and the container tests (tests/docker).
+"""
+
+from __future__ import annotations
+
+import json
+
+from common.contract.trace import dumps
+from common.model.agents import SearcherModel
+from common.model.rng import streams
+from common.model.sim import Simulation
+from common.runtime.tables import target_value
+
+
+def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool, back: int | None = None,
+                              checkpoint_at: int | None = None) -> list[str]:
+    """The step lines of the in-process run (K = 0) in which searcher ``dead_id`` dies after step ``gone - 1``.
+
+    From ``gone`` on it does not move and reports nothing; the others count it as a peer, at its last
+    reported position, at step ``gone`` too if ``peer_at_gone`` (the broadcast b(gone) went out before the
+    server saw it go). With ``back`` it is a member again from that step on, restarted from its state at
+    the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone, itself
+    included, takes the others' positions from the broadcast (their last reports), as the processes do.
+    """
+    sim = Simulation(config, target_value(config, quiet=True))
+    team = dict(sim.searchers)
+    known = {sid: s.position for sid, s in team.items()}  # the server's last known (reported) positions
+    saved = None
+    lines = []
+    for t in range(config["max_steps"]):
+        away = t >= gone and (back is None or t < back)
+        if t == back:
+            rngs = streams(config["seed"], sorted(team))
+            team[dead_id] = SearcherModel(config=config, searcher_id=dead_id, sensor_rng=rngs.searcher_sensor[dead_id],
+                                          policy_rng=rngs.searcher_policy[dead_id])
+            if checkpoint_at is not None:
+                team[dead_id].restore(saved)
+        movers = {sid: s for sid, s in team.items() if not (sid == dead_id and away)}
+        members = sorted(set(movers) | ({dead_id} if t == gone and peer_at_gone else set()))
+        if t > 0:
+            prior, pi = sim.server.prior, sim.server.pi
+            for sid, s in movers.items():
+                s.begin_step(prior=prior, pi=pi, others_prev={j: known[j] for j in members if j != sid})
+            moves = {sid: s.propose({j: known[j] for j in members if j != sid}) for sid, s in movers.items()}
+            sim.target.move(prior=prior, searchers_prev=[known[j] for j in members])
+            for sid, s in movers.items():
+                s.commit(moves[sid])
+        reports = {}
+        for sid, s in team.items():
+            if sid in movers:
+                reports[sid] = (s.position, s.sense(sim.target.presence(s.coverage())))
+                known[sid] = s.position
+            else:
+                reports[sid] = (known[sid], None)
+        if t == checkpoint_at:
+            saved = json.loads(json.dumps(team[dead_id].state()))
+        record = sim.server.step(t=t, reports=reports, target=sim.target.position)
+        lines.append(dumps(record) + "\n")
+        if record["detected"]:
+            break
+    return lines
