@@ -61,7 +61,7 @@ from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
 
-SEARCHER_CHECKPOINT = {"t": int, "model": dict, "last_final": dict}
+SEARCHER_CHECKPOINT = {"t": int, "model": dict, "last_final": dict, "reports": dict}
 KEEP_REPORTS = 2  # a restarted server may do the step before the current one again
 SENSE_RETRY_S = 0.02  # without network.recover: no answer to the sense query (lost, or no target): ask again after this
 # One attempt of a sense query waits at most this long: a query that the target took with it when it was
@@ -116,6 +116,10 @@ class Searcher:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
                 self.last_final = {int(j): (t, tuple(pos)) for j, (t, *pos) in resume["last_final"].items()}
+                for tr, sent in resume["reports"].items():
+                    self.sent_reports[int(tr)] = Report(t=int(tr), id=searcher_id, pos=tuple(sent["pos"]),
+                                                        bits=tuple(sent["bits"]))
+                    self.send_to[int(tr)] = tuple(sent["send_to"])
             self.t, self.need_seq = resume["t"], self._seq(resume["t"], self.K) + 1
 
     def _seq(self, t: int, rnd: int) -> int:
@@ -409,6 +413,9 @@ class Searcher:
         write_checkpoint(self.checkpoint, {
             "role": "searcher", "id": self.id, "run_id": self.keys.run_id, "t": t, "model": self.model.state(),
             "last_final": {str(j): [tj, *pos] for j, (tj, pos) in self.last_final.items()},
+            # what a re-sent broadcast of a recent step gets again (a server restarted too may redo the step)
+            "reports": {str(tr): {"pos": list(r.pos), "bits": list(r.bits), "send_to": list(self.send_to.get(tr, ()))}
+                        for tr, r in self.sent_reports.items()},
         })
 
     def wait_belief(self) -> None:

@@ -107,6 +107,7 @@ class Server:
         self.truth: Truth | None = None
         self.finishing = False
         self.checkpoint, self.resume = checkpoint, resume
+        self.awaited: set[int] = set()
         if resume is not None:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
@@ -116,6 +117,7 @@ class Server:
             # the step it does again: reports and the truth of it that come in while it waits for the members
             # (sent once the router was back, before the broadcast is sent again) are taken, not refused
             self.t = resume["t"] + 1
+            self.awaited = set(resume["members"])  # the members it waits for before it goes on
 
     # ------------------------------------------------------------ events
     def handle(self, event: Event) -> None:
@@ -268,6 +270,8 @@ class Server:
             return
         if self.t >= 0 and sid in self.lost and sid not in self.back:
             self.rejoining.add(sid)  # a searcher that went away joins again (restarted from its checkpoint)
+        elif self.resume is not None and sid in self.awaited and sid not in self.alive:
+            pass  # a member of the step this resumed server does again, restarted too: it is waited for
         elif again and self.askers.get(sid) == request.asker:
             pass  # the same process asking again for the id it was handed: the same answer (idempotent)
         elif sid in self.handed or sid in self.alive or sid in self.lost or self.t >= 0:

@@ -76,7 +76,10 @@ def test_run_matches_sim(case, tmp_path):
     assert summary["steps"] == end["steps"] and summary["detected_at"] == end["detected_at"]
     assert summary["wall_s"] > 0
     messages = summary["messages"]
-    assert messages["rejected"] == messages["late"] == messages["dropped"] == 0
+    # nothing invalid; nothing lost to recover; each copy that came twice (dropped as a duplicate, or late once its
+    # step was over) is explained by an ask made before the publication came (each answered ask: one copy more)
+    assert messages["rejected"] == 0
+    assert messages["late"] + messages["dropped"] <= messages["asked"]
     # every searcher reported every step: one report per searcher and step at least
     assert messages["sent"] >= len(ids) * len(steps)
     # protocol v2: a searcher receives its window of the belief, not the grid (bytes per step, with 200 bytes

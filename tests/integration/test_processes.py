@@ -307,7 +307,7 @@ def test_a_slow_role_slows_the_run_and_changes_nothing_else(victim, tmp_path):
     assert summary["wall_s"] >= 0.150 * 8
 
 
-@pytest.mark.parametrize(("kill_at", "restart_after_s"), [(3, 0.05), (2, 60.0)])
+@pytest.mark.parametrize(("kill_at", "restart_after_s"), [(3, 0.0), (2, 60.0)])
 def test_a_run_that_ends_before_a_restarted_searcher_is_back_survived_its_fault(kill_at, restart_after_s, tmp_path):
     """The run's end overtakes a planned restart: the searcher, started again, is still starting when the server
     ends (the launcher stops it), or its restart is not due yet. Nothing failed: mts run exits 0."""
