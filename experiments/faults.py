@@ -59,6 +59,8 @@ SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "searcher-restart": ('[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
     "server-restart": ('[[process]]\nrole = "server"\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
     "target-restart": ('[[process]]\nrole = "target"\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
+    "searcher-partition-300ms": ('[[process]]\nrole = "searcher"\nid = 1\npartition_at_step = 10\npartition_ms = 300\n', ()),
+    "server-partition-300ms": ('[[process]]\nrole = "server"\npartition_at_step = 10\npartition_ms = 300\n', ()),
 }
 
 

@@ -443,6 +443,8 @@ class Server:
                     self.announce("status " + json.dumps({
                         "t": t, "entropy": record["entropy"], "max_cell_entropy": record["max_cell_entropy"],
                         "live": len(self.alive), "searchers": len(self.ids),
+                        # the searchers in the run (a restarted one once let back): a Stop reaches each of them
+                        "members": sorted(self.alive | self.back | self.rejoining),
                         "messages": self.node.counts["sent"] + self.node.counts["received"],
                         "detected": record["detected"],
                     }))

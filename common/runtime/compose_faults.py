@@ -333,6 +333,7 @@ class ComposeRun:
         self.containers = {s: Container(s, swarm.container(s)) for s in service_names(swarm.searcher_ids)}
         self.fault_log: list[str] = []
         self.t = -1  # the last step the server reported
+        self.members: set[str] = set()  # the searcher services in the run at its last status line
         self.first_step_at: float | None = None
         self.t_up: float | None = None
         self._changed = threading.Event()
@@ -401,10 +402,13 @@ class ComposeRun:
         if word != "status":
             return
         try:
-            t = int(json.loads(rest)["t"])
+            status = json.loads(rest)
+            t, members = int(status["t"]), {f"searcher-{int(i)}" for i in status.get("members", ())}
         except (ValueError, KeyError, TypeError):
             return
         with self._lock:
+            if t >= self.t:
+                self.members = members
             self.t = max(self.t, t)
             if self.first_step_at is None:
                 self.first_step_at = time.monotonic()
@@ -539,9 +543,12 @@ class ComposeRun:
             if "applied_at" not in fault:
                 self._log(f"not applied: the run ended at step {self.t}, before the {fault['kind']} of "
                           f"{c.service} at step {fault['at_step']}")
+        # a searcher started again and not back in the run when it ended: no Stop reaches it, do not wait for it
+        killed = {f["service"] for f in self.faults if f["kind"] == "kill" and "applied_at" in f}
+        unjoined = {s for s in killed if s.startswith("searcher-") and s not in self.members}
         give_up = time.monotonic() + STOP_GRACE_S
         running = self._running()
-        while running and time.monotonic() < give_up:
+        while running - unjoined and time.monotonic() < give_up:
             time.sleep(0.25)
             running = self._running()
         faulty = {f["service"] for f in self.faults if "applied_at" in f}

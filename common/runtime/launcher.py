@@ -319,7 +319,11 @@ class Launcher:
             except subprocess.TimeoutExpired:
                 pass
         give_up = time.monotonic() + STOP_GRACE_S
+        with self.server_out.lock:
+            members = set(self.server_out.status.get("members", ()))
         for role in self.roles[1:]:
+            if role.earlier and role.role == "searcher" and role.id not in members and server.proc.poll() == 0:
+                continue  # restarted and not back in the run when it ended: no Stop reaches it (stop() ends it)
             try:
                 role.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
             except subprocess.TimeoutExpired:

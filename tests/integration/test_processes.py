@@ -8,6 +8,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
 from common.runtime.checkpoint import config_hash, write_checkpoint
+from common.runtime.launcher import STOP_GRACE_S
 
 from .conftest import (
     FAST_TRAINING,
@@ -313,6 +315,7 @@ def test_a_run_that_ends_before_a_restarted_searcher_is_back_survived_its_fault(
     ends (the launcher stops it), or its restart is not due yet. Nothing failed: mts run exits 0."""
     # the last step after the kill waits 0.3 s for the missing report: less than a new process needs to start
     assignments = ("grid=[6,6]", "alpha=0.01", "max_steps=5", "network.deadline_ms=300")
+    began = time.monotonic()
     out, run = _run_with_faults(
         tmp_path, f'[[process]]\nrole = "searcher"\nid = 1\nkill_at_step = {kill_at}\nrestart_after_s = {restart_after_s}\n',
         seed=3, assignments=assignments)
@@ -322,6 +325,8 @@ def test_a_run_that_ends_before_a_restarted_searcher_is_back_survived_its_fault(
     ones = [p for p in summary["processes"] if p["role"] == "searcher" and p["id"] == 1]
     assert ones[0]["exit_code"] == -9 and ones[-1].get("restart_overtaken") is True
     assert len(ones) == (2 if restart_after_s < 1 else 1)  # started again, or never (the run ended first)
+    # not back in the run (not in the last status line's members), it is not given the grace a member gets
+    assert time.monotonic() - began < STOP_GRACE_S
     _, steps, end = read_trace(out / "trace.jsonl")
     assert end is not None and len(steps) == 5
     assert next(s for s in steps[-1]["searchers"] if s["id"] == 1)["obs"] is None  # not back before the end
