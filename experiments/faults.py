@@ -4,7 +4,8 @@
 usage: python experiments/faults.py [--seeds 10] [--scenarios NAME ...] [--json FILE] [--png FILE]
                                     [--set k=v ...]
 
-Every scenario runs the same seeds. Per scenario it prints: runs, detection rate,
+Every scenario runs the same seeds. Per scenario it prints: runs that finished, runs that failed
+(a fault they did not survive, with its one-line reason as it happens), detection rate,
 median and quartiles of the detection step among detected runs (a run that never
 detects is censored at max_steps), false detections, the reports missing per run
 (lost, or from a dead searcher) and the wall time per step. ``--png`` draws the
@@ -83,9 +84,10 @@ def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path) -> di
     except (OSError, ValueError) as exc:
         raise SystemExit(f"faults.py: {scenario} seed {seed}: no result ({exc}); mts run said: "
                          f"{proc.stderr.strip()[-300:]}") from None
-    if end is None:
-        raise SystemExit(f"faults.py: {scenario} seed {seed}: the run did not finish; mts run said: "
-                         f"{proc.stderr.strip()[-300:]}")
+    if end is None:  # the run failed (a fault it did not survive): a row of its own, counted apart
+        reason = proc.stderr.strip().splitlines()[-1][:300] if proc.stderr.strip() else f"exit code {proc.returncode}"
+        tqdm.write(f"faults.py: {scenario} seed {seed}: the run failed: {reason}")
+        return {"scenario": scenario, "seed": seed, "exit_code": proc.returncode, "failed": reason}
     missing = sum(1 for step in steps for s in step["searchers"] if s["obs"] is None)
     cpu_s = 0.0
     for stats in (out / "logs").glob("*.stats.json"):
@@ -131,23 +133,31 @@ def main(argv: list[str] | None = None) -> int:
         for scenario, seed in tqdm(jobs, desc="mts run", unit="run"):
             rows.append(one_run(scenario, seed, args.overrides, Path(tmp)))
     table = {}
-    clean = {r["seed"]: r["steps_sha256"] for r in rows if r["scenario"] == "none"}
+    clean = {r["seed"]: r["steps_sha256"] for r in rows if r["scenario"] == "none" and "failed" not in r}
     for scenario in scenarios:
-        runs = [r for r in rows if r["scenario"] == scenario]
+        runs = [r for r in rows if r["scenario"] == scenario and "failed" not in r]
+        failed = [r for r in rows if r["scenario"] == scenario and "failed" in r]
+        if not runs:
+            table[scenario] = {"runs": 0, "failed": len(failed), "per_run": [], "failures": failed}
+            continue
         stats = group_stats(runs)
         table[scenario] = {**stats, "mean_missing_reports": sum(r["missing_reports"] for r in runs) / len(runs),
                            "median_ms_per_step": sorted(r["ms_per_step"] for r in runs)[len(runs) // 2],
                            "mean_recovered": sum(r["recovered"] for r in runs) / len(runs),
-                           "same_as_clean": sum(r["steps_sha256"] == clean[r["seed"]] for r in runs),
+                           "same_as_clean": sum(r["steps_sha256"] == clean.get(r["seed"]) for r in runs),
                            "nonzero_exits": sum(r["exit_code"] != 0 for r in runs),
-                           "per_run": runs}
-    print("| scenario | runs | = clean | detected | median step | quartiles | missing reports / run "
+                           "failed": len(failed), "per_run": runs, "failures": failed}
+    print("| scenario | runs | failed | = clean | detected | median step | quartiles | missing reports / run "
           "| recovered / run | ms / step | exit != 0 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for scenario, row in table.items():
-        print(f"| {scenario} | {row['runs']} | {row['same_as_clean']} | {100 * row['detection_rate']:.0f} % | "
-              f"{_fmt(row['median'])} | {_fmt(row['q1'])} - {_fmt(row['q3'])} | {row['mean_missing_reports']:.1f} | "
-              f"{row['mean_recovered']:.1f} | {row['median_ms_per_step']:.1f} | {row['nonzero_exits']} |")
+        if not row["runs"]:
+            print(f"| {scenario} | 0 | {row['failed']} | | | | | | | | |")
+            continue
+        print(f"| {scenario} | {row['runs']} | {row['failed']} | {row['same_as_clean']} | "
+              f"{100 * row['detection_rate']:.0f} % | {_fmt(row['median'])} | {_fmt(row['q1'])} - {_fmt(row['q3'])} | "
+              f"{row['mean_missing_reports']:.1f} | {row['mean_recovered']:.1f} | {row['median_ms_per_step']:.1f} | "
+              f"{row['nonzero_exits']} |")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump({"overrides": args.overrides, "seeds": args.seeds, "table": table}, handle, indent=1)

@@ -65,7 +65,10 @@ from common.runtime.tables import target_value
 
 SERVER_CHECKPOINT = {"t": int, "model": dict, "last": dict, "truth_last": list, "members": list, "lost": list,
                      "trace_bytes": int, "wall_s": float, "config_hash": str}
-MAX_RESENDS = 5  # broadcasts of one step while the target's truth is missing
+# A live target's truth missing: the step is broadcast again, at least MAX_RESENDS times and for at least
+# TARGET_SILENT_S (a short deadline under loss without recovery must not take a silent spell for a broken target)
+MAX_RESENDS = 5
+TARGET_SILENT_S = 10.0
 STOP_WAIT_S = 5.0
 
 
@@ -341,10 +344,11 @@ class Server:
         With ``network.recover`` a report that is late by this server's usual wait is asked for again
         (:mod:`common.net.recovery`). A missing report at the deadline is missing evidence. A missing
         truth means the target missed the broadcast: it is sent again (idempotent by ``t``: the
-        target re-sends its truth, a searcher its cached report), up to ``MAX_RESENDS`` times.
+        target re-sends its truth, a searcher its cached report), until it was sent ``MAX_RESENDS`` times
+        and ``TARGET_SILENT_S`` passed.
         """
         deadline = time.monotonic() + self.deadline_s
-        resent = 0
+        resent, began = 0, time.monotonic()
         while True:
             missing = [j for j in sorted(self.alive) if j not in self.reports]
             have_all = not missing
@@ -367,8 +371,9 @@ class Server:
                 deadline = time.monotonic() + self.deadline_s  # the step's deadline runs from the target's return
                 continue
             if now >= deadline:
-                if resent >= MAX_RESENDS:
-                    raise RunError(f"no truth from the target for step {t} after {resent} broadcasts")
+                if resent >= MAX_RESENDS and now - began >= TARGET_SILENT_S:
+                    raise RunError(f"no truth from the target for step {t} after {resent} broadcasts in "
+                                   f"{now - began:.0f} s")
                 resent += 1
                 self.node.log(f"step {t}: no truth from the target by the deadline; broadcasting b({t}) again")
                 self.broadcast(t)

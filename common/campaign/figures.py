@@ -112,17 +112,19 @@ def boxplot(path: Path, *, groups: list[dict], title: str, xlabel: str, limit: i
     ax.axhline(limit, color="grey", ls=":", lw=1)
     ax.annotate(f"step\nlimit\n{limit}", xy=(1.0, limit), xycoords=("axes fraction", "data"), xytext=(3, 0),
                 textcoords="offset points", va="center", ha="left", fontsize=7, color="grey")
-    top = limit * 1.16
+    top = limit * 1.24  # room above the limit for the counts, clear of any box
     for pos, g in zip(positions, groups):
         censored = g["runs"] - len(g["steps"])
         ax.text(pos, limit * 1.02, f"{len(g['steps'])}/{g['runs']}\ndetected", ha="center", va="bottom", fontsize=7)
         if censored:
-            ax.text(pos, limit * 0.97, f"{censored} censored", ha="center", va="top", fontsize=7, color=COLORS[1])
+            ax.text(pos, limit * 1.13, f"{censored} censored", ha="center", va="bottom", fontsize=7, color=COLORS[1])
         if not len(g["steps"]):
             ax.text(pos, limit * 0.5, "no\ndetection", ha="center", va="center", fontsize=8, color=COLORS[1])
     ax.set_ylim(0, top)
     ax.set_xticks(positions)
-    ax.set_xticklabels([g["label"] for g in groups], fontsize=8)
+    long_labels = max((len(g["label"]) for g in groups), default=0) > 12  # slanted, so that they do not overlap
+    ax.set_xticklabels([g["label"] for g in groups], fontsize=8, rotation=25 if long_labels else 0,
+                       ha="right" if long_labels else "center", rotation_mode="anchor")
     for center, text in group_labels or ():
         ax.annotate(text, xy=(center, 0), xycoords=("data", "axes fraction"), xytext=(0, -26),
                     textcoords="offset points", ha="center", va="top", fontsize=9, fontweight="bold")

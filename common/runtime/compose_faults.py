@@ -312,6 +312,7 @@ class Container:
     cut: bool = False  # disconnected from the project's network
     exit_code: int | None = None  # the last incarnation's, once the run is over
     overtaken: bool = False  # the run's end overtook its fault's end (a planned restart, an unpause, a connect)
+    killed_for_good: bool = False  # a searcher killed with no restart planned: the run goes on without it
 
 
 class ComposeRun:
@@ -455,6 +456,7 @@ class ComposeRun:
                 self._log(f"step {t}: docker kill {c.service} failed: {_why(done)}")
                 return
             self._log(f"step {t}: docker kill {c.service}")
+            c.killed_for_good = after_s is None and c.service.startswith("searcher-")
             if after_s is not None:
                 c.restart_at = time.monotonic() + after_s
                 fault["killed_s"] = time.monotonic()
@@ -580,14 +582,16 @@ class ComposeRun:
     # ------------------------------------------------------------ the verdict
     def failed(self) -> list[Container]:
         """The containers whose last incarnation did not exit 0, but for those whose fault's end the run's
-        end overtook (a run that survived its faults has not failed); the server always counts."""
+        end overtook and the searchers killed for good (a run that survived its faults has not failed); the
+        server always counts."""
         return [c for c in self.containers.values()
-                if c.exit_code != 0 and not (c.overtaken and c.service != "server")]
+                if c.exit_code != 0 and not (c.overtaken and c.service != "server") and not c.killed_for_good]
 
     def containers_summary(self) -> list[dict]:
         """``summary.json``'s ``containers``: per service its last exit code and those of the killed incarnations."""
         return [{"service": c.service, "exit_code": c.exit_code, "earlier_exit_codes": c.earlier_exit_codes,
-                 **({"overtaken": True} if c.overtaken else {})} for c in self.containers.values()]
+                 **({"overtaken": True} if c.overtaken else {}),
+                 **({"killed_for_good": True} if c.killed_for_good else {})} for c in self.containers.values()]
 
 
 def new_project() -> str:

@@ -74,6 +74,7 @@ class Role:
     # the run's end overtook a planned restart: killed and not yet started again, or started again and still
     # running (joining, catching up) when the server had ended; either way the fault was survived
     restart_overtaken: bool = False
+    killed_for_good: bool = False  # a searcher the faults file kills with no restart: the run goes on without it
 
     @property
     def label(self) -> str:
@@ -252,6 +253,7 @@ class Launcher:
                 fault["_killed"] = True
                 after_s = fault.get("restart_after_s")
                 role.restart_pending = after_s is not None  # before the kill: wait() must not end the run
+                role.killed_for_good = after_s is None and role.role == "searcher"
                 role.proc.send_signal(signal.SIGKILL)
                 self.fault_log.append(f"step {t}: SIGKILL {role.label}")
                 if after_s is not None:
@@ -361,12 +363,15 @@ class Launcher:
         """One entry per process started (a restarted role's killed incarnations name their successor)."""
         return [{"role": r.role, "id": r.id, **entry} for r in self.roles
                 for entry in [*r.earlier, {"pid": r.proc.pid, "exit_code": r.proc.poll(),
-                                           **({"restart_overtaken": True} if r.restart_overtaken else {})}]]
+                                           **({"restart_overtaken": True} if r.restart_overtaken else {}),
+                                           **({"killed_for_good": True} if r.killed_for_good else {})}]]
 
     def failed(self) -> list[Role]:
-        """The roles that exited non-zero, but for those whose planned restart the run's end overtook (a run
-        that survived its faults has not failed)."""
-        return [r for r in self.roles if r.proc.poll() != 0 and not r.restart_overtaken]
+        """The roles that exited non-zero, but for those whose planned restart the run's end overtook and the
+        searchers the faults file killed for good (a run that survived its faults has not failed: the server's
+        exit code says whether it did)."""
+        return [r for r in self.roles if r.proc.poll() != 0 and not r.restart_overtaken
+                and not (r.killed_for_good and r.proc.returncode == -signal.SIGKILL)]
 
     def role_stats(self) -> list[dict]:
         out = []

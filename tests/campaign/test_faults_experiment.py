@@ -31,14 +31,15 @@ def _sim_detections(seeds: int) -> list[int | None]:
 
 def test_the_faults_experiment(tmp_path):
     json_path, png_path = tmp_path / "faults.json", tmp_path / "faults.png"
-    argv = [sys.executable, str(SCRIPT), "--seeds", "2", "--scenarios", *EXACT, "report-drop-30%",
+    drop, lost = "report-drop-30%", "report-drop-30%, no-recovery"
+    argv = [sys.executable, str(SCRIPT), "--seeds", "2", "--scenarios", *EXACT, drop, lost,
             "--json", str(json_path), "--png", str(png_path)]
     for item in SETS:
         argv += ["--set", item]
     run = subprocess.run(argv, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stderr[-2000:]
     table = json.loads(json_path.read_text())["table"]
-    assert list(table) == [*EXACT, "report-drop-30%"]
+    assert list(table) == [*EXACT, drop, lost]
     rows = [line for line in run.stdout.splitlines() if line.startswith("| ") and not line.startswith("| scenario")]
     assert [line.split(" | ")[0][2:] for line in rows] == list(table)
 
@@ -50,9 +51,15 @@ def test_the_faults_experiment(tmp_path):
         assert [r["detected_at"] for r in runs] == expected, scenario
         assert all(r["exit_code"] == 0 and r["missing_reports"] == 0 for r in runs), scenario
     assert table["latency-10ms"]["median_ms_per_step"] > table["none"]["median_ms_per_step"] + 10  # 4 hops delayed
-    # dropped reports are missing evidence: the runs go on, with reports missing
-    drops = table["report-drop-30%"]["per_run"]
+    for scenario in (*EXACT, drop):
+        assert table[scenario]["same_as_clean"] == 2 and table[scenario]["failed"] == 0, scenario
+    # with recovery the dropped reports are asked for again: no report missing, the clean run's steps
+    recovered = table[drop]["per_run"]
+    assert all(r["exit_code"] == 0 and r["missing_reports"] == 0 and r["recovered"] > 0 for r in recovered)
+    # without, they are missing evidence: the runs go on, with reports missing
+    drops = table[lost]["per_run"]
     assert all(r["exit_code"] == 0 and r["missing_reports"] > 0 and r["dropped"] > 0 for r in drops)
+    assert table[lost]["same_as_clean"] == 0
     assert png_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

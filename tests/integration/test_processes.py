@@ -211,10 +211,12 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults),
                              "--seed", "2", *set_args(*assignments)), capture_output=True, text=True,
                          timeout=RUN_TIMEOUT_S)
-    assert run.returncode == 1  # a role failed (it was killed): mts run says so
-    assert "searcher 1 exited with code -9" in run.stderr
+    assert run.returncode == 0, run.stderr  # the run survived the fault it was given
+    assert "exited with code" not in run.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert [p["exit_code"] for p in summary["processes"] if p["role"] == "searcher"] == [0, -9, 0]
+    searchers = [p for p in summary["processes"] if p["role"] == "searcher"]
+    assert [p["exit_code"] for p in searchers] == [0, -9, 0] and searchers[1]["killed_for_good"] is True
+    assert summary["process_faults"][0].endswith("SIGKILL searcher 1")
     _, steps, end = read_trace(out / "trace.jsonl")
     assert end is not None and len(steps) == 80
     obs_1 = [next(s["obs"] for s in step["searchers"] if s["id"] == 1) for step in steps]
