@@ -49,9 +49,9 @@ def _every_channel(**spec) -> str:
 SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "none": ("", ()),
     "latency-10ms": (_every_channel(delay_ms=10, jitter_ms=5), ()),
-    "report-drop-30%, no-recovery": ("[messages.report]\ndrop = 0.3\n", NO_RECOVERY),
+    "report-drop-30%-no-recovery": ("[messages.report]\ndrop = 0.3\n", NO_RECOVERY),
     "report-drop-30%": ("[messages.report]\ndrop = 0.3\n", ()),
-    "all-drop-30%, no-recovery": (_every_channel(drop=0.3), NO_RECOVERY),
+    "all-drop-30%-no-recovery": (_every_channel(drop=0.3), NO_RECOVERY),
     "all-drop-30%": (_every_channel(drop=0.3), ()),
     "all-drop-50%": (_every_channel(drop=0.5), ()),
     "all-drop-30%+dup+reorder": (_every_channel(drop=0.3, duplicate=0.2, reorder=0.2, delay_ms=1, jitter_ms=2), ()),

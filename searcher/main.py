@@ -56,7 +56,7 @@ from common.model.config import DEFAULTS
 from common.model.neighbours import radii_of
 from common.model.rng import streams
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
-from common.net.recovery import MAX_ASK_GAP_S, Asks, Patience
+from common.net.recovery import Asks, Patience, retry_gap_s
 from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
@@ -216,6 +216,12 @@ class Searcher:
             self.asks.arrived(slot, now, recovered=recovered)
         if self.belief_asks is not None and msg.t > self.t:  # a neighbour decided step t: b(t) is out
             self.belief_asks.hurry(self.t + 1, now)
+        elif self.belief_asks is not None and msg.t == self.t and msg.round == self.K and all(
+                (msg.t, self.K, j) in self.buffer or j in self.peers_gone for j in self.send_to.get(msg.t, ())):
+            # the last neighbour's final coverage of t: it comes right after that neighbour's report, so the
+            # server is about to have every report of t; the wait for b(t + 1) counts from here, not from its own
+            # report (a wait that began while a neighbour was still deciding, or recovering, is not the usual one)
+            self.belief_asks.restart(now)
 
     def on_ask_report(self, event: Request) -> None:
         """The server asks again for the report of step ``t`` (recovery): the cached one, or none yet."""
@@ -311,7 +317,7 @@ class Searcher:
         answer or a refusal ends it."""
         query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells))
         errors: list[str] = []
-        retry_s = self.recover_s if self.recover else SENSE_RETRY_S  # with recovery: doubling, as an ask's
+        tries = 0
         while (remaining := deadline - time.monotonic()) > 0:
             oks, errors = self.node.query(self.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
@@ -325,9 +331,9 @@ class Searcher:
                 return list(reply.presence)
             if oks or any(e != "Timeout" for e in errors):  # an invalid answer or a refusal: asking again won't help
                 break
+            tries += 1  # with recovery: as an ask's
+            retry_s = retry_gap_s(tries, recover_s=self.recover_s) if self.recover else SENSE_RETRY_S
             self.pump(min(retry_s, max(deadline - time.monotonic(), 0.0)))
-            if self.recover:
-                retry_s = min(2.0 * retry_s, MAX_ASK_GAP_S)
         self.node.log(f"step {t}: no presence answer from the target ({errors[0][:80] if errors else 'no reply'})")
         return None
 

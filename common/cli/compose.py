@@ -13,17 +13,16 @@ exited 0, 1 if not, 2 for bad input. The image is ``bash docker/build.sh``'s (``
 from __future__ import annotations
 
 import argparse
-import json
 import secrets
 import signal
 import sys
 import time
 from pathlib import Path
 
+from common.cli.run import Signalled, on_signal, server_summary
 from common.contract import configfile
 from common.contract.rundir import write_json
-from common.contract.trace import read_trace
-from common.errors import ConfigError, DecodeError
+from common.errors import ConfigError
 from common.runtime import compose_faults as cf
 from common.runtime.args import add_config_args
 from common.runtime.tables import cache_dir, target_value
@@ -45,16 +44,6 @@ def add_parser(subparsers) -> None:
                         help=f"the mts image (default {DEFAULT_IMAGE}; bash docker/build.sh builds it)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(handler=main)
-
-
-class _Signalled(BaseException):
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _on_signal(signum, _frame) -> None:
-    raise _Signalled(signum)
 
 
 def _out_dir(path: str) -> Path:
@@ -120,17 +109,17 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"project {project}: {len(ids) + 2} containers from {args.image}; compose file {compose_file}",
               flush=True)
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     signum, problem = None, None
     started = time.monotonic()
     try:
         try:
             run.run()
-        except _Signalled as exc:
+        except Signalled as exc:
             signum = exc.signum
         except cf.ComposeFailed as exc:
             problem = str(exc)
-    except _Signalled as exc:  # a second signal while tearing down: down -v ran or is running
+    except Signalled as exc:  # a second signal while tearing down: down -v ran or is running
         signum = signum or exc.signum
     finally:
         for s, handler in previous.items():
@@ -155,16 +144,7 @@ def main(args: argparse.Namespace) -> int:
 
 def _summary(run: cf.ComposeRun, out: Path, *, interrupted: bool, elapsed_s: float) -> dict:
     """``summary.json``: the server's own (or what the trace says), the containers and the faults as applied."""
-    try:
-        server_part = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        try:
-            _, steps, end = read_trace(out / "trace.jsonl")
-        except (OSError, DecodeError):
-            steps, end = [], None
-        server_part = {"steps": len(steps), "detected_at": None, "correct": None, "wall_s": None}
-        if end is not None:
-            server_part.update({k: v for k, v in end.items() if k != "type"})
+    server_part = server_summary(out)
     summary = {
         **{k: v for k, v in server_part.items() if k != "processes"},
         "compose_project": run.swarm.project,

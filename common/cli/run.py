@@ -60,14 +60,16 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(handler=main)
 
 
-class _Signalled(BaseException):
+class Signalled(BaseException):
+    """Raised in the launcher's main thread by SIGINT / SIGTERM (:func:`on_signal`): stop every role, then exit."""
+
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
 
 
-def _on_signal(signum, _frame) -> None:
-    raise _Signalled(signum)
+def on_signal(signum, _frame) -> None:
+    raise Signalled(signum)
 
 
 class StatusLine:
@@ -116,11 +118,10 @@ def _prepare_kernels(*, quiet: bool) -> None:
     warm_up()
 
 
-def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
-    """``summary.json``: the server's end keys and ``wall_s``, every process, the summed counters."""
-    server_part: dict = {}
+def server_summary(out: Path) -> dict:
+    """The server's ``summary.json`` in ``out``; if it wrote none (it failed), what its trace says."""
     try:
-        server_part = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        return json.loads((out / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
         try:
             _, steps, end = read_trace(out / "trace.jsonl")
@@ -129,6 +130,12 @@ def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
         server_part = {"steps": len(steps), "detected_at": None, "correct": None, "wall_s": None}
         if end is not None:
             server_part.update({k: v for k, v in end.items() if k != "type"})
+        return server_part
+
+
+def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
+    """``summary.json``: the server's end keys and ``wall_s``, every process, the summed counters."""
+    server_part = server_summary(out)
     messages = dict.fromkeys(COUNTERS, 0)
     expectation = None
     for stats in launcher.role_stats():
@@ -191,7 +198,7 @@ def main(args: argparse.Namespace) -> int:
         process_faults=process_faults, recording_id=new_recording_id() if args.record else None,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     signum = None
     merged: Path | None = None
     problem: str | None = None  # why there is no merged recording (when recording)
@@ -199,17 +206,17 @@ def main(args: argparse.Namespace) -> int:
         try:
             launcher.start()
             launcher.wait(on_status=status)
-        except _Signalled as exc:
+        except Signalled as exc:
             signum = exc.signum
         finally:
             try:
                 launcher.stop()
-            except _Signalled:
+            except Signalled:
                 launcher.stop(grace_s=0.5)
             status.close()
         if args.record:  # every role has ended: the parts are complete (a killed role's up to its last flush)
             merged, problem = _merge(out, [p for p in _parts(out) if p not in old_parts], keep=args.keep_parts)
-    except _Signalled as exc:  # a signal while merging: the parts stay for mts replay to merge
+    except Signalled as exc:  # a signal while merging: the parts stay for mts replay to merge
         signum = signum or exc.signum
         problem = f"merging was interrupted by {signal.Signals(exc.signum).name}"
     finally:

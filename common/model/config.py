@@ -55,7 +55,7 @@ DEFAULTS: dict[str, Any] = {
         "max_iterations": 100000,
         "seed": 0,
     },
-    "network": {"deadline_ms": 5000, "join_timeout_ms": 20000, "recover": True, "recover_ms": 2},
+    "network": {"deadline_ms": 5000, "join_timeout_ms": 20000, "recover": True, "recover_ms": 1},
 }
 
 _TABLES = ("lookahead", "training", "network")

@@ -31,7 +31,7 @@ def _sim_detections(seeds: int) -> list[int | None]:
 
 def test_the_faults_experiment(tmp_path):
     json_path, png_path = tmp_path / "faults.json", tmp_path / "faults.png"
-    drop, lost = "report-drop-30%", "report-drop-30%, no-recovery"
+    drop, lost = "report-drop-30%", "report-drop-30%-no-recovery"
     argv = [sys.executable, str(SCRIPT), "--seeds", "2", "--scenarios", *EXACT, drop, lost,
             "--json", str(json_path), "--png", str(png_path)]
     for item in SETS:

@@ -11,7 +11,7 @@ from common.contract.messages import Ask, Belief, Coverage, Report, SenseQuery, 
 from common.model.agents import initial_positions
 from common.model.geometry import coverage_cells
 from common.net.fake import FakeNode
-from common.net.recovery import INITIAL_WAIT_S, MAX_ASK_GAP_S, Asks, Patience
+from common.net.recovery import FAST_ASKS, INITIAL_WAIT_S, MAX_ASK_GAP_S, Asks, Patience
 from searcher.main import Searcher
 from server.main import Server
 from target.main import Target
@@ -35,7 +35,7 @@ def test_the_first_ask_waits_twice_the_median_unasked_wait():
     assert patience.first_s() == pytest.approx(0.002 + 2 * 0.011)  # the median: the long one does not count
 
 
-def test_asks_come_when_due_and_then_ever_further_apart():
+def test_asks_come_when_due_then_recover_s_apart_then_ever_further_apart():
     patience = Patience(recover_s=0.002)
     patience.sample(0.010)
     asks = Asks(patience, ["a", "b"], now=0.0)
@@ -49,7 +49,8 @@ def test_asks_come_when_due_and_then_ever_further_apart():
         now = round(now + 0.0005, 6)
     gaps = [b - a for a, b in zip(times, times[1:])]
     assert times[0] == pytest.approx(0.022)
-    assert gaps[:4] == pytest.approx([0.002, 0.004, 0.008, 0.016], abs=6e-4)
+    # the first FAST_ASKS asks recover_s apart (the message may only be late upstream), then the gaps double
+    assert gaps[:FAST_ASKS + 3] == pytest.approx([0.002] * (FAST_ASKS - 1) + [0.004, 0.008, 0.016, 0.032], abs=6e-4)
     assert max(gaps) <= MAX_ASK_GAP_S + 6e-4 and gaps[-1] == pytest.approx(MAX_ASK_GAP_S, abs=6e-4)
 
 
@@ -65,6 +66,21 @@ def test_only_publications_are_samples_and_evidence_hurries():
     assert asks.due(["belief"], 1.001) == ["belief"]  # premature: the sender was slow, not lost
     asks.arrived("belief", 1.030)  # ... and its publication came: a sample all the same
     assert list(patience.waits_s) == pytest.approx([0.030])
+
+
+def test_a_restarted_wait_counts_from_the_evidence_and_samples_from_there():
+    patience = Patience(recover_s=0.001)
+    patience.sample(0.004)  # the first ask of a wait at 0.009 after it began
+    asks = Asks(patience, ["belief"], now=0.0)
+    asks.restart(0.006)  # the last neighbour's final coverage: the server is only now about to have every report
+    assert asks.due(["belief"], 0.009) == [] and asks.wake_s(["belief"], 0.009) == pytest.approx(0.006)
+    assert asks.due(["belief"], 0.0151) == ["belief"]
+    asks.restart(0.016)  # asked already: its retries go on as they were
+    assert asks.wake_s(["belief"], 0.016) == pytest.approx(0.0001)  # 0.0151 + recover_s, not a new first wait
+    asks = Asks(patience, ["belief"], now=1.0)
+    asks.restart(1.003)
+    asks.arrived("belief", 1.005)
+    assert list(patience.waits_s) == pytest.approx([0.004, 0.002])  # measured from the restart
 
 
 def test_once_half_are_in_the_missing_ones_are_late_after_their_spread():
