@@ -69,5 +69,7 @@ def test_an_unknown_scenario_is_one_line_and_exit_code_2():
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
         "faults.py: unknown scenario 'meteor'; known: " + ", ".join(
-            ["none", "latency-10ms", "report-drop-10%", "report-drop-30%", "report-drop-60%", "searcher-crash",
-             "searcher-restart", "server-restart"])]
+            ["none", "latency-10ms", "report-drop-30%-no-recovery", "report-drop-30%", "all-drop-30%-no-recovery",
+             "all-drop-30%", "all-drop-50%", "all-drop-30%+dup+reorder", "slow-target-50ms", "searcher-crash",
+             "searcher-restart", "server-restart", "target-restart", "searcher-partition-300ms",
+             "server-partition-300ms"])]

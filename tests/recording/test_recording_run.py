@@ -195,9 +195,11 @@ def test_a_sigkilled_searcher_keeps_its_flushed_steps(started, tmp_path):
     out = tmp_path / "run"
     run = started.run(mts_argv("run", "--quiet", "--out", str(out), "--faults", str(faults), "--seed", "4",
                                sets=(*LONG, "max_steps=15")))
-    assert run.returncode == 1 and "searcher 1 exited with code -9" in run.stderr  # the run failed, yet ...
+    assert run.returncode == 0, run.stderr  # the run survived the kill it was given
     assert "no recording.rrd" not in run.stderr
     summary = json.loads((out / "summary.json").read_text())
+    killed = next(p for p in summary["processes"] if p["role"] == "searcher" and p["id"] == 1)
+    assert killed["exit_code"] == -9 and killed["killed_for_good"] is True
     _, steps, end = read_trace(out / "trace.jsonl")
     assert end is not None and len(steps) == 15
     rec = Recording(out / "recording.rrd")  # ... it was merged, the killed searcher's part included
