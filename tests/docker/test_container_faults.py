@@ -103,10 +103,12 @@ def test_a_killed_server_or_target_container_comes_back_and_the_trace_is_the_sim
 def test_a_killed_searcher_container_comes_back_and_the_trace_is_the_models(image, tmp_path):
     """docker kill of searcher 1, docker start 0.5 s later: the run goes on without it, it resumes from its
     checkpoint and joins again; the trace is the in-process model's with it away for those steps."""
-    more = ("max_steps=1000",)  # about 12 ms a step: the container is back some 4 s (300-400 steps) later
+    more = ("max_steps=1000",)
+    # the container is back some 4-7 s later: each belief comes 15 ms late (latency within the deadline changes
+    # no step; the server's, so none dies with the killed searcher), so the 1000 steps take 15 s at least
     out, run, summary = _compose(
-        tmp_path, image, '[[container]]\nservice = "searcher-1"\nkill_at_step = 10\nrestart_after_s = 0.5\n',
-        seed=7, more=more)
+        tmp_path, image, '[messages.belief]\ndelay_ms = 15\n'
+        '[[container]]\nservice = "searcher-1"\nkill_at_step = 10\nrestart_after_s = 0.5\n', seed=7, more=more)
     assert run.returncode == 0, run.stderr + run.stdout
     assert _container(summary, "searcher-1") == {"service": "searcher-1", "exit_code": 0, "earlier_exit_codes": [137]}
     gone, back, n = _searcher_away(out, 1)
@@ -151,10 +153,13 @@ def test_a_searcher_cut_off_the_network(cut_steps, image, tmp_path):
     report, so the cut outlasts the 1 s lease) makes the searcher lost: it stays out, and the trace is the
     model's with it dead from then on; it reconnects, waits for the server (--wait-server-s) and exits 0 at
     the run's end."""
-    more = ("max_steps=300",) if cut_steps == 0 else ("max_steps=1000",)  # time to reconnect (about 5 s)
+    more = ("max_steps=300",) if cut_steps == 0 else ("max_steps=1000",)
+    # a long cut: the run must outlast the reconnect (about 5 s), however fast the steps are: each belief comes
+    # 15 ms late (latency within the deadline changes no step), so the 1000 steps take 15 s at least
+    slow = "" if cut_steps == 0 else "[messages.belief]\ndelay_ms = 15\n"
     out, run, summary = _compose(
         tmp_path, image,
-        f'[[container]]\nservice = "searcher-1"\ndisconnect_at_step = 10\ndisconnect_steps = {cut_steps}\n',
+        f'{slow}[[container]]\nservice = "searcher-1"\ndisconnect_at_step = 10\ndisconnect_steps = {cut_steps}\n',
         seed=4, more=more)
     assert run.returncode == 0, run.stderr + run.stdout
     cut, connect = summary["container_faults"]
