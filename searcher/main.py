@@ -111,6 +111,7 @@ class Searcher:
         self.asks: Asks | None = None  # the recovery asks of the coverage it waits for now
         self.belief_asks: Asks | None = None  # ... of the belief it waits for now (of step self.t + 1)
         self.belief_recovered = False  # the last new belief came as the answer to an ask
+        self.answered_first: set[int] = set()  # steps whose belief came as an answer first: its publication is due
         self.checkpoint = checkpoint
         if resume is not None:
             with restoring(checkpoint):
@@ -150,6 +151,9 @@ class Searcher:
             return
         if (msg.t <= self.t or msg.t in self.beliefs) and recovered:
             node.duplicate()  # the answer to an ask that the broadcast itself overtook
+        elif msg.t in self.answered_first:
+            self.answered_first.discard(msg.t)  # the publication that an answer overtook, not a re-sent broadcast
+            node.duplicate()
         elif msg.t <= self.t or msg.t in self.beliefs:
             # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
             # or a restarted server does that step again
@@ -170,6 +174,7 @@ class Searcher:
             self.belief_recovered = recovered
             if recovered:
                 node.recovered()
+                self.answered_first = {t for t in self.answered_first if t > msg.t - KEEP_REPORTS} | {msg.t}
 
     def on_coverage(self, key: str, payload: bytes, *, recovered: bool = False) -> None:
         node = self.node
@@ -319,6 +324,8 @@ class Searcher:
         errors: list[str] = []
         tries = 0
         while (remaining := deadline - time.monotonic()) > 0:
+            if tries:
+                self.node.counts["asked"] += 1  # a sense query asked again is a recovery ask
             oks, errors = self.node.query(self.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
                 self.node.received()
@@ -328,6 +335,8 @@ class Searcher:
                 except DecodeError as exc:
                     self.node.reject(str(exc))
                     continue
+                if tries:
+                    self.node.recovered()
                 return list(reply.presence)
             if oks or any(e != "Timeout" for e in errors):  # an invalid answer or a refusal: asking again won't help
                 break

@@ -90,6 +90,9 @@ class Server:
         self.recover = config["network"]["recover"]  # ask the members for their missing reports
         self.report_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
         self.asks: Asks | None = None  # the recovery asks of the reports of step asks_step
+        # ... and of the target's truth: its belief is sent again, which the target answers with its truth
+        self.truth_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
+        self.truth_asks: Asks | None = None
         self.asks_step = -1
         self.beliefs_sent: dict[int | None, tuple[int, bytes]] = {}  # the last broadcast, by member (None: target)
         self.decision_radius, self.belief_radius = radii_of(config)
@@ -205,6 +208,11 @@ class Server:
             node.duplicate()
             return
         self.truth = msg
+        if self.truth_asks is not None:
+            asked = "truth" in self.truth_asks.asked  # then it came for the belief sent again: not a sample
+            if asked:
+                node.recovered()
+            self.truth_asks.arrived("truth", time.monotonic(), recovered=asked)
 
     def on_alive(self, event: Liveliness) -> None:
         change = self.node.liveliness(event)
@@ -320,6 +328,7 @@ class Server:
         deadline_ms = self.config["network"]["deadline_ms"]
         if self.recover and self.asks_step != t:  # not for a re-sent broadcast: its step's asks go on
             self.asks, self.asks_step = Asks(self.report_patience, members, now=time.monotonic()), t
+            self.truth_asks = Asks(self.truth_patience, ["truth"], now=time.monotonic())
         self.beliefs_sent = {}
         for j in members:
             t_j, q_j = known[j]
@@ -358,6 +367,12 @@ class Server:
                 for j in self.asks.due(missing, now):
                     self.node.ask(self.keys.report(j), Ask(t=t), topic="report", channel="report")
                 wake_s = self.asks.wake_s(missing, now)
+            if self.truth_asks is not None and self.truth is None and self.target_alive and None in self.beliefs_sent:
+                if self.truth_asks.due(["truth"], now):  # the truth or its belief was lost: the belief again
+                    self.node.counts["asked"] += 1
+                    self.node.publish(self.keys.target_belief, self.beliefs_sent[None][1], channel="belief")
+                truth_wake_s = self.truth_asks.wake_s(["truth"], now)
+                wake_s = truth_wake_s if wake_s is None else min(wake_s, truth_wake_s)
             if self.truth is not None and (have_all or now >= deadline):
                 if not have_all:
                     self.node.log(f"step {t}: no report from searchers {missing} by the deadline")

@@ -68,6 +68,7 @@ class Target:
         self.belief_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
         self.belief_asks: Asks | None = None  # the recovery asks of the belief it waits for (of step t + 1)
         self.belief_recovered = False  # the last new belief came as the answer to an ask
+        self.answered_first: set[int] = set()  # steps whose belief came as an answer first: its publication is due
         if resume is not None:
             with restoring(checkpoint):
                 self.model.restore(resume["model"])
@@ -101,6 +102,10 @@ class Target:
         if msg.t <= self.t and recovered:  # the answer to an ask that the broadcast itself overtook
             node.duplicate()
             return
+        if msg.t in self.answered_first:  # the publication that an answer overtook, not a re-sent broadcast
+            self.answered_first.discard(msg.t)
+            node.duplicate()
+            return
         if msg.t <= self.t:  # a re-sent broadcast: the server missed our truth, or a restarted one does
             position = self.positions.get(msg.t)  # that step again
             if position is None:
@@ -112,6 +117,7 @@ class Target:
         self.belief_recovered = recovered
         if recovered:
             node.recovered()
+            self.answered_first = {t for t in self.answered_first if t > msg.t - KEEP_STEPS} | {msg.t}
         node.steps_begin()
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])

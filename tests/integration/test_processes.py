@@ -307,8 +307,9 @@ def test_a_slow_role_slows_the_run_and_changes_nothing_else(victim, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     label = "searcher 0" if victim == "searcher" else "target"
     assert summary["process_faults"][0].endswith(f"{label} stalls 150 ms every step from here")
-    # steps 3 .. 11 each wait out one stall of the role they need (the kill-like lag of a status line aside)
-    assert summary["wall_s"] >= 0.150 * 8
+    # steps 3 .. 11 wait out stalls of the role they need: not every one (a stall that begins after the role
+    # did its part of the next step too is waited out by nobody), but the clean run takes some 0.1 s in all
+    assert summary["wall_s"] >= 0.150 * 4
 
 
 @pytest.mark.parametrize(("kill_at", "restart_after_s"), [(3, 0.0), (2, 60.0)])

@@ -43,7 +43,8 @@ def test_a_run_that_loses_messages_on_every_channel_is_the_clean_run(drop, tmp_p
     m = summary["messages"]
     assert m["dropped"] > 0 and m["asked"] > 0 and m["recovered"] > 0
     assert all(entry["obs"] is not None for step in steps for entry in step["searchers"])  # nothing went missing
-    assert clean_summary["messages"]["recovered"] <= 3  # a clean run has next to nothing to recover
+    # a clean run has next to nothing to recover (an early ask's answer may come before the publication)
+    assert 10 * clean_summary["messages"]["recovered"] <= m["recovered"]
 
 
 def test_without_recovery_a_lost_report_is_missing_evidence(tmp_path):
