@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from common.cli.run import Signalled, on_signal, server_summary
+from common.cli.run import Signalled, on_signal, overrides_of, server_summary
 from common.contract import configfile
 from common.contract.rundir import write_json
 from common.errors import ConfigError
@@ -57,9 +57,7 @@ def _out_dir(path: str) -> Path:
 
 
 def main(args: argparse.Namespace) -> int:
-    overrides = list(args.overrides)
-    if args.searchers is not None:
-        overrides.append(f"searchers.count={args.searchers}")
+    overrides = overrides_of(args)
     config = configfile.load(args.config, overrides=overrides, seed=args.seed)
     ids = [s["id"] for s in config["searchers"]]
     messages, faults = cf.read_compose_faults(args.faults, searcher_ids=ids) if args.faults else ({}, [])

@@ -165,10 +165,13 @@ def _summary(launcher: Launcher, out: Path, *, interrupted: bool) -> dict:
     return summary
 
 
+def overrides_of(args: argparse.Namespace) -> list[str]:
+    """The ``--set`` assignments of ``args``, with ``--searchers N`` as ``searchers.count=N``."""
+    return [*args.overrides, *([f"searchers.count={args.searchers}"] if args.searchers is not None else [])]
+
+
 def main(args: argparse.Namespace) -> int:
-    overrides = list(args.overrides)
-    if args.searchers is not None:
-        overrides.append(f"searchers.count={args.searchers}")
+    overrides = overrides_of(args)
     config = configfile.load(args.config, overrides=overrides, seed=args.seed)
     _, process_faults = read_faults_file(args.faults) if args.faults else ({}, [])
     if args.faults and configfile.load_file(args.faults).get("container"):
