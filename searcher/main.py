@@ -56,7 +56,7 @@ from common.model.config import DEFAULTS
 from common.model.neighbours import radii_of
 from common.model.rng import streams
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
-from common.net.recovery import Asks, Patience, retry_gap_s
+from common.net.recovery import Asks, LossMeter, Patience, retry_gap_s
 from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
@@ -108,6 +108,7 @@ class Searcher:
         self.recover, self.recover_s = net["recover"], net["recover_ms"] / 1000.0
         self.belief_patience = Patience(recover_s=self.recover_s)  # how long its beliefs usually take
         self.coverage_patience = Patience(recover_s=self.recover_s)  # ... and its neighbours' coverage
+        self.sense_meter = LossMeter()  # the sense answers it had to ask for again
         self.asks: Asks | None = None  # the recovery asks of the coverage it waits for now
         self.belief_asks: Asks | None = None  # ... of the belief it waits for now (of step self.t + 1)
         self.belief_recovered = False  # the last new belief came as the answer to an ask
@@ -219,7 +220,8 @@ class Searcher:
         now = time.monotonic()
         if self.asks is not None:
             self.asks.arrived(slot, now, recovered=recovered)
-        if self.belief_asks is not None and msg.t > self.t:  # a neighbour decided step t: b(t) is out
+        if self.belief_asks is not None and msg.t > self.t and msg.id > self.id:
+            # a neighbour decided step t, and the server sends b(t) in increasing ids: this one's is out
             self.belief_asks.hurry(self.t + 1, now)
         elif self.belief_asks is not None and msg.t == self.t and msg.round == self.K and all(
                 (msg.t, self.K, j) in self.buffer or j in self.peers_gone for j in self.send_to.get(msg.t, ())):
@@ -262,6 +264,8 @@ class Searcher:
         ask = self.node.accept(lambda: Ask.from_msgpack(event.payload))
         if ask is None:
             self.node.reply_error(event.query, "not an ask message")
+        else:
+            self.node.leases.grant(event.key, ask.copies)
         return ask
 
     def on_alive(self, event: Liveliness) -> None:
@@ -302,9 +306,9 @@ class Searcher:
                     self.node.log(f"step {t} round {rnd}: no coverage from {[s[2] for s in missing]} by the deadline")
                     break
                 if self.asks is not None:
-                    for _, _, j in self.asks.due(missing, now):
-                        self.node.ask(self.keys.coverage(j, self.id), Ask(t=t, round=rnd), topic="coverage",
-                                      channel="coverage")
+                    for _, _, j in self.asks.due(missing, now) if self.node.settled() else ():
+                        ask = Ask(t=t, round=rnd, copies=self.coverage_patience.meter.copies)
+                        self.node.ask(self.keys.coverage(j, self.id), ask, topic="coverage", channel="coverage")
                     wake_s = self.asks.wake_s(missing, now)
                     remaining = remaining if wake_s is None else min(remaining, wake_s)
                 self.pump(remaining)
@@ -320,7 +324,8 @@ class Searcher:
         attempt (``SENSE_ATTEMPT_S``) that the query was lost with a killed target: either way the query is
         asked again (after ``SENSE_RETRY_S``, handling events meanwhile) until the deadline. An invalid
         answer or a refusal ends it."""
-        query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells))
+        query = SenseQuery(t=t, id=self.id, pos=self.model.position, cells=tuple(cells),
+                           copies=self.sense_meter.copies if self.recover else 1)
         errors: list[str] = []
         tries = 0
         while (remaining := deadline - time.monotonic()) > 0:
@@ -337,6 +342,7 @@ class Searcher:
                     continue
                 if tries:
                     self.node.recovered()
+                self.sense_meter.note(lost=tries > 0)
                 return list(reply.presence)
             if oks or any(e != "Timeout" for e in errors):  # an invalid answer or a refusal: asking again won't help
                 break
@@ -445,8 +451,9 @@ class Searcher:
         try:
             while not self.beliefs:
                 now = time.monotonic()
-                if asks.due([want], now):
-                    self.node.ask(self.keys.belief(self.id), Ask(t=want), topic="belief", channel="belief")
+                if self.node.settled() and asks.due([want], now):
+                    ask = Ask(t=want, copies=self.belief_patience.meter.copies)
+                    self.node.ask(self.keys.belief(self.id), ask, topic="belief", channel="belief")
                 self.pump(asks.wake_s([want], now))
             asks.arrived(want, time.monotonic(), recovered=self.belief_recovered)
         finally:

@@ -182,6 +182,7 @@ class Server:
             node.reject(str(exc))
             node.reply_error(event.query, str(exc))
             return
+        node.leases.grant(event.key, ask.copies)
         sent = self.beliefs_sent.get(who)
         if sent is None or sent[0] < ask.t:
             node.no_reply(event.query)
@@ -330,6 +331,16 @@ class Server:
             self.asks, self.asks_step = Asks(self.report_patience, members, now=time.monotonic()), t
             self.truth_asks = Asks(self.truth_patience, ["truth"], now=time.monotonic())
         self.beliefs_sent = {}
+        # The target's first, then the searchers' in increasing ids: a message that follows one of them
+        # (a sense query, a neighbour's coverage of t from a higher id) shows that the receiver's is out too
+        # (recovery asks on that evidence, :mod:`common.net.recovery`), and the target moves meanwhile.
+        policy = self.config["target_policy"]
+        payload = TargetBelief(
+            t=t, prior=prior if policy == "learned" else None,
+            positions=tuple((j, *known[j][1]) for j in members) if policy == "max_distance" else (),
+        ).to_msgpack()
+        self.beliefs_sent[None] = (t, payload)
+        self.node.publish(self.keys.target_belief, payload, channel="belief")
         for j in members:
             t_j, q_j = known[j]
             rows, cols = window(q_j, self.belief_radius + mobility * max(t - 1 - t_j, 0), shape)
@@ -339,13 +350,6 @@ class Server:
             ).to_msgpack()
             self.beliefs_sent[j] = (t, payload)
             self.node.publish(self.keys.belief(j), payload, channel="belief")
-        policy = self.config["target_policy"]
-        payload = TargetBelief(
-            t=t, prior=prior if policy == "learned" else None,
-            positions=tuple((j, *known[j][1]) for j in members) if policy == "max_distance" else (),
-        ).to_msgpack()
-        self.beliefs_sent[None] = (t, payload)
-        self.node.publish(self.keys.target_belief, payload, channel="belief")
 
     def collect(self, t: int) -> None:
         """Handle events until the truth for ``t`` is in and every live member reported (or the deadline).
@@ -363,12 +367,14 @@ class Server:
             have_all = not missing
             now = time.monotonic()
             wake_s = None
+            settled = self.node.settled()
             if self.asks is not None and missing:
-                for j in self.asks.due(missing, now):
-                    self.node.ask(self.keys.report(j), Ask(t=t), topic="report", channel="report")
+                for j in self.asks.due(missing, now) if settled else ():
+                    ask = Ask(t=t, copies=self.report_patience.meter.copies)
+                    self.node.ask(self.keys.report(j), ask, topic="report", channel="report")
                 wake_s = self.asks.wake_s(missing, now)
             if self.truth_asks is not None and self.truth is None and self.target_alive and None in self.beliefs_sent:
-                if self.truth_asks.due(["truth"], now):  # the truth or its belief was lost: the belief again
+                if settled and self.truth_asks.due(["truth"], now):  # the truth or its belief was lost: the belief again
                     self.node.counts["asked"] += 1
                     self.node.publish(self.keys.target_belief, self.beliefs_sent[None][1], channel="belief")
                 truth_wake_s = self.truth_asks.wake_s(["truth"], now)

@@ -177,7 +177,8 @@ class Target:
             node.late()
             node.reply_error(query, f"step {request.t} is over (the target is at step {self.t})")
             return
-        node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense")
+        node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense",
+                   copies=request.copies)
 
     def run(self) -> None:
         """Until the stop. With ``network.recover`` a belief that is late by the usual wait (or whose step a
@@ -190,8 +191,9 @@ class Target:
             asks = self.belief_asks = Asks(self.belief_patience, [want], now=time.monotonic())
             while self.stop is None and self.t < want:
                 now = time.monotonic()
-                if asks.due([want], now):
-                    self.node.ask(self.keys.target_belief, Ask(t=want), topic="belief", channel="belief")
+                if self.node.settled() and asks.due([want], now):
+                    ask = Ask(t=want, copies=self.belief_patience.meter.copies)
+                    self.node.ask(self.keys.target_belief, ask, topic="belief", channel="belief")
                 self.node.pump(self.handle, asks.wake_s([want], now))
             asks.arrived(want, time.monotonic(), recovered=self.belief_recovered)
         self.belief_asks = None

@@ -5,11 +5,11 @@ sessions (:mod:`common.net.node`: the same router and peers, publishers, inbox
 and queries) and play a step in the order of the real roles, with real encoded
 messages of protocol v2 (:mod:`common.contract.messages`, the run's shapes):
 
-- the server publishes to each searcher ``j`` its own ``Belief`` of ``t`` on
+- the server publishes one ``TargetBelief`` (the whole prior for the ``learned``
+  target, the default), then to each searcher ``j`` its own ``Belief`` of ``t`` on
   ``server/belief/searcher/<j>`` (the window of radius ``belief_radius`` around
-  its position, its ``peers`` and ``send_to``), then one ``TargetBelief`` (the
-  whole prior for the ``learned`` target, the default), then spends the sim row's
-  trace time;
+  its position, its ``peers`` and ``send_to``), then spends the sim row's trace
+  time;
 - a searcher, on its belief of ``t``, waits for the coverage of ``t - 1`` of the
   peers it waits for in a run (those of its ``peers`` that it told to send theirs
   at ``t - 1``, ``searcher/<id>.../coverage``), spends the sim row's decision time
@@ -168,9 +168,9 @@ def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
         first_step_at = time.time()
         wall0 = time.perf_counter()
         for t in range(args.steps):
+            node.publish(keys.target_belief, plan.target_belief(t))
             for j in plan.ids:
                 node.publish(keys.belief(j), plan.belief(j, t))
-            node.publish(keys.target_belief, plan.target_belief(t))
             spend(work["trace_ms_per_step"])  # the trace line of t - 1, written after the broadcast
             reports, truth = set(), False
             while len(reports) < len(plan.ids) or not truth:

@@ -276,7 +276,7 @@ def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None,
     restarted = f" ({restarts} restart{'s' if restarts > 1 else ''})" if restarts else ""
     print(f"{verdict}{timing}; {len(launcher.roles)} processes{restarted}; messages sent {m['sent']}, received "
           f"{m['received']}, dropped {m['dropped']}, rejected {m['rejected']}, late {m['late']}, asked again "
-          f"{m['asked']} (recovered {m['recovered']}) ({m['bytes_sent'] / 1e3:.0f} kB sent)")
+          f"{m['asked']} (recovered {m['recovered']}), extra copies {m['copies']} ({m['bytes_sent'] / 1e3:.0f} kB sent)")
     if merged is not None:
         print(f"run directory {out}; recording {merged}; replay it with: mts replay {out}")
     else:

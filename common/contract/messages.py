@@ -29,6 +29,7 @@ PROTOCOL_VERSION = 2
 MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
 _MAX_ID = 10**9
 _MAX_T = 10**9
+MAX_COPIES = 3  # the most copies of a message a receiver may ask for (Ask.copies, SenseQuery.copies)
 
 
 # ---------------------------------------------------------------- field decoders
@@ -67,6 +68,12 @@ def _list(m: dict, key: str, max_len: int = 1 << 20) -> list:
     if len(value) > max_len:
         raise DecodeError(f"field {key!r}: {len(value)} entries, at most {max_len}")
     return list(value)
+
+
+def _copies(m: dict) -> int:
+    """``copies``: how many copies of its messages the asker wants (docs/ARCHITECTURE.md, "Recovery");
+    1 when absent."""
+    return _int(m, "copies", 1, MAX_COPIES) if "copies" in m else 1
 
 
 def _bits(m: dict, key: str) -> tuple[int, ...]:
@@ -265,19 +272,21 @@ class Report(Message):
 
 @dataclass(frozen=True)
 class SenseQuery(Message):
-    """``target/sense`` query: is the target in each of ``cells`` (the coverage square of ``pos``) at ``t``?"""
+    """``target/sense`` query: is the target in each of ``cells`` (the coverage square of ``pos``) at ``t``?
+    ``copies`` (1 to ``MAX_COPIES``, 1 if absent): how many copies of the answer the searcher wants."""
 
     KIND: ClassVar[str] = "sense"
     t: int
     id: int
     pos: Position
     cells: tuple[Position, ...]
+    copies: int = 1
 
     @classmethod
     def _decode(cls, m: dict) -> SenseQuery:
         cells = tuple(_pos(c, "field 'cells'") for c in _list(m, "cells"))
         return cls(t=_int(m, "t"), id=_int(m, "id", 0, _MAX_ID), pos=_pos(m.get("pos"), "field 'pos'"),
-                   cells=cells)
+                   cells=cells, copies=_copies(m))
 
     def _fields(self) -> dict:
         out = super()._fields()
@@ -371,15 +380,18 @@ class JoinReply(Message):
 class Ask(Message):
     """A recovery query on the key a message was put on: "send me again your message of step ``t``"
     (negotiation round ``round`` of a coverage; 0 otherwise). The answer is that message, exactly as it
-    was put, or no reply while there is none yet (docs/ARCHITECTURE.md, "Recovery")."""
+    was put, or no reply while there is none yet (docs/ARCHITECTURE.md, "Recovery"). ``copies`` (1 to
+    ``MAX_COPIES``, 1 if absent): how many copies of the answer and of the sender's next messages on
+    that key the asker wants, from the loss it sees."""
 
     KIND: ClassVar[str] = "ask"
     t: int
     round: int = 0
+    copies: int = 1
 
     @classmethod
     def _decode(cls, m: dict) -> Ask:
-        return cls(t=_int(m, "t"), round=_int(m, "round", 0, 1 << 16))
+        return cls(t=_int(m, "t"), round=_int(m, "round", 0, 1 << 16), copies=_copies(m))
 
 
 @dataclass(frozen=True)

@@ -35,9 +35,12 @@ from common.contract.keys import Keys
 from common.contract.messages import JoinReply, JoinRequest, Message
 from common.errors import DecodeError, RunError
 from common.net.faults import PARTITION, MessageFaults
+from common.net.recovery import Leases
 
 # payload bytes; ``asked``: recovery asks sent, ``recovered``: messages that came as the answer to one and were news
-COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent", "bytes_received", "asked", "recovered")
+# ``copies``: the extra copies sent of messages on a lossy channel (:class:`common.net.recovery.Leases`)
+COUNTERS = ("sent", "received", "dropped", "rejected", "late", "bytes_sent", "bytes_received", "asked", "recovered",
+            "copies")
 
 
 # ------------------------------------------------------------------ events
@@ -86,6 +89,7 @@ class Endpoint(ABC):
         self.inbox: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.faults = faults
+        self.leases = Leases()  # the copies receivers asked for, per key
         self._log = log or sys.stderr
         self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
         self._cpu_at_steps: float | None = None  # process CPU time when the steps began
@@ -180,6 +184,11 @@ class Endpoint(ABC):
             self.counts["bytes_received"] += len(event.payload)
         return event
 
+    def settled(self) -> bool:
+        """Nothing waits in the inbox: a message missing now is not one that came in and is still to handle
+        (a recovery ask is sent only then; on two cores a process woken late finds several events at once)."""
+        return self.inbox.empty()
+
     def pump(self, handle: Callable[[Event], None], timeout_s: float | None) -> None:
         """Handle the next event, if one comes within ``timeout_s``."""
         event = self.next_event(timeout_s)
@@ -213,22 +222,26 @@ class Endpoint(ABC):
         return change
 
     # -------------------------------------------------------------- sending
-    def publish(self, key: str, message: Message, *, channel: str | None = None) -> None:
-        """Publish ``message`` on ``key``, through the fault layer of ``channel`` (if any)."""
+    def publish(self, key: str, message: Message | bytes, *, channel: str | None = None) -> None:
+        """Publish ``message`` on ``key``, as :meth:`publish_to`."""
         self.publish_to((key,), message, channel=channel)
 
     def publish_to(self, keys, message: Message | bytes, *, channel: str | None = None) -> None:
         """Publish ``message`` (or its encoding) on each of ``keys`` (encoded once; each a message of its own to
-        the fault layer)."""
+        the fault layer). A message of a ``channel`` goes in as many copies as its receiver asked for
+        (:class:`common.net.recovery.Leases`)."""
         payload = message if isinstance(message, bytes) else message.to_msgpack()
         for key in keys:
-            self._through_faults(channel, lambda key=key: self._send(key, payload))
+            copies = 1 if channel is None else self.leases.take(key)
+            self._through_faults(channel, lambda key=key: self._send(key, payload), copies=copies)
 
-    def _through_faults(self, channel: str | None, send: Callable[[], None]) -> None:
+    def _through_faults(self, channel: str | None, send: Callable[[], None], *, copies: int = 1) -> None:
+        self.counts["copies"] += copies - 1
         if self.faults is None or channel is None:
-            send()
+            for _ in range(copies):
+                send()
             return
-        delays = self.faults.plan(channel)
+        delays = [delay_s for _ in range(copies) for delay_s in self.faults.plan(channel)]
         if not delays:
             self.counts["dropped"] += 1
         for delay_s in delays:
@@ -261,14 +274,23 @@ class Endpoint(ABC):
 
         self._through_faults(channel, send)
 
-    def reply(self, query: Any, key: str, message: Message | bytes, *, channel: str | None = None) -> None:
+    def reply(self, query: Any, key: str, message: Message | bytes, *, channel: str | None = None,
+              copies: int | None = None) -> None:
         """Answer a query from the main loop and finalize it (else the asker waits its timeout).
 
         On a faulty ``channel`` the reply may be dropped (the query is finalized with
-        no reply), sent twice, or delayed (the query is held until then).
+        no reply), sent twice, or delayed (the query is held until then). It goes in
+        ``copies`` copies (by default, on a ``channel``, as many as the asker asked for
+        on ``key``: :meth:`publish_to`).
         """
         payload = message if isinstance(message, bytes) else message.to_msgpack()
-        delays = [0.0] if self.faults is None or channel is None else self.faults.plan(channel)
+        if copies is None:
+            copies = 1 if channel is None else self.leases.take(key)
+        self.counts["copies"] += copies - 1
+        if self.faults is None or channel is None:
+            delays = [0.0] * copies
+        else:
+            delays = [delay_s for _ in range(copies) for delay_s in self.faults.plan(channel)]
         if not delays:
             self.counts["dropped"] += 1
 

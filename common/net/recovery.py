@@ -37,14 +37,24 @@ and a searcher's sense query of ``t`` tells the target so. So do the other messa
 a wait: once half of them are in, the missing ones are late when they are later than
 the spread of those (:meth:`Asks.arrived`).
 
+Asking again costs a round trip and more; on a channel that loses many messages the
+sender also sends each one more than once: with 30 % of the messages lost, two copies
+are both lost 9 % of the time, three 2.7 %. The receiver alone knows which messages
+never came (:class:`LossMeter`), so it says how many copies it wants with each ask,
+and the sender sends that many of its next messages on that key (:class:`Leases`).
+A clean channel costs no copy, and one whose loss ends goes back to one copy.
+
 Pure: the caller passes the clock's ``now`` in seconds.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections import deque
 from collections.abc import Hashable, Iterable
+
+from common.contract.messages import MAX_COPIES
 
 INITIAL_WAIT_S = 0.02  # the first step is slow (start-up); 10 ms asked 3 x as often at 128x128 m = 32, clean
 SAMPLES = 16
@@ -66,6 +76,7 @@ class Patience:
     def __init__(self, *, recover_s: float):
         self.recover_s = recover_s
         self.waits_s: deque[float] = deque(maxlen=SAMPLES)
+        self.meter = LossMeter()
 
     def first_s(self) -> float:
         """How long a wait goes before its first ask."""
@@ -74,8 +85,13 @@ class Patience:
         return self.recover_s + 2.0 * statistics.median(self.waits_s)
 
     def sample(self, waited_s: float) -> None:
-        """One wait that ended without an ask."""
+        """One wait that ended with the publication (asked for or not): not lost."""
         self.waits_s.append(max(waited_s, 0.0))
+        self.meter.note(lost=False)
+
+    def lost(self) -> None:
+        """One wait that ended with the answer to an ask: the publication had not come."""
+        self.meter.note(lost=True)
 
 
 class Asks:
@@ -133,7 +149,9 @@ class Asks:
         if item not in self._next:
             return
         del self._next[item]
-        if not recovered:
+        if recovered:
+            self.patience.lost()
+        else:
             self.patience.sample(now - self.began)
         self._first_in = now if self._first_in is None else self._first_in
         self._in += 1
@@ -142,3 +160,87 @@ class Asks:
             for other, at in self._next.items():
                 if other not in self.asked and soon < at:
                     self._next[other] = soon
+
+
+
+LOSS_SAMPLES = 32  # the last messages of a kind of wait that its loss is estimated from
+MIN_LOSS_SAMPLES = 8  # fewer than that: no loss (one early answer that overtook its publication is no loss rate)
+LOSS_AT_ONE = 0.2  # below this loss, one copy
+RESIDUAL = 0.1  # enough copies that all of them are lost at most this often ...
+LEASE = 64  # a sender sends the copies it was asked for with its next LEASE messages on the key
+
+
+def copies_for(loss: float) -> int:
+    """Copies of each message on a channel that loses ``loss`` of them: 1 below ``LOSS_AT_ONE``, else the
+    fewest ``k`` with ``loss ** k <= RESIDUAL``, at most ``MAX_COPIES`` (30 %: 2; 50 %: 3)."""
+    if loss < LOSS_AT_ONE:
+        return 1
+    if loss >= 1.0:
+        return MAX_COPIES
+    return min(MAX_COPIES, math.ceil(math.log(RESIDUAL) / math.log(loss) - 1e-9))
+
+
+class LossMeter:
+    """What a receiver sees of one kind of message: which of the last ``LOSS_SAMPLES`` never came but as
+    the answer to an ask (lost), each with the copies it had asked its senders for then; and the copies to
+    ask for now (``copies``, sent with every ask: :class:`Leases`).
+
+    The loss ``p`` is the one that explains the losses seen: ``sum_i p ** k_i`` = the number lost, ``k_i``
+    the copies in force for message ``i`` (all ``k_i`` of its copies lost). An ask that came early (the
+    message was on its way) is answered after the message came, so it is no loss: unlike the share of
+    messages asked for, this does not grow with a receiver's haste, or with a team's size."""
+
+    def __init__(self) -> None:
+        self._seen: deque[tuple[bool, int]] = deque(maxlen=LOSS_SAMPLES)
+        self._lost = 0
+        self.copies = 1
+
+    def note(self, *, lost: bool) -> None:
+        if len(self._seen) == LOSS_SAMPLES:
+            self._lost -= self._seen[0][0]
+        self._seen.append((lost, self.copies))
+        self._lost += lost
+        self.copies = copies_for(self.loss())
+
+    def loss(self) -> float:
+        """The loss per copy (0 before ``MIN_LOSS_SAMPLES`` messages)."""
+        if len(self._seen) < MIN_LOSS_SAMPLES or not self._lost:
+            return 0.0
+        if self._lost == len(self._seen):
+            return 1.0
+        by_copies = [0] * (MAX_COPIES + 1)
+        for _, k in self._seen:
+            by_copies[k] += 1
+        lo, hi = 0.0, 1.0  # sum n_k p^k rises with p: bisect for the number lost
+        for _ in range(24):
+            p = (lo + hi) / 2
+            if sum(n * p ** k for k, n in enumerate(by_copies) if n) < self._lost:
+                lo = p
+            else:
+                hi = p
+        return (lo + hi) / 2
+
+
+class Leases:
+    """A sender's copies per key: an ask for a message on ``key`` says how many copies its receiver wants
+    (``Ask.copies``); the sender sends that many of each of its next ``LEASE`` messages on the key, then one
+    again unless an ask renews it (a receiver whose loss ended asks no more)."""
+
+    def __init__(self) -> None:
+        self._leases: dict[str, list[int]] = {}  # key -> [copies, messages left]
+
+    def grant(self, key: str, copies: int) -> None:
+        if copies > 1:
+            self._leases[key] = [copies, LEASE]
+        else:
+            self._leases.pop(key, None)
+
+    def take(self, key: str) -> int:
+        """Copies of the next message on ``key``."""
+        lease = self._leases.get(key)
+        if lease is None:
+            return 1
+        lease[1] -= 1
+        if lease[1] <= 0:
+            del self._leases[key]
+        return lease[0]

@@ -45,6 +45,8 @@ def test_a_run_that_loses_messages_on_every_channel_is_the_clean_run(drop, tmp_p
     assert all(entry["obs"] is not None for step in steps for entry in step["searchers"])  # nothing went missing
     # a clean run has next to nothing to recover (an early ask's answer may come before the publication)
     assert 10 * clean_summary["messages"]["recovered"] <= m["recovered"]
+    # the receivers asked for copies (common.net.recovery.LossMeter), and a clean run for next to none
+    assert m["copies"] > 0 and 10 * clean_summary["messages"]["copies"] <= m["copies"]
 
 
 def test_without_recovery_a_lost_report_is_missing_evidence(tmp_path):

@@ -4,14 +4,29 @@ from __future__ import annotations
 
 import time
 
+import msgpack
+import numpy as np
 import pytest
 
 from common.contract.keys import Keys
-from common.contract.messages import Ask, Belief, Coverage, Report, SenseQuery, Stop, TargetBelief, Truth
+from common.contract.messages import MAX_COPIES, Ask, Belief, Coverage, Report, SenseQuery, Stop, TargetBelief, Truth
+from common.errors import DecodeError
 from common.model.agents import initial_positions
 from common.model.geometry import coverage_cells
-from common.net.fake import FakeNode
-from common.net.recovery import FAST_ASKS, INITIAL_WAIT_S, MAX_ASK_GAP_S, Asks, Patience
+from common.net.fake import FakeNode, FakeQuery
+from common.net.recovery import (
+    FAST_ASKS,
+    INITIAL_WAIT_S,
+    LEASE,
+    LOSS_SAMPLES,
+    MAX_ASK_GAP_S,
+    MIN_LOSS_SAMPLES,
+    Asks,
+    Leases,
+    LossMeter,
+    Patience,
+    copies_for,
+)
 from searcher.main import Searcher
 from server.main import Server
 from target.main import Target
@@ -23,6 +38,154 @@ RUN = "rec"
 @pytest.fixture
 def config(tiny_config):
     return tiny_config("max_steps=4", "network.deadline_ms=400", 'target_policy="random"')
+
+
+# ------------------------------------------------------------------ copies on a lossy channel
+
+@pytest.mark.parametrize(("loss", "copies"), [(0.0, 1), (0.19, 1), (0.2, 2), (0.3, 2), (0.31, 2), (0.47, 3),
+                                              (0.5, 3), (0.9, 3), (1.0, 3)])
+def test_copies_are_the_fewest_that_are_all_lost_at_most_a_tenth_of_the_time(loss, copies):
+    assert copies_for(loss) == copies
+
+
+def _noted(meter: LossMeter, pattern: str) -> LossMeter:
+    for mark in pattern:  # "x": came only as the answer to an ask; ".": came as its publication
+        meter.note(lost=mark == "x")
+    return meter
+
+
+def test_a_receiver_that_loses_nothing_asks_for_one_copy():
+    meter = _noted(LossMeter(), "." * 100)
+    assert meter.loss() == 0.0 and meter.copies == 1
+
+
+def test_a_few_losses_are_no_loss_rate_yet():
+    meter = _noted(LossMeter(), "x" * (MIN_LOSS_SAMPLES - 1))
+    assert meter.loss() == 0.0 and meter.copies == 1
+    meter.note(lost=True)
+    assert meter.loss() == 1.0 and meter.copies == MAX_COPIES
+
+
+def _through_a_lossy_channel(meter: LossMeter, loss: float, messages: int, rng) -> list[int]:
+    """Each message lost when all the copies in force are (each with probability ``loss``); the copies in force."""
+    copies = []
+    for _ in range(messages):
+        copies.append(meter.copies)
+        meter.note(lost=bool((rng.random(meter.copies) < loss).all()))
+    return copies
+
+
+def test_the_loss_is_per_copy_whatever_the_copies_in_force_and_copies_go_back_to_one_when_it_ends():
+    meter = _noted(LossMeter(), "x..x..x.")  # 3 of 8 lost, with one copy in force
+    assert meter.loss() == pytest.approx(3 / 8) and meter.copies == 3
+    rng = np.random.default_rng(1)
+    for loss, low, high in ((0.3, 2.0, 2.5), (0.5, 2.7, 3.0)):  # mostly 2 copies at 30 % (3 at times), 3 at 50 %
+        in_force = _through_a_lossy_channel(meter, loss, 3000, rng)
+        assert low <= np.mean(in_force[-2000:]) <= high
+        estimates = [meter.loss() for _ in _through_a_lossy_channel(meter, loss, 1, rng)]
+        assert estimates[0] == pytest.approx(loss, abs=0.2)
+    _noted(meter, "." * LOSS_SAMPLES)  # the loss ended
+    assert meter.loss() == 0.0 and meter.copies == 1
+
+
+def test_an_early_ask_whose_publication_came_first_is_no_loss():
+    patience = Patience(recover_s=0.001)
+    for item in range(20):
+        asks = Asks(patience, [item], now=0.0)
+        asks.hurry(item, 0.0)  # evidence that it is out
+        assert asks.due([item], 0.0) == [item]  # asked (early: the publication was on its way)
+        asks.arrived(item, 0.001)  # and the publication came
+    assert patience.meter.loss() == 0.0 and patience.meter.copies == 1
+    for item in range(20, 30):
+        asks = Asks(patience, [item], now=0.0)
+        asks.hurry(item, 0.0)
+        assert asks.due([item], 0.0) == [item]
+        asks.arrived(item, 0.001, recovered=True)  # the answer came: the publication never did
+    assert patience.meter.loss() > 0.2 and patience.meter.copies > 1
+
+
+def test_a_lease_gives_a_key_its_copies_for_its_next_messages_then_one():
+    leases = Leases()
+    leases.grant("a", 3)
+    assert [leases.take("a") for _ in range(LEASE)] == [3] * LEASE
+    assert leases.take("a") == 1 and leases.take("b") == 1
+    leases.grant("a", 2)
+    leases.take("a")
+    leases.grant("a", 2)  # renewed: LEASE more from here
+    assert [leases.take("a") for _ in range(LEASE)] == [2] * LEASE
+    leases.grant("a", 3)
+    leases.grant("a", 1)  # the receiver's loss ended
+    assert leases.take("a") == 1
+
+
+@pytest.mark.parametrize("kind", [Ask, SenseQuery])
+def test_copies_travel_with_an_ask_and_a_sense_query_and_are_checked(kind):
+    fields = {"t": 3} if kind is Ask else {"t": 3, "id": 0, "pos": (1, 1), "cells": ((1, 1),)}
+    assert kind.from_msgpack(kind(**fields, copies=2).to_msgpack()).copies == 2
+    plain = {k: v for k, v in msgpack.unpackb(kind(**fields).to_msgpack()).items() if k != "copies"}
+    assert kind.from_msgpack(msgpack.packb(plain)).copies == 1  # absent: one
+    for bad in (0, MAX_COPIES + 1, True, "2"):
+        with pytest.raises(DecodeError, match="copies"):
+            kind.from_msgpack(msgpack.packb({**plain, "copies": bad}))
+
+
+def test_a_key_whose_receiver_asked_for_copies_gets_them_through_the_fault_layer():
+    node = FakeNode(Keys(RUN), name="sender")
+    node.leases.grant(node.keys.report(0), 2)
+    report = Report(t=0, id=0, pos=(1, 1), bits=(0,))
+    node.publish(node.keys.report(0), report, channel="report")
+    node.publish(node.keys.report(1), report, channel="report")  # nobody asked on this key
+    node.publish(node.keys.report(0), report)  # no channel: never more than one
+    assert [k for k, _ in node.sent] == [node.keys.report(0)] * 2 + [node.keys.report(1), node.keys.report(0)]
+    query = FakeQuery(0)
+    node.reply(query, node.keys.sense, report, channel="sense", copies=3)
+    assert len(query.oks) == 3 and query.finalized
+    assert node.counts["copies"] == 1 + 2 and node.counts["sent"] == 4 + 3
+
+
+def test_the_server_sends_the_copies_a_searcher_asked_for_with_its_next_beliefs(config, value_for, tmp_path):
+    node = FakeNode(Keys(RUN), name="server")
+    server = Server(node, config, value_for(config), tmp_path, status=False)
+    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.broadcast(0)
+    query = node.deliver_request("ask_belief", Ask(t=0, copies=2), key=node.keys.belief(1))
+    server.handle(node.next_event(0))
+    assert len(query.oks) == 2  # the answer, in two copies
+    server.broadcast(1)
+    assert [b.t for b in node.sent_messages(node.keys.belief(1), Belief)] == [0, 1, 1]
+    assert [b.t for b in node.sent_messages(node.keys.belief(0), Belief)] == [0, 1]
+    # the target's first, then the searchers' in increasing ids (a later one shows an earlier one is out)
+    assert [k for k, _ in node.sent[-5:]] == [node.keys.target_belief, node.keys.belief(0), node.keys.belief(1),
+                                            node.keys.belief(1), node.keys.belief(2)]
+
+
+def test_the_target_answers_a_sense_query_in_the_copies_it_asks_for(config):
+    node = FakeNode(Keys(RUN), name="target")
+    target = Target(node, config)
+    node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 0))
+    target.handle(node.next_event(0))
+    cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
+    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells, copies=3))
+    target.handle(node.next_event(0))
+    assert len(query.oks) == 3 and len({payload for _, payload in query.oks}) == 1
+
+
+def test_a_searcher_asks_for_copies_once_its_belief_is_often_lost(config):
+    def answer(key, message):
+        if isinstance(message, Ask):
+            return [belief_for(config, 0).to_msgpack()], []
+        return _presence_answer(config, (0, 0))(key, message)
+
+    node = FakeNode(Keys(RUN), name="searcher 0", answer=answer)
+    searcher = Searcher(node, config, 0)
+    _through_a_lossy_channel(searcher.belief_patience.meter, 0.3, 200, np.random.default_rng(0))
+    wanted = searcher.belief_patience.meter.copies
+    searcher.belief_patience.sample(0.0)  # usually at once: the first ask comes after recover_ms
+    node.on_send = lambda key, _: key == node.keys.coverage(0, 1) and node.deliver_sample(
+        "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
+    searcher.run()
+    [(_, ask)] = node.recovery_asks
+    assert ask.copies == wanted > 1
 
 
 # ------------------------------------------------------------------ the timing

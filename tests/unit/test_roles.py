@@ -120,9 +120,9 @@ def _play_peers(config, node: FakeNode, *, silent: set[int] = frozenset()):
         for i in ids:
             if key == node.keys.belief(i):
                 windows[i] = Belief.from_msgpack(payload)
-        if key != node.keys.target_belief:  # sent last: every searcher has its window
+        if key != node.keys.belief(ids[-1]):  # the target's first, then the searchers' in increasing ids
             return
-        t = TargetBelief.from_msgpack(payload).t
+        t = windows[ids[-1]].t
         if t > 0:
             others = {i: searchers[i].position for i in ids}
             for i in ids:
