@@ -330,7 +330,7 @@ class Searcher:
         tries = 0
         while (remaining := deadline - time.monotonic()) > 0:
             if tries:
-                self.node.counts["asked"] += 1  # a sense query asked again is a recovery ask
+                self.node.asked_again()  # a sense query asked again is a recovery ask
             oks, errors = self.node.query(self.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
                 self.node.received()

@@ -52,7 +52,7 @@ from common.contract.trace import TraceWriter, read_trace
 from common.errors import ConfigError, DecodeError, RunError
 from common.model.agents import ServerModel, geometry_of, initial_positions
 from common.model.geometry import window
-from common.model.neighbours import neighbour_sets, radii_of
+from common.model.neighbours import neighbour_sets_at, radii_of
 from common.model.records import end_record, header_record
 from common.model.target_learning import TargetValue
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
@@ -324,8 +324,7 @@ class Server:
         members = sorted(self.alive)
         known = {j: self.last[j] for j in members}
         mobility, shape, prior = self.geo.searcher_mobility, self.geo.shape, self.model.prior
-        now = neighbour_sets(known, horizon=t - 1, radius=self.decision_radius, mobility=mobility)
-        then = neighbour_sets(known, horizon=t, radius=self.decision_radius, mobility=mobility)
+        now, then = neighbour_sets_at(known, horizons=(t - 1, t), radius=self.decision_radius, mobility=mobility)
         deadline_ms = self.config["network"]["deadline_ms"]
         if self.recover and self.asks_step != t:  # not for a re-sent broadcast: its step's asks go on
             self.asks, self.asks_step = Asks(self.report_patience, members, now=time.monotonic()), t
@@ -375,7 +374,7 @@ class Server:
                 wake_s = self.asks.wake_s(missing, now)
             if self.truth_asks is not None and self.truth is None and self.target_alive and None in self.beliefs_sent:
                 if settled and self.truth_asks.due(["truth"], now):  # the truth or its belief was lost: the belief again
-                    self.node.counts["asked"] += 1
+                    self.node.asked_again()
                     self.node.publish(self.keys.target_belief, self.beliefs_sent[None][1], channel="belief")
                 truth_wake_s = self.truth_asks.wake_s(["truth"], now)
                 wake_s = truth_wake_s if wake_s is None else min(wake_s, truth_wake_s)

@@ -58,7 +58,7 @@ from common.contract.messages import Belief, Coverage, Report, SenseQuery, Sense
 from common.errors import DecodeError, RunError
 from common.model.agents import geometry_of, initial_positions
 from common.model.geometry import coverage_cells, window
-from common.model.neighbours import neighbour_sets, radii_of
+from common.model.neighbours import neighbour_sets_at, radii_of
 from common.net.node import Liveliness, Node, Request, Sample
 from common.net.session import listen_locators, open_member_session, open_session
 from common.runtime.launcher import member_link
@@ -114,8 +114,7 @@ class Plan:
     def _neighbours(self, t: int) -> tuple[dict[int, tuple[int, ...]], dict[int, tuple[int, ...]]]:
         """``(peers, send_to)`` of every searcher at ``t``, as ``Server.broadcast`` computes them."""
         known = self.known(t)
-        now = neighbour_sets(known, horizon=t - 1, radius=self.decision_radius, mobility=self.mobility)
-        then = neighbour_sets(known, horizon=t, radius=self.decision_radius, mobility=self.mobility)
+        now, then = neighbour_sets_at(known, horizons=(t - 1, t), radius=self.decision_radius, mobility=self.mobility)
         return now, then
 
     def peers(self, j: int, t: int) -> tuple[int, ...]:

@@ -76,14 +76,24 @@ def neighbour_sets(known: dict[int, tuple[int, Position]], *, horizon: int, radi
     ``||q_i - q_j||_inf <= radius + mobility (horizon - t_i) + mobility (horizon - t_j)``.
 
     ``radius`` None: everyone; negative: nobody."""
+    return neighbour_sets_at(known, horizons=(horizon,), radius=radius, mobility=mobility)[0]
+
+
+def neighbour_sets_at(known: dict[int, tuple[int, Position]], *, horizons: tuple[int, ...], radius: int | None,
+                      mobility: int) -> tuple[dict[int, tuple[int, ...]], ...]:
+    """:func:`neighbour_sets` at each of ``horizons``, from one table of the pairwise distances."""
     ids = sorted(known)
     if radius is None:
-        return {i: tuple(j for j in ids if j != i) for i in ids}
+        return tuple({i: tuple(j for j in ids if j != i) for i in ids} for _ in horizons)
     if radius < 0 or len(ids) < 2:
-        return {i: () for i in ids}
+        return tuple({i: () for i in ids} for _ in horizons)
     pos = np.array([known[i][1] for i in ids], dtype=np.int64).reshape(len(ids), 2)
-    slack = mobility * np.maximum(horizon - np.array([known[i][0] for i in ids], dtype=np.int64), 0)
+    known_at = np.array([known[i][0] for i in ids], dtype=np.int64)
     distance = np.abs(pos[:, None, :] - pos[None, :, :]).max(axis=2)
-    near = distance <= radius + slack[:, None] + slack[None, :]
-    np.fill_diagonal(near, False)
-    return {i: tuple(ids[k] for k in np.flatnonzero(near[n])) for n, i in enumerate(ids)}
+    out = []
+    for horizon in horizons:
+        slack = mobility * np.maximum(horizon - known_at, 0)
+        near = distance <= radius + slack[:, None] + slack[None, :]
+        np.fill_diagonal(near, False)
+        out.append({i: tuple(ids[k] for k in np.flatnonzero(near[n])) for n, i in enumerate(ids)})
+    return tuple(out)

@@ -354,6 +354,11 @@ class Endpoint(ABC):
     def late(self) -> None:
         self.counts["late"] += 1
 
+    def asked_again(self) -> None:
+        """A message asked for again otherwise than by :meth:`ask` (a sense query retried, a belief sent again
+        for an overdue truth): it counts in ``asked`` as an ask does."""
+        self.counts["asked"] += 1
+
     def recovered(self) -> None:
         """A message that came as the answer to a recovery ask was news (not a duplicate)."""
         self.counts["recovered"] += 1

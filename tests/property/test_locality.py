@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from common.errors import ModelError
 from common.model.geometry import chebyshev, window
-from common.model.neighbours import belief_radius, decision_radius, neighbour_sets
+from common.model.neighbours import belief_radius, decision_radius, neighbour_sets, neighbour_sets_at
 from common.model.policies import SearchGeometry, Team, greedy_choice, lookahead_values
 
 
@@ -87,3 +87,6 @@ def test_neighbour_sets_are_symmetric_and_widen_with_the_age_of_a_position():
     assert neighbour_sets(known, horizon=5, radius=7, mobility=1)[0] == (1, 2)  # one step on: +1 each
     assert neighbour_sets(known, horizon=4, radius=None, mobility=1)[0] == (1, 2, 3)
     assert neighbour_sets(known, horizon=4, radius=-1, mobility=1)[0] == ()
+    for radius in (7, None, -1):  # both horizons of a broadcast from one distance table: the same sets
+        assert neighbour_sets_at(known, horizons=(4, 5), radius=radius, mobility=1) == tuple(
+            neighbour_sets(known, horizon=h, radius=radius, mobility=1) for h in (4, 5))
