@@ -14,6 +14,7 @@ Pure module: msgpack and numpy only, no I/O.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
@@ -36,7 +37,7 @@ MAX_COPIES = 3  # the most copies of a message a receiver may ask for (Ask.copie
 
 def _int(m: dict, key: str, lo: int = 0, hi: int = _MAX_T) -> int:
     value = m.get(key)
-    if not isinstance(value, int) or isinstance(value, bool):
+    if type(value) is not int:  # msgpack gives plain ints: this refuses booleans too
         raise DecodeError(f"field {key!r}: expected an integer, got {type(value).__name__}")
     if not lo <= value <= hi:
         raise DecodeError(f"field {key!r} = {value}: out of range [{lo}, {hi}]")
@@ -88,7 +89,10 @@ def encode_array(a: np.ndarray) -> dict:
     return {"shape": list(a.shape), "data": a.tobytes()}
 
 
-def _array(m: dict, key: str, ndim: int) -> np.ndarray:
+def _array(m: dict, key: str, ndim: int, *, finite: bool = True) -> np.ndarray:
+    """The array of field ``key``, a copy of the sender's float64 values; ``finite`` checks them (False: the
+    caller bounds every value itself, with bounds no NaN or infinity passes, and calls :func:`_not_finite`
+    when they fail, for the reason)."""
     value = m.get(key)
     if not isinstance(value, dict) or set(value) != {"shape", "data"}:
         raise DecodeError(f"field {key!r}: expected an array map with shape and data")
@@ -99,12 +103,22 @@ def _array(m: dict, key: str, ndim: int) -> np.ndarray:
     if not isinstance(data, bytes) or len(data) != 8 * math.prod(shape):
         raise DecodeError(f"field {key!r}: data is not {math.prod(shape)} float64 values")
     array = np.frombuffer(data, dtype="<f8").reshape(shape).astype(np.float64, copy=True)
-    if not np.isfinite(array).all():
-        raise DecodeError(f"field {key!r}: holds a value that is not finite")
+    if finite:
+        _not_finite(array, key)
     return array
 
 
+def _not_finite(array: np.ndarray, key: str) -> None:
+    if not np.isfinite(array).all():
+        raise DecodeError(f"field {key!r}: holds a value that is not finite")
+
+
 # ---------------------------------------------------------------- messages
+
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls))
+
 
 class Message:
     """Base of the wire messages: ``to_msgpack`` / ``from_msgpack``."""
@@ -112,7 +126,7 @@ class Message:
     KIND: ClassVar[str] = ""
 
     def _fields(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+        return {name: getattr(self, name) for name in _field_names(type(self))}
 
     def to_msgpack(self) -> bytes:
         body = {"v": PROTOCOL_VERSION, "kind": self.KIND}
@@ -130,7 +144,7 @@ class Message:
         if len(data) > MAX_PAYLOAD_BYTES:
             raise DecodeError(f"{cls.KIND}: payload of {len(data)} bytes is too large")
         try:
-            m = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True)
+            m = msgpack.unpackb(data if type(data) is bytes else bytes(data), raw=False, strict_map_key=True)
         except (ValueError, TypeError, msgpack.UnpackException) as exc:
             raise DecodeError(f"{cls.KIND}: not a msgpack payload ({type(exc).__name__})") from None
         if not isinstance(m, dict):
@@ -168,8 +182,9 @@ def _ids(m: dict, key: str) -> tuple[int, ...]:
 
 
 def _probabilities(m: dict, key: str) -> np.ndarray:
-    prior = _array(m, key, 2)  # finite: min and max bound every value
-    if prior.min() < 0.0 or prior.max() > 1.0:
+    prior = _array(m, key, 2, finite=False)
+    if not (prior.min() >= 0.0 and prior.max() <= 1.0):  # a NaN makes min or max NaN: refused too
+        _not_finite(prior, key)
         raise DecodeError(f"field {key!r}: a probability outside [0, 1]")
     return prior
 
@@ -199,10 +214,11 @@ class Belief(Message):
     @classmethod
     def _decode(cls, m: dict) -> Belief:
         prior = _probabilities(m, "prior")
-        pi = _array(m, "pi", 2)
+        pi = _array(m, "pi", 2, finite=False)
         if pi.shape[0] != pi.shape[1] or pi.shape[0] % 2 != 1:
             raise DecodeError(f"field 'pi': shape {pi.shape} is not an odd square")
-        if pi.min() < 0.0 or abs(float(pi.sum()) - 1.0) > 1e-9:
+        if not (pi.min() >= 0.0 and abs(float(pi.sum()) - 1.0) <= 1e-9):  # NaN or infinity: refused too
+            _not_finite(pi, "pi")
             raise DecodeError("field 'pi': not a probability distribution")
         return cls(t=_int(m, "t"), origin=_pos(m.get("origin"), "field 'origin'"), prior=prior, pi=pi,
                    deadline_ms=_int(m, "deadline_ms", 1), peers=_positions(m, "peers"), send_to=_ids(m, "send_to"))
