@@ -15,22 +15,26 @@ from common.runtime.tables import target_value
 
 
 def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool, back: int | None = None,
-                              checkpoint_at: int | None = None) -> list[str]:
+                              checkpoint_at: int | None = None, moved_at_gone: bool = False) -> list[str]:
     """The step lines of the in-process run (K = 0) in which searcher ``dead_id`` dies after step ``gone - 1``.
 
     From ``gone`` on it does not move and reports nothing; the others count it as a peer, at its last
     reported position, at step ``gone`` too if ``peer_at_gone`` (the broadcast b(gone) went out before the
-    server saw it go). With ``back`` it is a member again from that step on, restarted from its state at
-    the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone, itself
-    included, takes the others' positions from the broadcast (their last reports), as the processes do.
+    server saw it go). With ``moved_at_gone`` it died during step ``gone`` instead, after its move, its
+    sensing and its checkpoint but before its report left the process (a publication is written to the
+    socket by zenoh's own thread): it moved at ``gone`` and is away from ``gone + 1``, where
+    ``peer_at_gone`` then applies. With ``back`` it is a member again from that step on, restarted from its
+    state at the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone,
+    itself included, takes the others' positions from the broadcast (their last reports), as the processes do.
     """
     sim = Simulation(config, target_value(config, quiet=True))
     team = dict(sim.searchers)
     known = {sid: s.position for sid, s in team.items()}  # the server's last known (reported) positions
     saved = None
     lines = []
+    first_away = gone + 1 if moved_at_gone else gone
     for t in range(config["max_steps"]):
-        away = t >= gone and (back is None or t < back)
+        away = t >= first_away and (back is None or t < back)
         if t == back:
             rngs = streams(config["seed"], sorted(team))
             team[dead_id] = SearcherModel(config=config, searcher_id=dead_id, sensor_rng=rngs.searcher_sensor[dead_id],
@@ -38,7 +42,7 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
             if checkpoint_at is not None:
                 team[dead_id].restore(saved)
         movers = {sid: s for sid, s in team.items() if not (sid == dead_id and away)}
-        members = sorted(set(movers) | ({dead_id} if t == gone and peer_at_gone else set()))
+        members = sorted(set(movers) | ({dead_id} if t == first_away and peer_at_gone else set()))
         if t > 0:
             prior, pi = sim.server.prior, sim.server.pi
             for sid, s in movers.items():
@@ -50,7 +54,11 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
         reports = {}
         for sid, s in team.items():
             if sid in movers:
-                reports[sid] = (s.position, s.sense(sim.target.presence(s.coverage())))
+                bits = s.sense(sim.target.presence(s.coverage()))
+                if sid == dead_id and t == gone and moved_at_gone:  # its report never left the process
+                    reports[sid] = (known[sid], None)
+                    continue
+                reports[sid] = (s.position, bits)
                 known[sid] = s.position
             else:
                 reports[sid] = (known[sid], None)

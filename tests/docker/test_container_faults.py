@@ -117,8 +117,10 @@ def test_a_killed_searcher_container_comes_back_and_the_trace_is_the_models(imag
     config = configfile.load(None, overrides=[*ASSIGNMENTS, *more], seed=7)
     lines = step_lines(out / "trace.jsonl")
     # restarted from its checkpoint of the end of step gone - 1 (or gone - 2: killed between its report and
-    # its checkpoint); b(gone) counted it as a peer or not (did the server see it go first?)
+    # its checkpoint; or gone: killed after its checkpoint, before zenoh's thread wrote its report of gone out);
+    # b(gone) counted it as a peer or not (did the server see it go first?)
     variants = [dict(peer_at_gone=p, back=back, checkpoint_at=c) for p in (True, False) for c in (gone - 1, gone - 2)]
+    variants += [dict(peer_at_gone=p, back=back, checkpoint_at=gone, moved_at_gone=True) for p in (True, False)]
     assert any(lines == sim_with_a_dead_searcher(config, 1, gone, **v) for v in variants)
     # the control: started from the seed instead of its checkpoint, the run would differ
     assert not any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=back)

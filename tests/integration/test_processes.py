@@ -224,8 +224,8 @@ def test_scheduled_kill_of_a_searcher(tmp_path):
     gone = obs_1.index(None)
     config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=2)
     lines = step_lines(out / "trace.jsonl")
-    assert lines in (sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=True),
-                     sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=False))
+    assert any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, moved_at_gone=moved)
+               for p in (True, False) for moved in (False, True))
     assert lines != _sim_lines(assignments, tmp_path / "sim", 2)  # the control: the kill did change the run
 
 
@@ -257,10 +257,12 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert "searcher 1 joined again" in (out / "logs" / "server.log").read_text()
     # The whole run is the in-process model's with searcher 1 away from gone to back, then restarted from its
     # checkpoint: that of the end of step gone - 1, or of gone - 2 if it was killed between sending its report
-    # and writing its checkpoint; b(gone) counted it as a peer or not (did the server see it go first?).
+    # and writing its checkpoint, or of gone if it was killed after its checkpoint but before zenoh's thread
+    # wrote its report of gone out; b(gone) counted it as a peer or not (did the server see it go first?).
     config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=7)
     lines = step_lines(out / "trace.jsonl")
     variants = [dict(peer_at_gone=p, back=back, checkpoint_at=c) for p in (True, False) for c in (gone - 1, gone - 2)]
+    variants += [dict(peer_at_gone=p, back=back, checkpoint_at=gone, moved_at_gone=True) for p in (True, False)]
     assert any(lines == sim_with_a_dead_searcher(config, 1, gone, **v) for v in variants)
     # the control: restarted from the seed instead of its checkpoint, the run would differ
     assert not any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=back)
