@@ -91,6 +91,7 @@ class Searcher:
         self.K = config["negotiation_rounds"]
         start = initial_positions(config)
         self.last_final = {j: (0, start[j]) for j in self.ids}  # others' last known (t, position)
+        self.previous_final: dict[int, tuple[int, tuple[int, int]]] = {}  # ... and the one before it
         self.buffer: dict[tuple[int, int, int], tuple[int, int]] = {}  # (t, round, id) -> position
         self.need_seq = -1  # coverage messages ordered before this one are late
         # (t, id): final coverage of t that id was told to send here, but that no decision reads (id is not a peer
@@ -113,6 +114,7 @@ class Searcher:
         self.belief_asks: Asks | None = None  # ... of the belief it waits for now (of step self.t + 1)
         self.belief_recovered = False  # the last new belief came as the answer to an ask
         self.answered_first: set[int] = set()  # steps whose belief came as an answer first: its publication is due
+        self.coverage_answered_first: set[tuple[int, int, int]] = set()  # ... coverage slots, the same
         self.checkpoint = checkpoint
         if resume is not None:
             with restoring(checkpoint):
@@ -154,6 +156,7 @@ class Searcher:
             node.duplicate()  # the answer to an ask that the broadcast itself overtook
         elif msg.t in self.answered_first:
             self.answered_first.discard(msg.t)  # the publication that an answer overtook, not a re-sent broadcast
+            self.belief_patience.meter.came_late()
             node.duplicate()
         elif msg.t <= self.t or msg.t in self.beliefs:
             # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
@@ -200,23 +203,27 @@ class Searcher:
             return
         try:
             check_coverage(msg, key_id=key_id, ids=self.ids, shape=self.geo.shape,
-                           mobility=self.geo.searcher_mobility, rounds=self.K, last=self.last_final.get(msg.id))
+                           mobility=self.geo.searcher_mobility, rounds=self.K, last=self._final_before(msg.id, msg.t))
         except DecodeError as exc:
             node.reject(str(exc))
             return
         if unneeded:  # sent here on a guess of the server's that turned out wide: its position is news, no more
             self.unneeded.discard((msg.t, msg.id))
-            self.last_final[msg.id] = max(self.last_final[msg.id], (msg.t, msg.pos))
+            self._note_final(msg.id, msg.t, msg.pos)
             return
         slot = (msg.t, msg.round, msg.id)
         if slot in self.buffer:
             node.duplicate()
+            if not recovered and slot in self.coverage_answered_first:  # an answer overtook it: late, not lost
+                self.coverage_answered_first.discard(slot)
+                self.coverage_patience.meter.came_late()
             return
         self.buffer[slot] = msg.pos
-        if msg.round == self.K and msg.t > self.last_final[msg.id][0]:
-            self.last_final[msg.id] = (msg.t, msg.pos)
+        if msg.round == self.K:
+            self._note_final(msg.id, msg.t, msg.pos)
         if recovered:
             node.recovered()
+            self.coverage_answered_first.add(slot)
         now = time.monotonic()
         if self.asks is not None:
             self.asks.arrived(slot, now, recovered=recovered)
@@ -229,6 +236,22 @@ class Searcher:
             # server is about to have every report of t; the wait for b(t + 1) counts from here, not from its own
             # report (a wait that began while a neighbour was still deciding, or recovering, is not the usual one)
             self.belief_asks.restart(now)
+
+    def _note_final(self, j: int, t: int, pos) -> None:
+        """Searcher ``j``'s final coverage of ``t``: its last known position, if newer."""
+        if t > self.last_final[j][0]:
+            self.previous_final[j] = self.last_final[j]
+            self.last_final[j] = (t, pos)
+
+    def _final_before(self, j: int, t: int):
+        """Searcher ``j``'s last known ``(step, position)`` before step ``t`` (None if not known), which its
+        coverage of ``t`` must be a feasible move from: its final of ``t`` may come before an intent of ``t``
+        (another route, or an ask's answer)."""
+        last = self.last_final.get(j)
+        if last is None or last[0] < t:
+            return last
+        previous = self.previous_final.get(j)
+        return previous if previous is not None and previous[0] < t else None
 
     def on_ask_report(self, event: Request) -> None:
         """The server asks again for the report of step ``t`` (recovery): the cached one, or none yet."""
@@ -411,6 +434,7 @@ class Searcher:
         self.publish_coverage(belief.send_to, Coverage(t=t, id=self.id, round=K, pos=position))
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
+            self.coverage_answered_first.discard(slot)
         for sent in [s for s in self.sent_coverage if s[0] <= t - KEEP_REPORTS]:
             del self.sent_coverage[sent]
         return True

@@ -89,6 +89,7 @@ class Server:
         self.deadline_s = config["network"]["deadline_ms"] / 1000.0
         self.recover = config["network"]["recover"]  # ask the members for their missing reports
         self.report_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
+        self.reports_answered_first: set[tuple[int, int]] = set()  # (t, id) of reports that came as an answer first
         self.asks: Asks | None = None  # the recovery asks of the reports of step asks_step
         # ... and of the target's truth: its belief is sent again, which the target answers with its truth
         self.truth_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
@@ -149,6 +150,9 @@ class Server:
         except DecodeError as exc:
             node.reject(str(exc))
             return
+        if not recovered and (msg.t, msg.id) in self.reports_answered_first:  # an answer overtook it: late, not lost
+            self.reports_answered_first.discard((msg.t, msg.id))
+            self.report_patience.meter.came_late()
         if msg.t < self.t or (msg.id in self.lost and msg.id in self.ids):
             node.late()
             return
@@ -167,6 +171,8 @@ class Server:
         self.reports[msg.id] = msg
         if recovered:
             node.recovered()
+            self.reports_answered_first = {k for k in self.reports_answered_first if k[0] >= msg.t - 1} | {
+                (msg.t, msg.id)}
         if self.asks is not None:
             self.asks.arrived(msg.id, time.monotonic(), recovered=recovered)
 

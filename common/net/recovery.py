@@ -182,8 +182,9 @@ def copies_for(loss: float) -> int:
 
 class LossMeter:
     """What a receiver sees of one kind of message: which of the last ``LOSS_SAMPLES`` never came but as
-    the answer to an ask (lost), each with the copies it had asked its senders for then; and the copies to
-    ask for now (``copies``, sent with every ask: :class:`Leases`).
+    the answer to an ask (lost, unless its publication comes later: :meth:`came_late`), each with the copies
+    it had asked its senders for then; and the copies to ask for now (``copies``, sent with every ask:
+    :class:`Leases`).
 
     The loss ``p`` is the one that explains the losses seen: ``sum_i p ** k_i`` = the number lost, ``k_i``
     the copies in force for message ``i`` (all ``k_i`` of its copies lost). An ask that came early (the
@@ -201,6 +202,15 @@ class LossMeter:
         self._seen.append((lost, self.copies))
         self._lost += lost
         self.copies = copies_for(self.loss())
+
+    def came_late(self) -> None:
+        """A message noted lost came after all (its publication after the answer to its ask): late, not lost."""
+        for i in range(len(self._seen) - 1, -1, -1):
+            if self._seen[i][0]:
+                self._seen[i] = (False, self._seen[i][1])
+                self._lost -= 1
+                self.copies = copies_for(self.loss())
+                return
 
     def loss(self) -> float:
         """The loss per copy (0 before ``MIN_LOSS_SAMPLES`` messages)."""

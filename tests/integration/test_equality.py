@@ -78,9 +78,11 @@ def test_run_matches_sim(case, tmp_path):
     messages = summary["messages"]
     # nothing invalid; each copy that came twice (dropped as a duplicate, or late once its step was over) is
     # explained by an ask made before the publication came: an ask brings two copies more at most (its answer;
-    # or, for a belief the server sends the target again, that belief and the truth the target sends again)
+    # or, for a belief the server sends the target again, that belief and the truth the target sends again), or
+    # by a copy a receiver asked for (none in a clean run, but on a machine so loaded that answers overtake
+    # publications again and again)
     assert messages["rejected"] == 0
-    assert messages["late"] + messages["dropped"] <= 2 * messages["asked"]
+    assert messages["late"] + messages["dropped"] <= 2 * messages["asked"] + messages["copies"]
     # every searcher reported every step: one report per searcher and step at least
     assert messages["sent"] >= len(ids) * len(steps)
     # protocol v2: a searcher receives its window of the belief, not the grid (bytes per step, with 200 bytes
@@ -91,9 +93,10 @@ def test_run_matches_sim(case, tmp_path):
     for path in (tmp_path / "run" / "logs").glob("searcher-*.stats.json"):
         stats = json.loads(path.read_text())
         counts = stats["messages"]
-        # (and one window more for each belief it asked for again: an early ask's answer is a second copy)
-        assert counts["bytes_received"] <= (len(steps) + counts["asked"]) * window_bytes + 200 * counts["received"], \
-            path.name
+        # (and one window more for each belief it asked for again: an early ask's answer is a second copy; and for
+        # each copy sent)
+        assert counts["bytes_received"] <= (len(steps) + counts["asked"] + messages["copies"]) * window_bytes \
+            + 200 * counts["received"], path.name
         # a small team links as a mesh of peers, a big one (more than 8 members) as clients of the router
         assert stats["zenoh_mode"] == ("client" if len(ids) + 1 > PEER_MESH_MAX else "peer"), path.name
         assert member_link(len(ids)) == ("client" if stats["zenoh_mode"] == "client" else "auto")

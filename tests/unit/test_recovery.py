@@ -14,6 +14,7 @@ from common.errors import DecodeError
 from common.model.agents import initial_positions
 from common.model.geometry import coverage_cells
 from common.net.fake import FakeNode, FakeQuery
+from common.net.node import Sample
 from common.net.recovery import (
     FAST_ASKS,
     INITIAL_WAIT_S,
@@ -86,6 +87,30 @@ def test_the_loss_is_per_copy_whatever_the_copies_in_force_and_copies_go_back_to
         assert estimates[0] == pytest.approx(loss, abs=0.2)
     _noted(meter, "." * LOSS_SAMPLES)  # the loss ended
     assert meter.loss() == 0.0 and meter.copies == 1
+
+
+def test_a_message_whose_publication_came_after_its_answer_was_late_not_lost():
+    meter = _noted(LossMeter(), "...x..x.")
+    assert meter.copies == 2
+    meter.came_late()
+    meter.came_late()  # both publications came after all
+    assert meter.loss() == 0.0 and meter.copies == 1
+    meter.came_late()  # nothing left to take back
+    assert meter.loss() == 0.0
+
+
+def test_a_searcher_takes_back_a_loss_when_the_publication_comes_after_the_answer(config):
+    node = FakeNode(Keys(RUN), name="searcher 0")
+    searcher = Searcher(node, config, 0)
+    meter = searcher.coverage_patience.meter
+    _noted(meter, "......x.")
+    coverage = Coverage(t=1, id=1, round=0, pos=initial_positions(config)[1])
+    node.inbox.put(Sample("coverage", node.keys.coverage(1, 0), coverage.to_msgpack(), True))  # the answer
+    node.deliver_sample("coverage", node.keys.coverage(1, 0), coverage)  # then the publication
+    while not node.inbox.empty():
+        searcher.handle(node.next_event(0))
+    assert node.counts["recovered"] == 1 and node.counts["dropped"] == 1
+    assert meter.loss() == 0.0
 
 
 def test_an_early_ask_whose_publication_came_first_is_no_loss():

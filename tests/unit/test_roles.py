@@ -345,3 +345,27 @@ def test_a_join_asked_again_by_the_same_process_gets_the_same_answer(config, val
     ids = [JoinReply.from_msgpack(q.oks[0][1]).id for q in (first, again, other, by_id, by_id_again)]
     assert ids == [0, 0, 1, 1, 1]
     assert stolen.oks == [] and "cannot join now" in stolen.errors[0]
+
+
+def test_a_neighbours_intent_that_comes_after_its_final_of_the_same_step_is_taken(tiny_config):
+    """Its final coverage of ``t`` may overtake its intent of ``t`` (another route, or an ask's answer): the
+    intent is a feasible move from its final of ``t - 1``, not from the one of ``t``."""
+    config = tiny_config("max_steps=4", "network.deadline_ms=40", 'target_policy="random"', "negotiation_rounds=1")
+    node = FakeNode(Keys(RUN), name="searcher 0")
+    searcher = Searcher(node, config, 0)
+    start = initial_positions(config)[1]
+    final = (start[0], min(start[1] + 1, config["grid"][1] - 1))
+    intent = (start[0], max(start[1] - 1, 0))
+    assert final != intent
+    node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=1, id=1, round=1, pos=final))
+    node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=1, id=1, round=0, pos=intent))
+    while not node.inbox.empty():
+        searcher.handle(node.next_event(0))
+    assert node.counts["rejected"] == 0
+    assert searcher.buffer[(1, 0, 1)] == intent and searcher.buffer[(1, 1, 1)] == final
+    assert searcher.last_final[1] == (1, final)
+    # a move that is not feasible from the final of t - 1 is still refused
+    far = (final[0], final[1] - 2 if final[1] >= 2 else final[1] + 2)
+    node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=2, id=1, round=0, pos=far))
+    searcher.handle(node.next_event(0))
+    assert node.counts["rejected"] == 1
