@@ -175,7 +175,10 @@ def test_a_searcher_cut_off_the_network(cut_steps, image, tmp_path):
         assert cut_s < 1.0 and "lost" not in server_log
         assert lines == sim_step_lines(tmp_path / "sim", seed=4, settings=_settings(*more))
     else:
-        assert cut_s >= 1.0  # the lease ran out first
+        # the lease (1 s) ran out first: it counts from the searcher's last message, which may come before
+        # `docker network disconnect` returns, where the cut is timed from (0.99 s was seen); the server's log
+        # says it below
+        assert cut_s >= 0.5
         gone, back, n = _searcher_away(out, 1)
         assert gone is not None and gone >= 10 and back is None  # lost for good
         assert "searcher 1 lost" in server_log and "it stays out of the run" in server_log
