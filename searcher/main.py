@@ -114,7 +114,6 @@ class Searcher:
         self.belief_asks: Asks | None = None  # ... of the belief it waits for now (of step self.t + 1)
         self.belief_recovered = False  # the last new belief came as the answer to an ask
         self.answered_first: set[int] = set()  # steps whose belief came as an answer first: its publication is due
-        self.coverage_answered_first: set[tuple[int, int, int]] = set()  # ... coverage slots, the same
         self.checkpoint = checkpoint
         if resume is not None:
             with restoring(checkpoint):
@@ -156,7 +155,7 @@ class Searcher:
             node.duplicate()  # the answer to an ask that the broadcast itself overtook
         elif msg.t in self.answered_first:
             self.answered_first.discard(msg.t)  # the publication that an answer overtook, not a re-sent broadcast
-            self.belief_patience.meter.came_late()
+            self.belief_patience.came_late(msg.t)
             node.duplicate()
         elif msg.t <= self.t or msg.t in self.beliefs:
             # a re-sent broadcast gets the cached report (idempotence by (t, id)): the server missed it,
@@ -214,16 +213,14 @@ class Searcher:
         slot = (msg.t, msg.round, msg.id)
         if slot in self.buffer:
             node.duplicate()
-            if not recovered and slot in self.coverage_answered_first:  # an answer overtook it: late, not lost
-                self.coverage_answered_first.discard(slot)
-                self.coverage_patience.meter.came_late()
+            if not recovered:  # the publication, after the answer to an ask: late, not lost
+                self.coverage_patience.came_late(slot)
             return
         self.buffer[slot] = msg.pos
         if msg.round == self.K:
             self._note_final(msg.id, msg.t, msg.pos)
         if recovered:
             node.recovered()
-            self.coverage_answered_first.add(slot)
         now = time.monotonic()
         if self.asks is not None:
             self.asks.arrived(slot, now, recovered=recovered)
@@ -434,7 +431,6 @@ class Searcher:
         self.publish_coverage(belief.send_to, Coverage(t=t, id=self.id, round=K, pos=position))
         for slot in [s for s in self.buffer if s[0] < t - 1]:
             del self.buffer[slot]
-            self.coverage_answered_first.discard(slot)
         for sent in [s for s in self.sent_coverage if s[0] <= t - KEEP_REPORTS]:
             del self.sent_coverage[sent]
         return True

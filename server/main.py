@@ -89,7 +89,6 @@ class Server:
         self.deadline_s = config["network"]["deadline_ms"] / 1000.0
         self.recover = config["network"]["recover"]  # ask the members for their missing reports
         self.report_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
-        self.reports_answered_first: set[tuple[int, int]] = set()  # (t, id) of reports that came as an answer first
         self.asks: Asks | None = None  # the recovery asks of the reports of step asks_step
         # ... and of the target's truth: its belief is sent again, which the target answers with its truth
         self.truth_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
@@ -150,9 +149,8 @@ class Server:
         except DecodeError as exc:
             node.reject(str(exc))
             return
-        if not recovered and (msg.t, msg.id) in self.reports_answered_first:  # an answer overtook it: late, not lost
-            self.reports_answered_first.discard((msg.t, msg.id))
-            self.report_patience.meter.came_late()
+        if not recovered:  # the publication: if after the answer to an ask, late, not lost
+            self.report_patience.came_late((msg.t, msg.id))
         if msg.t < self.t or (msg.id in self.lost and msg.id in self.ids):
             node.late()
             return
@@ -171,10 +169,8 @@ class Server:
         self.reports[msg.id] = msg
         if recovered:
             node.recovered()
-            self.reports_answered_first = {k for k in self.reports_answered_first if k[0] >= msg.t - 1} | {
-                (msg.t, msg.id)}
         if self.asks is not None:
-            self.asks.arrived(msg.id, time.monotonic(), recovered=recovered)
+            self.asks.arrived((msg.t, msg.id), time.monotonic(), recovered=recovered)
 
     def on_ask_belief(self, event: Request) -> None:
         """A member asks again for its message of ``b(t)`` (recovery): the last one sent to it, if it is of
@@ -333,7 +329,7 @@ class Server:
         now, then = neighbour_sets_at(known, horizons=(t - 1, t), radius=self.decision_radius, mobility=mobility)
         deadline_ms = self.config["network"]["deadline_ms"]
         if self.recover and self.asks_step != t:  # not for a re-sent broadcast: its step's asks go on
-            self.asks, self.asks_step = Asks(self.report_patience, members, now=time.monotonic()), t
+            self.asks, self.asks_step = Asks(self.report_patience, [(t, j) for j in members], now=time.monotonic()), t
             self.truth_asks = Asks(self.truth_patience, ["truth"], now=time.monotonic())
         self.beliefs_sent = {}
         # The target's first, then the searchers' in increasing ids: a message that follows one of them
@@ -374,10 +370,11 @@ class Server:
             wake_s = None
             settled = self.node.settled()
             if self.asks is not None and missing:
-                for j in self.asks.due(missing, now) if settled else ():
+                items = [(t, j) for j in missing]
+                for _, j in self.asks.due(items, now) if settled else ():
                     ask = Ask(t=t, copies=self.report_patience.meter.copies)
                     self.node.ask(self.keys.report(j), ask, topic="report", channel="report")
-                wake_s = self.asks.wake_s(missing, now)
+                wake_s = self.asks.wake_s(items, now)
             if self.truth_asks is not None and self.truth is None and self.target_alive and None in self.beliefs_sent:
                 if settled and self.truth_asks.due(["truth"], now):  # the truth or its belief was lost: the belief again
                     self.node.asked_again()

@@ -104,7 +104,7 @@ class Target:
             return
         if msg.t in self.answered_first:  # the publication that an answer overtook, not a re-sent broadcast
             self.answered_first.discard(msg.t)
-            self.belief_patience.meter.came_late()
+            self.belief_patience.came_late(msg.t)
             node.duplicate()
             return
         if msg.t <= self.t:  # a re-sent broadcast: the server missed our truth, or a restarted one does

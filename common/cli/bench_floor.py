@@ -113,9 +113,8 @@ class Plan:
 
     def _neighbours(self, t: int) -> tuple[dict[int, tuple[int, ...]], dict[int, tuple[int, ...]]]:
         """``(peers, send_to)`` of every searcher at ``t``, as ``Server.broadcast`` computes them."""
-        known = self.known(t)
-        now, then = neighbour_sets_at(known, horizons=(t - 1, t), radius=self.decision_radius, mobility=self.mobility)
-        return now, then
+        return neighbour_sets_at(self.known(t), horizons=(t - 1, t), radius=self.decision_radius,
+                                 mobility=self.mobility)
 
     def peers(self, j: int, t: int) -> tuple[int, ...]:
         """The ids in searcher ``j``'s ``peers`` at ``t`` (the decision radius at ``t - 1``)."""

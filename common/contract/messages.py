@@ -91,7 +91,7 @@ def encode_array(a: np.ndarray) -> dict:
 
 def _array(m: dict, key: str, ndim: int, *, finite: bool = True) -> np.ndarray:
     """The array of field ``key``, a copy of the sender's float64 values; ``finite`` checks them (False: the
-    caller bounds every value itself, with bounds no NaN or infinity passes, and calls :func:`_not_finite`
+    caller bounds every value itself, with bounds no NaN or infinity passes, and calls :func:`_check_finite`
     when they fail, for the reason)."""
     value = m.get(key)
     if not isinstance(value, dict) or set(value) != {"shape", "data"}:
@@ -104,11 +104,11 @@ def _array(m: dict, key: str, ndim: int, *, finite: bool = True) -> np.ndarray:
         raise DecodeError(f"field {key!r}: data is not {math.prod(shape)} float64 values")
     array = np.frombuffer(data, dtype="<f8").reshape(shape).astype(np.float64, copy=True)
     if finite:
-        _not_finite(array, key)
+        _check_finite(array, key)
     return array
 
 
-def _not_finite(array: np.ndarray, key: str) -> None:
+def _check_finite(array: np.ndarray, key: str) -> None:
     if not np.isfinite(array).all():
         raise DecodeError(f"field {key!r}: holds a value that is not finite")
 
@@ -184,7 +184,7 @@ def _ids(m: dict, key: str) -> tuple[int, ...]:
 def _probabilities(m: dict, key: str) -> np.ndarray:
     prior = _array(m, key, 2, finite=False)
     if not (prior.min() >= 0.0 and prior.max() <= 1.0):  # a NaN makes min or max NaN: refused too
-        _not_finite(prior, key)
+        _check_finite(prior, key)
         raise DecodeError(f"field {key!r}: a probability outside [0, 1]")
     return prior
 
@@ -218,7 +218,7 @@ class Belief(Message):
         if pi.shape[0] != pi.shape[1] or pi.shape[0] % 2 != 1:
             raise DecodeError(f"field 'pi': shape {pi.shape} is not an odd square")
         if not (pi.min() >= 0.0 and abs(float(pi.sum()) - 1.0) <= 1e-9):  # NaN or infinity: refused too
-            _not_finite(pi, "pi")
+            _check_finite(pi, "pi")
             raise DecodeError("field 'pi': not a probability distribution")
         return cls(t=_int(m, "t"), origin=_pos(m.get("origin"), "field 'origin'"), prior=prior, pi=pi,
                    deadline_ms=_int(m, "deadline_ms", 1), peers=_positions(m, "peers"), send_to=_ids(m, "send_to"))

@@ -232,20 +232,27 @@ class Endpoint(ABC):
         (:class:`common.net.recovery.Leases`)."""
         payload = message if isinstance(message, bytes) else message.to_msgpack()
         for key in keys:
-            copies = 1 if channel is None else self.leases.take(key)
-            self._through_faults(channel, lambda key=key: self._send(key, payload), copies=copies)
+            self._through_faults(channel, lambda key=key: self._send(key, payload), key=key)
 
-    def _through_faults(self, channel: str | None, send: Callable[[], None], *, copies: int = 1) -> None:
+    def _delays(self, channel: str | None, *, key: str | None = None, copies: int | None = None) -> list[float]:
+        """The delays of the copies of one message to send (empty: the fault layer drops it): ``copies``, or on
+        a ``channel`` as many as the lease of ``key`` holds (:class:`common.net.recovery.Leases`), or 1."""
+        if copies is None:
+            copies = 1 if channel is None or key is None else self.leases.take(key)
         self.counts["copies"] += copies - 1
         if self.faults is None or channel is None:
-            for _ in range(copies):
-                send()
-            return
+            return [0.0] * copies
         delays = [delay_s for _ in range(copies) for delay_s in self.faults.plan(channel)]
         if not delays:
             self.counts["dropped"] += 1
-        for delay_s in delays:
-            self.faults.later(delay_s, send)
+        return delays
+
+    def _through_faults(self, channel: str | None, send: Callable[[], None], *, key: str | None = None) -> None:
+        for delay_s in self._delays(channel, key=key):
+            if self.faults is None:
+                send()
+            else:
+                self.faults.later(delay_s, send)
 
     def _send(self, key: str, payload: bytes) -> None:
         if PARTITION.active:
@@ -284,15 +291,7 @@ class Endpoint(ABC):
         on ``key``: :meth:`publish_to`).
         """
         payload = message if isinstance(message, bytes) else message.to_msgpack()
-        if copies is None:
-            copies = 1 if channel is None else self.leases.take(key)
-        self.counts["copies"] += copies - 1
-        if self.faults is None or channel is None:
-            delays = [0.0] * copies
-        else:
-            delays = [delay_s for _ in range(copies) for delay_s in self.faults.plan(channel)]
-        if not delays:
-            self.counts["dropped"] += 1
+        delays = self._delays(channel, key=key, copies=copies)
 
         def send() -> None:
             try:

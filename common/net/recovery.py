@@ -77,6 +77,7 @@ class Patience:
         self.recover_s = recover_s
         self.waits_s: deque[float] = deque(maxlen=SAMPLES)
         self.meter = LossMeter()
+        self._answered: deque[Hashable] = deque(maxlen=LOSS_SAMPLES)  # items noted lost: their publication is due
 
     def first_s(self) -> float:
         """How long a wait goes before its first ask."""
@@ -89,9 +90,16 @@ class Patience:
         self.waits_s.append(max(waited_s, 0.0))
         self.meter.note(lost=False)
 
-    def lost(self) -> None:
-        """One wait that ended with the answer to an ask: the publication had not come."""
+    def lost(self, item: Hashable) -> None:
+        """One wait, for ``item``, that ended with the answer to an ask: the publication had not come."""
         self.meter.note(lost=True)
+        self._answered.append(item)
+
+    def came_late(self, item: Hashable) -> None:
+        """A publication came: if ``item`` was noted lost, it was late, not lost (each item once)."""
+        if item in self._answered:
+            self._answered.remove(item)
+            self.meter.came_late()
 
 
 class Asks:
@@ -102,7 +110,6 @@ class Asks:
         self.began = now
         self.items = set(items)
         first = now + patience.first_s()
-        # item -> (when to ask next, the gap after that ask)
         self._next: dict[Hashable, float] = {item: first for item in self.items}  # item -> when to ask next
         self.asked: set[Hashable] = set()
         self._first_in: float | None = None  # when the first item came in
@@ -150,7 +157,7 @@ class Asks:
             return
         del self._next[item]
         if recovered:
-            self.patience.lost()
+            self.patience.lost(item)
         else:
             self.patience.sample(now - self.began)
         self._first_in = now if self._first_in is None else self._first_in
@@ -160,7 +167,6 @@ class Asks:
             for other, at in self._next.items():
                 if other not in self.asked and soon < at:
                     self._next[other] = soon
-
 
 
 LOSS_SAMPLES = 32  # the last messages of a kind of wait that its loss is estimated from

@@ -99,18 +99,36 @@ def test_a_message_whose_publication_came_after_its_answer_was_late_not_lost():
     assert meter.loss() == 0.0
 
 
+def test_a_wait_takes_back_a_loss_only_for_the_item_whose_publication_came():
+    patience = Patience(recover_s=0.001)
+    _noted(patience.meter, "." * 7)
+    asks = Asks(patience, ["a", "b"], now=0.0)
+    for item in ("a", "b"):
+        asks.hurry(item, 0.0)
+    assert asks.due(["a", "b"], 0.0) == ["a", "b"]
+    asks.arrived("a", 0.001, recovered=True)
+    asks.arrived("b", 0.001, recovered=True)  # both came as answers
+    assert patience.meter.loss() > 0.2
+    patience.came_late("c")  # not one of them: nothing taken back
+    patience.came_late("a")
+    patience.came_late("a")  # once only
+    assert patience.meter.loss() == pytest.approx(1 / 9, abs=0.01)  # b is still lost
+
+
 def test_a_searcher_takes_back_a_loss_when_the_publication_comes_after_the_answer(config):
     node = FakeNode(Keys(RUN), name="searcher 0")
     searcher = Searcher(node, config, 0)
-    meter = searcher.coverage_patience.meter
-    _noted(meter, "......x.")
+    patience = searcher.coverage_patience
+    _noted(patience.meter, "." * 7)
+    slot = (1, 0, 1)
+    searcher.asks = Asks(patience, [slot], now=time.monotonic())  # it waits for searcher 1's coverage of t = 1
     coverage = Coverage(t=1, id=1, round=0, pos=initial_positions(config)[1])
     node.inbox.put(Sample("coverage", node.keys.coverage(1, 0), coverage.to_msgpack(), True))  # the answer
+    searcher.handle(node.next_event(0))
+    assert node.counts["recovered"] == 1 and patience.meter.loss() > 0.0
     node.deliver_sample("coverage", node.keys.coverage(1, 0), coverage)  # then the publication
-    while not node.inbox.empty():
-        searcher.handle(node.next_event(0))
-    assert node.counts["recovered"] == 1 and node.counts["dropped"] == 1
-    assert meter.loss() == 0.0
+    searcher.handle(node.next_event(0))
+    assert node.counts["dropped"] == 1 and patience.meter.loss() == 0.0
 
 
 def test_an_early_ask_whose_publication_came_first_is_no_loss():
