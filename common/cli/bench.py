@@ -28,9 +28,14 @@ Rows, each measured in its own child process (``python -m common.cli.bench
   sim row the best ``mts run``'s could be on this machine; ``mts run`` minus the floor is what the
   roles' own work adds. It takes the times of the sim row ``sim-RxC-mM`` from the same round (or
   measures that sim row itself when it is not asked for).
+- ``checked-RxC-mM``: the checked floor (:mod:`common.cli.bench_floor`, ``--checked``): the floor row
+  whose processes decode and validate every message they take in exactly as the roles do. Its ratio
+  over the floor row is what the protocol's strict validation costs here; it is a lower bound for
+  ``mts run`` as well.
 
-Every run and floor row gets ``overhead_vs_sim`` (its ms per step over its sim row's), and a run
-row ``overhead_vs_floor`` where its floor row was measured too. ``sim-256x256-m64`` and
+Every run and floor row gets ``overhead_vs_sim`` (its ms per step over its sim row's), a run or
+checked row ``overhead_vs_floor`` where its floor row was measured too, and a run row
+``overhead_vs_checked`` where its checked row was. ``sim-256x256-m64`` and
 ``run-256x256-m64`` are left out with ``--quick``. ``--png FILE`` (or ``--json FILE``, beside it)
 draws the rows (:mod:`common.cli.bench_plot`).
 
@@ -69,6 +74,7 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "sim-10x10-m3": ("sim", 10, 3, 300, 100, ()),
     "run-10x10-m3": ("run", 10, 3, 300, 100, ()),
     "floor-10x10-m3": ("floor", 10, 3, 300, 100, ()),
+    "checked-10x10-m3": ("checked", 10, 3, 300, 100, ()),
     "sim-32x32-m8": ("sim", 32, 8, 100, 30, SHORT_PHASE1),
     "run-32x32-m8": ("run", 32, 8, 100, 30, (*SHORT_PHASE1, *SLOW_START)),
     "sim-64x64-m16": ("sim", 64, 16, 50, 15, SHORT_PHASE1),
@@ -81,6 +87,7 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
 }
 FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
+FLOOR_MODES = ("floor", "checked")  # rows that spend their sim row's times (measured after it)
 FLOOR_WORK = ("model_ms_per_step", "decision_ms_per_step", "decision_ms_per_searcher", "trace_ms_per_step")
 
 
@@ -238,7 +245,7 @@ def _measure_run(name: str, steps: int) -> dict:
     }
 
 
-def _measure_floor(name: str, steps: int, work: dict | None) -> dict:
+def _measure_floor(name: str, steps: int, work: dict | None, *, checked: bool = False) -> dict:
     from common.cli import bench_floor
     from common.contract import configfile
 
@@ -246,7 +253,7 @@ def _measure_floor(name: str, steps: int, work: dict | None) -> dict:
         work = _measure_sim(sim_row_of(name), steps)
     work = {key: float(work[key]) for key in FLOOR_WORK}
     config = configfile.load(None, overrides=_overrides(name, steps))
-    row = bench_floor.measure(config=config, steps=steps, work=work)
+    row = bench_floor.measure(config=config, steps=steps, work=work, checked=checked)
     return {**row, "peak_rss_mb": _peak_rss_mb(resource.RUSAGE_CHILDREN)}  # the largest of its processes
 
 
@@ -261,13 +268,13 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = _measure_sim(name, n)
     elif mode == "phase1":
         result = _measure_phase1()
-    elif mode == "floor":
-        result = _measure_floor(name, n, work)
+    elif mode in FLOOR_MODES:
+        result = _measure_floor(name, n, work, checked=mode == "checked")
     else:
         result = _measure_run(name, n)
     # the JSON contract (docs/ARCHITECTURE.md, "Command line") knows two modes: in process (sim) or as
     # processes over zenoh (run, floor)
-    return {"name": name, "mode": "run" if mode in ("run", "floor") else "sim", "grid": [side, side],
+    return {"name": name, "mode": "run" if mode in ("run", *FLOOR_MODES) else "sim", "grid": [side, side],
             "searchers": searchers, **result}
 
 
@@ -343,7 +350,7 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
     cpus = os.cpu_count() or 1
     for name, row in by_name.items():
         mode = ROWS[name][0]
-        sim = by_name.get(sim_row_of(name)) if mode in ("run", "floor") else None
+        sim = by_name.get(sim_row_of(name)) if mode in ("run", *FLOOR_MODES) else None
         if sim is None:
             continue
         row["overhead_vs_sim"] = ratio = row["ms_per_step"] / sim["ms_per_step"]
@@ -361,6 +368,19 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
                 text += (f"; mts run / protocol floor: {row['overhead_vs_floor']:.2f} (mts run adds "
                          f"{row['ms_per_step'] - floor['ms_per_step']:.2f} ms per step to the floor: validation, "
                          f"bookkeeping, the real model in processes)")
+            checked = by_name.get(sim_row_of(name, "checked"))
+            if checked is not None:
+                row["overhead_vs_checked"] = row["ms_per_step"] / checked["ms_per_step"]
+                text += (f"; mts run / checked floor: {row['overhead_vs_checked']:.2f} (the model in processes and "
+                         f"the roles' bookkeeping: {row['ms_per_step'] - checked['ms_per_step']:.2f} ms per step)")
+        elif mode == "checked":
+            text = (f"checked floor / mts sim ({_size(row)}): {ratio:.2f} (the floor with every message decoded and "
+                    f"validated as the roles do)")
+            floor = by_name.get(sim_row_of(name, "floor"))
+            if floor is not None:
+                row["overhead_vs_floor"] = row["ms_per_step"] / floor["ms_per_step"]
+                text += (f"; checked floor / protocol floor: {row['overhead_vs_floor']:.2f} (the protocol's validation "
+                         f"costs {row['ms_per_step'] - floor['ms_per_step']:.2f} ms per step here)")
         else:
             text = (f"protocol floor / mts sim ({_size(row)}): {ratio:.2f}, the lowest mts run's ratio can be on this "
                     f"machine ({row['ms_per_step']:.2f} ms per step for its {row['messages_per_step']:.1f} messages, "
@@ -399,7 +419,7 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid --repeat {repeat}: must be an integer >= 1")
     names, notes = select_rows(args.only, quick=args.quick)
     # a floor row spends the times of its sim row of the same round: measure the floor rows last
-    order = sorted(names, key=lambda n: ROWS[n][0] == "floor")
+    order = sorted(names, key=lambda n: ROWS[n][0] in FLOOR_MODES)
     runs: dict[str, list[dict]] = {name: [] for name in names}
     failed: dict[str, str] = {}  # row -> why its first failed measurement failed
     start = time.monotonic()
@@ -408,7 +428,7 @@ def main(args: argparse.Namespace) -> int:
         name = order[k % len(order)]
         sys.stderr.write(f"mts bench [{k + 1}/{total}] {name} ...")
         sys.stderr.flush()
-        sim = runs.get(sim_row_of(name)) if ROWS[name][0] == "floor" else None
+        sim = runs.get(sim_row_of(name)) if ROWS[name][0] in FLOOR_MODES else None
         work = sim[-1] if sim else None
         try:
             runs[name].append(_child(name, quick=args.quick, steps=args.steps, work=work))

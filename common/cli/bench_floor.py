@@ -38,6 +38,13 @@ is a lower bound for ``mts run`` on this machine, and its ratio over the sim row
 the best ``mts run``'s ratio could be here without fewer messages per step or
 more CPUs. Every process counts the messages it takes (``received``; the payload
 bytes as ``bytes_received``) as the roles do.
+
+**The checked floor** (``--checked``, rows ``checked-RxC-mM``): the same processes, but every message a
+process takes in is decoded and validated exactly as the roles do it (:class:`Reader`: each message's
+``from_msgpack`` and the ``check_*`` of :mod:`common.contract.messages` with the run's context, the
+receiver's position and the sender's last one). Its ratio over the floor row is what the protocol's strict
+validation costs on this machine: ``mts run`` validates the same messages the same way and does more (the
+model in its processes, its bookkeeping, the trace), so the checked floor is a lower bound for it too.
 """
 
 from __future__ import annotations
@@ -54,8 +61,25 @@ import msgpack
 import numpy as np
 
 from common.contract.keys import Keys
-from common.contract.messages import Belief, Coverage, Report, SenseQuery, SenseReply, Stop, TargetBelief, Truth
-from common.errors import DecodeError, RunError
+from common.contract.messages import (
+    Belief,
+    Coverage,
+    Report,
+    SenseQuery,
+    SenseReply,
+    Stop,
+    TargetBelief,
+    Truth,
+    check_belief,
+    check_coverage,
+    check_report,
+    check_sense_query,
+    check_sense_reply,
+    check_target_belief,
+    check_truth,
+    check_window,
+)
+from common.errors import RunError
 from common.model.agents import geometry_of, initial_positions
 from common.model.geometry import coverage_cells, window
 from common.model.neighbours import neighbour_sets_at, radii_of
@@ -76,6 +100,78 @@ def spend(ms: float) -> None:
 
 def _t(payload: bytes) -> int:
     return int(msgpack.unpackb(payload)["t"])
+
+
+class Reader:
+    """How a floor process reads the messages it takes in: only their step ``t`` (the floor), or, ``checked``,
+    decoded and validated as the roles do (the checked floor): the same ``from_msgpack`` and ``check_*`` calls
+    of :mod:`common.contract.messages`, with the context a role has (the grid, the ids, the receiver's position,
+    the sender's last known one: the floor's searchers stay at their start positions). A message that fails is
+    a :class:`DecodeError` (the floor's messages are valid: it ends the row)."""
+
+    def __init__(self, plan: Plan, keys: Keys, *, checked: bool):
+        config = plan.config
+        geo = geometry_of(config)
+        self.plan, self.keys, self.checked = plan, keys, checked
+        self.shape, self.ids = geo.shape, plan.ids
+        self.target_mobility, self.sensing_radius = geo.target_mobility, geo.sensing_radius
+        self.needs_prior = config["target_policy"] == "learned"
+
+    def _last(self, j: int, t: int):
+        return max(t - 1, 0), self.plan.start[j]
+
+    def belief(self, me: int, payload: bytes) -> int:
+        if not self.checked:
+            return _t(payload)
+        msg = check_belief(Belief.from_msgpack(payload), shape=self.shape, target_mobility=self.target_mobility,
+                           ids=self.ids, searcher_id=me)
+        check_window(msg, position=self.plan.start[me], radius=self.plan.belief_radius, shape=self.shape)
+        return msg.t
+
+    def target_belief(self, payload: bytes) -> int:
+        if not self.checked:
+            return _t(payload)
+        return check_target_belief(TargetBelief.from_msgpack(payload), shape=self.shape, ids=self.ids,
+                                   needs_prior=self.needs_prior).t
+
+    def coverage(self, me: int, key: str, payload: bytes) -> tuple[int, int]:
+        """``(t, sender id)``."""
+        from_id, _ = self.keys.parse_coverage(key)
+        if not self.checked:
+            return _t(payload), from_id
+        msg = Coverage.from_msgpack(payload)
+        check_coverage(msg, key_id=from_id, ids=self.ids, shape=self.shape, mobility=self.plan.mobility,
+                       rounds=self.plan.final_round, last=self._last(from_id, msg.t))
+        return msg.t, from_id
+
+    def sense_query(self, payload: bytes) -> tuple[int, int]:
+        """``(t, searcher id)``."""
+        if not self.checked:
+            body = msgpack.unpackb(payload)
+            return int(body["t"]), int(body["id"])
+        msg = SenseQuery.from_msgpack(payload)
+        check_sense_query(msg, ids=self.ids, shape=self.shape, radius=self.sensing_radius)
+        return msg.t, msg.id
+
+    def sense_reply(self, me: int, t: int, payload: bytes) -> None:
+        if self.checked:
+            check_sense_reply(SenseReply.from_msgpack(payload), t=t, searcher_id=me, n_cells=len(self.plan.cells[me]))
+
+    def report(self, key: str, payload: bytes) -> int:
+        if not self.checked:
+            return _t(payload)
+        key_id = self.keys.searcher_id(key)
+        msg = Report.from_msgpack(payload)
+        check_report(msg, key_id=key_id, ids=self.ids, shape=self.shape, radius=self.sensing_radius,
+                     mobility=self.plan.mobility, last=self._last(msg.id, msg.t))
+        return msg.t
+
+    def truth(self, payload: bytes) -> int:
+        if not self.checked:
+            return _t(payload)
+        msg = Truth.from_msgpack(payload)
+        check_truth(msg, shape=self.shape, mobility=self.target_mobility, last=(max(msg.t - 1, 0), (0, 0)))
+        return msg.t
 
 
 class Plan:
@@ -148,6 +244,7 @@ class Plan:
 
 
 def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
+    reader = Reader(plan, keys, checked=args.checked)
     with open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True) as session:
         node = Node(session, keys, name="floor server")
         node.subscribe(keys.report_all, "report")
@@ -177,7 +274,11 @@ def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
                     raise RunError(f"floor: step {t} got {len(reports)} reports, truth {truth}")
                 if isinstance(event, Sample) and event.topic in ("report", "truth"):
                     node.received()
-                    if _t(event.payload) != t:
+                    if event.topic == "truth":
+                        step = reader.truth(event.payload)
+                    else:
+                        step = reader.report(event.key, event.payload)
+                    if step != t:
                         continue
                     if event.topic == "truth":
                         truth = True
@@ -192,6 +293,7 @@ def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
     me = args.id
+    reader = Reader(plan, keys, checked=args.checked)
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name=f"floor searcher {me}")
         node.subscribe(keys.belief(me), "belief")
@@ -205,10 +307,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
         def take_coverage(sample: Sample) -> None:
             node.received()
-            try:
-                coverage.add((_t(sample.payload), keys.parse_coverage(sample.key)[0]))
-            except DecodeError:
-                pass
+            coverage.add(reader.coverage(me, sample.key, sample.payload))
 
         steps = 0
         while True:
@@ -224,7 +323,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
             if event.topic != "belief":
                 continue
             node.received()
-            t = _t(event.payload)
+            t = reader.belief(me, event.payload)
             node.steps_begin()
             steps += 1
             waited = plan.waits_for(me, t)
@@ -239,6 +338,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
             if not oks:
                 raise RunError(f"floor: searcher {me} got no presence answer at step {t}")
             node.received()
+            reader.sense_reply(me, t, oks[0])
             node.publish(keys.report(me), Report(t=t, id=me, pos=pos, bits=(0,) * len(cells)))
             final = Coverage(t=t, id=me, round=plan.final_round, pos=pos)
             node.publish_to([keys.coverage(me, j) for j in plan.send_to(me, t)], final)
@@ -247,6 +347,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 
 def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
+    reader = Reader(plan, keys, checked=args.checked)
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name="floor target")
         node.subscribe(keys.target_belief, "belief")
@@ -267,15 +368,14 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
             if isinstance(event, Sample) and event.topic == "belief":
                 node.received()
                 node.steps_begin()
-                moved = _t(event.payload)
+                moved = reader.target_belief(event.payload)
                 node.publish(keys.truth, Truth(t=moved, pos=(0, 0)))
                 for query, request_t, searcher_id in pending:
                     answer(query, request_t, searcher_id)
                 pending = []
             elif isinstance(event, Request) and event.topic == "sense":
                 node.received()
-                body = msgpack.unpackb(event.payload)
-                request_t, searcher_id = int(body["t"]), int(body["id"])
+                request_t, searcher_id = reader.sense_query(event.payload)
                 if request_t <= moved:
                     answer(event.query, request_t, searcher_id)
                 else:
@@ -283,10 +383,11 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
         return {"role": "target", "cpu_s": node.step_cpu_s(), **node.counts}
 
 
-def measure(*, config: dict, steps: int, work: dict) -> dict:
-    """Run the floor for ``steps`` steps with the sim row's ``work`` times; its bench row fields."""
+def measure(*, config: dict, steps: int, work: dict, checked: bool = False) -> dict:
+    """Run the floor (``checked``: the checked floor, :class:`Reader`) for ``steps`` steps with the sim row's
+    ``work`` times; its bench row fields."""
     base_argv = [sys.executable, "-m", "common.cli.bench_floor", "--steps", str(steps),
-                 "--work", json.dumps(work), "--config", json.dumps(config)]
+                 "--work", json.dumps(work), "--config", json.dumps(config), *(["--checked"] if checked else [])]
     procs: list[tuple[str, subprocess.Popen]] = []
     launched_at = time.time()
     with tempfile.TemporaryDirectory(prefix="mts-floor-") as tmp:
@@ -355,6 +456,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", required=True, help="the sim row's times (JSON)")
     parser.add_argument("--config", required=True, help="the run config (JSON)")
     parser.add_argument("--connect", default=None)
+    parser.add_argument("--checked", action="store_true",
+                        help="decode and validate every message taken in as the roles do (the checked floor)")
     args = parser.parse_args(argv)
     config, work = json.loads(args.config), json.loads(args.work)
     keys = Keys("floor")

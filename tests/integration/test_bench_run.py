@@ -61,6 +61,19 @@ def test_floor_row_plays_the_protocol_with_the_sim_rows_work():
     json.dumps(row)
 
 
+def test_checked_floor_row_plays_the_floors_messages_and_validates_them():
+    steps = 6
+    work = {"model_ms_per_step": 1.0, "decision_ms_per_step": 0.6, "decision_ms_per_searcher": 0.2,
+            "trace_ms_per_step": 0.1}
+    floor = bench.measure_row("floor-10x10-m3", quick=True, steps=steps, work=work)
+    checked = bench.measure_row("checked-10x10-m3", quick=True, steps=steps, work=work)
+    assert (checked["name"], checked["mode"], checked["steps"], checked["processes"]) == ("checked-10x10-m3", "run",
+                                                                                           steps, 5)
+    assert checked["work"] == work
+    for key in ("messages_per_step", "bytes_per_step", "received_per_searcher_per_step"):
+        assert checked[key] == floor[key], key  # the same exchange: only the reading differs
+
+
 def test_floor_row_measures_the_sim_row_itself_when_not_given_its_times():
     row = bench.measure_row("floor-10x10-m3", quick=True, steps=3)
     assert set(row["work"]) == set(bench.FLOOR_WORK)

@@ -90,6 +90,7 @@ SCALE_ROWS = {  # name -> (mode, side, m)
     "run-32x32-m8": ("run", 32, 8), "run-64x64-m16": ("run", 64, 16), "run-128x128-m32": ("run", 128, 32),
     "sim-256x256-m64": ("sim", 256, 64), "run-256x256-m64": ("run", 256, 64),
     "floor-10x10-m3": ("floor", 10, 3), "floor-128x128-m32": ("floor", 128, 32),
+    "checked-10x10-m3": ("checked", 10, 3),
 }
 
 
@@ -101,10 +102,13 @@ def test_the_rows_at_scale_exist_with_their_modes_and_sim_rows():
         if side > 10:
             assert set(bench.SHORT_PHASE1) <= set(extra), name  # only the step cost is measured there
     for name, (mode, *_) in bench.ROWS.items():
-        if mode in ("run", "floor"):  # every run and floor row has its sim row for its ratio
+        if mode in ("run", *bench.FLOOR_MODES):  # every run and floor row has its sim row for its ratio
             sim = bench.sim_row_of(name)
             assert bench.ROWS[sim][0] == "sim" and bench.ROWS[sim][1:3] == bench.ROWS[name][1:3], name
+        if mode == "checked":  # ... and a checked floor its floor row
+            assert bench.ROWS[bench.sim_row_of(name, "floor")][0] == "floor", name
     assert bench.sim_row_of("floor-128x128-m32") == "sim-128x128-m32"
+    assert bench.sim_row_of("checked-10x10-m3", "floor") == "floor-10x10-m3"
 
 
 def test_quick_mode_skips_the_256_rows_with_a_note(monkeypatch):
@@ -161,6 +165,13 @@ def test_every_run_and_floor_row_gets_its_ratio_over_its_sim_row():
     assert by_name["run-10x10-m3"]["overhead_vs_floor"] == 5.5 / 4.3
     assert "overhead_vs_floor" not in by_name["run-256x256-m64"] and "overhead_vs_sim" not in by_name["sim-10x10-m3"]
     assert len(notes) == 6 and any("256x256 m=64" in n for n in notes)
+    # the checked floor: its ratio over the floor (what validation costs), and the run's over it
+    by_name["checked-10x10-m3"] = {**by_name["floor-10x10-m3"], "name": "checked-10x10-m3", "ms_per_step": 4.6}
+    notes = bench.ratio_notes(by_name)
+    assert by_name["checked-10x10-m3"]["overhead_vs_floor"] == 4.6 / 4.3
+    assert by_name["run-10x10-m3"]["overhead_vs_checked"] == 5.5 / 4.6
+    assert any(n.startswith("checked floor / mts sim (10x10 m=3)") and "validation costs 0.30 ms" in n for n in notes)
+    assert "overhead_vs_checked" not in by_name["run-128x128-m32"]
     del by_name["sim-32x32-m8"]
     by_name["run-32x32-m8"].pop("overhead_vs_sim")
     bench.ratio_notes(by_name)
@@ -285,3 +296,49 @@ def test_a_failed_row_is_a_note_and_the_others_are_still_reported(tmp_path, monk
     assert [r["name"] for r in rows] == ["sim-256x256-m64", "sim-128x128-m32", "run-128x128-m32"]
     assert rows[2]["overhead_vs_sim"] == 110.0 / 52.6
     assert (tmp_path / "bench.png").stat().st_size > 0
+
+
+def test_the_checked_floor_reads_each_message_as_the_roles_do():
+    """The checked floor's reader decodes and validates with the roles' checks: the same ``t`` as the floor's
+    for its valid messages, a :class:`DecodeError` for one a role would refuse (the floor reads ``t`` only)."""
+    import pytest
+
+    from common.cli.bench_floor import Plan, Reader
+    from common.contract import configfile
+    from common.contract.keys import Keys
+    from common.contract.messages import Coverage, Report, SenseQuery, SenseReply, Truth
+    from common.errors import DecodeError
+
+    plan = Plan(configfile.load(None, overrides=bench._overrides("checked-10x10-m3", 5)))
+    keys = Keys("floor")
+    floor, checked = Reader(plan, keys, checked=False), Reader(plan, keys, checked=True)
+    j, k = plan.ids[0], plan.send_to(plan.ids[0], 3)[0]
+    pos, cells = plan.start[j], plan.cells[j]
+    report = Report(t=3, id=j, pos=pos, bits=(0,) * len(cells)).to_msgpack()
+    coverage = Coverage(t=3, id=k, round=plan.final_round, pos=plan.start[k]).to_msgpack()
+    query = SenseQuery(t=3, id=j, pos=pos, cells=cells).to_msgpack()
+    for reader in (floor, checked):
+        assert reader.belief(j, plan.belief(j, 3).to_msgpack()) == 3
+        assert reader.target_belief(plan.target_belief(3).to_msgpack()) == 3
+        assert reader.report(keys.report(j), report) == 3
+        assert reader.coverage(j, keys.coverage(k, j), coverage) == (3, k)
+        assert reader.sense_query(query) == (3, j)
+        assert reader.truth(Truth(t=3, pos=(0, 0)).to_msgpack()) == 3
+        reader.sense_reply(j, 3, SenseReply(t=3, id=j, presence=(0,) * len(cells)).to_msgpack())
+    # what a role refuses: a report under another searcher's key, a move too far, a query off the coverage square,
+    # an answer with too few cells, a belief that does not hold the receiver's decision window
+    rows, cols = plan.shape
+    far = max(((r, c) for r in (0, rows - 1) for c in (0, cols - 1)),  # on the grid, beyond a step's move from k
+              key=lambda cell: max(abs(cell[0] - plan.start[k][0]), abs(cell[1] - plan.start[k][1])))
+    assert max(abs(far[0] - plan.start[k][0]), abs(far[1] - plan.start[k][1])) > plan.mobility
+    refused = [
+        lambda r: r.report(keys.report(k), report),
+        lambda r: r.coverage(j, keys.coverage(k, j), Coverage(t=3, id=k, round=plan.final_round, pos=far).to_msgpack()),
+        lambda r: r.sense_query(SenseQuery(t=3, id=j, pos=pos, cells=cells[1:]).to_msgpack()),
+        lambda r: r.sense_reply(j, 3, SenseReply(t=3, id=j, presence=(0,)).to_msgpack()),
+        lambda r: r.belief(k, plan.belief(j, 3).to_msgpack()),
+    ]
+    for read in refused:
+        read(floor)  # the floor reads t only
+        with pytest.raises(DecodeError):
+            read(checked)
