@@ -242,8 +242,12 @@ class Server:
                 self.rejoining.discard(node_id)
                 self.back.add(node_id)
                 self.node.log(f"searcher {node_id} joined again; it is counted from step {self.t + 1} on")
-            elif alive and node_id in self.lost:
-                self.node.log(f"searcher {node_id} is back but was lost; it stays out of the run")
+            elif alive and node_id in self.lost and not self.finishing:
+                # the same process, frozen or cut off past the lease (a restarted one asks to join first): it goes
+                # on from its own state, as a restarted one from its checkpoint
+                self.back.add(node_id)
+                self.node.log(f"searcher {node_id} is back after it was lost (its token came back: it was frozen or "
+                              f"cut off); it is counted from step {self.t + 1} on")
             elif alive:
                 self.alive.add(node_id)
             elif node_id in self.back:

@@ -15,7 +15,8 @@ from common.runtime.tables import target_value
 
 
 def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_gone: bool, back: int | None = None,
-                              checkpoint_at: int | None = None, moved_at_gone: bool = False) -> list[str]:
+                              checkpoint_at: int | None = None, moved_at_gone: bool = False,
+                              sensed_at_gone: bool = True) -> list[str]:
     """The step lines of the in-process run (K = 0) in which searcher ``dead_id`` dies after step ``gone - 1``.
 
     From ``gone`` on it does not move and reports nothing; the others count it as a peer, at its last
@@ -23,7 +24,9 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
     server saw it go). With ``moved_at_gone`` it died during step ``gone`` instead, after its move, its
     sensing and its checkpoint but before its report left the process (a publication is written to the
     socket by zenoh's own thread): it moved at ``gone`` and is away from ``gone + 1``, where
-    ``peer_at_gone`` then applies. With ``back`` it is a member again from that step on, restarted from its
+    ``peer_at_gone`` then applies; without ``sensed_at_gone`` it did not sense at ``gone`` either (a process
+    frozen past the lease before its presence answer came: the target refused the query of a step that was over
+    when it woke). With ``back`` it is a member again from that step on, restarted from its
     state at the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone,
     itself included, takes the others' positions from the broadcast (their last reports), as the processes do.
     """
@@ -54,10 +57,12 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
         reports = {}
         for sid, s in team.items():
             if sid in movers:
-                bits = s.sense(sim.target.presence(s.coverage()))
                 if sid == dead_id and t == gone and moved_at_gone:  # its report never left the process
+                    if sensed_at_gone:
+                        s.sense(sim.target.presence(s.coverage()))
                     reports[sid] = (known[sid], None)
                     continue
+                bits = s.sense(sim.target.presence(s.coverage()))
                 reports[sid] = (s.position, bits)
                 known[sid] = s.position
             else:
@@ -69,3 +74,15 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
         if record["detected"]:
             break
     return lines
+
+
+def back_from_its_own_state(gone: int, back: int) -> list[dict]:
+    """The :func:`sim_with_a_dead_searcher` keywords of a searcher that was frozen or cut off past the liveliness
+    lease at step ``gone`` and came back at ``back`` with the state it had (no restart, no checkpoint): away
+    from ``gone`` with its state of the end of ``gone - 1`` (its report of ``gone - 1`` had left); or it moved at
+    ``gone`` and that step's report never came, whether it sensed or not (the target refuses the query of a step
+    that is over); b(gone) (b(gone + 1) for a move at ``gone``) counted it as a peer or not."""
+    variants = [dict(peer_at_gone=p, back=back, checkpoint_at=gone - 1) for p in (True, False)]
+    variants += [dict(peer_at_gone=p, back=back, checkpoint_at=gone, moved_at_gone=True, sensed_at_gone=s)
+                 for p in (True, False) for s in (True, False)]
+    return variants

@@ -37,6 +37,7 @@ def member_link(searchers: int) -> str:
     return "client" if searchers + 1 > PEER_MESH_MAX else "auto"
 
 STOP_GRACE_S = 10.0
+FAILED_SERVER_GRACE_S = 1.0  # ... after a server that exited non-zero
 
 
 def _with_free_port(endpoint: str) -> str:
@@ -175,8 +176,9 @@ class Launcher:
             (self.out / "checkpoints").mkdir(exist_ok=True)
             argv += ["--checkpoint", str(self.out / "checkpoints" / f"{stem}.json")]
         server_after_s, target_after_s = self._restart_after("server", None), self._restart_after("target", None)
-        if role != "server" and server_after_s is not None:  # the members wait for the restarted server
-            argv += ["--wait-server-s", f"{server_after_s + self.join_timeout_s:g}"]
+        if role != "server":  # a member that loses the server waits for it: a restarted one, or the link back
+            # after this member was frozen or cut off past the lease (if the server died, wait() ends the run)
+            argv += ["--wait-server-s", f"{(server_after_s or 0.0) + self.join_timeout_s:g}"]
         if role == "server" and target_after_s is not None:  # the server waits for the restarted target
             argv += ["--wait-target-s", f"{target_after_s + self.join_timeout_s:g}"]
         return Role(role, node_id, argv, self.out / "logs" / f"{stem}.log", stats)
@@ -320,7 +322,9 @@ class Launcher:
                     time.sleep(0.05)  # killed, not yet started again
             except subprocess.TimeoutExpired:
                 pass
-        give_up = time.monotonic() + STOP_GRACE_S
+        # a server that failed told the members to stop, if it could (a killed one could not, and the members
+        # wait for it to come back): they need not be given long
+        give_up = time.monotonic() + (STOP_GRACE_S if server.proc.returncode == 0 else FAILED_SERVER_GRACE_S)
         with self.server_out.lock:
             members = set(self.server_out.status.get("members", ()))
         for role in self.roles[1:]:

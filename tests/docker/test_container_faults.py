@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from model_variants import sim_with_a_dead_searcher
+from model_variants import back_from_its_own_state, sim_with_a_dead_searcher
 
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
@@ -152,9 +152,9 @@ def test_a_searcher_cut_off_the_network(cut_steps, image, tmp_path):
     """docker network disconnect of searcher 1, docker network connect (the same address and name) once
     the server did cut_steps more steps. A short cut (0 steps: a few tenths of a second) is invisible: TCP
     carries on, and the trace is mts sim's. A long one (2 steps: the server cannot do them without its
-    report, so the cut outlasts the 1 s lease) makes the searcher lost: it stays out, and the trace is the
-    model's with it dead from then on; it reconnects, waits for the server (--wait-server-s) and exits 0 at
-    the run's end."""
+    report, so the cut outlasts the 1 s lease) makes the searcher lost; it reconnects, waits for the server
+    (--wait-server-s), the server sees its token come back and counts it again, and it goes on from the
+    state it had: the trace is the model's with it away for those steps."""
     more = ("max_steps=300",) if cut_steps == 0 else ("max_steps=1000",)
     # a long cut: the run must outlast the reconnect (about 5 s), however fast the steps are: each belief comes
     # 15 ms late (latency within the deadline changes no step), so the 1000 steps take 15 s at least
@@ -180,11 +180,11 @@ def test_a_searcher_cut_off_the_network(cut_steps, image, tmp_path):
         # says it below
         assert cut_s >= 0.5
         gone, back, n = _searcher_away(out, 1)
-        assert gone is not None and gone >= 10 and back is None  # lost for good
-        assert "searcher 1 lost" in server_log and "it stays out of the run" in server_log
+        assert gone is not None and gone >= 10 and back is not None, "searcher 1 was not back before the run ended"
+        assert "searcher 1 lost" in server_log and "searcher 1 is back after it was lost" in server_log
         assert "the server is back after" in (out / "logs" / "searcher-1.log").read_text()
         config = configfile.load(None, overrides=[*ASSIGNMENTS, *more], seed=4)
-        assert any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p) for p in (True, False))
+        assert any(lines == sim_with_a_dead_searcher(config, 1, gone, **v) for v in back_from_its_own_state(gone, back))
     assert _no_project_left(summary)
 
 

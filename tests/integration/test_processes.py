@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from model_variants import sim_with_a_dead_searcher
+from model_variants import back_from_its_own_state, sim_with_a_dead_searcher
 
 from common.cli.sim import run_sim
 from common.contract import configfile
@@ -270,6 +270,44 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     header = json.loads((out / "trace.jsonl").read_text().splitlines()[0])
     checkpoint = json.loads((out / "checkpoints" / "searcher-1.json").read_text())
     assert checkpoint["t"] == len(steps) - 1 and checkpoint["run_id"] == header["run_id"]
+
+
+def test_a_searcher_frozen_past_the_lease_comes_back_with_its_own_state(tmp_path):
+    """[[process]] pause_at_step + pause_steps: searcher 1 is frozen (SIGSTOP) while the server waits for its
+    report, so longer than the 1 s liveliness lease: the server counts it lost and goes on. Woken (SIGCONT), it
+    waits for the server's token to come back, the server sees its token come back and counts it again from its
+    next broadcast, and it goes on from the state it had. Every process exits 0, and the run is the in-process
+    model's with searcher 1 away for those steps."""
+    faults = tmp_path / "faults.toml"
+    faults.write_text('[[process]]\nrole = "searcher"\nid = 1\npause_at_step = 5\npause_steps = 3\n')
+    out = tmp_path / "run"
+    assignments = ("grid=[6,6]", "searchers.count=3", "searchers.pd=0.55", "searchers.pf=0.45", "alpha=0.01",
+                   "max_steps=300", 'searcher_policy="greedy"')  # weak sensors: no detection
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--faults", str(faults),
+                             "--seed", "2", *set_args(*assignments)), capture_output=True, text=True,
+                         timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["exit_code"] for p in summary["processes"]] == [0] * 5
+    stop, cont = summary["process_faults"]
+    assert re.fullmatch(r"step \d+: SIGSTOP searcher 1", stop) and re.fullmatch(r"step \d+: SIGCONT searcher 1", cont)
+    server_log = (out / "logs" / "server.log").read_text()
+    assert "searcher 1 lost (liveliness token gone)" in server_log
+    assert "searcher 1 is back after it was lost" in server_log
+    assert "the server is back after" in (out / "logs" / "searcher-1.log").read_text()
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 300
+    missing = [next(s for s in step["searchers"] if s["id"] == 1)["obs"] is None for step in steps]
+    gone = missing.index(True)
+    back = next((k for k in range(gone, len(steps)) if not missing[k]), None)
+    assert gone >= 5 and back is not None, "searcher 1 was not back before the run ended"
+    assert not any(missing[back:])  # a member again, to the end
+    config = configfile.load(None, overrides=[*FAST_TRAINING, *assignments], seed=2)
+    lines = step_lines(out / "trace.jsonl")
+    assert any(lines == sim_with_a_dead_searcher(config, 1, gone, **v) for v in back_from_its_own_state(gone, back))
+    # the control: had it stayed out (as before), or come back from a fresh state, the run would differ
+    assert not any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=b)
+                   for p in (True, False) for b in (None, back))
 
 
 def test_a_server_killed_while_it_stops_the_run_finds_it_over_when_it_comes_back(tmp_path):

@@ -369,3 +369,34 @@ def test_a_neighbours_intent_that_comes_after_its_final_of_the_same_step_is_take
     node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=2, id=1, round=0, pos=far))
     searcher.handle(node.next_event(0))
     assert node.counts["rejected"] == 1
+
+
+def test_a_lost_searcher_whose_token_comes_back_is_counted_again_from_the_next_broadcast(config, value_for, tmp_path):
+    """A searcher frozen or cut off past the lease is lost; when its token comes back (the same process: no join),
+    the server counts it again from its next broadcast, not from the step it is collecting; a token that comes
+    back while the server is finishing the run changes nothing."""
+    node = FakeNode(Keys(RUN), name="server")
+    server = _server(config, value_for(config), tmp_path, node)
+    node.deliver_alive("target")
+    for sid in (0, 1):
+        node.deliver_alive("searcher", sid)
+    while not node.inbox.empty():
+        server.handle(node.next_event(0))
+    server.t = 3
+    node.deliver_alive("searcher", 1, alive=False)
+    server.handle(node.next_event(0))
+    assert server.alive == {0} and server.lost == {1}
+    node.deliver_alive("searcher", 1)
+    server.handle(node.next_event(0))
+    assert server.back == {1} and server.alive == {0}  # not a member of step 3: its report of 3 is late
+    node.deliver_sample("report", node.keys.report(1), Report(t=3, id=1, pos=initial_positions(config)[1],
+                                                            bits=(0,) * 9))
+    server.handle(node.next_event(0))
+    assert 1 not in server.reports and node.counts["late"] == 1
+    node.deliver_alive("searcher", 1, alive=False)  # gone again before the next broadcast: not back
+    server.handle(node.next_event(0))
+    assert server.back == set() and server.lost == {1}
+    server.finishing = True
+    node.deliver_alive("searcher", 1)
+    server.handle(node.next_event(0))
+    assert server.back == set() and server.lost == {1}
