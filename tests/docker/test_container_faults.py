@@ -147,6 +147,29 @@ def test_a_searcher_paused_for_less_than_the_lease_changes_nothing(image, tmp_pa
     assert _no_project_left(summary)
 
 
+def test_a_searcher_paused_past_the_lease_comes_back_with_its_own_state(image, tmp_path):
+    """docker pause of searcher 1 for 2 steps of the server (which cannot do them without its report, so the
+    pause outlasts the 1 s lease): the server counts it lost; unpaused, its token comes back, the server counts
+    it again, and it goes on from the state it had. The trace is the model's with it away for those steps."""
+    more = ("max_steps=300",)
+    out, run, summary = _compose(
+        tmp_path, image, '[[container]]\nservice = "searcher-1"\npause_at_step = 10\npause_steps = 2\n',
+        seed=4, more=more)
+    assert run.returncode == 0, run.stderr + run.stdout
+    assert all(c["exit_code"] == 0 for c in summary["containers"])
+    pause, unpause = summary["container_faults"]
+    assert re.fullmatch(r"step \d+: docker pause searcher-1", pause)
+    assert re.fullmatch(r"step \d+: docker unpause searcher-1 \(\d+\.\d+ s after the pause\)", unpause)
+    server_log = (out / "logs" / "server.log").read_text()
+    assert "searcher 1 lost" in server_log and "searcher 1 is back after it was lost" in server_log
+    gone, back, n = _searcher_away(out, 1)
+    assert gone is not None and gone >= 10 and back is not None, "searcher 1 was not back before the run ended"
+    config = configfile.load(None, overrides=[*ASSIGNMENTS, *more], seed=4)
+    lines = step_lines(out / "trace.jsonl")
+    assert any(lines == sim_with_a_dead_searcher(config, 1, gone, **v) for v in back_from_its_own_state(gone, back))
+    assert _no_project_left(summary)
+
+
 @pytest.mark.parametrize("cut_steps", [0, 2])
 def test_a_searcher_cut_off_the_network(cut_steps, image, tmp_path):
     """docker network disconnect of searcher 1, docker network connect (the same address and name) once

@@ -310,6 +310,20 @@ def test_a_searcher_frozen_past_the_lease_comes_back_with_its_own_state(tmp_path
                    for p in (True, False) for b in (None, back))
 
 
+def test_a_server_killed_for_good_fails_the_run_and_every_member_is_stopped(tmp_path):
+    """The members wait for a server they lost (a frozen member loses it too), but one killed for good never
+    comes back: mts run says so, stops them, and exits 1 with every process reaped."""
+    out, run = _run_with_faults(tmp_path, '[[process]]\nrole = "server"\nkill_at_step = 5\n', seed=2,
+                                assignments=("grid=[6,6]", "searchers.count=3", "max_steps=300",
+                                             'searcher_policy="greedy"'))
+    assert run.returncode == 1
+    assert "mts run: server exited with code -9" in run.stderr
+    for member in ("target", "searcher 0", "searcher 1", "searcher 2"):  # stopped (SIGTERM) while they waited
+        assert f"mts run: {member} exited with code 143" in run.stderr
+    assert "lost the server; waiting up to" in run.stderr
+    assert "the run failed after" in run.stdout
+
+
 def test_a_server_killed_while_it_stops_the_run_finds_it_over_when_it_comes_back(tmp_path):
     """Killed at the last step's status line (in practice while it tells the members to stop, after the trace's
     end record), restarted: the run exits 0 with the sim's trace. Then, by hand and deterministically, a server
