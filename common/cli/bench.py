@@ -343,9 +343,20 @@ def _size(row: dict) -> str:
     return f"{row['grid'][0]}x{row['grid'][1]} m={row['searchers']}"
 
 
+def _over(row: dict, by_name: dict[str, dict], mode: str, key: str) -> float | None:
+    """Set ``row[key]`` to its ms per step over that of the row of ``mode`` of its grid and team; the ms per step
+    it adds to that row (None, and no ratio, if that row was not measured)."""
+    other = by_name.get(sim_row_of(row["name"], mode))
+    if other is None:
+        return None
+    row[key] = row["ms_per_step"] / other["ms_per_step"]
+    return row["ms_per_step"] - other["ms_per_step"]
+
+
 def ratio_notes(by_name: dict[str, dict]) -> list[str]:
     """Set ``overhead_vs_sim`` on every run and floor row whose sim row (:func:`sim_row_of`) was measured,
-    and ``overhead_vs_floor`` on every run row whose floor row was; the notes that say so."""
+    ``overhead_vs_floor`` on every run and checked row whose floor row was, and ``overhead_vs_checked`` on every
+    run row whose checked row was; the notes that say so."""
     notes = []
     cpus = os.cpu_count() or 1
     for name, row in by_name.items():
@@ -362,25 +373,21 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
                     f"between processes (its decisions: {row['decision_ms_per_searcher']:.3f} ms per searcher, of which "
                     f"{row['decision_cpu_ms_per_searcher']:.3f} ms on a CPU); its processes kept "
                     f"{row['cpu_ms_per_step'] / (row['ms_per_step'] * cpus):.0%} of the {cpus} CPUs busy")
-            floor = by_name.get(sim_row_of(name, "floor"))
-            if floor is not None:
-                row["overhead_vs_floor"] = row["ms_per_step"] / floor["ms_per_step"]
-                text += (f"; mts run / protocol floor: {row['overhead_vs_floor']:.2f} (mts run adds "
-                         f"{row['ms_per_step'] - floor['ms_per_step']:.2f} ms per step to the floor: validation, "
-                         f"bookkeeping, the real model in processes)")
-            checked = by_name.get(sim_row_of(name, "checked"))
-            if checked is not None:
-                row["overhead_vs_checked"] = row["ms_per_step"] / checked["ms_per_step"]
+            added = _over(row, by_name, "floor", "overhead_vs_floor")
+            if added is not None:
+                text += (f"; mts run / protocol floor: {row['overhead_vs_floor']:.2f} (mts run adds {added:.2f} ms per "
+                         f"step to the floor: validation, bookkeeping, the real model in processes)")
+            added = _over(row, by_name, "checked", "overhead_vs_checked")
+            if added is not None:
                 text += (f"; mts run / checked floor: {row['overhead_vs_checked']:.2f} (the model in processes and "
-                         f"the roles' bookkeeping: {row['ms_per_step'] - checked['ms_per_step']:.2f} ms per step)")
+                         f"the roles' bookkeeping: {added:.2f} ms per step)")
         elif mode == "checked":
             text = (f"checked floor / mts sim ({_size(row)}): {ratio:.2f} (the floor with every message decoded and "
                     f"validated as the roles do)")
-            floor = by_name.get(sim_row_of(name, "floor"))
-            if floor is not None:
-                row["overhead_vs_floor"] = row["ms_per_step"] / floor["ms_per_step"]
+            added = _over(row, by_name, "floor", "overhead_vs_floor")
+            if added is not None:
                 text += (f"; checked floor / protocol floor: {row['overhead_vs_floor']:.2f} (the protocol's validation "
-                         f"costs {row['ms_per_step'] - floor['ms_per_step']:.2f} ms per step here)")
+                         f"costs {added:.2f} ms per step here)")
         else:
             text = (f"protocol floor / mts sim ({_size(row)}): {ratio:.2f}, the lowest mts run's ratio can be on this "
                     f"machine ({row['ms_per_step']:.2f} ms per step for its {row['messages_per_step']:.1f} messages, "
