@@ -6,8 +6,11 @@ lines and, at the step each ``[[container]]`` entry names, runs ``docker kill`` 
 ``restart_after_s``), ``docker pause`` / ``unpause`` or ``docker network disconnect`` / ``connect`` on
 that container. It waits for the server's container to exit, keeps ``trace.jsonl``, ``summary.json``
 (with ``container_faults``, the faults as applied) and every container's log in ``DIR/logs``, and always
-tears the project down (``down -v``). Exit code 0 if the server and every container's last incarnation
-exited 0, 1 if not, 2 for bad input. The image is ``bash docker/build.sh``'s (``--image``).
+tears the project down (``down -v``). Every role records its part of the run's Rerun recording into
+``DIR/recording/`` (a container started again after a kill, a part of its own), merged into
+``DIR/recording.rrd`` for ``mts replay DIR`` once the project is down, as ``mts run`` does (``--no-record``:
+none). Exit code 0 if the server and every container's last incarnation exited 0 (and the recording merged),
+1 if not, 2 for bad input. The image is ``bash docker/build.sh``'s (``--image``).
 """
 
 from __future__ import annotations
@@ -19,9 +22,9 @@ import sys
 import time
 from pathlib import Path
 
-from common.cli.run import Signalled, on_signal, overrides_of, server_summary
+from common.cli.run import Signalled, merge_parts, on_signal, overrides_of, recording_parts, server_summary
 from common.contract import configfile
-from common.contract.rundir import write_json
+from common.contract.rundir import PARTS_DIR, RECORDING_FILE, recording_id_for, write_json
 from common.errors import ConfigError
 from common.runtime import compose_faults as cf
 from common.runtime.args import add_config_args
@@ -42,6 +45,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--searchers", type=int, metavar="N", help="number of searchers (overrides searchers.count)")
     parser.add_argument("--image", default=DEFAULT_IMAGE,
                         help=f"the mts image (default {DEFAULT_IMAGE}; bash docker/build.sh builds it)")
+    parser.add_argument("--no-record", dest="record", action="store_false",
+                        help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from each container's "
+                             f"part in DIR/{PARTS_DIR}/)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(handler=main)
 
@@ -83,7 +89,7 @@ def main(args: argparse.Namespace) -> int:
         + [item for o in overrides for item in ("--set", o)] + (["--seed", str(args.seed)] if args.seed is not None
                                                                  else []),
         config_file=Path(args.config).resolve() if args.config else None, messages_file=messages_file,
-        wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0,
+        wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0, record=args.record,
     )
     compose_file = out / "compose.yaml"
     (out / "logs").mkdir(exist_ok=True)
@@ -124,6 +130,9 @@ def main(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
     if tty:
         sys.stderr.write("\n")
+    merged, unmerged = None, None  # the recording, or why there is none
+    if args.record and signum is None and problem is None:  # the project is down: every part is complete
+        merged, unmerged = merge_parts(out, recording_parts(out), keep=False)
     summary = _summary(run, out, interrupted=signum is not None, elapsed_s=time.monotonic() - started)
     if signum is not None:
         print(f"mts compose: stopped by {signal.Signals(signum).name}; the project {project} is down", file=sys.stderr)
@@ -135,9 +144,11 @@ def main(args: argparse.Namespace) -> int:
     for c in failed:
         print(f"mts compose: {c.service} exited with code {c.exit_code} (its log: {out / 'logs' / c.service}.log)",
               file=sys.stderr)
+    if unmerged is not None:
+        print(f"mts compose: no {RECORDING_FILE}: {unmerged}", file=sys.stderr)
     if not args.quiet:
-        _report(summary, out)
-    return 1 if failed else 0
+        _report(summary, out, merged=merged)
+    return 1 if failed or unmerged is not None else 0
 
 
 def _summary(run: cf.ComposeRun, out: Path, *, interrupted: bool, elapsed_s: float) -> dict:
@@ -152,12 +163,13 @@ def _summary(run: cf.ComposeRun, out: Path, *, interrupted: bool, elapsed_s: flo
         "startup_s": None if run.first_step_at is None or run.t_up is None else run.first_step_at - run.t_up,
         "elapsed_s": elapsed_s,
         "interrupted": interrupted,
+        **({"recording_id": recording_id_for(run.swarm.run_id)} if run.swarm.record else {}),
     }
     write_json(out / "summary.json", summary)
     return summary
 
 
-def _report(summary: dict, out: Path) -> None:
+def _report(summary: dict, out: Path, *, merged: Path | None) -> None:
     steps = summary.get("steps") or 0
     if summary.get("detected_at") is not None:
         verdict = f"detected at step {summary['detected_at']} ({'correct' if summary['correct'] else 'WRONG cell'})"
@@ -168,3 +180,5 @@ def _report(summary: dict, out: Path) -> None:
     restarts = sum(len(c["earlier_exit_codes"]) for c in summary["containers"])
     print(f"{verdict}{timing}; {len(summary['containers'])} containers, {restarts} restarted; "
           f"{len(summary['container_faults'])} fault actions; run directory {out}")
+    if merged is not None:
+        print(f"recording {merged}; replay it with: mts replay {out}")

@@ -193,7 +193,7 @@ def main(args: argparse.Namespace) -> int:
     config_argv = (["--config", args.config] if args.config else []) + [
         item for o in overrides for item in ("--set", o)
     ] + (["--seed", str(args.seed)] if args.seed is not None else [])
-    old_parts = set(_parts(out))  # a reused --out: earlier runs' parts are not this run's
+    old_parts = set(recording_parts(out))  # a reused --out: earlier runs' parts are not this run's
     launcher = Launcher(
         out=out, run_id=f"run-{secrets.token_hex(4)}", config_argv=config_argv,
         searcher_ids=ids, listen=listen, faults=args.faults and str(Path(args.faults).resolve()), secure=secure,
@@ -218,7 +218,8 @@ def main(args: argparse.Namespace) -> int:
                 launcher.stop(grace_s=0.5)
             status.close()
         if args.record:  # every role has ended: the parts are complete (a killed role's up to its last flush)
-            merged, problem = _merge(out, [p for p in _parts(out) if p not in old_parts], keep=args.keep_parts)
+            merged, problem = merge_parts(out, [p for p in recording_parts(out) if p not in old_parts],
+                                          keep=args.keep_parts)
     except Signalled as exc:  # a signal while merging: the parts stay for mts replay to merge
         signum = signum or exc.signum
         problem = f"merging was interrupted by {signal.Signals(exc.signum).name}"
@@ -236,11 +237,12 @@ def main(args: argparse.Namespace) -> int:
     return 1 if failed or problem is not None else 0
 
 
-def _parts(out: Path) -> list[Path]:
+def recording_parts(out: Path) -> list[Path]:
+    """The recording parts in the run directory ``out`` (``recording/*.rrd``), one per process incarnation."""
     return sorted((out / PARTS_DIR).glob("*.rrd"))
 
 
-def _merge(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | None, str | None]:
+def merge_parts(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | None, str | None]:
     """Merge this run's parts into ``out/recording.rrd``: (its path, None) or (None, why not)."""
     if not any(p.stat().st_size > 0 for p in parts):
         return None, f"no process recorded anything ({len(parts)} part file(s) in {out / PARTS_DIR})"

@@ -153,6 +153,7 @@ class Swarm:
     messages_file: Path | None = None  # mounted read-only at /faults.toml (the roles' message faults)
     wait_server_s: float = 0.0
     wait_target_s: float = 0.0
+    record: bool = False  # every role records its part of the run's Rerun recording into /out/recording/
     subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
 
     @property
@@ -186,7 +187,7 @@ def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
 
     def common(stem: str) -> list[str]:
         return ["--run-id", swarm.run_id, "--checkpoint", f"/state/{stem}.json",
-                "--stats", f"/out/logs/{stem}.stats.json", *faults]
+                "--stats", f"/out/logs/{stem}.stats.json", *faults, *(["--record", "/out"] if swarm.record else [])]
 
     member = ["--connect", f"tcp/server:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}"]
     argvs = {

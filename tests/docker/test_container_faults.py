@@ -18,8 +18,10 @@ from pathlib import Path
 
 import pytest
 from model_variants import back_from_its_own_state, sim_with_a_dead_searcher
+from rerun.chunk import RrdReader
 
 from common.contract import configfile
+from common.contract.rundir import recording_id_for
 from common.contract.trace import read_trace, step_lines
 
 from .conftest import REPO, require_engine, sim_step_lines
@@ -36,13 +38,15 @@ def _settings(*more: str) -> list[str]:
     return [item for a in (*ASSIGNMENTS, *more) for item in ("--set", a)]
 
 
-def _compose(tmp_path: Path, image: str, faults: str, *, seed: int, more: tuple[str, ...]):
-    """``mts compose`` with ``faults`` (the faults file's text): its folder, the process and the summary."""
+def _compose(tmp_path: Path, image: str, faults: str, *, seed: int, more: tuple[str, ...], record: bool = False):
+    """``mts compose`` with ``faults`` (the faults file's text), ``--no-record`` unless ``record``: its folder, the
+    process and the summary."""
     path = tmp_path / "faults.toml"
     path.write_text(faults)
     out = tmp_path / "run"
     run = subprocess.run([sys.executable, "-m", "common.cli", "compose", "--out", str(out), "--image", image,
-                          "--faults", str(path), "--seed", str(seed), *_settings(*more)],
+                          "--faults", str(path), "--seed", str(seed), *_settings(*more),
+                          *([] if record else ["--no-record"])],
                          capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=REPO)
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
     return out, run, summary
@@ -102,13 +106,16 @@ def test_a_killed_server_or_target_container_comes_back_and_the_trace_is_the_sim
 
 def test_a_killed_searcher_container_comes_back_and_the_trace_is_the_models(image, tmp_path):
     """docker kill of searcher 1, docker start 0.5 s later: the run goes on without it, it resumes from its
-    checkpoint and joins again; the trace is the in-process model's with it away for those steps."""
+    checkpoint and joins again; the trace is the in-process model's with it away for those steps. The run is
+    recorded: the killed container's part and its successor's are merged with the others' into one recording,
+    which shows searcher 1 before it was killed and after it came back."""
     more = ("max_steps=1000",)
     # the container is back some 4-7 s later: each belief comes 15 ms late (latency within the deadline changes
     # no step; the server's, so none dies with the killed searcher), so the 1000 steps take 15 s at least
     out, run, summary = _compose(
         tmp_path, image, '[messages.belief]\ndelay_ms = 15\n'
-        '[[container]]\nservice = "searcher-1"\nkill_at_step = 10\nrestart_after_s = 0.5\n', seed=7, more=more)
+        '[[container]]\nservice = "searcher-1"\nkill_at_step = 10\nrestart_after_s = 0.5\n', seed=7, more=more,
+        record=True)
     assert run.returncode == 0, run.stderr + run.stdout
     assert _container(summary, "searcher-1") == {"service": "searcher-1", "exit_code": 0, "earlier_exit_codes": [137]}
     gone, back, n = _searcher_away(out, 1)
@@ -125,6 +132,20 @@ def test_a_killed_searcher_container_comes_back_and_the_trace_is_the_models(imag
     # the control: started from the seed instead of its checkpoint, the run would differ
     assert not any(lines == sim_with_a_dead_searcher(config, 1, gone, peer_at_gone=p, back=back)
                    for p in (True, False))
+    # the recording: merged (the parts gone), one recording id, searcher 1's steps up to its kill and from its return
+    assert f"recording {out / 'recording.rrd'}; replay it with: mts replay {out}" in run.stdout
+    assert not (out / "recording").exists() and summary["recording_id"] == recording_id_for(
+        json.loads((out / "trace.jsonl").read_text().splitlines()[0])["run_id"])
+    reader = RrdReader(out / "recording.rrd")
+    assert [r.recording_id for r in reader.recordings()] == [summary["recording_id"]]
+    rows: dict[str, set] = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        if "step" in batch.schema.names:
+            rows.setdefault(chunk.entity_path, set()).update(batch.column("step").to_pylist())
+    assert rows["/metrics/entropy"] == set(range(n))  # the server's, every step
+    ones = rows["/world/searchers/1"]
+    assert set(range(gone - 1)) <= ones and set(range(back, n)) <= ones and not ones & set(range(gone + 1, back))
     assert _no_project_left(summary)
 
 

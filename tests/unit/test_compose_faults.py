@@ -125,6 +125,19 @@ def test_the_compose_file_has_a_service_per_searcher_with_its_own_checkpoint(tmp
     server = services["server"]["command"][2]
     assert "--status" in server and "--wait-target-s 50.5" in server and "'searcher_policy=\"greedy\"'" in server
     assert all("--wait-server-s 50.5" in services[m]["command"][2] for m in ("target", "searcher-0"))
+    assert not any("--record" in service["command"][2] for service in services.values())
+
+
+def test_a_recording_swarm_has_every_role_record_into_the_run_directory(tmp_path):
+    """With ``record``, each role writes its part of the recording under /out (the run directory): the same run id
+    gives them the same recording id, and a container started again writes a part of its own."""
+    from dataclasses import replace
+
+    argvs = cf.role_argvs(replace(_swarm(tmp_path), record=True))
+    assert list(argvs) == ["server", "target", "searcher-0", "searcher-1", "searcher-2"]
+    for argv in argvs.values():
+        k = argv.index("--record")
+        assert argv[k + 1] == "/out" and argv[argv.index("--run-id") + 1] == "compose-1"
 
 
 def test_the_start_command_resumes_once_the_checkpoint_is_there(tmp_path):
