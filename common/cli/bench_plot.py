@@ -2,8 +2,8 @@
 
 Two panels against the number of searchers ``m`` (one point per grid and team of the rows):
 
-- ms per step of the sim, run and floor rows (log-log: a step that grows linearly in ``m`` is a
-  line of slope 1);
+- ms per step of the sim, run, floor and checked floor rows (log-log: a step that grows linearly
+  in ``m`` is a line of slope 1);
 - the messages a searcher process takes in per step in the run and floor rows, with the goal
   ``3 + mean neighbours`` (dashed) where the rows carry ``neighbours_per_searcher`` (the mean
   ``send_to`` at the start positions).
@@ -25,11 +25,13 @@ STYLE = {  # bench mode -> (label, colour, marker, line style)
     "sim": ("mts sim (in process)", "#1f77b4", "o", "-"),
     "run": ("mts run --no-record (m + 2 processes)", "#d62728", "s", "-"),
     "floor": ("protocol floor (bare processes)", "#2ca02c", "^", "none"),  # few rows: points, no line
+    "checked": ("checked floor (the floor, its messages validated)", "#9467bd", "v", "none"),
 }
 
 
 def _series(rows: list[dict], kind: str, key: str) -> tuple[list[int], list[float]]:
-    """``(m, value)`` of the rows of this bench mode (by name: ``sim-``, ``run-``, ``floor-``), sorted by m."""
+    """``(m, value)`` of the rows of this bench mode (by name: ``sim-``, ``run-``, ``floor-``, ``checked-``), sorted
+    by m."""
     points = sorted((int(r["searchers"]), float(r[key])) for r in rows
                     if str(r.get("name", "")).startswith(kind + "-") and r.get(key) is not None)
     return [m for m, _ in points], [v for _, v in points]
@@ -48,7 +50,7 @@ def _m_axis(ax, ms: list[int], grids: dict[int, str]) -> None:
 
 
 _OFFSETS = {"right": ((9, -3), "left"), "left": ((-7, -3), "right"), "above": ((0, 6), "center"),
-            "below": ((0, -13), "center")}
+            "below": ((0, -13), "center"), "upper left": ((-7, 6), "right")}
 
 
 def _annotate(ax, ms: list[int], values: list[float], fmt: str, colour: str, *, where: str = "right") -> None:
@@ -69,7 +71,8 @@ def _lines(ax, rows: list[dict], key: str, kinds: tuple[str, ...], fmt: str, *, 
             continue
         label, colour, marker, style = STYLE[kind]
         ax.plot(ms, values, marker=marker, ls=style, color=colour, lw=1.4, ms=5, label=label)
-        _annotate(ax, ms, values, fmt, colour, where=floor_labels if kind == "floor" else run_labels)
+        _annotate(ax, ms, values, fmt, colour,
+                  where=floor_labels if kind == "floor" else "upper left" if kind == "checked" else run_labels)
         drawn += ms
     return drawn
 
@@ -82,12 +85,13 @@ def plot(rows: list[dict], path: Path, *, title: str | None = None) -> Path:
     all_m: list[int] = []
     grids = {int(r["searchers"]): "x".join(map(str, r["grid"])) for r in rows if "grid" in r and "searchers" in r}
 
-    all_m += _lines(left, rows, "ms_per_step", ("sim", "run", "floor"), ".3g", floor_labels="left")
+    all_m += _lines(left, rows, "ms_per_step", ("sim", "run", "floor", "checked"), ".3g", floor_labels="left")
     left.set_yscale("log")
     left.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
     left.yaxis.set_minor_locator(NullLocator())
     left.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-    step_ms = [v for kind in ("sim", "run", "floor") for v in _series(rows, kind, "ms_per_step")[1] if v > 0]
+    step_ms = [v for kind in ("sim", "run", "floor", "checked") for v in _series(rows, kind, "ms_per_step")[1]
+               if v > 0]
     if step_ms:  # room above the points for the legend, and below for the labels
         left.set_ylim(min(step_ms) / 1.8, max(step_ms) * 4.0)
     left.set_ylabel("ms per step (wall)")
