@@ -46,7 +46,9 @@ def add_endpoint_args(parser, *, server: bool) -> None:
                                  "a big team: a full mesh of peers costs more than the router's hop)")
         parser.add_argument("--wait-server-s", type=float, default=0.0, metavar="S",
                             help="when the server's liveliness token goes, wait up to S seconds for it to come "
-                                 "back (a restarted server) before giving up (default 0: give up at once)")
+                                 "back (a restarted server, or the link back after this process was frozen or cut "
+                                 "off past the liveliness lease) before giving up (default 0: give up at once; mts "
+                                 "run and mts compose give every member network.join_timeout_ms at least)")
     parser.add_argument("--secure", metavar="DIR",
                         help="secure mode: TLS with this role's certificate from DIR (mts security init) and, on the "
                              "server, access control; tcp/ endpoints become tls/")
