@@ -252,9 +252,10 @@ class Searcher:
 
     def on_ask_report(self, event: Request) -> None:
         """The server asks again for the report of step ``t`` (recovery): the cached one, or none yet."""
-        ask = self._ask_of(event)
+        ask = self.node.accept_ask(event)
         if ask is None:
             return
+        self.node.leases.grant(event.key, ask.copies)  # the queryable is on its own report key only
         report = self.sent_reports.get(ask.t)
         if report is None:
             self.node.no_reply(event.query)
@@ -265,7 +266,7 @@ class Searcher:
 
     def on_ask_coverage(self, event: Request) -> None:
         """A neighbour asks again for the coverage ``(t, round)`` it waits for (recovery)."""
-        ask = self._ask_of(event)
+        ask = self.node.accept_ask(event)
         if ask is None:
             return
         try:
@@ -274,19 +275,15 @@ class Searcher:
             self.node.reject(str(exc))
             self.node.reply_error(event.query, str(exc))
             return
+        if from_id != self.id or to_id == self.id:  # not a mailbox it puts its coverage into
+            self.node.no_reply(event.query)
+            return
+        self.node.leases.grant(event.key, ask.copies)
         payload = self.sent_coverage.get((ask.t, ask.round))
-        if payload is None or from_id != self.id or to_id == self.id:
+        if payload is None:
             self.node.no_reply(event.query)
         else:
             self.node.reply(event.query, event.key, payload, channel="coverage")
-
-    def _ask_of(self, event: Request) -> Ask | None:
-        ask = self.node.accept(lambda: Ask.from_msgpack(event.payload))
-        if ask is None:
-            self.node.reply_error(event.query, "not an ask message")
-        else:
-            self.node.leases.grant(event.key, ask.copies)
-        return ask
 
     def on_alive(self, event: Liveliness) -> None:
         change = self.node.member_liveliness(event)

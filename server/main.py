@@ -176,15 +176,17 @@ class Server:
         """A member asks again for its message of ``b(t)`` (recovery): the last one sent to it, if it is of
         step ``t`` or later; no answer while there is none (the server is still collecting ``t - 1``)."""
         node = self.node
-        node.received()
+        ask = node.accept_ask(event)
+        if ask is None:
+            return
         try:
-            ask = Ask.from_msgpack(event.payload)
             who = self.keys.parse_belief(event.key)
         except DecodeError as exc:
             node.reject(str(exc))
             node.reply_error(event.query, str(exc))
             return
-        node.leases.grant(event.key, ask.copies)
+        if who is None or who in self.ids:  # a key it publishes on (a lease on any other would never be used)
+            node.leases.grant(event.key, ask.copies)
         sent = self.beliefs_sent.get(who)
         if sent is None or sent[0] < ask.t:
             node.no_reply(event.query)

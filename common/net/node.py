@@ -32,7 +32,7 @@ import zenoh
 from zenoh.handlers import Callback
 
 from common.contract.keys import Keys
-from common.contract.messages import JoinReply, JoinRequest, Message
+from common.contract.messages import Ask, JoinReply, JoinRequest, Message
 from common.errors import DecodeError, RunError
 from common.net.faults import PARTITION, MessageFaults
 from common.net.recovery import Leases
@@ -335,6 +335,18 @@ class Endpoint(ABC):
             return decode()
         except DecodeError as exc:
             self.reject(str(exc))
+            return None
+
+    def accept_ask(self, request: Request) -> Ask | None:
+        """A recovery ask taken in on a queryable (counted): the :class:`Ask`, or None for one that is not valid
+        (rejected, with its reason, and answered with it). The caller grants its ``copies``
+        (:meth:`common.net.recovery.Leases.grant`) once the key is one it publishes on."""
+        self.received()
+        try:
+            return Ask.from_msgpack(request.payload)
+        except DecodeError as exc:
+            self.reject(str(exc))
+            self.reply_error(request.query, str(exc))
             return None
 
     def reject(self, reason: str) -> None:

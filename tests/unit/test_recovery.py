@@ -202,6 +202,37 @@ def test_the_server_sends_the_copies_a_searcher_asked_for_with_its_next_beliefs(
                                             node.keys.belief(1), node.keys.belief(2)]
 
 
+def test_copies_are_granted_only_on_keys_the_role_publishes_on(config, value_for, tmp_path):
+    """An ask's copies become a lease on its key only where the role puts messages: a valid ask on any other key
+    under the queryable (a searcher id not in the run, another searcher's mailbox) leaves no lease behind, so
+    asks from the network cannot grow the table; an ask that is not one is rejected and answered with why."""
+    node = FakeNode(Keys(RUN), name="server")
+    server = Server(node, config, value_for(config), tmp_path, status=False)
+    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.broadcast(0)
+    keys = (node.keys.belief(1), node.keys.target_belief, node.keys.belief(77))
+    for key in keys:
+        node.deliver_request("ask_belief", Ask(t=0, copies=2), key=key)
+        server.handle(node.next_event(0))
+    assert [node.leases.take(key) for key in keys] == [2, 2, 1]
+    bad = node.deliver_request("ask_belief", b"\x93not an ask", key=node.keys.belief(1))
+    server.handle(node.next_event(0))
+    assert bad.errors and not bad.oks and bad.finalized and node.counts["rejected"] == 1
+
+    node = FakeNode(Keys(RUN), name="searcher 0")
+    searcher = Searcher(node, config, 0)
+    asked = (("ask_report", node.keys.report(0)), ("ask_coverage", node.keys.coverage(0, 1)),
+             ("ask_coverage", node.keys.coverage(1, 2)), ("ask_coverage", node.keys.coverage(0, 0)))
+    for topic, key in asked:
+        query = node.deliver_request(topic, Ask(t=0, copies=3), key=key)
+        searcher.handle(node.next_event(0))
+        assert query.finalized and not query.oks  # nothing sent yet
+    assert [node.leases.take(key) for _, key in asked] == [3, 3, 1, 1]
+    bad = node.deliver_request("ask_report", Ask(t=0, copies=4), key=node.keys.report(0))  # copies above 3
+    searcher.handle(node.next_event(0))
+    assert bad.errors and "copies" in bad.errors[0] and node.counts["rejected"] == 1
+
+
 def test_the_target_answers_a_sense_query_in_the_copies_it_asks_for(config):
     node = FakeNode(Keys(RUN), name="target")
     target = Target(node, config)
