@@ -40,7 +40,7 @@ more CPUs. Every process counts the messages it takes (``received``; the payload
 bytes as ``bytes_received``) as the roles do.
 
 **The checked floor** (``--checked``, rows ``checked-RxC-mM``): the same processes, but every message a
-process takes in is decoded and validated exactly as the roles do it (:class:`Reader`: each message's
+process takes in is decoded and validated exactly as the roles do it (:class:`CheckedReader`: each message's
 ``from_msgpack`` and the ``check_*`` of :mod:`common.contract.messages` with the run's context, the
 receiver's position and the sender's last one). Its ratio over the floor row is what the protocol's strict
 validation costs on this machine: ``mts run`` validates the same messages the same way and does more (the
@@ -102,76 +102,97 @@ def _t(payload: bytes) -> int:
     return int(msgpack.unpackb(payload)["t"])
 
 
-class Reader:
-    """How a floor process reads the messages it takes in: only their step ``t`` (the floor), or, ``checked``,
-    decoded and validated as the roles do (the checked floor): the same ``from_msgpack`` and ``check_*`` calls
-    of :mod:`common.contract.messages`, with the context a role has (the grid, the ids, the receiver's position,
-    the sender's last known one: the floor's searchers stay at their start positions). A message that fails is
-    a :class:`DecodeError` (the floor's messages are valid: it ends the row)."""
+TRUTH_POS = (0, 0)  # the floor's target never moves
 
-    def __init__(self, plan: Plan, keys: Keys, *, checked: bool):
-        config = plan.config
-        geo = geometry_of(config)
-        self.plan, self.keys, self.checked = plan, keys, checked
-        self.shape, self.ids = geo.shape, plan.ids
-        self.target_mobility, self.sensing_radius = geo.target_mobility, geo.sensing_radius
-        self.needs_prior = config["target_policy"] == "learned"
+
+class Reader:
+    """How a floor process reads the messages it takes in: their step ``t`` (and the ids the floor needs), no
+    more. :class:`CheckedReader` reads them as the roles do."""
+
+    def __init__(self, plan: Plan, keys: Keys):
+        self.plan, self.keys = plan, keys
+
+    def belief(self, me: int, payload: bytes) -> int:
+        return _t(payload)
+
+    def target_belief(self, payload: bytes) -> int:
+        return _t(payload)
+
+    def coverage(self, me: int, key: str, payload: bytes) -> tuple[int, int]:
+        """``(t, sender id)``."""
+        return _t(payload), self.keys.parse_coverage(key)[0]
+
+    def sense_query(self, payload: bytes) -> tuple[int, int]:
+        """``(t, searcher id)``."""
+        body = msgpack.unpackb(payload)
+        return int(body["t"]), int(body["id"])
+
+    def sense_reply(self, me: int, t: int, payload: bytes) -> None:
+        """Nothing to read: the floor only needs the answer to have come."""
+
+    def report(self, key: str, payload: bytes) -> int:
+        return _t(payload)
+
+    def truth(self, payload: bytes) -> int:
+        return _t(payload)
+
+
+class CheckedReader(Reader):
+    """The checked floor's reading: each message decoded and validated as the roles do, with the same
+    ``from_msgpack`` and ``check_*`` calls of :mod:`common.contract.messages` and the context a role has (the
+    grid, the ids, the receiver's position, the sender's last known one: the floor's searchers stay at their
+    start positions). A message that fails is a :class:`common.errors.DecodeError` (the floor's messages are
+    valid: it ends the row)."""
+
+    def __init__(self, plan: Plan, keys: Keys):
+        super().__init__(plan, keys)
+        self.geo = geometry_of(plan.config)
+        self.needs_prior = plan.config["target_policy"] == "learned"
 
     def _last(self, j: int, t: int):
         return max(t - 1, 0), self.plan.start[j]
 
     def belief(self, me: int, payload: bytes) -> int:
-        if not self.checked:
-            return _t(payload)
-        msg = check_belief(Belief.from_msgpack(payload), shape=self.shape, target_mobility=self.target_mobility,
-                           ids=self.ids, searcher_id=me)
-        check_window(msg, position=self.plan.start[me], radius=self.plan.belief_radius, shape=self.shape)
+        msg = check_belief(Belief.from_msgpack(payload), shape=self.plan.shape,
+                           target_mobility=self.geo.target_mobility, ids=self.plan.ids, searcher_id=me)
+        check_window(msg, position=self.plan.start[me], radius=self.plan.belief_radius, shape=self.plan.shape)
         return msg.t
 
     def target_belief(self, payload: bytes) -> int:
-        if not self.checked:
-            return _t(payload)
-        return check_target_belief(TargetBelief.from_msgpack(payload), shape=self.shape, ids=self.ids,
+        return check_target_belief(TargetBelief.from_msgpack(payload), shape=self.plan.shape, ids=self.plan.ids,
                                    needs_prior=self.needs_prior).t
 
     def coverage(self, me: int, key: str, payload: bytes) -> tuple[int, int]:
-        """``(t, sender id)``."""
         from_id, _ = self.keys.parse_coverage(key)
-        if not self.checked:
-            return _t(payload), from_id
         msg = Coverage.from_msgpack(payload)
-        check_coverage(msg, key_id=from_id, ids=self.ids, shape=self.shape, mobility=self.plan.mobility,
+        check_coverage(msg, key_id=from_id, ids=self.plan.ids, shape=self.plan.shape, mobility=self.plan.mobility,
                        rounds=self.plan.final_round, last=self._last(from_id, msg.t))
         return msg.t, from_id
 
     def sense_query(self, payload: bytes) -> tuple[int, int]:
-        """``(t, searcher id)``."""
-        if not self.checked:
-            body = msgpack.unpackb(payload)
-            return int(body["t"]), int(body["id"])
         msg = SenseQuery.from_msgpack(payload)
-        check_sense_query(msg, ids=self.ids, shape=self.shape, radius=self.sensing_radius)
+        check_sense_query(msg, ids=self.plan.ids, shape=self.plan.shape, radius=self.geo.sensing_radius)
         return msg.t, msg.id
 
     def sense_reply(self, me: int, t: int, payload: bytes) -> None:
-        if self.checked:
-            check_sense_reply(SenseReply.from_msgpack(payload), t=t, searcher_id=me, n_cells=len(self.plan.cells[me]))
+        check_sense_reply(SenseReply.from_msgpack(payload), t=t, searcher_id=me, n_cells=len(self.plan.cells[me]))
 
     def report(self, key: str, payload: bytes) -> int:
-        if not self.checked:
-            return _t(payload)
         key_id = self.keys.searcher_id(key)
         msg = Report.from_msgpack(payload)
-        check_report(msg, key_id=key_id, ids=self.ids, shape=self.shape, radius=self.sensing_radius,
+        check_report(msg, key_id=key_id, ids=self.plan.ids, shape=self.plan.shape, radius=self.geo.sensing_radius,
                      mobility=self.plan.mobility, last=self._last(msg.id, msg.t))
         return msg.t
 
     def truth(self, payload: bytes) -> int:
-        if not self.checked:
-            return _t(payload)
         msg = Truth.from_msgpack(payload)
-        check_truth(msg, shape=self.shape, mobility=self.target_mobility, last=(max(msg.t - 1, 0), (0, 0)))
+        check_truth(msg, shape=self.plan.shape, mobility=self.geo.target_mobility, last=(max(msg.t - 1, 0), TRUTH_POS))
         return msg.t
+
+
+def reader_of(plan: Plan, keys: Keys, *, checked: bool) -> Reader:
+    """The floor's :class:`Reader`, or with ``checked`` the checked floor's :class:`CheckedReader`."""
+    return (CheckedReader if checked else Reader)(plan, keys)
 
 
 class Plan:
@@ -244,7 +265,7 @@ class Plan:
 
 
 def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
-    reader = Reader(plan, keys, checked=args.checked)
+    reader = reader_of(plan, keys, checked=args.checked)
     with open_session(mode="router", listen=["tcp/127.0.0.1:0"], adminspace=True) as session:
         node = Node(session, keys, name="floor server")
         node.subscribe(keys.report_all, "report")
@@ -275,14 +296,9 @@ def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
                 if isinstance(event, Sample) and event.topic in ("report", "truth"):
                     node.received()
                     if event.topic == "truth":
-                        step = reader.truth(event.payload)
-                    else:
-                        step = reader.report(event.key, event.payload)
-                    if step != t:
-                        continue
-                    if event.topic == "truth":
-                        truth = True
-                    else:
+                        if reader.truth(event.payload) == t:
+                            truth = True
+                    elif reader.report(event.key, event.payload) == t:
                         reports.add(event.key)
             spend(pre_ms)
         wall = time.perf_counter() - wall0
@@ -293,7 +309,7 @@ def _server(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
     me = args.id
-    reader = Reader(plan, keys, checked=args.checked)
+    reader = reader_of(plan, keys, checked=args.checked)
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name=f"floor searcher {me}")
         node.subscribe(keys.belief(me), "belief")
@@ -347,7 +363,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 
 def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
-    reader = Reader(plan, keys, checked=args.checked)
+    reader = reader_of(plan, keys, checked=args.checked)
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name="floor target")
         node.subscribe(keys.target_belief, "belief")
@@ -369,7 +385,7 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
                 node.received()
                 node.steps_begin()
                 moved = reader.target_belief(event.payload)
-                node.publish(keys.truth, Truth(t=moved, pos=(0, 0)))
+                node.publish(keys.truth, Truth(t=moved, pos=TRUTH_POS))
                 for query, request_t, searcher_id in pending:
                     answer(query, request_t, searcher_id)
                 pending = []
@@ -384,7 +400,7 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
 
 
 def measure(*, config: dict, steps: int, work: dict, checked: bool = False) -> dict:
-    """Run the floor (``checked``: the checked floor, :class:`Reader`) for ``steps`` steps with the sim row's
+    """Run the floor (``checked``: the checked floor, :class:`CheckedReader`) for ``steps`` steps with the sim row's
     ``work`` times; its bench row fields."""
     base_argv = [sys.executable, "-m", "common.cli.bench_floor", "--steps", str(steps),
                  "--work", json.dumps(work), "--config", json.dumps(config), *(["--checked"] if checked else [])]

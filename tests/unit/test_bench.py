@@ -303,7 +303,7 @@ def test_the_checked_floor_reads_each_message_as_the_roles_do():
     for its valid messages, a :class:`DecodeError` for one a role would refuse (the floor reads ``t`` only)."""
     import pytest
 
-    from common.cli.bench_floor import Plan, Reader
+    from common.cli.bench_floor import Plan, reader_of
     from common.contract import configfile
     from common.contract.keys import Keys
     from common.contract.messages import Coverage, Report, SenseQuery, SenseReply, Truth
@@ -311,7 +311,7 @@ def test_the_checked_floor_reads_each_message_as_the_roles_do():
 
     plan = Plan(configfile.load(None, overrides=bench._overrides("checked-10x10-m3", 5)))
     keys = Keys("floor")
-    floor, checked = Reader(plan, keys, checked=False), Reader(plan, keys, checked=True)
+    floor, checked = reader_of(plan, keys, checked=False), reader_of(plan, keys, checked=True)
     j, k = plan.ids[0], plan.send_to(plan.ids[0], 3)[0]
     pos, cells = plan.start[j], plan.cells[j]
     report = Report(t=3, id=j, pos=pos, bits=(0,) * len(cells)).to_msgpack()
