@@ -1,4 +1,4 @@
-"""Rerun recordings of a run (docs/ARCHITECTURE.md, "Recording"): an edge module, the only one that imports rerun.
+"""Rerun recordings of a run (docs/recording.md, "Recording"): an edge module, the only one that imports rerun.
 
 It may import :mod:`common.errors`, :mod:`common.model` and :mod:`common.contract`; never zenoh
 (:mod:`common.net` is the other edge, at the same layer).
@@ -402,7 +402,7 @@ class Recorder:
 
     @_costed
     def server_step(self, record: dict) -> None:
-        """The server's view of step ``t`` from its trace step record (docs/ARCHITECTURE.md, "Trace")."""
+        """The server's view of step ``t`` from its trace step record (docs/contracts.md, "Trace")."""
         self._at(record["t"])
         log = self.stream.log
         for name in ("prior", "posterior"):

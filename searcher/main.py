@@ -23,7 +23,7 @@ With ``--record DIR``, once the report is out (off the critical path), the
 searcher logs its position, track, coverage and, when it computed them this
 step, its lookahead values to its part of the run's Rerun recording, flushed.
 
-Neighbours come with the belief (protocol v2, docs/ARCHITECTURE.md, "Wire protocol"): its
+Neighbours come with the belief (protocol v2, docs/contracts.md, "Wire protocol"): its
 ``peers`` are the searchers whose coverage can touch this step's decision (the
 server's neighbour sets, :mod:`common.model.neighbours`), its ``send_to`` those to
 send this step's coverage to. A neighbour whose liveliness token is gone is not

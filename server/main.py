@@ -322,7 +322,7 @@ class Server:
             self.lost.update(missing)
 
     def broadcast(self, t: int) -> None:
-        """Send ``b(t)``: each member its window and neighbours (docs/ARCHITECTURE.md, "Wire protocol"),
+        """Send ``b(t)``: each member its window and neighbours (docs/contracts.md, "Wire protocol"),
         the target what its policy reads.
 
         From the last known positions (``t_j``, ``q_j``): a searcher's window has the belief radius plus

@@ -1,4 +1,4 @@
-"""The paper's experiments as resumable Monte Carlo campaigns (docs/ARCHITECTURE.md, "Campaigns").
+"""The paper's experiments as resumable Monte Carlo campaigns (docs/experiments.md, "Running a campaign").
 
 - :mod:`~common.campaign.runner`: experiment files (``experiments/E1.toml`` .. shipped in
   this package), seeds, workers (processes or Dask) and the results folder.

@@ -4,7 +4,7 @@ A *run* here is one row of ``results.csv`` as a dict (see
 :data:`common.campaign.runner.CSV_COLUMNS`): ``detected_at`` is an int or ``None``
 (censored at ``max_steps``), ``correct`` a bool or ``None``.
 
-Conventions (docs/ARCHITECTURE.md, "Campaigns"):
+Conventions (docs/experiments.md, "Running a campaign"):
 - detection rate = detected runs / runs; quartiles of the detection step are
   taken among the detected runs only (numpy's linear interpolation, the same as
   the box plots);
@@ -457,7 +457,7 @@ def e2_claims(e2: dict[str, dict], *, reasons: dict[str, str], experiment: str =
     return out
 
 
-# E5, the sensitivity study (docs/experiments.md, "E5")
+# E5, the sensitivity study (docs/experiments.md, "E5: sensitivity (beyond the paper)")
 
 def one_fusion_test(*, pd: float, pf: float, alpha: float, pi: np.ndarray, shape: tuple[int, int],
                     sensors: int) -> dict:

@@ -1,4 +1,4 @@
-"""``mts campaign``: the paper's experiments (docs/ARCHITECTURE.md, "Campaigns") as resumable Monte Carlo runs.
+"""``mts campaign``: the paper's experiments (docs/experiments.md, "Running a campaign") as resumable Monte Carlo runs.
 
 This is an edge module (it reads and writes files); the statistics are in
 :mod:`common.campaign.analysis`, the figures in :mod:`common.campaign.figures`, the report text in

@@ -1,6 +1,6 @@
 """E5, the sensitivity study: its figures and its part of ``report.md`` (an edge module: it writes PNG files).
 
-The numbers are :func:`common.campaign.analysis.e5_summary`'s; what E5 is and why is in docs/experiments.md, "E5".
+Numbers: :func:`common.campaign.analysis.e5_summary`; what E5 is: docs/experiments.md, "E5: sensitivity (beyond the paper)".
 """
 
 from __future__ import annotations

@@ -272,7 +272,7 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = _measure_floor(name, n, work, checked=mode == "checked")
     else:
         result = _measure_run(name, n)
-    # the JSON contract (docs/ARCHITECTURE.md, "Command line") knows two modes: in process (sim) or as
+    # the JSON contract (docs/contracts.md, "Command line") knows two modes: in process (sim) or as
     # processes over zenoh (run, floor)
     return {"name": name, "mode": "run" if mode in ("run", *FLOOR_MODES) else "sim", "grid": [side, side],
             "searchers": searchers, **result}

@@ -6,7 +6,7 @@ bound to 127.0.0.1 only, on one port, and prints its URL (Ctrl-C stops it). A
 run whose parts were never merged (``DIR/recording/*.rrd`` only, e.g. a launcher
 that was killed) is merged first.
 
-Neither viewer reaches beyond 127.0.0.1 (docs/ARCHITECTURE.md, "Recording"): rerun
+Neither viewer reaches beyond 127.0.0.1 (docs/recording.md, "Nothing beyond 127.0.0.1"): rerun
 runs with its usage analytics off (``CI=1``); the native viewer listens on 127.0.0.1
 and keeps its settings in ``$MTS_CACHE_DIR/viewer``, where "check for updates on
 startup" is off; the web viewer is served by :mod:`common.runtime.webviewer`, whose

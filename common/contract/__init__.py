@@ -1,4 +1,4 @@
-"""The formats other programs and processes rely on (docs/ARCHITECTURE.md, "Contracts").
+"""The formats other programs and processes rely on (docs/contracts.md, "Contracts").
 
 Key expressions (:mod:`~common.contract.keys`), wire messages
 (:mod:`~common.contract.messages`), ``trace.jsonl`` (:mod:`~common.contract.trace`),

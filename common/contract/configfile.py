@@ -1,4 +1,4 @@
-"""Config files (docs/ARCHITECTURE.md, "Config"): a run's TOML file, and the scenarios of a campaign file.
+"""Config files (docs/contracts.md, "Config"): a run's TOML file, and the scenarios of a campaign file.
 
 A run config file holds the keys :func:`common.model.config.resolve` knows. A
 campaign (experiment) file, such as ``E1.toml``, holds ``[experiment]``, a

@@ -1,4 +1,4 @@
-"""Zenoh key expressions of the wire protocol (docs/ARCHITECTURE.md, "Wire protocol": a contract), built only here.
+"""Zenoh key expressions of the wire protocol (docs/contracts.md, "Wire protocol": a contract), built only here.
 
 Every key starts with ``mts/v2/<run_id>/``. The run id separates runs that
 share a router; it is one key chunk of letters, digits, ``-`` and ``_``.

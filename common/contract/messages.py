@@ -1,4 +1,4 @@
-"""Wire messages (docs/ARCHITECTURE.md, "Wire protocol": a contract): frozen dataclasses <-> msgpack maps.
+"""Wire messages (docs/contracts.md, "Wire protocol": a contract): frozen dataclasses <-> msgpack maps.
 
 Every payload is a msgpack map with ``v`` (the protocol version) and ``kind``;
 arrays travel as ``{"shape": [...], "data": <raw little-endian float64 bytes>}``
@@ -72,7 +72,7 @@ def _list(m: dict, key: str, max_len: int = 1 << 20) -> list:
 
 
 def _copies(m: dict) -> int:
-    """``copies``: how many copies of its messages the asker wants (docs/ARCHITECTURE.md, "Recovery");
+    """``copies``: how many copies of its messages the asker wants (docs/recovery.md, "Copies and leases");
     1 when absent."""
     return _int(m, "copies", 1, MAX_COPIES) if "copies" in m else 1
 
@@ -396,7 +396,7 @@ class JoinReply(Message):
 class Ask(Message):
     """A recovery query on the key a message was put on: "send me again your message of step ``t``"
     (negotiation round ``round`` of a coverage; 0 otherwise). The answer is that message, exactly as it
-    was put, or no reply while there is none yet (docs/ARCHITECTURE.md, "Recovery"). ``copies`` (1 to
+    was put, or no reply while there is none yet (docs/recovery.md, "Asks"). ``copies`` (1 to
     ``MAX_COPIES``, 1 if absent): how many copies of the answer and of the sender's next messages on
     that key the asker wants, from the loss it sees."""
 

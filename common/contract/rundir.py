@@ -1,4 +1,4 @@
-"""The run directory (docs/ARCHITECTURE.md, "Run directory"): its file names, and the run's recording names.
+"""The run directory (docs/contracts.md, "Run directory"): its file names, and the run's recording names.
 
 ``--out DIR`` holds ``trace.jsonl`` (:mod:`common.contract.trace`), ``summary.json``
 (:func:`write_json`), ``recording.rrd`` merged from one part per process under

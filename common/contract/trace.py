@@ -1,4 +1,4 @@
-"""``trace.jsonl`` (docs/ARCHITECTURE.md, "Trace": a contract): writing and reading.
+"""``trace.jsonl`` (docs/contracts.md, "Trace": a contract): writing and reading.
 
 One JSON object per line: a ``header``, one ``step`` per step, an ``end``.
 Floats are written with ``repr`` precision (JSON round-trips them exactly), with

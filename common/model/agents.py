@@ -1,7 +1,7 @@
 """The three roles as pure state machines, shared by ``mts sim`` and the processes.
 
 A process is a thin shell around one of these: it decodes messages, calls the
-methods below in the order of docs/ARCHITECTURE.md, "The model", and encodes the results. The
+methods below in the order of docs/ARCHITECTURE.md, "One step", and encodes the results. The
 in-process simulator (:mod:`common.model.sim`) calls the very same methods, which is
 why both paths give byte-identical traces for one seed.
 """

@@ -1,6 +1,6 @@
 """Who needs whom: the reach of a searcher's decision, and the neighbour sets of protocol v2.
 
-Pure (numpy in, numpy out). docs/ARCHITECTURE.md, "Wire protocol", says how the
+Pure (numpy in, numpy out). docs/contracts.md, "Neighbours and windows", says how the
 processes use these sets; :mod:`common.model.sim` uses the very same ones.
 
 **The decision radius.** The lookahead of searcher ``i`` at ``v`` (``eq_lookahead_cost``,

@@ -1,6 +1,6 @@
 """The trace's records as the model makes them: a header, one record per step, an end.
 
-Their fields are the trace contract (docs/ARCHITECTURE.md, "Trace"); they are
+Their fields are the trace contract (docs/contracts.md, "Trace"); they are
 built here, in the model, because :class:`common.model.agents.ServerModel`
 returns a step's outcome as its record, so that ``mts sim`` and the server
 process hand the very same dict to :mod:`common.contract.trace`, which writes

@@ -1,4 +1,4 @@
-"""Random streams (docs/ARCHITECTURE.md, "Determinism": a contract).
+"""Random streams (docs/contracts.md, "Determinism": a contract).
 
 One integer seed; ``SeedSequence(seed).spawn`` in a fixed order: target start,
 target policy, then for every searcher id in sorted order its policy stream and

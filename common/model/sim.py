@@ -1,6 +1,6 @@
 """The in-process simulator: every role's model stepped in one process (the fast path).
 
-Order of a step ``t`` (docs/ARCHITECTURE.md, "The model"): for ``t >= 1`` searchers and target
+Order of a step ``t`` (docs/ARCHITECTURE.md, "One step"): for ``t >= 1`` searchers and target
 move simultaneously (searchers with ``negotiation_rounds`` rounds of intent
 exchange); every searcher senses its coverage; the server fuses, detects and
 predicts. ``t = 0`` senses at the start positions. The run ends at the first

@@ -1,4 +1,4 @@
-"""The zenoh edge (docs/ARCHITECTURE.md, "Topology"): sessions, the node and its typed events, faults, security.
+"""The zenoh edge (docs/decisions.md, "Topology"): sessions, the node and its typed events, faults, security.
 
 - :mod:`~common.net.session`: hermetic session configs, the router and its members.
 - :mod:`~common.net.node`: one process's inbox of typed events, its sends and counters;

@@ -1,4 +1,4 @@
-"""Seeded message faults (docs/ARCHITECTURE.md, "Faults"): the ``--faults FILE`` format and the layer that applies it.
+"""Seeded message faults (docs/faults.md, "The faults file"): the ``--faults FILE`` format and the layer that applies it.
 
 ``[messages.<channel>]`` tables (``drop``, ``delay_ms``, ``jitter_ms``,
 ``duplicate``, ``reorder``) act where a process sends (:class:`MessageFaults`,

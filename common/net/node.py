@@ -1,4 +1,4 @@
-"""One process's view of the run: its inbox of typed events, its sends, its counters (docs/ARCHITECTURE.md, "Net").
+"""One process's view of the run: its inbox of typed events, its sends and counters (docs/ARCHITECTURE.md, "The role shell").
 
 - Zenoh callbacks only put an event on the inbox (:class:`Sample`, :class:`Request`,
   :class:`Liveliness`); the role's main loop drains it with :meth:`Endpoint.next_event`,
@@ -264,7 +264,7 @@ class Endpoint(ABC):
 
     def ask(self, key: str, message: Message, *, topic: str, channel: str | None = None,
             timeout_s: float = 1.0) -> None:
-        """A recovery ask (docs/ARCHITECTURE.md, "Recovery"): query ``key`` for a message again, and go on at
+        """A recovery ask (docs/recovery.md, "Asks"): query ``key`` for a message again, and go on at
         once. The answer comes later, as a recovered :class:`Sample` of ``topic``, and is handled as the
         publication it replaces; no answer means there is none yet. The ask is a message of ``channel`` to
         the fault layer (dropped, delayed, sent twice), as the answer is to the answerer's."""

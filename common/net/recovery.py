@@ -1,4 +1,4 @@
-"""Recovery (docs/ARCHITECTURE.md, "Recovery"): when a role asks again for a message it waits for.
+"""Recovery (docs/recovery.md, "Recovery"): when a role asks again for a message it waits for.
 
 A role waiting for a message of step ``t`` (the server a report, a searcher its belief
 or a neighbour's coverage, the target its belief) asks the sender for it again with an

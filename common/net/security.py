@@ -1,4 +1,4 @@
-"""Secure mode (docs/ARCHITECTURE.md, "Security"): TLS between processes, a certificate per role, zenoh access control.
+"""Secure mode (docs/secure-mode.md, "Secure mode"): TLS between processes, a certificate per role, zenoh access control.
 
 ``mts security init DIR`` writes a credentials folder:
 

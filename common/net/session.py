@@ -1,4 +1,4 @@
-"""Zenoh sessions of the roles (docs/ARCHITECTURE.md, "Topology"): hermetic configs, the router, its members.
+"""Zenoh sessions of the roles (docs/decisions.md, "Topology"): hermetic configs, the router, its members.
 
 - Sessions are hermetic: explicit endpoints, multicast scouting off, a short
   liveliness lease (``LEASE_MS``) so a frozen process is noticed in about a second.

@@ -1,4 +1,4 @@
-"""Command-line arguments the commands and the role processes share (docs/ARCHITECTURE.md, "Command line").
+"""Command-line arguments the commands and the role processes share (docs/contracts.md, "Command line").
 
 ``--config``/``--set``/``--seed`` (every command), the endpoints, ``--secure``,
 ``--stats`` and ``--faults`` of a role, and ``--record``/``--recording-id``.
@@ -57,7 +57,7 @@ def add_endpoint_args(parser, *, server: bool) -> None:
 
 def add_record_args(parser) -> None:
     """``--record DIR`` and ``--recording-id ID``: a role's part of the run's Rerun recording
-    (docs/ARCHITECTURE.md, "Recording")."""
+    (docs/recording.md, "Parts and the merge")."""
     parser.add_argument("--record", metavar="DIR",
                         help="write this process's part of the run's Rerun recording to "
                              "DIR/recording/<role>[-<id>].rrd, flushed every step (`mts replay DIR` merges "

@@ -1,4 +1,4 @@
-"""Per-process checkpoints (docs/ARCHITECTURE.md, "Restarts"): what a killed role needs to resume its run.
+"""Per-process checkpoints (docs/restarts.md, "Checkpoints"): what a killed role needs to resume its run.
 
 A role started with ``--checkpoint FILE`` writes, at the end of every step, one
 JSON object to ``FILE``: written to ``FILE.tmp`` and renamed over ``FILE``

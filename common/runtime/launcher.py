@@ -4,7 +4,7 @@ Roles are started by command (``python -m server ...``), never by fork, so no
 child inherits a zenoh runtime. The launcher reads the server's stdout (its
 endpoint, ``ready``, one status line per step) and applies the ``[[process]]``
 faults of ``--faults`` when the server reports their step: SIGKILL, SIGSTOP /
-SIGCONT, and a restart from the role's checkpoint (docs/ARCHITECTURE.md, "Restarts").
+SIGCONT, and a restart from the role's checkpoint (docs/restarts.md, "Restarts").
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from common.runtime.role import PARENT_ENV
 # Members on the server's host are zenoh peers that link to each other in a full mesh, and every link costs its
 # keep-alives: measured here (2 cores), an idle peer in a mesh of 33 uses 30 ms of CPU a second, a client of the
 # router 3 ms. Above this many members (searchers and the target) the roles are clients (--link client): the
-# router's hop costs less than the mesh (docs/ARCHITECTURE.md, "Topology").
+# router's hop costs less than the mesh (docs/decisions.md, "Topology").
 PEER_MESH_MAX = 8
 
 

@@ -1,4 +1,4 @@
-"""The launcher's line protocol: what the server writes on stdout for ``mts run`` (docs/ARCHITECTURE.md).
+"""The launcher's line protocol: what the server writes on stdout (docs/contracts.md, "The launcher's line protocol").
 
 One line per event, written whole and flushed: ``listening <locator> ...`` once its router
 listens, ``ready`` once every member has joined, ``status <json>`` after each step (only with

@@ -1,4 +1,4 @@
-"""Rerun's web viewer served quietly on 127.0.0.1 (docs/ARCHITECTURE.md, "Recording"): what ``mts replay --web`` runs.
+"""Rerun's web viewer served on 127.0.0.1 (docs/recording.md, "Nothing beyond 127.0.0.1"): what ``mts replay --web`` runs.
 
 Why not ``rerun --web-viewer FILE`` (rerun-sdk 0.41), which ``mts replay --web`` used to become:
 

@@ -1,4 +1,4 @@
-"""Config (docs/ARCHITECTURE.md, "Config": a contract): every refusal via resolve and via the CLI, and the accepted forms."""
+"""Config (docs/contracts.md, "Config": a contract): every refusal via resolve and via the CLI, and the accepted forms."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Determinism (docs/ARCHITECTURE.md, "Determinism": a contract): the RNG stream layout, and same seed ->
+"""Determinism (docs/contracts.md, "Determinism": a contract): the RNG stream layout, and same seed ->
 byte-identical trace steps."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Trace format (docs/ARCHITECTURE.md, "Trace": a contract): header, step and end records, summary.json; and
+"""Trace format (docs/contracts.md, "Trace": a contract): header, step and end records, summary.json; and
 their consistency."""
 
 from __future__ import annotations
