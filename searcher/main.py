@@ -439,7 +439,7 @@ class Searcher:
         them (a new ``last_values`` array; not when inertia kept the searcher
         still or it explored), exactly as ``mts sim`` decides.
         """
-        from common.recording import move_values  # lazy: rerun is loaded only when recording
+        from common.recording.recorder import move_values  # lazy: rerun is loaded only when recording
 
         fresh = self.model.last_values if self.model.last_values is not values_before else None
         self.recorder.searcher_step(t, searcher_id=self.id, position=self.model.position,

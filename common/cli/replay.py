@@ -23,6 +23,7 @@ from pathlib import Path
 
 from common.contract.rundir import PARTS_DIR, RECORDING_FILE
 from common.errors import RunError
+from common.recording.files import merge_recordings, rerun_cli, rerun_env
 
 WEB_PORT = 9090
 # rerun 0.41's native viewer keeps its settings (a RON map of strings) in $XDG_DATA_HOME/rerun/app.ron
@@ -53,9 +54,7 @@ def recording_of(run_dir: str | Path) -> Path:
     if not parts:
         raise RunError(f"no recording in {run_dir} (no {RECORDING_FILE}; was the run made with --no-record?)")
     print(f"merging {len(parts)} recording part(s) into {path}", file=sys.stderr)
-    from common import recording  # lazy: rerun is heavy
-
-    return recording.merge_recordings(parts, path)
+    return merge_recordings(parts, path)
 
 
 def has_display() -> bool:
@@ -123,14 +122,12 @@ def serve_web(path: Path, *, port: int, cli: str, env: dict) -> int:
 
 
 def main(args: argparse.Namespace) -> int:
-    from common import recording  # lazy: rerun is heavy
-
     if args.web:
         _check_port("--port", args.port)
     path = recording_of(args.dir)
-    cli = recording.rerun_cli()
+    cli = rerun_cli()
     if args.web:
-        return serve_web(path, port=args.port, cli=cli, env=recording.rerun_env())
+        return serve_web(path, port=args.port, cli=cli, env=rerun_env())
     if not has_display():
         print(
             f"no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the native viewer cannot open.\n"
@@ -144,7 +141,7 @@ def main(args: argparse.Namespace) -> int:
     quiet_viewer_settings(home)
     # --bind: its SDK server on loopback only; --hide-welcome-screen: no examples manifest from app.rerun.io
     cmd = [cli, "--bind", "127.0.0.1", "--hide-welcome-screen", str(path)]
-    env = {**recording.rerun_env(), "XDG_DATA_HOME": str(home)}
+    env = {**rerun_env(), "XDG_DATA_HOME": str(home)}
     sys.stdout.flush()
     sys.stderr.flush()
     # become the viewer: signals (Ctrl-C, kill) reach it directly and nothing is left behind

@@ -29,6 +29,7 @@ from common.kernels import compiled
 from common.net import security
 from common.net.faults import read_faults_file
 from common.net.node import COUNTERS
+from common.recording.files import merge_recordings
 from common.runtime.args import add_config_args
 from common.runtime.launcher import Launcher
 from common.runtime.tables import target_value
@@ -246,10 +247,8 @@ def merge_parts(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | Non
     """Merge this run's parts into ``out/recording.rrd``: (its path, None) or (None, why not)."""
     if not any(p.stat().st_size > 0 for p in parts):
         return None, f"no process recorded anything ({len(parts)} part file(s) in {out / PARTS_DIR})"
-    from common import recording  # lazy: rerun is heavy, and the launcher needs it only here
-
     try:
-        return recording.merge_recordings(parts, out / RECORDING_FILE, remove_parts=not keep), None
+        return merge_recordings(parts, out / RECORDING_FILE, remove_parts=not keep), None
     except RunError as exc:
         return None, f"{exc}; the parts are in {out / PARTS_DIR} (mts replay {out} merges them)"
 

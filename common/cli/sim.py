@@ -11,6 +11,7 @@ from common.contract.trace import TraceWriter
 from common.model.config import expectation_rule
 from common.model.records import header_record
 from common.model.sim import Simulation
+from common.recording.files import merge_recordings, part_path
 from common.runtime.args import add_config_args, resolve_config
 from common.runtime.tables import target_value
 from common.runtime.warmup import warm_up
@@ -38,18 +39,17 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     value = target_value(config, quiet=quiet)
     warm_up()
     sim = Simulation(config, value)
-    rec = recording = None
+    rec = None
     if record:
-        from common import recording  # lazy: rerun is heavy, and needed only when recording
+        from common.recording.recorder import Recorder  # lazy: rerun is heavy, and needed only when recording
 
-        rec = recording.Recorder(recording.part_path(out, "sim"), recording_id=new_recording_id(),
-                                 role="sim", config=config)
+        rec = Recorder(part_path(out, "sim"), recording_id=new_recording_id(), role="sim", config=config)
     try:
         with TraceWriter(out / "trace.jsonl") as trace:
             trace.write(header_record(config, mode="sim", target_table=value.config_hash,
                                       lookahead_expectation=expectation_rule(config)))
             start = time.perf_counter()
-            for step in _recorded(sim, rec, recording):
+            for step in _recorded(sim, rec):
                 if step["type"] == "end":
                     wall_s = time.perf_counter() - start
                     end = step
@@ -57,7 +57,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     finally:
         if rec is not None:  # also after an error or Ctrl-C: the steps so far are worth a recording
             rec.close()
-            recording.merge_recordings([rec.path], out / RECORDING_FILE, remove_parts=True)
+            merge_recordings([rec.path], out / RECORDING_FILE, remove_parts=True)
     monte_carlo = any(s.used_monte_carlo for s in sim.searchers.values())
     summary = {
         **{k: v for k, v in end.items() if k != "type"},
@@ -70,12 +70,14 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     return summary
 
 
-def _recorded(sim: Simulation, rec, recording):
-    """``sim.records()``, logging each step to ``rec`` (a :class:`common.recording.Recorder`, or None)
-    before it is yielded; ``recording`` is that module."""
+def _recorded(sim: Simulation, rec):
+    """``sim.records()``, logging each step to ``rec`` (a :class:`common.recording.recorder.Recorder`, or None)
+    before it is yielded."""
     if rec is None:
         yield from sim.records()
         return
+    from common.recording.recorder import move_values  # loaded with the recorder
+
     # lookahead values are fresh for a step only if propose() computed a new array in its move
     seen = {sid: s.last_values for sid, s in sim.searchers.items()}
     prev = {sid: s.position for sid, s in sim.searchers.items()}
@@ -84,7 +86,7 @@ def _recorded(sim: Simulation, rec, recording):
             values = {}
             for sid, s in sim.searchers.items():
                 fresh = s.last_values is not None and s.last_values is not seen[sid]
-                values[sid] = recording.move_values(prev[sid], s.last_values, config=sim.config) if fresh else None
+                values[sid] = move_values(prev[sid], s.last_values, config=sim.config) if fresh else None
                 seen[sid], prev[sid] = s.last_values, s.position
             rec.sim_step(step, values=values)
             rec.flush()

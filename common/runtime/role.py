@@ -115,7 +115,7 @@ def preload(kernels: Callable[[], None], *, record: bool) -> threading.Thread:
     def load() -> None:
         kernels()
         if record:
-            import common.recording  # noqa: F401 (imported for its cost, off the main thread: rerun is heavy)
+            import common.recording.recorder  # noqa: F401 (imported for its cost, off the main thread: rerun is heavy)
 
     thread = threading.Thread(target=load, name="preload", daemon=True)  # a role that ends early need not wait for it
     thread.start()
@@ -131,12 +131,13 @@ def open_recorder(args, *, role: str, role_id: int | None, config: dict):
     """
     if not getattr(args, "record", None):
         return None
-    from common import recording  # lazy: rerun is heavy (see above)
+    from common.recording.files import part_path
+    from common.recording.recorder import Recorder  # lazy: rerun is heavy (see above)
 
     rid = args.recording_id or os.environ.get(RECORDING_ID_ENV) or recording_id_for(args.run_id)
     try:
-        path = recording.part_path(args.record, role, role_id)
-        return recording.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config)
+        path = part_path(args.record, role, role_id)
+        return Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config)
     except OSError as exc:  # the folder
         raise RunError(f"cannot write the recording in {args.record}: {exc.strerror or exc}") from None
     except RuntimeError as exc:  # rerun's file sink ("Failed to create file: ...")

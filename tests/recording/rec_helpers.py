@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 from rerun.chunk import RrdReader
 
-from common import recording
 from common.contract.trace import read_trace
+from common.recording import layout
 
 HERE = Path(__file__).parent
 
@@ -98,7 +98,7 @@ def assert_beliefs_decode(levels, belief) -> None:
     """
     levels = np.asarray(levels)
     b = np.asarray(belief, dtype=np.float64).reshape(levels.shape)
-    above = b >= recording.BELIEF_FLOOR
-    np.testing.assert_allclose(recording.dequantise_belief(levels[above]), b[above], atol=0,
-                               rtol=recording.BELIEF_REL_TOL * (1 + 1e-9))
+    above = b >= layout.BELIEF_FLOOR
+    np.testing.assert_allclose(layout.dequantise_belief(levels[above]), b[above], atol=0,
+                               rtol=layout.BELIEF_REL_TOL * (1 + 1e-9))
     assert (levels[~above] == 0).all(), levels[~above]

@@ -11,8 +11,8 @@ import sys
 
 import numpy as np
 
-from common import recording
 from common.contract import rundir
+from common.recording import files, recorder
 
 CONFIG = {"grid": [4, 6], "sensing_radius": 1, "searcher_mobility": 1, "alpha": 0.4, "seed": 3,
           "searchers": [{"id": 0, "pd": 0.8, "pf": 0.1}, {"id": 1, "pd": 0.8, "pf": 0.1}]}
@@ -31,8 +31,8 @@ def main() -> None:
     run_dir, role, role_id, steps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     hang_after = int(sys.argv[6]) if len(sys.argv) > 6 and sys.argv[5] == "--hang-after" else None
     rid = os.environ[rundir.RECORDING_ID_ENV]
-    path = recording.part_path(run_dir, role, None if role != "searcher" else role_id)
-    rec = recording.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=CONFIG)
+    path = files.part_path(run_dir, role, None if role != "searcher" else role_id)
+    rec = recorder.Recorder(path, recording_id=rid, role=role, role_id=role_id, config=CONFIG)
     for t in range(steps):
         if role == "server":
             rec.server_step({"t": t, "prior": belief(t), "posterior": belief(t + 1), "entropy": 10.0 - t,

@@ -11,9 +11,9 @@ from proc_groups import stop_groups
 from rec_helpers import HERE, Recording, assert_beliefs_decode, mts_env
 from role_proc import belief, position
 
-from common import recording
 from common.contract import rundir
 from common.errors import RunError
+from common.recording import files, recorder
 
 RID = "run-parts-test-0001"
 
@@ -60,7 +60,7 @@ def test_parts_share_one_id_and_merge_even_after_sigkill(tmp_path, procs):
     for part in parts:
         assert [(s.application_id, s.recording_id) for s in Recording(part).recordings()] == [("mts", RID)]
 
-    merged = recording.merge_recordings(parts, tmp_path / "recording.rrd")
+    merged = files.merge_recordings(parts, tmp_path / "recording.rrd")
     rec = Recording(merged)
     assert [(s.kind, s.recording_id) for s in rec.recordings()] == [("recording", RID)]
     assert len(rec.reader.blueprints()) == 1  # only the server embeds the layout
@@ -87,20 +87,20 @@ def test_parts_share_one_id_and_merge_even_after_sigkill(tmp_path, procs):
 
 
 def test_part_path_never_overwrites_a_previous_incarnation(tmp_path):
-    first = recording.part_path(tmp_path, "searcher", 2)
+    first = files.part_path(tmp_path, "searcher", 2)
     assert first == tmp_path / "recording" / "searcher-2.rrd"
     first.write_bytes(b"")
-    second = recording.part_path(tmp_path, "searcher", 2)
+    second = files.part_path(tmp_path, "searcher", 2)
     assert second.name == "searcher-2.1.rrd"
-    assert recording.part_path(tmp_path, "server").name == "server.rrd"
+    assert files.part_path(tmp_path, "server").name == "server.rrd"
     with pytest.raises(ValueError):
-        recording.part_path(tmp_path, "intruder")
+        files.part_path(tmp_path, "intruder")
 
 
 def _one_part(tmp_path, name, steps):
     config = {"grid": [3, 3], "sensing_radius": 1, "searcher_mobility": 1, "alpha": 0.4, "seed": 0,
               "searchers": [{"id": 0, "pd": 0.8, "pf": 0.1}]}
-    with recording.Recorder(tmp_path / name, recording_id=RID, role="target", config=config) as rec:
+    with recorder.Recorder(tmp_path / name, recording_id=RID, role="target", config=config) as rec:
         for t in range(steps):
             rec.target_step(t, position=(t % 3, 1))
     return tmp_path / name
@@ -111,22 +111,22 @@ def test_merge_skips_empty_parts_and_can_remove_the_parts(tmp_path):
     part = _one_part(tmp_path / "recording", "target.rrd", 4)
     empty = tmp_path / "recording" / "searcher-0.rrd"
     empty.write_bytes(b"")  # a process killed before it wrote anything
-    out = recording.merge_recordings([part, empty], tmp_path / "recording.rrd", remove_parts=True)
+    out = files.merge_recordings([part, empty], tmp_path / "recording.rrd", remove_parts=True)
     assert sorted(Recording(out).temporal("/world/target", "Points2D:positions")) == [0, 1, 2, 3]
     assert not (tmp_path / "recording").exists()
 
 
 def test_merge_errors_name_the_problem(tmp_path):
     with pytest.raises(RunError, match="not found"):
-        recording.merge_recordings([tmp_path / "nope.rrd"], tmp_path / "out.rrd")
+        files.merge_recordings([tmp_path / "nope.rrd"], tmp_path / "out.rrd")
     empty = tmp_path / "empty.rrd"
     empty.write_bytes(b"")
     with pytest.raises(RunError, match="all empty"):
-        recording.merge_recordings([empty], tmp_path / "out.rrd")
+        files.merge_recordings([empty], tmp_path / "out.rrd")
     garbage = tmp_path / "garbage.rrd"
     garbage.write_bytes(b"this is not a rerun file" * 8)
     with pytest.raises(RunError, match="RRD"):
-        recording.merge_recordings([garbage], tmp_path / "out.rrd")
+        files.merge_recordings([garbage], tmp_path / "out.rrd")
     assert not (tmp_path / "out.rrd").exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left behind
 
@@ -135,10 +135,10 @@ def test_importing_the_recorder_leaves_no_rust_log_and_prints_no_footer_warning(
     env = mts_env()
     env.pop("RUST_LOG", None)
     code = (
-        "import os; from common import recording; assert 'RUST_LOG' not in os.environ\n"
+        "import os; from common.recording import recorder; assert 'RUST_LOG' not in os.environ\n"
         "cfg = {'grid': [3, 3], 'sensing_radius': 1, 'searcher_mobility': 1, 'alpha': 0.4, 'seed': 0,"
         " 'searchers': [{'id': 0, 'pd': 0.8, 'pf': 0.1}]}\n"
-        f"rec = recording.Recorder({str(tmp_path / 'p.rrd')!r}, recording_id='x', role='target', config=cfg)\n"
+        f"rec = recorder.Recorder({str(tmp_path / 'p.rrd')!r}, recording_id='x', role='target', config=cfg)\n"
         "rec.target_step(0, position=(1, 1)); rec.flush(); rec.close()\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)

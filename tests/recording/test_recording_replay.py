@@ -24,9 +24,9 @@ import urllib.request
 import pytest
 from rec_helpers import mts, mts_env
 
-from common import recording
 from common.cli import replay
 from common.errors import RunError
+from common.recording import files
 from common.runtime import webviewer
 
 READY_DEADLINE_S = 60  # a bound on waiting for readiness, not a speed assertion
@@ -438,7 +438,7 @@ def test_with_a_display_it_becomes_the_native_viewer_quietly(greedy_run, monkeyp
     with pytest.raises(Exec) as info:
         replay.main(replay_args(out))
     path, argv, env = info.value.args
-    assert argv == [recording.rerun_cli(), "--bind", "127.0.0.1", "--hide-welcome-screen", str(out / "recording.rrd")]
+    assert argv == [files.rerun_cli(), "--bind", "127.0.0.1", "--hide-welcome-screen", str(out / "recording.rrd")]
     assert path == argv[0]
     # rerun 0.41's environment switch for analytics (any value), which FORCE_RERUN_ANALYTICS would override
     assert env["CI"] == "1" and "FORCE_RERUN_ANALYTICS" not in env and env["TELEMETRY_ENABLED"] == "false"

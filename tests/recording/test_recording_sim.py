@@ -5,8 +5,8 @@ import math
 import numpy as np
 from rec_helpers import Recording, assert_beliefs_decode, config_json, mts
 
-from common import recording
 from common.model.geometry import feasible_moves
+from common.recording import layout
 
 XY_TOL = 1e-6  # positions are stored as float32
 COLLAPSED = 2  # rerun.blueprint.components.PanelState.Collapsed, as stored
@@ -109,23 +109,23 @@ def test_belief_levels_are_a_log_scale_from_1e_4_to_1():
     """round(255 (log10 b + 4) / 4): 0.01 and 0.1 are 64 levels apart (a linear scale had them 23 apart,
     both in the colormap's darkest tenth); beliefs at or below 1e-4 are level 0, 1 is level 255."""
     b = np.array([0.0, 1e-6, 1e-4, 1e-3, 0.01, 0.1, 0.5, 1.0])
-    assert recording.quantise_belief(b).tolist() == [0, 0, 0, 64, 128, 191, 236, 255]
+    assert layout.quantise_belief(b).tolist() == [0, 0, 0, 64, 128, 191, 236, 255]
     grid = np.logspace(-4, 0, 2001)
-    levels = recording.quantise_belief(grid)
+    levels = layout.quantise_belief(grid)
     assert (np.diff(levels.astype(int)) >= 0).all() and levels.dtype == np.uint8
-    np.testing.assert_allclose(recording.dequantise_belief(levels), grid, rtol=recording.BELIEF_REL_TOL * (1 + 1e-9))
-    assert recording.BELIEF_REL_TOL < 0.019
-    assert recording.dequantise_belief(np.arange(256)).tolist() == sorted(recording.dequantise_belief(np.arange(256)))
+    np.testing.assert_allclose(layout.dequantise_belief(levels), grid, rtol=layout.BELIEF_REL_TOL * (1 + 1e-9))
+    assert layout.BELIEF_REL_TOL < 0.019
+    assert layout.dequantise_belief(np.arange(256)).tolist() == sorted(layout.dequantise_belief(np.arange(256)))
 
 
 def test_markers_never_hide_the_target_or_each_other():
     """Co-located searchers are concentric rings (distinct radii, halos apart), the target's disc sits inside
     the smallest, and the draw order puts the target over the rings and the rings over the argmax outline."""
-    radii = sorted(recording.searcher_ring(sid) for sid in range(4))
+    radii = sorted(layout.searcher_ring(sid) for sid in range(4))
     assert len(set(radii)) == 4 and radii[-1] + 0.05 < 0.5
     assert min(b - a for a, b in zip(radii, radii[1:])) >= 2 * 0.03  # the coloured bands do not touch
-    assert radii[0] - 0.05 > recording.TARGET_RADIUS
-    assert recording.DRAW_TARGET > recording.DRAW_SEARCHER > recording.DRAW_ARGMAX > recording.DRAW_TRACK
+    assert radii[0] - 0.05 > layout.TARGET_RADIUS
+    assert layout.DRAW_TARGET > layout.DRAW_SEARCHER > layout.DRAW_ARGMAX > layout.DRAW_TRACK
 
 
 def test_argmax_marks_and_the_detection_event(greedy_run):
@@ -186,7 +186,7 @@ def test_lookahead_values_are_recorded_and_explain_each_move(lookahead_run):
     for sid in [s["id"] for s in config["searchers"]]:  # each searcher's series in its colour of the grid views
         (_, colors), = rec.rows(f"/searchers/{sid}/value", "SeriesLines:colors")
         (_, rings), = rec.rows(f"/world/searchers/{sid}", "Ellipses2D:colors")[:1]
-        assert colors == [packed(recording.searcher_color(sid))] == rings[1:]
+        assert colors == [packed(layout.searcher_color(sid))] == rings[1:]
 
 
 def test_no_record_writes_no_recording(tmp_path):
@@ -224,6 +224,6 @@ def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(gree
     for v in spatial:
         assert set(overrides[v]) == tracks
         for ranges in overrides[v].values():  # the last TRACK_STEPS steps up to the time cursor
-            assert ranges == [{"timeline": "step", "range": {"start": -recording.TRACK_STEPS, "end": 0}}]
+            assert ranges == [{"timeline": "step", "range": {"start": -layout.TRACK_STEPS, "end": 0}}]
     assert any(kind == "TimeSeries" and "+ /metrics/entropy" in queries[v] for v, (kind, _) in views.items())
     assert panels["/time_panel"] == COLLAPSED  # one row of controls, not a third of a 720-pixel window
