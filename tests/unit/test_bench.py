@@ -10,6 +10,8 @@ import json
 import subprocess
 import sys
 
+from common.bench import report, runner
+from common.bench.rows import FLOOR_MODES, FULL_ONLY, ROWS, SHORT_PHASE1, overrides, select_rows, sim_row_of
 from common.cli import bench
 
 KEYS = {"name", "mode", "grid", "searchers", "steps", "ms_per_step", "peak_rss_mb",
@@ -73,9 +75,9 @@ def test_repeat_reports_the_median_run_of_each_row(tmp_path):
 
 def test_median_run_takes_the_lower_middle_and_keeps_single_runs_as_they_are():
     measured = [{"name": "r", "ms_per_step": v, "other": v * 10} for v in (4.0, 1.0, 3.0, 2.0)]
-    row = bench._median_run(measured)
+    row = runner.median_run(measured)
     assert (row["ms_per_step"], row["other"], row["ms_per_step_runs"]) == (2.0, 20.0, [1.0, 2.0, 3.0, 4.0])
-    assert bench._median_run(measured[:1]) == measured[0]
+    assert runner.median_run(measured[:1]) == measured[0]
 
 
 def test_repeat_below_one_is_a_one_line_error():
@@ -96,31 +98,30 @@ SCALE_ROWS = {  # name -> (mode, side, m)
 
 def test_the_rows_at_scale_exist_with_their_modes_and_sim_rows():
     for name, (mode, side, m) in SCALE_ROWS.items():
-        row_mode, row_side, row_m, steps, _, extra = bench.ROWS[name]
+        row_mode, row_side, row_m, steps, _, extra = ROWS[name]
         assert (row_mode, row_side, row_m) == (mode, side, m), name
         assert steps >= 1, name
         if side > 10:
-            assert set(bench.SHORT_PHASE1) <= set(extra), name  # only the step cost is measured there
-    for name, (mode, *_) in bench.ROWS.items():
-        if mode in ("run", *bench.FLOOR_MODES):  # every run and floor row has its sim row for its ratio
-            sim = bench.sim_row_of(name)
-            assert bench.ROWS[sim][0] == "sim" and bench.ROWS[sim][1:3] == bench.ROWS[name][1:3], name
+            assert set(SHORT_PHASE1) <= set(extra), name  # only the step cost is measured there
+    for name, (mode, *_) in ROWS.items():
+        if mode in ("run", *FLOOR_MODES):  # every run and floor row has its sim row for its ratio
+            sim = sim_row_of(name)
+            assert ROWS[sim][0] == "sim" and ROWS[sim][1:3] == ROWS[name][1:3], name
         if mode == "checked":  # ... and a checked floor its floor row
-            assert bench.ROWS[bench.sim_row_of(name, "floor")][0] == "floor", name
-    assert bench.sim_row_of("floor-128x128-m32") == "sim-128x128-m32"
-    assert bench.sim_row_of("checked-10x10-m3", "floor") == "floor-10x10-m3"
+            assert ROWS[sim_row_of(name, "floor")][0] == "floor", name
+    assert sim_row_of("floor-128x128-m32") == "sim-128x128-m32"
+    assert sim_row_of("checked-10x10-m3", "floor") == "floor-10x10-m3"
 
 
 def test_quick_mode_skips_the_256_rows_with_a_note(monkeypatch):
-    monkeypatch.setattr(bench, "run_available", lambda: (True, ""))
-    names, notes = bench.select_rows([], quick=True)
-    assert not set(bench.FULL_ONLY) & set(names)
-    assert set(names) == set(bench.ROWS) - set(bench.FULL_ONLY)
-    assert len(notes) == 1 and all(name in notes[0] for name in bench.FULL_ONLY) and "--quick" in notes[0]
-    names, notes = bench.select_rows(["sim-256x256-m64", "sim-10x10-m3"], quick=True)
+    names, notes = select_rows([], quick=True, run=(True, ""))
+    assert not set(FULL_ONLY) & set(names)
+    assert set(names) == set(ROWS) - set(FULL_ONLY)
+    assert len(notes) == 1 and all(name in notes[0] for name in FULL_ONLY) and "--quick" in notes[0]
+    names, notes = select_rows(["sim-256x256-m64", "sim-10x10-m3"], quick=True, run=(True, ""))
     assert names == ["sim-10x10-m3"] and "sim-256x256-m64" in notes[0]
-    names, notes = bench.select_rows([], quick=False)
-    assert names == list(bench.ROWS) and notes == []
+    names, notes = select_rows([], quick=False, run=(True, ""))
+    assert names == list(ROWS) and notes == []
 
 
 def _fabricated_rows() -> list[dict]:
@@ -144,8 +145,8 @@ def _fabricated_rows() -> list[dict]:
 def test_the_table_shows_messages_taken_in_per_searcher_and_the_start_up():
     rows = _fabricated_rows()
     by_name = {r["name"]: r for r in rows}
-    bench.ratio_notes(by_name)
-    table = bench._table(rows).splitlines()
+    report.ratio_notes(by_name)
+    table = report.table(rows).splitlines()
     head = table[0].split("  ")
     for column in ("recv/searcher", "kB/searcher", "start s", "x sim", "RSS MB"):
         assert column in [h.strip() for h in head if h.strip()], column
@@ -158,7 +159,7 @@ def test_the_table_shows_messages_taken_in_per_searcher_and_the_start_up():
 def test_every_run_and_floor_row_gets_its_ratio_over_its_sim_row():
     rows = _fabricated_rows()
     by_name = {r["name"]: r for r in rows}
-    notes = bench.ratio_notes(by_name)
+    notes = report.ratio_notes(by_name)
     assert by_name["run-32x32-m8"]["overhead_vs_sim"] == 20.0 / 8.8
     assert by_name["floor-128x128-m32"]["overhead_vs_sim"] == 80.0 / 52.6
     assert by_name["run-128x128-m32"]["overhead_vs_floor"] == 110.0 / 80.0
@@ -167,19 +168,19 @@ def test_every_run_and_floor_row_gets_its_ratio_over_its_sim_row():
     assert len(notes) == 6 and any("256x256 m=64" in n for n in notes)
     # the checked floor: its ratio over the floor (what validation costs), and the run's over it
     by_name["checked-10x10-m3"] = {**by_name["floor-10x10-m3"], "name": "checked-10x10-m3", "ms_per_step": 4.6}
-    notes = bench.ratio_notes(by_name)
+    notes = report.ratio_notes(by_name)
     assert by_name["checked-10x10-m3"]["overhead_vs_floor"] == 4.6 / 4.3
     assert by_name["run-10x10-m3"]["overhead_vs_checked"] == 5.5 / 4.6
     assert any(n.startswith("checked floor / mts sim (10x10 m=3)") and "validation costs 0.30 ms" in n for n in notes)
     assert "overhead_vs_checked" not in by_name["run-128x128-m32"]
     del by_name["sim-32x32-m8"]
     by_name["run-32x32-m8"].pop("overhead_vs_sim")
-    bench.ratio_notes(by_name)
+    report.ratio_notes(by_name)
     assert "overhead_vs_sim" not in by_name["run-32x32-m8"]  # no sim row, no ratio
 
 
 def test_the_figure_is_a_png(tmp_path):
-    from common.cli.bench_plot import plot
+    from common.bench.plot import plot
 
     out = plot(_fabricated_rows(), tmp_path / "figures" / "bench.png")
     data = out.read_bytes()
@@ -191,10 +192,10 @@ def test_the_figure_is_a_png(tmp_path):
 
 
 def _floor_plan_128():
-    from common.cli.bench_floor import Plan
+    from common.bench.floor import Plan
     from common.contract import configfile
 
-    return Plan(configfile.load(None, overrides=bench._overrides("floor-128x128-m32", 30)))
+    return Plan(configfile.load(None, overrides=overrides("floor-128x128-m32", 30)))
 
 
 def test_the_floor_sends_what_the_server_sends_at_128x128_m32():
@@ -283,7 +284,7 @@ def test_a_failed_row_is_a_note_and_the_others_are_still_reported(tmp_path, monk
             raise RunError(f"bench row {name} failed (exit 2): no target joined")
         return fabricated[name]
 
-    monkeypatch.setattr(bench, "_child", child)
+    monkeypatch.setattr(runner, "_child", child)
     monkeypatch.setattr(bench, "run_available", lambda: (True, ""))
     out = tmp_path / "bench.json"
     args = argparse.Namespace(quick=False, json=str(out), png=None, steps=3, repeat=1,
@@ -303,13 +304,13 @@ def test_the_checked_floor_reads_each_message_as_the_roles_do():
     for its valid messages, a :class:`DecodeError` for one a role would refuse (the floor reads ``t`` only)."""
     import pytest
 
-    from common.cli.bench_floor import Plan, reader_of
+    from common.bench.floor import Plan, reader_of
     from common.contract import configfile
     from common.contract.keys import Keys
     from common.contract.messages import Coverage, Report, SenseQuery, SenseReply, Truth
     from common.errors import DecodeError
 
-    plan = Plan(configfile.load(None, overrides=bench._overrides("checked-10x10-m3", 5)))
+    plan = Plan(configfile.load(None, overrides=overrides("checked-10x10-m3", 5)))
     keys = Keys("floor")
     floor, checked = reader_of(plan, keys, checked=False), reader_of(plan, keys, checked=True)
     j, k = plan.ids[0], plan.send_to(plan.ids[0], 3)[0]

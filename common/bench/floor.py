@@ -402,7 +402,7 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
 def measure(*, config: dict, steps: int, work: dict, checked: bool = False) -> dict:
     """Run the floor (``checked``: the checked floor, :class:`CheckedReader`) for ``steps`` steps with the sim row's
     ``work`` times; its bench row fields."""
-    base_argv = [sys.executable, "-m", "common.cli.bench_floor", "--steps", str(steps),
+    base_argv = [sys.executable, "-m", "common.bench.floor", "--steps", str(steps),
                  "--work", json.dumps(work), "--config", json.dumps(config), *(["--checked"] if checked else [])]
     procs: list[tuple[str, subprocess.Popen]] = []
     launched_at = time.time()
@@ -464,7 +464,7 @@ def measure(*, config: dict, steps: int, work: dict, checked: bool = False) -> d
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m common.cli.bench_floor", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m common.bench.floor", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--role", required=True, choices=("server", "searcher", "target"))
     parser.add_argument("--id", type=int, default=0)

@@ -9,7 +9,7 @@ Two panels against the number of searchers ``m`` (one point per grid and team of
   ``send_to`` at the start positions).
 
 Uses :class:`matplotlib.figure.Figure` on an Agg canvas directly (no pyplot global state), as
-:mod:`common.campaign.figures` does; :mod:`common.cli.bench` imports it only to draw.
+:mod:`common.campaign.figures` does; :mod:`common.bench.report` imports it only to draw.
 """
 
 from __future__ import annotations
