@@ -21,9 +21,9 @@ LAYERS = (
     ("common.contract",),
     ("common.net", "common.recording"),
     ("common.runtime",),
-    ("server", "searcher", "target"),
-    ("common.campaign",),
+    ("common.campaign", "common.bench"),
     ("common.cli",),
+    ("server", "searcher", "target"),  # the roles, on top: nothing in common imports them
 )
 PACKAGES = ("common", "server", "searcher", "target")
 GONE = ("common.transport", "common.launcher", "common.commands", "common.commands._shared", "common.policies",
