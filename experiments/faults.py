@@ -31,7 +31,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from common.campaign.analysis import group_stats
+from common.campaign.statistics import group_stats
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
 from common.errors import MtsError

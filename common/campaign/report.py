@@ -1,6 +1,6 @@
 """The campaign's figures and ``report.md`` from a campaign folder (an edge module: reads and writes files).
 
-The numbers come from :mod:`common.campaign.analysis`; every claim of the paper's
+The numbers come from :mod:`common.campaign.statistics` and :mod:`common.campaign.claims`; every claim of the paper's
 section Numerical Simulations is stated beside ours with the criterion used.
 """
 
@@ -12,16 +12,10 @@ from pathlib import Path
 
 from common import __version__
 from common.campaign import sensitivity
-from common.campaign.analysis import (
-    e1_population,
-    entropy_shape,
-    evaluate_claims,
-    group_stats,
-    reading_rows,
-    theorem_check,
-)
+from common.campaign.claims import e1_population, evaluate_claims
 from common.campaign.markdown import fmt as _fmt
 from common.campaign.markdown import table as _table
+from common.campaign.statistics import entropy_shape, group_stats, reading_rows, theorem_check
 from common.contract.trace import read_trace
 
 SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",

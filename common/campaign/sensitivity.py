@@ -1,6 +1,6 @@
 """E5, the sensitivity study: its figures and its part of ``report.md`` (an edge module: it writes PNG files).
 
-The numbers are :func:`common.campaign.analysis.e5_summary`'s; what E5 is and why is in docs/experiments.md, "E5".
+The numbers are :func:`common.campaign.claims.e5_summary`'s; what E5 is and why is in docs/experiments.md, "E5".
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.campaign.analysis import E2_SEARCHERS, E2_TARGETS, e5_summary
+from common.campaign.claims import E2_SEARCHERS, E2_TARGETS, e5_summary
 from common.campaign.markdown import table as _table
 
 RULES = ("max_cell", "total", "non_peak")

@@ -1,18 +1,14 @@
-"""The campaign's statistics (common.campaign.analysis) on hand-made runs."""
+"""The campaign's statistics and claims (common.campaign.statistics, common.campaign.claims) on hand-made runs."""
 
 from __future__ import annotations
 
 import pytest
 
-from common.campaign.analysis import (
-    E2_SEARCHERS,
-    E2_TARGETS,
+from common.campaign.claims import E2_SEARCHERS, E2_TARGETS, e1_population, e5_summary, evaluate_claims
+from common.campaign.statistics import (
     censored_quantile,
     curve_band,
-    e1_population,
-    e5_summary,
     entropy_shape,
-    evaluate_claims,
     group_stats,
     one_fusion_test,
     theorem_check,
