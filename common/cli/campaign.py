@@ -11,7 +11,8 @@ import os
 import sys
 from pathlib import Path
 
-from common.campaign.runner import EXPERIMENT_IDS, PAPER_IDS, default_experiments_dir, run_campaign
+from common.campaign.experiment import EXPERIMENT_IDS, PAPER_IDS, default_experiments_dir
+from common.campaign.runner import run_campaign
 from common.contract import configfile
 from common.errors import ConfigError, RunError
 from common.runtime.args import add_config_args

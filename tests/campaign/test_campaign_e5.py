@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from common.campaign.runner import load_experiment, run_campaign
+from common.campaign.experiment import load_experiment
+from common.campaign.runner import run_campaign
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,9 @@ import sys
 
 import pytest
 
-from common.campaign.runner import CSV_COLUMNS, load_experiment, run_campaign, run_seed
+from common.campaign.experiment import load_experiment, run_seed
+from common.campaign.runner import run_campaign
+from common.campaign.store import CSV_COLUMNS
 from common.model.target_learning import training_hash
 
 REQUIRED = ("experiment", "scenario", "searcher_policy", "target_policy", "pd", "pf", "m", "seed",

@@ -9,7 +9,8 @@ import sys
 
 import pytest
 
-from common.campaign.runner import load_experiment, run_campaign
+from common.campaign.experiment import load_experiment
+from common.campaign.runner import run_campaign
 from common.contract import configfile
 from common.errors import ConfigError
 from common.model.sim import Simulation

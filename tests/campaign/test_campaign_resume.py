@@ -65,7 +65,7 @@ def test_a_folder_of_another_config_is_refused(tmp_path, cache_dir, tiny, png):
 
 
 def test_two_campaigns_cannot_write_one_folder_at_once(tmp_path, cache_dir, tiny, png):
-    from common.campaign.runner import Store
+    from common.campaign.store import Store
 
     holder = Store(tmp_path / "c")
     try:

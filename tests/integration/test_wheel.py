@@ -82,7 +82,7 @@ def test_mts_sim_runs_from_the_wheel(installed):
 
 def test_mts_sim_takes_the_installed_campaign_file_of_one_scenario(installed):
     python, *_ = installed
-    where = _run(installed, "python", "-c", "from common.campaign.runner import default_experiments_dir as d; "
+    where = _run(installed, "python", "-c", "from common.campaign.experiment import default_experiments_dir as d; "
                                             "print(d())")
     e1, e2 = (Path(where.stdout.strip()) / f"E{k}.toml" for k in (1, 2))
     proc = _run(installed, "mts", "sim", "--config", str(e1), "--out", str(installed[3] / "e1"), "--no-record",

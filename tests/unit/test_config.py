@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from common.campaign.runner import default_experiments_dir
+from common.campaign.experiment import default_experiments_dir
 from common.contract.configfile import load
 from common.errors import ConfigError
 from common.model.config import DEFAULTS, resolve
