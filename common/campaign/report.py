@@ -102,13 +102,10 @@ def _select(rows: dict, experiment: str, scenario: str, runs: int) -> list[dict]
 
 def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
     """Figures under ``figures/`` and ``report.md`` for every experiment recorded in ``configs.json``."""
-    from common.campaign import figures
-
     configs = store.load_configs()
     rows = store.rows()
     curves = store.curves()
     fig_dir = store.out / "figures"
-    pngs: list[Path] = []
     stats: dict[str, dict[str, dict]] = {}
     selected: dict[str, dict[str, list[dict]]] = {}
     for exp_id, exp in configs["experiments"].items():
@@ -118,47 +115,92 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
             selected[exp_id][name] = chosen
             if chosen:
                 stats[exp_id][name] = group_stats(chosen)
-
-    e1 = None
-    notes: list[str] = []
+    e1, pngs, notes = None, [], []
     if "E1" in configs["experiments"] and selected["E1"].get("single"):
-        exp = configs["experiments"]["E1"]
-        cfg = exp["scenarios"]["single"]["config"]
-        trace = store.trace_dir("E1", "single", 0) / "trace.jsonl"
-        curve = curves.get(("E1", "single", 0))
-        row = selected["E1"]["single"][0]
-        if curve:
-            hits = [c == "1" for c in curve["hit"]]
-            e1 = {**entropy_shape(curve["entropy"], hits), "detected_at": row["detected_at"],
-                  "correct": row["correct"], "steps": row["steps"], "seed": row["seed"]}
-            pngs.append(figures.e1_entropy(
-                fig_dir / "E1_entropy.png", entropy=curve["entropy"], max_cell_entropy=curve["max_cell_entropy"],
-                hits=hits, alpha=cfg["alpha"], detected_at=row["detected_at"], title=f"E1 (seed {row['seed']})"))
-        if trace.exists():
-            _, steps, _ = read_trace(trace)
-            last = len(steps) - 1
-            chosen = sorted({t for t in exp["heatmap_steps"] if t < last} | {last})
-            if len(chosen) < len(exp["heatmap_steps"]) + 1:  # a short run: evenly spaced steps instead
-                n = min(len(exp["heatmap_steps"]) + 1, last + 1)
-                chosen = sorted({round(last * k / max(1, n - 1)) for k in range(n)})
-            pngs.append(figures.e1_heatmaps(fig_dir / "E1_heatmaps.png", steps=steps, chosen=chosen,
-                                            sensing_radius=cfg["sensing_radius"], title="E1"))
-            if e1:
-                e1["heatmap_steps"] = chosen
-        else:
-            notes.append(f"E1's trace {trace} is missing: no heatmap figure.")
+        e1, pngs, notes = _e1_figures(store, configs["experiments"]["E1"], selected["E1"]["single"], curves,
+                                      fig_dir=fig_dir)
+    pngs += _box_and_band_figures(configs, stats, selected, curves, fig_dir=fig_dir)
+    if e1:  # E1's claims, over all its runs (seeds)
+        alpha = configs["experiments"]["E1"]["scenarios"]["single"]["config"]["alpha"]
+        e1["population"] = e1_population(_e1_runs(selected["E1"]["single"], curves), alpha=alpha)
+    claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
+    e5_lines: list[str] = []
+    if "E5" in configs["experiments"] and any(selected["E5"].values()):
+        e5_lines, e5_pngs = sensitivity.section(configs["experiments"]["E5"], selected["E5"], curves, fig_dir=fig_dir,
+                                                reasons=REASONS)
+        pngs += e5_pngs
+    text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
+                  out=store.out, wall_s=wall_s, notes=notes, curves=curves, sections=e5_lines)
+    path = store.out / "report.md"
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path, pngs
 
-    def groups_of(exp_id, order, label, color=None):
-        exp = configs["experiments"][exp_id]
-        out = []
-        for pos, name in order:
-            if name in stats[exp_id]:
-                chosen = selected[exp_id][name]
-                g = {"label": label(name, exp["scenarios"][name]["label"]), "runs": len(chosen), "position": pos,
-                     "steps": [r["detected_at"] for r in chosen if r["detected_at"] is not None]}
-                out.append(g)
-        return out
 
+def _e1_figures(store, exp: dict, chosen: list[dict], curves: dict, *,
+                fig_dir: Path) -> tuple[dict | None, list[Path], list[str]]:
+    """E1's run 0: its entropy shape (``e1``, None without its curve), its entropy and heatmap figures, and the
+    notes on what is missing."""
+    from common.campaign import figures
+
+    e1, pngs, notes = None, [], []
+    cfg = exp["scenarios"]["single"]["config"]
+    trace = store.trace_dir("E1", "single", 0) / "trace.jsonl"
+    curve = curves.get(("E1", "single", 0))
+    row = chosen[0]
+    if curve:
+        hits = [c == "1" for c in curve["hit"]]
+        e1 = {**entropy_shape(curve["entropy"], hits), "detected_at": row["detected_at"],
+              "correct": row["correct"], "steps": row["steps"], "seed": row["seed"]}
+        pngs.append(figures.e1_entropy(
+            fig_dir / "E1_entropy.png", entropy=curve["entropy"], max_cell_entropy=curve["max_cell_entropy"],
+            hits=hits, alpha=cfg["alpha"], detected_at=row["detected_at"], title=f"E1 (seed {row['seed']})"))
+    if trace.exists():
+        _, steps, _ = read_trace(trace)
+        last = len(steps) - 1
+        shown = sorted({t for t in exp["heatmap_steps"] if t < last} | {last})
+        if len(shown) < len(exp["heatmap_steps"]) + 1:  # a short run: evenly spaced steps instead
+            n = min(len(exp["heatmap_steps"]) + 1, last + 1)
+            shown = sorted({round(last * k / max(1, n - 1)) for k in range(n)})
+        pngs.append(figures.e1_heatmaps(fig_dir / "E1_heatmaps.png", steps=steps, chosen=shown,
+                                        sensing_radius=cfg["sensing_radius"], title="E1"))
+        if e1:
+            e1["heatmap_steps"] = shown
+    else:
+        notes.append(f"E1's trace {trace} is missing: no heatmap figure.")
+    return e1, pngs, notes
+
+
+def _e1_runs(chosen: list[dict], curves: dict) -> list[dict]:
+    """E1's runs that have a curve line, as :func:`common.campaign.claims.e1_population` takes them."""
+    runs = []
+    for r in chosen:
+        c = curves.get(("E1", "single", r["run"]))
+        if c:
+            runs.append({"shape": entropy_shape(c["entropy"], [x == "1" for x in c["hit"]]),
+                         "detected_at": r["detected_at"], "correct": r["correct"], "entropy": c["entropy"]})
+    return runs
+
+
+def _groups(configs: dict, stats: dict, selected: dict, exp_id: str, order, label) -> list[dict]:
+    """The box plot groups of ``exp_id``: per ``(position, scenario)`` of ``order`` that has runs, its label
+    (``label(name, scenario label)``), runs and detection steps."""
+    exp = configs["experiments"][exp_id]
+    out = []
+    for pos, name in order:
+        if name in stats[exp_id]:
+            chosen = selected[exp_id][name]
+            out.append({"label": label(name, exp["scenarios"][name]["label"]), "runs": len(chosen), "position": pos,
+                        "steps": [r["detected_at"] for r in chosen if r["detected_at"] is not None]})
+    return out
+
+
+def _box_and_band_figures(configs: dict, stats: dict, selected: dict, curves: dict, *, fig_dir: Path) -> list[Path]:
+    """E2's box plots (grouped by target policy), and E3's and E4's box plots and entropy bands."""
+    from common.campaign import figures
+
+    pngs = []
     if "E2" in stats and stats["E2"]:
         limit = configs["experiments"]["E2"]["scenarios"]["lookahead-learned"]["config"]["max_steps"] \
             if "lookahead-learned" in configs["experiments"]["E2"]["scenarios"] else 400
@@ -169,7 +211,7 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
                 if f"{s}-{t}" in stats["E2"]:
                     order.append((j * 4 + i + 1, f"{s}-{t}"))
                     colors.append(figures.COLORS[i])
-        groups = groups_of("E2", order, lambda n, lab: SHORT[n.split("-")[0]])
+        groups = _groups(configs, stats, selected, "E2", order, lambda n, lab: SHORT[n.split("-")[0]])
         if any(g["steps"] for g in groups):  # else _per_experiment says that every run was censored
             pngs.append(figures.boxplot(
                 fig_dir / "E2_boxplot.png", groups=groups, colors=colors, limit=limit,
@@ -184,7 +226,7 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         exp = configs["experiments"][exp_id]
         names = [n for n in exp["scenarios"] if n in stats[exp_id]]
         limit = max(exp["scenarios"][n]["config"]["max_steps"] for n in names)
-        groups = groups_of(exp_id, list(enumerate(names, 1)), lambda n, lab: lab)
+        groups = _groups(configs, stats, selected, exp_id, list(enumerate(names, 1)), lambda n, lab: lab)
         if any(g["steps"] for g in groups):  # else _per_experiment says that every run was censored
             pngs.append(figures.boxplot(fig_dir / f"{exp_id}_boxplot.png", groups=groups, limit=limit,
                                         colors=[figures.COLORS[k] for k in range(len(groups))],
@@ -194,29 +236,7 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
                               if (exp_id, n, r["run"]) in curves]} for n in names]
         pngs.append(figures.entropy_bands(fig_dir / f"{exp_id}_entropy.png", series=series, limit=limit,
                                           title=f"{exp_id}: total posterior entropy by {what}"))
-
-    if e1:  # E1's claims, over all its runs (seeds)
-        runs = []
-        for r in selected["E1"]["single"]:
-            c = curves.get(("E1", "single", r["run"]))
-            if c:
-                runs.append({"shape": entropy_shape(c["entropy"], [x == "1" for x in c["hit"]]),
-                             "detected_at": r["detected_at"], "correct": r["correct"], "entropy": c["entropy"]})
-        alpha = configs["experiments"]["E1"]["scenarios"]["single"]["config"]["alpha"]
-        e1["population"] = e1_population(runs, alpha=alpha)
-    claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
-    e5_lines: list[str] = []
-    if "E5" in configs["experiments"] and any(selected["E5"].values()):
-        e5_lines, e5_pngs = sensitivity.section(configs["experiments"]["E5"], selected["E5"], curves, fig_dir=fig_dir,
-                                                reasons=REASONS)
-        pngs += e5_pngs
-    text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
-                  out=store.out, wall_s=wall_s, notes=notes, curves=curves, sections=e5_lines)
-    path = store.out / "report.md"
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-    return path, pngs
+    return pngs
 
 
 def _seconds(value: float) -> str:
@@ -253,6 +273,20 @@ def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
 
 def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: float, notes: list[str],
            curves: dict, sections: list[str] = ()) -> str:
+    L = _header(configs=configs, selected=selected, out=out, wall_s=wall_s)
+    L += _parameters(configs)
+    L += _per_experiment(configs, stats, e1, pngs, out)
+    L += list(sections)
+    L += _detection_table(configs, stats)
+    L += _readings_section(configs, selected, curves)
+    L += _theorem_table(configs, stats, selected)
+    L += _claims_lines(claims, notes)
+    L.append("")
+    return "\n".join(L)
+
+
+def _header(*, configs, selected, out: Path, wall_s: float) -> list[str]:
+    """The report's title, what it covers and how its numbers are made."""
     total = sum(len(v) for exp in selected.values() for v in exp.values())
     # a run two scenarios share (the same config and seed) was simulated once: its time counts once
     simulated = {(r["experiment"], r["seed"], r["wall_s"], r["cpu_s"]): r
@@ -300,10 +334,12 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
           "most `lookahead.max_outcomes`). The target's strategy family is the fixed 21 of `common/model/strategies.py` "
           "(uniform walk; lazy walks staying with probability 0, .25, .5, .75; drifts toward the 8 directions at "
           "strengths .4 and .8); the Phase 1 table of each scenario is named by its config hash below.", ""]
-    L += _parameters(configs)
-    L += _per_experiment(configs, stats, e1, pngs, out)
-    L += list(sections)
-    L += ["## Detection statistics", "",
+    return L
+
+
+def _detection_table(configs, stats) -> list[str]:
+    """Per table cell: runs, detection rate, quartiles among detected, censored median, false detections."""
+    L = ["## Detection statistics", "",
           "Per cell of each table (experiment / scenario).", ""]
     rows = []
     for exp_id, exp in configs["experiments"].items():
@@ -321,8 +357,12 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
             ])
     L += _table(["exp", "scenario", "runs", "detected (rate)", "median step (detected)", "Q1 – Q3 (detected)",
                  "censored median", "false detections (rate of detected)", "mean CPU s / run"], rows)
-    L += _readings_section(configs, selected, curves)
-    L += ["", "## Theorem homogeneous", "",
+    return L
+
+
+def _theorem_table(configs, stats, selected) -> list[str]:
+    """Theorem homogeneous per homogeneous team's table cell, with the empirical rho."""
+    L = ["", "## Theorem homogeneous", "",
           "`eq_supermartingale`: lower = (1-d) p_f^l / (d p_d^l + (1-d) p_f^l) <= rho/C <= upper = "
           "rho d (1-p_f)^l / (d (1-p_d)^l + (1-d) (1-p_f)^l), with h(d) = alpha; and alpha >= h(rho/C). "
           "Sufficient, not necessary: a configuration that fails it may still detect.", ""]
@@ -342,7 +382,12 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
                           th["detectable"], f"{s['detection_rate']:.0%}"])
     L += _table(["exp", "scenario", "rho", "mean C", "mean lambda", "C, lambda used", "delta", "lower", "rho/C",
                  "upper", "holds", "alpha >= h(rho/C)", "theorem says detectable", "detected here"], trows)
-    L += ["", "## The paper's claims beside ours", "",
+    return L
+
+
+def _claims_lines(claims: list[dict], notes: list[str]) -> list[str]:
+    """The claims table, the reasons where we differ, what was not run and the notes."""
+    L = ["", "## The paper's claims beside ours", "",
           "Each claim of the paper's section Numerical Simulations, the criterion we apply to it, our numbers, "
           "and the verdict. Nothing was tuned toward the paper.", ""]
     L += _table(["claim", "paper", "criterion", "ours", "verdict"],
@@ -358,8 +403,7 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
         L += ["", f"Not run in this folder: {', '.join(not_run)}."]
     if notes:
         L += ["", *[f"- {n}" for n in notes]]
-    L.append("")
-    return "\n".join(L)
+    return L
 
 
 def _parameters(configs) -> list[str]:
