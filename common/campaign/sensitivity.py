@@ -40,11 +40,8 @@ def _barred(summary: dict, prediction: str, rule: str, alpha: float) -> bool:
 
 def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, reasons: dict) -> tuple[list[str], list[Path]]:
     """E5's report lines and figures from ``configs.json``'s entry for it, its runs and the curve lines."""
-    from common.campaign import figures  # matplotlib is the campaign extra's: imported only to draw, as report's
-
     summary = e5_summary(experiment["scenarios"], selected, curves, readings=experiment["readings"],
                          reasons=reasons)
-    alphas = summary["alphas"]
     pngs: list[Path] = []
     L = ["## E5: sensitivity (beyond the paper)", "", experiment["claim"], "",
          "Every run went on after its own detection and was scored for each reading (detection rule, alpha) at "
@@ -52,52 +49,78 @@ def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, re
          "cell; the wrong-cell rate is over its detections.", ""]
     predictions = [p for p in ("learned", "uniform", "lazy0.75") if p in summary["pairs"]] + \
         [p for p in summary["pairs"] if p not in ("learned", "uniform", "lazy0.75")]
-    pairs = [f"{s}-{t}" for t in E2_TARGETS for s in E2_SEARCHERS]
     if predictions:
-        ylabels, groups = [], []
-        for k, pred in enumerate(predictions):
-            ylabels += [f"{pred}: {SHORT[p.split('-')[0]]} / {SHORT[p.split('-')[1]]}" for p in pairs]
-            if k < len(predictions) - 1:
-                groups.append(len(ylabels) - 1)
-        for name, key, what in (("E5_detection_rate.png", "detection_rate", "detection rate"),
-                                ("E5_wrong_cell_rate.png", "false_detection_rate", "wrong-cell rate (of detections)")):
-            panels = []
-            for rule in RULES:
-                values, marks = [], []
-                for pred in predictions:
-                    for pair in pairs:
-                        row, mrow = [], []
-                        for alpha in alphas:
-                            row.append(_rate(summary["pairs"][pred].get((rule, alpha), {}).get(pair), key))
-                            mrow.append(_barred(summary, pred, rule, alpha))
-                        values.append(row)
-                        marks.append(mrow)
-                panels.append({"title": f"rule {rule}", "values": values, "marks": marks, "groups": groups,
-                               "xticks": [f"{a:g}" for a in alphas], "yticks": ylabels})
-            pngs.append(figures.rate_heatmaps(
-                fig_dir / name, panels=panels, xlabel="alpha", ylabel="prediction: searcher / target",
-                colorbar=what,
-                title=f"E5: {what} of E2's pairs (5x5, m = 3, p_d 0.8, p_f 0.3, 400 steps)\n"
-                      "hatched: the one-fusion test says it cannot detect"))
+        pngs += _pair_figures(summary, predictions, fig_dir=fig_dir)
     if summary["team"]:
-        ms = sorted({m for m, _ in summary["team"]})
-        pfs = sorted({pf for _, pf in summary["team"]})
-        team_alpha = min(alphas)
+        pngs.append(_team_figure(summary, fig_dir=fig_dir))
+    L += _verdict_lines(summary, predictions, pngs)
+    L += _analytic_lines(summary)
+    if summary["team"]:
+        L += _team_lines(summary, selected, pngs)
+    return L, pngs
+
+
+def _pair_figures(summary: dict, predictions: list[str], *, fig_dir: Path) -> list[Path]:
+    """The detection and wrong-cell rates of E2's pairs per prediction, rule and alpha (hatched where barred)."""
+    from common.campaign import figures  # matplotlib is the campaign extra's: imported only to draw, as report's
+
+    alphas = summary["alphas"]
+    pngs = []
+    pairs = [f"{s}-{t}" for t in E2_TARGETS for s in E2_SEARCHERS]
+    ylabels, groups = [], []
+    for k, pred in enumerate(predictions):
+        ylabels += [f"{pred}: {SHORT[p.split('-')[0]]} / {SHORT[p.split('-')[1]]}" for p in pairs]
+        if k < len(predictions) - 1:
+            groups.append(len(ylabels) - 1)
+    for name, key, what in (("E5_detection_rate.png", "detection_rate", "detection rate"),
+                            ("E5_wrong_cell_rate.png", "false_detection_rate", "wrong-cell rate (of detections)")):
         panels = []
         for rule in RULES:
-            values = [[_rate(summary["team"].get((m, pf), {}).get((rule, team_alpha)), "detection_rate")
-                       for pf in pfs] for m in ms]
-            marks = [[rule != "non_peak" and (m, pf) in summary["team_analytic"] and
-                      not summary["team_analytic"][(m, pf)][team_alpha]["uniform"]["open"] for pf in pfs] for m in ms]
-            panels.append({"title": f"rule {rule}, alpha {team_alpha:g}", "values": values, "marks": marks,
-                           "xticks": [f"{pf:g}" for pf in pfs], "yticks": [str(m) for m in ms]})
+            values, marks = [], []
+            for pred in predictions:
+                for pair in pairs:
+                    row, mrow = [], []
+                    for alpha in alphas:
+                        row.append(_rate(summary["pairs"][pred].get((rule, alpha), {}).get(pair), key))
+                        mrow.append(_barred(summary, pred, rule, alpha))
+                    values.append(row)
+                    marks.append(mrow)
+            panels.append({"title": f"rule {rule}", "values": values, "marks": marks, "groups": groups,
+                           "xticks": [f"{a:g}" for a in alphas], "yticks": ylabels})
         pngs.append(figures.rate_heatmaps(
-            fig_dir / "E5_team.png", panels=panels, xlabel="p_f", ylabel="searchers m", colorbar="detection rate",
-            title="E5: proposed vs learned target by team size and false alarms (5x5, p_d 0.8)\nhatched: the "
-                  "one-fusion test bars it under the uniform walk (the learned prediction's commonest strategy)"))
+            fig_dir / name, panels=panels, xlabel="alpha", ylabel="prediction: searcher / target",
+            colorbar=what,
+            title=f"E5: {what} of E2's pairs (5x5, m = 3, p_d 0.8, p_f 0.3, 400 steps)\n"
+                  "hatched: the one-fusion test says it cannot detect"))
+    return pngs
 
-    # the verdict
-    L += ["### Verdict", ""]
+
+def _team_figure(summary: dict, *, fig_dir: Path) -> Path:
+    """The team sweep's detection rate per rule by team size and false-alarm rate, at the smallest alpha."""
+    from common.campaign import figures  # as above
+
+    alphas = summary["alphas"]
+    ms = sorted({m for m, _ in summary["team"]})
+    pfs = sorted({pf for _, pf in summary["team"]})
+    team_alpha = min(alphas)
+    panels = []
+    for rule in RULES:
+        values = [[_rate(summary["team"].get((m, pf), {}).get((rule, team_alpha)), "detection_rate")
+                   for pf in pfs] for m in ms]
+        marks = [[rule != "non_peak" and (m, pf) in summary["team_analytic"] and
+                  not summary["team_analytic"][(m, pf)][team_alpha]["uniform"]["open"] for pf in pfs] for m in ms]
+        panels.append({"title": f"rule {rule}, alpha {team_alpha:g}", "values": values, "marks": marks,
+                       "xticks": [f"{pf:g}" for pf in pfs], "yticks": [str(m) for m in ms]})
+    return figures.rate_heatmaps(
+        fig_dir / "E5_team.png", panels=panels, xlabel="p_f", ylabel="searchers m", colorbar="detection rate",
+        title="E5: proposed vs learned target by team size and false alarms (5x5, p_d 0.8)\nhatched: the "
+              "one-fusion test bars it under the uniform walk (the learned prediction's commonest strategy)")
+
+
+def _verdict_lines(summary: dict, predictions: list[str], pngs: list[Path]) -> list[str]:
+    """Which readings reproduce E2's claims: the verdict, each claim over the readings, and the table of them."""
+    alphas = summary["alphas"]
+    L = ["### Verdict", ""]
     if summary["reproduces"]:
         by_pred: dict[str, list[str]] = {}
         for pred, rule, alpha in summary["reproduces"]:
@@ -149,9 +172,12 @@ def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, re
     L += _table(["prediction", "rule", *[f"alpha {a:g}" for a in alphas]], rows)
     L += ["", *_image(pngs, "E5_detection_rate.png", "E5 detection rate"),
           *_image(pngs, "E5_wrong_cell_rate.png", "E5 wrong-cell rate")]
+    return L
 
-    # the analytic test beside the measured rates
-    L += ["### The one-fusion test beside the measured rates", "",
+
+def _analytic_lines(summary: dict) -> list[str]:
+    """The one-fusion test beside the measured rates, and where they disagree."""
+    L = ["### The one-fusion test beside the measured rates", "",
           "After the prediction a cell keeps at most the share w of its own belief (1/9 inside, 1/6 on an edge, "
           "1/4 in a corner for the uniform walk); lambda positive reports multiply its odds by (p_d/p_f)^lambda, and "
           "its entropy is within alpha only from 1 - delta (h(delta) = alpha). So the max_cell rule (and total, "
@@ -202,31 +228,35 @@ def section(experiment: dict, selected: dict, curves: dict, *, fig_dir: Path, re
               f"edge / inside at alpha {learned[0]['alpha']:g}): " + "; ".join(
                   f"{n} {s['steps'] / total:.1%} ({s['corner']:.2f} / {s['edge']:.2f} / {s['inside']:.2f})"
                   for n, s in top) + "."]
+    return L
 
-    if summary["team"]:
-        runs = max(len(v) for n, v in selected.items() if n.startswith("team["))
-        L += ["", "### Team size and false alarms", "",
-              f"The proposed searcher against the learned target (learned prediction), {runs} runs a cell. "
-              "Detection rate per rule at the paper's alpha, and the one-fusion test: lambda* under the uniform walk "
-              "(corner / inside) and the share of steps whose learned strategy leaves it open for that team.", ""]
-        rows, agree, decided = [], 0, 0
-        for (m, pf), by_reading in sorted(summary["team"].items()):
-            test = summary["team_analytic"][(m, pf)][team_alpha]
-            rates = [_rate(by_reading.get((rule, team_alpha)), "detection_rate", None) for rule in RULES]
-            uniform_open = test["uniform"]["open"]
-            if rates[0] is not None:
-                decided += 1
-                agree += uniform_open or (rates[0] == 0.0 and (rates[1] or 0.0) == 0.0)
-            rows.append([m, f"{pf:g}", *[_pct(x) for x in rates],
-                         _pct(_rate(by_reading.get(("max_cell", team_alpha)), "false_detection_rate", None)),
-                         f"{test['uniform']['corner']:.2f} / {test['uniform']['inside']:.2f}",
-                         "open" if uniform_open else "barred", f"{test['open_share']:.1%}"])
-        L += _table(["m", "p_f", *[f"{rule} rate" for rule in RULES], "max_cell wrong cell",
-                     "lambda* uniform corner / inside", "test (uniform)", "steps open (learned)"], rows)
-        L += ["", "Criterion: where the test under the uniform walk bars detection, max_cell and total must never "
-              f"detect (an open cell may detect or not); the test and the rates agree in {agree} of {decided} cells."]
-        L += ["", *_image(pngs, "E5_team.png", "E5 team sweep")]
-    return L, pngs
+
+def _team_lines(summary: dict, selected: dict, pngs: list[Path]) -> list[str]:
+    """The team sweep's rates per rule beside the one-fusion test."""
+    team_alpha = min(summary["alphas"])
+    runs = max(len(v) for n, v in selected.items() if n.startswith("team["))
+    L = ["", "### Team size and false alarms", "",
+          f"The proposed searcher against the learned target (learned prediction), {runs} runs a cell. "
+          "Detection rate per rule at the paper's alpha, and the one-fusion test: lambda* under the uniform walk "
+          "(corner / inside) and the share of steps whose learned strategy leaves it open for that team.", ""]
+    rows, agree, decided = [], 0, 0
+    for (m, pf), by_reading in sorted(summary["team"].items()):
+        test = summary["team_analytic"][(m, pf)][team_alpha]
+        rates = [_rate(by_reading.get((rule, team_alpha)), "detection_rate", None) for rule in RULES]
+        uniform_open = test["uniform"]["open"]
+        if rates[0] is not None:
+            decided += 1
+            agree += uniform_open or (rates[0] == 0.0 and (rates[1] or 0.0) == 0.0)
+        rows.append([m, f"{pf:g}", *[_pct(x) for x in rates],
+                     _pct(_rate(by_reading.get(("max_cell", team_alpha)), "false_detection_rate", None)),
+                     f"{test['uniform']['corner']:.2f} / {test['uniform']['inside']:.2f}",
+                     "open" if uniform_open else "barred", f"{test['open_share']:.1%}"])
+    L += _table(["m", "p_f", *[f"{rule} rate" for rule in RULES], "max_cell wrong cell",
+                 "lambda* uniform corner / inside", "test (uniform)", "steps open (learned)"], rows)
+    L += ["", "Criterion: where the test under the uniform walk bars detection, max_cell and total must never "
+          f"detect (an open cell may detect or not); the test and the rates agree in {agree} of {decided} cells."]
+    L += ["", *_image(pngs, "E5_team.png", "E5 team sweep")]
+    return L
 
 
 def _image(pngs: list[Path], name: str, alt: str) -> list[str]:
