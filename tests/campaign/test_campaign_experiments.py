@@ -132,6 +132,7 @@ def test_report_has_the_sections_and_every_group(campaign):
     assert "`max_steps` = 8" in text and "`alpha` = 0.4" in text  # every parameter is stated
 
 
+@pytest.mark.integration
 def test_cli_runs_a_campaign_in_spawned_workers(tmp_path, cache_dir, tiny, png):
     out = tmp_path / "cli"
     args = [sys.executable, "-m", "common.cli", "campaign", "E4", "--out", str(out), "--runs", "1",
@@ -149,6 +150,7 @@ def test_cli_runs_a_campaign_in_spawned_workers(tmp_path, cache_dir, tiny, png):
     (["campaign", "E2", "--out", "{tmp}", "--runs", "0"], "invalid --runs 0"),
     (["campaign", "E2", "--out", "{tmp}", "--set", "max_steps=0"], "max_steps = 0"),
 ])
+@pytest.mark.integration
 def test_cli_refuses_bad_input_with_one_line_and_exit_2(tmp_path, argv, needle):
     argv = [a.replace("{tmp}", str(tmp_path / "x")) for a in argv]
     done = subprocess.run([sys.executable, "-m", "common.cli", *argv], capture_output=True, text=True, timeout=60)

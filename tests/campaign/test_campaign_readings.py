@@ -95,6 +95,7 @@ def test_the_readings_of_a_campaign_are_what_separate_runs_report(folder, tmp_pa
     assert report.count("| non_peak | 0.8 |") == 4
 
 
+@pytest.mark.integration
 def test_the_cli_runs_an_experiment_file_of_ones_own(folder, tmp_path, cache_dir):
     done = subprocess.run([sys.executable, "-m", "common.cli", "campaign", "S1", "--experiments-dir", str(folder),
                            "--out", str(tmp_path / "c"), "--runs", "1", "--quiet", "--no-figures"],

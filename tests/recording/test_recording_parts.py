@@ -42,6 +42,7 @@ def wait_for_line(proc, line):
     raise AssertionError(f"process ended (exit {proc.wait()}) before printing {line!r}: {proc.stderr.read()}")
 
 
+@pytest.mark.integration
 def test_parts_share_one_id_and_merge_even_after_sigkill(tmp_path, procs):
     server = start_role(tmp_path, "server", 0, 6)
     target = start_role(tmp_path, "target", 0, 6)
@@ -106,6 +107,7 @@ def _one_part(tmp_path, name, steps):
     return tmp_path / name
 
 
+@pytest.mark.integration
 def test_merge_skips_empty_parts_and_can_remove_the_parts(tmp_path):
     (tmp_path / "recording").mkdir()
     part = _one_part(tmp_path / "recording", "target.rrd", 4)
@@ -116,6 +118,7 @@ def test_merge_skips_empty_parts_and_can_remove_the_parts(tmp_path):
     assert not (tmp_path / "recording").exists()
 
 
+@pytest.mark.integration
 def test_merge_errors_name_the_problem(tmp_path):
     with pytest.raises(RunError, match="not found"):
         files.merge_recordings([tmp_path / "nope.rrd"], tmp_path / "out.rrd")
@@ -131,6 +134,7 @@ def test_merge_errors_name_the_problem(tmp_path):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left behind
 
 
+@pytest.mark.integration
 def test_importing_the_recorder_leaves_no_rust_log_and_prints_no_footer_warning(tmp_path):
     env = mts_env()
     env.pop("RUST_LOG", None)

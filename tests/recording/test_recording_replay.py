@@ -58,12 +58,14 @@ def headless_env():
     return env
 
 
+@pytest.mark.integration
 def test_missing_directory_is_one_line_and_exit_2(tmp_path):
     proc = mts("replay", str(tmp_path / "nope"), env=headless_env())
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"mts replay: no run directory {tmp_path / 'nope'}"]
 
 
+@pytest.mark.integration
 def test_directory_without_recording_is_one_line_and_exit_2(tmp_path):
     (tmp_path / "trace.jsonl").write_text("")
     proc = mts("replay", str(tmp_path), env=headless_env())
@@ -72,6 +74,7 @@ def test_directory_without_recording_is_one_line_and_exit_2(tmp_path):
     assert line.startswith("mts replay: no recording in") and "--no-record" in line
 
 
+@pytest.mark.integration
 def test_without_a_display_it_says_how_to_open_the_file(greedy_run):
     out, *_ = greedy_run
     proc = mts("replay", str(out), env=headless_env())
@@ -81,6 +84,7 @@ def test_without_a_display_it_says_how_to_open_the_file(greedy_run):
     assert f"mts replay {out} --web" in proc.stderr
 
 
+@pytest.mark.integration
 def test_unmerged_parts_are_merged_first(greedy_run, tmp_path):
     out, *_ = greedy_run
     (tmp_path / "recording").mkdir()
@@ -305,6 +309,7 @@ def stop(proc: subprocess.Popen) -> None:
     proc.stderr.close()
 
 
+@pytest.mark.integration
 def test_web_viewer_serves_on_loopback(greedy_run):
     out, *_ = greedy_run
     proc, port = start_web_replay(out, env=headless_env())
@@ -320,6 +325,7 @@ def test_web_viewer_serves_on_loopback(greedy_run):
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/net/tcp"), reason="reads /proc (Linux)")
+@pytest.mark.integration
 def test_web_viewer_process_reaches_no_other_host_and_sleeps(greedy_run, tmp_path):
     """For IDLE_WINDOW_S after it served the page and the recording, ``mts replay --web`` and its children hold no
     socket with a peer beyond 127.0.0.0/8 (sampled from /proc), its Python made no connection, datagram or name
@@ -378,6 +384,7 @@ def test_web_viewer_process_reaches_no_other_host_and_sleeps(greedy_run, tmp_pat
 CSP_SOURCES = {"'self'", "'none'", "'unsafe-inline'", "'wasm-unsafe-eval'", "data:", "blob:"}
 
 
+@pytest.mark.integration
 def test_web_viewer_page_may_reach_only_its_own_origin(greedy_run):
     """What the served page would make a browser ask for stays on its origin (no browser needed).
 
@@ -428,6 +435,7 @@ def replay_args(run_dir, *extra):
     return parser.parse_args(["replay", str(run_dir), *extra])
 
 
+@pytest.mark.integration
 def test_with_a_display_it_becomes_the_native_viewer_quietly(greedy_run, monkeypatch, tmp_path):
     out, *_ = greedy_run
     capture_exec(monkeypatch)
@@ -462,6 +470,7 @@ def test_native_viewer_settings_keep_the_update_check_off(tmp_path):
     assert settings.read_text() == replay.QUIET_SETTINGS
 
 
+@pytest.mark.integration
 def test_bad_port_is_refused(greedy_run):
     out, *_ = greedy_run
     proc = mts("replay", str(out), "--web", "--port", "70000", env=headless_env())

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 from rec_helpers import Recording, assert_beliefs_decode, config_json, mts
 
 from common.model.geometry import feasible_moves
@@ -22,6 +23,7 @@ def cell_xy(cell):
     return [cell[1] + 0.5, cell[0] + 0.5]
 
 
+@pytest.mark.integration
 def test_one_recording_with_its_config_and_a_blueprint(greedy_run):
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")
@@ -40,6 +42,7 @@ def test_one_recording_with_its_config_and_a_blueprint(greedy_run):
     rec.reader.store()  # the merged file has a footer (store() refuses files without one)
 
 
+@pytest.mark.integration
 def test_metrics_one_row_per_step_equal_to_the_trace(greedy_run):
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")
@@ -51,6 +54,7 @@ def test_metrics_one_row_per_step_equal_to_the_trace(greedy_run):
     assert {v[0] for v in alpha.values()} == {header["config"]["alpha"]}
 
 
+@pytest.mark.integration
 def test_positions_and_tracks_equal_to_the_trace(greedy_run):
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")
@@ -75,6 +79,7 @@ def test_positions_and_tracks_equal_to_the_trace(greedy_run):
             np.testing.assert_allclose(strips[t], [[cell_xy(cells[t - 1]), cell_xy(cells[t])]], atol=XY_TOL)
 
 
+@pytest.mark.integration
 def test_coverage_squares_are_the_sensed_cells(greedy_run):
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")
@@ -91,6 +96,7 @@ def test_coverage_squares_are_the_sensed_cells(greedy_run):
             assert cx - hx >= 0 and cx + hx <= cols and cy - hy >= 0 and cy + hy <= rows
 
 
+@pytest.mark.integration
 def test_beliefs_decode_to_the_trace_within_the_quantisation_step(greedy_run):
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")
@@ -128,6 +134,7 @@ def test_markers_never_hide_the_target_or_each_other():
     assert layout.DRAW_TARGET > layout.DRAW_SEARCHER > layout.DRAW_ARGMAX > layout.DRAW_TRACK
 
 
+@pytest.mark.integration
 def test_argmax_marks_and_the_detection_event(greedy_run):
     out, header, steps, end = greedy_run
     assert end["detected_at"] is not None, "the fixture run should detect (raise max_steps if the model changed)"
@@ -149,12 +156,14 @@ def test_argmax_marks_and_the_detection_event(greedy_run):
     assert ("NOT the target" in events[end["detected_at"]][0]) == (not end["correct"])
 
 
+@pytest.mark.integration
 def test_greedy_searchers_log_no_decision_values(greedy_run):
     out, *_ = greedy_run
     rec = Recording(out / "recording.rrd")
     assert not any(e.startswith("/searchers/") for e in rec.entities())
 
 
+@pytest.mark.integration
 def test_lookahead_values_are_recorded_and_explain_each_move(lookahead_run):
     """Values are logged exactly when the searcher computed them (not when inertia kept it still or it
     explored); then its move is the argmin of the logged values (first in move order on ties)."""
@@ -189,6 +198,7 @@ def test_lookahead_values_are_recorded_and_explain_each_move(lookahead_run):
         assert colors == [packed(layout.searcher_color(sid))] == rings[1:]
 
 
+@pytest.mark.integration
 def test_no_record_writes_no_recording(tmp_path):
     proc = mts("sim", "--out", str(tmp_path), "--quiet", "--no-record", "--set", "grid=[5,5]",
                "--set", "searcher_policy=greedy", "--set", "max_steps=5")
@@ -197,6 +207,7 @@ def test_no_record_writes_no_recording(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json", "trace.jsonl"]
 
 
+@pytest.mark.integration
 def test_default_blueprint_overlays_agents_on_the_heatmaps_and_keeps_tracks(greedy_run):
     out, header, steps, end = greedy_run
     rec = Recording(out / "recording.rrd")

@@ -47,6 +47,7 @@ def small_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.integration
 def test_pngs_at_the_chosen_steps_are_rendered_views(chromium, small_run, tmp_path):
     out = tmp_path / "shots"
     proc = screenshot(str(small_run), "--steps", "2", "5", "--size", f"{SIZE[0]}x{SIZE[1]}", "--out", str(out),
@@ -68,6 +69,7 @@ def test_pngs_at_the_chosen_steps_are_rendered_views(chromium, small_run, tmp_pa
     assert (images[0] != images[1]).any(), "steps 2 and 5 look the same: the time cursor did not move"
 
 
+@pytest.mark.integration
 def test_bad_arguments_are_one_line_and_exit_2(small_run, tmp_path):
     for args, starts in [
         ([str(tmp_path / "nope")], "screenshot.py: no run directory"),

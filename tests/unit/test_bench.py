@@ -10,6 +10,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from common.bench import report, runner
 from common.bench.rows import FLOOR_MODES, FULL_ONLY, ROWS, SHORT_PHASE1, overrides, select_rows, sim_row_of
 from common.cli import bench
@@ -22,6 +24,7 @@ def _mts(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "common.cli", *args], capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.integration
 def test_smallest_row_through_the_cli(tmp_path):
     out = tmp_path / "bench.json"
     proc = _mts("bench", "--quick", "--only", "sim-10x10-m3", "--steps", "4", "--json", str(out))
@@ -37,6 +40,7 @@ def test_smallest_row_through_the_cli(tmp_path):
     assert "sim-10x10-m3" in proc.stdout  # the table
 
 
+@pytest.mark.integration
 def test_unknown_row_is_a_one_line_error():
     proc = _mts("bench", "--only", "no-such-row")
     assert proc.returncode == 2
@@ -62,6 +66,7 @@ def test_run_available_follows_the_command_list(monkeypatch):
     assert bench.run_available() == (True, "")
 
 
+@pytest.mark.integration
 def test_repeat_reports_the_median_run_of_each_row(tmp_path):
     out = tmp_path / "bench.json"
     proc = _mts("bench", "--only", "sim-10x10-m3", "--steps", "3", "--repeat", "3", "--json", str(out))
@@ -80,6 +85,7 @@ def test_median_run_takes_the_lower_middle_and_keeps_single_runs_as_they_are():
     assert runner.median_run(measured[:1]) == measured[0]
 
 
+@pytest.mark.integration
 def test_repeat_below_one_is_a_one_line_error():
     proc = _mts("bench", "--only", "sim-10x10-m3", "--repeat", "0")
     assert proc.returncode == 2
@@ -261,6 +267,7 @@ def test_the_floor_plan_matches_server_broadcast_itself():
         assert plan.target_belief(t).to_msgpack() == sent[keys.target_belief]
 
 
+@pytest.mark.integration
 def test_the_floor_row_through_the_cli(tmp_path):
     out = tmp_path / "bench.json"
     proc = _mts("bench", "--only", "floor-10x10-m3", "--steps", "3", "--json", str(out))

@@ -38,6 +38,7 @@ def aot():
     return module
 
 
+@pytest.mark.integration
 def test_the_build_loads_without_importing_numba(aot):
     probe = ("import sys; from common.kernels import compiled; from common.model import policies, belief, target_learning; "
              "print(compiled.KIND, 'numba' in sys.modules)")
@@ -64,6 +65,7 @@ class _Recording:
         return call
 
 
+@pytest.mark.integration
 def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
     recording = _Recording()
     for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels"),
@@ -93,6 +95,7 @@ def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
         assert np.array_equal(getattr(aot, name)(*args), expected), name
 
 
+@pytest.mark.integration
 def test_sim_traces_are_byte_identical_with_either_kernels(aot, tmp_path):
     runs = {}
     for kind in ("aot", "jit"):
@@ -119,6 +122,7 @@ def test_a_build_of_other_kernels_or_a_damaged_one_is_not_loaded(tmp_path, monke
     assert compiled._load_built() is None
 
 
+@pytest.mark.integration
 def test_an_unwritable_cache_is_one_line_and_exit_code_2(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("a file where the cache folder should be")

@@ -140,6 +140,7 @@ def test_a_recording_swarm_has_every_role_record_into_the_run_directory(tmp_path
         assert argv[k + 1] == "/out" and argv[argv.index("--run-id") + 1] == "compose-1"
 
 
+@pytest.mark.integration
 def test_the_start_command_resumes_once_the_checkpoint_is_there(tmp_path):
     checkpoint = tmp_path / "state" / "searcher-1.json"
     command = cf.role_command(["echo", "mts-searcher", "--id", "1", "--set", 'a="b c"'], str(checkpoint))
@@ -153,6 +154,7 @@ def test_the_start_command_resumes_once_the_checkpoint_is_there(tmp_path):
     assert start() == 'mts-searcher --id 1 --set a="b c" --resume\n'
 
 
+@pytest.mark.integration
 def test_mts_compose_without_docker_is_one_line_and_exit_code_2(tmp_path):
     env = {**os.environ, "PATH": str(tmp_path / "empty")}
     run = subprocess.run([sys.executable, "-m", "common.cli", "compose", "--out", str(tmp_path / "run")],

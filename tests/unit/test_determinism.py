@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from common.contract.trace import step_lines
 from common.model.rng import get_state, set_state, streams
@@ -53,6 +54,7 @@ def test_in_process_runs_are_identical(tiny_config, value_for):
     assert [json.dumps(r) for r in a] == [json.dumps(r) for r in b]
 
 
+@pytest.mark.integration
 def test_mts_sim_twice_gives_byte_identical_steps(mts_process, tmp_path):
     runs = {}
     for name, seed in (("a", "3"), ("b", "3"), ("c", "4")):

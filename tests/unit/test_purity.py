@@ -60,6 +60,7 @@ def test_the_io_check_catches_io():
     assert set(calls) & set(IO_METHODS)
 
 
+@pytest.mark.integration
 def test_importing_the_model_loads_no_edge_library():
     """Also transitively: importing every model module pulls in neither zenoh nor rerun."""
     code = (
