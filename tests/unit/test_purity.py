@@ -36,28 +36,47 @@ def test_the_model_modules_are_found():
     assert {"agents", "belief", "config", "geometry", "policies", "sim", "target_learning"} <= set(MODEL_MODULES)
 
 
-@pytest.mark.parametrize("module", MODEL_MODULES)
-def test_model_module_is_pure(module):
-    tree = ast.parse((MODEL_DIR / f"{module}.py").read_text(), filename=f"{module}.py")
-    for name in imported_names(tree):
-        root = name.split(".")[0]
-        assert root not in EDGE_LIBRARIES, f"common/model/{module}.py imports {name}"
-        assert root not in IO_MODULES, f"common/model/{module}.py imports {name} (I/O)"
+def impurities(source: str, *, name: str) -> list[str]:
+    """What makes the module ``source`` impure: each import of an edge library or an I/O module, and each
+    call of an I/O builtin or method, one line each (none: it is pure)."""
+    tree = ast.parse(source, filename=name)
+    found = []
+    for imported in imported_names(tree):
+        root = imported.split(".")[0]
+        if root in EDGE_LIBRARIES:
+            found.append(f"{name} imports {imported}")
+        elif root in IO_MODULES:
+            found.append(f"{name} imports {imported} (I/O)")
     for node in ast.walk(tree):
         if not isinstance(node, ast.Call):
             continue
-        if isinstance(node.func, ast.Name):
-            assert node.func.id not in IO_CALLS, f"common/model/{module}.py:{node.lineno} calls {node.func.id}"
-        if isinstance(node.func, ast.Attribute):
-            assert node.func.attr not in IO_METHODS, \
-                f"common/model/{module}.py:{node.lineno} calls .{node.func.attr} (I/O)"
+        if isinstance(node.func, ast.Name) and node.func.id in IO_CALLS:
+            found.append(f"{name}:{node.lineno} calls {node.func.id}")
+        if isinstance(node.func, ast.Attribute) and node.func.attr in IO_METHODS:
+            found.append(f"{name}:{node.lineno} calls .{node.func.attr} (I/O)")
+    return found
 
 
-def test_the_io_check_catches_io():
-    """The check above would fail on a module that writes a file (so it can fail at all)."""
-    tree = ast.parse("import numpy as np\ndef f(a, path):\n    np.save(path, a)\n")
-    calls = [n.func.attr for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)]
-    assert set(calls) & set(IO_METHODS)
+@pytest.mark.parametrize("module", MODEL_MODULES)
+def test_model_module_is_pure(module):
+    assert impurities((MODEL_DIR / f"{module}.py").read_text(), name=f"common/model/{module}.py") == []
+
+
+@pytest.mark.parametrize(("source", "found"), [
+    ("import numpy as np\ndef f(a, path):\n    np.save(path, a)\n", ["m.py:3 calls .save (I/O)"]),
+    ("from pathlib import Path\n", ["m.py imports pathlib (I/O)"]),
+    ("import os.path\n", ["m.py imports os.path (I/O)"]),
+    ("import zenoh\n", ["m.py imports zenoh"]),
+    ("from rerun.blueprint import Blueprint\n", ["m.py imports rerun.blueprint"]),
+    ("def f():\n    print('x')\n", ["m.py:2 calls print"]),
+    ("def f(p):\n    return open(p).read()\n", ["m.py:2 calls open"]),
+    ("def f(p, s):\n    p.write_text(s)\n", ["m.py:2 calls .write_text (I/O)"]),
+    ("import numpy as np\ndef f(a):\n    return np.sum(a)\n", []),
+])
+def test_the_io_check_catches_io(source, found):
+    """The scan the model modules pass finds each kind of I/O in a module that has it (so it can fail at all),
+    and nothing in one that has none."""
+    assert impurities(source, name="m.py") == found
 
 
 @pytest.mark.integration
