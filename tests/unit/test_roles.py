@@ -178,6 +178,7 @@ def test_a_missing_report_is_missing_evidence_at_the_deadline(config, value_for,
     _play_peers(config, node, silent={1})
     _server(config, value_for(config), tmp_path, node).run()
     _, steps, _ = read_trace(tmp_path / "trace.jsonl")
+    assert [step["t"] for step in steps] == list(range(config["max_steps"]))  # every step ran: none passes vacuously
     for step in steps:
         obs = {s["id"]: s["obs"] for s in step["searchers"]}
         assert obs[1] is None and obs[0] is not None
