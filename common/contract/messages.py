@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
 import msgpack
@@ -421,11 +421,6 @@ class Stop(Message):
     @classmethod
     def _decode(cls, m: dict) -> Stop:
         return cls(t=_int(m, "t", -1), reason=_str(m, "reason", ("detected", "max_steps", "error", "interrupted")))
-
-
-def as_dict(message: Message) -> dict:
-    """The message as a plain dict (for logs and tests)."""
-    return asdict(message)  # type: ignore[call-overload]
 
 
 # ---------------------------------------------------------------- checks in context

@@ -59,13 +59,6 @@ def coverage_cells(pos: Position, radius: int, shape: tuple[int, int]) -> tuple[
     return tuple((r, c) for r in range(rows.start, rows.stop) for c in range(cols.start, cols.stop))
 
 
-def coverage_mask(pos: Position, radius: int, shape: tuple[int, int]) -> np.ndarray:
-    """Boolean ``shape`` mask of the coverage square of ``pos``."""
-    mask = np.zeros(shape, dtype=bool)
-    mask[window(pos, radius, shape)] = True
-    return mask
-
-
 def coverage_count(
     positions: list[Position] | tuple[Position, ...], radius: int, shape: tuple[int, int]
 ) -> np.ndarray:
