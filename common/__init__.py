@@ -9,12 +9,12 @@ docs/ARCHITECTURE.md, "Code map", says what each holds):
 - :mod:`common.contract`: the formats others rely on: keys, messages, trace, run directory, config files.
 - :mod:`common.net` and :mod:`common.recording`: the two edges, zenoh and rerun (neither imports the other).
 - :mod:`common.runtime`: process plumbing: the role shell, the launcher, checkpoints, caches.
-- :mod:`common.campaign`: the paper's experiments as Monte Carlo campaigns, their statistics and report.
+- :mod:`common.campaign` and :mod:`common.bench`: the paper's experiments as Monte Carlo campaigns,
+  their statistics and report; the performance suite (neither imports the other).
 - :mod:`common.cli`: the ``mts`` command line.
 
-The role packages ``server``, ``searcher`` and ``target`` sit between the runtime and the
-campaign layers and import none of each other; ``common`` never imports them (the launcher
-starts them by command).
+The role packages ``server``, ``searcher`` and ``target`` sit on top of all of them and import
+none of each other; ``common`` never imports them (the launcher starts them by command).
 """
 
 __version__ = "0.1.0"
