@@ -378,7 +378,10 @@ class Searcher:
         """``model.propose``, timed (``mts bench`` reports the decision time over processes)."""
         wall0, cpu0 = time.perf_counter(), time.thread_time()
         try:
-            return self.model.propose(intent)
+            move = self.model.propose(intent)
+            if self.model.refusal is not None:  # its policy's move is not feasible: it stays (docs/policies.md)
+                self.node.reject(self.model.refusal)
+            return move
         finally:
             self.decision_s += time.perf_counter() - wall0
             self.decision_cpu_s += time.thread_time() - cpu0

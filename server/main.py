@@ -50,7 +50,7 @@ from common.contract.messages import (
 from common.contract.rundir import new_run_dir, write_json
 from common.contract.trace import TraceWriter, read_trace
 from common.errors import ConfigError, DecodeError, RunError
-from common.model.agents import ServerModel, geometry_of, initial_positions
+from common.model.agents import ServerModel, geometry_of, initial_positions, target_reads
 from common.model.geometry import window
 from common.model.neighbours import neighbour_sets_at, radii_of
 from common.model.records import end_record, header_record
@@ -341,10 +341,10 @@ class Server:
         # The target's first, then the searchers' in increasing ids: a message that follows one of them
         # (a sense query, a neighbour's coverage of t from a higher id) shows that the receiver's is out too
         # (recovery asks on that evidence, :mod:`common.net.recovery`), and the target moves meanwhile.
-        policy = self.config["target_policy"]
+        reads = target_reads(self.config)
         payload = TargetBelief(
-            t=t, prior=prior if policy == "learned" else None,
-            positions=tuple((j, *known[j][1]) for j in members) if policy == "max_distance" else (),
+            t=t, prior=prior if "prior" in reads else None,
+            positions=tuple((j, *known[j][1]) for j in members) if "positions" in reads else (),
         ).to_msgpack()
         self.beliefs_sent[None] = (t, payload)
         self.node.publish(self.keys.target_belief, payload, channel="belief")

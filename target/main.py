@@ -96,7 +96,7 @@ class Target:
         node = self.node
         msg = node.accept(lambda: check_target_belief(
             TargetBelief.from_msgpack(payload), shape=self.geo.shape, ids=self.ids,
-            needs_prior=self.model.policy == "learned"))
+            needs_prior="prior" in self.model.reads))
         if msg is None:
             return
         if msg.t <= self.t and recovered:  # the answer to an ask that the broadcast itself overtook
@@ -122,6 +122,8 @@ class Target:
         node.steps_begin()
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
+            if self.model.refusal is not None:  # its policy's move is not feasible: it stays (docs/policies.md)
+                node.reject(self.model.refusal)
         self.t = msg.t
         self.positions[msg.t] = self.model.position
         self.positions.pop(msg.t - KEEP_STEPS, None)

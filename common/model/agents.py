@@ -16,32 +16,21 @@ from common.errors import ModelError
 from common.model.belief import entropy, fuse_report_in_place, transition
 from common.model.config import TRUTH_STRATEGIES
 from common.model.detection import argmax_cell, detection, peak_cell
-from common.model.geometry import Position, coverage_cells, feasible_moves, start_positions, window
-from common.model.policies import (
-    SearchGeometry,
-    Team,
-    best_move,
-    greedy_choice,
-    inertia_mode,
-    lookahead_values,
-    max_coverage_choice,
-    max_distance_target_move,
-    random_target_move,
-)
+from common.model.geometry import Position, coverage_cells, feasible_moves, start_positions
+from common.model.policies import SEARCHER_CLASSES, TARGET_CLASSES, LearnedTarget, SearchGeometry, Team
+from common.model.protocol import SearcherView, TargetView, plugin_class, refusal
 from common.model.records import step_record
 from common.model.rng import get_state, set_state
-from common.model.strategies import sample_move, strategy_family, uniform_strategy
+from common.model.strategies import strategy_family, uniform_strategy
 from common.model.target_learning import TargetValue
 
 
 def geometry_of(config: dict) -> SearchGeometry:
-    return SearchGeometry(
-        tuple(config["grid"]), config["sensing_radius"], config["searcher_mobility"], config["target_mobility"]
-    )
+    return SearchGeometry.of(config)
 
 
 def team_of(config: dict) -> Team:
-    return Team.from_sensors({s["id"]: (s["pd"], s["pf"]) for s in config["searchers"]})
+    return Team.of(config)
 
 
 def initial_belief(config: dict) -> np.ndarray:
@@ -56,13 +45,28 @@ def initial_positions(config: dict) -> dict[int, Position]:
     return dict(zip(ids, start_positions(len(ids), tuple(config["grid"]))))
 
 
-class SearcherModel:
-    """One searcher: decides its move, senses through presence answers and its own noise.
+def searcher_policy_class(name: str) -> type:
+    """The class of a config's ``searcher_policy``: a built-in, else a plug-in (:mod:`common.model.protocol`)."""
+    return SEARCHER_CLASSES.get(name) or plugin_class("searcher", name)
 
-    Per step ``t >= 1``: :meth:`begin_step` (draws the inertia / exploration
-    branch once), one or more :meth:`propose` calls (one per negotiation round,
-    each given the others' latest positions or intents), :meth:`commit`; then
-    :meth:`sense`. At ``t = 0`` the searcher senses from its start position.
+
+def target_policy_class(name: str) -> type:
+    return TARGET_CLASSES.get(name) or plugin_class("target", name)
+
+
+def target_reads(config: dict) -> tuple[str, ...]:
+    """What the target's policy reads, hence what the server sends it: ``prior`` and / or ``positions``."""
+    return target_policy_class(config["target_policy"]).reads
+
+
+class SearcherModel:
+    """One searcher: decides its move by its policy, senses through presence answers and its own noise.
+
+    Per step ``t >= 1``: :meth:`begin_step` (the policy's ``begin_step``: the lookahead draws the inertia /
+    exploration branch once), one or more :meth:`propose` calls (one per negotiation round,
+    each given the others' latest positions or intents: the policy's ``decide``), :meth:`commit`; then
+    :meth:`sense`. At ``t = 0`` the searcher senses from its start position. A move that is not one of
+    the feasible moves is refused: the searcher stays, and :attr:`refusal` says why until the next propose.
     """
 
     def __init__(self, *, config: dict, searcher_id: int, policy_rng: np.random.Generator,
@@ -72,19 +76,26 @@ class SearcherModel:
         entry = next(s for s in config["searchers"] if s["id"] == searcher_id)
         self.pd, self.pf = entry["pd"], entry["pf"]
         self.geo = geometry_of(config)
-        self.team = team_of(config)
-        self.own_type = self.team.type_index(searcher_id)
         self.policy = config["searcher_policy"]
+        self.impl = searcher_policy_class(self.policy)(config=config, searcher_id=searcher_id)
+        self._begin = getattr(self.impl, "begin_step", None)
+        self._decide = self.impl.decide
         self.position: Position = initial_positions(config)[searcher_id]
         self.policy_rng = policy_rng
         self.sensor_rng = sensor_rng
-        self.covered_so_far = np.zeros(self.geo.shape, dtype=np.int64)  # kept for max_coverage only
-        self.used_monte_carlo = False
-        self._mode: tuple[str, int] = ("stay", -1)
-        self._prior: np.ndarray | None = None
-        self._pi: np.ndarray | None = None
-        self._origin: Position = (0, 0)
-        self.last_values: np.ndarray | None = None
+        self.refusal: str | None = None
+        self.refused_moves = 0
+        self._view = SearcherView((0, 0), (), _EMPTY, (0, 0), _EMPTY, {})
+        self._round = 0
+
+    @property
+    def last_values(self) -> np.ndarray | None:
+        """The lookahead's values of its last decision (None for the other policies)."""
+        return getattr(self.impl, "last_values", None)
+
+    @property
+    def used_monte_carlo(self) -> bool:
+        return getattr(self.impl, "used_monte_carlo", False)
 
     def begin_step(self, *, prior: np.ndarray, pi: np.ndarray, others_prev: dict[int, Position],
                    origin: Position = (0, 0)) -> None:
@@ -93,43 +104,28 @@ class SearcherModel:
         ``prior`` is the grid, or the window of it whose first cell is ``origin`` (protocol v2: the window
         the decision reads, :func:`common.model.neighbours.belief_radius`); ``others_prev``: the neighbours
         whose coverage can touch the decision (any superset gives the same decision)."""
-        if self.policy == "max_coverage":  # the one policy that reads the coverage history
-            rs = self.geo.sensing_radius
-            for pos in [self.position, *others_prev.values()]:
-                self.covered_so_far[window(pos, rs, self.geo.shape)] += 1
-        self._prior, self._pi, self._origin = prior, pi, origin
-        n_moves = len(feasible_moves(self.position, self.geo.searcher_mobility, self.geo.shape))
-        if self.policy == "lookahead":
-            self._mode = inertia_mode(
-                self.policy_rng, beta=self.config["beta"], epsilon=self.config["epsilon"], n_moves=n_moves
-            )
-        else:
-            self._mode = ("greedy", -1)
+        prior = prior.view()
+        prior.flags.writeable = False  # the policy reads it; in mts sim it is the server's own belief
+        moves = feasible_moves(self.position, self.geo.searcher_mobility, self.geo.shape)
+        self._view = view = SearcherView(self.position, moves, prior, origin, pi, others_prev, 0)
+        self._round = 0
+        if self._begin is not None:
+            self._begin(view, self.policy_rng)
 
     def propose(self, others: dict[int, Position]) -> Position:
-        """The move this searcher would make given the others' positions (or intents)."""
-        moves = feasible_moves(self.position, self.geo.searcher_mobility, self.geo.shape)
-        mode, k = self._mode
-        if mode == "stay":
-            return self.position
-        if mode == "explore":
-            return moves[k]
-        if self.policy == "greedy":
-            return moves[greedy_choice(prior=self._prior, position=self.position, geo=self.geo, origin=self._origin)]
-        if self.policy == "max_coverage":
-            return moves[max_coverage_choice(
-                position=self.position, others=list(others.values()), covered_so_far=self.covered_so_far, geo=self.geo
-            )]
-        values, used_mc = lookahead_values(
-            prior=self._prior, pi=self._pi, position=self.position, own_type=self.own_type,
-            others=[(pos, self.team.type_index(j)) for j, pos in sorted(others.items())],
-            team=self.team, geo=self.geo, xi=self.config["xi"],
-            max_outcomes=self.config["lookahead"]["max_outcomes"],
-            mc_samples=self.config["lookahead"]["mc_samples"], rng=self.policy_rng, origin=self._origin,
-        )
-        self.used_monte_carlo |= used_mc
-        self.last_values = values
-        return moves[best_move(values)]
+        """The move this searcher's policy makes given the others' positions (or intents) of this round."""
+        base = self._view
+        view = SearcherView(base.position, base.moves, base.prior, base.origin, base.pi, others, self._round)
+        self._round += 1
+        move = self._decide(view, self.policy_rng)
+        try:
+            move = view.moves[view.moves.index(move)]  # plain ints, whatever the policy returned
+            self.refusal = None
+        except (ValueError, TypeError):
+            self.refusal = refusal(f"searcher {self.id}: policy {self.policy!r}", move, view)
+            self.refused_moves += 1
+            move = view.position
+        return move
 
     def commit(self, position: Position) -> None:
         self.position = position
@@ -144,16 +140,22 @@ class SearcherModel:
         return (draws < rate).astype(np.int64).tolist()
 
     def state(self) -> dict:
+        state = getattr(self.impl, "state", None)
         return {
             "position": list(self.position), "policy_rng": get_state(self.policy_rng),
-            "sensor_rng": get_state(self.sensor_rng), "covered_so_far": self.covered_so_far.tolist(),
+            "sensor_rng": get_state(self.sensor_rng), "policy": state() if state is not None else {},
         }
 
     def restore(self, state: dict) -> None:
         self.position = tuple(state["position"])
         set_state(self.policy_rng, state["policy_rng"])
         set_state(self.sensor_rng, state["sensor_rng"])
-        self.covered_so_far = np.array(state["covered_so_far"], dtype=np.int64)
+        restore = getattr(self.impl, "restore", None)
+        if restore is not None:
+            restore(state["policy"])
+
+
+_EMPTY = np.empty((0, 0))
 
 
 class TargetModel:
@@ -164,23 +166,36 @@ class TargetModel:
         self.config = config
         self.geo = geometry_of(config)
         self.policy = config["target_policy"]
-        if self.policy == "learned" and value is None:
-            raise ModelError("the learned target needs the Phase 1 value table")
-        self.value = value
+        cls = target_policy_class(self.policy)
+        if cls is LearnedTarget:
+            if value is None:
+                raise ModelError("the learned target needs the Phase 1 value table")
+            self.impl = cls(config=config, value=value)
+        else:
+            self.impl = cls(config=config)
+        self.reads = cls.reads
+        self.refusal: str | None = None
         rows, cols = self.geo.shape
         self.position: Position = tuple(int(x) for x in divmod(int(start_rng.integers(rows * cols)), cols))
         self.policy_rng = policy_rng
 
     def move(self, *, prior: np.ndarray, searchers_prev: list[Position]) -> Position:
-        """Move for step ``t >= 1`` (simultaneous with the searchers) and return the new cell."""
-        mob, shape = self.geo.target_mobility, self.geo.shape
-        if self.policy == "random":
-            self.position = random_target_move(self.position, mob, shape, self.policy_rng)
-        elif self.policy == "max_distance":
-            self.position = max_distance_target_move(self.position, mob, shape, searchers_prev, self.policy_rng)
-        else:
-            pi = self.value.pis[self.value.choose(prior)]
-            self.position = sample_move(pi, self.position, shape, self.policy_rng)
+        """Move for step ``t >= 1`` (simultaneous with the searchers) and return the new cell.
+
+        A move that is not feasible is refused: the target stays, and :attr:`refusal` says why."""
+        reads = self.reads
+        if prior is not None and "prior" in reads:
+            prior = prior.view()
+            prior.flags.writeable = False
+        view = TargetView(self.position, feasible_moves(self.position, self.geo.target_mobility, self.geo.shape),
+                          prior if "prior" in reads else None,
+                          tuple(searchers_prev) if "positions" in reads else ())
+        move = self.impl.move(view, self.policy_rng)
+        try:
+            self.position = view.moves[view.moves.index(move)]
+            self.refusal = None
+        except (ValueError, TypeError):
+            self.refusal = refusal(f"target policy {self.policy!r}", move, view)
         return self.position
 
     def presence(self, cells) -> list[int]:

@@ -18,9 +18,10 @@ import tomllib
 from typing import Any
 
 from common.errors import ConfigError
+from common.model.protocol import check_name
 from common.model.strategies import strategy_family
 
-SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage")
+SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage", "random")  # or a plug-in: common.model.protocol
 TARGET_POLICIES = ("learned", "random", "max_distance")
 DETECTION_RULES = ("max_cell", "total", "non_peak")  # common.model.detection.detection
 # prediction: "learned" (Algorithm 1), "truth" (the target's own strategy: an oracle bound), or the name of one
@@ -201,10 +202,10 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
     cfg["seed"] = _int("seed", cfg["seed"], 0)
     for key in ("sensing_radius", "searcher_mobility", "target_mobility"):
         cfg[key] = _int(key, cfg[key], 0)
-    if cfg["searcher_policy"] not in SEARCHER_POLICIES:
-        raise _fail("searcher_policy", cfg["searcher_policy"], f"must be one of {', '.join(SEARCHER_POLICIES)}")
-    if cfg["target_policy"] not in TARGET_POLICIES:
-        raise _fail("target_policy", cfg["target_policy"], f"must be one of {', '.join(TARGET_POLICIES)}")
+    for key, kind, names in (("searcher_policy", "searcher", SEARCHER_POLICIES),
+                             ("target_policy", "target", TARGET_POLICIES)):
+        if cfg[key] not in names and (why := check_name(kind, cfg[key])) is not None:
+            raise _fail(key, cfg[key], f"{why} (built in: {', '.join(names)}; docs/policies.md)")
     cfg["beta"] = _prob("beta", cfg["beta"])
     cfg["epsilon"] = _prob("epsilon", cfg["epsilon"])
     cfg["xi"] = _prob("xi", cfg["xi"], open_high=True)

@@ -35,15 +35,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.errors import ConfigError
 from common.model.geometry import Position
+from common.model.protocol import plugin_class
 
 
 def decision_radius(*, policy: str, sensing_radius: int, searcher_mobility: int, target_mobility: int,
                     negotiation_rounds: int) -> int | None:
     """Chebyshev distance (on the positions of the last step) beyond which another searcher cannot
     change this one's decision: ``2 r_s + 2 r_ms + r_mt`` for the lookahead (``+ r_ms`` with
-    negotiation); -1 for ``greedy`` (nobody); None for ``max_coverage`` (no bound)."""
-    if policy == "greedy":
+    negotiation); -1 for ``greedy`` and ``random`` (nobody); None for ``max_coverage`` (no bound)."""
+    if policy in ("greedy", "random"):
         return -1
     if policy == "max_coverage":
         return None
@@ -60,13 +62,32 @@ def belief_radius(*, policy: str, sensing_radius: int, searcher_mobility: int, t
     return 0
 
 
+BUILT_IN = ("lookahead", "greedy", "max_coverage", "random")
+
+
 def radii_of(config: dict) -> tuple[int | None, int]:
-    """``(decision_radius, belief_radius)`` of a resolved run config."""
+    """``(decision_radius, belief_radius)`` of a resolved run config.
+
+    A plug-in policy (docs/policies.md) gives its own by ``radii(config)``, else it has the lookahead's."""
     geometry = {"sensing_radius": config["sensing_radius"], "searcher_mobility": config["searcher_mobility"],
                 "target_mobility": config["target_mobility"]}
     policy = config["searcher_policy"]
+    if policy not in BUILT_IN:
+        radii = getattr(plugin_class("searcher", policy), "radii", None)
+        if radii is not None:
+            return _checked_radii(policy, radii(config))
+        policy = "lookahead"
     return (decision_radius(policy=policy, negotiation_rounds=config["negotiation_rounds"], **geometry),
             belief_radius(policy=policy, **geometry))
+
+
+def _checked_radii(policy: str, radii) -> tuple[int | None, int]:
+    ok = (isinstance(radii, tuple) and len(radii) == 2 and (radii[0] is None or isinstance(radii[0], int))
+          and isinstance(radii[1], int) and radii[1] >= 0)
+    if not ok:
+        raise ConfigError(f"searcher policy {policy!r}: radii(config) returned {radii!r}: must be "
+                          "(decision radius: an int, -1 for nobody, or None for everyone; belief radius: an int >= 0)")
+    return radii
 
 
 def neighbour_sets(known: dict[int, tuple[int, Position]], *, horizon: int, radius: int | None,

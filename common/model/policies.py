@@ -12,10 +12,15 @@ All remaining ties go to the first move in the fixed move order of
 (:func:`best_move`). The two baselines are the paper's plain heuristics: they
 do not use inertia or exploration.
 
+- ``random``: a uniformly random feasible move (one integer draw from the policy stream).
+
 Targets: ``random`` (uniform feasible move), ``max_distance`` (maximise the
 minimum Chebyshev distance to the searchers' last known positions, ties drawn
 uniformly from the target's policy stream) and ``learned`` (see
 :mod:`common.model.target_learning`).
+
+Each is a class of the policy protocol (:mod:`common.model.protocol`, docs/policies.md):
+:data:`SEARCHER_CLASSES` and :data:`TARGET_CLASSES` by config name.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from common.errors import ModelError
 from common.kernels.compiled import kernels as kernel
 from common.model.belief import outcome_likelihoods
 from common.model.geometry import Position, chebyshev, feasible_moves, window
+from common.model.protocol import SearcherView, TargetView
+from common.model.strategies import sample_move
 
 
 @dataclass(frozen=True)
@@ -37,6 +44,10 @@ class Team:
 
     types: tuple[tuple[float, float], ...]
     type_of: tuple[tuple[int, int], ...]  # (searcher id, type index), sorted by id
+
+    @classmethod
+    def of(cls, config: dict) -> Team:
+        return cls.from_sensors({s["id"]: (s["pd"], s["pf"]) for s in config["searchers"]})
 
     @classmethod
     def from_sensors(cls, sensors: dict[int, tuple[float, float]]) -> Team:
@@ -63,6 +74,11 @@ class SearchGeometry:
     sensing_radius: int
     searcher_mobility: int
     target_mobility: int
+
+    @classmethod
+    def of(cls, config: dict) -> SearchGeometry:
+        return cls(tuple(config["grid"]), config["sensing_radius"], config["searcher_mobility"],
+                   config["target_mobility"])
 
 
 class _Tables:
@@ -397,3 +413,123 @@ def max_distance_target_move(
     top = max(score)
     best = [m for m, s in zip(moves, score) if s == top]
     return best[int(rng.integers(len(best)))]
+
+
+# ---------------------------------------------------------------- the built-ins as protocol classes
+
+
+class Lookahead:
+    """``lookahead``: :func:`lookahead_values` under the inertia / epsilon-greedy rule (``eq_action_update``)."""
+
+    def __init__(self, *, config: dict, searcher_id: int):
+        self.geo, self.team = SearchGeometry.of(config), Team.of(config)
+        self.own_type = self.team.type_index(searcher_id)
+        self.beta, self.epsilon, self.xi = config["beta"], config["epsilon"], config["xi"]
+        self.max_outcomes = config["lookahead"]["max_outcomes"]
+        self.mc_samples = config["lookahead"]["mc_samples"]
+        self.mode: tuple[str, int] = ("stay", -1)
+        self.last_values: np.ndarray | None = None  # the values of its last lookahead (the recording reads them)
+        self.used_monte_carlo = False
+
+    def begin_step(self, view: SearcherView, rng: np.random.Generator) -> None:
+        self.mode = inertia_mode(rng, beta=self.beta, epsilon=self.epsilon, n_moves=len(view.moves))
+
+    def decide(self, view: SearcherView, rng: np.random.Generator) -> Position:
+        mode, k = self.mode
+        if mode == "stay":
+            return view.position
+        if mode == "explore":
+            return view.moves[k]
+        type_index = self.team.type_index
+        values, used_mc = lookahead_values(
+            prior=view.prior, pi=view.pi, position=view.position, own_type=self.own_type,
+            others=[(pos, type_index(j)) for j, pos in sorted(view.neighbours.items())],
+            team=self.team, geo=self.geo, xi=self.xi, max_outcomes=self.max_outcomes,
+            mc_samples=self.mc_samples, rng=rng, origin=view.origin,
+        )
+        self.used_monte_carlo |= used_mc
+        self.last_values = values
+        return view.moves[best_move(values)]
+
+
+class Greedy:
+    """``greedy``: :func:`greedy_choice` (no inertia, no exploration)."""
+
+    def __init__(self, *, config: dict, searcher_id: int):
+        self.geo = SearchGeometry.of(config)
+
+    def decide(self, view: SearcherView, rng: np.random.Generator) -> Position:
+        return view.moves[greedy_choice(prior=view.prior, position=view.position, geo=self.geo, origin=view.origin)]
+
+
+class MaxCoverage:
+    """``max_coverage``: :func:`max_coverage_choice` on the coverage history it keeps (its checkpoint state)."""
+
+    def __init__(self, *, config: dict, searcher_id: int):
+        self.geo = SearchGeometry.of(config)
+        self.covered_so_far = np.zeros(self.geo.shape, dtype=np.int64)
+
+    def begin_step(self, view: SearcherView, rng: np.random.Generator) -> None:
+        rs, shape = self.geo.sensing_radius, self.geo.shape
+        for pos in [view.position, *view.neighbours.values()]:
+            self.covered_so_far[window(pos, rs, shape)] += 1
+
+    def decide(self, view: SearcherView, rng: np.random.Generator) -> Position:
+        return view.moves[max_coverage_choice(position=view.position, others=list(view.neighbours.values()),
+                                              covered_so_far=self.covered_so_far, geo=self.geo)]
+
+    def state(self) -> dict:
+        return {"covered_so_far": self.covered_so_far.tolist()}
+
+    def restore(self, state: dict) -> None:
+        self.covered_so_far = np.array(state["covered_so_far"], dtype=np.int64)
+
+
+class RandomWalk:
+    """``random``: a uniformly random feasible move (one integer draw from the policy stream)."""
+
+    def __init__(self, *, config: dict, searcher_id: int):
+        pass
+
+    def decide(self, view: SearcherView, rng: np.random.Generator) -> Position:
+        return view.moves[int(rng.integers(len(view.moves)))]
+
+
+class LearnedTarget:
+    """``learned``: the strategy the Phase 1 value table picks on ``b(t)``, one move drawn from it."""
+
+    reads = ("prior",)
+
+    def __init__(self, *, config: dict, value):
+        self.shape, self.value = tuple(config["grid"]), value
+
+    def move(self, view: TargetView, rng: np.random.Generator) -> Position:
+        return sample_move(self.value.pis[self.value.choose(view.prior)], view.position, self.shape, rng)
+
+
+class RandomTarget:
+    """``random``: :func:`random_target_move`."""
+
+    reads = ()
+
+    def __init__(self, *, config: dict):
+        self.mobility, self.shape = config["target_mobility"], tuple(config["grid"])
+
+    def move(self, view: TargetView, rng: np.random.Generator) -> Position:
+        return random_target_move(view.position, self.mobility, self.shape, rng)
+
+
+class MaxDistanceTarget:
+    """``max_distance``: :func:`max_distance_target_move` from the searchers' last known positions."""
+
+    reads = ("positions",)
+
+    def __init__(self, *, config: dict):
+        self.mobility, self.shape = config["target_mobility"], tuple(config["grid"])
+
+    def move(self, view: TargetView, rng: np.random.Generator) -> Position:
+        return max_distance_target_move(view.position, self.mobility, self.shape, list(view.searchers), rng)
+
+
+SEARCHER_CLASSES = {"lookahead": Lookahead, "greedy": Greedy, "max_coverage": MaxCoverage, "random": RandomWalk}
+TARGET_CLASSES = {"learned": LearnedTarget, "random": RandomTarget, "max_distance": MaxDistanceTarget}

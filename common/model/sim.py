@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 
+from common.errors import ModelError
 from common.model.agents import SearcherModel, ServerModel, TargetModel
+from common.model.geometry import window
 from common.model.neighbours import neighbour_sets, radii_of
 from common.model.records import end_record
 from common.model.rng import streams
@@ -34,21 +36,31 @@ class Simulation:
             )
             for sid in sorted(ids)
         }
-        self.decision_radius, _ = radii_of(config)
+        self.decision_radius, self.belief_radius = radii_of(config)
 
     def move(self, t: int) -> None:
-        """Step ``t >= 1``'s moves. A searcher reads the neighbours that protocol v2 gives it
-        (:func:`common.model.neighbours.neighbour_sets` on the positions of ``t - 1``), as the processes do."""
+        """Step ``t >= 1``'s moves. A searcher reads what protocol v2 gives it, as the processes do: the
+        neighbours of :func:`common.model.neighbours.neighbour_sets` on the positions of ``t - 1``, and the
+        window of the prior within its belief radius. A refused move (docs/policies.md) is a
+        :class:`ModelError` here."""
         prev = {sid: s.position for sid, s in self.searchers.items()}
         prior, pi = self.server.prior, self.server.pi
         peers = neighbour_sets({sid: (t - 1, p) for sid, p in prev.items()}, horizon=t - 1,
                                radius=self.decision_radius, mobility=self.config["searcher_mobility"])
+        shape, radius = prior.shape, self.belief_radius
         for sid, s in self.searchers.items():
-            s.begin_step(prior=prior, pi=pi, others_prev={j: prev[j] for j in peers[sid]})
+            rows, cols = window(prev[sid], radius, shape)
+            s.begin_step(prior=prior[rows, cols], pi=pi, others_prev={j: prev[j] for j in peers[sid]},
+                         origin=(rows.start, cols.start))
         intent = prev
         for _ in range(1 + self.config["negotiation_rounds"]):
             intent = {sid: s.propose({j: intent[j] for j in peers[sid]}) for sid, s in self.searchers.items()}
+            for s in self.searchers.values():
+                if s.refusal is not None:
+                    raise ModelError(s.refusal)
         self.target.move(prior=prior, searchers_prev=list(prev.values()))
+        if self.target.refusal is not None:
+            raise ModelError(self.target.refusal)
         for sid, s in self.searchers.items():
             s.commit(intent[sid])
 
