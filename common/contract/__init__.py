@@ -7,3 +7,5 @@ and campaign files (:mod:`~common.contract.configfile`). Changed only by adding.
 
 May import :mod:`common.errors` and :mod:`common.model`; neither zenoh nor rerun.
 """
+
+from common.contract import plugins  # noqa: F401 (installs the finder of plug-in policies: a config names them)
