@@ -74,3 +74,17 @@ class Dodge:
 
 class BadReads(Dodge):
     reads = ("truth",)
+
+
+class Uphill(Stay):
+    """Deterministic, and reads its whole view: the move onto the highest prior of its window, ties to the
+    neighbour-free side (fewest neighbours within 2), then move order."""
+
+    def decide(self, view, rng: np.random.Generator):
+        r0, c0 = view.origin
+
+        def key(move):
+            crowd = sum(max(abs(move[0] - q[0]), abs(move[1] - q[1])) <= 2 for q in view.neighbours.values())
+            return (-view.prior[move[0] - r0, move[1] - c0], crowd)
+
+        return min(view.moves, key=key)

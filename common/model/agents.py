@@ -77,9 +77,7 @@ class SearcherModel:
         self.pd, self.pf = entry["pd"], entry["pf"]
         self.geo = geometry_of(config)
         self.policy = config["searcher_policy"]
-        self.impl = searcher_policy_class(self.policy)(config=config, searcher_id=searcher_id)
-        self._begin = getattr(self.impl, "begin_step", None)
-        self._decide = self.impl.decide
+        self.use(searcher_policy_class(self.policy)(config=config, searcher_id=searcher_id))
         self.position: Position = initial_positions(config)[searcher_id]
         self.policy_rng = policy_rng
         self.sensor_rng = sensor_rng
@@ -87,6 +85,12 @@ class SearcherModel:
         self.refused_moves = 0
         self._view = SearcherView((0, 0), (), _EMPTY, (0, 0), _EMPTY, {})
         self._round = 0
+
+    def use(self, policy) -> None:
+        """Decide by ``policy``, an instance of the searcher policy protocol (the PettingZoo env's actions)."""
+        self.impl = policy
+        self._begin = getattr(policy, "begin_step", None)
+        self._decide = policy.decide
 
     @property
     def last_values(self) -> np.ndarray | None:
