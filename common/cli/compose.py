@@ -48,6 +48,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--no-record", dest="record", action="store_false",
                         help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from each container's "
                              f"part in DIR/{PARTS_DIR}/)")
+    parser.add_argument("--plugin", action="append", default=[], metavar="PATH",
+                        help="a package of plug-in policies (its folder, or a wheel) that every container installs "
+                             "before its role starts (repeatable; docs/policies.md)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(handler=main)
 
@@ -60,6 +63,17 @@ def _out_dir(path: str) -> Path:
     if out.is_dir() and any(out.iterdir()):
         raise ConfigError(f"invalid --out {path}: the folder is not empty (give a new or empty one)")
     return out
+
+
+def _plugins(paths: list[str]) -> tuple[Path, ...]:
+    """``--plugin PATH``s, checked: a package folder (pyproject.toml or setup.py) or a wheel."""
+    out = []
+    for path in map(Path, paths):
+        if not (path.suffix == ".whl" and path.is_file()) and not any((path / f).is_file() for f in
+                                                                      ("pyproject.toml", "setup.py")):
+            raise ConfigError(f"invalid --plugin {path}: neither a wheel nor a package folder (pyproject.toml)")
+        out.append(path.resolve())
+    return tuple(out)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -90,6 +104,7 @@ def main(args: argparse.Namespace) -> int:
                                                                  else []),
         config_file=Path(args.config).resolve() if args.config else None, messages_file=messages_file,
         wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0, record=args.record,
+        plugins=_plugins(args.plugin),
     )
     compose_file = out / "compose.yaml"
     (out / "logs").mkdir(exist_ok=True)

@@ -154,6 +154,7 @@ class Swarm:
     wait_server_s: float = 0.0
     wait_target_s: float = 0.0
     record: bool = False  # every role records its part of the run's Rerun recording into /out/recording/
+    plugins: tuple[Path, ...] = ()  # policy packages (folders or wheels) each container installs before its role
     subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
 
     @property
@@ -179,6 +180,16 @@ def role_command(argv: list[str], checkpoint: str) -> str:
     (a container started again after a kill), ``exec``'ed so the role is the container's process 1."""
     cmd = " ".join(shlex.quote(a) for a in argv)
     return f'set -- {cmd}; if [ -f {shlex.quote(checkpoint)} ]; then exec "$@" --resume; else exec "$@"; fi'
+
+
+def plugin_install(plugins: tuple[Path, ...]) -> str:
+    """The start command's prefix that installs the plug-in policies mounted at ``/plugins`` (docs/policies.md):
+    copied out of the read-only mounts (a folder is built in place), offline, into the image's environment."""
+    if not plugins:
+        return ""
+    copies = " ".join(shlex.quote(f"/tmp/plugins/{path.name}") for path in plugins)
+    return ("mkdir -p /tmp/plugins && cp -r /plugins/. /tmp/plugins/ && "
+            f"pip install --quiet --no-deps --no-index --no-build-isolation {copies} && ")
 
 
 def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
@@ -214,6 +225,7 @@ def compose_text(swarm: Swarm) -> str:
         mounts.append(f"{swarm.config_file}:/config.toml:ro")
     if swarm.messages_file is not None:
         mounts.append(f"{swarm.messages_file}:/faults.toml:ro")
+    mounts += [f"{path}:/plugins/{path.name}:ro" for path in swarm.plugins]
     for service, argv in role_argvs(swarm).items():
         stem = service
         lines.extend([
@@ -232,8 +244,9 @@ def compose_text(swarm: Swarm) -> str:
         ])
         if service != "server":
             lines.append("    depends_on: [server]")
+        command = role_command(argv, f"/state/{stem}.json")
         lines.extend(["    command:", "      - sh", "      - -c",
-                      f"      - {_yaml(role_command(argv, f'/state/{stem}.json'))}"])
+                      f"      - {_yaml(plugin_install(swarm.plugins) + command)}"])
     lines.extend([
         "", "networks:", "  mts:", f"    name: {_yaml(swarm.network)}", "    ipam:", "      config:",
         f"        - subnet: {swarm.subnet}", "", "volumes:", "  state:", "",
