@@ -10,6 +10,13 @@ Rows, each measured in its own child process (``python -m common.cli.bench
   CPU time per step (on a shared machine the gap is contention), the time of the
   searchers' decisions per searcher and per step, and of the trace writing.
 - ``phase1-10x10``: Phase 1 (``train_target_value``) on the E1 defaults.
+- ``env-RxC-mM``: the PettingZoo env (:mod:`mts.env`) on the grid and team of ``sim-RxC-mM``, stepped with
+  uniformly random feasible actions (drawn outside the timed ``env.step``): ``ms_per_step`` is the time of
+  ``env.step`` (the model's step and the observations), against the sim row's (whose steps include the
+  paper's decisions and the trace) and against the sim row's without its decisions.
+- ``protocol-10x10-m3``: what the policy protocol adds per decision (docs/policies.md): a trivial plug-in
+  (:class:`TrivialPolicy`, it stays) decided through :class:`common.model.agents.SearcherModel`
+  (``begin_step``, ``propose``, ``commit``) against its ``decide`` called alone, per decision.
 - ``run-RxC-mM``: ``mts run --no-record`` (m + 2 OS processes; the sim rows do not record either) on
   the grid and team of the sim row ``sim-RxC-mM``, its ``summary.json`` and the roles' stats read
   back: the overhead ratio over that sim row, the CPU time per step of all the roles together (every
@@ -85,6 +92,9 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "sim-256x256-m64": ("sim", 256, 64, 20, 5, SHORT_PHASE1),  # not in --quick (FULL_ONLY)
     "run-256x256-m64": ("run", 256, 64, 20, 5, (*SHORT_PHASE1, *SLOW_START)),
     "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
+    "env-10x10-m3": ("env", 10, 3, 300, 100, ()),
+    "env-64x64-m16": ("env", 64, 16, 50, 15, SHORT_PHASE1),
+    "protocol-10x10-m3": ("protocol", 10, 3, 20000, 5000, ()),
 }
 FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
 FLOOR_MODES = ("floor", "checked")  # rows that spend their sim row's times (measured after it)
@@ -197,6 +207,72 @@ def _measure_phase1() -> dict:
     }
 
 
+def _measure_env(name: str, steps: int) -> dict:
+    import numpy as np
+
+    from common.runtime.warmup import warm_up
+    from mts.env import parallel_env
+
+    env = parallel_env(config=_config(name, steps))
+    warm_up()
+    observations, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    wall = cpu = 0.0
+    done = 0
+    while env.agents:
+        actions = {a: int(rng.choice(np.flatnonzero(observations[a]["action_mask"]))) for a in env.agents}
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        observations, *_ = env.step(actions)
+        wall, cpu = wall + time.perf_counter() - wall0, cpu + time.process_time() - cpu0
+        done += 1
+    return {"ms_per_step": 1e3 * wall / done, "cpu_ms_per_step": 1e3 * cpu / done, "steps": done,
+            "peak_rss_mb": _peak_rss_mb()}
+
+
+class TrivialPolicy:
+    """The ``protocol-10x10-m3`` row's plug-in: it stays (the protocol's cost, and nothing else)."""
+
+    def __init__(self, *, config: dict, searcher_id: int):
+        pass
+
+    def decide(self, view, rng):
+        return view.position
+
+
+def _measure_protocol(name: str, decisions: int) -> dict:
+    import numpy as np
+
+    from common.model.agents import SearcherModel
+    from common.model.protocol import SearcherView
+
+    config = _config(name, 10, f'searcher_policy="{__name__}:TrivialPolicy"')
+    model = SearcherModel(config=config, searcher_id=1, policy_rng=np.random.default_rng(0),
+                          sensor_rng=np.random.default_rng(1))
+    prior, pi = np.full((9, 9), 0.5), np.full((3, 3), 1 / 9)
+    others = {0: (0, 1), 2: (0, 8)}
+    position, origin = model.position, (0, 1)
+    view = SearcherView(position, ((0, 4), (0, 5), (0, 6), (1, 4), (1, 5), (1, 6)), prior, origin, pi, others)
+    policy, rng = model.impl, model.policy_rng
+    wall0 = time.perf_counter()
+    for _ in range(decisions):
+        model.begin_step(prior=prior, pi=pi, others_prev=others, origin=origin)
+        model.commit(model.propose(others))
+    through = time.perf_counter() - wall0
+    wall0 = time.perf_counter()
+    for _ in range(decisions):
+        policy.decide(view, rng)
+    alone = time.perf_counter() - wall0
+    return {"ms_per_step": 1e3 * through / decisions, "cpu_ms_per_step": 1e3 * through / decisions,
+            "decide_alone_ms": 1e3 * alone / decisions, "protocol_ms_per_decision": 1e3 * (through - alone) / decisions,
+            "steps": decisions, "peak_rss_mb": _peak_rss_mb()}
+
+
+def _config(name: str, steps: int, *extra: str) -> dict:
+    from common.contract import configfile
+
+    return configfile.load(None, overrides=[*_overrides(name, steps), *extra])
+
+
 def _measure_run(name: str, steps: int) -> dict:
     from common.cli.bench_floor import Plan
     from common.contract import configfile
@@ -270,6 +346,10 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = _measure_phase1()
     elif mode in FLOOR_MODES:
         result = _measure_floor(name, n, work, checked=mode == "checked")
+    elif mode == "env":
+        result = _measure_env(name, n)
+    elif mode == "protocol":
+        result = _measure_protocol(name, n)
     else:
         result = _measure_run(name, n)
     # the JSON contract (docs/ARCHITECTURE.md, "Command line") knows two modes: in process (sim) or as
@@ -361,7 +441,10 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
     cpus = os.cpu_count() or 1
     for name, row in by_name.items():
         mode = ROWS[name][0]
-        sim = by_name.get(sim_row_of(name)) if mode in ("run", *FLOOR_MODES) else None
+        sim = by_name.get(sim_row_of(name)) if mode in ("run", "env", *FLOOR_MODES) else None
+        if mode == "protocol":
+            notes.append(f"policy protocol ({name}): {row['protocol_ms_per_decision']:.4f} ms per decision over the "
+                         f"trivial plug-in's own decide ({row['decide_alone_ms']:.4f} ms)")
         if sim is None:
             continue
         row["overhead_vs_sim"] = ratio = row["ms_per_step"] / sim["ms_per_step"]
@@ -381,6 +464,12 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
             if added is not None:
                 text += (f"; mts run / checked floor: {row['overhead_vs_checked']:.2f} (the model in processes and "
                          f"the roles' bookkeeping: {added:.2f} ms per step)")
+        elif mode == "env":
+            bare = sim["ms_per_step"] - sim["decision_ms_per_step"]
+            row["overhead_vs_sim_without_decisions"] = row["ms_per_step"] / bare
+            text = (f"env.step / mts sim ({_size(row)}, ms per step): {ratio:.2f} (the sim's steps with the paper's "
+                    f"decisions and its trace); over the sim's steps without the decisions ({bare:.2f} ms): "
+                    f"{row['overhead_vs_sim_without_decisions']:.2f}")
         elif mode == "checked":
             text = (f"checked floor / mts sim ({_size(row)}): {ratio:.2f} (the floor with every message decoded and "
                     f"validated as the roles do)")
