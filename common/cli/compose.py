@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import secrets
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -49,8 +50,8 @@ def add_parser(subparsers) -> None:
                         help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from each container's "
                              f"part in DIR/{PARTS_DIR}/)")
     parser.add_argument("--plugin", action="append", default=[], metavar="PATH",
-                        help="a package of plug-in policies (its folder, or a wheel) that every container installs "
-                             "before its role starts (repeatable; docs/policies.md)")
+                        help="a package of plug-in policies (a wheel, or its folder: built into a wheel here) that "
+                             "every container installs before its role starts (repeatable; docs/policies.md)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(handler=main)
 
@@ -65,14 +66,24 @@ def _out_dir(path: str) -> Path:
     return out
 
 
-def _plugins(paths: list[str]) -> tuple[Path, ...]:
-    """``--plugin PATH``s, checked: a package folder (pyproject.toml or setup.py) or a wheel."""
+def _plugin_wheels(paths: list[str], folder: Path) -> tuple[Path, ...]:
+    """The wheels of ``--plugin PATH``: a wheel as it is; a package folder built into one in ``folder`` here,
+    on the host (``pip wheel``), so that a container installs it offline without building anything."""
     out = []
     for path in map(Path, paths):
-        if not (path.suffix == ".whl" and path.is_file()) and not any((path / f).is_file() for f in
-                                                                      ("pyproject.toml", "setup.py")):
+        if path.suffix == ".whl" and path.is_file():
+            out.append(path.resolve())
+            continue
+        if not any((path / f).is_file() for f in ("pyproject.toml", "setup.py")):
             raise ConfigError(f"invalid --plugin {path}: neither a wheel nor a package folder (pyproject.toml)")
-        out.append(path.resolve())
+        before = set(folder.glob("*.whl"))
+        build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(folder),
+                                str(path)], capture_output=True, text=True, check=False)
+        made = sorted(set(folder.glob("*.whl")) - before)
+        if build.returncode != 0 or len(made) != 1:
+            last = (build.stderr.strip().splitlines() or ["no wheel made"])[-1]
+            raise ConfigError(f"invalid --plugin {path}: pip wheel failed: {last}")
+        out.append(made[0].resolve())
     return tuple(out)
 
 
@@ -104,7 +115,7 @@ def main(args: argparse.Namespace) -> int:
                                                                  else []),
         config_file=Path(args.config).resolve() if args.config else None, messages_file=messages_file,
         wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0, record=args.record,
-        plugins=_plugins(args.plugin),
+        plugins=_plugin_wheels(args.plugin, out / "plugins"),
     )
     compose_file = out / "compose.yaml"
     (out / "logs").mkdir(exist_ok=True)

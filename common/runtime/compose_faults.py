@@ -154,7 +154,7 @@ class Swarm:
     wait_server_s: float = 0.0
     wait_target_s: float = 0.0
     record: bool = False  # every role records its part of the run's Rerun recording into /out/recording/
-    plugins: tuple[Path, ...] = ()  # policy packages (folders or wheels) each container installs before its role
+    plugins: tuple[Path, ...] = ()  # wheels of policy packages each container installs before its role
     subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
 
     @property
@@ -182,14 +182,12 @@ def role_command(argv: list[str], checkpoint: str) -> str:
     return f'set -- {cmd}; if [ -f {shlex.quote(checkpoint)} ]; then exec "$@" --resume; else exec "$@"; fi'
 
 
-def plugin_install(plugins: tuple[Path, ...]) -> str:
-    """The start command's prefix that installs the plug-in policies mounted at ``/plugins`` (docs/policies.md):
-    copied out of the read-only mounts (a folder is built in place), offline, into the image's environment."""
-    if not plugins:
+def plugin_install(wheels: tuple[Path, ...]) -> str:
+    """The start command's prefix that installs the plug-in policies' wheels mounted at ``/plugins``
+    (docs/policies.md), offline, into the image's environment."""
+    if not wheels:
         return ""
-    copies = " ".join(shlex.quote(f"/tmp/plugins/{path.name}") for path in plugins)
-    return ("mkdir -p /tmp/plugins && cp -r /plugins/. /tmp/plugins/ && "
-            f"pip install --quiet --no-deps --no-index --no-build-isolation {copies} && ")
+    return f"pip install --quiet --no-deps --no-index {' '.join(shlex.quote(f'/plugins/{w.name}') for w in wheels)} && "
 
 
 def role_argvs(swarm: Swarm) -> dict[str, list[str]]:

@@ -172,15 +172,15 @@ def test_mts_compose_refuses_a_folder_that_holds_something(tmp_path, cli):
 
 
 def test_the_containers_install_the_plugins_before_their_role(tmp_path):
-    """--plugin PATH: each container installs the mounted package (copied off its read-only mount) offline."""
-    folder = tmp_path / "sweep"
-    swarm = cf.Swarm(**{**_swarm(tmp_path).__dict__, "plugins": (folder, tmp_path / "dodge-0.1-py3-none-any.whl")})
+    """--plugin PATH: each container installs the mounted wheels offline before its role starts."""
+    wheels = (tmp_path / "mts_sweep-0.1.0-py3-none-any.whl", tmp_path / "dodge-0.1-py3-none-any.whl")
+    swarm = cf.Swarm(**{**_swarm(tmp_path).__dict__, "plugins": wheels})
     services = yaml.safe_load(cf.compose_text(swarm))["services"]
     for service in services.values():
-        assert f"{folder}:/plugins/sweep:ro" in service["volumes"]
+        assert f"{wheels[0]}:/plugins/{wheels[0].name}:ro" in service["volumes"]
         command = service["command"][2]
-        install = ("mkdir -p /tmp/plugins && cp -r /plugins/. /tmp/plugins/ && pip install --quiet --no-deps "
-                   "--no-index --no-build-isolation /tmp/plugins/sweep /tmp/plugins/dodge-0.1-py3-none-any.whl && ")
+        install = ("pip install --quiet --no-deps --no-index /plugins/mts_sweep-0.1.0-py3-none-any.whl "
+                   "/plugins/dodge-0.1-py3-none-any.whl && ")
         assert command.startswith(install) and "exec" in command[len(install):]
     plain = yaml.safe_load(cf.compose_text(_swarm(tmp_path)))["services"]
     assert not any("/plugins" in service["command"][2] for service in plain.values())
