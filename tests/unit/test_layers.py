@@ -23,9 +23,10 @@ LAYERS = (
     ("common.runtime",),
     ("server", "searcher", "target"),
     ("common.campaign",),
+    ("mts",),  # the public API (mts.policy, mts.env); mts bench steps the env
     ("common.cli",),
 )
-PACKAGES = ("common", "server", "searcher", "target")
+PACKAGES = ("common", "server", "searcher", "target", "mts")
 GONE = ("common.transport", "common.launcher", "common.commands", "common.commands._shared", "common.policies",
         "common.config", "common.trace", "common.agents", "common.compiled", "common.campaign.campaign")
 
