@@ -13,6 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from common.bench import testbed
 from common.bench.rows import FLOOR_MODES, FLOOR_WORK, ROWS, overrides, sim_row_of
 from common.errors import ConfigError, MtsError, RunError
 
@@ -168,9 +169,13 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = _measure_phase1()
     elif mode in FLOOR_MODES:
         result = _measure_floor(name, n, work, checked=mode == "checked")
+    elif mode == "env":
+        result = testbed.measure_env(name, n)
+    elif mode == "protocol":
+        result = testbed.measure_protocol(name, n)
     else:
         result = _measure_run(name, n)
-    # the JSON contract (docs/ARCHITECTURE.md, "Command line") knows two modes: in process (sim) or as
+    # the JSON contract (docs/contracts.md, "Command line") knows two modes: in process (sim) or as
     # processes over zenoh (run, floor)
     return {"name": name, "mode": "run" if mode in ("run", *FLOOR_MODES) else "sim", "grid": [side, side],
             "searchers": searchers, **result}

@@ -59,7 +59,10 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
     cpus = os.cpu_count() or 1
     for name, row in by_name.items():
         mode = ROWS[name][0]
-        sim = by_name.get(sim_row_of(name)) if mode in ("run", *FLOOR_MODES) else None
+        sim = by_name.get(sim_row_of(name)) if mode in ("run", "env", *FLOOR_MODES) else None
+        if mode == "protocol":
+            notes.append(f"policy protocol ({name}): {row['protocol_ms_per_decision']:.4f} ms per decision over the "
+                         f"trivial plug-in's own decide ({row['decide_alone_ms']:.4f} ms)")
         if sim is None:
             continue
         row["overhead_vs_sim"] = ratio = row["ms_per_step"] / sim["ms_per_step"]
@@ -79,6 +82,12 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
             if added is not None:
                 text += (f"; mts run / checked floor: {row['overhead_vs_checked']:.2f} (the model in processes and "
                          f"the roles' bookkeeping: {added:.2f} ms per step)")
+        elif mode == "env":
+            bare = sim["ms_per_step"] - sim["decision_ms_per_step"]
+            row["overhead_vs_sim_without_decisions"] = row["ms_per_step"] / bare
+            text = (f"env.step / mts sim ({_size(row)}, ms per step): {ratio:.2f} (the sim's steps with the paper's "
+                    f"decisions and its trace); over the sim's steps without the decisions ({bare:.2f} ms): "
+                    f"{row['overhead_vs_sim_without_decisions']:.2f}")
         elif mode == "checked":
             text = (f"checked floor / mts sim ({_size(row)}): {ratio:.2f} (the floor with every message decoded and "
                     f"validated as the roles do)")

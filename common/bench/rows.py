@@ -29,6 +29,9 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "sim-256x256-m64": ("sim", 256, 64, 20, 5, SHORT_PHASE1),  # not in --quick (FULL_ONLY)
     "run-256x256-m64": ("run", 256, 64, 20, 5, (*SHORT_PHASE1, *SLOW_START)),
     "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
+    "env-10x10-m3": ("env", 10, 3, 300, 100, ()),  # common.bench.testbed
+    "env-64x64-m16": ("env", 64, 16, 50, 15, SHORT_PHASE1),
+    "protocol-10x10-m3": ("protocol", 10, 3, 20000, 5000, ()),
 }
 FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
 FLOOR_MODES = ("floor", "checked")  # rows that spend their sim row's times (measured after it)

@@ -2,8 +2,8 @@
 and a verdict (pure: the statistics of :mod:`common.campaign.statistics` in, plain values out; no I/O).
 
 The verdicts: agrees, partly, disagrees; undecided when our numbers cannot tell (e.g. every run censored);
-not run. E5, the sensitivity study beyond the paper (docs/experiments.md, "E5"), applies E2's claims to each of
-its readings (:func:`e5_summary`).
+not run. E5, the sensitivity study beyond the paper, applies E2's claims to each of its readings
+(:func:`e5_summary`; docs/experiments.md, "E5: sensitivity (beyond the paper)").
 """
 
 from __future__ import annotations
@@ -304,7 +304,7 @@ def e2_claims(e2: dict[str, dict], *, reasons: dict[str, str], experiment: str =
     return out
 
 
-# E5, the sensitivity study (docs/experiments.md, "E5")
+# E5, the sensitivity study (docs/experiments.md, "E5: sensitivity (beyond the paper)")
 
 def _reading_stats(rows: Sequence[dict], curves: dict, experiment: str, reading: tuple[str, float]) -> dict:
     return group_stats(reading_rows(rows, curves, experiment=experiment, reading=reading))

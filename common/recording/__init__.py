@@ -1,4 +1,4 @@
-"""Rerun recordings of a run (docs/ARCHITECTURE.md, "Recording"): an edge package, the only one that imports rerun.
+"""Rerun recordings of a run (docs/recording.md, "Recording"): an edge package, the only one that imports rerun.
 
 It may import :mod:`common.errors`, :mod:`common.model` and :mod:`common.contract`; never zenoh
 (:mod:`common.net` is the other edge, at the same layer).

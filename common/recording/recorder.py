@@ -149,7 +149,7 @@ class Recorder:
 
     @_costed
     def server_step(self, record: dict) -> None:
-        """The server's view of step ``t`` from its trace step record (docs/ARCHITECTURE.md, "Trace")."""
+        """The server's view of step ``t`` from its trace step record (docs/contracts.md, "Trace")."""
         self._at(record["t"])
         log = self.stream.log
         for name in ("prior", "posterior"):

@@ -10,7 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
-CODE_DIRS = ("common", "server", "searcher", "target", "tests", "scripts", "experiments")
+CODE_DIRS = ("common", "server", "searcher", "target", "mts", "tests", "scripts", "experiments", "examples")
 ARCHITECTURE_MAX_BYTES = 20_000
 README_MAX_BYTES = 15_000
 

@@ -21,11 +21,13 @@ LAYERS = (
     ("common.contract",),
     ("common.net", "common.recording"),
     ("common.runtime",),
-    ("common.campaign", "common.bench"),
+    ("common.campaign",),
+    ("mts",),  # the public API (mts.policy, mts.env)
+    ("common.bench",),  # mts bench steps the env
     ("common.cli",),
     ("server", "searcher", "target"),  # the roles, on top: nothing in common imports them
 )
-PACKAGES = ("common", "server", "searcher", "target")
+PACKAGES = ("common", "server", "searcher", "target", "mts")
 GONE = ("common.transport", "common.launcher", "common.commands", "common.commands._shared", "common.policies",
         "common.config", "common.trace", "common.agents", "common.compiled", "common.campaign.campaign")
 
