@@ -324,30 +324,34 @@ class Endpoint(ABC):
     def received(self) -> None:
         self.counts["received"] += 1
 
-    def accept(self, decode: Callable[[], Any]) -> Any | None:
-        """Count a received message and run ``decode`` (parse and validate it).
+    def accept(self, decode: Callable[[], Any], *, query: Any = None) -> Any | None:
+        """Count a received message and run ``decode`` (parse and validate it): what it returns.
 
-        A :class:`DecodeError` is counted and logged as a rejection (:meth:`reject`)
-        and None returned: every role handles a bad message here, once.
+        A :class:`DecodeError` is counted and logged as a rejection (:meth:`reject`), the ``query`` it came
+        with (if any) answered with the reason, and None returned: every role handles a bad message here, once.
         """
         self.received()
+        return self._checked(decode, query=query)
+
+    def valid(self, check: Callable[[], Any], *, query: Any = None) -> bool:
+        """Run ``check`` on a message already taken in (:meth:`accept`): False if it raised a :class:`DecodeError`,
+        rejected as :meth:`accept` rejects."""
+        return self._checked(lambda: check() or True, query=query) is not None
+
+    def _checked(self, decode: Callable[[], Any], *, query: Any) -> Any | None:
         try:
             return decode()
         except DecodeError as exc:
             self.reject(str(exc))
+            if query is not None:
+                self.reply_error(query, str(exc))
             return None
 
     def accept_ask(self, request: Request) -> Ask | None:
         """A recovery ask taken in on a queryable (counted): the :class:`Ask`, or None for one that is not valid
         (rejected, with its reason, and answered with it). The caller grants its ``copies``
         (:meth:`common.net.recovery.Leases.grant`) once the key is one it publishes on."""
-        self.received()
-        try:
-            return Ask.from_msgpack(request.payload)
-        except DecodeError as exc:
-            self.reject(str(exc))
-            self.reply_error(request.query, str(exc))
-            return None
+        return self.accept(lambda: Ask.from_msgpack(request.payload), query=request.query)
 
     def reject(self, reason: str) -> None:
         """Count an invalid message and log why: per kind of reason the first 3, then one line a second."""

@@ -44,7 +44,13 @@ never came (:class:`LossMeter`), so it says how many copies it wants with each a
 and the sender sends that many of its next messages on that key (:class:`Leases`).
 A clean channel costs no copy, and one whose loss ends goes back to one copy.
 
-Pure: the caller passes the clock's ``now`` in seconds.
+A role waits with :class:`Wait` (the items awaited, the deadline, the asks that are
+due, the evidence that hurries them, what arrived); a wait without a :class:`Patience`
+never asks (``network.recover`` off). A searcher and the target take their broadcasts
+through one :class:`BeliefInbox`.
+
+Pure: the caller passes the clock's ``now`` in seconds (and, to :meth:`Wait.run`, the
+clock and the event pump).
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
-from collections.abc import Hashable, Iterable
+from collections.abc import Callable, Hashable, Iterable, Sequence
 
 from common.contract.messages import MAX_COPIES
 
@@ -260,3 +266,128 @@ class Leases:
         if lease[1] <= 0:
             del self._leases[key]
         return lease[0]
+
+
+class Wait:
+    """One wait of a role: for the items ``missing()`` lists (those still awaited, in the order asked), until
+    ``deadline_at`` (None: no deadline). With ``patience`` the missing items are asked for again when due
+    (:class:`Asks`), by ``ask(item, copies)``; without it the wait never asks and :meth:`hurry`,
+    :meth:`restart` and :meth:`arrived` change nothing."""
+
+    def __init__(self, missing: Callable[[], Sequence[Hashable]], *, now: float, patience: Patience | None = None,
+                 ask: Callable[[Hashable, int], None] | None = None, items: Iterable[Hashable] | None = None,
+                 deadline_at: float | None = None):
+        self.missing = missing
+        self.deadline_at = deadline_at
+        self.patience = patience
+        self._ask = ask
+        self._asks = None if patience is None else Asks(patience, missing() if items is None else items, now=now)
+
+    @property
+    def asks(self) -> bool:
+        """This wait asks (it has a patience)."""
+        return self._asks is not None
+
+    def asked(self, item: Hashable) -> bool:
+        """``item`` was asked for in this wait."""
+        return self._asks is not None and item in self._asks.asked
+
+    def hurry(self, item: Hashable, now: float) -> None:
+        """Evidence that ``item`` exists: ask for it at once (:meth:`Asks.hurry`)."""
+        if self._asks is not None:
+            self._asks.hurry(item, now)
+
+    def restart(self, now: float) -> None:
+        """The wait counts from ``now`` (:meth:`Asks.restart`)."""
+        if self._asks is not None:
+            self._asks.restart(now)
+
+    def arrived(self, item: Hashable, now: float, *, recovered: bool = False) -> None:
+        """``item`` came in (``recovered``: as the answer to an ask) (:meth:`Asks.arrived`)."""
+        if self._asks is not None:
+            self._asks.arrived(item, now, recovered=recovered)
+
+    def poll(self, now: float, *, settled: bool, missing: Sequence[Hashable] | None = None) -> float | None:
+        """Ask for the ``missing`` items (default ``missing()``) that are due, if the inbox is ``settled`` (a
+        message missing then is not one still to handle); the seconds until the next ask or the deadline,
+        whichever comes first (None: neither)."""
+        wake_s = None
+        if self._asks is not None:
+            missing = self.missing() if missing is None else missing
+            for item in self._asks.due(missing, now) if settled else ():
+                self._ask(item, self.patience.meter.copies)
+            wake_s = self._asks.wake_s(missing, now)
+        if self.deadline_at is not None:
+            left_s = max(self.deadline_at - now, 0.0)
+            wake_s = left_s if wake_s is None else min(wake_s, left_s)
+        return wake_s
+
+    def run(self, *, pump: Callable[[float | None], None], clock: Callable[[], float],
+            settled: Callable[[], bool]) -> list[Hashable]:
+        """Handle events (``pump(timeout_s)``, None: until one comes) until nothing is missing or the deadline
+        passes, asking as due; what is missing at the end (empty: all in)."""
+        while True:
+            missing = list(self.missing())
+            if not missing:
+                return []
+            now = clock()
+            if self.deadline_at is not None and now >= self.deadline_at:
+                return missing
+            pump(self.poll(now, settled=settled(), missing=missing))
+
+
+class BeliefInbox:
+    """A member's broadcasts ``b(t)``, one step after the other: what each belief that comes in is, and the wait
+    for the next one (:meth:`wait`), which asks for it when late (``recover_s``; None: never asks).
+
+    A belief that came as the answer to an ask is news once; its publication, when it comes after, is late, not
+    lost (:meth:`Patience.came_late`). ``keep``: the steps back that such a publication may still come for."""
+
+    NEW, AGAIN, DUPLICATE = "new", "again", "duplicate"
+
+    def __init__(self, *, recover_s: float | None, keep: int):
+        self.patience = None if recover_s is None else Patience(recover_s=recover_s)
+        self.keep = keep
+        self.wait: Wait | None = None  # the wait under way (evidence hurries or restarts it)
+        self.recovered = False  # the last new belief came as the answer to an ask
+        self._answered_first: set[int] = set()  # steps whose belief came as an answer first: its publication is due
+
+    def take(self, t: int, *, seen: bool, recovered: bool) -> str:
+        """What a belief of step ``t`` is (``seen``: its step was taken already): :attr:`DUPLICATE` (an answer
+        that the broadcast overtook, or the publication that an answer overtook), :attr:`AGAIN` (a broadcast
+        sent again: the server missed the answer, or a restarted one does the step again), or :attr:`NEW`."""
+        if seen and recovered:
+            return self.DUPLICATE
+        if t in self._answered_first:
+            self._answered_first.discard(t)
+            if self.patience is not None:
+                self.patience.came_late(t)
+            return self.DUPLICATE
+        if seen:
+            return self.AGAIN
+        self.recovered = recovered
+        if recovered:
+            self._answered_first = {s for s in self._answered_first if s > t - self.keep} | {t}
+        return self.NEW
+
+    def hurry(self, t: int, now: float) -> None:
+        """Evidence that ``b(t)`` is out: ask for it at once, if it is being waited for."""
+        if self.wait is not None:
+            self.wait.hurry(t, now)
+
+    def restart(self, now: float) -> None:
+        """The wait under way counts from ``now`` (:meth:`Asks.restart`)."""
+        if self.wait is not None:
+            self.wait.restart(now)
+
+    def wait_for(self, t: int, *, here: Callable[[], bool], ask: Callable[[Hashable, int], None],
+                 pump: Callable[[float | None], None], clock: Callable[[], float],
+                 settled: Callable[[], bool]) -> None:
+        """Handle events until ``here()`` (``b(t)``, or whatever ends the wait, is in); ``ask(t, copies)`` asks
+        for it again when due."""
+        self.wait = Wait(lambda: () if here() else (t,), now=clock(), patience=self.patience, ask=ask, items=(t,))
+        try:
+            self.wait.run(pump=pump, clock=clock, settled=settled)
+            self.wait.arrived(t, clock(), recovered=self.recovered)
+        finally:
+            self.wait = None
