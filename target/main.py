@@ -31,24 +31,22 @@ from common.contract.messages import (
     check_sense_query,
     check_target_belief,
 )
-from common.errors import DecodeError
 from common.model.agents import TargetModel, geometry_of
 from common.model.config import DEFAULTS
 from common.model.rng import streams
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
-from common.net.recovery import Asks, Patience
+from common.net.recovery import BeliefInbox
 from common.runtime.args import add_endpoint_args, add_record_args
-from common.runtime.checkpoint import add_checkpoint_args, restoring, write_checkpoint
+from common.runtime.checkpoint import TargetCheckpoint, add_checkpoint_args, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
 from common.runtime.tables import target_value
 
-TARGET_CHECKPOINT = {"t": int, "model": dict, "positions": dict}
 KEEP_STEPS = 4  # answers kept for repeated queries
 
 
 class Target:
     def __init__(self, node: Endpoint, config: dict, *, recorder=None, checkpoint: str | None = None,
-                 resume: dict | None = None):
+                 resume: TargetCheckpoint | None = None):
         self.node, self.keys = node, node.keys
         self.recorder = recorder  # common.recording.Recorder or None
         self.config = config
@@ -64,18 +62,13 @@ class Target:
         self.stop: Stop | None = None
         self.positions: dict[int, tuple[int, int]] = {}  # the last KEEP_STEPS steps' true positions
         self.checkpoint = checkpoint
-        self.recover = config["network"]["recover"]
-        self.belief_patience = Patience(recover_s=config["network"]["recover_ms"] / 1000.0)
-        self.belief_asks: Asks | None = None  # the recovery asks of the belief it waits for (of step t + 1)
-        self.belief_recovered = False  # the last new belief came as the answer to an ask
-        self.answered_first: set[int] = set()  # steps whose belief came as an answer first: its publication is due
+        net = config["network"]
+        self.inbox = BeliefInbox(recover_s=net["recover_ms"] / 1000.0 if net["recover"] else None, keep=KEEP_STEPS)
         if resume is not None:
             with restoring(checkpoint):
-                self.model.restore(resume["model"])
-                self.positions = {int(t): tuple(pos) for t, pos in resume["positions"].items()}
-                if resume["t"] not in self.positions:
-                    raise KeyError(f"no position of its own step {resume['t']}")
-            self.t = resume["t"]
+                self.model.restore(resume.model)
+            self.positions = dict(resume.positions)
+            self.t = resume.t
             if recorder is not None:  # the killed process may not have logged it yet (then it is there twice)
                 self.record(self.t)
 
@@ -99,15 +92,11 @@ class Target:
             needs_prior=self.model.policy == "learned"))
         if msg is None:
             return
-        if msg.t <= self.t and recovered:  # the answer to an ask that the broadcast itself overtook
+        kind = self.inbox.take(msg.t, seen=msg.t <= self.t, recovered=recovered)
+        if kind == BeliefInbox.DUPLICATE:
             node.duplicate()
             return
-        if msg.t in self.answered_first:  # the publication that an answer overtook, not a re-sent broadcast
-            self.answered_first.discard(msg.t)
-            self.belief_patience.came_late(msg.t)
-            node.duplicate()
-            return
-        if msg.t <= self.t:  # a re-sent broadcast: the server missed our truth, or a restarted one does
+        if kind == BeliefInbox.AGAIN:  # a re-sent broadcast: the server missed our truth, or a restarted one does
             position = self.positions.get(msg.t)  # that step again
             if position is None:
                 node.late()
@@ -115,10 +104,8 @@ class Target:
             node.duplicate()
             node.publish(self.keys.truth, Truth(t=msg.t, pos=position))
             return
-        self.belief_recovered = recovered
         if recovered:
             node.recovered()
-            self.answered_first = {t for t in self.answered_first if t > msg.t - KEEP_STEPS} | {msg.t}
         node.steps_begin()
         if msg.t > 0:
             self.model.move(prior=msg.prior, searchers_prev=[(r, c) for _, r, c in msg.positions])
@@ -143,29 +130,24 @@ class Target:
 
     def save(self) -> None:
         """The checkpoint of step ``t`` (:mod:`common.runtime.checkpoint`): moved, truth not yet sent."""
-        write_checkpoint(self.checkpoint, {
-            "role": "target", "id": None, "run_id": self.keys.run_id, "t": self.t, "model": self.model.state(),
-            "positions": {str(t): list(pos) for t, pos in self.positions.items()},
-        })
+        write_checkpoint(self.checkpoint, TargetCheckpoint(run_id=self.keys.run_id, t=self.t, model=self.model.state(),
+                                                           positions=dict(self.positions)))
 
     def on_sense(self, event: Request) -> None:
-        node, query = self.node, event.query
-        node.received()
-        try:
-            request = SenseQuery.from_msgpack(event.payload)
-            check_sense_query(request, ids=self.ids, shape=self.geo.shape, radius=self.geo.sensing_radius)
-        except DecodeError as exc:
-            node.reject(str(exc))
-            node.reply_error(query, str(exc))
-            return
-        self.answer(query, request)
+        request = self.node.accept(lambda: self._sense_query(event.payload), query=event.query)
+        if request is not None:
+            self.answer(event.query, request)
+
+    def _sense_query(self, payload: bytes) -> SenseQuery:
+        request = SenseQuery.from_msgpack(payload)
+        check_sense_query(request, ids=self.ids, shape=self.geo.shape, radius=self.geo.sensing_radius)
+        return request
 
     def answer(self, query, request: SenseQuery) -> None:
         node = self.node
         if request.t > self.t:
             self.pending.append((query, request))  # answered right after the move for its step
-            if self.belief_asks is not None:  # a searcher has b(t): it is out
-                self.belief_asks.hurry(self.t + 1, time.monotonic())
+            self.inbox.hurry(self.t + 1, time.monotonic())  # a searcher has b(t): it is out
             return
         cached = self.answers.get((request.t, request.id))
         if cached is not None and cached[0] == request.cells:
@@ -182,22 +164,18 @@ class Target:
                    copies=request.copies)
 
     def run(self) -> None:
-        """Until the stop. With ``network.recover`` a belief that is late by the usual wait (or whose step a
-        searcher's sense query shows is out) is asked for again (:mod:`common.net.recovery`)."""
+        """Until the stop. With recovery a belief that is late by the usual wait (or whose step a searcher's
+        sense query shows is out) is asked for again (:mod:`common.net.recovery`)."""
+        def ask(t: int, copies: int) -> None:
+            self.node.ask(self.keys.target_belief, Ask(t=t, copies=copies), topic="belief", channel="belief")
+
+        def pump(timeout_s: float | None) -> None:
+            self.node.pump(self.handle, timeout_s)
+
         while self.stop is None:
-            if not self.recover:
-                self.node.pump(self.handle, None)
-                continue
             want = self.t + 1
-            asks = self.belief_asks = Asks(self.belief_patience, [want], now=time.monotonic())
-            while self.stop is None and self.t < want:
-                now = time.monotonic()
-                if self.node.settled() and asks.due([want], now):
-                    ask = Ask(t=want, copies=self.belief_patience.meter.copies)
-                    self.node.ask(self.keys.target_belief, ask, topic="belief", channel="belief")
-                self.node.pump(self.handle, asks.wake_s([want], now))
-            asks.arrived(want, time.monotonic(), recovered=self.belief_recovered)
-        self.belief_asks = None
+            self.inbox.wait_for(want, here=lambda want=want: self.stop is not None or self.t >= want, ask=ask, pump=pump,
+                                clock=time.monotonic, settled=self.node.settled)
         for query, _ in self.pending:
             self.node.reply_error(query, "the run is over")
 
@@ -218,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _play(args: argparse.Namespace) -> int:
-    with RoleProcess(args, role="target", checkpoint_fields=TARGET_CHECKPOINT, lookahead=False) as shell:
+    with RoleProcess(args, role="target", checkpoint=TargetCheckpoint, lookahead=False) as shell:
         reply = shell.join_run(timeout_s=args.join_timeout_ms / 1000.0)
         recorder = shell.ready(reply.config)
         node, keys = shell.node, shell.keys

@@ -48,7 +48,7 @@ from common.errors import MtsError, RunError
 from common.net.faults import PARTITION, load_faults
 from common.net.node import Node
 from common.net.session import close_session, member_mode, open_member, open_session
-from common.runtime.checkpoint import check_resume_args, read_checkpoint
+from common.runtime.checkpoint import Checkpoint, check_resume_args, load_checkpoint
 from common.runtime.warmup import warm_up
 
 PARENT_ENV = "MTS_LAUNCHER_PID"  # set by mts run for every role: the launcher's pid
@@ -147,7 +147,7 @@ class RoleProcess:
     """Start-up and teardown of one role process; ``with RoleProcess(args, ...) as shell:``.
 
     On entry: ``--resume`` needs ``--checkpoint FILE``, whose checkpoint (of this
-    role, id and run, holding ``checkpoint_fields``) becomes :attr:`resume`; the
+    role, id and run: a ``checkpoint``, parsed) becomes :attr:`resume`; the
     kernels (with ``lookahead``, the searchers' too) and, when recording, rerun
     start loading on a thread. On exit, whatever happened: the recorder closed,
     the stats (``--stats FILE``: the counters and :attr:`stats`) written, the
@@ -155,7 +155,7 @@ class RoleProcess:
     """
 
     def __init__(self, args: argparse.Namespace, *, role: str, node_id: int | None = None,
-                 checkpoint_fields: dict[str, type], lookahead: bool):
+                 checkpoint: type[Checkpoint], lookahead: bool):
         self.args = args
         self.role = role
         self.node_id = node_id
@@ -165,9 +165,8 @@ class RoleProcess:
         self.stats: dict = {"role": role, "id": node_id}
         self._stack = contextlib.ExitStack()
         check_resume_args(args)
-        self.resume: dict | None = read_checkpoint(
-            args.checkpoint, role=role, node_id=node_id, run_id=args.run_id, fields=checkpoint_fields,
-        ) if args.resume else None
+        self.resume: Checkpoint | None = load_checkpoint(
+            args.checkpoint, checkpoint, node_id=node_id, run_id=args.run_id) if args.resume else None
         self._loading = preload(partial(warm_up, lookahead=lookahead), record=bool(args.record))
 
     @property

@@ -235,24 +235,20 @@ def test_the_floor_sends_what_the_server_sends_at_128x128_m32():
 
 
 def test_the_floor_plan_matches_server_broadcast_itself():
-    """``Server.broadcast`` on a server whose searchers all reported from their start positions at t - 1."""
+    """The server's broadcast on a server whose searchers all reported from their start positions at t - 1."""
     from types import SimpleNamespace
 
     from common.contract.keys import Keys
-    from common.model.agents import geometry_of
-    from server.main import Server
+    from server.broadcast import Broadcaster
 
     plan = _floor_plan_128()
     keys = Keys("floor")
     sent: dict = {}
-    node = SimpleNamespace(publish=lambda key, message, channel=None: sent.__setitem__(key, message))
+    node = SimpleNamespace(keys=keys, publish=lambda key, message, channel=None: sent.__setitem__(key, message))
     for t in (0, 1, 5):
         sent.clear()
-        server = SimpleNamespace(
-            alive=set(plan.ids), last=plan.known(t), geo=geometry_of(plan.config), config=plan.config, keys=keys,
-            node=node, model=SimpleNamespace(prior=plan.prior, pi=plan.pi), decision_radius=plan.decision_radius,
-            belief_radius=plan.belief_radius, recover=False, asks_step=-1)
-        Server.broadcast(server, t)
+        known = plan.known(t)
+        Broadcaster(node, plan.config).send(t, {j: known[j] for j in sorted(known)}, prior=plan.prior, pi=plan.pi)
         assert set(sent) == {keys.belief(j) for j in plan.ids} | {keys.target_belief}
         for j in plan.ids:
             ours, theirs = plan.belief(j, t), sent[keys.belief(j)]

@@ -26,6 +26,7 @@ from common.net.recovery import (
     Leases,
     LossMeter,
     Patience,
+    Wait,
     copies_for,
 )
 from searcher.main import Searcher
@@ -118,10 +119,10 @@ def test_a_wait_takes_back_a_loss_only_for_the_item_whose_publication_came():
 def test_a_searcher_takes_back_a_loss_when_the_publication_comes_after_the_answer(config):
     node = FakeNode(Keys(RUN), name="searcher 0")
     searcher = Searcher(node, config, 0)
-    patience = searcher.coverage_patience
+    patience = searcher.mailbox.patience
     _noted(patience.meter, "." * 7)
     slot = (1, 0, 1)
-    searcher.asks = Asks(patience, [slot], now=time.monotonic())  # it waits for searcher 1's coverage of t = 1
+    searcher.mailbox.wait = Wait(lambda: [slot], now=time.monotonic(), patience=patience)  # it waits for 1's coverage of t = 1
     coverage = Coverage(t=1, id=1, round=0, pos=initial_positions(config)[1])
     node.inbox.put(Sample("coverage", node.keys.coverage(1, 0), coverage.to_msgpack(), True))  # the answer
     searcher.handle(node.next_event(0))
@@ -189,7 +190,7 @@ def test_a_key_whose_receiver_asked_for_copies_gets_them_through_the_fault_layer
 def test_the_server_sends_the_copies_a_searcher_asked_for_with_its_next_beliefs(config, value_for, tmp_path):
     node = FakeNode(Keys(RUN), name="server")
     server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
     server.broadcast(0)
     query = node.deliver_request("ask_belief", Ask(t=0, copies=2), key=node.keys.belief(1))
     server.handle(node.next_event(0))
@@ -208,7 +209,7 @@ def test_copies_are_granted_only_on_keys_the_role_publishes_on(config, value_for
     asks from the network cannot grow the table; an ask that is not one is rejected and answered with why."""
     node = FakeNode(Keys(RUN), name="server")
     server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
     server.broadcast(0)
     keys = (node.keys.belief(1), node.keys.target_belief, node.keys.belief(77))
     for key in keys:
@@ -252,9 +253,9 @@ def test_a_searcher_asks_for_copies_once_its_belief_is_often_lost(config):
 
     node = FakeNode(Keys(RUN), name="searcher 0", answer=answer)
     searcher = Searcher(node, config, 0)
-    _through_a_lossy_channel(searcher.belief_patience.meter, 0.3, 200, np.random.default_rng(0))
-    wanted = searcher.belief_patience.meter.copies
-    searcher.belief_patience.sample(0.0)  # usually at once: the first ask comes after recover_ms
+    _through_a_lossy_channel(searcher.inbox.patience.meter, 0.3, 200, np.random.default_rng(0))
+    wanted = searcher.inbox.patience.meter.copies
+    searcher.inbox.patience.sample(0.0)  # usually at once: the first ask comes after recover_ms
     node.on_send = lambda key, _: key == node.keys.coverage(0, 1) and node.deliver_sample(
         "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
     searcher.run()
@@ -337,12 +338,12 @@ def test_once_half_are_in_the_missing_ones_are_late_after_their_spread():
 def test_the_server_answers_an_ask_for_a_belief_it_sent_and_only_then(config, value_for, tmp_path):
     node = FakeNode(Keys(RUN), name="server")
     server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.alive = {0, 1, 2}
-    server.target_alive = True
+    server.members.alive = {0, 1, 2}
+    server.members.target_alive = True
     early = node.deliver_request("ask_belief", Ask(t=0), key=node.keys.belief(1))
     server.handle(node.next_event(0))
     assert early.finalized and not early.oks and not early.errors  # no b(0) yet: no answer, not an error
-    server.t = 0
+    server.inbox.t = 0
     server.broadcast(0)
     for key, kind in ((node.keys.belief(1), Belief), (node.keys.target_belief, TargetBelief)):
         query = node.deliver_request("ask_belief", Ask(t=0), key=key)
@@ -366,8 +367,8 @@ def test_the_server_asks_for_a_missing_report_and_counts_it_recovered(config, va
 
     node = FakeNode(Keys(RUN), name="server", answer=answer)
     server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
-    server.report_patience.sample(0.001)
+    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
+    server.inbox.report_patience.sample(0.001)
     server.broadcast(0)
     for j, pos in initial_positions(config).items():
         bits = (0,) * len(coverage_cells(pos, config["sensing_radius"], tuple(config["grid"])))
@@ -378,7 +379,7 @@ def test_the_server_asks_for_a_missing_report_and_counts_it_recovered(config, va
             reports[node.keys.report(j)] = report.to_msgpack()
     node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
     server.collect(0)
-    assert set(server.reports) == {0, 1, 2}
+    assert set(server.inbox.reports) == {0, 1, 2}
     asked = [k for k, _ in node.recovery_asks]  # once, or again if its answer took 2 ms on a loaded machine
     assert asked and set(asked) == {node.keys.report(2)} and node.counts["asked"] == len(asked)
     assert node.counts["recovered"] == 1
@@ -388,11 +389,11 @@ def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config
     config = tiny_config("max_steps=4", "network.deadline_ms=30", 'target_policy="random"', "network.recover=false")
     node = FakeNode(Keys(RUN), name="server", answer=lambda key, message: ([], []))
     server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.alive, server.target_alive, server.t = {0, 1, 2}, True, 0
+    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
     server.broadcast(0)
     node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
     server.collect(0)  # nobody reports: the deadline
-    assert server.reports == {} and node.recovery_asks == [] and node.counts["asked"] == 0
+    assert server.inbox.reports == {} and node.recovery_asks == [] and node.counts["asked"] == 0
 
 
 def test_a_searcher_answers_asks_for_its_report_and_coverage_from_its_cache(config):
@@ -424,7 +425,7 @@ def test_a_searcher_asks_for_a_lost_belief_and_steps_on_the_answer(config):
 
     node = FakeNode(Keys(RUN), name="searcher 0", answer=answer)
     searcher = Searcher(node, config, 0)
-    searcher.belief_patience.sample(0.0)  # usually at once: the first ask comes after recover_ms
+    searcher.inbox.patience.sample(0.0)  # usually at once: the first ask comes after recover_ms
     node.on_send = lambda key, _: key == node.keys.coverage(0, 1) and node.deliver_sample(
         "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
     searcher.run()
@@ -442,7 +443,7 @@ def test_the_target_asks_at_once_when_a_sense_query_shows_its_belief_is_out(conf
                         "stop", node.keys.stop, Stop(t=0, reason="max_steps")))
     target = Target(node, config)
     for _ in range(5):
-        target.belief_patience.sample(10.0)  # usually a long wait: only the evidence makes it ask now
+        target.inbox.patience.sample(10.0)  # usually a long wait: only the evidence makes it ask now
     cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
     query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells))
     started = time.monotonic()

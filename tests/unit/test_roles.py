@@ -83,7 +83,7 @@ def test_the_server_hands_out_the_config_and_refuses_what_it_must(config, value_
 def test_the_server_rejects_counts_and_drops_bad_reports(config, value_for, tmp_path):
     node = FakeNode(Keys(RUN), name="server")
     server = _server(config, value_for(config), tmp_path, node)
-    server.t = 0
+    server.inbox.t = 0
     start = initial_positions(config)
     bits = (0,) * len(coverage_cells(start[0], config["sensing_radius"], tuple(config["grid"])))
     good = Report(t=0, id=0, pos=start[0], bits=bits)
@@ -94,9 +94,9 @@ def test_the_server_rejects_counts_and_drops_bad_reports(config, value_for, tmp_
     node.deliver_sample("report", node.keys.report(0), good)  # again
     while not node.inbox.empty():
         server.handle(node.next_event(0))
-    assert server.reports == {0: good}
+    assert server.inbox.reports == {0: good}
     assert node.counts["rejected"] == 3 and node.counts["dropped"] == 1 and node.counts["received"] == 5
-    server.t = 1
+    server.inbox.t = 1
     node.deliver_sample("report", node.keys.report(0), good)  # step 0 is over
     server.handle(node.next_event(0))
     assert node.counts["late"] == 1
@@ -267,7 +267,7 @@ def test_a_searcher_rejects_what_it_must(config):
     node.deliver_sample("belief", node.keys.belief(0), b"\xc1")  # not msgpack
     while not node.inbox.empty():
         searcher.handle(node.next_event(0))
-    assert node.counts["rejected"] == 7 and not searcher.beliefs and not searcher.buffer
+    assert node.counts["rejected"] == 7 and not searcher.beliefs and not searcher.mailbox.buffer
 
 
 def test_a_belief_whose_window_misses_the_decision_is_rejected_at_its_step(config):
@@ -362,8 +362,8 @@ def test_a_neighbours_intent_that_comes_after_its_final_of_the_same_step_is_take
     while not node.inbox.empty():
         searcher.handle(node.next_event(0))
     assert node.counts["rejected"] == 0
-    assert searcher.buffer[(1, 0, 1)] == intent and searcher.buffer[(1, 1, 1)] == final
-    assert searcher.last_final[1] == (1, final)
+    assert searcher.mailbox.buffer[(1, 0, 1)] == intent and searcher.mailbox.buffer[(1, 1, 1)] == final
+    assert searcher.mailbox.last_final[1] == (1, final)
     # a move that is not feasible from the final of t - 1 is still refused
     far = (final[0], final[1] - 2 if final[1] >= 2 else final[1] + 2)
     node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=2, id=1, round=0, pos=far))
@@ -382,21 +382,21 @@ def test_a_lost_searcher_whose_token_comes_back_is_counted_again_from_the_next_b
         node.deliver_alive("searcher", sid)
     while not node.inbox.empty():
         server.handle(node.next_event(0))
-    server.t = 3
+    server.inbox.t = 3
     node.deliver_alive("searcher", 1, alive=False)
     server.handle(node.next_event(0))
-    assert server.alive == {0} and server.lost == {1}
+    assert server.members.alive == {0} and server.members.lost == {1}
     node.deliver_alive("searcher", 1)
     server.handle(node.next_event(0))
-    assert server.back == {1} and server.alive == {0}  # not a member of step 3: its report of 3 is late
+    assert server.members.back == {1} and server.members.alive == {0}  # not a member of step 3: its report of 3 is late
     node.deliver_sample("report", node.keys.report(1), Report(t=3, id=1, pos=initial_positions(config)[1],
                                                             bits=(0,) * 9))
     server.handle(node.next_event(0))
-    assert 1 not in server.reports and node.counts["late"] == 1
+    assert 1 not in server.inbox.reports and node.counts["late"] == 1
     node.deliver_alive("searcher", 1, alive=False)  # gone again before the next broadcast: not back
     server.handle(node.next_event(0))
-    assert server.back == set() and server.lost == {1}
-    server.finishing = True
+    assert server.members.back == set() and server.members.lost == {1}
+    server.members.finishing = True
     node.deliver_alive("searcher", 1)
     server.handle(node.next_event(0))
-    assert server.back == set() and server.lost == {1}
+    assert server.members.back == set() and server.members.lost == {1}
