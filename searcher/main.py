@@ -54,6 +54,7 @@ from common.net.node import Endpoint, Event, Liveliness, Request, Sample
 from common.net.recovery import BeliefInbox
 from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import SearcherCheckpoint, SentReport, add_checkpoint_args, restoring, write_checkpoint
+from common.runtime.logs import add_log_level_arg
 from common.runtime.role import RoleProcess, role_main
 from searcher.mailbox import Mailbox, Sent
 from searcher.presence import Presence
@@ -308,12 +309,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="how long to wait for the server at start")
     add_record_args(parser)
     add_checkpoint_args(parser)
+    add_log_level_arg(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return role_main(f"searcher {args.id if args.id is not None else '?'}", lambda: _search(args))
+    return role_main(f"searcher {args.id if args.id is not None else '?'}", lambda: _search(args),
+                     log_level=args.log_level)
 
 
 def _search(args: argparse.Namespace) -> int:

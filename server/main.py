@@ -47,6 +47,7 @@ from common.net.session import DEFAULT_ENDPOINT, listen_locators, secure_args
 from common.runtime.args import add_config_args, add_endpoint_args, add_record_args, resolve_config
 from common.runtime.checkpoint import ServerCheckpoint, add_checkpoint_args, config_hash, restoring
 from common.runtime.lineproto import LineWriter
+from common.runtime.logs import add_log_level_arg
 from common.runtime.role import RoleProcess, role_main
 from common.runtime.tables import target_value
 from server.broadcast import Broadcaster
@@ -303,12 +304,13 @@ def build_parser() -> argparse.ArgumentParser:
                              "(a restarted target) before the run fails (default 0: fail at once)")
     add_record_args(parser)
     add_checkpoint_args(parser)
+    add_log_level_arg(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return role_main("server", lambda: _serve(args))
+    return role_main("server", lambda: _serve(args), log_level=args.log_level)
 
 
 def _serve(args: argparse.Namespace) -> int:

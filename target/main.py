@@ -38,6 +38,7 @@ from common.net.node import Endpoint, Event, Liveliness, Request, Sample
 from common.net.recovery import BeliefInbox
 from common.runtime.args import add_endpoint_args, add_record_args
 from common.runtime.checkpoint import TargetCheckpoint, add_checkpoint_args, restoring, write_checkpoint
+from common.runtime.logs import add_log_level_arg
 from common.runtime.role import RoleProcess, role_main
 from common.runtime.tables import target_value
 
@@ -187,12 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="how long to wait for the server at start")
     add_record_args(parser)
     add_checkpoint_args(parser)
+    add_log_level_arg(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return role_main("target", lambda: _play(args))
+    return role_main("target", lambda: _play(args), log_level=args.log_level)
 
 
 def _play(args: argparse.Namespace) -> int:

@@ -47,10 +47,10 @@ class FakeQuery:
 class FakeNode(Endpoint):
     """An endpoint whose transport is a list of what was sent and an inbox the test fills."""
 
-    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None, log=None,
+    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None, logger=None,
                  answer: Callable[[str, Message], tuple[list[bytes], list[str]]] | None = None,
                  on_send: Callable[[str, bytes], None] | None = None):
-        super().__init__(keys, name=name, faults=faults, log=log)
+        super().__init__(keys, name=name, faults=faults, logger=logger)
         self.sent: list[tuple[str, bytes]] = []  # (key, payload) of every publication, in order
         self.asked: list[tuple[str, Message]] = []  # (key, message) of every query
         self.recovery_asks: list[tuple[str, Ask]] = []  # (key, message) of every recovery ask

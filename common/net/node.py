@@ -9,7 +9,8 @@
 - Counters (``sent``, ``received``, ``dropped``, ``rejected``, ``late``, and the
   payload ``bytes_sent``, a publication counted once however many receive it) are
   kept per process and end up in ``summary.json``; a rejected message is logged
-  with its reason (rate-limited) and never changes the run.
+  with its reason (rate-limited) and never changes the run. Log lines go to the role's
+  :mod:`logging` logger (``mts.<role>``, :mod:`common.runtime.logs`).
 - :class:`Endpoint` is all of that but the transport: :class:`Node` puts it on a
   zenoh session, :class:`common.net.fake.FakeNode` in one process for unit tests.
 """
@@ -17,10 +18,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import re
 import resource
-import sys
 import time
 import uuid
 from abc import ABC, abstractmethod
@@ -83,14 +84,15 @@ Event = Sample | Request | Liveliness
 class Endpoint(ABC):
     """Inbox, counters, faults, logging and the join protocol; the transport is the subclass's."""
 
-    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None, log=None):
+    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None,
+                 logger: logging.Logger | None = None):
         self.keys = keys
         self.name = name
         self.inbox: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.faults = faults
         self.leases = Leases()  # the copies receivers asked for, per key
-        self._log = log or sys.stderr
+        self.logger = logger or logging.getLogger(f"mts.{name.split()[0]}")  # the role's (common.runtime.logs)
         self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
         self._cpu_at_steps: float | None = None  # process CPU time when the steps began
         self.wait_server_s = 0.0  # a member: how long a lost server may take to come back
@@ -361,7 +363,7 @@ class Endpoint(ABC):
         now = time.monotonic()
         if logged < 3 or now - last >= 1.0:
             more = f" (+{suppressed} more like it)" if suppressed else ""
-            print(f"{self.name}: rejected a message: {reason}{more}", file=self._log, flush=True)
+            self.logger.warning("rejected a message: %s%s", reason, more)
             self._reject_log[kind] = (logged + 1, now, 0)
         else:
             self._reject_log[kind] = (logged, last, suppressed + 1)
@@ -382,7 +384,8 @@ class Endpoint(ABC):
         self.counts["dropped"] += 1
 
     def log(self, text: str) -> None:
-        print(f"{self.name}: {text}", file=self._log, flush=True)
+        """A line of this role's log (``<role>: <text>`` on its stderr)."""
+        self.logger.info("%s", text)
 
     def steps_begin(self) -> None:
         """Note that the run's steps begin here (once): ``step_cpu_s`` in the stats is this process's
@@ -435,8 +438,8 @@ class Node(Endpoint):
     """An :class:`Endpoint` on a zenoh session (:mod:`common.net.session` opens it)."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, *, name: str, faults: MessageFaults | None = None,
-                 log=None):
-        super().__init__(keys, name=name, faults=faults, log=log)
+                 logger: logging.Logger | None = None):
+        super().__init__(keys, name=name, faults=faults, logger=logger)
         self.session = session
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []

@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import time
 from collections.abc import Iterable
 from typing import Any
@@ -124,15 +124,16 @@ def open_member(args, *, role: str, node_id: int | None, retry_s: float) -> zeno
                                link=args.link)
 
 
-def close_session(session: zenoh.Session, *, name: str) -> None:
+def close_session(session: zenoh.Session) -> None:
     """Close ``session``. A close that times out (``close operation timed out``: zenoh #2675, seen here on a
     machine loaded with 60 processes) is logged, not raised: the role's work is done by then, and its exit
-    code must say how the run went, not how the goodbye did."""
+    code must say how the run went, not how the goodbye did. Logged to ``mts.net`` (the role's label, from
+:mod:`common.runtime.logs`)."""
     try:
         session.close()
     except zenoh.ZError as exc:
-        print(f"{name}: closing the zenoh session: {str(exc).splitlines()[0][:200] if str(exc) else 'failed'}",
-              file=sys.stderr, flush=True)
+        logging.getLogger("mts.net").warning(
+            "closing the zenoh session: %s", str(exc).splitlines()[0][:200] if str(exc) else "failed")
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:

@@ -5,19 +5,24 @@ A role process is this shell around its protocol logic (``server.main.Server``,
 model and handles typed events (:mod:`common.net.node`)::
 
     def main(argv=None) -> int:
-        args = build_parser().parse_args(argv)
-        return role_main("target", lambda: _play(args))
+        args = build_parser().parse_args(argv)             # add_log_level_arg(parser) among its arguments
+        return role_main("target", lambda: _play(args), log_level=args.log_level)
 
     def _play(args) -> int:
-        with RoleProcess(args, role="target", checkpoint_fields=..., lookahead=False) as shell:
-            reply = shell.join_run(node_id=None)           # a member: open its session, join the server
-            recorder = shell.open_recorder(reply.config, role_id=None)
-            target = Target(shell.node, reply.config, recorder=recorder, ...)
+        with RoleProcess(args, role="target", checkpoint=TargetCheckpoint, lookahead=False) as shell:
+            reply = shell.join_run(timeout_s=...)          # a member: open its session, join the server
+            recorder = shell.ready(reply.config)           # the recorder (or None), the kernels loaded
+            target = Target(shell.node, reply.config, recorder=recorder, checkpoint=args.checkpoint,
+                            resume=shell.resume)           # the checkpoint it resumes from, parsed (or None)
             ...                                            # subscribe, declare alive
             target.run()
         return 0
 
-- :func:`role_main`: SIGTERM / SIGINT unwind the main thread, the exit codes are
+The server opens the run's router instead (:meth:`RoleProcess.open_router`) and calls
+:meth:`RoleProcess.ready` once its members may join.
+
+- :func:`role_main`: the role's logging (:mod:`common.runtime.logs`: ``<name>: <message>``
+  on stderr, ``--log-level``), SIGTERM / SIGINT unwind the main thread, the exit codes are
   shared (0 done, 1 the run failed, 2 bad input, 128 + n killed by signal n), and
   a role started by ``mts run`` dies with its launcher.
 - :class:`RoleProcess`: the checkpoint check and read (``--resume``), the kernels
@@ -48,6 +53,7 @@ from common.errors import MtsError, RunError
 from common.net.faults import PARTITION, load_faults
 from common.net.node import Node
 from common.net.session import close_session, member_mode, open_member, open_session
+from common.runtime import logs
 from common.runtime.checkpoint import Checkpoint, check_resume_args, load_checkpoint
 from common.runtime.warmup import warm_up
 
@@ -80,8 +86,11 @@ def die_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def role_main(name: str, body: Callable[[], int]) -> int:
-    """Run a role's body with the shared exit codes: 0 done, 1 run failure, 2 bad input, 128+n signal n."""
+def role_main(name: str, body: Callable[[], int], *, log_level: str = logs.DEFAULT_LEVEL) -> int:
+    """Run a role's body with the shared exit codes: 0 done, 1 run failure, 2 bad input, 128+n signal n; its log
+    lines as ``<name>: <message>`` on stderr from ``log_level`` up."""
+    logs.setup(label=name, level=log_level)
+    log = logs.logger(name.split()[0])
     signal.signal(signal.SIGTERM, _raise_interrupted)
     signal.signal(signal.SIGINT, _raise_interrupted)
     # a partition fault: the launcher cuts this process off from every other, and lets it back
@@ -94,13 +103,13 @@ def role_main(name: str, body: Callable[[], int]) -> int:
         die_with_parent()
         return int(body() or 0)
     except Interrupted as exc:
-        print(f"{name}: stopped by {exc}", file=sys.stderr, flush=True)
+        log.warning("stopped by %s", exc)
         return 128 + exc.signum
     except RunError as exc:
-        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        log.error("%s", exc)
         return 1
     except MtsError as exc:
-        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        log.error("%s", exc)
         return 2
 
 
@@ -194,8 +203,8 @@ class RoleProcess:
         args = self.args
         session = open_session(mode="router", listen=args.listen, connect=args.connect, adminspace=True,
                                options=secure, retry_s=retry_s)
-        self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
-        self.node = Node(session, self.keys, name=self.name,
+        self._stack.callback(lambda: close_session(session))
+        self.node = Node(session, self.keys, name=self.name, logger=logs.logger(self.role),
                          faults=load_faults(args.faults, seed=config["seed"], name=self.name))
         return self.node
 
@@ -207,15 +216,16 @@ class RoleProcess:
         taken until it has seen the killed process go."""
         args = self.args
         session = open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s)
-        self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
+        self._stack.callback(lambda: close_session(session))
         self.stats["zenoh_mode"] = member_mode(connect=args.connect, listen=args.listen, secure=bool(args.secure),
                                                link=args.link)
-        self.node = Node(session, self.keys, name=self.name)
+        self.node = Node(session, self.keys, name=self.name, logger=logs.logger(self.role))
         self.node.wait_server_s = args.wait_server_s
         reply = self.node.join(role=self.role, node_id=self.node_id, timeout_s=timeout_s,
                                patient=self.resume is not None)
         if self.role == "searcher":
             self.node_id = self.stats["id"] = reply.id
+            logs.setup(label=self.name, level=args.log_level)  # its lines name its id from here on
         self.node.name = self.name
         self.node.faults = load_faults(args.faults, seed=reply.config["seed"], name=self.name)
         return reply

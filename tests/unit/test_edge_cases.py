@@ -105,13 +105,20 @@ def test_learned_target_without_a_table_is_a_model_error(tiny_config):
 
 def test_a_session_close_that_times_out_is_logged_not_raised(capsys):
     """zenoh #2675: on a loaded machine ``close()`` can raise after the role's work is done."""
+    import logging
+
     import zenoh
 
     from common.net.session import close_session
+    from common.runtime import logs
 
     class Session:
         def close(self):
             raise zenoh.ZError("close operation timed out")
 
-    close_session(Session(), name="searcher 3")
+    logs.setup(label="searcher 3")  # as the role's process does
+    try:
+        close_session(Session())
+    finally:
+        logging.getLogger(logs.ROOT).handlers.clear()
     assert capsys.readouterr().err.strip() == "searcher 3: closing the zenoh session: close operation timed out"
