@@ -9,6 +9,10 @@ the in-process model value for value.
 
 from __future__ import annotations
 
+import ast
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -31,6 +35,7 @@ from common.model.geometry import coverage_cells
 from common.model.rng import streams
 from common.model.strategies import uniform_strategy
 from common.net.fake import FakeNode
+from common.runtime.checkpoint import ServerCheckpoint, config_hash
 from searcher.main import Searcher
 from server.main import Server
 from target.main import Target
@@ -400,3 +405,60 @@ def test_a_lost_searcher_whose_token_comes_back_is_counted_again_from_the_next_b
     node.deliver_alive("searcher", 1)
     server.handle(node.next_event(0))
     assert server.members.back == set() and server.members.lost == {1}
+
+
+def test_a_resumed_server_whose_searchers_were_all_lost_goes_on(config, value_for, tmp_path):
+    """Its checkpoint has no member: it waits for the target only, and the steps go on without a report (the lost
+    searchers may join again), instead of 'no searcher joined'."""
+    value = value_for(config)
+    start = initial_positions(config)
+    resume = ServerCheckpoint(run_id=RUN, t=1, model=ServerModel(config=config, value=value).state(),
+                              last={j: (0, pos) for j, pos in start.items()}, truth_last=(1, (2, 2)), members=(),
+                              lost=tuple(start), trace_bytes=0, wall_s=0.0, config_hash=config_hash(config))
+    (tmp_path / "trace.jsonl").write_text("")
+    node = FakeNode(Keys(RUN), name="server")
+
+    def on_send(key, payload):
+        if key == node.keys.target_belief:
+            node.deliver_sample("truth", node.keys.truth, Truth(t=TargetBelief.from_msgpack(payload).t, pos=(2, 2)))
+        elif key == node.keys.stop:
+            node.deliver_alive("target", alive=False)
+
+    node.on_send = on_send
+    node.deliver_alive("target")
+    result = Server(node, config, value, tmp_path, resume=resume).run()
+    assert result["steps"] == config["max_steps"]
+    lines = (tmp_path / "trace.jsonl").read_text().splitlines()
+    steps = [json.loads(line) for line in lines[:-1]]
+    assert [s["t"] for s in steps] == list(range(2, config["max_steps"]))
+    assert all(s["obs"] is None for step in steps for s in step["searchers"])
+
+
+# ------------------------------------------------------------------ their size
+
+ROOT = Path(__file__).resolve().parents[2]
+MAX_LINES, MAX_ATTRIBUTES = 250, 15
+
+
+def _self_attributes(cls: ast.ClassDef) -> set[str]:
+    """The ``self.x`` a class's methods assign (``self.a, self.b = ...``, ``self.a: T = ...``, ``self.a += ...``)."""
+    out = set()
+    for node in ast.walk(cls):
+        targets = node.targets if isinstance(node, ast.Assign) else \
+            [node.target] if isinstance(node, (ast.AnnAssign, ast.AugAssign)) else []
+        for target in targets:
+            out.update(n.attr for n in ast.walk(target) if isinstance(n, ast.Attribute)
+                       and isinstance(n.value, ast.Name) and n.value.id == "self")
+    return out
+
+
+@pytest.mark.parametrize(("path", "name"), [("server/main.py", "Server"), ("searcher/main.py", "Searcher"),
+                                            ("target/main.py", "Target")])
+def test_the_role_classes_stay_thin(path, name):
+    """A role is a shell: its state lives in modules of its own (server/membership.py, searcher/mailbox.py, ...)."""
+    tree = ast.parse((ROOT / path).read_text(encoding="utf-8"))
+    [cls] = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == name]
+    attributes = _self_attributes(cls)
+    assert {"node", "model"} <= attributes  # the scan sees the attributes (a check that can fail)
+    assert cls.end_lineno - cls.lineno + 1 <= MAX_LINES
+    assert len(attributes) <= MAX_ATTRIBUTES, sorted(attributes)
