@@ -23,6 +23,7 @@ from common.net.recovery import (
     MAX_ASK_GAP_S,
     MIN_LOSS_SAMPLES,
     Asks,
+    BeliefInbox,
     Leases,
     LossMeter,
     Patience,
@@ -122,7 +123,7 @@ def test_a_searcher_takes_back_a_loss_when_the_publication_comes_after_the_answe
     patience = searcher.mailbox.patience
     _noted(patience.meter, "." * 7)
     slot = (1, 0, 1)
-    searcher.mailbox.wait = Wait(lambda: [slot], now=time.monotonic(), patience=patience)  # it waits for 1's coverage of t = 1
+    searcher.mailbox.wait = Wait(lambda: [slot], now=time.monotonic(), patience=patience)  # 1's coverage of t = 1
     coverage = Coverage(t=1, id=1, round=0, pos=initial_positions(config)[1])
     node.inbox.put(Sample("coverage", node.keys.coverage(1, 0), coverage.to_msgpack(), True))  # the answer
     searcher.handle(node.next_event(0))
@@ -359,43 +360,6 @@ def test_the_server_answers_an_ask_for_a_belief_it_sent_and_only_then(config, va
     assert bad.errors and node.counts["rejected"] == 1
 
 
-def test_the_server_asks_for_a_missing_report_and_counts_it_recovered(config, value_for, tmp_path):
-    reports = {}
-
-    def answer(key, message):  # searcher 2's report was lost; asked, it sends it again
-        return ([reports[key]] if key in reports else []), []
-
-    node = FakeNode(Keys(RUN), name="server", answer=answer)
-    server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
-    server.inbox.report_patience.sample(0.001)
-    server.broadcast(0)
-    for j, pos in initial_positions(config).items():
-        bits = (0,) * len(coverage_cells(pos, config["sensing_radius"], tuple(config["grid"])))
-        report = Report(t=0, id=j, pos=pos, bits=bits)
-        if j < 2:
-            node.deliver_sample("report", node.keys.report(j), report)
-        else:
-            reports[node.keys.report(j)] = report.to_msgpack()
-    node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
-    server.collect(0)
-    assert set(server.inbox.reports) == {0, 1, 2}
-    asked = [k for k, _ in node.recovery_asks]  # once, or again if its answer took 2 ms on a loaded machine
-    assert asked and set(asked) == {node.keys.report(2)} and node.counts["asked"] == len(asked)
-    assert node.counts["recovered"] == 1
-
-
-def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config):
-    config = tiny_config("max_steps=4", "network.deadline_ms=30", 'target_policy="random"', "network.recover=false")
-    node = FakeNode(Keys(RUN), name="server", answer=lambda key, message: ([], []))
-    server = Server(node, config, value_for(config), tmp_path, status=False)
-    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
-    server.broadcast(0)
-    node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
-    server.collect(0)  # nobody reports: the deadline
-    assert server.inbox.reports == {} and node.recovery_asks == [] and node.counts["asked"] == 0
-
-
 def test_a_searcher_answers_asks_for_its_report_and_coverage_from_its_cache(config):
     presence = _presence_answer(config, (0, 0))
     node = FakeNode(Keys(RUN), name="searcher 0",  # it may ask for b(1) before the Stop: no answer
@@ -416,10 +380,125 @@ def test_a_searcher_answers_asks_for_its_report_and_coverage_from_its_cache(conf
     assert asked_wrong.finalized and not asked_wrong.oks  # not its own mailbox key
 
 
-def test_a_searcher_asks_for_a_lost_belief_and_steps_on_the_answer(config):
+# ------------------------------------------------------------------ the wait (one for every role)
+
+class _Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _waited(make, events=(), *, settled=True):
+    """Run the :class:`Wait` that ``make(missing, clock, ask)`` builds on a fake clock, for the item ``"a"``: the pump
+    sleeps its timeout (or until the next of ``events``, ``(at, what)``: ``"in"`` the item arrives, ``"hurry"``
+    evidence of it); what was missing at the end, the asks' times and the pump's timeouts."""
+    clock, asked, timeouts, got = _Clock(), [], [], set()
+    pending = sorted(events)
+    wait = make(lambda: [] if "a" in got else ["a"], clock, lambda item, copies: asked.append(round(clock.now, 6)))
+
+    def pump(timeout_s):
+        timeouts.append(None if timeout_s is None else round(timeout_s, 6))
+        if pending and (timeout_s is None or pending[0][0] <= clock.now + timeout_s):
+            clock.now, what = max(clock.now, pending[0][0]), pending.pop(0)[1]
+            if what == "in":
+                got.add("a")
+                wait.arrived("a", clock.now)
+            else:
+                wait.hurry("a", clock.now)
+        else:
+            assert timeout_s is not None, "a wait forever with nothing to come"
+            clock.now += max(timeout_s, 0.001)  # an inbox that is not settled: the next event takes a moment
+
+    missing = wait.run(pump=pump, clock=clock, settled=lambda: settled)
+    return missing, asked, timeouts
+
+
+def _patience(usual_s=0.010):
+    patience = Patience(recover_s=0.002)
+    patience.sample(usual_s)  # the first ask at 0.002 + 2 * usual_s
+    return patience
+
+
+@pytest.mark.parametrize(("make", "events", "settled", "expected"), [
+    pytest.param(lambda missing, clock, ask: Wait(missing, now=0.0, ask=ask, deadline_at=0.05), (), True,
+                 (["a"], [], [0.05]), id="no recovery: never asks, to the deadline"),
+    pytest.param(lambda missing, clock, ask: Wait(missing, now=0.0, ask=ask), [(0.3, "in")], True,
+                 ([], [], [None]), id="no recovery, no deadline: waits for what comes"),
+    pytest.param(lambda missing, clock, ask: Wait(missing, now=0.0, patience=_patience(), ask=ask, deadline_at=0.03),
+                 (), True, (["a"], [0.022, 0.024, 0.026, 0.028], [0.022, 0.002, 0.002, 0.002, 0.002]),
+                 id="asks when due, then recover_s apart, to the deadline"),
+    pytest.param(lambda missing, clock, ask: Wait(missing, now=0.0, patience=_patience(), ask=ask, deadline_at=0.03),
+                 (), False, (["a"], [], [0.022]),
+                 id="an inbox that is not settled: no ask"),
+    pytest.param(lambda missing, clock, ask: Wait(missing, now=0.0, patience=_patience(), ask=ask, deadline_at=0.03),
+                 [(0.005, "hurry"), (0.006, "in")], True, ([], [0.005], [0.022, 0.002]),
+                 id="evidence asks at once"),
+    pytest.param(lambda missing, clock, ask: Wait(missing, now=0.0, patience=_patience(), ask=ask, deadline_at=0.03),
+                 [(0.004, "in")], True, ([], [], [0.022]), id="in before it is due: nothing asked"),
+])
+def test_a_wait(make, events, settled, expected):
+    missing, asked, timeouts = _waited(make, events, settled=settled)
+    if not settled:  # it keeps polling an unsettled inbox without asking, until the deadline
+        assert (missing, asked) == expected[:2] and timeouts[0] == expected[2][0]
+    else:
+        assert (missing, asked, timeouts) == expected
+
+
+def test_a_wait_that_never_asks_changes_nothing_it_is_told():
+    wait = Wait(lambda: ["a"], now=0.0, deadline_at=1.0)
+    wait.hurry("a", 0.0)
+    wait.restart(0.0)
+    wait.arrived("a", 0.1, recovered=True)
+    assert not wait.asks and not wait.asked("a") and wait.poll(0.5, settled=True) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize(("seen", "recovered", "expected"), [
+    (False, False, BeliefInbox.NEW), (False, True, BeliefInbox.NEW),
+    (True, False, BeliefInbox.AGAIN), (True, True, BeliefInbox.DUPLICATE),
+])
+def test_what_a_belief_is(seen, recovered, expected):
+    assert BeliefInbox(recover_s=0.001, keep=2).take(3, seen=seen, recovered=recovered) == expected
+
+
+def test_a_belief_whose_answer_came_first_is_a_duplicate_when_its_publication_comes():
+    inbox = BeliefInbox(recover_s=0.001, keep=2)
+    _noted(inbox.patience.meter, "." * 7)
+    inbox.patience.lost(3)  # b(3) came as the answer to an ask
+    assert inbox.take(3, seen=False, recovered=True) == BeliefInbox.NEW and inbox.recovered
+    assert inbox.take(3, seen=True, recovered=False) == BeliefInbox.DUPLICATE  # its publication: late, not lost
+    assert inbox.patience.meter.loss() == 0.0
+    assert inbox.take(3, seen=True, recovered=False) == BeliefInbox.AGAIN  # then: the server sent it again
+
+
+# ------------------------------------------------------------------ each role's wait, on its keys
+
+def _server_missing_a_report(config, value, tmp_path):
+    """Searcher 2's report of step 0 was lost; asked, it sends it again."""
+    reports = {}
+    node = FakeNode(Keys(RUN), name="server", answer=lambda key, message: ([reports[key]] if key in reports else [], []))
+    server = Server(node, config, value, tmp_path)
+    server.members.alive, server.members.target_alive, server.inbox.t = {0, 1, 2}, True, 0
+    if server.inbox.report_patience is not None:
+        server.inbox.report_patience.sample(0.001)
+    server.broadcast(0)
+    for j, pos in initial_positions(config).items():
+        bits = (0,) * len(coverage_cells(pos, config["sensing_radius"], tuple(config["grid"])))
+        report = Report(t=0, id=j, pos=pos, bits=bits)
+        if j < 2:
+            node.deliver_sample("report", node.keys.report(j), report)
+        else:
+            reports[node.keys.report(j)] = report.to_msgpack()
+    node.deliver_sample("truth", node.keys.truth, Truth(t=0, pos=(2, 2)))
+    server.collect(0)
+    return node, node.keys.report(2), set(server.inbox.reports) == {0, 1, 2}
+
+
+def _searcher_missing_its_belief(config, value, tmp_path):
+    """Its b(0) was lost; asked, the server sends it again, and the searcher steps on it."""
     def answer(key, message):
         if isinstance(message, Ask):
-            assert key == node.keys.belief(0) and message.t == 0
             return [belief_for(config, 0).to_msgpack()], []
         return _presence_answer(config, (0, 0))(key, message)
 
@@ -429,25 +508,36 @@ def test_a_searcher_asks_for_a_lost_belief_and_steps_on_the_answer(config):
     node.on_send = lambda key, _: key == node.keys.coverage(0, 1) and node.deliver_sample(
         "stop", node.keys.stop, Stop(t=0, reason="max_steps"))
     searcher.run()
-    assert len(node.recovery_asks) == 1
-    assert len(node.sent_messages(node.keys.report(0), Report)) == 1 and node.counts["recovered"] == 1
+    return node, node.keys.belief(0), len(node.sent_messages(node.keys.report(0), Report)) == 1
 
 
-def test_the_target_asks_at_once_when_a_sense_query_shows_its_belief_is_out(config):
-    def answer(key, message):
-        assert key == node.keys.target_belief and message.t == 0
-        return [target_belief_for(config, 0).to_msgpack()], []
-
-    node = FakeNode(Keys(RUN), name="target", answer=answer,  # stopped once its truth of step 0 is out
+def _target_shown_its_belief_is_out(config, value, tmp_path):
+    """Its b(0) is late by far less than its usual wait (20 s), but a sense query of step 0 shows it is out."""
+    node = FakeNode(Keys(RUN), name="target", answer=lambda key, message: ([target_belief_for(config, 0).to_msgpack()],
+                                                                          []),
                     on_send=lambda key, _: key == node.keys.truth and node.deliver_sample(
                         "stop", node.keys.stop, Stop(t=0, reason="max_steps")))
     target = Target(node, config)
     for _ in range(5):
-        target.inbox.patience.sample(10.0)  # usually a long wait: only the evidence makes it ask now
+        target.inbox.patience.sample(10.0)
     cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
     query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells))
     started = time.monotonic()
     target.run()
-    assert time.monotonic() - started < 5.0  # not the usual wait's 20 s: at once
-    assert len(node.recovery_asks) == 1 and target.t == 0 and node.counts["recovered"] == 1
-    assert len(query.oks) == 1  # and the query that waited for the move is answered
+    # at once, not after the usual wait; and the query that waited for the move is answered
+    return node, node.keys.target_belief, time.monotonic() - started < 5.0 and target.t == 0 and len(query.oks) == 1
+
+
+@pytest.mark.parametrize("lost", [_server_missing_a_report, _searcher_missing_its_belief,
+                                  _target_shown_its_belief_is_out])
+def test_each_role_asks_for_what_it_misses_on_its_key_and_counts_it_recovered(lost, config, value_for, tmp_path):
+    node, key, done = lost(config, value_for(config), tmp_path)
+    asked = [k for k, _ in node.recovery_asks]  # once, or again if its answer took 2 ms on a loaded machine
+    assert done and asked and set(asked) == {key} and node.counts["asked"] == len(asked)
+    assert node.counts["recovered"] == 1
+
+
+def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config):
+    config = tiny_config("max_steps=4", "network.deadline_ms=30", 'target_policy="random"', "network.recover=false")
+    node, _, done = _server_missing_a_report(config, value_for(config), tmp_path)
+    assert not done and node.recovery_asks == [] and node.counts["asked"] == 0  # its report missing at the deadline
