@@ -417,19 +417,19 @@ class Endpoint(ABC):
             if refusals and (not patient or time.monotonic() >= give_up):
                 raise RunError(f"the server refused to let {role} {node_id} join: {refusals[0][:200]}")
             for payload in oks:
-                self.received()
-                try:
-                    reply = JoinReply.from_msgpack(payload)
-                except DecodeError as exc:
-                    self.reject(str(exc))
-                    continue
-                if reply.role != role or (node_id is not None and reply.id != node_id):
-                    self.reject(f"join reply for {reply.role} {reply.id}, asked {role} {node_id}")
-                    continue
-                return reply
+                reply = self.accept(lambda payload=payload: _join_reply(payload, role=role, node_id=node_id))
+                if reply is not None:
+                    return reply
             if time.monotonic() >= give_up:
                 raise RunError(f"no answer from the server on {self.keys.join} within {timeout_s:.0f} s")
             time.sleep(0.1)  # start-up only: the server's queryable is not declared yet
+
+
+def _join_reply(payload: bytes, *, role: str, node_id: int | None) -> JoinReply:
+    reply = JoinReply.from_msgpack(payload)
+    if reply.role != role or (node_id is not None and reply.id != node_id):
+        raise DecodeError(f"join reply for {reply.role} {reply.id}, asked {role} {node_id}")
+    return reply
 
 
 # ------------------------------------------------------------------ on a zenoh session
