@@ -11,7 +11,16 @@ from common.errors import ConfigError
 from common.model.agents import SearcherModel
 from common.model.rng import streams
 from common.model.sim import Simulation
-from common.runtime.checkpoint import read_checkpoint, restoring, write_checkpoint
+from common.runtime.checkpoint import (
+    SearcherCheckpoint,
+    SentReport,
+    ServerCheckpoint,
+    TargetCheckpoint,
+    load_checkpoint,
+    read_checkpoint,
+    restoring,
+    write_checkpoint,
+)
 
 
 def _restarted_searcher(sim: Simulation, sid: int, path) -> SearcherModel:
@@ -125,3 +134,32 @@ def test_a_state_that_does_not_fit_is_one_clear_error(tiny_config, value_for, tm
     with pytest.raises(ConfigError, match=r"does not fit this run: (ValueError|TypeError)"), \
             restoring(tmp_path / "c.json"):
             sim.searchers[0].restore({**state, "policy_rng": {"bit_generator": "PCG64", "state": "x"}})
+
+
+CHECKPOINTS = [
+    ServerCheckpoint(run_id="r", t=3, model={"prior": [[0.5]]}, last={0: (3, (1, 2)), 1: (2, (0, 0))},
+                     truth_last=(3, (4, 4)), members=(0,), lost=(1,), trace_bytes=120, wall_s=0.5, config_hash="ab"),
+    SearcherCheckpoint(run_id="r", id=1, t=3, model={"x": 1}, last_final={0: (3, (1, 2))},
+                       reports=(SentReport(t=3, pos=(1, 1), bits=(0, 1), send_to=(0, 2)),)),
+    TargetCheckpoint(run_id="r", t=3, model={"x": 1}, positions={2: (1, 1), 3: (1, 2)}),
+]
+
+
+@pytest.mark.parametrize("checkpoint", CHECKPOINTS, ids=lambda c: c.ROLE)
+def test_a_checkpoint_is_parsed_back_as_it_was_written(checkpoint, tmp_path):
+    path = tmp_path / "c.json"
+    write_checkpoint(path, checkpoint)
+    assert load_checkpoint(path, type(checkpoint), run_id="r", node_id=checkpoint.id) == checkpoint
+
+
+@pytest.mark.parametrize(("checkpoint", "change"), [
+    (CHECKPOINTS[0], {"last": {"0": [3, 1.5, 2]}}),  # not a cell
+    (CHECKPOINTS[0], {"members": ["0"]}),
+    (CHECKPOINTS[1], {"reports": {"3": {"pos": [1, 1], "bits": [0, 1]}}}),  # no send_to
+    (CHECKPOINTS[2], {"positions": {"2": [1, 1]}}),  # no position of its own step
+], ids=["a position", "a member", "a report", "its own step"])
+def test_a_checkpoint_that_does_not_parse_is_one_clear_error(checkpoint, change, tmp_path):
+    path = tmp_path / "c.json"
+    write_checkpoint(path, {**checkpoint.record(), **change})
+    with pytest.raises(ConfigError, match=r"c.json holds a state that does not fit this run"):
+        load_checkpoint(path, type(checkpoint), run_id="r", node_id=checkpoint.id)
