@@ -462,3 +462,13 @@ def test_the_role_classes_stay_thin(path, name):
     assert {"node", "model"} <= attributes  # the scan sees the attributes (a check that can fail)
     assert cls.end_lineno - cls.lineno + 1 <= MAX_LINES
     assert len(attributes) <= MAX_ATTRIBUTES, sorted(attributes)
+
+
+def test_no_function_of_the_roles_and_their_shell_is_over_80_lines():
+    paths = [*ROOT.glob("server/*.py"), *ROOT.glob("searcher/*.py"), *ROOT.glob("target/*.py"),
+             *ROOT.glob("common/net/*.py"), ROOT / "common/runtime/role.py"]
+    lengths = {f"{path.relative_to(ROOT)}:{node.name}": node.end_lineno - node.lineno + 1
+               for path in paths for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+               if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))}
+    assert len(lengths) > 100  # the scan sees them
+    assert {name: n for name, n in lengths.items() if n > 80} == {}
