@@ -9,7 +9,8 @@
 - Counters (``sent``, ``received``, ``dropped``, ``rejected``, ``late``, and the
   payload ``bytes_sent``, a publication counted once however many receive it) are
   kept per process and end up in ``summary.json``; a rejected message is logged
-  with its reason (rate-limited) and never changes the run.
+  with its reason (rate-limited) and never changes the run. Log lines go to the role's
+  :mod:`logging` logger (``mts.<role>``, :mod:`common.runtime.logs`).
 - :class:`Endpoint` is all of that but the transport: :class:`Node` puts it on a
   zenoh session, :class:`common.net.fake.FakeNode` in one process for unit tests.
 """
@@ -17,10 +18,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import re
 import resource
-import sys
 import time
 import uuid
 from abc import ABC, abstractmethod
@@ -83,14 +84,15 @@ Event = Sample | Request | Liveliness
 class Endpoint(ABC):
     """Inbox, counters, faults, logging and the join protocol; the transport is the subclass's."""
 
-    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None, log=None):
+    def __init__(self, keys: Keys, *, name: str, faults: MessageFaults | None = None,
+                 logger: logging.Logger | None = None):
         self.keys = keys
         self.name = name
         self.inbox: queue.SimpleQueue[Event] = queue.SimpleQueue()
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.faults = faults
         self.leases = Leases()  # the copies receivers asked for, per key
-        self._log = log or sys.stderr
+        self.logger = logger or logging.getLogger(f"mts.{name.split()[0]}")  # the role's (common.runtime.logs)
         self._reject_log: dict[str, tuple[int, float, int]] = {}  # kind -> (lines, last time, not logged)
         self._cpu_at_steps: float | None = None  # process CPU time when the steps began
         self.wait_server_s = 0.0  # a member: how long a lost server may take to come back
@@ -324,30 +326,34 @@ class Endpoint(ABC):
     def received(self) -> None:
         self.counts["received"] += 1
 
-    def accept(self, decode: Callable[[], Any]) -> Any | None:
-        """Count a received message and run ``decode`` (parse and validate it).
+    def accept(self, decode: Callable[[], Any], *, query: Any = None) -> Any | None:
+        """Count a received message and run ``decode`` (parse and validate it): what it returns.
 
-        A :class:`DecodeError` is counted and logged as a rejection (:meth:`reject`)
-        and None returned: every role handles a bad message here, once.
+        A :class:`DecodeError` is counted and logged as a rejection (:meth:`reject`), the ``query`` it came
+        with (if any) answered with the reason, and None returned: every role handles a bad message here, once.
         """
         self.received()
+        return self._checked(decode, query=query)
+
+    def valid(self, check: Callable[[], Any], *, query: Any = None) -> bool:
+        """Run ``check`` on a message already taken in (:meth:`accept`): False if it raised a :class:`DecodeError`,
+        rejected as :meth:`accept` rejects."""
+        return self._checked(lambda: check() or True, query=query) is not None
+
+    def _checked(self, decode: Callable[[], Any], *, query: Any) -> Any | None:
         try:
             return decode()
         except DecodeError as exc:
             self.reject(str(exc))
+            if query is not None:
+                self.reply_error(query, str(exc))
             return None
 
     def accept_ask(self, request: Request) -> Ask | None:
         """A recovery ask taken in on a queryable (counted): the :class:`Ask`, or None for one that is not valid
         (rejected, with its reason, and answered with it). The caller grants its ``copies``
         (:meth:`common.net.recovery.Leases.grant`) once the key is one it publishes on."""
-        self.received()
-        try:
-            return Ask.from_msgpack(request.payload)
-        except DecodeError as exc:
-            self.reject(str(exc))
-            self.reply_error(request.query, str(exc))
-            return None
+        return self.accept(lambda: Ask.from_msgpack(request.payload), query=request.query)
 
     def reject(self, reason: str) -> None:
         """Count an invalid message and log why: per kind of reason the first 3, then one line a second."""
@@ -357,7 +363,7 @@ class Endpoint(ABC):
         now = time.monotonic()
         if logged < 3 or now - last >= 1.0:
             more = f" (+{suppressed} more like it)" if suppressed else ""
-            print(f"{self.name}: rejected a message: {reason}{more}", file=self._log, flush=True)
+            self.logger.warning("rejected a message: %s%s", reason, more)
             self._reject_log[kind] = (logged + 1, now, 0)
         else:
             self._reject_log[kind] = (logged, last, suppressed + 1)
@@ -378,7 +384,8 @@ class Endpoint(ABC):
         self.counts["dropped"] += 1
 
     def log(self, text: str) -> None:
-        print(f"{self.name}: {text}", file=self._log, flush=True)
+        """A line of this role's log (``<role>: <text>`` on its stderr)."""
+        self.logger.info("%s", text)
 
     def steps_begin(self) -> None:
         """Note that the run's steps begin here (once): ``step_cpu_s`` in the stats is this process's
@@ -410,19 +417,19 @@ class Endpoint(ABC):
             if refusals and (not patient or time.monotonic() >= give_up):
                 raise RunError(f"the server refused to let {role} {node_id} join: {refusals[0][:200]}")
             for payload in oks:
-                self.received()
-                try:
-                    reply = JoinReply.from_msgpack(payload)
-                except DecodeError as exc:
-                    self.reject(str(exc))
-                    continue
-                if reply.role != role or (node_id is not None and reply.id != node_id):
-                    self.reject(f"join reply for {reply.role} {reply.id}, asked {role} {node_id}")
-                    continue
-                return reply
+                reply = self.accept(lambda payload=payload: _join_reply(payload, role=role, node_id=node_id))
+                if reply is not None:
+                    return reply
             if time.monotonic() >= give_up:
                 raise RunError(f"no answer from the server on {self.keys.join} within {timeout_s:.0f} s")
             time.sleep(0.1)  # start-up only: the server's queryable is not declared yet
+
+
+def _join_reply(payload: bytes, *, role: str, node_id: int | None) -> JoinReply:
+    reply = JoinReply.from_msgpack(payload)
+    if reply.role != role or (node_id is not None and reply.id != node_id):
+        raise DecodeError(f"join reply for {reply.role} {reply.id}, asked {role} {node_id}")
+    return reply
 
 
 # ------------------------------------------------------------------ on a zenoh session
@@ -431,8 +438,8 @@ class Node(Endpoint):
     """An :class:`Endpoint` on a zenoh session (:mod:`common.net.session` opens it)."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, *, name: str, faults: MessageFaults | None = None,
-                 log=None):
-        super().__init__(keys, name=name, faults=faults, log=log)
+                 logger: logging.Logger | None = None):
+        super().__init__(keys, name=name, faults=faults, logger=logger)
         self.session = session
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []

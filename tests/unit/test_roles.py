@@ -9,6 +9,10 @@ the in-process model value for value.
 
 from __future__ import annotations
 
+import ast
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -31,6 +35,7 @@ from common.model.geometry import coverage_cells
 from common.model.rng import streams
 from common.model.strategies import uniform_strategy
 from common.net.fake import FakeNode
+from common.runtime.checkpoint import ServerCheckpoint, config_hash
 from searcher.main import Searcher
 from server.main import Server
 from target.main import Target
@@ -83,7 +88,7 @@ def test_the_server_hands_out_the_config_and_refuses_what_it_must(config, value_
 def test_the_server_rejects_counts_and_drops_bad_reports(config, value_for, tmp_path):
     node = FakeNode(Keys(RUN), name="server")
     server = _server(config, value_for(config), tmp_path, node)
-    server.t = 0
+    server.inbox.t = 0
     start = initial_positions(config)
     bits = (0,) * len(coverage_cells(start[0], config["sensing_radius"], tuple(config["grid"])))
     good = Report(t=0, id=0, pos=start[0], bits=bits)
@@ -94,9 +99,9 @@ def test_the_server_rejects_counts_and_drops_bad_reports(config, value_for, tmp_
     node.deliver_sample("report", node.keys.report(0), good)  # again
     while not node.inbox.empty():
         server.handle(node.next_event(0))
-    assert server.reports == {0: good}
+    assert server.inbox.reports == {0: good}
     assert node.counts["rejected"] == 3 and node.counts["dropped"] == 1 and node.counts["received"] == 5
-    server.t = 1
+    server.inbox.t = 1
     node.deliver_sample("report", node.keys.report(0), good)  # step 0 is over
     server.handle(node.next_event(0))
     assert node.counts["late"] == 1
@@ -268,7 +273,7 @@ def test_a_searcher_rejects_what_it_must(config):
     node.deliver_sample("belief", node.keys.belief(0), b"\xc1")  # not msgpack
     while not node.inbox.empty():
         searcher.handle(node.next_event(0))
-    assert node.counts["rejected"] == 7 and not searcher.beliefs and not searcher.buffer
+    assert node.counts["rejected"] == 7 and not searcher.beliefs and not searcher.mailbox.buffer
 
 
 def test_a_belief_whose_window_misses_the_decision_is_rejected_at_its_step(config):
@@ -363,8 +368,8 @@ def test_a_neighbours_intent_that_comes_after_its_final_of_the_same_step_is_take
     while not node.inbox.empty():
         searcher.handle(node.next_event(0))
     assert node.counts["rejected"] == 0
-    assert searcher.buffer[(1, 0, 1)] == intent and searcher.buffer[(1, 1, 1)] == final
-    assert searcher.last_final[1] == (1, final)
+    assert searcher.mailbox.buffer[(1, 0, 1)] == intent and searcher.mailbox.buffer[(1, 1, 1)] == final
+    assert searcher.mailbox.last_final[1] == (1, final)
     # a move that is not feasible from the final of t - 1 is still refused
     far = (final[0], final[1] - 2 if final[1] >= 2 else final[1] + 2)
     node.deliver_sample("coverage", node.keys.coverage(1, 0), Coverage(t=2, id=1, round=0, pos=far))
@@ -383,21 +388,88 @@ def test_a_lost_searcher_whose_token_comes_back_is_counted_again_from_the_next_b
         node.deliver_alive("searcher", sid)
     while not node.inbox.empty():
         server.handle(node.next_event(0))
-    server.t = 3
+    server.inbox.t = 3
     node.deliver_alive("searcher", 1, alive=False)
     server.handle(node.next_event(0))
-    assert server.alive == {0} and server.lost == {1}
+    assert server.members.alive == {0} and server.members.lost == {1}
     node.deliver_alive("searcher", 1)
     server.handle(node.next_event(0))
-    assert server.back == {1} and server.alive == {0}  # not a member of step 3: its report of 3 is late
+    assert server.members.back == {1} and server.members.alive == {0}  # not a member of step 3: its report of 3 is late
     node.deliver_sample("report", node.keys.report(1), Report(t=3, id=1, pos=initial_positions(config)[1],
                                                             bits=(0,) * 9))
     server.handle(node.next_event(0))
-    assert 1 not in server.reports and node.counts["late"] == 1
+    assert 1 not in server.inbox.reports and node.counts["late"] == 1
     node.deliver_alive("searcher", 1, alive=False)  # gone again before the next broadcast: not back
     server.handle(node.next_event(0))
-    assert server.back == set() and server.lost == {1}
-    server.finishing = True
+    assert server.members.back == set() and server.members.lost == {1}
+    server.members.finishing = True
     node.deliver_alive("searcher", 1)
     server.handle(node.next_event(0))
-    assert server.back == set() and server.lost == {1}
+    assert server.members.back == set() and server.members.lost == {1}
+
+
+def test_a_resumed_server_whose_searchers_were_all_lost_goes_on(config, value_for, tmp_path):
+    """Its checkpoint has no member: it waits for the target only, and the steps go on without a report (the lost
+    searchers may join again), instead of 'no searcher joined'."""
+    value = value_for(config)
+    start = initial_positions(config)
+    resume = ServerCheckpoint(run_id=RUN, t=1, model=ServerModel(config=config, value=value).state(),
+                              last={j: (0, pos) for j, pos in start.items()}, truth_last=(1, (2, 2)), members=(),
+                              lost=tuple(start), trace_bytes=0, wall_s=0.0, config_hash=config_hash(config))
+    (tmp_path / "trace.jsonl").write_text("")
+    node = FakeNode(Keys(RUN), name="server")
+
+    def on_send(key, payload):
+        if key == node.keys.target_belief:
+            node.deliver_sample("truth", node.keys.truth, Truth(t=TargetBelief.from_msgpack(payload).t, pos=(2, 2)))
+        elif key == node.keys.stop:
+            node.deliver_alive("target", alive=False)
+
+    node.on_send = on_send
+    node.deliver_alive("target")
+    result = Server(node, config, value, tmp_path, resume=resume).run()
+    assert result["steps"] == config["max_steps"]
+    lines = (tmp_path / "trace.jsonl").read_text().splitlines()
+    steps = [json.loads(line) for line in lines[:-1]]
+    assert [s["t"] for s in steps] == list(range(2, config["max_steps"]))
+    assert all(s["obs"] is None for step in steps for s in step["searchers"])
+
+
+# ------------------------------------------------------------------ their size
+
+ROOT = Path(__file__).resolve().parents[2]
+MAX_LINES, MAX_ATTRIBUTES = 250, 15
+
+
+def _self_attributes(cls: ast.ClassDef) -> set[str]:
+    """The ``self.x`` a class's methods assign (``self.a, self.b = ...``, ``self.a: T = ...``, ``self.a += ...``)."""
+    out = set()
+    for node in ast.walk(cls):
+        targets = node.targets if isinstance(node, ast.Assign) else \
+            [node.target] if isinstance(node, (ast.AnnAssign, ast.AugAssign)) else []
+        for target in targets:
+            out.update(n.attr for n in ast.walk(target) if isinstance(n, ast.Attribute)
+                       and isinstance(n.value, ast.Name) and n.value.id == "self")
+    return out
+
+
+@pytest.mark.parametrize(("path", "name"), [("server/main.py", "Server"), ("searcher/main.py", "Searcher"),
+                                            ("target/main.py", "Target")])
+def test_the_role_classes_stay_thin(path, name):
+    """A role is a shell: its state lives in modules of its own (server/membership.py, searcher/mailbox.py, ...)."""
+    tree = ast.parse((ROOT / path).read_text(encoding="utf-8"))
+    [cls] = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == name]
+    attributes = _self_attributes(cls)
+    assert {"node", "model"} <= attributes  # the scan sees the attributes (a check that can fail)
+    assert cls.end_lineno - cls.lineno + 1 <= MAX_LINES
+    assert len(attributes) <= MAX_ATTRIBUTES, sorted(attributes)
+
+
+def test_no_function_of_the_roles_and_their_shell_is_over_80_lines():
+    paths = [*ROOT.glob("server/*.py"), *ROOT.glob("searcher/*.py"), *ROOT.glob("target/*.py"),
+             *ROOT.glob("common/net/*.py"), ROOT / "common/runtime/role.py"]
+    lengths = {f"{path.relative_to(ROOT)}:{node.name}": node.end_lineno - node.lineno + 1
+               for path in paths for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+               if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))}
+    assert len(lengths) > 100  # the scan sees them
+    assert {name: n for name, n in lengths.items() if n > 80} == {}
