@@ -1,4 +1,4 @@
-"""The compiled kernels of :mod:`common.kernels.source`, compiled ahead of time where that has been done.
+"""The exported kernels of :mod:`common.kernels`, compiled ahead of time where that has been done.
 
 The model modules call the kernels through :data:`kernels` (``kernels.second_kernel(...)``).
 It is one of two things, chosen when this module is imported:
@@ -9,7 +9,7 @@ It is one of two things, chosen when this module is imported:
   about a millisecond and does not import numba. Importing numba and loading its
   cached kernels takes about 0.8 s of CPU per process, and ``mts run`` starts five
   processes on a two-core machine at once: this is most of its start-up.
-- otherwise numba's just-in-time dispatchers (:mod:`common.kernels.source`), which compile
+- otherwise numba's just-in-time dispatchers (:func:`jit_kernels`), which compile
   on first use or load numba's on-disk cache (the docker image uses these: building
   ahead of time needs a C compiler the image does not have).
 
@@ -19,7 +19,7 @@ and traces.
 
 The build is stored under ``$MTS_CACHE_DIR/kernels`` (``~/.cache/mts/kernels``; ``$MTS_KERNEL_DIR`` if set),
 named by a key over everything its machine code depends on: the source of
-``common/kernels/source.py``, the numba, llvmlite and numpy versions, the Python version
+every module of ``common/kernels/``, the numba, llvmlite and numpy versions, the Python version
 and this CPU (model and feature flags). A build for another key is never loaded,
 so editing the kernels or moving the cache to another machine falls back to the
 just-in-time kernels until :func:`build` runs again. ``MTS_KERNELS=jit`` forces
@@ -29,6 +29,7 @@ the just-in-time kernels (used by the equality test).
 from __future__ import annotations
 
 import hashlib
+import importlib
 import importlib.machinery
 import importlib.util
 import os
@@ -36,14 +37,16 @@ import sys
 import sysconfig
 import time
 from pathlib import Path
-from types import ModuleType
+from types import ModuleType, SimpleNamespace
 
 import numpy as np
 
 from common.errors import MtsError
 
-KERNEL_NAMES = ("immediate_kernel", "outcome_counts", "second_kernel", "kl_sum_kernel", "transition_kernel",
-                "score_kernel")
+# The exported kernels, in build order, and the module of :mod:`common.kernels` that defines each.
+MODULES = {"immediate_kernel": "lookahead", "outcome_counts": "lookahead", "second_kernel": "lookahead",
+           "kl_sum_kernel": "score", "transition_kernel": "prediction", "score_kernel": "score"}
+KERNEL_NAMES = tuple(MODULES)
 _F2, _I2 = "f8[:,::1]", "i8[:,::1]"
 # The exported signatures: the argument types the callers in common.model.policies and common.model.belief pass.
 SIGNATURES = {
@@ -55,7 +58,7 @@ SIGNATURES = {
     "transition_kernel": "f8[:,:,::1](f8[:,::1], f8[:,:,::1], f8[:,:,::1], b1[:,:,::1], b1, f8)",
     "score_kernel": f"f8[::1]({_F2}, f8[:,:,::1], f8[:,:,::1], b1[:,:,::1], b1, f8, f8[::1], {_F2}, f8[::1], f8)",
 }
-_SOURCE = Path(__file__).with_name("source.py")
+_SOURCES = tuple(sorted(Path(__file__).parent.glob("*.py")))  # every kernel module (and this build's settings)
 
 
 class KernelBuildError(MtsError):
@@ -87,7 +90,8 @@ def _cpu_identity() -> str:
 
 def build_key() -> str:
     """The key of the build this machine and this source would load (hex, 16 digits)."""
-    parts = [_SOURCE.read_bytes(), np.__version__.encode(), sys.version.encode(), _cpu_identity().encode()]
+    parts = [*(path.read_bytes() for path in _SOURCES), np.__version__.encode(), sys.version.encode(),
+             _cpu_identity().encode()]
     for package in ("numba", "llvmlite"):  # their version files, found without importing them (importlib.metadata
         spec = importlib.util.find_spec(package)  # takes 40 ms, numba 0.25 s)
         version_file = Path(spec.origin).with_name("_version.py") if spec and spec.origin else None
@@ -172,7 +176,7 @@ def build(*, quiet: bool = False) -> Path:
 def _compile(out_dir: Path, module_name: str) -> None:
     import warnings
 
-    from common.kernels import source as jit  # lazy: numba, as in _select
+    jit = jit_kernels()
 
     try:
         from numba.core.errors import NumbaPendingDeprecationWarning
@@ -194,13 +198,19 @@ def _compile(out_dir: Path, module_name: str) -> None:
         raise KernelBuildError(f"ahead-of-time kernel build failed: {type(exc).__name__}: {exc}") from exc
 
 
-def _select() -> tuple[ModuleType, str]:
+def jit_kernels() -> SimpleNamespace:
+    """numba's just-in-time dispatchers of the exported kernels, by name (as the attributes of a build).
+
+    Imports numba (0.8 s of CPU), which loading a build does not."""
+    modules = {name: importlib.import_module(f"common.kernels.{name}") for name in dict.fromkeys(MODULES.values())}
+    return SimpleNamespace(**{name: getattr(modules[module], name) for name, module in MODULES.items()})
+
+
+def _select() -> tuple[ModuleType | SimpleNamespace, str]:
     built = _load_built()
     if built is not None:
         return built, "aot"
-    from common.kernels import source as jit  # lazy: it imports numba (0.8 s of CPU), which the build needs not
-
-    return jit, "jit"
+    return jit_kernels(), "jit"
 
 
 kernels, KIND = _select()  # KIND: "aot" (ahead of time) or "jit"

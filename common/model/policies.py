@@ -272,7 +272,7 @@ def lookahead_values(
       exceeds ``u * total``.
 
     The evaluation is local (cost independent of the grid size) and memoised;
-    :mod:`common.kernels.source` says how. ``tests/reference_lookahead.py`` is
+    :mod:`common.kernels.lookahead` says how. ``tests/reference_lookahead.py`` is
     the plain enumeration it must equal.
 
     ``prior`` may be a window of the grid whose first cell is ``origin`` (protocol v2 sends each searcher

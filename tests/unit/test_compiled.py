@@ -13,13 +13,13 @@ import pytest
 
 from common.contract.configfile import load
 from common.kernels import compiled
-from common.kernels import source as jit
 from common.model import belief, policies, target_learning
 from common.model.sim import Simulation
 from common.runtime import warmup
 from common.runtime.tables import target_value
 
 ROOT = Path(__file__).parents[2]
+_JIT = compiled.jit_kernels()
 
 
 def _mts(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -55,7 +55,7 @@ class _Recording:
         self.calls: list[tuple[str, tuple]] = []
 
     def __getattr__(self, name):
-        kernel = getattr(jit, name)
+        kernel = getattr(_JIT, name)
 
         def call(*args):
             self.calls.append((name, tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)))
@@ -89,7 +89,7 @@ def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
     mc = [args[15] for name, args in recording.calls if name == "second_kernel"]
     assert any(m.any() for m in mc) and any(not m.all() for m in mc)
     for name, args in recording.calls:
-        expected = getattr(jit, name)(*args)
+        expected = getattr(_JIT, name)(*args)
         assert np.array_equal(getattr(aot, name)(*args), expected), name
 
 
@@ -107,11 +107,14 @@ def test_sim_traces_are_byte_identical_with_either_kernels(aot, tmp_path):
 def test_a_build_of_other_kernels_or_a_damaged_one_is_not_loaded(tmp_path, monkeypatch):
     monkeypatch.setenv("MTS_KERNEL_DIR", str(tmp_path / "kernels"))
     key = compiled.build_key()
-    edited = tmp_path / "kernels.py"
-    edited.write_bytes(compiled._SOURCE.read_bytes() + b"\n# edited\n")
-    monkeypatch.setattr(compiled, "_SOURCE", edited)
-    assert compiled.build_key() != key
-    monkeypatch.setattr(compiled, "_SOURCE", Path(jit.__file__))
+    sources = compiled._SOURCES
+    for i, source in enumerate(sources):  # an edit of any kernel module makes another key
+        edited = tmp_path / source.name
+        edited.write_bytes(source.read_bytes() + b"\n# edited\n")
+        monkeypatch.setattr(compiled, "_SOURCES", (*sources[:i], edited, *sources[i + 1:]))
+        assert compiled.build_key() != key, source.name
+    monkeypatch.setattr(compiled, "_SOURCES", sources)
+    assert compiled.build_key() == key
     path = compiled.build_path()
     assert compiled._load_built() is None  # none built in this cache
     path.parent.mkdir(parents=True)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.kernels.logarithm import log2_many
 from common.model.geometry import feasible_moves
 from common.model.policies import TIE_TOLERANCE, SearchGeometry, Team, best_move, immediate_values, lookahead_values
 from common.model.strategies import strategy_family
@@ -218,8 +219,6 @@ def test_best_move_breaks_rounding_level_ties_by_move_order():
 
 
 def test_vectorised_log2_is_within_two_ulp_of_numpy():
-    from common.kernels.source import log2_many
-
     rng = np.random.default_rng(0)
     x = np.concatenate([
         rng.random(50_000), rng.random(5_000) ** 60, 1.0 - rng.random(5_000) * 1e-9, 1.0 + rng.random(1000),
@@ -241,8 +240,6 @@ def test_vectorised_log2_at_the_fold_and_over_the_exponent_range():
     """The mantissa fold happens in the bits (no compare): the doubles around sqrt(2) and sqrt(1/2) at
     several exponents, and values over the whole normal range, stay within 3 ulp of numpy.log2 (as the
     series it replaced), exact at powers of 2."""
-    from common.kernels.source import log2_many
-
     rng = np.random.default_rng(1)
     around = np.frombuffer(np.arange(-3000, 3000, dtype=np.int64) + np.float64(np.sqrt(2.0)).view(np.int64), np.float64)
     x = np.concatenate([

@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from common.kernels import source as jit
+from common.kernels.numpy_exact import mean_kernel, np_interp
 from common.model.belief import move_normaliser, transition
 from common.model.strategies import strategy_family
 from common.model.target_learning import TargetValue
@@ -27,15 +27,15 @@ def test_mean_kernel_is_np_mean_bit_for_bit():
     for shape in shapes:
         for scale in (1, 3, 40):
             b = rng.random(shape) ** scale
-            assert _bits(jit.mean_kernel(b)) == _bits(np.mean(b)), shape
+            assert _bits(mean_kernel(b)) == _bits(np.mean(b)), shape
         wide = rng.random(shape) * 10.0 ** rng.integers(-300, 300, shape)  # rounding everywhere
-        assert _bits(jit.mean_kernel(wide)) == _bits(np.mean(wide)), shape
+        assert _bits(mean_kernel(wide)) == _bits(np.mean(wide)), shape
     for b in (np.full((3, 3), -0.0), np.full((10, 10), -0.0), np.zeros((10, 10)), np.ones((10, 10)),
               np.full((20, 20), 1e-320), np.array([[1e308, 1e308, -1e308] * 50])):
-        assert _bits(jit.mean_kernel(b)) == _bits(np.mean(b))
+        assert _bits(mean_kernel(b)) == _bits(np.mean(b))
     for _ in range(3000):
         b = rng.random(tuple(int(x) for x in rng.integers(1, 40, 2))) ** rng.choice([1, 5])
-        assert _bits(jit.mean_kernel(b)) == _bits(np.mean(b))
+        assert _bits(mean_kernel(b)) == _bits(np.mean(b))
 
 
 def test_np_interp_reproduction_is_np_interp_bit_for_bit():
@@ -53,7 +53,7 @@ def test_np_interp_reproduction_is_np_interp_bit_for_bit():
         for fp in tables:
             for x in xs:
                 expected = np.interp(float(x), xp, fp)
-                got = jit._np_interp(float(x), xp, fp)
+                got = np_interp(float(x), xp, fp)
                 assert _bits(got) == _bits(expected) or (np.isnan(got) and np.isnan(expected)), (x, xp.size)
 
 
