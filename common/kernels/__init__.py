@@ -16,8 +16,9 @@ ahead-of-time C extension where one was built for this machine, else numba's jus
 dispatchers), and makes the ahead-of-time build itself.
 
 numba's on-disk cache of a just-in-time kernel notices edits of that kernel's own file only: after
-editing a module that others import (``logarithm``, ``entropy`` ...), delete
-``common/kernels/__pycache__`` (the ahead-of-time build is keyed by every module and is never stale).
+editing a module that others import (``logarithm``, ``entropy`` ...), delete ``common/kernels/__pycache__``.
+(The ahead-of-time build is keyed by every module and compiled with a cache of its own, so it is never
+stale; the equality test of tests/unit/test_compiled.py fails on stale just-in-time kernels.)
 
 Imports :mod:`common.errors` only. Loading a build reads the cache folder; that is
 this package's I/O, and the reason it is its own layer below the pure model.

@@ -174,6 +174,30 @@ def build(*, quiet: bool = False) -> Path:
 
 
 def _compile(out_dir: Path, module_name: str) -> None:
+    """Build in a child process whose numba cache is new (in ``out_dir``, deleted with it). numba checks a
+    cached function against its own file only: a cache made before an edit of a module it inlines
+    (``logarithm``, ``entropy`` ...) would otherwise be compiled into the build."""
+    import subprocess
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(out_dir / "numba-cache"), "MTS_KERNELS": "jit"}
+    code = "import sys; from common.kernels.compiled import _compile_child; _compile_child(*sys.argv[1:])"
+    proc = subprocess.run([sys.executable, "-c", code, str(out_dir), module_name], env=env, capture_output=True,
+                          text=True, check=False)
+    if proc.returncode != 0:
+        lines = proc.stderr.strip().splitlines()
+        raise KernelBuildError(lines[-1] if lines else f"the ahead-of-time kernel build exited with {proc.returncode}")
+
+
+def _compile_child(out_dir: str, module_name: str) -> None:
+    """:func:`_compile`'s child: the build, or its error as one line on stderr and exit code 2."""
+    try:
+        _compile_here(Path(out_dir), module_name)
+    except KernelBuildError as exc:
+        print(exc, file=sys.stderr)
+        raise SystemExit(2) from exc
+
+
+def _compile_here(out_dir: Path, module_name: str) -> None:
     import warnings
 
     jit = jit_kernels()
