@@ -187,7 +187,8 @@ def _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_
 @njit(cache=True)
 def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
             oth_total, kid_oth, kid_plus, tab, use_mc, uniforms, proto):
-    """:func:`second_kernel` with outcome rows and codes of the dtype of ``proto``, in inlined stages: once
+    """:func:`second_kernel` (the expected second term of ``eq_lookahead_cost``) with outcome rows and codes
+    of the dtype of ``proto``, in inlined stages: once
     per decision the region and the window ``U(v)`` (:mod:`~common.kernels.lookahead_decision`), then per
     move ``p`` its scenarios, the expected ``Phi`` of ``U(v)`` and the expected minimum over the next
     moves (:mod:`~common.kernels.lookahead_move`). Memo slots are relative to the cell (one memo buffer,
@@ -208,12 +209,12 @@ def _second(b_region, pi, r0, c0, rows, cols, pos_r, pos_c, rs, rm, rt,
     for m in range(use_mc.shape[0]):
         any_mc = any_mc or use_mc[m]
     max_scen = _max_scen(r0, c0, rows, cols, pos_r, pos_c, rs, rm, oth_total, kid_oth, kid_plus, tab, use_mc, n_mc)
+    moves_r, moves_c = feasible_moves(pos_r, pos_c, rm, rows, cols)
     draw_row, n_draw, src = outcome_rows(tab_n, tab_cum, uniforms, any_mc, max_scen, proto)
     cover, layout, memo, rows_d, boxes = move_scratch(rh * rw, uh * uw, (tab.shape[1] - 3) // 2, max_scen,
                                                       2 * rt + 1, rm, any_mc, proto)
     stamp = np.int32(0)  # of the codes occurring in a table cell
     hash_stamp = 0  # of the memo slots a hash cell takes
-    moves_r, moves_c = feasible_moves(pos_r, pos_c, rm, rows, cols)
     out = np.empty(moves_r.shape[0])
     for m in range(moves_r.shape[0]):
         pr, pc, mc = moves_r[m], moves_c[m], use_mc[m]

@@ -52,21 +52,24 @@ def move_scratch(n_region, n_u, max_out, max_scen, size, rm, any_mc, proto):
     layout = Layout(np.empty(n_slots, dtype=np.int64), np.empty(n_slots), np.empty(n_slots, dtype=np.int32),
                     np.empty(n_u, dtype=np.int64), np.empty(n_u + 1, dtype=np.int64), np.empty(n_u, dtype=np.bool_),
                     np.empty(n_u, dtype=np.int64), np.empty(n_u, dtype=np.bool_), np.empty(n_u, dtype=np.int64))
+    # allocated in the order of the kernel before its stages
+    code, hcode = np.empty(max_scen, dtype=proto.dtype), np.empty(max_scen, dtype=np.int32)
     pad = max_scen + _ALL_CODES  # a table cell with at most _ALL_CODES codes evaluates all
-    # the memo of one cell (table, hash or one slot per scenario: fewer than 4 max_scen slots), reused
-    # per hash slot: the hash cell it is taken for (a count, in the high 32 bits) and its code (low bits)
-    memo = Memo(np.empty(max_scen, dtype=proto.dtype), np.empty(max_scen, dtype=np.int32),
-                np.empty(pad, dtype=np.int64), np.empty(pad, dtype=np.int64), np.empty(pad), np.empty(pad),
-                np.empty(pad), np.empty(pad), np.empty(2 * max_scen + 1), np.empty(2 * max_scen + 1),
-                np.zeros(2 * max_scen + 1, dtype=np.int32), np.zeros(4 * max_scen, dtype=np.int64),
-                np.empty(8 * max_scen))
+    new_slot, new_s, new_b = np.empty(pad, dtype=np.int64), np.empty(pad, dtype=np.int64), np.empty(pad)
+    acc_h, acc_0, acc_1 = np.empty(pad), np.empty(pad), np.empty(pad)
+    bt_x, bt_y = np.empty(2 * max_scen + 1), np.empty(2 * max_scen + 1)
+    best, box = np.empty(max_scen), np.empty(max_scen)
     const_row = 2 * n_u if any_mc else n_u
     rows = Rows(np.empty((const_row + n_u, max_scen)), np.empty(n_u, dtype=np.int64), np.zeros(n_u, dtype=np.bool_),
                 np.zeros(n_u, dtype=np.bool_), np.empty(n_u), const_row)
     n_moves = (2 * rm + 1) ** 2
     boxes = Boxes(np.empty(n_moves, dtype=np.int64), np.empty(n_moves, dtype=np.int64),
-                  np.empty(n_moves, dtype=np.int64), np.empty(n_moves, dtype=np.int64), np.empty(max_scen),
-                  np.empty(max_scen))
+                  np.empty(n_moves, dtype=np.int64), np.empty(n_moves, dtype=np.int64), best, box)
+    # the memo of one cell (table, hash or one slot per scenario: fewer than 4 max_scen slots), reused
+    # per hash slot: the hash cell it is taken for (a count, in the high 32 bits) and its code (low bits)
+    memo = Memo(code, hcode, new_slot, new_s, new_b, acc_h, acc_0, acc_1, bt_x, bt_y,
+                np.zeros(2 * max_scen + 1, dtype=np.int32), np.zeros(4 * max_scen, dtype=np.int64),
+                np.empty(8 * max_scen))
     return cover, layout, memo, rows, boxes
 
 
@@ -223,13 +226,12 @@ def cell_codes(mode, lo, hi, src, cov_src, nb_k, nb_radix, code, hcode, n_scen):
 
 
 @njit(cache=True, inline="always")
-def table_outcomes(memo, b0, lo, hi, nb_k, nb_w, cov_n, cdp, n_scen, stamp):
+def table_outcomes(code, new_slot, new_b, seen, bt_x, bt_y, b0, lo, hi, nb_k, nb_w, cov_n, cdp, n_scen, stamp):
     """The new local outcomes of a table cell: ``b'`` (``eq_transition`` after the outcomes, capped to
     ``[0, 1]``) of every code, built slot by slot in the order of the sum ``b + sum_t (b~ - b) K``; all codes
     when there are at most ``_ALL_CODES``, else those a new ``stamp`` marks as occurring.
     Returns ``(n_new, stamp)``."""
-    code, new_slot, new_b, seen = memo.code, memo.new_slot, memo.new_b, memo.seen
-    src_t, dst_t = memo.bt_x, memo.bt_y
+    src_t, dst_t = bt_x, bt_y
     src_t[0] = b0
     width = 1
     for t in range(lo, hi):
@@ -259,12 +261,11 @@ def table_outcomes(memo, b0, lo, hi, nb_k, nb_w, cov_n, cdp, n_scen, stamp):
 
 
 @njit(cache=True, inline="always")
-def hashed_outcomes(memo, mode, mask, n_scen, hash_stamp):
+def hashed_outcomes(code, hcode, new_s, new_slot, memo_tag, mode, mask, n_scen, hash_stamp):
     """The new local outcomes of a hash cell (``mode`` 1: its codes hashed into the memo's free slots, a
     slot taken for this cell tagged with a new ``hash_stamp``) or of a cell without memo (2: one slot per
     scenario), each with its first scenario; ``code[s]`` becomes the memo slot of scenario ``s``.
     Returns ``(n_new, hash_stamp)``."""
-    code, hcode, new_s, new_slot, memo_tag = memo.code, memo.hcode, memo.new_s, memo.new_slot, memo.tag
     n_new = 0
     if mode == 1:
         hash_stamp += 1
@@ -315,16 +316,18 @@ def expect_cells(layout, memo, rows_d, cover, src, n_var, n_scen, mc, base, u_re
     """``E[sum of Phi(lambda'(a), b'_a)]`` (``eq_Phi_def``) over the reached cells of ``U(v)``, the same for
     every next move (so outside the minimum), with ``Phi`` once per distinct local outcome of a cell, and
     the d row of each cell a next coverage holds or a cached cell; a cached cell's term and row are reused
-    from the first move that computed them. Returns ``(expect_g, stamp, hash_stamp)``."""
-    nb_k, nb_w, v_cell, v_start, v_coupled = layout.nb_k, layout.nb_w, layout.cell, layout.start, layout.coupled
+    from the first move that computed them. Returns ``(expect_g, stamp, hash_stamp)``. (Every array is taken
+    out of its tuple once, here: a tuple's field read in the loop costs a reference count update.)"""
+    nb_k, nb_w, nb_radix, v_cell, v_start, v_coupled, v_mode, v_cache, v_mask = layout
+    code, hcode, new_slot, new_s, new_b, acc_h, acc_0, acc_1, bt_x, bt_y, seen, memo_tag, memo_v = memo
     drows, dsel, c_done, c_g = rows_d.d, rows_d.sel, rows_d.c_done, rows_d.c_g
-    cov_src, cdp, weights = cover.src, cover.dp, cover.weights
+    cov_src, cov_n, cdp, weights = cover.src, cover.n, cover.dp, cover.weights
     n_u = u_reg.shape[0]
     expect_g = 0.0
     for v in range(n_var):
         a = v_cell[v]
         coupled = v_coupled[v]
-        cache = layout.cache[v]
+        cache = v_cache[v]
         if cache and c_done[a]:
             expect_g += c_g[a]
             if coupled:
@@ -332,20 +335,21 @@ def expect_cells(layout, memo, rows_d, cover, src, n_var, n_scen, mc, base, u_re
             continue
         need_d = coupled or cache
         lo, hi = v_start[v], v_start[v + 1]
-        mode = layout.mode[v]
-        cell_codes(mode, lo, hi, src, cov_src, nb_k, layout.nb_radix, memo.code, memo.hcode, n_scen)
+        mode = v_mode[v]
+        cell_codes(mode, lo, hi, src, cov_src, nb_k, nb_radix, code, hcode, n_scen)
         # Phi once per distinct local outcome (memo slots are valid for this move only)
         if mode == 0:
-            n_new, stamp = table_outcomes(memo, base[a], lo, hi, nb_k, nb_w, cover.n, cdp, n_scen, stamp)
+            n_new, stamp = table_outcomes(code, new_slot, new_b, seen, bt_x, bt_y, base[a], lo, hi, nb_k, nb_w, cov_n,
+                                          cdp, n_scen, stamp)
         else:
-            n_new, hash_stamp = hashed_outcomes(memo, mode, layout.mask[v], n_scen, hash_stamp)
-            first_scenario_beliefs(memo.new_b, memo.new_s, n_new, base[a], lo, hi, nb_k, nb_w, src, cov_src, cdp)
+            n_new, hash_stamp = hashed_outcomes(code, hcode, new_s, new_slot, memo_tag, mode, v_mask[v], n_scen,
+                                                hash_stamp)
+            first_scenario_beliefs(new_b, new_s, n_new, base[a], lo, hi, nb_k, nb_w, src, cov_src, cdp)
         ia_a = u_reg[a]
-        phi_new(tab, kof[ia_a], kpf[ia_a], need_d, memo.new_b, memo.new_slot, n_new, memo.values, memo.acc_h,
-                memo.acc_0, memo.acc_1)
+        phi_new(tab, kof[ia_a], kpf[ia_a], need_d, new_b, new_slot, n_new, memo_v, acc_h, acc_0, acc_1)
         # E[g0] and the d row, gathered in one pass
         r_d = n_u + a if cache else a
-        acc = gather_g_d(memo.values, memo.code, weights, drows[r_d], n_scen, mc, need_d)
+        acc = gather_g_d(memo_v, code, weights, drows[r_d], n_scen, mc, need_d)
         if mc:
             expect_g += acc / n_scen
             if cache:
@@ -362,14 +366,15 @@ def expect_cells(layout, memo, rows_d, cover, src, n_var, n_scen, mc, base, u_re
 def next_boxes(boxes, pr, pc, rs, rm, rows, cols, ur0, uc0):
     """The next moves ``p'`` from ``(pr, pc)`` and their coverage rectangles ``C(p')`` in U-local
     coordinates. Returns their number."""
+    box_r0, box_r1, box_c0, box_c1 = boxes.r0, boxes.r1, boxes.c0, boxes.c1
     next_r, next_c = feasible_moves(pr, pc, rm, rows, cols)
     n_next = next_r.shape[0]
     for q in range(n_next):
         qr, qc = next_r[q], next_c[q]
-        boxes.r0[q] = max(qr - rs, 0) - ur0
-        boxes.r1[q] = min(qr + rs + 1, rows) - ur0
-        boxes.c0[q] = max(qc - rs, 0) - uc0
-        boxes.c1[q] = min(qc + rs + 1, cols) - uc0
+        box_r0[q] = max(qr - rs, 0) - ur0
+        box_r1[q] = min(qr + rs + 1, rows) - ur0
+        box_c0[q] = max(qc - rs, 0) - uc0
+        box_c1[q] = min(qc + rs + 1, cols) - uc0
     return n_next
 
 
