@@ -348,7 +348,7 @@ class Searcher:
         while (remaining := deadline - time.monotonic()) > 0:
             if tries:
                 self.node.asked_again()  # a sense query asked again is a recovery ask
-            oks, errors = self.node.query(self.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
+            oks, errors = self.node.query(self.keys.sense(self.id), query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
                 self.node.received()
                 try:
@@ -527,7 +527,7 @@ def _search(args: argparse.Namespace) -> int:
         node.queryable(keys.coverage_outbox(reply.id), "ask_coverage")
         node.watch_alive()
         # ready only once the target's presence answers are reachable (else step 0 loses its reports)
-        if not node.wait_queryable(keys.sense, timeout_s=timeout_s):
+        if not node.wait_queryable(keys.sense(reply.id), timeout_s=timeout_s):
             node.log("no route to the target's presence answers yet; joining anyway")
         node.declare_alive("searcher", reply.id)
         try:

@@ -43,6 +43,7 @@ from common.contract.messages import (
     Stop,
     TargetBelief,
     Truth,
+    check_join,
     check_key_id,
     check_report,
     check_truth,
@@ -265,6 +266,7 @@ class Server:
         node.received()
         try:
             request = JoinRequest.from_msgpack(event.payload)
+            check_join(request, key_identity=self.keys.parse_join(event.key))
         except DecodeError as exc:
             node.reject(str(exc))
             node.reply_error(query, str(exc))
@@ -273,7 +275,7 @@ class Server:
             if self.target_alive:
                 node.reply_error(query, "a target is already in this run")
                 return
-            node.reply(query, self.keys.join, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
+            node.reply(query, event.key, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
             return
         sid = request.id
         again = request.asker is not None and request.asker in self.askers.values()
@@ -301,7 +303,7 @@ class Server:
         if request.asker is not None:
             self.askers[sid] = request.asker
         pd, pf = self.sensors[sid]
-        node.reply(query, self.keys.join, JoinReply(role="searcher", id=sid, config=self.config, pd=pd, pf=pf))
+        node.reply(query, event.key, JoinReply(role="searcher", id=sid, config=self.config, pd=pd, pf=pf))
 
     # ------------------------------------------------------------ the run
     def wait_for_members(self, expected: set[int]) -> None:
@@ -544,7 +546,7 @@ def _serve(args: argparse.Namespace) -> int:
         node = shell.open_router(config=config, secure=secure, retry_s=5.0 if resume is not None else 0.0)
         node.subscribe(shell.keys.report_all, "report")
         node.subscribe(shell.keys.truth, "truth")
-        node.queryable(shell.keys.join, "join")
+        node.queryable(shell.keys.join_all, "join")
         node.queryable(shell.keys.belief_all, "ask_belief")
         node.watch_alive()
         node.declare_alive("server")

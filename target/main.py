@@ -32,7 +32,7 @@ from common.contract.messages import (
     check_target_belief,
 )
 from common.errors import DecodeError
-from common.model.agents import TargetModel, geometry_of
+from common.model.agents import TargetModel, geometry_of, initial_positions
 from common.model.config import DEFAULTS
 from common.model.rng import streams
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
@@ -61,6 +61,7 @@ class Target:
         self.t = -1
         self.pending: list[tuple[object, SenseQuery]] = []
         self.answers: dict[tuple[int, int], tuple[tuple, tuple[int, ...]]] = {}  # (t, id) -> (cells, presence)
+        self.sensed = {j: (0, pos) for j, pos in initial_positions(config).items()}  # last answered (t, pos) by id
         self.stop: Stop | None = None
         self.positions: dict[int, tuple[int, int]] = {}  # the last KEEP_STEPS steps' true positions
         self.checkpoint = checkpoint
@@ -153,7 +154,9 @@ class Target:
         node.received()
         try:
             request = SenseQuery.from_msgpack(event.payload)
-            check_sense_query(request, ids=self.ids, shape=self.geo.shape, radius=self.geo.sensing_radius)
+            check_sense_query(request, key_id=self.keys.parse_sense(event.key), ids=self.ids, shape=self.geo.shape,
+                              radius=self.geo.sensing_radius, mobility=self.geo.searcher_mobility,
+                              last=self.sensed.get(request.id), target_t=self.t)
         except DecodeError as exc:
             node.reject(str(exc))
             node.reply_error(query, str(exc))
@@ -171,15 +174,20 @@ class Target:
         if cached is not None and cached[0] == request.cells:
             node.duplicate()
             presence = cached[1]
-        elif request.t == self.t and cached is None:
+        elif cached is not None:  # a second square for one step: one searcher is at one position
+            node.reject(f"sense: searcher {request.id} asked about a second square at step {request.t}")
+            node.reply_error(query, f"searcher {request.id} sensed another square at step {request.t}")
+            return
+        elif request.t == self.t:
             presence = tuple(self.model.presence(request.cells))
             self.answers[(request.t, request.id)] = (request.cells, presence)
+            self.sensed[request.id] = (request.t, request.pos)
         else:
             node.late()
             node.reply_error(query, f"step {request.t} is over (the target is at step {self.t})")
             return
-        node.reply(query, self.keys.sense, SenseReply(t=request.t, id=request.id, presence=presence), channel="sense",
-                   copies=request.copies)
+        node.reply(query, self.keys.sense(request.id), SenseReply(t=request.t, id=request.id, presence=presence),
+                   channel="sense", copies=request.copies)
 
     def run(self) -> None:
         """Until the stop. With ``network.recover`` a belief that is late by the usual wait (or whose step a
@@ -225,7 +233,7 @@ def _play(args: argparse.Namespace) -> int:
         target = Target(node, reply.config, recorder=recorder, checkpoint=args.checkpoint, resume=shell.resume)
         node.subscribe(keys.target_belief, "belief")
         node.subscribe(keys.stop, "stop")
-        node.queryable(keys.sense, "sense")
+        node.queryable(keys.sense_all, "sense")
         node.watch_alive()
         node.declare_alive("target")
         target.run()

@@ -171,7 +171,9 @@ class CheckedReader(Reader):
 
     def sense_query(self, payload: bytes) -> tuple[int, int]:
         msg = SenseQuery.from_msgpack(payload)
-        check_sense_query(msg, ids=self.plan.ids, shape=self.plan.shape, radius=self.geo.sensing_radius)
+        check_sense_query(msg, key_id=msg.id, ids=self.plan.ids, shape=self.plan.shape,
+                          radius=self.geo.sensing_radius, mobility=self.plan.mobility, last=self._last(msg.id, msg.t),
+                          target_t=msg.t)
         return msg.t, msg.id
 
     def sense_reply(self, me: int, t: int, payload: bytes) -> None:
@@ -315,7 +317,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
         node.subscribe(keys.belief(me), "belief")
         node.subscribe(keys.coverage_inbox(me), "coverage", remote_only=True)
         node.subscribe(keys.stop, "stop")
-        if not node.wait_queryable(keys.sense, timeout_s=READY_TIMEOUT_S):
+        if not node.wait_queryable(keys.sense(me), timeout_s=READY_TIMEOUT_S):
             raise RunError("floor: the target's sense queryable never appeared")
         node.declare_alive("searcher", me)
         coverage: set[tuple[int, int]] = set()  # (t, from id)
@@ -350,7 +352,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
                 if isinstance(more, Sample) and more.topic == "coverage":
                     take_coverage(more)
             spend(work["decision_ms_per_searcher"])
-            oks, _ = node.query(keys.sense, SenseQuery(t=t, id=me, pos=pos, cells=cells), timeout_s=QUERY_TIMEOUT_S)
+            oks, _ = node.query(keys.sense(me), SenseQuery(t=t, id=me, pos=pos, cells=cells), timeout_s=QUERY_TIMEOUT_S)
             if not oks:
                 raise RunError(f"floor: searcher {me} got no presence answer at step {t}")
             node.received()
@@ -367,14 +369,14 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
     with open_member_session(connect=[args.connect], listen=[], retry_s=READY_TIMEOUT_S, link=plan.link) as session:
         node = Node(session, keys, name="floor target")
         node.subscribe(keys.target_belief, "belief")
-        node.queryable(keys.sense, "sense")
+        node.queryable(keys.sense_all, "sense")
         node.subscribe(keys.stop, "stop")
         node.declare_alive("target")
         moved, pending = -1, []
 
         def answer(query, request_t: int, searcher_id: int) -> None:
             presence = (0,) * len(plan.cells.get(searcher_id, ()))
-            node.reply(query, keys.sense, SenseReply(t=request_t, id=searcher_id, presence=presence))
+            node.reply(query, keys.sense(searcher_id), SenseReply(t=request_t, id=searcher_id, presence=presence))
 
         while True:
             event = node.next_event(None)

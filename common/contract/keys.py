@@ -30,9 +30,9 @@ class Keys:
         self.target_belief = f"{self.root}/server/belief/target"
         self.belief_all = f"{self.root}/server/belief/**"  # the server answers recovery asks for any belief here
         self.report_all = f"{self.root}/searcher/*/report"
-        self.sense = f"{self.root}/target/sense"
+        self.sense_all = f"{self.root}/target/sense/*"  # the target answers every searcher's sense key
         self.truth = f"{self.root}/target/truth"
-        self.join = f"{self.root}/control/join"
+        self.join_all = f"{self.root}/control/join/**"  # the server answers every join key
         self.stop = f"{self.root}/control/stop"
         self.alive_all = f"{self.root}/alive/**"
 
@@ -74,6 +74,48 @@ class Keys:
 
     def report(self, searcher_id: int) -> str:
         return f"{self.root}/searcher/{int(searcher_id)}/report"
+
+    def sense(self, searcher_id: int) -> str:
+        """Searcher ``searcher_id``'s sense queries to the target (its own key: the router lets only that
+        searcher's certificate query it, docs/secure-mode.md)."""
+        return f"{self.root}/target/sense/{int(searcher_id)}"
+
+    def parse_sense(self, key: str) -> int:
+        """The searcher id of a sense key; :class:`DecodeError` if it is not one."""
+        parts = str(key).split("/")
+        head = self.root.split("/")
+        n = len(head)
+        if len(parts) != n + 3 or parts[:n] != head or parts[n:n + 2] != ["target", "sense"]:
+            raise DecodeError(f"key {key!r} is not a sense key of run {self.run_id}")
+        return _int_chunk(parts[n + 2], key)
+
+    def join(self, role: str, node_id: int | None = None) -> str:
+        """The key a role asks to join on: ``control/join/target``, ``control/join/searcher/<id>``, or
+        ``control/join/searcher`` for a searcher that asks for an id (open mode only: the router of a
+        secure run lets each certificate query only its own join key)."""
+        if role == "target":
+            return f"{self.root}/control/join/target"
+        if role != "searcher":
+            raise ValueError(f"role {role!r} does not join")
+        tail = "" if node_id is None else f"/{int(node_id)}"
+        return f"{self.root}/control/join/searcher{tail}"
+
+    def parse_join(self, key: str) -> tuple[str, int | None]:
+        """``(role, id)`` of a join key (id None for the target's and an id-less searcher's);
+        :class:`DecodeError` if it is not one."""
+        parts = str(key).split("/")
+        head = self.root.split("/")
+        n = len(head)
+        if parts[:n] != head or parts[n:n + 2] != ["control", "join"]:
+            raise DecodeError(f"key {key!r} is not a join key of run {self.run_id}")
+        rest = parts[n + 2:]
+        if rest == ["target"]:
+            return "target", None
+        if rest == ["searcher"]:
+            return "searcher", None
+        if len(rest) == 2 and rest[0] == "searcher":
+            return "searcher", _int_chunk(rest[1], key)
+        raise DecodeError(f"key {key!r} is not a join key of run {self.run_id}")
 
     def alive(self, role: str, node_id: int = 0) -> str:
         """Liveliness token of a process: ``alive/<role>/<id>`` (server and target use id 0)."""

@@ -519,13 +519,31 @@ def check_report(msg: Report, *, key_id: int, ids, shape, radius: int, mobility:
         raise DecodeError(f"report: {len(msg.bits)} bits for a coverage square of {n} cells")
 
 
-def check_sense_query(msg: SenseQuery, *, ids, shape, radius: int) -> None:
-    """A known searcher asking about exactly the coverage square of a position on the grid."""
+def check_sense_query(msg: SenseQuery, *, key_id: int, ids, shape, radius: int, mobility: int,
+                      last: tuple[int, Position] | None, target_t: int) -> None:
+    """Key id = payload id (the query came on that searcher's own key), a known searcher, a step at most one
+    ahead of the target's ``target_t`` (a searcher has ``b(t)`` only once the target was sent it), a position
+    on the grid reachable from the searcher's ``last`` known ``(t, position)``, asking about exactly that
+    position's coverage square."""
+    check_key_id(key_id, msg.id, "sense")
     if msg.id not in ids:
         raise DecodeError(f"sense: unknown searcher id {msg.id}")
+    if msg.t > target_t + 1:
+        raise DecodeError(f"sense: step {msg.t} of searcher {msg.id} is ahead of the run (the target is at "
+                          f"step {target_t})")
     _in_grid(msg.pos, shape, "sense")
+    _reachable(msg.pos, last, t=msg.t, mobility=mobility, what="sense")
     if msg.cells != coverage_cells(msg.pos, radius, tuple(shape)):
         raise DecodeError(f"sense: cells are not the coverage square of {list(msg.pos)}")
+
+
+def check_join(msg: JoinRequest, *, key_identity: tuple[str, int | None]) -> None:
+    """A join asks on its own key (``control/join/<role>[/<id>]``, :meth:`common.contract.keys.Keys.parse_join`):
+    the role and id in the payload are the key's (the router of a secure run lets a certificate query only
+    its own identity's join key)."""
+    if (msg.role, msg.id) != tuple(key_identity):
+        key_role, key_id = key_identity
+        raise DecodeError(f"join: {msg.role} {msg.id} in the payload differs from {key_role} {key_id} in the key")
 
 
 def check_sense_reply(msg: SenseReply, *, t: int, searcher_id: int, n_cells: int) -> None:

@@ -405,7 +405,7 @@ class Endpoint(ABC):
         give_up = time.monotonic() + timeout_s
         request = JoinRequest(role=role, id=node_id, asker=uuid.uuid4().hex)  # one asker for every retry
         while True:
-            oks, errors = self.query(self.keys.join, request, timeout_s=max(1.0, min(5.0, timeout_s)))
+            oks, errors = self.query(self.keys.join(role, node_id), request, timeout_s=max(1.0, min(5.0, timeout_s)))
             refusals = [e for e in errors if e != "Timeout"]
             if refusals and (not patient or time.monotonic() >= give_up):
                 raise RunError(f"the server refused to let {role} {node_id} join: {refusals[0][:200]}")
@@ -421,7 +421,7 @@ class Endpoint(ABC):
                     continue
                 return reply
             if time.monotonic() >= give_up:
-                raise RunError(f"no answer from the server on {self.keys.join} within {timeout_s:.0f} s")
+                raise RunError(f"no answer from the server on {self.keys.join(role, node_id)} within {timeout_s:.0f} s")
             time.sleep(0.1)  # start-up only: the server's queryable is not declared yet
 
 

@@ -207,21 +207,23 @@ def access_control(searcher_ids: list[int]) -> dict:
     rules = [
         _allow("deliver", _ALL_MESSAGES, "**", flow="egress"),  # the router forwards what it let in
         _allow("member", ["declare_subscriber"], "control/stop"),
-        _allow("join", ["query"], "control/join"),
         _allow("watch_alive", ["declare_liveliness_subscriber", "liveliness_query"], "alive/**"),
-        _allow("ask_target", ["query"], "target/sense"),
+        _allow("target_join", ["query"], "control/join/target"),
         _allow("target_put", ["put"], "target/truth"),
         _allow("target_belief", ["declare_subscriber"], "server/belief/target"),
         _allow("target_asks", ["query"], "server/belief/target"),  # recovery: its belief again
-        _allow("target_answer", ["declare_queryable", "reply"], "target/sense"),
-        _allow("target_alive", ["liveliness_token"], "alive/target/*"),
+        _allow("target_answer", ["declare_queryable", "reply"], "target/sense/*"),
+        _allow("target_alive", ["liveliness_token"], "alive/target/0"),
     ]
-    common = ["deliver", "member", "join", "watch_alive"]
+    common = ["deliver", "member", "watch_alive"]
     subjects = [{"id": "target", "cert_common_names": [identity("target")]}]
-    policies = [{"rules": [*common, "target_put", "target_belief", "target_asks", "target_answer", "target_alive"],
+    policies = [{"rules": [*common, "target_join", "target_put", "target_belief", "target_asks", "target_answer",
+                           "target_alive"],
                  "subjects": ["target"]}]
     for sid in searcher_ids:
         name = identity("searcher", sid)
+        # its own join key and its own sense key: no certificate may ask as another identity
+        rules.append(_allow(f"{name}_queries", ["query"], f"control/join/searcher/{sid}", f"target/sense/{sid}"))
         rules.append(_allow(f"{name}_own", ["put"], f"searcher/{sid}/coverage/*", f"searcher/{sid}/report"))
         rules.append(_allow(f"{name}_reads", ["declare_subscriber"], f"server/belief/searcher/{sid}",
                             f"searcher/*/coverage/{sid}"))
@@ -231,7 +233,7 @@ def access_control(searcher_ids: list[int]) -> dict:
                             f"searcher/{sid}/coverage/*"))
         rules.append(_allow(f"{name}_asks", ["query"], f"server/belief/searcher/{sid}", f"searcher/*/coverage/{sid}"))
         subjects.append({"id": name, "cert_common_names": [name]})
-        policies.append({"rules": [*common, "ask_target", f"{name}_own", f"{name}_reads", f"{name}_alive",
+        policies.append({"rules": [*common, f"{name}_queries", f"{name}_own", f"{name}_reads", f"{name}_alive",
                                    f"{name}_answers", f"{name}_asks"],
                          "subjects": [name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,

@@ -22,6 +22,7 @@ from common.contract.messages import (
     Truth,
     check_belief,
     check_coverage,
+    check_join,
     check_report,
     check_sense_query,
     check_target_belief,
@@ -41,8 +42,21 @@ def test_keys_have_the_contract_layout():
     assert KEYS.coverage(3, 5) == "mts/v2/r1/searcher/3/coverage/5"
     assert KEYS.coverage_inbox(5) == "mts/v2/r1/searcher/*/coverage/5"
     assert KEYS.report(0) == "mts/v2/r1/searcher/0/report"
-    assert KEYS.sense == "mts/v2/r1/target/sense" and KEYS.truth == "mts/v2/r1/target/truth"
-    assert KEYS.join == "mts/v2/r1/control/join"
+    assert KEYS.sense(3) == "mts/v2/r1/target/sense/3" and KEYS.truth == "mts/v2/r1/target/truth"
+    assert KEYS.sense_all == "mts/v2/r1/target/sense/*" and KEYS.parse_sense(KEYS.sense(3)) == 3
+    assert KEYS.join("searcher", 2) == "mts/v2/r1/control/join/searcher/2"
+    assert KEYS.join("searcher") == "mts/v2/r1/control/join/searcher"
+    assert KEYS.join("target") == "mts/v2/r1/control/join/target"
+    for role, node_id in (("searcher", 2), ("searcher", None), ("target", None)):
+        assert KEYS.parse_join(KEYS.join(role, node_id)) == (role, node_id)
+    for bad in ("mts/v2/r1/control/join", "mts/v2/r1/control/join/searcher/x", "mts/v2/r1/control/join/king",
+                "mts/v2/r1/control/join/searcher/1/2", "mts/v2/r2/control/join/target"):
+        with pytest.raises(DecodeError):
+            KEYS.parse_join(bad)
+    for bad in ("mts/v2/r1/target/sense", "mts/v2/r1/target/sense/*", "mts/v2/r1/target/sense/1/2",
+                "mts/v2/r2/target/sense/1"):
+        with pytest.raises(DecodeError):
+            KEYS.parse_sense(bad)
     assert KEYS.alive("searcher", 4) == "mts/v2/r1/alive/searcher/4"
     assert KEYS.searcher_id(KEYS.report(12)) == 12
     assert KEYS.parse_coverage(KEYS.coverage(3, 5)) == (3, 5)
@@ -221,9 +235,24 @@ def test_context_checks():
         check_coverage(Coverage(t=1, id=0, round=2, pos=(0, 0)), key_id=0, ids=[0], shape=shape, mobility=1,
                        rounds=1, last=None)
     square = coverage_cells((2, 2), 1, shape)
-    check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square), ids=[0], shape=shape, radius=1)
+    sense = {"key_id": 0, "ids": [0], "shape": shape, "radius": 1, "mobility": 1, "last": (0, (2, 2)), "target_t": 0}
+    check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square), **sense)
+    check_sense_query(SenseQuery(t=1, id=0, pos=(3, 3), cells=coverage_cells((3, 3), 1, shape)), **sense)
     with pytest.raises(DecodeError, match="coverage square"):
-        check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square[:-1]), ids=[0], shape=shape, radius=1)
+        check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square[:-1]), **sense)
+    with pytest.raises(DecodeError, match="differs from id 1 in the key"):
+        check_sense_query(SenseQuery(t=0, id=0, pos=(2, 2), cells=square), **{**sense, "key_id": 1})
+    with pytest.raises(DecodeError, match="not a feasible move"):  # two cells in one step
+        check_sense_query(SenseQuery(t=1, id=0, pos=(4, 2), cells=coverage_cells((4, 2), 1, shape)), **sense)
+    with pytest.raises(DecodeError, match="ahead of the run"):
+        check_sense_query(SenseQuery(t=2, id=0, pos=(2, 2), cells=square), **sense)
+    check_join(JoinRequest(role="searcher", id=1), key_identity=("searcher", 1))
+    check_join(JoinRequest(role="target", id=None), key_identity=("target", None))
+    for request, identity in ((JoinRequest(role="searcher", id=0), ("searcher", 1)),
+                              (JoinRequest(role="searcher", id=None), ("searcher", 1)),
+                              (JoinRequest(role="searcher", id=1), ("target", None))):
+        with pytest.raises(DecodeError, match="differs from"):
+            check_join(request, key_identity=identity)
 
 
 def test_faults_file_is_validated(tmp_path):

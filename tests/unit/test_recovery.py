@@ -181,7 +181,7 @@ def test_a_key_whose_receiver_asked_for_copies_gets_them_through_the_fault_layer
     node.publish(node.keys.report(0), report)  # no channel: never more than one
     assert [k for k, _ in node.sent] == [node.keys.report(0)] * 2 + [node.keys.report(1), node.keys.report(0)]
     query = FakeQuery(0)
-    node.reply(query, node.keys.sense, report, channel="sense", copies=3)
+    node.reply(query, node.keys.sense(0), report, channel="sense", copies=3)
     assert len(query.oks) == 3 and query.finalized
     assert node.counts["copies"] == 1 + 2 and node.counts["sent"] == 4 + 3
 
@@ -239,7 +239,7 @@ def test_the_target_answers_a_sense_query_in_the_copies_it_asks_for(config):
     node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 0))
     target.handle(node.next_event(0))
     cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
-    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells, copies=3))
+    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells, copies=3), key=node.keys.sense(0))
     target.handle(node.next_event(0))
     assert len(query.oks) == 3 and len({payload for _, payload in query.oks}) == 1
 
@@ -444,7 +444,7 @@ def test_the_target_asks_at_once_when_a_sense_query_shows_its_belief_is_out(conf
     for _ in range(5):
         target.belief_patience.sample(10.0)  # usually a long wait: only the evidence makes it ask now
     cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
-    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells))
+    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells), key=node.keys.sense(0))
     started = time.monotonic()
     target.run()
     assert time.monotonic() - started < 5.0  # not the usual wait's 20 s: at once

@@ -59,6 +59,17 @@ def target_belief_for(config, t: int) -> TargetBelief:
 
 # ------------------------------------------------------------------ the server
 
+def _join(node: FakeNode, searcher_id: int | None, *, asker: str | None = None):
+    """A searcher's join request, on its own join key."""
+    request = JoinRequest(role="searcher", id=searcher_id, asker=asker)
+    return node.deliver_request("join", request, key=node.keys.join("searcher", searcher_id))
+
+
+def _sense(node: FakeNode, query: SenseQuery):
+    """A sense query, on its searcher's own sense key."""
+    return node.deliver_request("sense", query, key=node.keys.sense(query.id))
+
+
 def _server(config, value, tmp_path, node):
     return Server(node, config, value, tmp_path, status=False)
 
@@ -66,14 +77,14 @@ def _server(config, value, tmp_path, node):
 def test_the_server_hands_out_the_config_and_refuses_what_it_must(config, value_for, tmp_path):
     node = FakeNode(Keys(RUN), name="server")
     server = _server(config, value_for(config), tmp_path, node)
-    ok = node.deliver_request("join", JoinRequest(role="searcher", id=1))
-    unknown = node.deliver_request("join", JoinRequest(role="searcher", id=7))
-    broken = node.deliver_request("join", b"\x93not a map")
+    ok = _join(node, 1)
+    unknown = _join(node, 7)
+    broken = node.deliver_request("join", b"\x93not a map", key=node.keys.join("searcher", 2))
     while not node.inbox.empty():
         server.handle(node.next_event(0))
     [(key, payload)] = ok.oks
     reply = JoinReply.from_msgpack(payload)
-    assert (key, reply.role, reply.id, reply.config) == (node.keys.join, "searcher", 1, config)
+    assert (key, reply.role, reply.id, reply.config) == (node.keys.join("searcher", 1), "searcher", 1, config)
     assert (reply.pd, reply.pf) == (config["searchers"][1]["pd"], config["searchers"][1]["pf"])
     assert unknown.oks == [] and "not in the run's config" in unknown.errors[0]
     assert broken.oks == [] and broken.errors and node.counts["rejected"] == 1
@@ -208,7 +219,7 @@ def test_a_searcher_senses_reports_and_publishes_its_coverage(config):
                           sensor_rng=rngs.searcher_sensor[0])
     expected_bits = model.sense([int(tuple(c) == (0, 0)) for c in model.coverage()])
     [(key, query)] = node.asked
-    assert key == node.keys.sense and query.cells == tuple(model.coverage())
+    assert key == node.keys.sense(0) and query.cells == tuple(model.coverage())
     [report] = node.sent_messages(node.keys.report(0), Report)
     assert (report.t, report.pos, list(report.bits)) == (0, model.position, expected_bits)
     for j in belief_for(config, 0).send_to:  # into each neighbour's mailbox
@@ -294,10 +305,11 @@ def _target(config, node):
 def test_the_target_moves_tells_the_truth_and_answers_presence(config):
     node = FakeNode(Keys(RUN), name="target")
     target = _target(config, node)
-    cells = tuple(coverage_cells((2, 2), config["sensing_radius"], tuple(config["grid"])))
-    early = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(2, 2), cells=cells))  # before b(0)
+    start = initial_positions(config)[0]
+    cells = tuple(coverage_cells(start, config["sensing_radius"], tuple(config["grid"])))
+    early = _sense(node, SenseQuery(t=0, id=0, pos=start, cells=cells))  # before b(0)
     node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 0))
-    again = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(2, 2), cells=cells))
+    again = _sense(node, SenseQuery(t=0, id=0, pos=start, cells=cells))
     while not node.inbox.empty():
         target.handle(node.next_event(0))
     rngs = streams(config["seed"], [s["id"] for s in config["searchers"]])
@@ -307,7 +319,7 @@ def test_the_target_moves_tells_the_truth_and_answers_presence(config):
     expected = tuple(model.presence(cells))
     for query in (early, again):  # the early one was held until the move, the repeated one cached
         [(key, payload)] = query.oks
-        assert key == node.keys.sense and SenseReply.from_msgpack(payload).presence == expected
+        assert key == node.keys.sense(0) and SenseReply.from_msgpack(payload).presence == expected
         assert query.finalized
     assert node.counts["dropped"] == 1
 
@@ -319,9 +331,10 @@ def test_the_target_refuses_a_bad_or_stale_query(config):
     target.handle(node.next_event(0))
     node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 1))
     target.handle(node.next_event(0))
-    square = tuple(coverage_cells((2, 2), config["sensing_radius"], tuple(config["grid"])))
-    stale = node.deliver_request("sense", SenseQuery(t=0, id=1, pos=(2, 2), cells=square))  # step 0 is over
-    wrong = node.deliver_request("sense", SenseQuery(t=1, id=1, pos=(2, 2), cells=square[:2]))  # not the square
+    start = initial_positions(config)[1]
+    square = tuple(coverage_cells(start, config["sensing_radius"], tuple(config["grid"])))
+    stale = _sense(node, SenseQuery(t=0, id=1, pos=start, cells=square))  # step 0 is over
+    wrong = _sense(node, SenseQuery(t=1, id=1, pos=start, cells=square[:2]))  # not the square
     while not node.inbox.empty():
         target.handle(node.next_event(0))
     assert stale.oks == [] and "is over" in stale.errors[0]
@@ -334,12 +347,12 @@ def test_a_join_asked_again_by_the_same_process_gets_the_same_answer(config, val
     id again; another process asking for that id is still refused."""
     node = FakeNode(Keys(RUN), name="server")
     server = _server(config, value_for(config), tmp_path, node)
-    first = node.deliver_request("join", JoinRequest(role="searcher", id=None, asker="a"))
-    again = node.deliver_request("join", JoinRequest(role="searcher", id=None, asker="a"))
-    other = node.deliver_request("join", JoinRequest(role="searcher", id=None, asker="b"))
-    by_id = node.deliver_request("join", JoinRequest(role="searcher", id=1, asker="b"))
-    by_id_again = node.deliver_request("join", JoinRequest(role="searcher", id=1, asker="b"))
-    stolen = node.deliver_request("join", JoinRequest(role="searcher", id=0, asker="c"))
+    first = _join(node, None, asker="a")
+    again = _join(node, None, asker="a")
+    other = _join(node, None, asker="b")
+    by_id = _join(node, 1, asker="b")
+    by_id_again = _join(node, 1, asker="b")
+    stolen = _join(node, 0, asker="c")
     while not node.inbox.empty():
         server.handle(node.next_event(0))
     ids = [JoinReply.from_msgpack(q.oks[0][1]).id for q in (first, again, other, by_id, by_id_again)]
