@@ -3,7 +3,8 @@
 usage: python intruder.py ENDPOINT RUN_ID ROWS COLS
 
 Every message it sends must be rejected by its receiver (schema, types, shapes,
-bounds, feasible move, coverage square, key id = payload id); none may change
+bounds, feasible move, coverage square, key id = payload id, on the report, coverage, sense
+and join keys); none may change
 the run. It learns the current step from searcher 0's belief so that its
 reports are for the step being collected (and reach the checks, not the
 late/duplicate filter).
@@ -79,9 +80,14 @@ def main() -> int:
                 sent += 1
             for cells in ([(0, 0)], [(0, 0), (0, 1), (1, 0), (1, 1), (9, 9)]):
                 q = SenseQuery(t=state["t"], id=0, pos=(0, 0), cells=tuple(cells))
-                list(session.get(keys.sense, payload=q.to_msgpack(), timeout=2.0))
-            list(session.get(keys.join, payload=msgpack.packb({"v": 2, "kind": "join", "role": "king"}), timeout=2.0))
-            list(session.get(keys.join, payload=JoinRequest(role="searcher", id=42).to_msgpack(), timeout=2.0))
+                list(session.get(keys.sense(0), payload=q.to_msgpack(), timeout=2.0))
+                list(session.get(keys.sense(1), payload=q.to_msgpack(), timeout=2.0))  # key id 1, payload id 0
+            list(session.get(keys.join("target"), payload=msgpack.packb({"v": 2, "kind": "join", "role": "king"}),
+                             timeout=2.0))
+            list(session.get(keys.join("searcher", 42), payload=JoinRequest(role="searcher", id=42).to_msgpack(),
+                             timeout=2.0))
+            list(session.get(keys.join("searcher", 1), payload=JoinRequest(role="searcher", id=0).to_msgpack(),
+                             timeout=2.0))  # key id 1, payload id 0
             time.sleep(0.005)
         print(f"sent {sent}", flush=True)
     return 0

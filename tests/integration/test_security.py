@@ -19,6 +19,7 @@ from cryptography import x509
 
 from common.cli.sim import run_sim
 from common.contract import configfile
+from common.contract.messages import MAX_COPIES
 from common.contract.trace import step_lines
 from common.errors import ConfigError, RunError
 from common.net import security
@@ -30,6 +31,7 @@ pytestmark = pytest.mark.integration
 
 ASSIGNMENTS = ("grid=[6,6]", "searchers.count=3", "max_steps=25", "alpha=1e-6")
 SPOOFER = Path(__file__).with_name("spoofer.py")
+INSIDER = Path(__file__).with_name("insider.py")
 
 
 @pytest.fixture(scope="module")
@@ -228,3 +230,72 @@ def test_zenoh_rejects_nothing_of_the_generated_access_control():
     rules["rules"][0]["messages"] = ["put", "no_such_message"]
     with pytest.raises(RunError, match="unknown variant `no_such_message`"):
         open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"], options={"access_control": rules})
+
+
+def _insider_run(procs, tmp_path: Path, credentials: Path, *, seed: int) -> tuple[list[str], dict, dict]:
+    """A secure run (beliefs 20 ms late, as in issue 28) beside the insider holding searcher 1's certificate:
+    the trace's step lines, the insider's counts, and each role's counters (``--stats``) by name."""
+    port, rid, out = free_port(), "insider", tmp_path / "run"
+    endpoint = f"tls/127.0.0.1:{port}"
+    faults = tmp_path / "late.toml"
+    faults.write_text("[messages.belief]\ndelay_ms = 20\n")
+    common = ["--run-id", rid, "--secure", str(credentials), "--faults", str(faults)]
+    stats = {name: tmp_path / f"{name}.stats.json" for name in ("server", "target", "searcher0", "searcher1",
+                                                                  "searcher2")}
+    server = procs.start(role("server", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}", "--seed", str(seed),
+                              "--stats", str(stats["server"]), *common, *set_args(*ASSIGNMENTS)), name="server")
+    insider_out = tmp_path / "insider.out"
+    with open(insider_out, "wb") as handle:
+        insider = procs.start([sys.executable, str(INSIDER), endpoint, rid, "6", "6", "3", str(credentials),
+                               "searcher-1"], name="insider", stdout=handle)
+    wait_for(lambda: "ready" in insider_out.read_text(), what="the insider", procs=[server, insider])
+    members = [procs.start(role("target", "--connect", endpoint, "--stats", str(stats["target"]), *common),
+                           name="target")]
+    members += [procs.start(role("searcher", "--connect", endpoint, "--id", str(k), "--stats",
+                                 str(stats[f"searcher{k}"]), *common), name=f"searcher{k}") for k in range(3)]
+    for p in [server, *members]:
+        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server") + procs.log("target")
+    assert insider.wait(timeout=60) == 0, procs.log("insider")
+    counters = {name: json.loads(path.read_text())["messages"] for name, path in stats.items()}
+    return step_lines(out / "trace.jsonl"), json.loads(insider_out.read_text().strip().splitlines()[-1]), counters
+
+
+# Each row of docs/secure-mode.md's table of keys and rights, tried by the insider (searcher 1's certificate)
+# as another identity: (what it sent, refused by the router (no reply at all) or by the receiver (an error
+# reply, and the receiver's ``rejected`` counter)).
+ROUTER_REFUSES = ("sense on the victim's key", "sense on a wildcard", "join as the victim", "join as the target",
+                  "join asking for an id", "ask the victim's belief", "ask the target's belief",
+                  "ask the victim's report", "ask another mailbox")
+RECEIVER_REFUSES = {"sense naming the victim on its own key": "target", "join naming the victim on its own key":
+                    "server"}
+
+
+def test_an_insider_speaks_for_no_other_identity_on_any_key(procs, tmp_path, credentials):
+    """Issue 28: an insider holding searcher 1's valid certificate sends, on every step, every message of every
+    other identity on every key (and sense queries naming searcher 0 for the steps ahead: the attack that
+    left searcher 0 sensing nothing in 249 of 250 steps), asking the most copies of everything. The router
+    or the receiver refuses each, the receivers count what reached them, the trace is mts sim's byte for
+    byte, and no role sends it more than its own traffic (at most MAX_COPIES copies of each)."""
+    lines, insider, counters = _insider_run(procs, tmp_path, credentials, seed=4)
+    assert lines == _sim_lines(tmp_path / "sim", 4)  # searcher 0 sensed at every step: no obs null but the sim's
+    steps = len(lines)
+    assert insider["steps"] >= steps - 2, insider  # it tried at (nearly) every step
+    for label in ROUTER_REFUSES:  # dropped by the router: no answer, no refusal, nothing at the receiver
+        assert insider["answers"].get(label, 0) == 0 and insider["refusals"].get(label, 0) == 0, (label, insider)
+    for label, receiver in RECEIVER_REFUSES.items():  # came through on its own key, refused by the receiver
+        assert insider["answers"].get(label, 0) == 0 and insider["refusals"].get(label, 0) >= steps - 2, insider
+        assert counters[receiver]["rejected"] >= insider["refusals"][label], (receiver, counters[receiver])
+    # puts on its own keys naming searcher 0 (a report, coverage into each mailbox): each receiver refuses
+    # them; the puts on the others' keys (beliefs, a report and coverage of searcher 0, the truth, a stop)
+    # never reach anyone, or the trace and these counts would differ
+    assert counters["server"]["rejected"] >= 2 * (steps - 2)  # the report and the join, each step
+    for victim in ("searcher0", "searcher2"):
+        assert counters[victim]["rejected"] >= steps - 2, (victim, counters[victim])
+    assert counters["searcher1"]["rejected"] == 0  # the certificate's real holder: nothing it sent was refused
+    # amplification: nothing of another identity reached it, and of its own at most MAX_COPIES copies of
+    # its own traffic (one belief a step) and of each answer it asked for
+    assert insider["received"].get("foreign", 0) == 0, insider["foreign_keys"]
+    own_asks = sum(insider["answers"].get(k, 0) + insider["refusals"].get(k, 0) for k in ("ask its own belief",))
+    assert own_asks > 0 or insider["answers"].get("ask its own mailbox", 0) > 0
+    asked_own = insider["steps"] * 3  # its own belief and its two mailboxes, each step
+    assert insider["received"].get("own", 0) <= MAX_COPIES * (insider["steps"] + asked_own) + 1, insider  # + the stop
