@@ -14,14 +14,16 @@ With ``--secure DIR`` the server's router listens on TLS with mutual authenticat
 (a process without a certificate of this CA cannot connect) and holds the access
 control rules; every other role is a zenoh *client* of it (zenoh enforces the rules
 on the node that holds them, so in secure mode the roles do not link to each other
-directly). The rules deny by default and let each identity publish only its own keys:
-searcher ``i`` puts only its own coverage, into any neighbour's mailbox
+directly). The rules deny by default and bind every key to one identity (docs/secure-mode.md,
+"Keys and rights"): searcher ``i`` puts only its own coverage, into any neighbour's mailbox
 (``searcher/<i>/coverage/*``), and ``searcher/<i>/report``, reads only its own belief
-window (``server/belief/searcher/<i>``) and mailbox (``searcher/*/coverage/<i>``), and
-declares only ``alive/searcher/<i>``; the target puts only ``target/truth``, reads only
-``server/belief/target``, answers only ``target/sense`` and declares only
-``alive/target/*``; every member may subscribe to the stop, ask to join and watch
-liveliness, and searchers may ask the target. Recovery asks follow the same lines:
+window (``server/belief/searcher/<i>``) and mailbox (``searcher/*/coverage/<i>``), queries
+only its own join key (``control/join/searcher/<i>``) and sense key (``target/sense/<i>``),
+and declares only ``alive/searcher/<i>``; the target puts only ``target/truth``, reads only
+``server/belief/target``, queries only ``control/join/target``, answers only ``target/sense/*``
+and declares only ``alive/target/0``; every member may subscribe to the stop and watch
+liveliness. The router matches by inclusion: a wildcard that reaches beyond an identity's
+own keys is refused. Recovery asks follow the same lines:
 searcher ``i`` answers asks only on its own report and coverage keys and asks only for
 its own belief and into its own mailbox, and the target asks only for its own belief. The server is the router: its own
 publications are local. Keys are matched for any run id (``mts/v2/*/...``).
