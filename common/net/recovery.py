@@ -67,7 +67,8 @@ def retry_gap_s(tries: int, *, recover_s: float) -> float:
     doubling, at most ``MAX_ASK_GAP_S``."""
     if tries < FAST_ASKS:
         return recover_s
-    return min(recover_s * 2.0 ** (tries - FAST_ASKS + 1), max(MAX_ASK_GAP_S, recover_s))
+    doublings = min(tries - FAST_ASKS + 1, 64)  # past the cap anyway: 2.0 ** 1030 would overflow
+    return min(recover_s * 2.0 ** doublings, max(MAX_ASK_GAP_S, recover_s))
 
 
 class Patience:

@@ -27,6 +27,7 @@ from common.net.recovery import (
     LossMeter,
     Patience,
     copies_for,
+    retry_gap_s,
 )
 from searcher.main import Searcher
 from server.main import Server
@@ -450,3 +451,9 @@ def test_the_target_asks_at_once_when_a_sense_query_shows_its_belief_is_out(conf
     assert time.monotonic() - started < 5.0  # not the usual wait's 20 s: at once
     assert len(node.recovery_asks) == 1 and target.t == 0 and node.counts["recovered"] == 1
     assert len(query.oks) == 1  # and the query that waited for the move is answered
+
+
+def test_the_gap_between_asks_stays_at_its_cap_however_many_asks_went_unanswered():
+    """A searcher whose sense query went unanswered for more than 1,030 tries (128x128, 32 searchers, on a
+    machine loaded 20 x over) crashed with OverflowError in 2.0 ** tries."""
+    assert retry_gap_s(2000, recover_s=0.001) == retry_gap_s(50, recover_s=0.001) == MAX_ASK_GAP_S
