@@ -309,6 +309,7 @@ class Container:
     name: str
     earlier_exit_codes: list[int] = field(default_factory=list)  # of the incarnations a kill ended
     restart_at: float | None = None  # monotonic time of a planned docker start
+    killed_exit_code: int | None = None  # the exit code of the incarnation a kill ended, read while it waits
     paused: bool = False
     cut: bool = False  # disconnected from the project's network
     exit_code: int | None = None  # the last incarnation's, once the run is over
@@ -461,6 +462,9 @@ class ComposeRun:
             if after_s is not None:
                 c.restart_at = time.monotonic() + after_s
                 fault["killed_s"] = time.monotonic()
+                # its exit code now, while the restart waits out restart_after_s (not before the docker start)
+                code = _docker("wait", c.name).stdout.strip()
+                c.killed_exit_code = int(code) if code.lstrip("-").isdigit() else -1
             return
         if kind == "pause":
             done = _docker("pause", c.name)
@@ -496,13 +500,12 @@ class ComposeRun:
 
     def _restart(self, c: Container) -> None:
         c.restart_at = None
-        code = _docker("inspect", "-f", "{{.State.ExitCode}}", c.name).stdout.strip()
         started_s = time.monotonic()
         done = _docker("start", c.name)
         if done.returncode != 0:
             self._log(f"docker start {c.service} failed: {_why(done)}")
             return
-        c.earlier_exit_codes.append(int(code) if code.lstrip("-").isdigit() else -1)
+        c.earlier_exit_codes.append(-1 if c.killed_exit_code is None else c.killed_exit_code)
         if c.service == "server":
             with self._lock:
                 self._generation += 1
