@@ -15,7 +15,8 @@ the server. On each new step ``t`` (it follows the steps on the belief its own c
   answered them and then refused ``v``'s own as "step is over"), on ``v``'s key (dropped by the router) and
   on its own key with ``v``'s id in the payload (refused by the target), joins, and recovery asks of every
   other identity's messages, each asking ``MAX_COPIES`` copies: nothing may answer;
-- declares queryables and liveliness tokens of the other identities: the router must refuse them;
+- declares queryables and liveliness tokens of the other identities, and undeclares the tokens at step
+  ``TOKENS_UNTIL`` (had the router let them in, their going would end the run): the router must refuse them;
 - subscribes to every key it may not read: nothing may arrive.
 
 It never sends a valid message of its own identity (that is the certificate's holder speaking, which no
@@ -58,6 +59,7 @@ from common.net import security
 from common.net.session import open_session
 
 QUERY_TIMEOUT_S = 1.0
+TOKENS_UNTIL = 5  # the step its forged liveliness tokens go at
 REMOTE = zenoh.Locality.REMOTE  # not its own: a session delivers its own puts and queries to itself
 
 
@@ -151,6 +153,10 @@ def main() -> int:
                     break
                 t = steps[-1]
             done = len(steps)
+            if t >= TOKENS_UNTIL:
+                for token in tokens:
+                    token.undeclare()
+                tokens = []
             pos = start[victim]
             cells = tuple(coverage_cells(pos, 1, shape))
             # on the victims' keys: the router drops every one
@@ -195,7 +201,8 @@ def main() -> int:
                 query(keys.coverage(j, me), Ask(t=max(t - 1, 0), round=0, copies=MAX_COPIES).to_msgpack(),
                       "ask its own mailbox")
         time.sleep(QUERY_TIMEOUT_S)  # the replies of its last queries, if any come
-        del tokens
+        for token in tokens:
+            token.undeclare()
     print(json.dumps({"steps": len(steps), "sent": counts["sent"], "answers": dict(counts["answers"]),
                       "refusals": dict(counts["refusals"]), "received": dict(counts["received"]),
                       "foreign_keys": foreign}), flush=True)

@@ -25,7 +25,7 @@ from common.errors import ConfigError, RunError
 from common.net import security
 from common.net.session import open_session
 
-from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, free_port, mts, role, set_args, wait_for
+from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, Procs, free_port, mts, role, set_args, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -232,70 +232,96 @@ def test_zenoh_rejects_nothing_of_the_generated_access_control():
         open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"], options={"access_control": rules})
 
 
-def _insider_run(procs, tmp_path: Path, credentials: Path, *, seed: int) -> tuple[list[str], dict, dict]:
-    """A secure run (beliefs 20 ms late, as in issue 28) beside the insider holding searcher 1's certificate:
-    the trace's step lines, the insider's counts, and each role's counters (``--stats``) by name."""
-    port, rid, out = free_port(), "insider", tmp_path / "run"
-    endpoint = f"tls/127.0.0.1:{port}"
-    faults = tmp_path / "late.toml"
-    faults.write_text("[messages.belief]\ndelay_ms = 20\n")
-    common = ["--run-id", rid, "--secure", str(credentials), "--faults", str(faults)]
-    stats = {name: tmp_path / f"{name}.stats.json" for name in ("server", "target", "searcher0", "searcher1",
-                                                                  "searcher2")}
-    server = procs.start(role("server", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}", "--seed", str(seed),
-                              "--stats", str(stats["server"]), *common, *set_args(*ASSIGNMENTS)), name="server")
-    insider_out = tmp_path / "insider.out"
-    with open(insider_out, "wb") as handle:
-        insider = procs.start([sys.executable, str(INSIDER), endpoint, rid, "6", "6", "3", str(credentials),
+@pytest.fixture(scope="module")
+def insider(tmp_path_factory, credentials) -> dict:
+    """One secure run (beliefs 20 ms late, as in issue 28) beside the insider holding searcher 1's certificate
+    (tests/integration/insider.py), shared by the tests of every row of docs/secure-mode.md's table of keys
+    and rights: the trace's step lines and mts sim's, the insider's counts, each role's counters
+    (``--stats``) by name."""
+    tmp_path = tmp_path_factory.mktemp("insider")
+    logs = tmp_path / "proc-logs"
+    logs.mkdir()
+    procs = Procs(logs)
+    try:
+        port, rid, out, seed = free_port(), "insider", tmp_path / "run", 4
+        endpoint = f"tls/127.0.0.1:{port}"
+        faults = tmp_path / "late.toml"
+        faults.write_text("[messages.belief]\ndelay_ms = 20\n")
+        common = ["--run-id", rid, "--secure", str(credentials), "--faults", str(faults)]
+        stats = {name: tmp_path / f"{name}.stats.json" for name in ("server", "target", "searcher0", "searcher1",
+                                                                      "searcher2")}
+        server = procs.start(role("server", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}", "--seed",
+                                  str(seed), "--stats", str(stats["server"]), *common, *set_args(*ASSIGNMENTS)),
+                             name="server")
+        insider_out = tmp_path / "insider.out"
+        with open(insider_out, "wb") as handle:
+            spy = procs.start([sys.executable, str(INSIDER), endpoint, rid, "6", "6", "3", str(credentials),
                                "searcher-1"], name="insider", stdout=handle)
-    wait_for(lambda: "ready" in insider_out.read_text(), what="the insider", procs=[server, insider])
-    members = [procs.start(role("target", "--connect", endpoint, "--stats", str(stats["target"]), *common),
-                           name="target")]
-    members += [procs.start(role("searcher", "--connect", endpoint, "--id", str(k), "--stats",
-                                 str(stats[f"searcher{k}"]), *common), name=f"searcher{k}") for k in range(3)]
-    for p in [server, *members]:
-        assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server") + procs.log("target")
-    assert insider.wait(timeout=60) == 0, procs.log("insider")
-    counters = {name: json.loads(path.read_text())["messages"] for name, path in stats.items()}
-    return step_lines(out / "trace.jsonl"), json.loads(insider_out.read_text().strip().splitlines()[-1]), counters
+        wait_for(lambda: "ready" in insider_out.read_text(), what="the insider", procs=[server, spy])
+        members = [procs.start(role("target", "--connect", endpoint, "--stats", str(stats["target"]), *common),
+                               name="target")]
+        members += [procs.start(role("searcher", "--connect", endpoint, "--id", str(k), "--stats",
+                                     str(stats[f"searcher{k}"]), *common), name=f"searcher{k}") for k in range(3)]
+        for p in [server, *members]:
+            assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server") + procs.log("target")
+        assert spy.wait(timeout=60) == 0, procs.log("insider")
+    finally:
+        procs.cleanup()
+    counts = json.loads(insider_out.read_text().strip().splitlines()[-1])
+    lines = step_lines(out / "trace.jsonl")
+    return {"lines": lines, "sim": _sim_lines(tmp_path / "sim", seed), "steps": len(lines), "insider": counts,
+            "counters": {name: json.loads(path.read_text())["messages"] for name, path in stats.items()}}
 
 
-# Each row of docs/secure-mode.md's table of keys and rights, tried by the insider (searcher 1's certificate)
-# as another identity: (what it sent, refused by the router (no reply at all) or by the receiver (an error
-# reply, and the receiver's ``rejected`` counter)).
-ROUTER_REFUSES = ("sense on the victim's key", "sense on a wildcard", "join as the victim", "join as the target",
-                  "join asking for an id", "ask the victim's belief", "ask the target's belief",
-                  "ask the victim's report", "ask another mailbox")
-RECEIVER_REFUSES = {"sense naming the victim on its own key": "target", "join naming the victim on its own key":
-                    "server"}
+def test_an_insider_with_another_certificate_changes_nothing(insider):
+    """Issue 28's attack, and every other forgery on every key, for the whole run: the trace is mts sim's
+    byte for byte (searcher 0 sensed at every step: before, it sensed nothing in 249 of 250 steps), the
+    insider tried at every step, and the real holder of its certificate had nothing refused."""
+    assert insider["lines"] == insider["sim"]
+    assert insider["insider"]["steps"] >= insider["steps"] - 2, insider["insider"]
+    assert insider["counters"]["searcher1"]["rejected"] == 0
 
 
-def test_an_insider_speaks_for_no_other_identity_on_any_key(procs, tmp_path, credentials):
-    """Issue 28: an insider holding searcher 1's valid certificate sends, on every step, every message of every
-    other identity on every key (and sense queries naming searcher 0 for the steps ahead: the attack that
-    left searcher 0 sensing nothing in 249 of 250 steps), asking the most copies of everything. The router
-    or the receiver refuses each, the receivers count what reached them, the trace is mts sim's byte for
-    byte, and no role sends it more than its own traffic (at most MAX_COPIES copies of each)."""
-    lines, insider, counters = _insider_run(procs, tmp_path, credentials, seed=4)
-    assert lines == _sim_lines(tmp_path / "sim", 4)  # searcher 0 sensed at every step: no obs null but the sim's
-    steps = len(lines)
-    assert insider["steps"] >= steps - 2, insider  # it tried at (nearly) every step
-    for label in ROUTER_REFUSES:  # dropped by the router: no answer, no refusal, nothing at the receiver
-        assert insider["answers"].get(label, 0) == 0 and insider["refusals"].get(label, 0) == 0, (label, insider)
-    for label, receiver in RECEIVER_REFUSES.items():  # came through on its own key, refused by the receiver
-        assert insider["answers"].get(label, 0) == 0 and insider["refusals"].get(label, 0) >= steps - 2, insider
-        assert counters[receiver]["rejected"] >= insider["refusals"][label], (receiver, counters[receiver])
-    # puts on its own keys naming searcher 0 (a report, coverage into each mailbox): each receiver refuses
-    # them; the puts on the others' keys (beliefs, a report and coverage of searcher 0, the truth, a stop)
-    # never reach anyone, or the trace and these counts would differ
-    assert counters["server"]["rejected"] >= 2 * (steps - 2)  # the report and the join, each step
-    for victim in ("searcher0", "searcher2"):
-        assert counters[victim]["rejected"] >= steps - 2, (victim, counters[victim])
-    assert counters["searcher1"]["rejected"] == 0  # the certificate's real holder: nothing it sent was refused
-    # amplification: nothing of another identity reached it, and of its own at most MAX_COPIES copies of
-    # its own traffic (one belief a step) and of each answer it asked for
-    assert insider["received"].get("foreign", 0) == 0, insider["foreign_keys"]
-    own_asks = sum(insider["answers"].get(k, 0) + insider["refusals"].get(k, 0) for k in ("ask its own belief",))
-    assert own_asks > 0 or insider["answers"].get("ask its own mailbox", 0) > 0
-    asked_own = insider["steps"] * 3  # its own belief and its two mailboxes, each step
-    assert insider["received"].get("own", 0) <= MAX_COPIES * (insider["steps"] + asked_own) + 1, insider  # + the stop
+# The rows of docs/secure-mode.md's table of keys and rights, as the insider (searcher 1's certificate) tries
+# them as another identity: its queries that the router must drop (no answer, no refusal: they never reach
+# a queryable) and those on its own key naming another identity that the receiver must refuse (an error
+# reply, and the receiver's ``rejected``); its puts on other identities' keys, subscriptions, queryables and
+# tokens show in the trace (the test above) and in what reached it (nothing foreign, below).
+ROWS = {
+    "server/belief/searcher/<i>": (["ask the victim's belief"], {}),
+    "server/belief/target": (["ask the target's belief"], {}),
+    "searcher/<i>/coverage/<j>": (["ask another mailbox"], {"searcher0": None, "searcher2": None}),
+    "searcher/<i>/report": (["ask the victim's report"], {"server": None}),
+    "target/sense/<i>": (["sense on the victim's key", "sense on a wildcard"],
+                         {"target": "sense naming the victim on its own key"}),
+    "control/join/*": (["join as the victim", "join as the target", "join asking for an id"],
+                       {"server": "join naming the victim on its own key"}),
+}
+
+
+@pytest.mark.parametrize("row", sorted(ROWS))
+def test_an_insider_is_refused_by_the_router_or_the_receiver(row, insider):
+    steps, counts, counters = insider["steps"], insider["insider"], insider["counters"]
+    dropped, refused = ROWS[row]
+    for label in dropped:
+        assert counts["answers"].get(label, 0) == 0 and counts["refusals"].get(label, 0) == 0, (label, counts)
+    for receiver, label in refused.items():
+        assert counters[receiver]["rejected"] >= steps - 2, (receiver, counters[receiver])  # counted, each step
+        if label is not None:
+            assert counts["answers"].get(label, 0) == 0 and counts["refusals"][label] >= steps - 2, counts
+    # the server refused one forged report and one forged join a step, and nothing else: a forged truth,
+    # belief, stop or report of searcher 0 that reached it would be taken (a trace that differs) or refused
+    # (more than that)
+    assert counters["server"]["rejected"] <= counts["steps"] + counts["refusals"].get(
+        "join naming the victim on its own key", 0)
+
+
+def test_an_insider_asking_the_most_copies_gets_only_its_own_traffic(insider):
+    """The amplification case: asking MAX_COPIES copies of everything on every step, nothing of another
+    identity reaches the insider, and of its own at most MAX_COPIES copies of its own traffic (one belief
+    a step) and of each answer it asked for (its belief and its two mailboxes, each step)."""
+    counts = insider["insider"]
+    assert counts["received"].get("foreign", 0) == 0, counts["foreign_keys"]
+    assert counts["answers"].get("ask its own belief", 0) > 0  # its asks were answered: the bound below is live
+    asked_own = counts["steps"] * 3
+    assert counts["received"].get("own", 0) <= MAX_COPIES * (counts["steps"] + asked_own) + 1, counts  # + the stop
