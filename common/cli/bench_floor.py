@@ -122,7 +122,7 @@ class Reader:
         """``(t, sender id)``."""
         return _t(payload), self.keys.parse_coverage(key)[0]
 
-    def sense_query(self, payload: bytes) -> tuple[int, int]:
+    def sense_query(self, key: str, payload: bytes) -> tuple[int, int]:
         """``(t, searcher id)``."""
         body = msgpack.unpackb(payload)
         return int(body["t"]), int(body["id"])
@@ -169,9 +169,9 @@ class CheckedReader(Reader):
                        rounds=self.plan.final_round, last=self._last(from_id, msg.t))
         return msg.t, from_id
 
-    def sense_query(self, payload: bytes) -> tuple[int, int]:
+    def sense_query(self, key: str, payload: bytes) -> tuple[int, int]:
         msg = SenseQuery.from_msgpack(payload)
-        check_sense_query(msg, key_id=msg.id, ids=self.plan.ids, shape=self.plan.shape,
+        check_sense_query(msg, key_id=self.keys.parse_sense(key), ids=self.plan.ids, shape=self.plan.shape,
                           radius=self.geo.sensing_radius, mobility=self.plan.mobility, last=self._last(msg.id, msg.t),
                           target_t=msg.t)
         return msg.t, msg.id
@@ -393,7 +393,7 @@ def _target(args, keys: Keys, plan: Plan, work: dict) -> dict:
                 pending = []
             elif isinstance(event, Request) and event.topic == "sense":
                 node.received()
-                request_t, searcher_id = reader.sense_query(event.payload)
+                request_t, searcher_id = reader.sense_query(event.key, event.payload)
                 if request_t <= moved:
                     answer(event.query, request_t, searcher_id)
                 else:

@@ -322,7 +322,7 @@ def test_the_checked_floor_reads_each_message_as_the_roles_do():
         assert reader.target_belief(plan.target_belief(3).to_msgpack()) == 3
         assert reader.report(keys.report(j), report) == 3
         assert reader.coverage(j, keys.coverage(k, j), coverage) == (3, k)
-        assert reader.sense_query(query) == (3, j)
+        assert reader.sense_query(keys.sense(j), query) == (3, j)
         assert reader.truth(Truth(t=3, pos=(0, 0)).to_msgpack()) == 3
         reader.sense_reply(j, 3, SenseReply(t=3, id=j, presence=(0,) * len(cells)).to_msgpack())
     # what a role refuses: a report under another searcher's key, a move too far, a query off the coverage square,
@@ -334,7 +334,8 @@ def test_the_checked_floor_reads_each_message_as_the_roles_do():
     refused = [
         lambda r: r.report(keys.report(k), report),
         lambda r: r.coverage(j, keys.coverage(k, j), Coverage(t=3, id=k, round=plan.final_round, pos=far).to_msgpack()),
-        lambda r: r.sense_query(SenseQuery(t=3, id=j, pos=pos, cells=cells[1:]).to_msgpack()),
+        lambda r: r.sense_query(keys.sense(j), SenseQuery(t=3, id=j, pos=pos, cells=cells[1:]).to_msgpack()),
+        lambda r: r.sense_query(keys.sense(k), query),  # on another searcher's sense key
         lambda r: r.sense_reply(j, 3, SenseReply(t=3, id=j, presence=(0,)).to_msgpack()),
         lambda r: r.belief(k, plan.belief(j, 3).to_msgpack()),
     ]
