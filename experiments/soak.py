@@ -10,7 +10,7 @@ by default, past the start-up's growth) and at the end, and their ratio. ``--ins
 mode (``mts security init`` in a temporary folder) beside ``tests/integration/insider.py`` holding searcher
 1's certificate and forging, on every key, as every other identity for the whole run: the receivers'
 ``rejected`` counts are reported too. The trace is compared with ``mts sim``'s of the same seed and config
-(run after, in this process). Results and the numbers of docs/faults.md ("A soak under loss and attack").
+(run after, in this process). The numbers are in docs/faults.md ("Soak").
 """
 
 from __future__ import annotations
@@ -139,9 +139,10 @@ def main() -> int:
     rejected = {path.name.split(".")[0]: json.loads(path.read_text())["messages"]["rejected"]
                 for path in sorted((out / "logs").glob("*.stats.json"))}
     result = {
-        "steps": _steps(trace), "loss": args.loss, "insider": args.insider, "recorded": not args.no_record,
+        "steps": len(step_lines(trace)) if trace.exists() else 0, "loss": args.loss, "insider": args.insider,
+        "recorded": not args.no_record,
         "exit_code": run.returncode, "identical_to_sim": identical, "wall_s": round(wall_s, 1),
-        "ms_per_step": round(1000.0 * summary.get("wall_s", wall_s) / max(_steps(trace), 1), 2),
+        "ms_per_step": round(1000.0 * summary.get("wall_s", wall_s) / max(summary.get("steps", 1), 1), 2),
         "rss": growth, "rejected": rejected, "messages": summary.get("messages"),
         "insider_counts": (json.loads((work / "insider.out").read_text().strip().splitlines()[-1])
                            if insider is not None and (work / "insider.out").read_text().strip() else None),
