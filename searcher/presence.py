@@ -38,7 +38,7 @@ class Presence:
         while (remaining := deadline - time.monotonic()) > 0:
             if tries:
                 node.asked_again()  # a sense query asked again is a recovery ask
-            oks, errors = node.query(node.keys.sense, query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
+            oks, errors = node.query(node.keys.sense(self.id), query, timeout_s=min(remaining, SENSE_ATTEMPT_S))
             for payload in oks:
                 reply = node.accept(lambda payload=payload: self._reply(payload, t=t, n_cells=len(cells)))
                 if reply is None:

@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from common.contract.messages import Ask, JoinReply, JoinRequest, Stop
+from common.contract.messages import Ask, JoinReply, JoinRequest, Stop, check_join
 from common.contract.rundir import new_run_dir, write_json
 from common.contract.trace import read_trace
 from common.errors import ConfigError, DecodeError, RunError
@@ -124,18 +124,24 @@ class Server:
 
     def on_join(self, event: Request) -> None:
         node, query = self.node, event.query
-        request = node.accept(lambda: JoinRequest.from_msgpack(event.payload), query=query)
+        request = node.accept(lambda: self._join_request(event), query=query)
         if request is None:
             return
         sid, refused = self.members.join(request, t=self.t)
         if refused is not None:
             node.reply_error(query, refused)
         elif request.role == "target":
-            node.reply(query, self.keys.join, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
+            node.reply(query, event.key, JoinReply(role="target", id=0, config=self.config, pd=None, pf=None))
         else:
             sensor = self.config["searchers"][self.members.ids.index(sid)]
-            node.reply(query, self.keys.join, JoinReply(role="searcher", id=sid, config=self.config,
-                                                        pd=sensor["pd"], pf=sensor["pf"]))
+            node.reply(query, event.key, JoinReply(role="searcher", id=sid, config=self.config,
+                                                   pd=sensor["pd"], pf=sensor["pf"]))
+
+    def _join_request(self, event: Request) -> JoinRequest:
+        """The join asked on ``event.key``, its payload's role and id the key's (:func:`check_join`)."""
+        request = JoinRequest.from_msgpack(event.payload)
+        check_join(request, key_identity=self.keys.parse_join(event.key))
+        return request
 
     # ------------------------------------------------------------ the run
     def wait_for_members(self, expected: set[int]) -> None:
@@ -328,7 +334,7 @@ def _serve(args: argparse.Namespace) -> int:
         node = shell.open_router(config=config, secure=secure, retry_s=5.0 if resume is not None else 0.0)
         node.subscribe(shell.keys.report_all, "report")
         node.subscribe(shell.keys.truth, "truth")
-        node.queryable(shell.keys.join, "join")
+        node.queryable(shell.keys.join_all, "join")
         node.queryable(shell.keys.belief_all, "ask_belief")
         node.watch_alive()
         node.declare_alive("server")

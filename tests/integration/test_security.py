@@ -19,17 +19,19 @@ from cryptography import x509
 
 from common.cli.sim import run_sim
 from common.contract import configfile
+from common.contract.messages import MAX_COPIES
 from common.contract.trace import step_lines
 from common.errors import ConfigError, RunError
 from common.net import security
 from common.net.session import open_session
 
-from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, free_port, mts, role, set_args, wait_for
+from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, Procs, free_port, mts, role, set_args, wait_for
 
 pytestmark = pytest.mark.integration
 
 ASSIGNMENTS = ("grid=[6,6]", "searchers.count=3", "max_steps=25", "alpha=1e-6")
 SPOOFER = Path(__file__).with_name("spoofer.py")
+INSIDER = Path(__file__).with_name("insider.py")
 
 
 @pytest.fixture(scope="module")
@@ -228,3 +230,98 @@ def test_zenoh_rejects_nothing_of_the_generated_access_control():
     rules["rules"][0]["messages"] = ["put", "no_such_message"]
     with pytest.raises(RunError, match="unknown variant `no_such_message`"):
         open_session(mode="router", listen=[f"tcp/127.0.0.1:{free_port()}"], options={"access_control": rules})
+
+
+@pytest.fixture(scope="module")
+def insider(tmp_path_factory, credentials) -> dict:
+    """One secure run (beliefs 20 ms late, as in issue 28) beside the insider holding searcher 1's certificate
+    (tests/integration/insider.py), shared by the tests of every row of docs/secure-mode.md's table of keys
+    and rights: the trace's step lines and mts sim's, the insider's counts, each role's counters
+    (``--stats``) by name."""
+    tmp_path = tmp_path_factory.mktemp("insider")
+    logs = tmp_path / "proc-logs"
+    logs.mkdir()
+    procs = Procs(logs)
+    try:
+        port, rid, out, seed = free_port(), "insider", tmp_path / "run", 4
+        endpoint = f"tls/127.0.0.1:{port}"
+        faults = tmp_path / "late.toml"
+        faults.write_text("[messages.belief]\ndelay_ms = 20\n")
+        common = ["--run-id", rid, "--secure", str(credentials), "--faults", str(faults)]
+        stats = {name: tmp_path / f"{name}.stats.json" for name in ("server", "target", "searcher0", "searcher1",
+                                                                      "searcher2")}
+        server = procs.start(role("server", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}", "--seed",
+                                  str(seed), "--stats", str(stats["server"]), *common, *set_args(*ASSIGNMENTS)),
+                             name="server")
+        insider_out = tmp_path / "insider.out"
+        with open(insider_out, "wb") as handle:
+            spy = procs.start([sys.executable, str(INSIDER), endpoint, rid, "6", "6", "3", str(credentials),
+                               "searcher-1"], name="insider", stdout=handle)
+        wait_for(lambda: "ready" in insider_out.read_text(), what="the insider", procs=[server, spy])
+        members = [procs.start(role("target", "--connect", endpoint, "--stats", str(stats["target"]), *common),
+                               name="target")]
+        members += [procs.start(role("searcher", "--connect", endpoint, "--id", str(k), "--stats",
+                                     str(stats[f"searcher{k}"]), *common), name=f"searcher{k}") for k in range(3)]
+        for p in [server, *members]:
+            assert p.wait(timeout=RUN_TIMEOUT_S) == 0, procs.log("server") + procs.log("target")
+        assert spy.wait(timeout=60) == 0, procs.log("insider")
+    finally:
+        procs.cleanup()
+    counts = json.loads(insider_out.read_text().strip().splitlines()[-1])
+    lines = step_lines(out / "trace.jsonl")
+    return {"lines": lines, "sim": _sim_lines(tmp_path / "sim", seed), "steps": len(lines), "insider": counts,
+            "counters": {name: json.loads(path.read_text())["messages"] for name, path in stats.items()}}
+
+
+def test_an_insider_with_another_certificate_changes_nothing(insider):
+    """Issue 28's attack, and every other forgery on every key, for the whole run: the trace is mts sim's
+    byte for byte (searcher 0 sensed at every step: before, it sensed nothing in 249 of 250 steps), the
+    insider tried at every step, and the real holder of its certificate had nothing refused."""
+    assert insider["lines"] == insider["sim"]
+    assert insider["insider"]["steps"] >= insider["steps"] - 2, insider["insider"]
+    assert insider["counters"]["searcher1"]["rejected"] == 0
+
+
+# The rows of docs/secure-mode.md's table of keys and rights, as the insider (searcher 1's certificate) tries
+# them as another identity: its queries that the router must drop (no answer, no refusal: they never reach
+# a queryable) and those on its own key naming another identity that the receiver must refuse (an error
+# reply, and the receiver's ``rejected``); its puts on other identities' keys, subscriptions, queryables and
+# tokens show in the trace (the test above) and in what reached it (nothing foreign, below).
+ROWS = {
+    "server/belief/searcher/<i>": (["ask the victim's belief"], {}),
+    "server/belief/target": (["ask the target's belief"], {}),
+    "searcher/<i>/coverage/<j>": (["ask another mailbox"], {"searcher0": None, "searcher2": None}),
+    "searcher/<i>/report": (["ask the victim's report"], {"server": None}),
+    "target/sense/<i>": (["sense on the victim's key", "sense on a wildcard"],
+                         {"target": "sense naming the victim on its own key"}),
+    "control/join/*": (["join as the victim", "join as the target", "join asking for an id"],
+                       {"server": "join naming the victim on its own key"}),
+}
+
+
+@pytest.mark.parametrize("row", sorted(ROWS))
+def test_an_insider_is_refused_by_the_router_or_the_receiver(row, insider):
+    steps, counts, counters = insider["steps"], insider["insider"], insider["counters"]
+    dropped, refused = ROWS[row]
+    for label in dropped:
+        assert counts["answers"].get(label, 0) == 0 and counts["refusals"].get(label, 0) == 0, (label, counts)
+    for receiver, label in refused.items():
+        assert counters[receiver]["rejected"] >= steps - 2, (receiver, counters[receiver])  # counted, each step
+        if label is not None:
+            assert counts["answers"].get(label, 0) == 0 and counts["refusals"][label] >= steps - 2, counts
+    # the server refused one forged report and one forged join a step, and nothing else: a forged truth,
+    # belief, stop or report of searcher 0 that reached it would be taken (a trace that differs) or refused
+    # (more than that)
+    assert counters["server"]["rejected"] <= counts["steps"] + counts["refusals"].get(
+        "join naming the victim on its own key", 0)
+
+
+def test_an_insider_asking_the_most_copies_gets_only_its_own_traffic(insider):
+    """The amplification case: asking MAX_COPIES copies of everything on every step, nothing of another
+    identity reaches the insider, and of its own at most MAX_COPIES copies of its own traffic (one belief
+    a step) and of each answer it asked for (its belief and its two mailboxes, each step)."""
+    counts = insider["insider"]
+    assert counts["received"].get("foreign", 0) == 0, counts["foreign_keys"]
+    assert counts["answers"].get("ask its own belief", 0) > 0  # its asks were answered: the bound below is live
+    asked_own = counts["steps"] * 3
+    assert counts["received"].get("own", 0) <= MAX_COPIES * (counts["steps"] + asked_own) + 1, counts  # + the stop

@@ -29,6 +29,7 @@ from common.net.recovery import (
     Patience,
     Wait,
     copies_for,
+    retry_gap_s,
 )
 from searcher.main import Searcher
 from server.main import Server
@@ -183,7 +184,7 @@ def test_a_key_whose_receiver_asked_for_copies_gets_them_through_the_fault_layer
     node.publish(node.keys.report(0), report)  # no channel: never more than one
     assert [k for k, _ in node.sent] == [node.keys.report(0)] * 2 + [node.keys.report(1), node.keys.report(0)]
     query = FakeQuery(0)
-    node.reply(query, node.keys.sense, report, channel="sense", copies=3)
+    node.reply(query, node.keys.sense(0), report, channel="sense", copies=3)
     assert len(query.oks) == 3 and query.finalized
     assert node.counts["copies"] == 1 + 2 and node.counts["sent"] == 4 + 3
 
@@ -241,7 +242,7 @@ def test_the_target_answers_a_sense_query_in_the_copies_it_asks_for(config):
     node.deliver_sample("belief", node.keys.target_belief, target_belief_for(config, 0))
     target.handle(node.next_event(0))
     cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
-    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells, copies=3))
+    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells, copies=3), key=node.keys.sense(0))
     target.handle(node.next_event(0))
     assert len(query.oks) == 3 and len({payload for _, payload in query.oks}) == 1
 
@@ -521,7 +522,7 @@ def _target_shown_its_belief_is_out(config, value, tmp_path):
     for _ in range(5):
         target.inbox.patience.sample(10.0)
     cells = coverage_cells((0, 0), config["sensing_radius"], tuple(config["grid"]))
-    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells))
+    query = node.deliver_request("sense", SenseQuery(t=0, id=0, pos=(0, 0), cells=cells), key=node.keys.sense(0))
     started = time.monotonic()
     target.run()
     # at once, not after the usual wait; and the query that waited for the move is answered
@@ -541,3 +542,9 @@ def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config
     config = tiny_config("max_steps=4", "network.deadline_ms=30", 'target_policy="random"', "network.recover=false")
     node, _, done = _server_missing_a_report(config, value_for(config), tmp_path)
     assert not done and node.recovery_asks == [] and node.counts["asked"] == 0  # its report missing at the deadline
+
+
+def test_the_gap_between_asks_stays_at_its_cap_however_many_asks_went_unanswered():
+    """A searcher whose sense query went unanswered for more than 1,030 tries (128x128, 32 searchers, on a
+    machine loaded 20 x over) crashed with OverflowError in 2.0 ** tries."""
+    assert retry_gap_s(2000, recover_s=0.001) == retry_gap_s(50, recover_s=0.001) == MAX_ASK_GAP_S
