@@ -209,3 +209,184 @@ def one_fusion_test(*, pd: float, pf: float, alpha: float, pi: np.ndarray, shape
     return {"min": float(need.min()), "max": float(need.max()), "corner": corner, "edge": edge, "inside": inside,
             "sensors": sensors, "open": bool(sensors >= need.min()), "prior_needed": odds / (1.0 + odds),
             "w_max": float(weights.max())}
+
+
+# Uncertainty (docs/experiments.md, "Uncertainty"): Wilson intervals for rates, Kaplan-Meier for times to detection
+# with a seeded bootstrap over runs for their median, and the exact sign test over paired seeds for orderings.
+
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: two-sided 95 % intervals
+Z80 = 0.8416212335729143  # ... its 80 % quantile: 80 % power in the sample sizes
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def wilson_interval(successes: int, n: int, *, z: float = Z95) -> tuple[float, float]:
+    """Wilson's score interval for a binomial rate ``successes / n`` (95 % for the default ``z``).
+
+    Unlike the normal (Wald) interval it stays inside [0, 1] and is not empty at 0 or n successes: 0/900 gives
+    [0, 0.43 %], 12/30 gives [25 %, 58 %]. ``n = 0`` says nothing: [0, 1].
+    """
+    if n <= 0:
+        return 0.0, 1.0
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes = {successes} outside [0, {n}]")
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return lo, hi
+
+
+def rate_runs_needed(p: float, threshold: float, *, z: float = Z95) -> int | None:
+    """Runs after which a rate ``p`` (as observed) would have a 95 % interval clear of ``threshold``:
+    ``n = z^2 p (1 - p) / (p - threshold)^2`` (the normal approximation; at least 1). None when ``p == threshold``
+    (no run count tells). At ``p`` = 0 or 1 the Wilson interval's width ``z^2 / n`` is used instead."""
+    gap = abs(p - threshold)
+    if gap == 0.0:
+        return None
+    var = p * (1 - p)
+    n = z * z * var / (gap * gap) if var > 0 else z * z * (1 - gap) / gap
+    return max(1, math.ceil(n))
+
+
+def detection_times(detected_at: Sequence[int | None], max_steps: Sequence[int] | int) -> tuple[np.ndarray, np.ndarray]:
+    """``(times, events)`` for survival analysis: a detected run's time is its detection step (event True); a
+    censored run's is its ``max_steps`` (event False: it had not detected in steps 0 .. max_steps - 1)."""
+    limits = np.broadcast_to(np.asarray(max_steps, dtype=np.float64), (len(detected_at),))
+    events = np.array([d is not None for d in detected_at], dtype=bool)
+    times = np.array([float(d) if d is not None else float(lim) for d, lim in zip(detected_at, limits)])
+    return times, events
+
+
+def _km_weighted(times: np.ndarray, events: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kaplan-Meier over runs counted ``weights[b, i]`` times (``weights`` of shape (B, n)): the distinct event
+    times ``u`` and the survival ``S[b, j] = P(T > u[j])`` of each weighting."""
+    u = np.unique(times[events])
+    if u.size == 0:
+        return u, np.ones((weights.shape[0], 0))
+    at_risk = np.stack([weights[:, times >= t].sum(axis=1) for t in u], axis=1)  # (B, len(u))
+    died = np.stack([weights[:, (times == t) & events].sum(axis=1) for t in u], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(at_risk > 0, 1.0 - died / np.where(at_risk > 0, at_risk, 1.0), 1.0)
+    return u, np.cumprod(factor, axis=1)
+
+
+def kaplan_meier(times: np.ndarray, events: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Kaplan-Meier estimate of ``P(T > t)``: the distinct event times ``t`` and the survival just after each
+    (a step function, 1 before the first). Censored runs count in the risk set up to their time."""
+    times, events = np.asarray(times, dtype=np.float64), np.asarray(events, dtype=bool)
+    u, s = _km_weighted(times, events, np.ones((1, times.size)))
+    return u, s[0]
+
+
+def _km_quantiles(u: np.ndarray, surv: np.ndarray, q: float) -> np.ndarray:
+    """Per row of ``surv``: the smallest event time with ``S <= 1 - q``; +inf if the curve never gets there."""
+    if u.size == 0:
+        return np.full(surv.shape[0], math.inf)
+    reached = surv <= 1.0 - q + 1e-12
+    first = np.argmax(reached, axis=1)
+    return np.where(reached.any(axis=1), u[first], math.inf)
+
+
+def km_quantile(times: np.ndarray, events: np.ndarray, q: float) -> float | None:
+    """The ``q``-quantile of the time to detection from Kaplan-Meier (the smallest t with ``S(t) <= 1 - q``);
+    None when the curve stays above ``1 - q`` (beyond the step limit). With every run censored at the same limit
+    this equals :func:`censored_quantile`."""
+    u, s = kaplan_meier(times, events)
+    value = float(_km_quantiles(u, s[None, :], q)[0])
+    return None if math.isinf(value) else value
+
+
+def km_bootstrap(times: np.ndarray, events: np.ndarray, *, rng: np.random.Generator, q: float = 0.5,
+                 resamples: int = BOOTSTRAP_RESAMPLES, level: float = 0.95) -> tuple[float | None, float | None]:
+    """Percentile bootstrap interval of :func:`km_quantile`: ``resamples`` resamples of the runs with replacement
+    (a censored run stays censored), the Kaplan-Meier ``q``-quantile of each, and their ``(1 - level) / 2`` and
+    ``(1 + level) / 2`` quantiles. A bound that is beyond the step limit is None."""
+    times, events = np.asarray(times, dtype=np.float64), np.asarray(events, dtype=bool)
+    n = times.size
+    if n == 0:
+        return None, None
+    picks = rng.integers(0, n, size=(resamples, n))
+    weights = np.zeros((resamples, n))
+    np.add.at(weights, (np.arange(resamples)[:, None], picks), 1.0)
+    u, s = _km_weighted(times, events, weights)
+    values = _km_quantiles(u, s, q)
+    lo, hi = np.quantile(values, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
+    return (None if math.isinf(lo) else float(lo)), (None if math.isinf(hi) else float(hi))
+
+
+def paired_signs(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[int, int, int]:
+    """``(a_sooner, b_sooner, ties)`` over paired runs (the same seed): ``a`` and ``b`` are ``(times, events)``
+    of :func:`detection_times`, index ``i`` of each the same seed. A censored time ``L`` means "not before L", so
+    a pair orders whenever that is enough (a detection before the other's limit); two censored runs, equal
+    times, or a detection after the other's limit tie."""
+    ta, ea = np.asarray(a[0], dtype=np.float64), np.asarray(a[1], dtype=bool)
+    tb, eb = np.asarray(b[0], dtype=np.float64), np.asarray(b[1], dtype=bool)
+    if ta.shape != tb.shape:
+        raise ValueError(f"paired samples of different sizes: {ta.size} and {tb.size}")
+    a_first = ea & (ta < tb)  # a detected before b's time (b's detection, or b's limit)
+    b_first = eb & (tb < ta)
+    return int(a_first.sum()), int(b_first.sum()), int(ta.size - a_first.sum() - b_first.sum())
+
+
+def sign_test_p(k: int, n: int) -> float:
+    """The exact two-sided sign test's p-value: ``k`` of ``n`` untied pairs one way, under Binomial(n, 1/2)
+    (twice the smaller tail, at most 1). ``n = 0``: 1."""
+    if n == 0:
+        return 1.0
+    lo = min(k, n - k)
+    tail = sum(math.comb(n, i) for i in range(lo + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def sign_runs_needed(a_sooner: int, b_sooner: int, ties: int, *, z_alpha: float = Z95,
+                     z_beta: float = Z80) -> int | None:
+    """Paired runs after which the sign test (two-sided 5 %) would find the observed effect with 80 % power:
+    with ``p`` = the share of untied pairs where ``a`` is sooner and ``d`` = the share of pairs untied,
+    ``n_untied = ((z_a / 2 + z_b sqrt(p (1 - p))) / (p - 1/2))^2`` (the normal approximation to the binomial), at
+    least 6 (fewer untied pairs cannot reach p < 0.05 even all one way), and runs = ``n_untied / d``. None when
+    the runs show no effect (``p = 1/2``) or no pair orders (no run count tells at this effect)."""
+    untied = a_sooner + b_sooner
+    total = untied + ties
+    if untied == 0 or 2 * a_sooner == untied:
+        return None
+    p = a_sooner / untied
+    n_untied = ((z_alpha * 0.5 + z_beta * math.sqrt(p * (1 - p))) / (p - 0.5)) ** 2
+    return math.ceil(max(6, math.ceil(n_untied)) * total / untied)
+
+
+def paired_order(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray], *,
+                 level: float = 0.05) -> dict:
+    """Is ``a`` sooner than ``b`` over paired seeds? The exact sign test on :func:`paired_signs`:
+    ``verdict`` is "holds" (``a`` sooner, p < ``level``), "fails" (``b`` sooner, p < ``level``) or
+    "cannot tell"; ``runs_needed`` (:func:`sign_runs_needed`) when it cannot tell."""
+    a_first, b_first, ties = paired_signs(a, b)
+    p = sign_test_p(a_first, a_first + b_first)
+    verdict = "cannot tell" if p >= level else ("holds" if a_first > b_first else "fails")
+    return {"a_sooner": a_first, "b_sooner": b_first, "ties": ties, "p": p, "verdict": verdict,
+            "runs_needed": sign_runs_needed(a_first, b_first, ties) if verdict == "cannot tell" else None}
+
+
+def rate_verdict(successes: int, n: int, *, threshold: float, above: bool) -> dict:
+    """Is a rate above (``above``) or below ``threshold``? "holds" when its Wilson 95 % interval lies on that
+    side (a bound on the threshold counts, as for ">= 90 %"), "fails" when it lies on the other, else
+    "cannot tell" with ``runs_needed`` (:func:`rate_runs_needed` at the observed rate)."""
+    lo, hi = wilson_interval(successes, n)
+    if (lo >= threshold) if above else (hi < threshold):
+        verdict = "holds"
+    elif (hi < threshold) if above else (lo >= threshold):
+        verdict = "fails"
+    else:
+        verdict = "cannot tell"
+    p = successes / n if n else math.nan
+    return {"rate": p, "lo": lo, "hi": hi, "verdict": verdict,
+            "runs_needed": rate_runs_needed(p, threshold) if verdict == "cannot tell" and n else None}
+
+
+def combine_verdicts(verdicts: Sequence[str]) -> str:
+    """A claim resting on several tests (e.g. an ordering of three): it holds when every test holds, fails when
+    any fails, and otherwise cannot be told."""
+    if any(v == "fails" for v in verdicts):
+        return "fails"
+    return "holds" if verdicts and all(v == "holds" for v in verdicts) else "cannot tell"
