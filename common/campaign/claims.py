@@ -1,8 +1,11 @@
 """The paper's claims (section Numerical Simulations) beside a campaign's numbers, each with a numeric criterion
 and a verdict (pure: the statistics of :mod:`common.campaign.statistics` in, plain values out; no I/O).
 
-The verdicts: agrees, partly, disagrees; undecided when our numbers cannot tell (e.g. every run censored);
-not run. E5, the sensitivity study beyond the paper (docs/experiments.md, "E5"), applies E2's claims to each of
+E1's claims are about shares of its runs (agrees, partly, disagrees). The E2-E4 claims are tested: a rate
+against its threshold by its Wilson 95 % interval, an ordering of times to detection by the exact sign test over
+paired seeds, an ordering of spreads by a paired bootstrap; each says holds, fails or cannot tell (at this many
+runs, with the runs that would tell: :func:`common.campaign.statistics.combine_tests`). Not run: not run.
+E5, the sensitivity study beyond the paper (docs/experiments.md, "E5"), applies E2's claims to each of
 its readings (:func:`e5_summary`).
 """
 
@@ -13,10 +16,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from common.campaign.statistics import group_stats, one_fusion_test, quartiles, reading_rows
+from common.campaign.statistics import (
+    combine_tests,
+    group_stats,
+    one_fusion_test,
+    paired_cells,
+    paired_spread,
+    quartiles,
+    rate_verdict,
+    reading_rows,
+    wilson_interval,
+)
 from common.model.strategies import strategy_family
 
-MIN_IQR_DETECTED = 5  # claims about spread use an IQR only when at least this many runs detected
 E2_SEARCHERS = ("lookahead", "greedy", "max_coverage")  # E2's pairs are named "<searcher>-<target>"
 E2_TARGETS = ("learned", "random", "max_distance")
 
@@ -77,25 +89,12 @@ def _fmt(x: float | None, *, limit: int | None = None) -> str:
     return f"{x:g}"
 
 
-def _order_holds(values: Sequence[float | None]) -> bool:
-    """Strictly increasing, None (beyond the limit) counted as +inf; two Nones do not order."""
-    x = [math.inf if v is None else v for v in values]
-    return all(a < b for a, b in zip(x, x[1:]))
 
 
-def _verdict(hits: int, total: int) -> str:
-    """``total`` decidable comparisons, ``hits`` of them as the paper says; none decidable: undecided."""
-    if total == 0:
-        return "undecided"
-    return "agrees" if hits == total else ("disagrees" if hits == 0 else "partly")
 
 
-def _iqr(cell: dict) -> float | None:
-    return cell["iqr"] if cell["detected"] >= MIN_IQR_DETECTED else None
 
 
-def _all_beyond(values) -> bool:
-    return all(v is None for v in values)
 
 
 def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reasons: dict[str, str]) -> list[dict]:
@@ -136,14 +135,18 @@ def evaluate_claims(stats: dict[str, dict[str, dict]], *, e1: dict | None, reaso
     return out
 
 
-def _claims_into(out: list[dict], reasons: dict[str, str]):
-    """``claim(id, experiment, paper, criterion, ours, verdict)``: appends that claim's dict to ``out``, with
-    ``reasons[id]`` as its reason when the verdict is partly or disagrees."""
+NOT_AS_THE_PAPER = ("partly", "disagrees", "fails", "cannot tell")  # verdicts shown with the likeliest reason
 
-    def claim(cid, experiment, paper, criterion, ours, verdict) -> None:
-        out.append({"id": cid, "experiment": experiment, "paper": paper, "criterion": criterion, "ours": ours,
-                    "verdict": verdict,
-                    "reason": reasons.get(cid, "") if verdict in ("partly", "disagrees") else ""})
+
+def _claims_into(out: list[dict], reasons: dict[str, str], *, experiment: str | None = None):
+    """``claim(id, experiment, paper, criterion, ours, verdict, runs_needed=None)``: appends that claim's dict to
+    ``out`` (its experiment ``experiment`` when given), with ``reasons[id]`` as its reason when the verdict is not
+    the paper's (:data:`NOT_AS_THE_PAPER`)."""
+
+    def claim(cid, exp, paper, criterion, ours, verdict, runs_needed=None, *, reason_key=None) -> None:
+        out.append({"id": cid, "experiment": experiment or exp, "paper": paper, "criterion": criterion,
+                    "ours": ours, "verdict": verdict, "runs_needed": runs_needed,
+                    "reason": reasons.get(reason_key or cid, "") if verdict in NOT_AS_THE_PAPER else ""})
 
     return claim
 
@@ -181,14 +184,22 @@ def _e1_claims(pop: dict, add) -> None:
         ("partly" if pop["persistent_hit"] >= E1_MAJORITY else "disagrees"))
     med = pop["median"]
     near = med is not None and E1_PAPER_STEP / 2 <= med <= 2 * E1_PAPER_STEP
+    within = pop["total_within_alpha"]
+    text_fails = within is not None and within < E1_MAJORITY  # the E1 text's reading (total entropy) fails
+    correct = round(pop["correct"] * n)
+    lo, hi = wilson_interval(correct, n)
+    detects = ("agrees" if pop["correct"] >= E1_MAJORITY and near else
+               ("partly" if pop["correct"] >= E1_MAJORITY else "disagrees"))
     add("E1.detects", "E1", f"reaches alpha-detection at step {E1_PAPER_STEP}",
         f"in >= {E1_MAJORITY:.0%} of the runs it detects the target's cell; the median detection step within a "
-        f"factor 2 of {E1_PAPER_STEP} ([{E1_PAPER_STEP // 2}, {2 * E1_PAPER_STEP}])",
-        f"{pop['correct']:.0%} of {n} runs detect the right cell ({pop['detection_rate']:.0%} detect); median "
-        f"step {_fmt(med)} [{_fmt(pop['q1'])}, {_fmt(pop['q3'])}]",
-        "agrees" if pop["correct"] >= E1_MAJORITY and near else
-        ("partly" if pop["correct"] >= E1_MAJORITY else "disagrees"))
-    within = pop["total_within_alpha"]
+        f"factor 2 of {E1_PAPER_STEP} ([{E1_PAPER_STEP // 2}, {2 * E1_PAPER_STEP}]); under the paper's "
+        "definition (detection_rule = max_cell) and under its E1 text (the total entropy below alpha, E1.total)",
+        f"{correct}/{n} = {pop['correct']:.0%} [{lo:.0%}, {hi:.0%}] of the runs detect the right cell under "
+        f"max_cell ({pop['detection_rate']:.0%} detect); median step {_fmt(med)} [{_fmt(pop['q1'])}, "
+        f"{_fmt(pop['q3'])}]" + (f"; under the E1 text's total entropy only {within:.0%} of them are within alpha "
+                                 "at that step" if text_fails else ""),
+        "partly" if detects == "agrees" and text_fails else detects,
+        reason_key="E1.detects.total" if detects == "agrees" and text_fails else None)
     add("E1.total", "E1", "at detection the total entropy has dropped below alpha",
         f"in >= {E1_MAJORITY:.0%} of the detected runs the total posterior entropy at the detection step "
         "<= alpha (the paper's definition bounds each cell's entropy, not their sum)",
@@ -198,109 +209,139 @@ def _e1_claims(pop: dict, add) -> None:
         "undecided" if within is None else verdict(within))
 
 
+def _rate_text(cell: dict) -> str:
+    """``12/30 = 40% [25, 58]``: detected / runs, the rate and its Wilson 95 % interval."""
+    return (f"{cell['detected']}/{cell['runs']} = {cell['detection_rate']:.0%} "
+            f"[{cell['rate_lo']:.0%}, {cell['rate_hi']:.0%}]")
+
+
+def _median_text(cell: dict, limit: int) -> str:
+    """The Kaplan-Meier median with its bootstrap 95 % interval: ``92 [80, 110]``, ``> 300 [250, > 300]``."""
+    return (f"{_fmt(cell['censored_median'], limit=limit)} "
+            f"[{_fmt(cell['median_lo'], limit=limit)}, {_fmt(cell['median_hi'], limit=limit)}]")
+
+
+def _pair_text(name_a: str, name_b: str, test: dict) -> str:
+    """``high before moderate in 20, after in 3, tied 7 (p = 0.0004)``."""
+    return (f"{name_a} sooner than {name_b} in {test['a_sooner']} of {test['pairs']} seeds, later in "
+            f"{test['b_sooner']}, tied {test['ties']} (sign test p = {test['p']:.2g})")
+
+
+def _spread_text(name_a: str, name_b: str, test: dict) -> str:
+    if test["diff"] is None:
+        return f"IQR {name_a} - {name_b}: no paired runs"
+    return (f"IQR {name_a} - {name_b} = {_fmt(test['diff'])} [{_fmt(test['lo'])}, {_fmt(test['hi'])}]")
+
+
+def _tested(tests: Sequence[dict]) -> tuple[str, int | None]:
+    """The verdict of a claim on ``tests`` (:func:`combine_tests`) and the runs that would tell."""
+    combined = combine_tests(tests)
+    return combined["verdict"], combined["runs_needed"]
+
+
+def _order_tests(cells: dict, names: Sequence[str]) -> list[dict]:
+    """The paired sign tests "each of ``names`` is sooner than the next" over the seeds both cells have."""
+    return [paired_cells(cells[a], cells[b]) for a, b in zip(names, names[1:])]
+
+
+def _spread_tests(cells: dict, names: Sequence[str], seed: int) -> list[dict]:
+    """The paired bootstrap tests "each of ``names`` has an IQR at most the next one's"."""
+    return [paired_spread(cells[a], cells[b], rng=np.random.default_rng([seed, i]))
+            for i, (a, b) in enumerate(zip(names, names[1:]))]
+
+
 def _e3_claims(e3: dict, add) -> None:
     """E3's three claims on its accuracy levels (``e3[level]``: :func:`group_stats`), each passed to ``add``."""
     levels = ("high", "moderate", "low")
     limit = e3["high"]["max_steps"]
-    meds = [e3[k]["censored_median"] for k in levels]
+    tests = _order_tests(e3, levels)
     add("E3.sooner", "E3", "higher accuracy yields shorter detection times",
-        "censored medians high < moderate < low",
-        ", ".join(f"{k} {_fmt(e3[k]['censored_median'], limit=limit)}" for k in levels),
-        "undecided" if _all_beyond(meds) else
-        "agrees" if _order_holds(meds) else ("partly" if _order_holds(meds[:2]) else "disagrees"))
-    iqrs = [_iqr(e3[k]) for k in ("high", "moderate")]
+        "over paired seeds, high detects sooner than moderate and moderate sooner than low (exact sign tests, "
+        "two-sided 5 %; censored runs order when the other detected before the limit)",
+        "KM medians " + ", ".join(f"{k} {_median_text(e3[k], limit)}" for k in levels) + "; "
+        + "; ".join(_pair_text(a, b, t) for (a, b), t in zip(zip(levels, levels[1:]), tests)),
+        *_tested(tests))
+    spread = _spread_tests(e3, ("high", "moderate"), 3)
     add("E3.variance", "E3", "... and smaller variance",
-        f"IQR of detected runs: high <= moderate (an IQR counts only from >= {MIN_IQR_DETECTED} detected runs)",
-        ", ".join(f"{k} {_fmt(e3[k]['iqr'])} ({e3[k]['detected']} detected)" for k in levels),
-        "undecided" if None in iqrs else "agrees" if iqrs[0] <= iqrs[1] else "disagrees")
-    rates = {k: e3[k]["detection_rate"] for k in levels}
-    ok = (rates["low"] < 0.5) + (rates["high"] >= 0.9 and rates["moderate"] >= 0.9)
+        "over paired seeds, high's Kaplan-Meier IQR is smaller than moderate's (paired bootstrap 95 % interval of "
+        "the difference below 0)", _spread_text("high", "moderate", spread[0]), *_tested(spread))
+    rates = [rate_verdict(e3["low"]["detected"], e3["low"]["runs"], threshold=0.5, above=False),
+             *[rate_verdict(e3[k]["detected"], e3[k]["runs"], threshold=0.9, above=True) for k in ("high", "moderate")]]
     add("E3.low_fails", "E3", f"only the low-accuracy case fails to detect within {limit} steps",
-        "low detects in < 50% of runs; high and moderate in >= 90%",
-        ", ".join(f"{k} {rates[k]:.0%} detected" for k in levels), _verdict(ok, 2))
+        "low detects in < 50 % of runs; high and moderate in >= 90 % (Wilson 95 % intervals clear of the "
+        "thresholds)", ", ".join(f"{k} {_rate_text(e3[k])}" for k in levels), *_tested(rates))
 
 
 def _e4_claims(e4: dict, add) -> None:
     """E4's three claims on its team sizes (``e4["m2"]`` ..: :func:`group_stats`), each passed to ``add``."""
     sizes = ("m2", "m3", "m4")
     limit = e4["m2"]["max_steps"]
-    rates = {k: e4[k]["detection_rate"] for k in sizes}
-    ok = (rates["m2"] <= 0.75) + (rates["m3"] >= 0.9 and rates["m4"] >= 0.9)
+    rates = [rate_verdict(e4["m2"]["detected"], e4["m2"]["runs"], threshold=0.75, above=False),
+             *[rate_verdict(e4[k]["detected"], e4[k]["runs"], threshold=0.9, above=True) for k in ("m3", "m4")]]
     add("E4.m2_fails", "E4", f"only m = 2 frequently fails to detect within {limit} steps",
-        "m = 2 fails in >= 25% of runs; m = 3 and m = 4 detect in >= 90%",
-        ", ".join(f"{k} {rates[k]:.0%} detected" for k in sizes), _verdict(ok, 2))
-    meds = [e4[k]["censored_median"] for k in ("m4", "m3", "m2")]
+        "m = 2 fails in >= 25 % of runs (detects in < 75 %); m = 3 and m = 4 detect in >= 90 % (Wilson 95 % "
+        "intervals clear of the thresholds)", ", ".join(f"{k} {_rate_text(e4[k])}" for k in sizes), *_tested(rates))
+    order = ("m4", "m3", "m2")
+    tests = _order_tests(e4, order)
     add("E4.sooner", "E4", "increasing the team size accelerates detection",
-        "censored medians m = 4 < m = 3 < m = 2",
-        ", ".join(f"{k} {_fmt(e4[k]['censored_median'], limit=limit)}" for k in sizes),
-        "undecided" if _all_beyond(meds) else "agrees" if _order_holds(meds) else
-        ("partly" if _order_holds(meds[:2]) or _order_holds(meds[1:]) else "disagrees"))
-    iqrs = [_iqr(e4[k]) for k in ("m4", "m3", "m2")]
-    known = [x for x in iqrs if x is not None]
+        "over paired seeds, m = 4 detects sooner than m = 3 and m = 3 sooner than m = 2 (exact sign tests, "
+        "two-sided 5 %)",
+        "KM medians " + ", ".join(f"{k} {_median_text(e4[k], limit)}" for k in sizes) + "; "
+        + "; ".join(_pair_text(a, b, t) for (a, b), t in zip(zip(order, order[1:]), tests)),
+        *_tested(tests))
+    spread = _spread_tests(e4, order, 4)
     add("E4.variance", "E4", "... and reduces variability",
-        f"IQR of detected runs: m = 4 <= m = 3 <= m = 2 (an IQR counts only from >= {MIN_IQR_DETECTED} "
-        "detected runs)",
-        ", ".join(f"{k} {_fmt(e4[k]['iqr'])} ({e4[k]['detected']} detected)" for k in sizes),
-        "undecided" if len(known) < 2 else "agrees" if len(known) == 3 and iqrs[0] <= iqrs[1] <= iqrs[2] else
-        ("partly" if known[0] <= known[1] else "disagrees"))
+        "over paired seeds, Kaplan-Meier IQR m = 4 < m = 3 < m = 2 (paired bootstrap 95 % intervals of the "
+        "differences below 0)",
+        "; ".join(_spread_text(a, b, t) for (a, b), t in zip(zip(order, order[1:]), spread)), *_tested(spread))
 
 
 def e2_claims(e2: dict[str, dict], *, reasons: dict[str, str], experiment: str = "E2") -> list[dict]:
     """E2's four claims (detects, median, variance, learned hardest) on ``e2["<searcher>-<target>"]``
-    (:func:`group_stats` of the nine pairs); dicts as :func:`evaluate_claims`'. E5 applies them to each of its
-    readings."""
+    (:func:`group_stats` of the nine pairs, their runs paired by seed); dicts as :func:`evaluate_claims`'. E5
+    applies them to each of its readings."""
     out: list[dict] = []
+    add = _claims_into(out, reasons, experiment=experiment)
     searchers, targets = E2_SEARCHERS, E2_TARGETS
-
-    def add(cid, _experiment, paper, criterion, ours, verdict):
-        out.append({"id": cid, "experiment": experiment, "paper": paper, "criterion": criterion, "ours": ours,
-                    "verdict": verdict,
-                    "reason": reasons.get(cid, "") if verdict in ("partly", "disagrees") else ""})
-
     limit = e2["lookahead-learned"]["max_steps"]
-    rates = {f"{s}-{t}": e2[f"{s}-{t}"]["detection_rate"] for s in searchers for t in targets}
+    pairs = [f"{s}-{t}" for s in searchers for t in targets]
+    rates = [rate_verdict(e2[k]["detected"], e2[k]["runs"], threshold=0.5, above=True) for k in pairs]
     add("E2.detects", "E2", f"every pair detects within {limit} steps (the box plots show detection steps for "
-        "all nine pairs)", "each pair detects in >= 50% of its runs (so its median is a detection step)",
-        "detection rates: " + ", ".join(f"{k} {v:.0%}" for k, v in rates.items()),
-        _verdict(sum(v >= 0.5 for v in rates.values()), 9))
-    lows, low_iqr, parts, iqr_parts = 0, 0, [], []
-    decided_med = decided_iqr = 0
-    for t in targets:
-        med = {s: e2[f"{s}-{t}"]["censored_median"] for s in searchers}
-        best = min(math.inf if v is None else v for v in med.values())
-        mine = math.inf if med["lookahead"] is None else med["lookahead"]
-        if not _all_beyond(med.values()):
-            decided_med += 1
-            lows += mine <= best
-        parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(med[s], limit=limit)}" for s in searchers))
-        iqr = {s: _iqr(e2[f"{s}-{t}"]) for s in searchers}
-        rate = {s: e2[f"{s}-{t}"]["detection_rate"] for s in searchers}
-        ok = iqr["lookahead"] is not None and all(
-            iqr[s] is None or iqr["lookahead"] <= iqr[s] or rate[s] < rate["lookahead"] for s in searchers)
-        if not _all_beyond(iqr.values()):
-            decided_iqr += 1
-            low_iqr += ok
-        iqr_parts.append(f"vs {t}: " + ", ".join(f"{s} {_fmt(iqr[s])} ({rate[s]:.0%} detected)" for s in searchers))
+        "all nine pairs)", "each pair detects in >= 50 % of its runs (Wilson 95 % interval at or above 50 %)",
+        "detection rates: " + ", ".join(f"{k} {_rate_text(e2[k])}" for k in pairs), *_tested(rates))
+    med_tests, parts, spread_tests, spread_parts = [], [], [], []
+    for j, t in enumerate(targets):
+        mine = e2[f"lookahead-{t}"]
+        found = []
+        for s in searchers[1:]:
+            test = paired_cells(mine, e2[f"{s}-{t}"])
+            found.append(test)
+            parts.append(f"vs {t}: " + _pair_text("proposed", s, test))
+            spread = paired_spread(mine, e2[f"{s}-{t}"], rng=np.random.default_rng([2, j, len(spread_parts)]))
+            spread_tests.append(spread)
+            spread_parts.append(f"vs {t}: " + _spread_text("proposed", s, spread))
+        med_tests += found
     add("E2.median", "E2", "the proposed searcher has a relatively low median detection step",
-        "per target policy, the proposed searcher's censored median is the lowest of the three searchers",
-        "censored medians: " + "; ".join(parts), _verdict(lows, decided_med))
+        "per target policy, over paired seeds the proposed searcher detects sooner than each other searcher "
+        "(exact sign tests, two-sided 5 %)",
+        "KM medians: " + "; ".join(f"vs {t}: " + ", ".join(f"{s} {_median_text(e2[f'{s}-{t}'], limit)}"
+                                                         for s in searchers) for t in targets)
+        + ". " + "; ".join(parts), *_tested(med_tests))
     add("E2.variance", "E2", "... and a relatively low variance",
-        "per target policy, the proposed searcher's IQR (detected runs, counted from >= "
-        f"{MIN_IQR_DETECTED}) is the lowest, or the other searcher detects less often",
-        "IQR: " + "; ".join(iqr_parts), _verdict(low_iqr, decided_iqr))
-    hardest, decided, hparts = 0, 0, []
+        "per target policy, the proposed searcher's Kaplan-Meier IQR is smaller than each other searcher's "
+        "(paired bootstrap 95 % interval of the difference below 0)", "; ".join(spread_parts),
+        *_tested(spread_tests))
+    hard_tests, hparts = [], []
     for s in searchers:
-        cell = {t: e2[f"{s}-{t}"] for t in targets}
-        key = {t: (cell[t]["detection_rate"], -(math.inf if cell[t]["censored_median"] is None
-                                                  else cell[t]["censored_median"])) for t in targets}
-        if len(set(key.values())) > 1:  # all three equal (e.g. all censored): cannot tell
-            decided += 1
-            hardest += key["learned"] == min(key.values())
-        hparts.append(f"{s}: " + ", ".join(
-            f"{t} {cell[t]['detection_rate']:.0%}/{_fmt(cell[t]['censored_median'], limit=limit)}" for t in targets))
+        for t in targets[1:]:
+            test = paired_cells(e2[f"{s}-{t}"], e2[f"{s}-learned"])
+            hard_tests.append(test)
+            hparts.append(f"{s}: " + _pair_text(t, "learned", test))
     add("E2.learned_hardest", "E2", "the learned target is the hardest adversary for every searcher",
-        "per searcher, the learned target has the lowest detection rate (ties: the highest censored median)",
-        "detection rate / censored median: " + "; ".join(hparts), _verdict(hardest, decided))
+        "per searcher, over paired seeds, each other target is detected sooner than the learned one (exact sign "
+        "tests, two-sided 5 %)",
+        "detection rates: " + "; ".join(f"{s}: " + ", ".join(f"{t} {_rate_text(e2[f'{s}-{t}'])}" for t in targets)
+                                        for s in searchers) + ". " + "; ".join(hparts), *_tested(hard_tests))
     return out
 
 
@@ -352,7 +393,7 @@ def e5_summary(scenarios: dict[str, dict], selected: dict[str, list[dict]], curv
             if all(f"{s}-{t}" in cells and cells[f"{s}-{t}"]["runs"] for s in E2_SEARCHERS for t in E2_TARGETS):
                 found = e2_claims(cells, reasons=reasons, experiment=experiment)
                 claims.setdefault(pred, {})[reading] = found
-                if all(c["verdict"] == "agrees" for c in found):
+                if all(c["verdict"] == "holds" for c in found):
                     reproduces.append((pred, *reading))
     alphas = sorted({a for _, a in readings})
     analytic = _analytic(pairs, pair_runs, some_config, alphas=alphas, curves=curves, experiment=experiment)

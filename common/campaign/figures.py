@@ -214,3 +214,32 @@ def rate_heatmaps(path: Path, *, panels: list[dict], title: str, xlabel: str, yl
     cax = fig.add_axes((0.945, 0.15, 0.012, 0.7))
     fig.colorbar(image, cax=cax, label=colorbar, format=PercentFormatter(1.0))
     return _save(fig, path)
+
+
+def kaplan_meier(path: Path, *, series: list[dict], title: str, limit: int) -> Path:
+    """Kaplan-Meier curves of the share of runs not yet detected over steps, one per scenario, censored at the
+    step limit (every run counts; :func:`common.campaign.statistics.kaplan_meier`). ``series``: dicts with
+    ``label``, ``times`` and ``events`` (:func:`common.campaign.statistics.detection_times`)."""
+    from common.campaign.statistics import kaplan_meier as km
+
+    fig = Figure(figsize=(7.5, 4.6))
+    ax = fig.subplots()
+    for k, s in enumerate(series):
+        u, surv = km(np.asarray(s["times"]), np.asarray(s["events"]))
+        x = np.concatenate([[0.0], u, [float(limit)]])
+        y = np.concatenate([[1.0], surv, [surv[-1] if surv.size else 1.0]])
+        detected = int(np.sum(s["events"]))
+        ax.step(x, y, where="post", color=COLORS[k % len(COLORS)], lw=1.5,
+                label=f"{s['label']} ({detected}/{len(s['events'])} detected)")
+    ax.axhline(0.5, color="grey", ls=":", lw=1)
+    ax.axvline(limit, color="grey", ls=":", lw=1)
+    ax.set_xlim(0, limit * 1.02)
+    ax.set_ylim(0, 1.02)
+    ax.yaxis.set_major_formatter(PercentFormatter(1.0))
+    ax.set_xlabel(f"step t (censored at the limit, {limit})")
+    ax.set_ylabel("runs not yet detected (Kaplan-Meier)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return _save(fig, path)

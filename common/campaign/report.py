@@ -15,7 +15,7 @@ from common.campaign import sensitivity
 from common.campaign.claims import e1_population, evaluate_claims
 from common.campaign.markdown import fmt as _fmt
 from common.campaign.markdown import table as _table
-from common.campaign.statistics import entropy_shape, group_stats, reading_rows, theorem_check
+from common.campaign.statistics import detection_times, entropy_shape, group_stats, reading_rows, theorem_check
 from common.contract.trace import read_trace
 
 SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",
@@ -35,6 +35,10 @@ REASONS = {
                  "at what entropy depends on where the target starts (the seed).",
     "E1.detects": "The paper shows one run; the seeds here are a fixed function of the run index, not chosen to "
                   "match it, and the spread of the detection step over seeds is wide.",
+    "E1.detects.total": "Under the paper's definition of detection (detection_rule = max_cell, each cell's entropy "
+                        "within alpha) E1 detects near step 82; the paper's E1 text reads detection as the total "
+                        "entropy below alpha, which the runs never reach at that step (see E1.total): the claim "
+                        "holds under one of the paper's two readings only.",
     "E1.total": "The paper's E1 text says the total entropy drops below alpha at detection; its definition of "
                 "detection (and ours, detection_rule = max_cell) bounds each cell's entropy instead, so the sum "
                 "over 100 cells is far above alpha when the rule first holds. detection_rule = total is the "
@@ -46,8 +50,11 @@ REASONS = {
                   "(uniform walk, lazy walks with stay 0 or 0.25, as the traces' pi_name shows) keep 1/9, 0 or 1/4 "
                   "of a cell's posterior on that cell. "
                   "Evidence cannot build up faster than the prediction spreads it, and every other cell must also "
-                  "be below delta. This is the paper's Theorem homogeneous failing (see its table: the lower "
-                  "bound is far above rho/C). The paper does not say how its runs reached detection here; its "
+                  "be below delta. That is E5's one-fusion test (docs/experiments.md, E5): three sensors on one cell "
+                  "need a prior the prediction never leaves there, so the max_cell rule is barred in every step "
+                  "whose strategy is one of these. Theorem homogeneous does not explain it: it is a sufficient "
+                  "condition only, and it certifies none of E1-E4 (E1 detects in every run while the theorem's "
+                  "inequality fails there too). The paper does not say how its runs reached detection here; its "
                   "prediction step or detection test may differ from this project's reading. `mts campaign E5` "
                   "scores these pairs for 18 readings and three predictions beside the one-fusion test.",
     "E2.median": "Our baselines follow docs/modelling.md literally (plain heuristics, no inertia or "
@@ -63,7 +70,8 @@ REASONS = {
                           "stronger.",
     "E3.sooner": "Detection needs max_a h(b~_a) <= alpha on every cell of the grid, which depends on how fast "
                  "negative evidence drives the unsearched cells down as much as on the target's cell.",
-    "E3.variance": "With few detected runs the IQR is itself noisy; see the counts in the table.",
+    "E3.variance": "An IQR is a noisy statistic: at this many runs its paired bootstrap interval is wide (see the "
+                   "runs that would tell).",
     "E3.low_fails": "The rule needs every cell's entropy below alpha and one cell above 0.5; how often that happens "
                     "depends on our Phase 1 target and on the belief cap at 1 and boundary renormalisation of the "
                     "prediction (docs/modelling.md), which the paper does not specify.",
@@ -72,7 +80,8 @@ REASONS = {
                    "training, which the paper does not specify.",
     "E4.sooner": "See the detection rates: a team that rarely detects has a censored median beyond the limit, "
                  "which ties rather than orders.",
-    "E4.variance": "With few detected runs the IQR is itself noisy; see the counts in the table.",
+    "E4.variance": "An IQR is a noisy statistic: at this many runs its paired bootstrap interval is wide (see the "
+                   "runs that would tell).",
 }
 
 
@@ -219,6 +228,20 @@ def _box_and_band_figures(configs: dict, stats: dict, selected: dict, curves: di
                 xlabel="searcher policy, grouped by target policy",
                 legend=[(SHORT[s], figures.COLORS[i]) for i, s in enumerate(searchers)],
                 group_labels=[(j * 4 + 2, f"target: {SHORT[t]}") for j, t in enumerate(targets)]))
+    for exp_id, exp in configs["experiments"].items():  # every scenario's time to detection, censored runs too
+        names = [n for n in exp["scenarios"] if stats.get(exp_id, {}).get(n)]
+        if exp_id == "E5" or not names:
+            continue
+        series = []
+        for n in names:
+            times, events = detection_times([r["detected_at"] for r in selected[exp_id][n]],
+                                            [int(r["max_steps"]) for r in selected[exp_id][n]])
+            label = SHORT.get(n.split("-")[0], n) + " vs " + SHORT.get(n.split("-")[1], "") if exp_id == "E2" \
+                else exp["scenarios"][n]["label"]
+            series.append({"label": label, "times": times, "events": events})
+        limit = max(stats[exp_id][n]["max_steps"] for n in names)
+        pngs.append(figures.kaplan_meier(fig_dir / f"{exp_id}_km.png", series=series, limit=limit,
+                                         title=f"{exp_id}: time to detection (Kaplan-Meier, censored at {limit})"))
     for exp_id, xlabel, what in (("E3", "sensing accuracy (p_d, p_f)", "sensing accuracy, m = 3"),
                                  ("E4", "team size", "team size, p_d = 0.8, p_f = 0.1")):
         if exp_id not in stats or not stats[exp_id]:
@@ -262,12 +285,11 @@ def _readings_section(configs: dict, selected: dict, curves: dict) -> list[str]:
                                              reading=(rule, alpha)))
                 if not s["runs"]:
                     continue
-                rows.append([sc["label"], rule, f"{alpha:g}", s["runs"], f"{s['detected']} ({s['detection_rate']:.0%})",
-                             _fmt(s["median"]),
-                             "–" if s["false_detection_rate"] is None else
-                             f"{s['false_detections']} ({s['false_detection_rate']:.0%})"])
-        L += _table(["scenario", "rule", "alpha", "runs", "detected (rate)", "median step (detected)",
-                     "wrong cell (rate of detected)"], rows)
+                rows.append([sc["label"], rule, f"{alpha:g}", s["runs"],
+                             rate_cell(s["detected"], s["runs"], s["rate_lo"], s["rate_hi"]), median_cell(s),
+                             rate_cell(s["false_detections"], s["detected"], s["wrong_lo"], s["wrong_hi"])])
+        L += _table(["scenario", "rule", "alpha", "runs", "detected [95 % CI]", "KM median step [95 % CI]",
+                     "wrong cell (of detected) [95 % CI]"], rows)
     return L
 
 
@@ -280,7 +302,8 @@ def render(*, configs, stats, selected, e1, claims, pngs, out: Path, wall_s: flo
     L += _detection_table(configs, stats)
     L += _readings_section(configs, selected, curves)
     L += _theorem_table(configs, stats, selected)
-    L += _claims_lines(claims, notes)
+    runs = {e: min(c["runs"] for c in cells.values()) for e, cells in stats.items() if cells}
+    L += _claims_lines(claims, notes, runs)
     L.append("")
     return "\n".join(L)
 
@@ -308,13 +331,17 @@ def _header(*, configs, selected, out: Path, wall_s: float) -> list[str]:
         "- Each run is one in-process simulation (`mts sim`'s model code). A run ends at the first step where the "
         "alpha rule holds on the posterior (max_a h(b~_a) <= alpha and exactly one cell above 0.5), or is "
         "*censored* at `max_steps` (t = 0 .. max_steps-1).",
-        "- Per table cell: detection rate = detected / runs; the median and quartiles (Q1, Q3, numpy linear "
-        "interpolation, as the box plots) of the detection step are over the **detected runs only**; "
-        "false-detection rate = detections at a cell that is not the target's / detected runs; the *censored "
-        "median* counts a censored run as later than the limit (shown `> limit` when more than half the runs never "
-        "detected). Comparisons between policies use the censored median, so a policy that rarely detects "
-        "cannot look fast on its few detections.",
-        "- Box plots show detected runs only; each box is labelled with detected/runs and the number censored. "
+        "- Per table cell: detection rate = detected / runs and false-detection rate = detections at a cell that "
+        "is not the target's / detected runs, each with its Wilson 95 % interval. The time to detection is "
+        "read from the Kaplan-Meier curve (a censored run counts as not detected before the limit, never dropped): "
+        "its median and quartiles (`> limit` when the curve stays above one half, or a quarter, at the limit), "
+        "with a bootstrap 95 % interval of the median (2000 resamples of the runs, seeded: the same on every "
+        "rewrite). Orderings between scenarios are tested over paired seeds (exact sign test: a pair orders "
+        "when one run detected before the other's limit; two censored runs tie), so a policy that rarely "
+        "detects cannot look fast on its few detections.",
+        "- Box plots show detected runs only (biased toward the runs that happened to detect); each box is "
+        "labelled with detected/runs and the number censored, and the Kaplan-Meier figure beside them shows "
+        "every run. "
         "Entropy curves: a run stops at its detection step (as in the paper's plots); the median and quartile "
         "band at step t are over the runs still searching at t (drawn while at least 3 remain), and the lower "
         "panel shows how many runs are still searching (so survivors' bias is visible).",
@@ -337,26 +364,49 @@ def _header(*, configs, selected, out: Path, wall_s: float) -> list[str]:
     return L
 
 
+def _step(x, limit) -> str:
+    """A step from Kaplan-Meier: ``> limit`` when None (the curve does not get there within the limit)."""
+    return f"> {limit}" if x is None else _fmt(x)
+
+
+def _interval(lo, hi, *, limit) -> str:
+    """``[lo, hi]`` of a median's bootstrap interval; a bound beyond the step limit reads ``> limit``."""
+    return f"[{_step(lo, limit)}, {_step(hi, limit)}]"
+
+
+def rate_cell(count: int, n: int, lo: float, hi: float) -> str:
+    """``12/30 40 % [25, 58]``: a rate with its Wilson 95 % interval."""
+    return f"{count}/{n} {count / n:.0%} [{lo:.0%}, {hi:.0%}]" if n else "–"
+
+
+def median_cell(s: dict) -> str:
+    """The Kaplan-Meier median of the time to detection with its bootstrap 95 % interval."""
+    limit = s["max_steps"]
+    return f"{_step(s['censored_median'], limit)} {_interval(s['median_lo'], s['median_hi'], limit=limit)}"
+
+
 def _detection_table(configs, stats) -> list[str]:
-    """Per table cell: runs, detection rate, quartiles among detected, censored median, false detections."""
+    """Per table cell: runs, detection rate, the Kaplan-Meier median and quartiles, false detections."""
     L = ["## Detection statistics", "",
-          "Per cell of each table (experiment / scenario).", ""]
+          "Per cell of each table (experiment / scenario). Rates with their Wilson 95 % intervals; the median time "
+          "to detection from Kaplan-Meier (censored runs counted, not dropped) with its bootstrap 95 % interval "
+          "over runs; `> limit` where the curve stays above one half (or a quarter) at the step limit.", ""]
     rows = []
     for exp_id, exp in configs["experiments"].items():
         for name, sc in exp["scenarios"].items():
             s = stats[exp_id].get(name)
             if not s:
-                rows.append([exp_id, sc["label"], 0, "–", "–", "–", "–", "–", "–"])
+                rows.append([exp_id, sc["label"], 0, "–", "–", "–", "–", "–"])
                 continue
+            limit = s["max_steps"]
             rows.append([
-                exp_id, sc["label"], s["runs"], f"{s['detected']} ({s['detection_rate']:.0%})",
-                _fmt(s["median"]), f"{_fmt(s['q1'])} – {_fmt(s['q3'])}",
-                "> limit" if s["censored_median"] is None else _fmt(s["censored_median"]),
-                "–" if s["false_detection_rate"] is None else f"{s['false_detections']} ({s['false_detection_rate']:.0%})",
+                exp_id, sc["label"], s["runs"], rate_cell(s["detected"], s["runs"], s["rate_lo"], s["rate_hi"]),
+                median_cell(s), f"{_step(s['km_q1'], limit)} – {_step(s['km_q3'], limit)}",
+                rate_cell(s["false_detections"], s["detected"], s["wrong_lo"], s["wrong_hi"]),
                 _fmt(s["mean_cpu_s"]),
             ])
-    L += _table(["exp", "scenario", "runs", "detected (rate)", "median step (detected)", "Q1 – Q3 (detected)",
-                 "censored median", "false detections (rate of detected)", "mean CPU s / run"], rows)
+    L += _table(["exp", "scenario", "runs", "detected [95 % CI]", "KM median step [95 % CI]", "KM Q1 – Q3",
+                 "wrong cell (of detected) [95 % CI]", "mean CPU s / run"], rows)
     return L
 
 
@@ -365,7 +415,10 @@ def _theorem_table(configs, stats, selected) -> list[str]:
     L = ["", "## Theorem homogeneous", "",
           "`eq_supermartingale`: lower = (1-d) p_f^l / (d p_d^l + (1-d) p_f^l) <= rho/C <= upper = "
           "rho d (1-p_f)^l / (d (1-p_d)^l + (1-d) (1-p_f)^l), with h(d) = alpha; and alpha >= h(rho/C). "
-          "Sufficient, not necessary: a configuration that fails it may still detect.", ""]
+          "Sufficient, not necessary: a configuration that fails it may still detect (E1 does, in every run), so "
+          "it explains no failure to detect. The last column but one is this project's exact check of the "
+          "inequality; the paper's Corollary no false alarm (p_f = 0) is not used (its proof is wrong, "
+          "docs/modelling.md).", ""]
     trows = []
     for exp_id, exp in configs["experiments"].items():
         for name, sc in exp["scenarios"].items():
@@ -379,25 +432,44 @@ def _theorem_table(configs, stats, selected) -> list[str]:
             trows.append([exp_id, sc["label"], f"{th['rho']:.3f}", f"{th['mean_cells']:.1f}", f"{th['mean_lambda']:.2f}",
                           f"{th['cells']}, {th['lam']}", f"{th['delta']:.4f}", f"{th['lower']:.4g}",
                           f"{th['ratio']:.4g}", f"{th['upper']:.4g}", th["holds"], th["alpha_ok"],
-                          th["detectable"], f"{s['detection_rate']:.0%}"])
+                          th["detectable"], rate_cell(s["detected"], s["runs"], s["rate_lo"], s["rate_hi"])])
     L += _table(["exp", "scenario", "rho", "mean C", "mean lambda", "C, lambda used", "delta", "lower", "rho/C",
-                 "upper", "holds", "alpha >= h(rho/C)", "theorem says detectable", "detected here"], trows)
+                 "upper", "holds", "alpha >= h(rho/C)", "theorem certifies", "detected here"], trows)
     return L
 
 
-def _claims_lines(claims: list[dict], notes: list[str]) -> list[str]:
-    """The claims table, the reasons where we differ, what was not run and the notes."""
+def verdict_text(claim: dict, runs: int | None) -> str:
+    """A claim's verdict as the report reads it: ``cannot tell at 30 runs (about 120 would tell)``."""
+    v = claim["verdict"]
+    if v != "cannot tell":
+        return v
+    at = f" at {runs} runs" if runs else ""
+    needed = claim.get("runs_needed")
+    if needed is None:
+        return f"cannot tell{at} (no run count tells at the observed effect)"
+    return f"cannot tell{at} (about {needed} would tell)"
+
+
+def _claims_lines(claims: list[dict], notes: list[str], runs: dict[str, int] | None = None) -> list[str]:
+    """The claims table, the reasons where we differ, what was not run and the notes (``runs[experiment]``: the
+    runs per scenario its claims were tested on)."""
+    runs = runs or {}
     L = ["", "## The paper's claims beside ours", "",
           "Each claim of the paper's section Numerical Simulations, the criterion we apply to it, our numbers, "
-          "and the verdict. Nothing was tuned toward the paper.", ""]
+          "and the verdict. E1's claims are shares of its runs (agrees, partly, disagrees). The E2-E4 claims are "
+          "tested: rates by their Wilson 95 % intervals, orderings of time to detection by exact sign tests over "
+          "paired seeds, orderings of spread by a paired bootstrap. Each says *holds*, *fails* or *cannot tell* "
+          "at this many runs, with about how many runs would tell at the observed effect (80 % power). "
+          "Nothing was tuned toward the paper.", ""]
     L += _table(["claim", "paper", "criterion", "ours", "verdict"],
-                [[c["id"], c["paper"], c["criterion"] or "–", c["ours"], f"**{c['verdict']}**"] for c in claims])
+                [[c["id"], c["paper"], c["criterion"] or "–", c["ours"],
+                  f"**{verdict_text(c, runs.get(c['experiment']))}**"] for c in claims])
     differing = [c for c in claims if c["reason"]]
     L += ["", "## Where we differ from the paper, and the likeliest reasons", ""]
     if differing:
         L += [f"- **{c['id']}** ({c['verdict']}): {c['reason']}" for c in differing]
     else:
-        L.append("Every claim that was run agrees with our numbers.")
+        L.append("Every claim that was run agrees with our numbers (or holds).")
     not_run = [c["id"] for c in claims if c["verdict"] == "not run"]
     if not_run:
         L += ["", f"Not run in this folder: {', '.join(not_run)}."]
@@ -453,7 +525,8 @@ def _per_experiment(configs, stats, e1, pngs, out: Path) -> list[str]:
                       f"{_fmt(pop['entropy_at_detection'])} bits; {pop['cycles']:.0%} rebound with >= 2 climbs; "
                       f"the argmax first sits on the target for 5 steps at median step "
                       f"{_fmt(pop['first_hit_median'])}. Criteria and verdicts: see the claims table.", ""]
-        L += image("E1_entropy.png", "E1 entropy") + image("E1_heatmaps.png", "E1 heatmaps")
+        L += (image("E1_entropy.png", "E1 entropy") + image("E1_heatmaps.png", "E1 heatmaps")
+              + image("E1_km.png", "E1 Kaplan-Meier"))
     for exp_id in ("E2", "E3", "E4"):
         if exp_id in configs["experiments"]:
             exp = configs["experiments"][exp_id]
@@ -463,6 +536,7 @@ def _per_experiment(configs, stats, e1, pngs, out: Path) -> list[str]:
                 runs, limit = sum(s["runs"] for s in cells), max(s["max_steps"] for s in cells)
                 L += [f"All {runs} runs were censored: none detected within {limit} steps, so there are no "
                       "detection steps to plot (the detection statistics below give the rates).", ""]
-            L += image(f"{exp_id}_boxplot.png", f"{exp_id} box plots") + image(f"{exp_id}_entropy.png",
-                                                                              f"{exp_id} entropy")
+            L += (image(f"{exp_id}_km.png", f"{exp_id} Kaplan-Meier") + image(f"{exp_id}_boxplot.png",
+                                                                              f"{exp_id} box plots")
+                  + image(f"{exp_id}_entropy.png", f"{exp_id} entropy"))
     return L

@@ -136,10 +136,10 @@ def _verdict_lines(summary: dict, predictions: list[str], pngs: list[Path]) -> l
         L += ["", f"Each claim over the {len(scored)} readings (prediction x rule x alpha):", ""]
         for cid, letter in CLAIM_LETTERS.items():
             where = [f"{pred} {rule} {alpha:g}" for pred, (rule, alpha), found in scored
-                     if any(c["id"] == cid and c["verdict"] == "agrees" for c in found)]
-            undecided = sum(any(c["id"] == cid and c["verdict"] == "undecided" for c in found) for *_, found in scored)
-            L.append(f"- {letter} ({cid}) agrees in {len(where)}" + (f" ({', '.join(where)})" if len(where) <= 8 else "")
-                     + f"; undecided in {undecided}.")
+                     if any(c["id"] == cid and c["verdict"] == "holds" for c in found)]
+            untold = sum(any(c["id"] == cid and c["verdict"] == "cannot tell" for c in found) for *_, found in scored)
+            L.append(f"- {letter} ({cid}) holds in {len(where)}" + (f" ({', '.join(where)})" if len(where) <= 8 else "")
+                     + f"; cannot tell in {untold}.")
     pooled = []
     for rule in RULES:
         cells = [c for by_reading in summary["pairs"].values() for (r, _), by_pair in by_reading.items() if r == rule
@@ -153,10 +153,10 @@ def _verdict_lines(summary: dict, predictions: list[str], pngs: list[Path]) -> l
     if default:
         L += ["", "Under the paper's own reading (learned prediction, rule max_cell, alpha 0.4): " + "; ".join(
             f"{c['id']} {c['verdict']}" for c in default) + "."]
-    L += ["", "Which E2 claims agree, per reading (D: every pair detects in >= 50% of runs; M: the proposed "
+    L += ["", "Which E2 claims hold, per reading (D: every pair detects in >= 50% of runs; M: the proposed "
           "searcher's censored median is the lowest per target; V: its IQR is the lowest; H: the learned target is "
-          "the hardest per searcher; the criteria are those of the E2 claims above; `-` a claim that does not "
-          "agree, `?` undecided):", ""]
+          "the hardest per searcher; the criteria and tests are those of the E2 claims above; `-` a claim that "
+          "fails, `?` one the runs cannot tell):", ""]
     rows = []
     for pred in predictions:
         for rule in RULES:
@@ -166,8 +166,8 @@ def _verdict_lines(summary: dict, predictions: list[str], pngs: list[Path]) -> l
                 if not found:
                     cells.append("–")
                     continue
-                cells.append("".join(CLAIM_LETTERS[c["id"]] if c["verdict"] == "agrees" else
-                                     ("?" if c["verdict"] == "undecided" else "-") for c in found))
+                cells.append("".join(CLAIM_LETTERS[c["id"]] if c["verdict"] == "holds" else
+                                     ("?" if c["verdict"] == "cannot tell" else "-") for c in found))
             rows.append([pred, rule, *cells])
     L += _table(["prediction", "rule", *[f"alpha {a:g}" for a in alphas]], rows)
     L += ["", *_image(pngs, "E5_detection_rate.png", "E5 detection rate"),
@@ -187,7 +187,7 @@ def _analytic_lines(summary: dict) -> list[str]:
           "strategy changes every step: the column gives the share of all steps whose predicted strategy leaves "
           "the test open. Criterion: a barred reading never detects (the best of the nine pairs has rate 0 under "
           "max_cell and total); an open one may.", ""]
-    rows, agree, decided, missed = [], 0, 0, []
+    rows, decided, missed = [], 0, []
     for r in summary["analytic"]:
         if r["prediction"] == "learned":
             need, gap = f"{r['open_share']:.1%} of steps open", "per strategy"
@@ -196,15 +196,19 @@ def _analytic_lines(summary: dict) -> list[str]:
             gap = f"{r['prior_needed']:.3f} / {r['w_max']:.3f}"
         if r["agrees"] is not None:
             decided += 1
-            agree += r["agrees"]
             if not r["agrees"]:
                 missed.append(r)
         rows.append([r["prediction"], f"{r['alpha']:g}", need, r["sensors"], "open" if r["open"] else "barred", gap,
                      _pct(r["max_cell"]), _pct(r["total"]),
-                     "–" if r["agrees"] is None else ("yes" if r["agrees"] else "**no**")])
+                     "–" if r["agrees"] is None else ("open: cannot fail" if r["open"] else
+                                                      ("yes" if r["agrees"] else "**no**"))])
     L += _table(["prediction", "alpha", "lambda* corner / edge / inside", "m", "test",
                  "prior m reports need / most w leaves", "max_cell (best pair)", "total (best pair)", "agrees"], rows)
-    L += ["", f"The test and the measured rates agree in {agree} of {decided} readings."]
+    barred = [r for r in summary["analytic"] if r["agrees"] is not None and not r["open"]]
+    passed = sum(bool(r["agrees"]) for r in barred)
+    L += ["", f"The check can fail only on a barred reading (an open one may detect or not): {len(barred)} of the "
+          f"{decided} readings are barred, and the measured rates agree with the test in {passed} of those "
+          f"{len(barred)}. The open readings ({decided - len(barred)}) test nothing."]
     held = [r for r in summary["analytic"] if r["agrees"] and not r["open"]]
     for r in missed:
         gap = r["prior_needed"] - r["w_max"]
@@ -239,14 +243,16 @@ def _team_lines(summary: dict, selected: dict, pngs: list[Path]) -> list[str]:
           f"The proposed searcher against the learned target (learned prediction), {runs} runs a cell. "
           "Detection rate per rule at the paper's alpha, and the one-fusion test: lambda* under the uniform walk "
           "(corner / inside) and the share of steps whose learned strategy leaves it open for that team.", ""]
-    rows, agree, decided = [], 0, 0
+    rows, agree, decided, barred = [], 0, 0, 0
     for (m, pf), by_reading in sorted(summary["team"].items()):
         test = summary["team_analytic"][(m, pf)][team_alpha]
         rates = [_rate(by_reading.get((rule, team_alpha)), "detection_rate", None) for rule in RULES]
         uniform_open = test["uniform"]["open"]
         if rates[0] is not None:
             decided += 1
-            agree += uniform_open or (rates[0] == 0.0 and (rates[1] or 0.0) == 0.0)
+            if not uniform_open:  # only a barred cell can disagree with the test
+                barred += 1
+                agree += rates[0] == 0.0 and (rates[1] or 0.0) == 0.0
         rows.append([m, f"{pf:g}", *[_pct(x) for x in rates],
                      _pct(_rate(by_reading.get(("max_cell", team_alpha)), "false_detection_rate", None)),
                      f"{test['uniform']['corner']:.2f} / {test['uniform']['inside']:.2f}",
@@ -254,7 +260,8 @@ def _team_lines(summary: dict, selected: dict, pngs: list[Path]) -> list[str]:
     L += _table(["m", "p_f", *[f"{rule} rate" for rule in RULES], "max_cell wrong cell",
                  "lambda* uniform corner / inside", "test (uniform)", "steps open (learned)"], rows)
     L += ["", "Criterion: where the test under the uniform walk bars detection, max_cell and total must never "
-          f"detect (an open cell may detect or not); the test and the rates agree in {agree} of {decided} cells."]
+          f"detect (an open cell may detect or not, so it tests nothing): {barred} of the {decided} cells are "
+          f"barred, and the rates agree with the test in {agree} of those {barred}."]
     L += ["", *_image(pngs, "E5_team.png", "E5 team sweep")]
     return L
 

@@ -49,29 +49,58 @@ def censored_quantile(detected_at: Sequence[int | None], q: float) -> float | No
     return None if math.isinf(value) else value
 
 
-def group_stats(rows: Sequence[dict]) -> dict:
-    """Per cell of a table: detection rate, quartiles among detected, false-detection rate."""
+def group_stats(rows: Sequence[dict], *, bootstrap_seed: int = 0) -> dict:
+    """Per cell of a table: detection rate, quartiles among detected, false-detection rate, and their uncertainty.
+
+    ``rate_lo``/``rate_hi`` and ``wrong_lo``/``wrong_hi``: Wilson 95 % intervals of the detection and
+    false-detection rates. ``censored_median`` (and ``km_q1``, ``km_q3``): the Kaplan-Meier quantiles of the time
+    to detection, censored runs counted (None: beyond the limit); ``median_lo``/``median_hi``: the bootstrap 95 %
+    interval of that median over the runs (:func:`km_bootstrap`, a Generator seeded with ``bootstrap_seed``, so
+    the report is the same on every rewrite). ``by_run``: each run's ``(time, event)``
+    (:func:`detection_times`) by its run index, for the paired tests over seeds.
+    """
     n = len(rows)
     steps = [r["detected_at"] for r in rows if r["detected_at"] is not None]
     wrong = sum(1 for r in rows if r["detected_at"] is not None and not r["correct"])
     qs = quartiles(steps)
+    times, events = detection_times([r["detected_at"] for r in rows], [int(r["max_steps"]) for r in rows])
+    rate_lo, rate_hi = wilson_interval(len(steps), n)
+    wrong_lo, wrong_hi = wilson_interval(wrong, len(steps))
+    median_lo, median_hi = km_bootstrap(times, events, rng=np.random.default_rng(bootstrap_seed))
     return {
         "runs": n,
         "detected": len(steps),
         "censored": n - len(steps),
         "detection_rate": len(steps) / n if n else math.nan,
+        "rate_lo": rate_lo, "rate_hi": rate_hi,
         "q1": qs[0] if qs else None,
         "median": qs[1] if qs else None,
         "q3": qs[2] if qs else None,
         "iqr": (qs[2] - qs[0]) if qs else None,
         "false_detections": wrong,
         "false_detection_rate": wrong / len(steps) if steps else None,
-        "censored_median": censored_quantile([r["detected_at"] for r in rows], 0.5),
+        "wrong_lo": wrong_lo, "wrong_hi": wrong_hi,
+        "censored_median": km_quantile(times, events, 0.5) if n else None,
+        "km_q1": km_quantile(times, events, 0.25) if n else None,
+        "km_q3": km_quantile(times, events, 0.75) if n else None,
+        "median_lo": median_lo, "median_hi": median_hi,
+        "by_run": {int(r.get("run", i)): (float(t), bool(e)) for i, (r, t, e) in enumerate(zip(rows, times, events))},
         "max_steps": max((int(r["max_steps"]) for r in rows), default=None),
         "mean_wall_s": float(np.mean([r["wall_s"] for r in rows])) if rows else None,
         "mean_cpu_s": float(np.mean([r["cpu_s"] for r in rows])) if rows else None,
         "mean_steps": float(np.mean([r["steps"] for r in rows])) if rows else None,
     }
+
+
+def paired_cells(a: dict, b: dict) -> dict:
+    """:func:`paired_order` of two :func:`group_stats` cells on the runs (seeds) both have: is ``a`` sooner?"""
+    common = sorted(set(a["by_run"]) & set(b["by_run"]))
+
+    def arrays(cell):
+        return (np.array([cell["by_run"][k][0] for k in common], dtype=np.float64),
+                np.array([cell["by_run"][k][1] for k in common], dtype=bool))
+
+    return {**paired_order(arrays(a), arrays(b)), "pairs": len(common)}
 
 
 def reading_rows(rows: Sequence[dict], curves: dict, *, experiment: str, reading: tuple[str, float]) -> list[dict]:
@@ -265,10 +294,15 @@ def _km_weighted(times: np.ndarray, events: np.ndarray, weights: np.ndarray) -> 
     u = np.unique(times[events])
     if u.size == 0:
         return u, np.ones((weights.shape[0], 0))
-    at_risk = np.stack([weights[:, times >= t].sum(axis=1) for t in u], axis=1)  # (B, len(u))
-    died = np.stack([weights[:, (times == t) & events].sum(axis=1) for t in u], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        factor = np.where(at_risk > 0, 1.0 - died / np.where(at_risk > 0, at_risk, 1.0), 1.0)
+    order = np.argsort(times, kind="stable")
+    t_sorted, w_sorted = times[order], weights[:, order]
+    at_risk_all = np.cumsum(w_sorted[:, ::-1], axis=1)[:, ::-1]  # weight with time >= t_sorted[i]
+    first = np.searchsorted(t_sorted, u, side="left")
+    at_risk = at_risk_all[:, first]
+    dead = np.where(events[order], w_sorted, 0.0)
+    cum = np.concatenate([np.zeros((weights.shape[0], 1)), np.cumsum(dead, axis=1)], axis=1)
+    died = cum[:, np.searchsorted(t_sorted, u, side="right")] - cum[:, first]
+    factor = np.where(at_risk > 0, 1.0 - died / np.where(at_risk > 0, at_risk, 1.0), 1.0)
     return u, np.cumprod(factor, axis=1)
 
 
@@ -307,9 +341,8 @@ def km_bootstrap(times: np.ndarray, events: np.ndarray, *, rng: np.random.Genera
     n = times.size
     if n == 0:
         return None, None
-    picks = rng.integers(0, n, size=(resamples, n))
-    weights = np.zeros((resamples, n))
-    np.add.at(weights, (np.arange(resamples)[:, None], picks), 1.0)
+    picks = rng.integers(0, n, size=(resamples, n)) + n * np.arange(resamples)[:, None]
+    weights = np.bincount(picks.ravel(), minlength=resamples * n).reshape(resamples, n).astype(np.float64)
     u, s = _km_weighted(times, events, weights)
     values = _km_quantiles(u, s, q)
     lo, hi = np.quantile(values, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
@@ -390,3 +423,64 @@ def combine_verdicts(verdicts: Sequence[str]) -> str:
     if any(v == "fails" for v in verdicts):
         return "fails"
     return "holds" if verdicts and all(v == "holds" for v in verdicts) else "cannot tell"
+
+
+def paired_spread(a: dict, b: dict, *, rng: np.random.Generator, resamples: int = BOOTSTRAP_RESAMPLES,
+                  level: float = 0.05) -> dict:
+    """Is ``a``'s spread of time to detection smaller than ``b``'s? The paired bootstrap of the difference of the
+    Kaplan-Meier interquartile ranges (``km_q3 - km_q1``; a quartile beyond the step limit makes the range
+    infinite, two infinite ranges tie) of two :func:`group_stats` cells over the runs (seeds) both have, resampled
+    together. ``verdict``: "holds" when the ``1 - level`` interval of ``iqr_a - iqr_b`` lies below 0, "fails" above,
+    else "cannot tell", with ``runs_needed`` = ``pairs * (half width / |difference|)^2`` (intervals narrow as
+    ``1 / sqrt(n)``; None without a finite difference)."""
+    common = sorted(set(a["by_run"]) & set(b["by_run"]))
+    n = len(common)
+    if n == 0:
+        return {"diff": None, "lo": None, "hi": None, "pairs": 0, "verdict": "cannot tell", "runs_needed": None}
+
+    def iqr(cell, weights):
+        t = np.array([cell["by_run"][k][0] for k in common], dtype=np.float64)
+        e = np.array([cell["by_run"][k][1] for k in common], dtype=bool)
+        u, s = _km_weighted(t, e, weights)
+        with np.errstate(invalid="ignore"):  # both quartiles beyond the limit: nan, a tie below
+            return _km_quantiles(u, s, 0.75) - _km_quantiles(u, s, 0.25)
+
+    def diff(weights):
+        x, y = iqr(a, weights), iqr(b, weights)
+        with np.errstate(invalid="ignore"):
+            d = x - y
+        return np.where(np.isnan(d), 0.0, d)  # both beyond the limit: a tie
+
+    picks = rng.integers(0, n, size=(resamples, n)) + n * np.arange(resamples)[:, None]
+    weights = np.bincount(picks.ravel(), minlength=resamples * n).reshape(resamples, n).astype(np.float64)
+    estimate = float(diff(np.ones((1, n)))[0])
+    lo, hi = (float(v) for v in np.quantile(diff(weights), [level / 2, 1 - level / 2], method="inverted_cdf"))
+    verdict = "holds" if hi < 0 else ("fails" if lo > 0 else "cannot tell")
+    needed = None
+    if verdict == "cannot tell" and math.isfinite(estimate) and estimate != 0.0 and math.isfinite(hi - lo):
+        needed = math.ceil(n * ((hi - lo) / 2 / abs(estimate)) ** 2)
+    return {"diff": estimate, "lo": lo, "hi": hi, "pairs": n, "verdict": verdict, "runs_needed": needed}
+
+
+def combine_tests(tests: Sequence[dict], *, level: float = 0.05) -> dict:
+    """The verdict of a claim that rests on several tests (each a dict with ``verdict`` and ``runs_needed``, as
+    :func:`paired_order`, :func:`paired_spread`, :func:`rate_verdict`): it *holds* when every test holds at
+    ``level`` (an intersection-union test needs no correction), *fails* when one fails (a :func:`paired_order`
+    test counts as failing only at ``level / len(tests)``, Bonferroni, as any one of them may), else it *cannot
+    tell*; ``runs_needed`` is then the largest of the tests' that do not hold, None if one of those cannot be told
+    by any run count."""
+    k = max(1, len(tests))
+    verdicts = []
+    for t in tests:
+        v = t["verdict"]
+        if v == "fails" and "p" in t and t["p"] >= level / k:
+            v = "cannot tell"
+        verdicts.append(v)
+    verdict = combine_verdicts(verdicts)
+    needed = None
+    if verdict == "cannot tell":
+        open_ = [t for t, v in zip(tests, verdicts) if v != "holds"]
+        counts = [t.get("runs_needed") or (sign_runs_needed(t["a_sooner"], t["b_sooner"], t["ties"])
+                                           if "a_sooner" in t else None) for t in open_]
+        needed = None if any(c is None for c in counts) else max(counts, default=None)
+    return {"verdict": verdict, "runs_needed": needed}

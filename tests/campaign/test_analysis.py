@@ -67,47 +67,71 @@ def test_entropy_shape_finds_fall_rebound_and_persistent_hits():
     assert s["rises"] == 1 and s["first_persistent_hit"] == 2 and s["hit_steps"] == 5
 
 
-def _cell(rate, med, iqr=10.0, runs=100):
-    return {"detection_rate": rate, "censored_median": med, "median": med, "iqr": iqr,
-            "q1": None if iqr is None else 1, "q3": None if iqr is None else 1 + iqr,
-            "runs": runs, "detected": int(rate * runs), "max_steps": 300}
-
-
-def test_spread_claims_ignore_an_iqr_of_too_few_detections():
-    stats = {"E4": {"m2": _cell(0.02, None, 0.0), "m3": _cell(0.95, 90, 20), "m4": _cell(1.0, 60, 15)}}
-    assert _verdicts(stats)["E4.variance"] == "partly"  # m2's IQR of 2 runs is not compared
-    stats["E4"]["m4"] = _cell(1.0, 60, 30)
-    assert _verdicts(stats)["E4.variance"] == "disagrees"
+def _cell(steps, runs=30, max_steps=300):
+    """A cell of ``runs`` runs (run k = seed k): ``steps[k]`` its detection step for k < len(steps), else censored."""
+    return group_stats([{**run(steps[k] if k < len(steps) else None, max_steps=max_steps), "run": k}
+                        for k in range(runs)])
 
 
 def _verdicts(stats):
     return {c["id"]: c["verdict"] for c in evaluate_claims(stats, e1=None, reasons={"E3.sooner": "why"})}
 
 
-def test_claims_agree_disagree_and_undecided():
-    good = {"E3": {"high": _cell(1.0, 40, 5), "moderate": _cell(0.95, 90, 20), "low": _cell(0.1, None)},
-            "E4": {"m2": _cell(0.5, 250), "m3": _cell(0.95, 90, 20), "m4": _cell(1.0, 60, 15)}}
-    v = _verdicts(good)
-    assert v["E3.sooner"] == v["E3.variance"] == v["E3.low_fails"] == "agrees"
-    assert v["E4.m2_fails"] == "agrees" and v["E4.sooner"] == "agrees"
-    assert v["E1.detects"] == v["E2.median"] == "not run"
-    bad = {"E3": {"high": _cell(0.3, None), "moderate": _cell(0.9, 100), "low": _cell(0.95, 50)}}
+def test_group_stats_has_intervals_and_the_km_median():
+    s = _cell([50 + k for k in range(12)], runs=30)  # 12 of 30 detect: the Kaplan-Meier median is beyond 300
+    assert (round(s["rate_lo"], 3), round(s["rate_hi"], 3)) == (0.246, 0.577)
+    assert s["censored_median"] is None and s["median_hi"] is None and s["km_q1"] == 57.0
+    assert s["by_run"][0] == (50.0, True) and s["by_run"][29] == (300.0, False)
+    assert group_stats([run(None)] * 3)["median_lo"] is None
+
+
+def test_ordering_claims_are_paired_sign_tests():
+    fast, slow, never = list(range(20, 50)), list(range(60, 90)), []
+    good = {"E3": {"high": _cell(fast), "moderate": _cell(slow), "low": _cell(never)},
+            "E4": {"m2": _cell(slow[:10]), "m3": _cell(slow), "m4": _cell(fast)}}
+    claims = {c["id"]: c for c in evaluate_claims(good, e1=None, reasons={"E3.sooner": "why"})}
+    assert claims["E3.sooner"]["verdict"] == "holds"  # 30 of 30 seeds each way: p = 2^-29
+    assert "sooner than moderate in 30 of 30 seeds" in claims["E3.sooner"]["ours"]
+    assert claims["E4.sooner"]["verdict"] == "holds"
+    # 30/30 detect: the Wilson lower bound 88.6 % is below 90 %: more runs would tell
+    assert claims["E3.low_fails"]["verdict"] == "cannot tell" and claims["E3.low_fails"]["runs_needed"] > 30
+    assert claims["E1.detects"]["verdict"] == claims["E2.median"]["verdict"] == "not run"
+    bad = {"E3": {"high": _cell(slow), "moderate": _cell(fast), "low": _cell(fast)}}
     claims = {c["id"]: c for c in evaluate_claims(bad, e1=None, reasons={"E3.sooner": "why"})}
-    assert claims["E3.sooner"]["verdict"] == "disagrees" and claims["E3.sooner"]["reason"] == "why"
-    assert claims["E3.low_fails"]["verdict"] == "disagrees"
-    nothing = {"E3": {k: _cell(0.0, None, None) for k in ("high", "moderate", "low")}}
-    assert _verdicts(nothing)["E3.sooner"] == "undecided"
+    assert claims["E3.sooner"]["verdict"] == "fails" and claims["E3.sooner"]["reason"] == "why"
+    assert claims["E3.low_fails"]["verdict"] == "fails"  # low detects 30/30
+    nothing = {"E3": {k: _cell(never) for k in ("high", "moderate", "low")}}
+    claims = {c["id"]: c for c in evaluate_claims(nothing, e1=None, reasons={})}
+    assert claims["E3.sooner"]["verdict"] == "cannot tell" and claims["E3.sooner"]["runs_needed"] is None
+    few = {"E3": {"high": _cell([10, 12, 14]), "moderate": _cell([11, 13]), "low": _cell(never)}}
+    claims = {c["id"]: c for c in evaluate_claims(few, e1=None, reasons={})}
+    assert claims["E3.sooner"]["verdict"] == "cannot tell" and claims["E3.sooner"]["runs_needed"] > 30
 
 
-def test_learned_hardest_needs_a_difference_to_decide():
+def test_spread_claims_are_a_paired_bootstrap():
+    narrow = [100 + (k % 5) for k in range(30)]
+    wide = [40 + 6 * k for k in range(30)]
+    stats = {"E4": {"m2": _cell(wide), "m3": _cell(wide), "m4": _cell(narrow)}}
+    claims = {c["id"]: c for c in evaluate_claims(stats, e1=None, reasons={})}
+    assert claims["E4.variance"]["verdict"] == "cannot tell"  # m3 and m2 have the same spread: no count tells
+    stats["E4"]["m2"] = _cell([10 + 9 * k for k in range(30)])
+    assert _verdicts(stats)["E4.variance"] == "holds"
+    stats["E4"]["m4"] = _cell([5 + 10 * k for k in range(30)])
+    assert _verdicts(stats)["E4.variance"] == "fails"
+
+
+def test_learned_hardest_is_paired_over_seeds():
     def e2(learned, others):
         return {"E2": {f"{s}-{t}": (learned if t == "learned" else others)
                        for s in ("lookahead", "greedy", "max_coverage")
                        for t in ("learned", "random", "max_distance")}}
 
-    assert _verdicts(e2(_cell(0.5, None), _cell(0.9, 80)))["E2.learned_hardest"] == "agrees"
-    assert _verdicts(e2(_cell(0.95, 50), _cell(0.9, 80)))["E2.learned_hardest"] == "disagrees"
-    assert _verdicts(e2(_cell(0.0, None, None), _cell(0.0, None, None)))["E2.learned_hardest"] == "undecided"
+    assert _verdicts(e2(_cell(list(range(100, 115))), _cell(list(range(50, 80)))))["E2.learned_hardest"] == "holds"
+    assert _verdicts(e2(_cell(list(range(10, 40))), _cell(list(range(50, 80)))))["E2.learned_hardest"] == "fails"
+    none = e2(_cell([]), _cell([]))
+    claims = {c["id"]: c for c in evaluate_claims(none, e1=None, reasons={})}
+    assert claims["E2.learned_hardest"]["verdict"] == "cannot tell"
+    assert claims["E2.detects"]["verdict"] == "fails"  # 0/30 everywhere: the Wilson upper bound is 11 %
 
 
 def _e1_run(entropy, hits, detected_at, correct=True):
@@ -131,11 +155,18 @@ def test_e1_claims_are_tested_on_every_run_with_numeric_criteria():
     assert claims["E1.argmax"]["verdict"] == "agrees"  # median step 30, at >= 10 alpha (34 and 30 bits there)
     assert claims["E1.detects"]["verdict"] == "agrees"  # 2 of 3 detect the right cell, median 85 in [41, 164]
     assert claims["E1.total"]["verdict"] == "agrees"  # half the detected runs are within alpha
+    assert "[21%, 94%]" in claims["E1.detects"]["ours"]  # Wilson for 2/3
     assert "in >= 50% of the runs" in claims["E1.falls"]["criterion"]
     long = falling + [14.0] * 200
     late = e1_population([_e1_run(long, hit_at_30, 200), _e1_run(long, hit_at_30, 250, correct=False)], alpha=0.4)
     late_claims = {c["id"]: c["verdict"] for c in evaluate_claims({}, e1={"population": late}, reasons={})}
     assert late_claims["E1.detects"] == "partly"  # half detect the right cell, but the median 225 is beyond 164
+    # detects near step 82 under max_cell, but the E1 text's total entropy is above alpha there: partly, and why
+    text = [_e1_run(falling, hit_at_30, 80), _e1_run(falling, hit_at_30, 90)]
+    found = {c["id"]: c for c in evaluate_claims(
+        {}, e1={"population": e1_population(text, alpha=0.4)}, reasons={"E1.detects.total": "two readings"})}
+    assert found["E1.detects"]["verdict"] == "partly" and found["E1.detects"]["reason"] == "two readings"
+    assert found["E1.total"]["verdict"] == "disagrees"
     assert late_claims["E1.total"] == "disagrees"
     assert late_claims["E1.rebounds"] == "disagrees"
 
@@ -159,7 +190,8 @@ def test_the_one_fusion_test_bars_three_sensors_under_the_uniform_walk():
 
 
 def _e5_inputs(detect: dict):
-    """Nine E2 pairs under the uniform prediction, 6 runs each, scored for (max_cell, 0.4) and (non_peak, 0.4):
+    """Nine E2 pairs under the uniform prediction, 30 runs each (run k = seed k), scored for (max_cell, 0.4) and
+    (non_peak, 0.4):
     ``detect[(rule, searcher, target)]`` = the detection steps of the detected runs (the rest censored)."""
     scenarios, selected, curves = {}, {}, {}
     for s in E2_SEARCHERS:
@@ -169,7 +201,7 @@ def _e5_inputs(detect: dict):
                            "searcher_policy": s, "target_policy": t, "prediction": "uniform"}, seed=0)
             scenarios[name] = {"label": name, "config": cfg}
             selected[name] = []
-            for k in range(6):
+            for k in range(30):
                 selected[name].append({**run(None, max_steps=400), "scenario": name, "run": k})
                 scored = []
                 for rule in ("max_cell", "non_peak"):
@@ -186,19 +218,19 @@ def test_e5_summary_finds_the_readings_that_reproduce_e2_and_checks_the_test_aga
     for s, base in zip(E2_SEARCHERS, (10, 30, 50)):  # the proposed searcher fastest and steadiest
         for t, late in zip(E2_TARGETS, (40, 0, 20)):  # the learned target the hardest
             spread = 1 if s == "lookahead" else 10
-            detect[("non_peak", s, t)] = [base + late + spread * k for k in range(5)]
+            detect[("non_peak", s, t)] = [base + late + spread * k for k in range(28)]
     scenarios, selected, curves = _e5_inputs(detect)
     summary = e5_summary(scenarios, selected, curves, readings=[("max_cell", 0.4), ("non_peak", 0.4)], reasons={})
     claims = {c["id"]: c["verdict"] for c in summary["claims"]["uniform"][("non_peak", 0.4)]}
-    assert claims == {"E2.detects": "agrees", "E2.median": "agrees", "E2.variance": "agrees",
-                      "E2.learned_hardest": "agrees"}
+    assert claims == {"E2.detects": "holds", "E2.median": "holds", "E2.variance": "holds",
+                      "E2.learned_hardest": "holds"}
     assert summary["reproduces"] == [("uniform", "non_peak", 0.4)]  # max_cell never detects: undecided/disagrees
     row = next(r for r in summary["analytic"] if r["prediction"] == "uniform" and r["alpha"] == 0.4)
     assert (row["open"], row["max_cell"], row["agrees"]) == (False, 0.0, True)
-    assert summary["pairs"]["uniform"][("non_peak", 0.4)]["lookahead-learned"]["detected"] == 5
+    assert summary["pairs"]["uniform"][("non_peak", 0.4)]["lookahead-learned"]["detected"] == 28
 
     detect[("max_cell", "greedy", "random")] = [7]  # a barred reading that detects once: the test disagrees
     scenarios, selected, curves = _e5_inputs(detect)
     summary = e5_summary(scenarios, selected, curves, readings=[("max_cell", 0.4), ("non_peak", 0.4)], reasons={})
     row = next(r for r in summary["analytic"] if r["prediction"] == "uniform" and r["alpha"] == 0.4)
-    assert row["max_cell"] == pytest.approx(1 / 6) and row["agrees"] is False
+    assert row["max_cell"] == pytest.approx(1 / 30) and row["agrees"] is False

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import pytest
 
@@ -51,7 +52,11 @@ def test_e5_report_has_the_verdict_the_test_beside_the_rates_and_the_heatmaps(e5
                     "### The one-fusion test beside the measured rates", "### Team size and false alarms"):
         assert heading in report
     assert "| uniform | 0.4 | 3.62 / 4.14 / 4.62 | 3 | barred |" in report  # the lambda* for the uniform walk
-    assert "The test and the measured rates agree in " in report
+    assert "The check can fail only on a barred reading" in report  # only barred readings are counted
+    assert re.search(r"(\d+) of the (\d+) readings are barred, and the measured rates agree with the test in "
+                     r"(\d+) of those \1\.", report)
+    assert re.search(r"(\d+) of the (\d+) cells are barred, and the rates agree with the test in (\d+) of those "
+                     r"\1\.", report)
     assert "### E5: the same runs under each reading" not in report  # the heatmaps replace the long table
     for name in ("E5_detection_rate.png", "E5_wrong_cell_rate.png", "E5_team.png"):
         width, height = png(out / "figures" / name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -17,8 +18,8 @@ from common.model.target_learning import training_hash
 REQUIRED = ("experiment", "scenario", "searcher_policy", "target_policy", "pd", "pf", "m", "seed",
             "detected_at", "correct", "final_entropy", "steps", "wall_s")
 SCENARIOS = {"E1": 1, "E2": 9, "E3": 3, "E4": 3}
-FIGURES = ("E1_entropy.png", "E1_heatmaps.png", "E2_boxplot.png", "E3_boxplot.png", "E3_entropy.png",
-           "E4_boxplot.png", "E4_entropy.png")
+FIGURES = ("E1_entropy.png", "E1_heatmaps.png", "E1_km.png", "E2_boxplot.png", "E2_km.png", "E3_boxplot.png",
+           "E3_entropy.png", "E3_km.png", "E4_boxplot.png", "E4_entropy.png", "E4_km.png")
 
 
 @pytest.fixture(scope="module")
@@ -130,6 +131,16 @@ def test_report_has_the_sections_and_every_group(campaign):
     stats = text.split("## Detection statistics")[1].split("## Theorem homogeneous")[0]
     assert len([line for line in stats.splitlines() if line.startswith("| E")]) == sum(SCENARIOS.values())
     assert "`max_steps` = 8" in text and "`alpha` = 0.4" in text  # every parameter is stated
+    # every rate with its Wilson interval, every median with its bootstrap interval (censored runs counted)
+    for line in [line for line in stats.splitlines() if line.startswith("| E")]:
+        cells = line.split(" | ")
+        assert re.fullmatch(r"\d+/\d+ \d+% \[\d+%, \d+%\]", cells[3]), line
+        assert re.fullmatch(r"(> 8|[\d.]+) \[(> 8|[\d.]+), (> 8|[\d.]+)\]", cells[4]), line
+    verdicts = {line.split(" | ")[0][2:]: line.split(" | ")[-1] for line in text.splitlines()
+                if line.startswith("| E") and line.split(" | ")[0][2:] in ("E2.median", "E3.sooner", "E4.sooner")}
+    for claim, verdict in verdicts.items():  # a tested ordering: holds, fails, or cannot tell at this many runs
+        assert re.match(r"\*\*(holds|fails|cannot tell at \d+ runs \((about \d+ would tell|no run count tells"
+                        r" at the observed effect)\))\*\*", verdict), (claim, verdict)
 
 
 @pytest.mark.integration
