@@ -1,4 +1,9 @@
-"""``mts detectability``: check Theorem homogeneous (eq_supermartingale) for given numbers."""
+"""``mts detectability``: check Theorem homogeneous (eq_supermartingale) for given numbers.
+
+Prints this project's exact check of the theorem (a sufficient condition: "not certified" does not mean
+undetectable) and, at p_f = 0, the paper's Corollary no false alarm beside it, each labelled: the corollary's
+proof uses a wrong right-hand side of eq_supermartingale (docs/modelling.md), so it can claim detectability where
+the exact check fails."""
 
 from __future__ import annotations
 
@@ -50,7 +55,9 @@ def main(args: argparse.Namespace) -> int:
     print(f"upper bound rho d(1-pf)^l/(...):    {result['upper']:.6g}")
     print(f"eq_supermartingale holds:           {result['holds']}")
     print(f"alpha >= h(rho/C) = {result['h_ratio']:.4g}:        {result['alpha_ok']}")
+    print(f"exact check (this project):         {'detectable' if result['detectable'] else 'not certified'} "
+          "(Theorem homogeneous, sufficient only)")
     if args.pf == 0.0:
-        print(f"Corollary (p_f = 0, C > 1):         {result['corollary']}")
-    print(f"alpha-detectable (sufficient test): {result['detectable']}")
+        print(f"paper's claim (Corollary, p_f = 0): {'detectable' if result['corollary'] else 'no claim'} "
+              "(its proof is wrong: docs/modelling.md)")
     return 0

@@ -93,9 +93,14 @@ def detectability(*, pd: float, pf: float, lam: int, cells: int, rho: float, alp
 
     ``lower = (1-delta) p_f^l / (delta p_d^l + (1-delta) p_f^l)``,
     ``upper = rho delta (1-p_f)^l / (delta (1-p_d)^l + (1-delta) (1-p_f)^l)``,
-    ``holds = lower <= rho/C <= upper``; the game is (sufficiently) alpha-detectable
-    when ``holds`` and ``alpha_ok``. Corollary no false alarm: with ``p_f = 0`` and
-    ``C > 1`` it is alpha-detectable for any ``alpha > h(rho / C)``.
+    ``holds = lower <= rho/C <= upper``; ``detectable`` (this project's exact check of the
+    theorem, a sufficient condition) is ``holds and alpha_ok``. ``corollary`` is the
+    paper's Corollary no false alarm as the paper states it: with ``p_f = 0`` and ``C > 1``
+    alpha-detectable for any ``alpha > h(rho / C)``. Its proof takes the right side of
+    ``eq_supermartingale`` at ``p_f = 0`` to be ``rho / (1 + (1-p_d)^lambda)``; it is
+    ``rho delta / (delta (1-p_d)^lambda + 1 - delta)`` (docs/modelling.md), so the
+    corollary can claim what the exact check refutes (p_f = 0, C = 9, rho = 0.5,
+    alpha = 0.4): it is reported beside ``detectable``, never folded into it.
     """
     delta = delta_for_alpha(alpha)
     ratio = rho / cells
@@ -112,7 +117,7 @@ def detectability(*, pd: float, pf: float, lam: int, cells: int, rho: float, alp
     return {
         "delta": delta, "lower": lower, "ratio": ratio, "upper": upper, "holds": holds,
         "alpha_ok": alpha_ok, "h_ratio": h_ratio, "corollary": corollary,
-        "detectable": bool(covered and ((holds and alpha_ok) or corollary)),
+        "detectable": bool(covered and holds and alpha_ok),
     }
 
 

@@ -77,7 +77,7 @@ def test_theorem_against_hand_formulas(params):
     assert r["ratio"] == pytest.approx(ratio, rel=1e-15)
     assert r["holds"] is (lower <= ratio <= upper)
     assert r["alpha_ok"] is (params["alpha"] >= h(ratio))
-    assert r["detectable"] is (r["holds"] and r["alpha_ok"])  # p_f > 0: no corollary
+    assert r["detectable"] is (r["holds"] and r["alpha_ok"])
 
 
 def test_theorem_fails_when_false_alarms_dominate():
@@ -85,8 +85,19 @@ def test_theorem_fails_when_false_alarms_dominate():
     assert r["lower"] > r["ratio"] and r["holds"] is False and r["detectable"] is False
 
 
+def test_the_corollary_is_the_papers_claim_not_the_exact_check():
+    # The case: p_f = 0, C = 9, rho = 0.5, alpha = 0.4 (delta = 0.0794), rho/C = 0.0556: the
+    # corollary's alpha > h(rho/C) = 0.31 holds, but the right side of eq_supermartingale is
+    # rho delta / (delta (1-p_d) + 1 - delta) = 0.5 * 0.0794 / (0.0794 * 0.2 + 0.9206) = 0.0424 < rho/C.
+    r = detectability(pd=0.8, pf=0.0, lam=1, cells=9, rho=0.5, alpha=0.4)
+    delta = bisect_delta(0.4)
+    assert r["upper"] == pytest.approx(0.5 * delta / (delta * 0.2 + 1 - delta), rel=1e-12)
+    assert r["upper"] < r["ratio"] and r["holds"] is False
+    assert r["corollary"] is True and r["detectable"] is False
+
+
 def test_corollary_no_false_alarm():
-    # p_f = 0, C = 5 > 1, alpha = 0.9 > h(0.1): detectable by the Corollary.
+    # p_f = 0, C = 5 > 1, alpha = 0.9 > h(0.1): detectable by the Corollary, and by the exact check.
     r = detectability(pd=0.7, pf=0.0, lam=1, cells=5, rho=0.5, alpha=0.9)
     assert r["lower"] == 0.0 and r["corollary"] is True and r["detectable"] is True
     # The Corollary needs C > 1.
@@ -120,12 +131,18 @@ def test_cli_human_output(cli):
     code, out, err = cli("detectability", *ARGS)
     assert code == 0, err
     assert "0.1" in out and "eq_supermartingale holds:           True" in out
-    assert "alpha-detectable (sufficient test): True" in out
+    assert "exact check (this project):         detectable (Theorem homogeneous, sufficient only)" in out
     assert "Corollary" not in out  # only shown for p_f = 0
     code, out, _ = cli("detectability", "--pd", "0.7", "--pf", "0", "--lam", "1", "--cells", "5", "--rho", "0.5",
                        "--alpha", "0.9")
-    assert code == 0 and "Corollary (p_f = 0, C > 1):         True" in out
+    assert code == 0 and "paper's claim (Corollary, p_f = 0): detectable (its proof is wrong" in out
     assert "-0" not in out
+    # where they differ, each is printed under its own label
+    code, out, _ = cli("detectability", "--pd", "0.8", "--pf", "0", "--lam", "1", "--cells", "9", "--rho", "0.5",
+                       "--alpha", "0.4")
+    assert code == 0
+    assert "exact check (this project):         not certified" in out
+    assert "paper's claim (Corollary, p_f = 0): detectable" in out
 
 
 @pytest.mark.parametrize(
