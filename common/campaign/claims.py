@@ -5,8 +5,8 @@ E1's claims are about shares of its runs (agrees, partly, disagrees). The E2-E4 
 against its threshold by its Wilson 95 % interval, an ordering of times to detection by the exact sign test over
 paired seeds, an ordering of spreads by a paired bootstrap; each says holds, fails or cannot tell (at this many
 runs, with the runs that would tell: :func:`common.campaign.statistics.combine_tests`). Not run: not run.
-E5, the sensitivity study beyond the paper (docs/experiments.md, "E5"), applies E2's claims to each of
-its readings (:func:`e5_summary`).
+E5, the sensitivity study beyond the paper (docs/experiments.md, "E5: sensitivity (beyond the paper)"),
+applies E2's claims to each of its readings (:func:`e5_summary`).
 """
 
 from __future__ import annotations
@@ -230,6 +230,9 @@ def _pair_text(name_a: str, name_b: str, test: dict) -> str:
 def _spread_text(name_a: str, name_b: str, test: dict) -> str:
     if test["diff"] is None:
         return f"IQR {name_a} - {name_b}: no paired runs"
+    if math.isinf(test["diff"]):  # one cell's Q3 is beyond the step limit: its IQR is unbounded
+        wide, narrow = (name_b, name_a) if test["diff"] < 0 else (name_a, name_b)
+        return f"IQR {narrow} finite, {wide}'s beyond the step limit (its KM Q3 > limit) in the point estimate"
     return (f"IQR {name_a} - {name_b} = {_fmt(test['diff'])} [{_fmt(test['lo'])}, {_fmt(test['hi'])}]")
 
 
@@ -345,7 +348,7 @@ def e2_claims(e2: dict[str, dict], *, reasons: dict[str, str], experiment: str =
     return out
 
 
-# E5, the sensitivity study (docs/experiments.md, "E5")
+# E5, the sensitivity study (docs/experiments.md, "E5: sensitivity (beyond the paper)")
 
 def _reading_stats(rows: Sequence[dict], curves: dict, experiment: str, reading: tuple[str, float]) -> dict:
     return group_stats(reading_rows(rows, curves, experiment=experiment, reading=reading))

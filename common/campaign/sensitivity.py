@@ -1,6 +1,7 @@
 """E5, the sensitivity study: its figures and its part of ``report.md`` (an edge module: it writes PNG files).
 
-The numbers are :func:`common.campaign.claims.e5_summary`'s; what E5 is and why is in docs/experiments.md, "E5".
+The numbers are :func:`common.campaign.claims.e5_summary`'s; what E5 is and why is in
+docs/experiments.md, "E5: sensitivity (beyond the paper)".
 """
 
 from __future__ import annotations
