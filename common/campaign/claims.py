@@ -432,8 +432,10 @@ def _analytic(pairs: dict, pair_runs: dict[str, list[dict]], some_config: dict |
                 row.update(one_fusion_test(pd=sensor["pd"], pf=sensor["pf"], alpha=alpha, pi=family[pred],
                                            shape=shape, sensors=m))
             for rule in ("max_cell", "total"):
-                cells = pairs[pred].get((rule, alpha), {})
-                row[rule] = max((c["detection_rate"] for c in cells.values() if c["runs"]), default=None)
+                cells = [c for c in pairs[pred].get((rule, alpha), {}).values() if c["runs"]]
+                best = max(cells, key=lambda c: c["detection_rate"], default=None)
+                row[rule] = None if best is None else best["detection_rate"]
+                row[f"{rule}_cell"] = best  # the best pair's cell: its rate with its Wilson interval
             measured = [row[r] for r in ("max_cell", "total") if row[r] is not None]
             row["agrees"] = None if not measured else (row["open"] or all(x == 0.0 for x in measured))
             analytic.append(row)

@@ -24,6 +24,13 @@ def _pct(x) -> str:
     return "–" if x is None else f"{100 * x:.0f}%"
 
 
+def _rate_ci(cell: dict | None) -> str:
+    """A cell's detection rate with its Wilson 95 % interval: ``40% [25, 58]``; ``–`` without runs."""
+    if cell is None or not cell["runs"]:
+        return "–"
+    return f"{cell['detection_rate']:.0%} [{100 * cell['rate_lo']:.0f}, {100 * cell['rate_hi']:.0f}]"
+
+
 def _rate(cell: dict | None, key: str, missing=np.nan):
     """``cell[key]`` of a :func:`group_stats` cell; ``missing`` for no cell, no runs or no value."""
     if cell is None or not cell["runs"] or cell[key] is None:
@@ -200,11 +207,12 @@ def _analytic_lines(summary: dict) -> list[str]:
             if not r["agrees"]:
                 missed.append(r)
         rows.append([r["prediction"], f"{r['alpha']:g}", need, r["sensors"], "open" if r["open"] else "barred", gap,
-                     _pct(r["max_cell"]), _pct(r["total"]),
+                     _rate_ci(r.get("max_cell_cell")), _rate_ci(r.get("total_cell")),
                      "–" if r["agrees"] is None else ("open: cannot fail" if r["open"] else
                                                       ("yes" if r["agrees"] else "**no**"))])
     L += _table(["prediction", "alpha", "lambda* corner / edge / inside", "m", "test",
-                 "prior m reports need / most w leaves", "max_cell (best pair)", "total (best pair)", "agrees"], rows)
+                 "prior m reports need / most w leaves", "max_cell (best pair) [95 % CI]",
+                 "total (best pair) [95 % CI]", "agrees"], rows)
     barred = [r for r in summary["analytic"] if r["agrees"] is not None and not r["open"]]
     passed = sum(bool(r["agrees"]) for r in barred)
     L += ["", f"The check can fail only on a barred reading (an open one may detect or not): {len(barred)} of the "
@@ -254,11 +262,11 @@ def _team_lines(summary: dict, selected: dict, pngs: list[Path]) -> list[str]:
             if not uniform_open:  # only a barred cell can disagree with the test
                 barred += 1
                 agree += rates[0] == 0.0 and (rates[1] or 0.0) == 0.0
-        rows.append([m, f"{pf:g}", *[_pct(x) for x in rates],
+        rows.append([m, f"{pf:g}", *[_rate_ci(by_reading.get((rule, team_alpha))) for rule in RULES],
                      _pct(_rate(by_reading.get(("max_cell", team_alpha)), "false_detection_rate", None)),
                      f"{test['uniform']['corner']:.2f} / {test['uniform']['inside']:.2f}",
                      "open" if uniform_open else "barred", f"{test['open_share']:.1%}"])
-    L += _table(["m", "p_f", *[f"{rule} rate" for rule in RULES], "max_cell wrong cell",
+    L += _table(["m", "p_f", *[f"{rule} rate [95 % CI]" for rule in RULES], "max_cell wrong cell",
                  "lambda* uniform corner / inside", "test (uniform)", "steps open (learned)"], rows)
     L += ["", "Criterion: where the test under the uniform walk bars detection, max_cell and total must never "
           f"detect (an open cell may detect or not, so it tests nothing): {barred} of the {decided} cells are "
