@@ -230,6 +230,8 @@ def _pair_text(name_a: str, name_b: str, test: dict) -> str:
 def _spread_text(name_a: str, name_b: str, test: dict) -> str:
     if test["diff"] is None:
         return f"IQR {name_a} - {name_b}: no paired runs"
+    if test["both_unbounded"]:
+        return f"IQR {name_a} and {name_b} both beyond the step limit (KM Q3 > limit): no spread to compare"
     if math.isinf(test["diff"]):  # one cell's Q3 is beyond the step limit: its IQR is unbounded
         wide, narrow = (name_b, name_a) if test["diff"] < 0 else (name_a, name_b)
         return f"IQR {narrow} finite, {wide}'s beyond the step limit (its KM Q3 > limit) in the point estimate"

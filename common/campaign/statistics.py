@@ -436,7 +436,8 @@ def paired_spread(a: dict, b: dict, *, rng: np.random.Generator, resamples: int 
     common = sorted(set(a["by_run"]) & set(b["by_run"]))
     n = len(common)
     if n == 0:
-        return {"diff": None, "lo": None, "hi": None, "pairs": 0, "verdict": "cannot tell", "runs_needed": None}
+        return {"diff": None, "lo": None, "hi": None, "pairs": 0, "verdict": "cannot tell", "runs_needed": None,
+                "both_unbounded": False}
 
     def iqr(cell, weights):
         t = np.array([cell["by_run"][k][0] for k in common], dtype=np.float64)
@@ -453,13 +454,16 @@ def paired_spread(a: dict, b: dict, *, rng: np.random.Generator, resamples: int 
 
     picks = rng.integers(0, n, size=(resamples, n)) + n * np.arange(resamples)[:, None]
     weights = np.bincount(picks.ravel(), minlength=resamples * n).reshape(resamples, n).astype(np.float64)
-    estimate = float(diff(np.ones((1, n)))[0])
+    ones = np.ones((1, n))
+    both_unbounded = bool(not np.isfinite(iqr(a, ones)[0]) and not np.isfinite(iqr(b, ones)[0]))
+    estimate = float(diff(ones)[0])
     lo, hi = (float(v) for v in np.quantile(diff(weights), [level / 2, 1 - level / 2], method="inverted_cdf"))
     verdict = "holds" if hi < 0 else ("fails" if lo > 0 else "cannot tell")
     needed = None
     if verdict == "cannot tell" and math.isfinite(estimate) and estimate != 0.0 and math.isfinite(hi - lo):
         needed = math.ceil(n * ((hi - lo) / 2 / abs(estimate)) ** 2)
-    return {"diff": estimate, "lo": lo, "hi": hi, "pairs": n, "verdict": verdict, "runs_needed": needed}
+    return {"diff": estimate, "lo": lo, "hi": hi, "pairs": n, "verdict": verdict, "runs_needed": needed,
+            "both_unbounded": both_unbounded}
 
 
 def combine_tests(tests: Sequence[dict], *, level: float = 0.05) -> dict:
