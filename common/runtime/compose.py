@@ -1,28 +1,87 @@
-"""The secure swarm under docker compose: a compose file with one service per role and per searcher.
+"""The compose files mts writes (one generator): the secure swarm and ``mts compose``'s swarm.
 
-``mts security compose DIR --file FILE`` writes it from a credentials folder made by
-``mts security init DIR``. Every container gets only its own credentials, each file mounted
-read-only on its own: the CA's certificate (never ``ca.key``), the folder's manifest, and its
-role's certificate and key. So searcher ``i`` can prove only that it is searcher ``i``, and the
-server's access rules let it publish only its own keys. The environment knobs are those of
-``docker/compose.yaml`` (``MTS_OUT``, ``MTS_SEED``, ``MTS_SET``, ``MTS_RUN_ID``,
-``MTS_RECORD_ARGS``, ``MTS_IMAGE``); the team size is the folder's.
+Both have one service per role and per searcher, built by :func:`service` and written by
+:func:`yaml_text`.
+
+- ``mts security compose DIR --file FILE`` (:func:`compose_text`): the secure swarm of a credentials
+  folder made by ``mts security init DIR``. Every container gets only its own credentials, each file
+  mounted read-only on its own: the CA's certificate (never ``ca.key``), the folder's manifest, and its
+  role's certificate and key. So searcher ``i`` can prove only that it is searcher ``i``, and the
+  server's access rules let it publish only its own keys. The environment knobs are those of
+  ``docker/compose.yaml`` (``MTS_OUT``, ``MTS_SEED``, ``MTS_SET``, ``MTS_RUN_ID``, ``MTS_RECORD_ARGS``,
+  ``MTS_IMAGE``); the team size is the folder's.
+- ``mts compose`` (:func:`swarm_text` of a :class:`Swarm`): each searcher with its fixed ``--id``, so each
+  has its own checkpoint; every role with ``--checkpoint /state/<role>[-<id>].json`` on the project's
+  named volume ``state`` and a start command that adds ``--resume`` when that file exists, so a container
+  started again resumes its run; fixed addresses on the project's network (a container cut off is
+  connected again with its own). The members wait for a server that went away (``--wait-server-s``), the
+  server for a target that did (``--wait-target-s``); ``restart: "no"``: mts compose starts a killed
+  container again itself (:mod:`common.runtime.compose_faults`).
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
+import shlex
+from dataclasses import dataclass
 from pathlib import Path
 
+from common.contract.faultsfile import service_names
 from common.net import security
 
 PORT = 7447
 
 
-def _quote(text: str) -> str:
+# ---------------------------------------------------------------- the generator
+def service(*, image: str, volumes: list[str], command: str, after_server: bool, container_name: str | None = None,
+            restart: str | None = None, environment: dict | None = None, networks: dict | None = None) -> dict:
+    """One service of a swarm: a role's container from ``image``, running ``sh -c command``."""
+    doc = {"image": image, "container_name": container_name, "restart": restart,
+           "environment": {"MTS_CACHE_DIR": "/cache", **(environment or {})}, "volumes": volumes,
+           "networks": networks, "depends_on": ["server"] if after_server else None,
+           "command": ["sh", "-c", command]}
+    return {key: value for key, value in doc.items() if value is not None}
+
+
+def _scalar(value, *, interpolate: bool) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, int):
+        return str(value)
+    text = str(value) if interpolate else str(value).replace("$", "$$")  # $$: no interpolation by compose
     return json.dumps(text)  # a JSON string is a YAML double-quoted scalar
 
 
+def _lines(value, indent: int, *, interpolate: bool) -> list[str]:
+    pad = " " * indent
+    out = []
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if isinstance(item, (dict, list)) and item:
+                out += [f"{pad}{key}:", *_lines(item, indent + 2, interpolate=interpolate)]
+            else:
+                out.append(f"{pad}{key}: {_scalar(item, interpolate=interpolate)}".rstrip())
+        return out
+    for item in value:
+        if isinstance(item, dict):
+            first, *rest = _lines(item, indent + 2, interpolate=interpolate)
+            out += [f"{pad}- {first.lstrip()}", *rest]
+        else:
+            out.append(f"{pad}- {_scalar(item, interpolate=interpolate)}")
+    return out
+
+
+def yaml_text(doc: dict, *, comments: list[str], interpolate: bool) -> str:
+    """``doc`` (tables, lists, strings, integers) as a compose file, after ``comments``. With
+    ``interpolate``, compose replaces ``${...}`` in it; without, every ``$`` is escaped."""
+    lines = [f"# {c}" for c in comments]
+    for key, value in doc.items():
+        lines += _lines({key: value}, 0, interpolate=interpolate) + [""]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- the secure swarm
 def compose_text(directory: Path) -> str:
     """The compose file (YAML text) of the secure swarm of the credentials in ``directory``."""
     directory = Path(directory).resolve()
@@ -31,40 +90,107 @@ def compose_text(directory: Path) -> str:
         security.zenoh_options(directory, role=role, node_id=node_id)  # every role's files are there
     run_id = '"${MTS_RUN_ID:-compose}"'
     record = "${MTS_RECORD_ARGS---record /out}"
-    lines = [
-        "# The secure swarm under docker compose, written by `mts security compose` from",
-        f"# {directory}: TLS with a certificate per role, the server's access rules.",
-        "#   MTS_OUT=$PWD/runs/secure docker-compose -f THIS_FILE up --abort-on-container-exit --exit-code-from server",
-        'version: "3.7"',
-        "",
-        "services:",
-    ]
 
-    def service(name: str, identity: str, command: str, *, after_server: bool) -> None:
-        lines.extend([
-            f"  {name}:",
-            "    image: ${MTS_IMAGE:-mts:local}",
-            "    environment:",
-            "      MTS_CACHE_DIR: /cache",
-            "    volumes:",
-            "      - mts-cache:/cache",
-            "      - ${MTS_OUT:-./runs/compose}:/out",
-        ])
-        for file in ("ca.pem", security.MANIFEST, f"{identity}.pem", f"{identity}.key"):
-            lines.append(f"      - {_quote(f'{directory / file}:/secure/{file}:ro')}")
-        if after_server:
-            lines.append("    depends_on: [server]")
-        lines.extend(["    command:", "      - sh", "      - -c", f"      - {_quote(command)}"])
+    def secure(identity: str, command: str, *, after_server: bool) -> dict:
+        files = [f"{directory / file}:/secure/{file}:ro"
+                 for file in ("ca.pem", security.MANIFEST, f"{identity}.pem", f"{identity}.key")]
+        return service(image="${MTS_IMAGE:-mts:local}", volumes=["mts-cache:/cache", "${MTS_OUT:-./runs/compose}:/out",
+                                                                  *files],
+                       command=command, after_server=after_server)
 
-    service("server", "server",
-            f"exec mts-server --run-id {run_id} --listen tls/0.0.0.0:{PORT} --out /out --secure /secure "
-            f'--seed "${{MTS_SEED:-0}}" --set searchers.count={len(ids)} ${{MTS_SET:-}} {record}', after_server=False)
-    service("target", "target",
-            f"exec mts-target --run-id {run_id} --connect tls/server:{PORT} --secure /secure {record}",
-            after_server=True)
-    for i in ids:
-        service(f"searcher-{i}", security.identity("searcher", i),
-                f"exec mts-searcher --run-id {run_id} --id {i} --connect tls/server:{PORT} --secure /secure {record}",
-                after_server=True)
-    lines.extend(["", "volumes:", "  mts-cache:", ""])
-    return "\n".join(lines)
+    services = {
+        "server": secure("server", f"exec mts-server --run-id {run_id} --listen tls/0.0.0.0:{PORT} --out /out "
+                                   f'--secure /secure --seed "${{MTS_SEED:-0}}" --set searchers.count={len(ids)} '
+                                   f"${{MTS_SET:-}} {record}", after_server=False),
+        "target": secure("target", f"exec mts-target --run-id {run_id} --connect tls/server:{PORT} --secure /secure "
+                                   f"{record}", after_server=True),
+        **{f"searcher-{i}": secure(security.identity("searcher", i),
+                                   f"exec mts-searcher --run-id {run_id} --id {i} --connect tls/server:{PORT} "
+                                   f"--secure /secure {record}", after_server=True) for i in ids},
+    }
+    comments = ["The secure swarm under docker compose, written by `mts security compose` from",
+                f"{directory}: TLS with a certificate per role, the server's access rules.",
+                "  MTS_OUT=$PWD/runs/secure docker-compose -f THIS_FILE up --abort-on-container-exit "
+                "--exit-code-from server"]
+    return yaml_text({"version": "3.7", "services": services, "volumes": {"mts-cache": None}}, comments=comments,
+                     interpolate=True)
+
+
+# ---------------------------------------------------------------- mts compose's swarm
+@dataclass
+class Swarm:
+    """What the compose file of one ``mts compose`` run is made of."""
+
+    project: str
+    image: str
+    out: Path  # the host folder mounted at /out: trace.jsonl, summary.json, logs/
+    tables: Path  # the host's Phase 1 tables, mounted at /cache/targets (trained there before the run)
+    run_id: str
+    searcher_ids: list[int]
+    server_args: list[str]  # --config /config.toml, --set ..., --seed ...
+    config_file: Path | None = None  # mounted read-only at /config.toml
+    messages_file: Path | None = None  # mounted read-only at /faults.toml (the roles' message faults)
+    wait_server_s: float = 0.0
+    wait_target_s: float = 0.0
+    record: bool = False  # every role records its part of the run's Rerun recording into /out/recording/
+    subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
+
+    @property
+    def network(self) -> str:
+        return f"{self.project}-net"
+
+    def container(self, service: str) -> str:
+        return f"{self.project}-{service}"
+
+    def address(self, service: str) -> str:
+        """The fixed IPv4 address of ``service`` (``.10`` on: the server, the target, the searchers)."""
+        net = ipaddress.ip_network(self.subnet)
+        return str(net.network_address + 10 + service_names(self.searcher_ids).index(service))
+
+
+def role_command(argv: list[str], checkpoint: str) -> str:
+    """The container's start command: ``argv`` plus ``--resume`` if its checkpoint file is already there
+    (a container started again after a kill), ``exec``'ed so the role is the container's process 1."""
+    cmd = " ".join(shlex.quote(a) for a in argv)
+    return f'set -- {cmd}; if [ -f {shlex.quote(checkpoint)} ]; then exec "$@" --resume; else exec "$@"; fi'
+
+
+def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
+    """Each service's role command line (without ``--resume``)."""
+    faults = ["--faults", "/faults.toml"] if swarm.messages_file is not None else []
+
+    def common(stem: str) -> list[str]:
+        return ["--run-id", swarm.run_id, "--checkpoint", f"/state/{stem}.json",
+                "--stats", f"/out/logs/{stem}.stats.json", *faults, *(["--record", "/out"] if swarm.record else [])]
+
+    member = ["--connect", f"tcp/server:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}"]
+    argvs = {
+        "server": ["mts-server", *common("server"), "--listen", f"tcp/0.0.0.0:{PORT}", "--out", "/out", "--status",
+                   "--wait-target-s", f"{swarm.wait_target_s:g}", *swarm.server_args],
+        "target": ["mts-target", *common("target"), *member],
+    }
+    for i in swarm.searcher_ids:
+        argvs[f"searcher-{i}"] = ["mts-searcher", *common(f"searcher-{i}"), "--id", str(i), *member]
+    return argvs
+
+
+def swarm_text(swarm: Swarm) -> str:
+    """The compose file (YAML text) of ``mts compose``'s swarm, one service per role and per searcher."""
+    mounts = [f"{swarm.out}:/out", f"{swarm.tables}:/cache/targets", "state:/state"]
+    if swarm.config_file is not None:
+        mounts.append(f"{swarm.config_file}:/config.toml:ro")
+    if swarm.messages_file is not None:
+        mounts.append(f"{swarm.messages_file}:/faults.toml:ro")
+    services = {
+        name: service(image=swarm.image, container_name=swarm.container(name), restart="no",
+                      environment={"PYTHONUNBUFFERED": "1"}, volumes=mounts,
+                      networks={"mts": {"ipv4_address": swarm.address(name)}},
+                      command=role_command(argv, f"/state/{name}.json"), after_server=name != "server")
+        for name, argv in role_argvs(swarm).items()
+    }
+    doc = {"version": "3.7", "services": services,
+           "networks": {"mts": {"name": swarm.network, "ipam": {"config": [{"subnet": swarm.subnet}]}}},
+           "volumes": {"state": None}}
+    comments = ["The swarm under docker compose for container faults, written by `mts compose` (one service per",
+                "searcher, checkpoints on the volume `state`, a start command that resumes from them)."]
+    return yaml_text(doc, comments=comments, interpolate=False)
