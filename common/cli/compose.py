@@ -24,11 +24,16 @@ from pathlib import Path
 
 from common.cli.run import Signalled, merge_parts, on_signal, overrides_of, recording_parts, server_summary
 from common.contract import configfile
+from common.contract.faultsfile import Faults, messages_toml, read_compose_faults
 from common.contract.rundir import PARTS_DIR, RECORDING_FILE, recording_id_for, write_json
 from common.errors import ConfigError
 from common.runtime import compose_faults as cf
 from common.runtime.args import add_config_args
+from common.runtime.compose import Swarm
+from common.runtime.logs import add_log_level_arg, logger
 from common.runtime.tables import cache_dir, target_value
+
+log = logger("compose")
 
 DEFAULT_IMAGE = "mts:local"
 
@@ -49,6 +54,7 @@ def add_parser(subparsers) -> None:
                         help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from each container's "
                              f"part in DIR/{PARTS_DIR}/)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_log_level_arg(parser)
     parser.set_defaults(handler=main)
 
 
@@ -62,35 +68,45 @@ def _out_dir(path: str) -> Path:
     return out
 
 
+def _swarm(args: argparse.Namespace, config: dict, faults: Faults, out: Path) -> Swarm:
+    """The swarm of this run: its roles' arguments, the message faults they apply, how long they wait for each
+    other (a container started again takes its restart delay, the join and ``CONTAINER_START_S``)."""
+    tables = cache_dir()
+    tables.mkdir(parents=True, exist_ok=True)
+    messages_file = None
+    if faults.messages:  # the roles apply the message faults: they get only those tables
+        messages_file = out / "message-faults.toml"
+        messages_file.write_text(messages_toml(faults.messages), encoding="utf-8")
+    restart_s = max((f.restart_after_s for f in faults.containers if f.restart_after_s is not None), default=0.0)
+    wait_s = restart_s + config["network"]["join_timeout_ms"] / 1000.0 + cf.CONTAINER_START_S
+    target_comes_back = any(f.service == "target" and (f.kind != "kill" or f.restart_after_s is not None)
+                            for f in faults.containers)
+    server_args = [*(["--config", "/config.toml"] if args.config else []),
+                   *(item for o in overrides_of(args) for item in ("--set", o)),
+                   *(["--seed", str(args.seed)] if args.seed is not None else [])]
+    return Swarm(
+        project=cf.new_project(), image=args.image, out=out, tables=tables.resolve(),
+        run_id=f"compose-{secrets.token_hex(4)}", searcher_ids=[s["id"] for s in config["searchers"]],
+        server_args=server_args, config_file=Path(args.config).resolve() if args.config else None,
+        messages_file=messages_file, wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0,
+        record=args.record,
+    )
+
+
 def main(args: argparse.Namespace) -> int:
     overrides = overrides_of(args)
     config = configfile.load(args.config, overrides=overrides, seed=args.seed)
     ids = [s["id"] for s in config["searchers"]]
-    messages, faults = cf.read_compose_faults(args.faults, searcher_ids=ids) if args.faults else ({}, [])
+    faults = read_compose_faults(args.faults, searcher_ids=ids) if args.faults else Faults()
+    if len(ids) > cf.MAX_SEARCHERS:
+        raise ConfigError(f"invalid searchers.count = {len(ids)}: mts compose runs at most {cf.MAX_SEARCHERS} "
+                          "searchers (one address each in the project's /24 network)")
     out = _out_dir(args.out)
     compose = cf.check_docker(args.image)
     out.mkdir(parents=True, exist_ok=True)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once, into the tables the containers mount
-    tables = cache_dir()
-    tables.mkdir(parents=True, exist_ok=True)
-    messages_file = None
-    if messages:  # the roles apply the message faults: they get only those tables
-        messages_file = out / "message-faults.toml"
-        messages_file.write_text(cf.messages_toml(messages), encoding="utf-8")
-    restart_s = max((f["restart_after_s"] for f in faults if f["restart_after_s"] is not None), default=0.0)
-    wait_s = restart_s + config["network"]["join_timeout_ms"] / 1000.0 + cf.CONTAINER_START_S
-    target_comes_back = any(f["service"] == "target" and (f["kind"] != "kill" or f["restart_after_s"] is not None)
-                            for f in faults)
-    project = cf.new_project()
-    swarm = cf.Swarm(
-        project=project, image=args.image, out=out, tables=tables.resolve(), run_id=f"compose-{secrets.token_hex(4)}",
-        searcher_ids=ids,
-        server_args=(["--config", "/config.toml"] if args.config else [])
-        + [item for o in overrides for item in ("--set", o)] + (["--seed", str(args.seed)] if args.seed is not None
-                                                                 else []),
-        config_file=Path(args.config).resolve() if args.config else None, messages_file=messages_file,
-        wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0, record=args.record,
-    )
+    swarm = _swarm(args, config, faults, out)
+    project = swarm.project
     compose_file = out / "compose.yaml"
     (out / "logs").mkdir(exist_ok=True)
     tty = not args.quiet and sys.stderr.isatty()
@@ -109,7 +125,7 @@ def main(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(("\n" if tty else "") + line, flush=True)
 
-    run = cf.ComposeRun(swarm, compose_file, faults, compose=compose, say=say, status=status)
+    run = cf.ComposeRun(swarm, compose_file, faults.containers, compose=compose, say=say, status=status)
     if not args.quiet:
         print(f"project {project}: {len(ids) + 2} containers from {args.image}; compose file {compose_file}",
               flush=True)
@@ -135,17 +151,16 @@ def main(args: argparse.Namespace) -> int:
         merged, unmerged = merge_parts(out, recording_parts(out), keep=False)
     summary = _summary(run, out, interrupted=signum is not None, elapsed_s=time.monotonic() - started)
     if signum is not None:
-        print(f"mts compose: stopped by {signal.Signals(signum).name}; the project {project} is down", file=sys.stderr)
+        log.error("stopped by %s; the project %s is down", signal.Signals(signum).name, project)
         return 128 + signum
     if problem is not None:
-        print(f"mts compose: {problem}", file=sys.stderr)
+        log.error("%s", problem)
         return 1
     failed = run.failed()
     for c in failed:
-        print(f"mts compose: {c.service} exited with code {c.exit_code} (its log: {out / 'logs' / c.service}.log)",
-              file=sys.stderr)
+        log.error("%s exited with code %s (its log: %s.log)", c.service, c.exit_code, out / "logs" / c.service)
     if unmerged is not None:
-        print(f"mts compose: no {RECORDING_FILE}: {unmerged}", file=sys.stderr)
+        log.error("no %s: %s", RECORDING_FILE, unmerged)
     if not args.quiet:
         _report(summary, out, merged=merged)
     return 1 if failed or unmerged is not None else 0

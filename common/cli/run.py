@@ -22,19 +22,21 @@ import time
 from pathlib import Path
 
 from common.contract import configfile
+from common.contract.faultsfile import read_run_faults
 from common.contract.rundir import PARTS_DIR, RECORDING_FILE, new_recording_id, new_run_dir, write_json
 from common.contract.trace import read_trace
-from common.errors import ConfigError, DecodeError, RunError
+from common.errors import DecodeError, RunError
 from common.kernels import compiled
 from common.net import security
-from common.net.faults import read_faults_file
 from common.net.node import COUNTERS
 from common.runtime.args import add_config_args
 from common.runtime.launcher import Launcher
+from common.runtime.logs import add_log_level_arg, logger
 from common.runtime.tables import target_value
 from common.runtime.warmup import warm_up
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+log = logger("run")
 
 
 def add_parser(subparsers) -> None:
@@ -52,6 +54,7 @@ def add_parser(subparsers) -> None:
                         help="secure mode: TLS, a certificate per role and access control, with the credentials "
                              "of mts security init DIR (the roles then all go through the server's router)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_log_level_arg(parser)
     parser.add_argument("--no-record", dest="record", action="store_false",
                         help=f"write no Rerun recording (default: DIR/{RECORDING_FILE}, merged from one "
                              f"part per process)")
@@ -114,7 +117,7 @@ def _prepare_kernels(*, quiet: bool) -> None:
             compiled.build(quiet=quiet)
             return
         except compiled.KernelBuildError as exc:
-            print(f"mts run: {exc}; the roles use numba's just-in-time kernels", file=sys.stderr)
+            log.warning("%s; the roles use numba's just-in-time kernels", exc)
     warm_up()
 
 
@@ -173,14 +176,8 @@ def overrides_of(args: argparse.Namespace) -> list[str]:
 def main(args: argparse.Namespace) -> int:
     overrides = overrides_of(args)
     config = configfile.load(args.config, overrides=overrides, seed=args.seed)
-    _, process_faults = read_faults_file(args.faults) if args.faults else ({}, [])
-    if args.faults and configfile.load_file(args.faults).get("container"):
-        raise ConfigError(f"{args.faults}: [[container]] faults act on docker containers: they need mts compose "
-                          "(mts run takes [[process]] entries)")
     ids = [s["id"] for s in config["searchers"]]
-    for fault in process_faults:
-        if fault["role"] == "searcher" and fault["id"] not in ids:
-            raise ConfigError(f"invalid faults: process id {fault['id']} is not a searcher of the run (ids {ids})")
+    process_faults = read_run_faults(args.faults, searcher_ids=ids).processes if args.faults else ()
     listen, secure = args.listen, None
     if args.secure:  # every role's credentials are there, checked before any process starts
         secure = str(Path(args.secure).resolve())
@@ -229,7 +226,7 @@ def main(args: argparse.Namespace) -> int:
     summary = _summary(launcher, out, interrupted=signum is not None)
     failed = launcher.failed()
     if problem is not None:
-        print(f"mts run: no {RECORDING_FILE}: {problem}", file=sys.stderr)
+        log.error("no %s: %s", RECORDING_FILE, problem)
     if not args.quiet or failed or signum is not None:
         _report(summary, launcher, out, signum=signum, merged=merged, recorded=args.record)
     if signum is not None:
@@ -257,11 +254,10 @@ def merge_parts(out: Path, parts: list[Path], *, keep: bool) -> tuple[Path | Non
 def _report(summary: dict, launcher: Launcher, out: Path, *, signum: int | None, merged: Path | None,
             recorded: bool) -> None:
     if signum is not None:
-        print(f"mts run: stopped by {signal.Signals(signum).name}; every role was stopped", file=sys.stderr)
+        log.error("stopped by %s; every role was stopped", signal.Signals(signum).name)
     for role in launcher.failed():
         if signum is None:
-            print(f"mts run: {role.label} exited with code {role.proc.returncode}: {launcher.tail(role)}",
-                  file=sys.stderr)
+            log.error("%s exited with code %s: %s", role.label, role.proc.returncode, launcher.tail(role))
     steps = summary.get("steps") or 0
     if signum is not None:
         verdict = f"interrupted after {steps} steps"

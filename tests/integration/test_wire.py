@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.contract.faultsfile import MessageFault, ProcessFault, read_faults
 from common.contract.keys import Keys
 from common.contract.messages import (
     Belief,
@@ -30,7 +31,7 @@ from common.contract.messages import (
 from common.errors import ConfigError, DecodeError
 from common.model.config import resolve
 from common.model.geometry import coverage_cells
-from common.net.faults import MessageFaults, read_faults_file
+from common.net.faults import MessageFaults
 
 KEYS = Keys("r1")
 
@@ -230,15 +231,15 @@ def test_faults_file_is_validated(tmp_path):
     path = tmp_path / "f.toml"
     path.write_text("[messages.report]\ndrop = 0.5\ndelay_ms = 3\n[[process]]\nrole = \"searcher\"\nid = 1\n"
                     "kill_at_step = 4\n")
-    messages, processes = read_faults_file(str(path))
-    assert messages["report"]["drop"] == 0.5 and messages["report"]["delay_ms"] == 3.0
-    assert processes == [{"role": "searcher", "id": 1, "kill_at_step": 4}]
+    faults = read_faults(str(path))
+    assert dict(faults.messages) == {"report": MessageFault(drop=0.5, delay_ms=3.0)}
+    assert faults.processes == (ProcessFault(role="searcher", id=1, kill_at_step=4),)
     path.write_text("[[process]]\nrole = \"searcher\"\nid = 0\nkill_at_step = 2\nrestart_after_s = 0.5\n")
-    assert read_faults_file(str(path))[1] == [{"role": "searcher", "id": 0, "kill_at_step": 2, "restart_after_s": 0.5}]
+    assert read_faults(str(path)).processes == (ProcessFault(role="searcher", id=0, kill_at_step=2, restart_after_s=0.5),)
     path.write_text("[[process]]\nrole = \"target\"\npartition_at_step = 4\npartition_ms = 250\n")
-    assert read_faults_file(str(path))[1] == [{"role": "target", "partition_at_step": 4, "partition_ms": 250}]
+    assert read_faults(str(path)).processes == (ProcessFault(role="target", partition_at_step=4, partition_ms=250),)
     path.write_text("[[process]]\nrole = \"server\"\nstall_ms = 40\nstall_from_step = 5\n")
-    assert read_faults_file(str(path))[1] == [{"role": "server", "stall_ms": 40, "stall_from_step": 5}]
+    assert read_faults(str(path)).processes == (ProcessFault(role="server", stall_ms=40, stall_from_step=5),)
     for text, match in [
         ("[messages.radio]\ndrop = 0.1\n", "unknown channel"),
         ("[messages.report]\ndrop = 1.5\n", r"messages.report.drop = 1.5"),
@@ -260,11 +261,11 @@ def test_faults_file_is_validated(tmp_path):
     ]:
         path.write_text(text)
         with pytest.raises(ConfigError, match=match):
-            read_faults_file(str(path))
+            read_faults(str(path))
 
 
 def test_message_faults_are_seeded():
-    spec = {"report": {"drop": 0.3, "delay_ms": 2.0, "jitter_ms": 1.0, "duplicate": 0.3, "reorder": 0.2}}
+    spec = {"report": MessageFault(drop=0.3, delay_ms=2.0, jitter_ms=1.0, duplicate=0.3, reorder=0.2)}
 
     def plans(name="searcher 1"):
         faults = MessageFaults(spec, seed=4, name=name)

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from common.contract.faultsfile import ContainerFault, MessageFault, read_compose_faults, read_faults
 from common.errors import ConfigError
-from common.net.faults import read_faults_file
-from common.runtime import compose_faults as cf
+from common.runtime import compose as cf
 
 IDS = [0, 1, 2]
 
@@ -30,15 +30,16 @@ def test_container_entries_are_read(tmp_path):
                              '[[container]]\nservice = "server"\nkill_at_step = 10\nrestart_after_s = 0.5\n'
                              '[[container]]\nservice = "searcher-2"\npause_at_step = 3\npause_steps = 4\n'
                              '[[container]]\nservice = "target"\ndisconnect_at_step = 7\ndisconnect_steps = 0\n')
-    messages, faults = cf.read_compose_faults(path, searcher_ids=IDS)
-    assert messages["report"]["drop"] == 0.1
-    assert faults == [
-        {"service": "server", "kind": "kill", "at_step": 10, "steps": None, "restart_after_s": 0.5},
-        {"service": "searcher-2", "kind": "pause", "at_step": 3, "steps": 4, "restart_after_s": None},
-        {"service": "target", "kind": "disconnect", "at_step": 7, "steps": 0, "restart_after_s": None},
-    ]
+    faults = read_compose_faults(path, searcher_ids=IDS)
+    assert dict(faults.messages) == {"report": MessageFault(drop=0.1)}
+    assert faults.containers == (
+        ContainerFault(service="server", kind="kill", at_step=10, steps=None, restart_after_s=0.5),
+        ContainerFault(service="searcher-2", kind="pause", at_step=3, steps=4),
+        ContainerFault(service="target", kind="disconnect", at_step=7, steps=0),
+    )
     # the message layer of the roles (and mts run) reads the same file and ignores the container entries
-    assert read_faults_file(path) == (messages, [])
+    roles = read_faults(path)
+    assert roles.messages == faults.messages and roles.processes == () and roles.containers == ()
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -85,7 +86,7 @@ def test_container_entries_are_read(tmp_path):
 def test_a_bad_container_entry_is_refused_in_one_line(text, message, tmp_path):
     path = _faults(tmp_path, text)
     with pytest.raises(ConfigError) as info:
-        cf.read_compose_faults(path, searcher_ids=IDS)
+        read_compose_faults(path, searcher_ids=IDS)
     assert str(info.value) in (message, f"{path}: {message}")
 
 
@@ -106,7 +107,7 @@ def _swarm(tmp_path: Path) -> cf.Swarm:
 
 
 def test_the_compose_file_has_a_service_per_searcher_with_its_own_checkpoint(tmp_path):
-    doc = yaml.safe_load(cf.compose_text(_swarm(tmp_path)))
+    doc = yaml.safe_load(cf.swarm_text(_swarm(tmp_path)))
     services = doc["services"]
     assert list(services) == ["server", "target", "searcher-0", "searcher-1", "searcher-2"]
     addresses = [s["networks"]["mts"]["ipv4_address"] for s in services.values()]
