@@ -1,13 +1,11 @@
-"""Real container faults under docker compose (``mts compose``): the ``[[container]]`` entries and the run.
+"""Real container faults under docker compose (``mts compose``): the run, and the docker executor of its faults.
 
-``mts compose --out DIR --faults FILE.toml`` writes ``DIR/compose.yaml`` (:func:`compose_text`): one
-service per role and per searcher (each searcher with its fixed ``--id``, so each has its own checkpoint),
-every role with ``--checkpoint /state/<role>[-<id>].json`` on the project's named volume ``state`` and a
-start command that adds ``--resume`` when that file exists, so a container started again resumes its run.
-The members wait for a server that went away (``--wait-server-s``), the server for a target that did
-(``--wait-target-s``). :class:`ComposeRun` brings the project up (``docker-compose -p <project> up -d``),
-follows the server container's stdout (one ``status {json}`` line per step) and, when it reports the step a
-fault names, applies the fault to the container itself:
+``mts compose --out DIR --faults FILE.toml`` writes ``DIR/compose.yaml``
+(:func:`common.runtime.compose.swarm_text`). :class:`ComposeRun` brings the project up (``docker-compose -p
+<project> up -d``), follows the server container's stdout (one ``status {json}`` line per step,
+:func:`common.runtime.lineproto.parse`) and executes the ``[[container]]`` entries' schedule
+(:mod:`common.runtime.schedule`): when the server reports the step a fault names, it applies the fault to the
+container itself:
 
 - ``kill_at_step``: ``docker kill`` (SIGKILL to the container), and with ``restart_after_s`` a
   ``docker start`` that many seconds later (the container resumes from its checkpoint);
@@ -27,29 +25,22 @@ failed and its exit code counts. See docs/faults.md, "Container faults (docker c
 from __future__ import annotations
 
 import ipaddress
-import json
 import math
 import secrets
-import shlex
 import shutil
 import subprocess
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.contract import configfile
+from common.contract.faultsfile import ContainerFault, service_names
 from common.errors import ConfigError, RunError
-from common.net.faults import read_faults_file
+from common.runtime import lineproto
+from common.runtime.compose import Swarm, swarm_text
+from common.runtime.schedule import Fault, container_schedule
 
-PORT = 7447
-CONTAINER_FAULT_KEYS = ("service", "kill_at_step", "restart_after_s", "pause_at_step", "pause_steps",
-                        "disconnect_at_step", "disconnect_steps")
-# each fault's step key -> (its kind, the key of its length in steps)
-FAULT_KINDS = {"kill_at_step": ("kill", None), "pause_at_step": ("pause", "pause_steps"),
-               "disconnect_at_step": ("disconnect", "disconnect_steps")}
-MAX_RESTART_AFTER_S = 3600
 MAX_SEARCHERS = 240  # the containers' fixed addresses: .10 on in the project's /24
 # what a container started again needs before its role is back (docker start, Python and the kernels loaded,
 # the zenoh session, the join), on top of restart_after_s and network.join_timeout_ms: the peers' waits
@@ -64,181 +55,6 @@ IMAGE_HINT = "bash docker/build.sh builds it (MTS_IMAGE={image} bash docker/buil
 
 class ComposeFailed(RunError):
     """The project could not be brought up (a one-line reason): the run failed, exit code 1."""
-
-
-# ---------------------------------------------------------------- the faults file
-def read_compose_faults(path: str, *, searcher_ids: list[int]) -> tuple[dict[str, dict[str, float]], list[dict]]:
-    """``--faults FILE`` of ``mts compose``: its ``[messages.<channel>]`` tables (checked by
-    :func:`common.net.faults.read_faults_file`, applied by the roles) and its ``[[container]]`` entries,
-    validated here. ``[[process]]`` entries are ``mts run``'s and are refused."""
-    messages, processes = read_faults_file(path)
-    if processes:
-        raise ConfigError(f"{path}: [[process]] faults are mts run's (signals to its own processes); "
-                          "under mts compose write [[container]] entries")
-    entries = configfile.load_file(path).get("container", [])
-    if not isinstance(entries, list):
-        raise ConfigError(f"{path}: container must be a list of [[container]] tables")
-    services = service_names(searcher_ids)
-    if len(searcher_ids) > MAX_SEARCHERS:
-        raise ConfigError(f"invalid searchers.count = {len(searcher_ids)}: mts compose runs at most {MAX_SEARCHERS} "
-                          "searchers (one address each in the project's /24 network)")
-    faults = []
-    for n, entry in enumerate(entries):
-        where = f"container[{n}]"
-        bad = sorted(set(entry) - set(CONTAINER_FAULT_KEYS)) if isinstance(entry, dict) else ["<not a table>"]
-        if bad:
-            raise ConfigError(f"{path}: {where}.{bad[0]}: unknown key; allowed: {', '.join(CONTAINER_FAULT_KEYS)}")
-        service = entry.get("service")
-        if service not in services:
-            raise ConfigError(f"invalid faults: {where}.service = {service!r}: must be one of {', '.join(services)}")
-        for key in ("kill_at_step", "pause_at_step", "pause_steps", "disconnect_at_step", "disconnect_steps"):
-            value = entry.get(key)
-            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
-                raise ConfigError(f"invalid faults: {where}.{key} = {value!r}: must be an integer >= 0")
-        kinds = [key for key in FAULT_KINDS if key in entry]
-        if len(kinds) != 1:
-            raise ConfigError(f"invalid faults: {where}: needs exactly one of kill_at_step, pause_at_step, "
-                              f"disconnect_at_step (one fault per entry){f'; it has {kinds}' if kinds else ''}")
-        for at_key, (_, length_key) in FAULT_KINDS.items():
-            if length_key is not None and (at_key in entry) != (length_key in entry):
-                raise ConfigError(f"invalid faults: {where}: {at_key} and {length_key} go together")
-            if length_key is not None and service in ("server", "target") and entry.get(length_key, 0) != 0:
-                raise ConfigError(f"invalid faults: {where}.{length_key} = {entry[length_key]!r}: must be 0 for "
-                                  f"the {service} (the server does no step while the {service} is "
-                                  f"{'paused' if at_key == 'pause_at_step' else 'cut off'})")
-        if "restart_after_s" in entry:
-            after_s = entry["restart_after_s"]
-            ok = isinstance(after_s, (int, float)) and not isinstance(after_s, bool) and math.isfinite(after_s)
-            if not ok or not 0 <= after_s <= MAX_RESTART_AFTER_S:
-                raise ConfigError(f"invalid faults: {where}.restart_after_s = {after_s!r}: must be seconds in "
-                                  f"[0, {MAX_RESTART_AFTER_S}]")
-            if "kill_at_step" not in entry:
-                raise ConfigError(f"invalid faults: {where}.restart_after_s: starts a killed container again; "
-                                  "it needs kill_at_step")
-        at_key = kinds[0]
-        kind, length_key = FAULT_KINDS[at_key]
-        faults.append({"service": service, "kind": kind, "at_step": entry[at_key],
-                       "steps": entry.get(length_key) if length_key else None,
-                       "restart_after_s": entry.get("restart_after_s")})
-    return messages, faults
-
-
-def service_names(searcher_ids: list[int]) -> list[str]:
-    """The services of the swarm: ``server``, ``target``, ``searcher-<id>`` for each searcher."""
-    return ["server", "target", *(f"searcher-{i}" for i in searcher_ids)]
-
-
-def messages_toml(messages: dict[str, dict[str, float]]) -> str:
-    """The ``[messages.<channel>]`` tables as TOML: the faults file the roles read (they apply message faults)."""
-    lines = []
-    for channel, spec in messages.items():
-        lines.append(f"[messages.{channel}]")
-        lines.extend(f"{key} = {value!r}" for key, value in spec.items())
-    return "\n".join(lines) + "\n"
-
-
-# ---------------------------------------------------------------- the compose file
-@dataclass
-class Swarm:
-    """What the compose file of one ``mts compose`` run is made of."""
-
-    project: str
-    image: str
-    out: Path  # the host folder mounted at /out: trace.jsonl, summary.json, logs/
-    tables: Path  # the host's Phase 1 tables, mounted at /cache/targets (trained there before the run)
-    run_id: str
-    searcher_ids: list[int]
-    server_args: list[str]  # --config /config.toml, --set ..., --seed ...
-    config_file: Path | None = None  # mounted read-only at /config.toml
-    messages_file: Path | None = None  # mounted read-only at /faults.toml (the roles' message faults)
-    wait_server_s: float = 0.0
-    wait_target_s: float = 0.0
-    record: bool = False  # every role records its part of the run's Rerun recording into /out/recording/
-    subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
-
-    @property
-    def network(self) -> str:
-        return f"{self.project}-net"
-
-    def container(self, service: str) -> str:
-        return f"{self.project}-{service}"
-
-    def address(self, service: str) -> str:
-        """The fixed IPv4 address of ``service`` (``.10`` on: the server, the target, the searchers)."""
-        net = ipaddress.ip_network(self.subnet)
-        return str(net.network_address + 10 + service_names(self.searcher_ids).index(service))
-
-
-def _yaml(text: str) -> str:
-    """A YAML double-quoted scalar (JSON's string syntax) with ``$`` escaped from compose's interpolation."""
-    return json.dumps(text.replace("$", "$$"))
-
-
-def role_command(argv: list[str], checkpoint: str) -> str:
-    """The container's start command: ``argv`` plus ``--resume`` if its checkpoint file is already there
-    (a container started again after a kill), ``exec``'ed so the role is the container's process 1."""
-    cmd = " ".join(shlex.quote(a) for a in argv)
-    return f'set -- {cmd}; if [ -f {shlex.quote(checkpoint)} ]; then exec "$@" --resume; else exec "$@"; fi'
-
-
-def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
-    """Each service's role command line (without ``--resume``)."""
-    faults = ["--faults", "/faults.toml"] if swarm.messages_file is not None else []
-
-    def common(stem: str) -> list[str]:
-        return ["--run-id", swarm.run_id, "--checkpoint", f"/state/{stem}.json",
-                "--stats", f"/out/logs/{stem}.stats.json", *faults, *(["--record", "/out"] if swarm.record else [])]
-
-    member = ["--connect", f"tcp/server:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}"]
-    argvs = {
-        "server": ["mts-server", *common("server"), "--listen", f"tcp/0.0.0.0:{PORT}", "--out", "/out", "--status",
-                   "--wait-target-s", f"{swarm.wait_target_s:g}", *swarm.server_args],
-        "target": ["mts-target", *common("target"), *member],
-    }
-    for i in swarm.searcher_ids:
-        argvs[f"searcher-{i}"] = ["mts-searcher", *common(f"searcher-{i}"), "--id", str(i), *member]
-    return argvs
-
-
-def compose_text(swarm: Swarm) -> str:
-    """The compose file (YAML text) of the swarm, one service per role and per searcher."""
-    lines = [
-        "# The swarm under docker compose for container faults, written by `mts compose` (one service per",
-        "# searcher, checkpoints on the volume `state`, a start command that resumes from them).",
-        'version: "3.7"',
-        "",
-        "services:",
-    ]
-    mounts = [f"{swarm.out}:/out", f"{swarm.tables}:/cache/targets", "state:/state"]
-    if swarm.config_file is not None:
-        mounts.append(f"{swarm.config_file}:/config.toml:ro")
-    if swarm.messages_file is not None:
-        mounts.append(f"{swarm.messages_file}:/faults.toml:ro")
-    for service, argv in role_argvs(swarm).items():
-        stem = service
-        lines.extend([
-            f"  {service}:",
-            f"    image: {_yaml(swarm.image)}",
-            f"    container_name: {_yaml(swarm.container(service))}",
-            '    restart: "no"',
-            "    environment:",
-            "      MTS_CACHE_DIR: /cache",
-            '      PYTHONUNBUFFERED: "1"',
-            "    volumes:",
-            *(f"      - {_yaml(m)}" for m in mounts),
-            "    networks:",
-            "      mts:",
-            f"        ipv4_address: {swarm.address(service)}",
-        ])
-        if service != "server":
-            lines.append("    depends_on: [server]")
-        lines.extend(["    command:", "      - sh", "      - -c",
-                      f"      - {_yaml(role_command(argv, f'/state/{stem}.json'))}"])
-    lines.extend([
-        "", "networks:", "  mts:", f"    name: {_yaml(swarm.network)}", "    ipam:", "      config:",
-        f"        - subnet: {swarm.subnet}", "", "volumes:", "  state:", "",
-    ])
-    return "\n".join(lines)
 
 
 # ---------------------------------------------------------------- docker
@@ -309,6 +125,7 @@ class Container:
     name: str
     earlier_exit_codes: list[int] = field(default_factory=list)  # of the incarnations a kill ended
     restart_at: float | None = None  # monotonic time of a planned docker start
+    killed_s: float | None = None  # monotonic time of the kill a planned docker start follows
     paused: bool = False
     cut: bool = False  # disconnected from the project's network
     exit_code: int | None = None  # the last incarnation's, once the run is over
@@ -324,12 +141,13 @@ class ComposeRun:
     returns once the project is down (also after an error or Ctrl-C: :meth:`down` runs in ``finally``).
     """
 
-    def __init__(self, swarm: Swarm, compose_file: Path, faults: list[dict], *, compose: list[str],
+    def __init__(self, swarm: Swarm, compose_file: Path, faults: Sequence[ContainerFault], *, compose: list[str],
                  say: Callable[[str], None] = print, status: Callable[[int], None] | None = None):
         self.swarm = swarm
         self.compose_file = compose_file
         self.compose = [*compose, "-p", swarm.project, "-f", str(compose_file)]
-        self.faults = [dict(f) for f in faults]
+        self.schedule = container_schedule(faults)  # executed by this run's docker calls
+        self._took_hold_s: dict[int, float] = {}  # a pause or a disconnection -> when its docker call returned
         self.say = say
         self.status = status
         self.containers = {s: Container(s, swarm.container(s)) for s in service_names(swarm.searcher_ids)}
@@ -351,7 +169,7 @@ class ComposeRun:
         one meanwhile); then follow the server's stdout."""
         for attempt in range(3):
             self.swarm.subnet = free_subnet()
-            self.compose_file.write_text(compose_text(self.swarm), encoding="utf-8")
+            self.compose_file.write_text(swarm_text(self.swarm), encoding="utf-8")
             done = subprocess.run([*self.compose, "up", "-d", "--no-color"], capture_output=True, text=True,
                                   timeout=600, stdin=subprocess.DEVNULL)
             if done.returncode == 0:
@@ -399,13 +217,12 @@ class ComposeRun:
                         break
                 time.sleep(0.05)
 
-    def _on_line(self, line: str) -> None:
-        word, _, rest = line.strip().partition(" ")
-        if word != "status":
+    def _on_line(self, text: str) -> None:
+        line = lineproto.parse(text)
+        if line is None or line.word != "status":
             return
         try:
-            status = json.loads(rest)
-            t, members = int(status["t"]), {f"searcher-{int(i)}" for i in status.get("members", ())}
+            t, members = int(line.status["t"]), {f"searcher-{int(i)}" for i in line.status.get("members", ())}
         except (ValueError, KeyError, TypeError):
             return
         with self._lock:
@@ -430,25 +247,20 @@ class ComposeRun:
 
     def apply_due(self, t: int) -> None:
         """Apply what is due at step ``t`` and now: the faults' starts, their ends, the planned restarts."""
-        for fault in self.faults:
-            c = self.containers[fault["service"]]
-            if "applied_at" not in fault and t >= fault["at_step"]:
-                fault["applied_at"] = t
-                self._start_fault(fault, c, t)
-            elif "settles_s" in fault and "ends_at" not in fault and time.monotonic() >= fault["settles_s"]:
-                fault["ends_at"] = t + fault["steps"]  # the steps count from here (see SETTLE_S)
-            if fault.get("ends_at") is not None and not fault.get("ended") and t >= fault["ends_at"]:
-                fault["ended"] = True
-                self._end_fault(fault, c, t)
+        self.schedule.step(t, self)
         now = time.monotonic()
         for c in self.containers.values():
             if c.restart_at is not None and now >= c.restart_at:
                 self._restart(c)
 
-    def _start_fault(self, fault: dict, c: Container, t: int) -> None:
-        kind = fault["kind"]
-        if kind == "kill":
-            after_s = fault["restart_after_s"]
+    # the schedule's executor (common.runtime.schedule.Executor): docker calls on the containers
+    def can_take(self, fault: Fault) -> bool:
+        return True  # a call that fails is logged
+
+    def begin(self, fault: Fault, t: int) -> None:
+        c = self.containers[fault.of]
+        if fault.kind == "kill":
+            after_s = fault.seconds
             if after_s is not None:
                 c.restart_at = math.inf  # before the kill: the run must not look over meanwhile
             done = _docker("kill", c.name)
@@ -460,27 +272,33 @@ class ComposeRun:
             c.killed_for_good = after_s is None and c.service.startswith("searcher-")
             if after_s is not None:
                 c.restart_at = time.monotonic() + after_s
-                fault["killed_s"] = time.monotonic()
+                c.killed_s = time.monotonic()
             return
-        if kind == "pause":
-            done = _docker("pause", c.name)
-            what = "docker pause"
+        if fault.kind == "pause":
+            done, what = _docker("pause", c.name), "docker pause"
         else:
-            done = _docker("network", "disconnect", self.swarm.network, c.name)
-            what = "docker network disconnect"
+            done, what = _docker("network", "disconnect", self.swarm.network, c.name), "docker network disconnect"
         if done.returncode != 0:
             self._log(f"step {t}: {what} {c.service} failed: {_why(done)}")
             return
-        if kind == "pause":
+        if fault.kind == "pause":
             c.paused = True
         else:
             c.cut = True
-        fault["took_hold_s"] = time.monotonic()
-        fault["settles_s"] = fault["took_hold_s"] + SETTLE_S
+        self._took_hold_s[fault.n] = time.monotonic()
         self._log(f"step {t}: {what} {c.service}")
 
-    def _end_fault(self, fault: dict, c: Container, t: int) -> None:
-        if fault["kind"] == "pause":
+    def again(self, fault: Fault, t: int) -> None:
+        raise AssertionError("no container fault repeats")
+
+    def counts_from(self, fault: Fault, t: int) -> int | None:
+        """A pause's or a cut's steps count from the first step read ``SETTLE_S`` after it took hold."""
+        took_hold_s = self._took_hold_s.get(fault.n)
+        return t if took_hold_s is not None and time.monotonic() >= took_hold_s + SETTLE_S else None
+
+    def end(self, fault: Fault, t: int) -> None:
+        c = self.containers[fault.of]
+        if fault.kind == "pause":
             done, what = _docker("unpause", c.name), "docker unpause"
             c.paused = c.paused and done.returncode != 0
         else:
@@ -488,11 +306,11 @@ class ComposeRun:
                            self.swarm.network, c.name)
             what = "docker network connect"
             c.cut = c.cut and done.returncode != 0
-        lasted = time.monotonic() - fault["took_hold_s"]
+        lasted = time.monotonic() - self._took_hold_s[fault.n]
         if done.returncode != 0:
             self._log(f"step {t}: {what} {c.service} failed: {_why(done)}")
         else:
-            self._log(f"step {t}: {what} {c.service} ({lasted:.2f} s after the {fault['kind']})")
+            self._log(f"step {t}: {what} {c.service} ({lasted:.2f} s after the {fault.kind})")
 
     def _restart(self, c: Container) -> None:
         c.restart_at = None
@@ -506,10 +324,7 @@ class ComposeRun:
         if c.service == "server":
             with self._lock:
                 self._generation += 1
-        fault = next(f for f in self.faults if f["service"] == c.service and f["kind"] == "kill" and "killed_s" in f
-                     and not f.get("restarted"))
-        fault["restarted"] = True
-        self._log(f"{started_s - fault['killed_s']:.1f} s after the kill: docker start {c.service} "
+        self._log(f"{started_s - c.killed_s:.1f} s after the kill: docker start {c.service} "
                   f"(it resumes from its checkpoint)")
 
     # ------------------------------------------------------------ the run
@@ -534,27 +349,28 @@ class ComposeRun:
     def _finish(self) -> None:
         """The server is over: the faults still under way end (they were overtaken), the members get
         ``STOP_GRACE_S`` to exit, then are stopped; every container's last exit code is read."""
-        for fault in self.faults:
-            c = self.containers[fault["service"]]
+        under_way = self.schedule.under_way()
+        for fault in self.schedule.faults:
+            c = self.containers[fault.of]
             if c.restart_at is not None:
                 c.restart_at, c.overtaken = None, True
                 self._log(f"the run ended before the planned docker start of {c.service}")
-            if "took_hold_s" in fault and not fault.get("ended"):  # paused or cut off still: undone now
-                fault["ended"] = True
+            if fault in under_way and fault.n in self._took_hold_s:  # paused or cut off still: undone now
+                self.schedule.mark_ended(fault)
                 c.overtaken = True
-                self._end_fault(fault, c, self.t)
-            if "applied_at" not in fault:
-                self._log(f"not applied: the run ended at step {self.t}, before the {fault['kind']} of "
-                          f"{c.service} at step {fault['at_step']}")
+                self.end(fault, self.t)
+            if not self.schedule.begun(fault):
+                self._log(f"not applied: the run ended at step {self.t}, before the {fault.kind} of "
+                          f"{c.service} at step {fault.at_step}")
         # a searcher started again and not back in the run when it ended: no Stop reaches it, do not wait for it
-        killed = {f["service"] for f in self.faults if f["kind"] == "kill" and "applied_at" in f}
-        unjoined = {s for s in killed if s.startswith("searcher-") and s not in self.members}
+        begun = [f for f in self.schedule.faults if self.schedule.begun(f)]
+        unjoined = {f.of for f in begun if f.kind == "kill" and f.of.startswith("searcher-")} - self.members
         give_up = time.monotonic() + STOP_GRACE_S
         running = self._running()
         while running - unjoined and time.monotonic() < give_up:
             time.sleep(0.25)
             running = self._running()
-        faulty = {f["service"] for f in self.faults if "applied_at" in f}
+        faulty = {f.of for f in begun}
         for c in self.containers.values():
             if c.service in running:
                 # started again, or paused or cut off, and not back (still joining, or reconnecting) when the

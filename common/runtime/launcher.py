@@ -21,9 +21,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.contract.faultsfile import ProcessFault
 from common.contract.rundir import RECORDING_ID_ENV
 from common.errors import RunError
+from common.runtime import lineproto
+from common.runtime.logs import logger
 from common.runtime.role import PARENT_ENV
+from common.runtime.schedule import Fault, process_schedule
+
+log = logger("launcher")
 
 # Members on the server's host are zenoh peers that link to each other in a full mesh, and every link costs its
 # keep-alives: measured here (2 cores), an idle peer in a mesh of 33 uses 30 ms of CPU a second, a client of the
@@ -109,24 +115,24 @@ def _resume(proc: subprocess.Popen) -> None:
 
 
 def _read_server(stream, out: ServerOutput, on_step: Callable[[int], None]) -> None:
-    for line in stream:
-        word, _, rest = line.strip().partition(" ")
+    """Follow the server's protocol lines (:func:`common.runtime.lineproto.parse`) until its stdout closes."""
+    for text in stream:
+        line = lineproto.parse(text)
+        if line is None:
+            continue
         with out.lock:
-            if word == "listening":
-                out.endpoint = rest.split()[0]
+            if line.word == "listening":
+                out.endpoint = line.locators[0]
                 out.listening_at = time.monotonic()
                 out.started.set()
-            elif word == "ready":
+            elif line.word == "ready":
                 out.ready_at = time.monotonic()
-            elif word == "status":
-                try:
-                    out.status = json.loads(rest)
-                except json.JSONDecodeError:
-                    continue
+            elif line.word == "status":
+                out.status = line.status
                 if out.first_step_at is None:
                     out.first_step_at = time.monotonic()
-            if word == "status":
-                on_step(int(out.status.get("t", -1)))
+        if line.word == "status":
+            on_step(int(line.status.get("t", -1)))
     out.started.set()  # the server's stdout closed: stop waiting for it
 
 
@@ -141,7 +147,7 @@ class Launcher:
 
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
                  listen: str, faults: str | None, join_timeout_s: float,
-                 process_faults: list[dict] | None = None, recording_id: str | None = None,
+                 process_faults: tuple[ProcessFault, ...] = (), recording_id: str | None = None,
                  secure: str | None = None):
         self.out = out
         self.run_id = run_id
@@ -155,7 +161,8 @@ class Launcher:
         self.server_out = ServerOutput()
         self.roles: list[Role] = []
         self.t_launch = time.monotonic()
-        self.process_faults = [dict(f) for f in process_faults or []]
+        self.process_faults = tuple(process_faults)
+        self.schedule = process_schedule(self.process_faults)  # executed by this launcher's signals
         self.fault_log: list[str] = []
         self._timers: list[threading.Timer] = []  # restarts and the ends of stalls, cancelled by stop()
         self._lock = threading.Lock()  # the restart timers against stop()
@@ -185,8 +192,8 @@ class Launcher:
 
     def _restart_after(self, role: str, node_id: int | None) -> float | None:
         """The ``restart_after_s`` of the fault that kills this role, if any."""
-        return next((f["restart_after_s"] for f in self.process_faults
-                     if f["role"] == role and f.get("id") == node_id and f.get("restart_after_s") is not None), None)
+        return next((f.restart_after_s for f in self.process_faults
+                     if f.names(role, node_id) and f.restart_after_s is not None), None)
 
     def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL, resume: bool = False) -> None:
         env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
@@ -212,7 +219,7 @@ class Launcher:
                 self._spawn(role, resume=True)
             role.restart_pending = False
             role.earlier.append({"pid": killed.pid, "exit_code": killed.returncode, "replaced_by": role.proc.pid})
-            self.fault_log.append(f"{after_s:g} s later: restarted {role.label} from its checkpoint")
+            self._fault_log(f"{after_s:g} s later: restarted {role.label} from its checkpoint")
 
     def start(self) -> None:
         """Start every role at once (their imports overlap the server's); clients retry until it listens.
@@ -246,47 +253,58 @@ class Launcher:
 
     def _on_step(self, t: int) -> None:
         """Process faults of ``--faults`` (``[[process]]``), applied when the server reports step ``t``."""
-        for fault in self.process_faults:
-            role = next((r for r in self.roles if r.role == fault["role"]
-                         and (fault["role"] != "searcher" or r.id == fault["id"])), None)
-            if role is None or role.proc.poll() is not None:
-                continue
-            if fault.get("kill_at_step") is not None and t >= fault["kill_at_step"] and not fault.get("_killed"):
-                fault["_killed"] = True
-                after_s = fault.get("restart_after_s")
-                role.restart_pending = after_s is not None  # before the kill: wait() must not end the run
-                role.killed_for_good = after_s is None and role.role == "searcher"
-                role.proc.send_signal(signal.SIGKILL)
-                self.fault_log.append(f"step {t}: SIGKILL {role.label}")
-                if after_s is not None:
-                    timer = threading.Timer(after_s, self._restart, args=(role, after_s))
-                    timer.daemon = True
-                    self._timers.append(timer)
-                    timer.start()
-            stall_ms = fault.get("stall_ms")
-            if stall_ms is not None and t >= fault.get("stall_from_step", 0):
-                self._stall(role, stall_ms / 1000.0)
-                if not fault.get("_stalled"):
-                    fault["_stalled"] = True
-                    self.fault_log.append(f"step {t}: {role.label} stalls {stall_ms:g} ms every step from here")
-            pause = fault.get("pause_at_step")
-            if pause is not None and t >= pause and not fault.get("_paused"):
-                fault["_paused"] = True
-                role.proc.send_signal(signal.SIGSTOP)
-                self.fault_log.append(f"step {t}: SIGSTOP {role.label}")
-            if fault.get("_paused") and not fault.get("_resumed") and t >= pause + fault["pause_steps"]:
-                fault["_resumed"] = True
-                role.proc.send_signal(signal.SIGCONT)
-                self.fault_log.append(f"step {t}: SIGCONT {role.label}")
-            cut = fault.get("partition_at_step")
-            if cut is not None and t >= cut and not fault.get("_cut"):
-                fault["_cut"] = True
-                role.proc.send_signal(signal.SIGUSR1)
-                self.fault_log.append(f"step {t}: cut {role.label} off from everyone for {fault['partition_ms']:g} ms")
-                timer = threading.Timer(fault["partition_ms"] / 1000.0, _signal, args=(role.proc, signal.SIGUSR2))
-                timer.daemon = True
-                self._timers.append(timer)
-                timer.start()
+        self.schedule.step(t, self)
+
+    def _fault_log(self, line: str) -> None:
+        self.fault_log.append(line)
+        log.debug("%s", line)
+
+    def _victim(self, fault: Fault) -> Role | None:
+        return next((r for r in self.roles if r.label == fault.of), None)
+
+    def _timer(self, after_s: float, action: Callable, *args) -> None:
+        """``action(*args)`` ``after_s`` from now, unless :meth:`stop` cancels it first."""
+        timer = threading.Timer(after_s, action, args=args)
+        timer.daemon = True
+        self._timers.append(timer)
+        timer.start()
+
+    # the schedule's executor (common.runtime.schedule.Executor): signals to the processes
+    def can_take(self, fault: Fault) -> bool:
+        role = self._victim(fault)
+        return role is not None and role.proc.poll() is None
+
+    def begin(self, fault: Fault, t: int) -> None:
+        role = self._victim(fault)
+        if fault.kind == "kill":
+            after_s = fault.seconds
+            role.restart_pending = after_s is not None  # before the kill: wait() must not end the run
+            role.killed_for_good = after_s is None and role.role == "searcher"
+            role.proc.send_signal(signal.SIGKILL)
+            self._fault_log(f"step {t}: SIGKILL {role.label}")
+            if after_s is not None:
+                self._timer(after_s, self._restart, role, after_s)
+        elif fault.kind == "stall":
+            self._stall(role, fault.seconds)
+            self._fault_log(f"step {t}: {role.label} stalls {fault.seconds * 1000:g} ms every step from here")
+        elif fault.kind == "pause":
+            role.proc.send_signal(signal.SIGSTOP)
+            self._fault_log(f"step {t}: SIGSTOP {role.label}")
+        else:  # partition
+            role.proc.send_signal(signal.SIGUSR1)
+            self._fault_log(f"step {t}: cut {role.label} off from everyone for {fault.seconds * 1000:g} ms")
+            self._timer(fault.seconds, _signal, role.proc, signal.SIGUSR2)
+
+    def again(self, fault: Fault, t: int) -> None:
+        self._stall(self._victim(fault), fault.seconds)
+
+    def counts_from(self, fault: Fault, t: int) -> int:
+        return fault.at_step  # a pause's steps count from the step it was planned for
+
+    def end(self, fault: Fault, t: int) -> None:
+        role = self._victim(fault)
+        role.proc.send_signal(signal.SIGCONT)
+        self._fault_log(f"step {t}: SIGCONT {role.label}")
 
     def _stall(self, role: Role, seconds: float) -> None:
         """A slow role: SIGSTOP now, SIGCONT ``seconds`` later (once per server status line, i.e. per step)."""
@@ -298,10 +316,7 @@ class Launcher:
                 proc.send_signal(signal.SIGSTOP)
             except ProcessLookupError:
                 return
-            timer = threading.Timer(seconds, _resume, args=(proc,))
-            timer.daemon = True
-            self._timers.append(timer)  # stop() cancels it and sends SIGCONT itself
-            timer.start()
+            self._timer(seconds, _resume, proc)  # stop() cancels it and sends SIGCONT itself
 
     def tail(self, role: Role, lines: int = 3) -> str:
         try:
