@@ -57,8 +57,8 @@ from common.model.records import end_record, header_record
 from common.model.target_learning import TargetValue
 from common.net.node import Endpoint, Event, Liveliness, Request, Sample
 from common.net.recovery import Asks, Patience
-from common.net.session import DEFAULT_ENDPOINT, listen_locators, secure_args
-from common.runtime.args import add_config_args, add_endpoint_args, add_record_args, resolve_config
+from common.net.session import listen_locators, secure_options
+from common.runtime.args import add_config_args, add_endpoint_args, add_record_args, endpoints_of, resolve_config
 from common.runtime.checkpoint import add_checkpoint_args, config_hash, restoring, write_checkpoint
 from common.runtime.role import RoleProcess, role_main
 from common.runtime.tables import target_value
@@ -536,12 +536,13 @@ def _serve(args: argparse.Namespace) -> int:
         if resume is not None and resume.get("config_hash") != config_hash(config):
             raise ConfigError(f"--resume: {args.checkpoint} is the checkpoint of a run with another config; "
                               "resume with the --config, --set and --seed arguments it was started with")
-        args.listen = args.listen or [DEFAULT_ENDPOINT]
-        secure = secure_args(args, role="server")
+        endpoints = endpoints_of(args, server=True)
+        secure = secure_options(endpoints, role="server")
         out = new_run_dir(args.out)
         value = target_value(config, quiet=True)
         # resuming: the killed process's listening port may take a moment to be free again
-        node = shell.open_router(config=config, secure=secure, retry_s=5.0 if resume is not None else 0.0)
+        node = shell.open_router(config=config, endpoints=endpoints, secure=secure,
+                                 retry_s=5.0 if resume is not None else 0.0)
         node.subscribe(shell.keys.report_all, "report")
         node.subscribe(shell.keys.truth, "truth")
         node.queryable(shell.keys.join, "join")

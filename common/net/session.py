@@ -12,15 +12,18 @@
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import time
 from collections.abc import Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
 
 from common.errors import RunError
 from common.net import security
+
+log = logging.getLogger("mts.session")  # common.runtime.logs sets up the "mts" loggers
 
 LEASE_MS = 1000
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -104,24 +107,34 @@ def member_mode(*, connect: list[str], listen: list[str], secure: bool, link: st
     return "peer"
 
 
-def secure_args(args, *, role: str, node_id: int | None = None) -> dict[str, Any] | None:
-    """The zenoh options of ``--secure DIR`` for this role (None without it); its ``--listen``
-    and ``--connect`` endpoints are made TLS ones in place."""
-    if not args.secure:
+@dataclass(frozen=True)
+class Endpoints:
+    """A role's zenoh endpoints and links, built once from its command line (:func:`common.runtime.args.endpoints_of`):
+    in secure mode (``secure``: the credentials folder of ``--secure DIR``) the ``tcp/`` ones are ``tls/`` ones."""
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    link: str = "auto"  # a member's --link
+    secure: str | None = None
+
+    @property
+    def mode(self) -> str:
+        """A member's zenoh mode: ``peer`` or ``client`` (:func:`member_mode`)."""
+        return member_mode(connect=list(self.connect), listen=list(self.listen), secure=self.secure is not None,
+                           link=self.link)
+
+
+def secure_options(endpoints: Endpoints, *, role: str, node_id: int | None = None) -> dict[str, Any] | None:
+    """The zenoh options (TLS, and the router's access control) of ``--secure DIR`` for this role; None without it."""
+    if endpoints.secure is None:
         return None
-    options = security.zenoh_options(args.secure, role=role, node_id=node_id)
-    args.listen = [security.secure_endpoint(e) for e in args.listen]
-    args.connect = [security.secure_endpoint(e) for e in args.connect]
-    return options
+    return security.zenoh_options(endpoints.secure, role=role, node_id=node_id)
 
 
-def open_member(args, *, role: str, node_id: int | None, retry_s: float) -> zenoh.Session:
-    """:func:`open_member_session` from a searcher's or the target's command line: ``--connect``
-    (default :data:`DEFAULT_ENDPOINT`), ``--listen`` and ``--secure``."""
-    args.connect = args.connect or [DEFAULT_ENDPOINT]
-    secure = secure_args(args, role=role, node_id=node_id)
-    return open_member_session(connect=args.connect, listen=args.listen, retry_s=retry_s, secure=secure,
-                               link=args.link)
+def open_member(endpoints: Endpoints, *, role: str, node_id: int | None, retry_s: float) -> zenoh.Session:
+    """:func:`open_member_session` of a searcher or the target at ``endpoints``."""
+    return open_member_session(connect=list(endpoints.connect), listen=list(endpoints.listen), retry_s=retry_s,
+                               secure=secure_options(endpoints, role=role, node_id=node_id), link=endpoints.link)
 
 
 def close_session(session: zenoh.Session, *, name: str) -> None:
@@ -131,8 +144,7 @@ def close_session(session: zenoh.Session, *, name: str) -> None:
     try:
         session.close()
     except zenoh.ZError as exc:
-        print(f"{name}: closing the zenoh session: {str(exc).splitlines()[0][:200] if str(exc) else 'failed'}",
-              file=sys.stderr, flush=True)
+        log.warning("%s: closing the zenoh session: %s", name, str(exc).splitlines()[0][:200] if str(exc) else "failed")
 
 
 def listen_locators(session: zenoh.Session) -> list[str]:

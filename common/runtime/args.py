@@ -1,7 +1,9 @@
 """Command-line arguments the commands and the role processes share (docs/ARCHITECTURE.md, "Command line").
 
 ``--config``/``--set``/``--seed`` (every command), the endpoints, ``--secure``,
-``--stats`` and ``--faults`` of a role, and ``--record``/``--recording-id``.
+``--stats`` and ``--faults`` of a role, and ``--record``/``--recording-id``. The argparse
+namespace stops here: what the rest of the program needs of it is built once, as frozen
+objects (:func:`endpoints_of`).
 """
 
 from __future__ import annotations
@@ -10,7 +12,8 @@ import argparse
 
 from common.contract import configfile
 from common.contract.rundir import RECORDING_ID_ENV
-from common.net.session import DEFAULT_ENDPOINT, LINKS
+from common.net import security
+from common.net.session import DEFAULT_ENDPOINT, LINKS, Endpoints
 
 
 def add_config_args(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +57,19 @@ def add_endpoint_args(parser, *, server: bool) -> None:
                              "server, access control; tcp/ endpoints become tls/")
     parser.add_argument("--stats", metavar="FILE.json", help="write this process's message counters here at exit")
     parser.add_argument("--faults", metavar="FILE.toml", help="seeded message faults ([messages.<channel>])")
+
+
+def endpoints_of(args: argparse.Namespace, *, server: bool) -> Endpoints:
+    """A role's endpoints (:func:`add_endpoint_args`): the server listens on :data:`DEFAULT_ENDPOINT`, a member
+    connects to it, unless told otherwise; with ``--secure DIR`` every ``tcp/`` endpoint is a ``tls/`` one."""
+    listen = args.listen or ([DEFAULT_ENDPOINT] if server else [])
+    connect = args.connect or ([] if server else [DEFAULT_ENDPOINT])
+    if args.secure:
+        listen = [security.secure_endpoint(e) for e in listen]
+        connect = [security.secure_endpoint(e) for e in connect]
+    return Endpoints(listen=tuple(listen), connect=tuple(connect), link=getattr(args, "link", "auto"),
+                     secure=args.secure or None)
+
 
 def add_record_args(parser) -> None:
     """``--record DIR`` and ``--recording-id ID``: a role's part of the run's Rerun recording

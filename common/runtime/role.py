@@ -47,7 +47,8 @@ from common.contract.rundir import RECORDING_ID_ENV, recording_id_for
 from common.errors import MtsError, RunError
 from common.net.faults import PARTITION, load_faults
 from common.net.node import Node
-from common.net.session import close_session, member_mode, open_member, open_session
+from common.net.session import Endpoints, close_session, open_member, open_session
+from common.runtime.args import endpoints_of
 from common.runtime.checkpoint import check_resume_args, read_checkpoint
 from common.runtime.warmup import warm_up
 
@@ -189,11 +190,11 @@ class RoleProcess:
                 self.node.write_stats(self.args.stats, **self.stats)
 
     # -------------------------------------------------------------- sessions
-    def open_router(self, *, config: dict, secure: dict | None, retry_s: float = 0.0) -> Node:
-        """The server's session: the run's zenoh router on ``--listen`` (its admin space on, for
+    def open_router(self, *, config: dict, endpoints: Endpoints, secure: dict | None, retry_s: float = 0.0) -> Node:
+        """The server's session: the run's zenoh router on ``endpoints.listen`` (its admin space on, for
         :func:`common.net.session.listen_locators`), with the message faults of ``--faults``."""
         args = self.args
-        session = open_session(mode="router", listen=args.listen, connect=args.connect, adminspace=True,
+        session = open_session(mode="router", listen=endpoints.listen, connect=endpoints.connect, adminspace=True,
                                options=secure, retry_s=retry_s)
         self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
         self.node = Node(session, self.keys, name=self.name,
@@ -207,10 +208,10 @@ class RoleProcess:
         Resuming, a refusal is retried until ``timeout_s``: the server refuses the id as
         taken until it has seen the killed process go."""
         args = self.args
-        session = open_member(args, role=self.role, node_id=self.node_id, retry_s=timeout_s)
+        endpoints = endpoints_of(args, server=False)
+        session = open_member(endpoints, role=self.role, node_id=self.node_id, retry_s=timeout_s)
         self._stack.callback(lambda: close_session(session, name=self.name))  # its name once joined
-        self.stats["zenoh_mode"] = member_mode(connect=args.connect, listen=args.listen, secure=bool(args.secure),
-                                               link=args.link)
+        self.stats["zenoh_mode"] = endpoints.mode
         self.node = Node(session, self.keys, name=self.name)
         self.node.wait_server_s = args.wait_server_s
         reply = self.node.join(role=self.role, node_id=self.node_id, timeout_s=timeout_s,
