@@ -1,7 +1,8 @@
 """The ``mts`` command line: one subcommand per module in :mod:`common.cli`.
 
 Every error of the :class:`~common.errors.MtsError` hierarchy ends the command
-with its one-line message on stderr and exit code 2.
+with its one-line message on stderr and exit code 2. Log lines (:mod:`common.runtime.logs`)
+go to stderr as ``mts <command>: <message>`` (``--log-level`` where a command has it).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import sys
 
 from common import __version__
 from common.errors import MtsError
+from common.runtime import logs
 
 # subcommand module names, in the order ``mts --help`` lists them
 COMMANDS = ("sim", "run", "compose", "train_target", "detectability", "campaign", "replay", "bench",
@@ -42,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "handler", None):
         parser.print_help()
         return 2
+    logs.setup(label=f"mts {args.command}", level=getattr(args, "log_level", logs.DEFAULT_LEVEL))
     try:
         return int(args.handler(args) or 0)
     except MtsError as exc:

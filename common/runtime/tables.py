@@ -9,14 +9,16 @@ renamed, so processes that train the same table at once never read half of one.
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from common.kernels.compiled import cache_root
 from common.model.target_learning import TargetValue, train_target_value, training_hash
+from common.runtime.logs import logger
 from common.runtime.progress import Progress
+
+log = logger("tables")
 
 
 def save_table(value: TargetValue, path: str | Path) -> None:
@@ -52,7 +54,7 @@ def target_value(config: dict, *, quiet: bool = False) -> TargetValue:
     if path.exists():
         return load_table(path)
     if not quiet:
-        print(f"training the target value table (Phase 1), cached at {path}", file=sys.stderr)
+        log.info("training the target value table (Phase 1), cached at %s", path)
     value = train_target_value(config, progress=None if quiet else Progress("Phase 1"))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
