@@ -2,9 +2,11 @@
 
 Roles are started by command (``python -m server ...``), never by fork, so no
 child inherits a zenoh runtime. The launcher reads the server's stdout (its
-endpoint, ``ready``, one status line per step) and applies the ``[[process]]``
-faults of ``--faults`` when the server reports their step: SIGKILL, SIGSTOP /
-SIGCONT, and a restart from the role's checkpoint (docs/ARCHITECTURE.md, "Restarts").
+endpoint, ``ready``, one status line per step: :mod:`common.runtime.lineproto`) and
+executes the schedule of the ``[[process]]`` faults of ``--faults``
+(:mod:`common.runtime.schedule`) when the server reports their step: SIGKILL, SIGSTOP /
+SIGCONT, SIGUSR1 / SIGUSR2 (a partition), and a restart from the role's checkpoint
+(docs/ARCHITECTURE.md, "Restarts").
 """
 
 from __future__ import annotations
