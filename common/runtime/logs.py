@@ -27,6 +27,21 @@ def add_log_level_arg(parser: argparse.ArgumentParser) -> None:
                         help=f"the least severe log lines written to stderr (default {DEFAULT_LEVEL})")
 
 
+class _Stderr(logging.StreamHandler):
+    """A handler that writes to ``sys.stderr`` as it is when a record is written (a test may replace it)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ sets it; the property always reads sys.stderr
+        pass
+
+
 def setup(*, label: str, level: str = DEFAULT_LEVEL, stream=None) -> None:
     """Send every ``mts.*`` record of ``level`` or above to ``stream`` (stderr) as ``<label>: <message>``.
 
@@ -37,7 +52,7 @@ def setup(*, label: str, level: str = DEFAULT_LEVEL, stream=None) -> None:
     root = logging.getLogger(ROOT)
     for handler in list(root.handlers):
         root.removeHandler(handler)
-    handler = logging.StreamHandler(stream or sys.stderr)
+    handler = logging.StreamHandler(stream) if stream is not None else _Stderr()
     handler.setFormatter(logging.Formatter(label.replace("%", "%%") + ": %(message)s"))
     root.addHandler(handler)
     root.setLevel(level.upper())

@@ -103,8 +103,9 @@ def test_learned_target_without_a_table_is_a_model_error(tiny_config):
         TargetModel(config=cfg, start_rng=rng, policy_rng=rng, value=None)
 
 
-def test_a_session_close_that_times_out_is_logged_not_raised(capsys):
+def test_a_session_close_that_times_out_is_logged_not_raised():
     """zenoh #2675: on a loaded machine ``close()`` can raise after the role's work is done."""
+    import io
     import logging
 
     import zenoh
@@ -116,9 +117,10 @@ def test_a_session_close_that_times_out_is_logged_not_raised(capsys):
         def close(self):
             raise zenoh.ZError("close operation timed out")
 
-    logs.setup(label="searcher 3")  # as the role's process does
+    stream = io.StringIO()
+    logs.setup(label="searcher 3", stream=stream)  # as the role's process does (to its stderr)
     try:
         close_session(Session())
     finally:
         logging.getLogger(logs.ROOT).handlers.clear()
-    assert capsys.readouterr().err.strip() == "searcher 3: closing the zenoh session: close operation timed out"
+    assert stream.getvalue().strip() == "searcher 3: closing the zenoh session: close operation timed out"
