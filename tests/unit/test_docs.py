@@ -154,3 +154,26 @@ def test_a_broken_citation_and_a_broken_link_are_caught(tmp_path):
                                                      "missing.md: no such file"]
     repeated = "# A\n## Same\n## Same\n"
     assert anchors(repeated) == {"a", "same", "same-1"}
+
+
+CODE_PATH = re.compile(r"`((?:common|server|searcher|target|mts|scripts|examples|tests|docker)/[A-Za-z0-9_./-]+"
+                       r"\.(?:py|toml|sh|yaml|md))`")
+
+
+def path_errors(pages: list[Path], root: Path = ROOT) -> list[str]:
+    """``page: path`` for every repository file a page names in backticks that does not exist."""
+    return [f"{page.name}: {path}" for page in pages for path in CODE_PATH.findall(page.read_text(encoding="utf-8"))
+            if not (root / path).exists()]
+
+
+def test_the_docs_name_only_files_that_exist():
+    pages = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+    assert not path_errors(pages), "\n".join(path_errors(pages))
+
+
+def test_a_stale_file_name_is_caught(tmp_path):
+    (tmp_path / "common").mkdir()
+    (tmp_path / "common" / "here.py").write_text("")
+    page = tmp_path / "page.md"
+    page.write_text("`common/here.py` and `common/gone.py`, not `server/belief/target`\n")
+    assert path_errors([page], root=tmp_path) == ["page.md: common/gone.py"]
