@@ -114,7 +114,7 @@ def _swarm(args: argparse.Namespace, config: dict, faults: Faults, out: Path) ->
         run_id=f"compose-{secrets.token_hex(4)}", searcher_ids=[s["id"] for s in config["searchers"]],
         server_args=server_args, config_file=Path(args.config).resolve() if args.config else None,
         messages_file=messages_file, wait_server_s=wait_s, wait_target_s=wait_s if target_comes_back else 0.0,
-        record=args.record, plugins=_plugin_wheels(args.plugin, out / "plugins"),
+        record=args.record, plugins=_plugin_wheels(args.plugin, out / "plugins"), log_level=args.log_level,
     )
 
 

@@ -197,6 +197,7 @@ def main(args: argparse.Namespace) -> int:
         searcher_ids=ids, listen=listen, faults=args.faults and str(Path(args.faults).resolve()), secure=secure,
         join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0,
         process_faults=process_faults, recording_id=new_recording_id() if args.record else None,
+        log_level=args.log_level,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -134,6 +134,7 @@ class Swarm:
     wait_target_s: float = 0.0
     record: bool = False  # every role records its part of the run's Rerun recording into /out/recording/
     plugins: tuple[Path, ...] = ()  # wheels of policy packages each container installs before its role
+    log_level: str = "info"  # every role's --log-level
     subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
 
     @property
@@ -169,7 +170,7 @@ def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
     faults = ["--faults", "/faults.toml"] if swarm.messages_file is not None else []
 
     def common(stem: str) -> list[str]:
-        return ["--run-id", swarm.run_id, "--checkpoint", f"/state/{stem}.json",
+        return ["--run-id", swarm.run_id, "--log-level", swarm.log_level, "--checkpoint", f"/state/{stem}.json",
                 "--stats", f"/out/logs/{stem}.stats.json", *faults, *(["--record", "/out"] if swarm.record else [])]
 
     member = ["--connect", f"tcp/server:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}"]

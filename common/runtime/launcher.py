@@ -27,7 +27,7 @@ from common.contract.faultsfile import ProcessFault
 from common.contract.rundir import RECORDING_ID_ENV
 from common.errors import RunError
 from common.runtime import lineproto
-from common.runtime.logs import logger
+from common.runtime.logs import DEFAULT_LEVEL, logger
 from common.runtime.role import PARENT_ENV
 from common.runtime.schedule import Fault, process_schedule
 
@@ -150,8 +150,9 @@ class Launcher:
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
                  listen: str, faults: str | None, join_timeout_s: float,
                  process_faults: tuple[ProcessFault, ...] = (), recording_id: str | None = None,
-                 secure: str | None = None):
+                 secure: str | None = None, log_level: str = DEFAULT_LEVEL):
         self.out = out
+        self.log_level = log_level  # every role gets --log-level
         self.run_id = run_id
         self.recording_id = recording_id
         self.config_argv = config_argv
@@ -174,7 +175,8 @@ class Launcher:
     def _role(self, role: str, node_id: int | None, module: str, extra: list[str]) -> Role:
         stem = role if node_id is None else f"{role}-{node_id}"
         stats = self.out / "logs" / f"{stem}.stats.json"
-        argv = [sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats), *extra]
+        argv = [sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats),
+                "--log-level", self.log_level, *extra]
         if self.faults:
             argv += ["--faults", self.faults]
         if self.recording_id is not None:

@@ -187,3 +187,15 @@ def test_the_containers_install_the_plugins_before_their_role(tmp_path):
         assert command.startswith(install) and "exec" in command[len(install):]
     plain = yaml.safe_load(cf.swarm_text(_swarm(tmp_path)))["services"]
     assert not any("/plugins" in service["command"][2] for service in plain.values())
+
+
+def test_every_role_gets_the_log_level_of_mts_run_and_mts_compose(tmp_path):
+    """--log-level reaches every role: in mts compose's containers and in mts run's processes."""
+    from common.runtime.launcher import Launcher
+
+    argvs = cf.role_argvs(cf.Swarm(**{**_swarm(tmp_path).__dict__, "log_level": "debug"}))
+    assert all(argv[argv.index("--log-level") + 1] == "debug" for argv in argvs.values())
+    launcher = Launcher(out=tmp_path / "run", run_id="run-1", config_argv=[], searcher_ids=[0], listen="tcp/x:1",
+                        faults=None, join_timeout_s=1.0, log_level="warning")
+    role = launcher._role("searcher", 0, "searcher", ["--id", "0"])
+    assert role.argv[role.argv.index("--log-level") + 1] == "warning"
