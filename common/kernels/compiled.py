@@ -32,6 +32,7 @@ import hashlib
 import importlib
 import importlib.machinery
 import importlib.util
+import logging
 import os
 import sys
 import sysconfig
@@ -42,6 +43,8 @@ from types import ModuleType, SimpleNamespace
 import numpy as np
 
 from common.errors import MtsError
+
+_log = logging.getLogger("mts.kernels")
 
 # The exported kernels, in build order, and the module of :mod:`common.kernels` that defines each.
 MODULES = {"immediate_kernel": "lookahead", "outcome_counts": "lookahead", "second_kernel": "lookahead",
@@ -159,8 +162,7 @@ def build(*, quiet: bool = False) -> Path:
         if path.is_file():  # another process built it while this one waited
             return path
         if not quiet:
-            print("mts: compiling the kernels ahead of time for this machine (once, about 20 s) ...",
-                  file=sys.stderr, flush=True)
+            _log.info("compiling the kernels ahead of time for this machine (once, a minute or so) ...")
         start = time.perf_counter()
         with tempfile.TemporaryDirectory(prefix=".build-", dir=path.parent) as tmp:
             _compile(Path(tmp), _module_name(build_key()))
@@ -169,7 +171,7 @@ def build(*, quiet: bool = False) -> Path:
                 raise KernelBuildError(f"the ahead-of-time kernel build left no {built.name}")
             os.replace(built, path)
         if not quiet:
-            print(f"mts: kernels compiled in {time.perf_counter() - start:.1f} s: {path}", file=sys.stderr, flush=True)
+            _log.info("kernels compiled in %.1f s: %s", time.perf_counter() - start, path)
     return path
 
 

@@ -221,19 +221,27 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
                     f"{' or '.join(TRUTH_STRATEGIES)}: the learned target's depends on the predicted belief itself, "
                     "the max_distance target's on its cell and the searchers'")
 
-    ib = cfg["initial_belief"]
-    if isinstance(ib, list):
-        rows, cols = grid
-        if len(ib) != rows or not all(isinstance(r, list) and len(r) == cols for r in ib):
-            raise _fail("initial_belief", "<list>", f"a 2-D list must have shape {rows} x {cols}")
-        for r, row in enumerate(ib):
-            for c, v in enumerate(row):
-                _prob(f"initial_belief[{r}][{c}]", v)
-        cfg["initial_belief"] = [[float(v) for v in row] for row in ib]
-    else:
-        cfg["initial_belief"] = _prob("initial_belief", ib)
-
+    cfg["initial_belief"] = _initial_belief(cfg["initial_belief"], grid)
     cfg["searchers"] = _resolve_searchers(raw.get("searchers", DEFAULTS["searchers"]))
+    _check_tables(cfg)
+    return cfg
+
+
+def _initial_belief(ib, grid: list[int]):
+    """``initial_belief``: one probability, or a 2-D list of them of the grid's shape."""
+    if not isinstance(ib, list):
+        return _prob("initial_belief", ib)
+    rows, cols = grid
+    if len(ib) != rows or not all(isinstance(r, list) and len(r) == cols for r in ib):
+        raise _fail("initial_belief", "<list>", f"a 2-D list must have shape {rows} x {cols}")
+    for r, row in enumerate(ib):
+        for c, v in enumerate(row):
+            _prob(f"initial_belief[{r}][{c}]", v)
+    return [[float(v) for v in row] for row in ib]
+
+
+def _check_tables(cfg: dict) -> None:
+    """The ``lookahead``, ``training`` and ``network`` tables' values (``training.tolerance`` made a float)."""
     la = cfg["lookahead"]
     _int("lookahead.max_outcomes", la["max_outcomes"], 1)
     _int("lookahead.mc_samples", la["mc_samples"], 1)
@@ -252,7 +260,6 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
     if not isinstance(net["recover"], bool):
         raise _fail("network.recover", net["recover"], "must be true or false")
     _int("network.recover_ms", net["recover_ms"], 1, 10_000)
-    return cfg
 
 
 def expectation_rule(config: dict) -> str:
