@@ -1,4 +1,4 @@
-"""The paper's experiments as resumable Monte Carlo campaigns (docs/experiments.md).
+"""The paper's experiments as resumable Monte Carlo campaigns (docs/experiments.md, "Running a campaign").
 
 - :mod:`~common.campaign.experiment`: experiment files (``experiments/E1.toml`` .. shipped in
   this package), their scenarios and the seed of every run.

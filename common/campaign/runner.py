@@ -1,4 +1,4 @@
-"""``mts campaign``: the paper's experiments (docs/experiments.md) as resumable Monte Carlo runs.
+"""``mts campaign``: the paper's experiments (docs/experiments.md, "Running a campaign") as resumable Monte Carlo runs.
 
 This is an edge module (it starts processes and writes through :class:`common.campaign.store.Store`): the
 experiments are read by :mod:`common.campaign.experiment`, the statistics are in
