@@ -33,6 +33,7 @@ from common.contract.rundir import PARTS_DIR
 from common.errors import RunError
 
 ROLES = ("sim", "server", "searcher", "target")  # the processes that write a part
+JOURNAL_SUFFIX = ".journal"  # beside a part: its steps since its last checkpoint (common.recording.journal)
 
 
 def part_path(run_dir: str | Path, role: str, role_id: int | None = None) -> Path:
@@ -106,7 +107,13 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
     missing = [str(p) for p in parts if not p.exists()]
     if missing:
         raise RunError(f"recording parts not found: {', '.join(missing)}")
-    nonempty = [p for p in parts if p.stat().st_size > 0]
+    journals = [p.with_name(p.name + JOURNAL_SUFFIX) for p in parts]
+    rests = []
+    if any(j.exists() and j.stat().st_size > 0 for j in journals):  # a killed process's last steps
+        from common.recording.journal import recover  # lazy: it imports rerun's SDK
+
+        rests = [r for r in map(recover, parts) if r is not None]
+    nonempty = [p for p in [*parts, *rests] if p.stat().st_size > 0]
     if not nonempty:
         raise RunError(f"no recording data to merge: {len(parts)} part file(s), all empty")
     out = Path(out)
@@ -122,9 +129,13 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
         raise RunError(f"merging the recording failed (rerun rrd optimize exit {proc.returncode}): "
                        f"{_reason(proc.stderr or proc.stdout)}")
     os.replace(tmp, out)
+    for r in rests:
+        r.unlink()
     if remove_parts:
         for p in parts:
             p.unlink()
+        for j in journals:
+            j.unlink(missing_ok=True)
         folders = {p.parent for p in parts}
         for folder in folders:
             if folder.name == PARTS_DIR and not any(folder.iterdir()):

@@ -71,6 +71,12 @@ SEARCHER_COLORS = (
 )
 HALO_COLOR = (20, 20, 20)
 ARGMAX_COLOR = (0, 0, 0)  # an outline of the peak cell, the brightest of the heatmap
+ARGMAX_LINE = 0.04  # the argmax outline's half width, in marker units: a one-cell box on any grid
+DETECTION_COLOR = (255, 60, 60)  # the detected cell's label in the grid views (reads on light and dark boxes)
+RING_OUTER, RING_INNER = 0.44, 0.20  # searcher rings' radii span this, in marker units, whatever the team
+RING_BAND, RING_HALO = 0.03, 0.05  # a ring's coloured band and dark halo, half widths at most
+BELIEF_SPREAD = 2.0  # the colour range of a step: from this percentile of its levels to its largest
+BELIEF_MIN_SPAN = 16  # levels: the colour range of a step is never narrower
 TARGET_RADIUS = 0.14  # inside the smallest searcher ring
 CARD_COLOR = (250, 250, 250)  # the legend's background
 LABEL_COLOR = (0, 0, 0)  # legend text, on the card
@@ -101,21 +107,38 @@ def dequantise_belief(levels: np.ndarray) -> np.ndarray:
     return 10.0 ** (np.asarray(levels, dtype=np.float64) * (BELIEF_DECADES / BELIEF_LEVELS) - BELIEF_DECADES)
 
 
-def belief_image(levels: np.ndarray, *, draw_order: float = 0.0) -> rr.DepthImage:
-    """A belief's levels as the depth image the views colour with :data:`BELIEF_COLORMAP` over all 256 levels."""
-    return rr.DepthImage(levels, meter=BELIEF_LEVELS / BELIEF_DECADES, colormap=BELIEF_COLORMAP,
-                         depth_range=[0.0, float(BELIEF_LEVELS)], draw_order=draw_order)
+def belief_style(*, draw_order: float = 0.0) -> rr.DepthImage:
+    """A belief image's constant components (static): the colour map and the level per decade. The
+    levels (``buffer``, ``format``) and the step's colour range (``depth_range``) are logged per step."""
+    return rr.DepthImage.from_fields(meter=BELIEF_LEVELS / BELIEF_DECADES, colormap=BELIEF_COLORMAP,
+                                     draw_order=draw_order)
 
 
 def searcher_color(searcher_id: int) -> tuple[int, int, int]:
     return SEARCHER_COLORS[int(searcher_id) % len(SEARCHER_COLORS)]
 
 
-def searcher_ring(searcher_id: int) -> float:
-    """Radius of a searcher's ring, by id (0.44, 0.36, 0.28, 0.20, then again): co-located searchers are
-    concentric rings, none hidden, all outside the target's disc."""
-    return 0.44 - 0.08 * (int(searcher_id) % 4)
+def searcher_rings(searcher_ids: Iterable[int]) -> dict[int, tuple[float, float, float]]:
+    """Each searcher's ring (radius, band half width, halo half width, in marker units), by rank in the team.
 
+    Every searcher of the team has its own radius, evenly spaced from :data:`RING_OUTER` to
+    :data:`RING_INNER`, and bands and halos thin enough not to touch: co-located searchers are
+    concentric rings, none hidden, at any team size, all outside the target's disc.
+    """
+    ids = sorted(int(i) for i in searcher_ids)
+    gap = (RING_OUTER - RING_INNER) / max(len(ids) - 1, 1)
+    band, halo = min(RING_BAND, 0.3 * gap), min(RING_HALO, 0.5 * gap)
+    return {sid: (RING_OUTER - k * gap, band, halo) for k, sid in enumerate(ids)}
+
+
+def colour_range(levels: Iterable[np.ndarray]) -> list[float]:
+    """The levels a step's heatmaps colour from bottom to top: its :data:`BELIEF_SPREAD` percentile to its
+    largest level, at least :data:`BELIEF_MIN_SPAN` levels wide, so they keep their contrast all run long."""
+    flat = np.concatenate([np.asarray(x).ravel() for x in levels])
+    hi = float(flat.max())
+    lo = min(float(np.percentile(flat, BELIEF_SPREAD)), hi - BELIEF_MIN_SPAN)
+    lo = max(lo, 0.0)
+    return [lo, max(hi, lo + BELIEF_MIN_SPAN)]
 
 
 def blueprint(config: dict) -> rrb.Blueprint:
@@ -197,7 +220,8 @@ def log_legend(stream: rr.RecordingStream, shape: Sequence[int], searcher_ids: I
     # the colour bar: every level, b = 1 at the top, b <= 1e-4 at the bottom
     bar = np.arange(BELIEF_LEVELS, -1, -1, dtype=np.uint8).reshape(-1, 1)
     x0, width, top, bottom = cols + 0.45 * u, 0.4 * u, 0.3 * u, rows - 0.55 * u
-    log("world/legend/scale", belief_image(bar, draw_order=DRAW_CARD + 1))
+    log("world/legend/scale", rr.DepthImage(bar, meter=BELIEF_LEVELS / BELIEF_DECADES, colormap=BELIEF_COLORMAP,
+                                            draw_order=DRAW_CARD + 1))
     log("world/legend/scale", rr.Transform3D(translation=[x0, top, 0.0],
                                              scale=[width, (bottom - top) / bar.shape[0], 1.0]))
     ys = [bottom - (bottom - top) * float(quantise_belief(np.array(b))) / BELIEF_LEVELS for b in LEGEND_TICKS]
@@ -210,10 +234,12 @@ def log_legend(stream: rr.RecordingStream, shape: Sequence[int], searcher_ids: I
     step = min(0.8 * u, (rows - 0.6 * u) / (len(ids) + 2))
     gx, key_y = cols + 2.75 * u, [0.55 * u + step * i for i in range(len(ids) + 2)]
     shrink = min(1.0, step / (0.9 * u))
-    rings = [searcher_ring(sid) * u * shrink for sid in ids]
+    ring = searcher_rings(ids)
+    rings = [RING_OUTER * u * shrink for _ in ids]  # the key shows each colour at one size
     log("world/legend/key", rr.Ellipses2D(
         centers=[(gx, y) for y in key_y[:len(ids)] for _ in range(2)],
-        half_sizes=[(r, r) for r in rings for _ in range(2)], line_radii=[0.05 * u * shrink, 0.03 * u * shrink] * len(ids),
+        half_sizes=[(r, r) for r in rings for _ in range(2)],
+        line_radii=[x for sid in ids for x in (max(ring[sid][2], 0.03) * u * shrink, max(ring[sid][1], 0.02) * u * shrink)],
         colors=[c for sid in ids for c in (HALO_COLOR, searcher_color(sid))], draw_order=DRAW_SEARCHER),
         rr.Points2D([(gx, key_y[len(ids)])], radii=TARGET_RADIUS * u, colors=[TARGET_COLOR], draw_order=DRAW_TARGET),
         rr.Boxes2D(centers=[(gx, key_y[len(ids) + 1])], half_sizes=[(0.3 * u * shrink,) * 2], radii=0.04 * u,

@@ -38,33 +38,43 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import msgpack
 import numpy as np
 
 from common.model.geometry import feasible_moves
-from common.recording.files import ROLES
+from common.recording.files import JOURNAL_SUFFIX, ROLES
 from common.recording.layout import (
     ARGMAX_COLOR,
+    ARGMAX_LINE,
+    DETECTION_COLOR,
     DRAW_ARGMAX,
     DRAW_COVERAGE,
+    DRAW_LABEL,
     DRAW_SEARCHER,
     DRAW_TARGET,
     DRAW_TRACK,
     HALO_COLOR,
+    RING_BAND,
+    RING_HALO,
+    RING_OUTER,
     TARGET_COLOR,
     TARGET_RADIUS,
     TIMELINE,
-    belief_image,
+    belief_style,
     blueprint,
     cell_xy,
+    colour_range,
     log_legend,
     marker_scale,
     quantise_belief,
     searcher_color,
-    searcher_ring,
+    searcher_rings,
 )
 from common.recording.sdk import rr
 
 APPLICATION_ID = "mts"
+# a checkpoint every this many steps: the buffered rows to rerun as columns, the part flushed, the journal emptied
+CHECKPOINT_STEPS = 32
 
 
 def move_values(previous: Sequence[int], values: np.ndarray | None, *, config: dict) -> dict | None:
@@ -97,16 +107,33 @@ def _costed(method):
     return timed
 
 
+def journal_path(part: str | Path) -> Path:
+    """The journal beside a part: the rows of the steps flushed since the part's last checkpoint."""
+    part = Path(part)
+    return part.with_name(part.name + JOURNAL_SUFFIX)
+
+
 class Recorder:
     """One process's part of a run's recording, streamed to ``path`` (file sink set before logging).
 
     ``role`` is ``sim`` (logs every role's part itself), ``server``,
     ``searcher`` or ``target``. Log from one thread; :meth:`flush` at every
-    checkpoint; :meth:`close` at the end.
+    step; :meth:`close` at the end.
+
+    The step calls only append plain rows (entity, step, kind, values) to a buffer. :meth:`flush`
+    appends the step's rows to the part's journal (:func:`journal_path`) with one ``write``: from then
+    on the step survives a kill of the process. Every ``checkpoint_steps`` flushes (and at
+    :meth:`close`) the buffer goes to rerun as one ``send_columns`` per entity, rerun flushes the part
+    and the journal is emptied. So a part file holds every step up to its last checkpoint and its
+    journal every step flushed after it; :func:`common.recording.journal.recover` turns a journal a
+    killed process left into rerun data, skipping what the part already holds (each step once).
+    ``skip`` (for that recovery): (entity, step) pairs not to log again, step None for static rows;
+    ``statics=False`` leaves out the recording's own static data (properties, legend, layout).
     """
 
     def __init__(self, path: str | Path, *, recording_id: str, application_id: str = APPLICATION_ID,
-                 role: str, role_id: int | None = None, config: dict):
+                 role: str, role_id: int | None = None, config: dict, checkpoint_steps: int = CHECKPOINT_STEPS,
+                 journal: bool = True, statics: bool = True, skip: frozenset = frozenset()):
         if role not in ROLES:
             raise ValueError(f"unknown role {role!r}; expected one of {ROLES}")
         self.path = Path(path)
@@ -116,13 +143,19 @@ class Recorder:
         self.mobility = int(config["searcher_mobility"])
         self.alpha = float(config["alpha"])
         self.u = marker_scale(self.shape)  # marker sizes in cells
+        self.ring = searcher_rings(sorted(s["id"] for s in config["searchers"]))
+        self.checkpoint_steps = max(int(checkpoint_steps), 1)
+        self.skip = skip
         self._last: dict[str, list[float]] = {}  # entity -> last logged cell centre (for track segments)
         self._closed = False
         # what recording costs this process: wall and CPU time of its thread in the step calls and flushes
         self.busy_s = self.busy_cpu_s = 0.0
-        self.flushes = 0
+        self.flushes = self.checkpoints = 0
+        self._step_rows: list[list] = []  # rows since the last flush (the next journal record)
+        self._rows: dict[str, list[list]] = {}  # entity -> its rows since the last checkpoint
+        self._since = 0  # flushes since the last checkpoint
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
-        primary = role in ("sim", "server")
+        primary = role in ("sim", "server") and statics
         # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
         # with the run (the merged file gets one from merge_recordings)
         self.stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
@@ -137,42 +170,68 @@ class Recorder:
             self.stream.log("metrics/max_cell_entropy",
                             rr.SeriesLines(names=["max cell entropy"], colors=[(0, 200, 255)]), static=True)
             self.stream.log("metrics/alpha", rr.SeriesLines(names=["alpha"], colors=[(150, 150, 150)]), static=True)
+            for name in ("prior", "posterior"):
+                self.stream.log(f"world/belief/{name}", belief_style(), static=True)
             log_legend(self.stream, self.shape, sorted(s["id"] for s in config["searchers"]))
-        self._styled: set[str] = set()  # entities whose constant components (their style) were logged, static
+        self._styled: set[str] = {e for e, t in skip if t is None}  # entities whose style was logged, static
+        self._restyled = False
+        self._journal = None
+        if journal:
+            self.stream.flush()  # the store and the static data are on disk before the first step
+            self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
+            self._header = {"recording_id": recording_id, "application_id": application_id, "role": role,
+                            "role_id": role_id, "config": config}
+            self._write([self._header])
 
-    # -- time ---------------------------------------------------------------------------------------
+    def _write(self, record) -> None:
+        data = msgpack.packb(record, use_bin_type=True)
+        self._journal.write(len(data).to_bytes(4, "little") + data)
 
-    def _at(self, t: int) -> None:
-        self.stream.set_time(TIMELINE, sequence=int(t))
+    # -- rows -------------------------------------------------------------------------------------
+
+    def _add(self, entity: str, t: int, kind: str, values: list) -> None:
+        if (entity, t) in self.skip:
+            return
+        row = [entity, int(t), kind, values]
+        self._step_rows.append(row)
+        self._rows.setdefault(entity, []).append(row)
 
     # -- server -------------------------------------------------------------------------------------
 
     @_costed
     def server_step(self, record: dict) -> None:
         """The server's view of step ``t`` from its trace step record (docs/contracts.md, "Trace")."""
-        self._at(record["t"])
-        log = self.stream.log
-        for name in ("prior", "posterior"):
-            log(f"world/belief/{name}", belief_image(quantise_belief(np.asarray(record[name]))))
-        log("metrics/entropy", rr.Scalars(record["entropy"]))
-        log("metrics/max_cell_entropy", rr.Scalars(record["max_cell_entropy"]))
-        log("metrics/alpha", rr.Scalars(self.alpha))
+        t = record["t"]
+        rows, cols = self.shape
+        levels = [quantise_belief(np.asarray(record[name])) for name in ("prior", "posterior")]
+        span = colour_range(levels)  # both heatmaps and the colour bar colour this step's levels alike
+        for name, level in zip(("prior", "posterior"), levels):
+            self._add(f"world/belief/{name}", t, "image", [level.tobytes(), cols, rows, span])
+        self._add("world/legend/scale", t, "range", span)
+        self._add("metrics/entropy", t, "scalar", [float(record["entropy"])])
+        self._add("metrics/max_cell_entropy", t, "scalar", [float(record["max_cell_entropy"])])
+        self._add("metrics/alpha", t, "scalar", [self.alpha])
         argmax = record.get("argmax")
         if argmax is not None:
-            # an outline just inside the cell (around it on large grids): it never hides what is in the cell
-            self._style("world/belief/argmax",
-                        rr.Boxes2D.from_fields(radii=0.04 * self.u, colors=[ARGMAX_COLOR], draw_order=DRAW_ARGMAX))
-            log("world/belief/argmax", rr.Boxes2D(centers=[cell_xy(argmax)], half_sizes=[(0.45 * self.u,) * 2]))
+            # a one-cell outline just inside the cell, whatever the grid: it never hides what is in the cell
+            self._style("world/belief/argmax", lambda: (
+                rr.Boxes2D.from_fields(radii=ARGMAX_LINE * self.u, colors=[ARGMAX_COLOR], draw_order=DRAW_ARGMAX),))
+            half = max(0.5 - ARGMAX_LINE * self.u, 0.25)  # its line's outer edge on the cell's border
+            self._add("world/belief/argmax", t, "box", [*cell_xy(argmax), half, half])
             if record.get("target") is not None and list(argmax) == list(record["target"]):
-                log("metrics/argmax_is_target", rr.Scalars(record["entropy"]))
+                self._add("metrics/argmax_is_target", t, "scalar", [float(record["entropy"])])
         if record["detected"]:
             peak, truth = record["peak"], record.get("target")
             verdict = ("the true target cell is unknown here" if truth is None
                        else "the target cell" if list(peak) == list(truth) else "NOT the target cell")
-            log("events/detection", rr.TextLog(
-                f"detected at step {record['t']}: cell ({peak[0]}, {peak[1]}), {verdict}",
-                level="WARN" if verdict.startswith("NOT") else "INFO",
-            ))
+            text = f"detected at step {t}: cell ({peak[0]}, {peak[1]}), {verdict}"
+            self._add("events/detection", t, "text", [text, "WARN" if verdict.startswith("NOT") else "INFO"])
+            # and in the main view: the detected cell, named, from its step on
+            self._style("world/detection", lambda: (rr.Points2D.from_fields(
+                radii=0.001 * self.u, colors=[DETECTION_COLOR], show_labels=True, draw_order=DRAW_LABEL),))
+            self._add("world/detection", t, "label",
+                      [cell_xy(peak), f"DETECTED t={t}" + ("" if verdict == "the target cell" else " (wrong cell)"
+                                                          if verdict.startswith("NOT") else "")])
 
     # -- searcher -----------------------------------------------------------------------------------
 
@@ -180,63 +239,63 @@ class Recorder:
     def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
                       values: dict | None = None) -> None:
         """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
-        self._at(t)
         color = searcher_color(searcher_id)
         base = f"world/searchers/{searcher_id}"
         xy = cell_xy(position)
-        log = self.stream.log
         u = self.u
-        ring = searcher_ring(searcher_id) * u  # a dark halo under the coloured ring: visible on any belief colour
-        self._style(base, rr.Points2D.from_fields(radii=0.05 * u, colors=[color], labels=[f"s{searcher_id}"],
+        radius, band, halo = self.ring.get(searcher_id, (RING_OUTER, RING_BAND, RING_HALO))
+        ring = radius * u  # a dark halo under the coloured ring: visible on any belief colour
+        self._style(base, lambda: (rr.Points2D.from_fields(radii=0.05 * u, colors=[color], labels=[f"s{searcher_id}"],
                                                   show_labels=False, draw_order=DRAW_SEARCHER),
-                    rr.Ellipses2D.from_fields(half_sizes=[(ring, ring)] * 2, line_radii=[0.05 * u, 0.03 * u],
-                                              colors=[HALO_COLOR, color], draw_order=DRAW_SEARCHER))
-        log(base, rr.Points2D([xy]), rr.Ellipses2D(centers=[xy, xy]))
-        self._segment(base, xy, color=color, width=0.06 * u)
+                    rr.Ellipses2D.from_fields(half_sizes=[(ring, ring)] * 2, line_radii=[halo * u, band * u],
+                                              colors=[HALO_COLOR, color], draw_order=DRAW_SEARCHER),))
+        self._add(base, t, "agent", xy)
+        self._segment(base, t, xy, color=color, width=0.06 * u)
         r, c = int(position[0]), int(position[1])
         rs, (rows, cols) = self.sensing_radius, self.shape
         lo = (max(c - rs, 0), max(r - rs, 0))
         hi = (min(c + rs + 1, cols), min(r + rs + 1, rows))
-        self._style(f"{base}/coverage",
-                    rr.Boxes2D.from_fields(radii=0.03 * u, colors=[(*color, 140)], draw_order=DRAW_COVERAGE))
-        log(f"{base}/coverage", rr.Boxes2D(mins=[lo], sizes=[(hi[0] - lo[0], hi[1] - lo[1])]))
+        self._style(f"{base}/coverage", lambda: (
+            rr.Boxes2D.from_fields(radii=0.03 * u, colors=[(*color, 140)], draw_order=DRAW_COVERAGE),))
+        self._add(f"{base}/coverage", t, "box",
+                  [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2])
         if values:
             m = self.mobility
             square = np.full((2 * m + 1, 2 * m + 1), np.nan, dtype=np.float32)
             for (dr, dc), v in values.items():
                 square[dr + m, dc + m] = v
-            log(f"searchers/{searcher_id}/values", rr.Tensor(square, dim_names=["dr", "dc"]))
+            self._add(f"searchers/{searcher_id}/values", t, "tensor", [square.tobytes(), 2 * m + 1])
             # the searcher's colour in the lookahead plot too
-            self._style(f"searchers/{searcher_id}/value",
-                        rr.SeriesLines(colors=[color], names=[f"s{searcher_id} lookahead value"]))
-            log(f"searchers/{searcher_id}/value", rr.Scalars(min(values.values())))
+            self._style(f"searchers/{searcher_id}/value", lambda: (
+                rr.SeriesLines(colors=[color], names=[f"s{searcher_id} lookahead value"]),))
+            self._add(f"searchers/{searcher_id}/value", t, "scalar", [min(values.values())])
 
     # -- target -------------------------------------------------------------------------------------
 
     @_costed
     def target_step(self, t: int, *, position: Sequence[int]) -> None:
         """The true target position at step ``t`` (a red disc, drawn over everything)."""
-        self._at(t)
         xy = cell_xy(position)
-        self._style("world/target", rr.Points2D.from_fields(radii=TARGET_RADIUS * self.u, colors=[TARGET_COLOR],
+        self._style("world/target", lambda: (rr.Points2D.from_fields(radii=TARGET_RADIUS * self.u, colors=[TARGET_COLOR],
                                                             labels=["target"], show_labels=False,
-                                                            draw_order=DRAW_TARGET))
-        self.stream.log("world/target", rr.Points2D([xy]))
-        self._segment("world/target", xy, color=TARGET_COLOR, width=0.08 * self.u)
+                                                            draw_order=DRAW_TARGET),))
+        self._add("world/target", t, "point", xy)
+        self._segment("world/target", t, xy, color=TARGET_COLOR, width=0.08 * self.u)
 
-    def _segment(self, base: str, xy: list[float], *, color, width: float) -> None:
+    def _segment(self, base: str, t: int, xy: list[float], *, color, width: float) -> None:
         prev = self._last.get(base)
         if prev is not None:
-            self._style(f"{base}/track", rr.LineStrips2D.from_fields(radii=width / 2, colors=[(*color, 200)],
-                                                                     draw_order=DRAW_TRACK))
-            self.stream.log(f"{base}/track", rr.LineStrips2D([[prev, xy]]))
+            self._style(f"{base}/track", lambda: (rr.LineStrips2D.from_fields(radii=width / 2, colors=[(*color, 200)],
+                                                                     draw_order=DRAW_TRACK),))
+            self._add(f"{base}/track", t, "segment", [*prev, *xy])
         self._last[base] = xy
 
-    def _style(self, entity: str, *archetypes) -> None:
-        """Log an entity's constant components (its style) once, static, so each step logs only what moves."""
+    def _style(self, entity: str, make) -> None:
+        """Log an entity's constant components (its style, the archetypes ``make()`` builds) once, static."""
         if entity not in self._styled:
             self._styled.add(entity)
-            self.stream.log(entity, *archetypes, static=True)
+            self.stream.log(entity, *make(), static=True)
+            self._restyled = True  # flush() puts it on disk before the step's journal record
 
     # -- sim: every role from one step record -----------------------------------------------------
 
@@ -252,21 +311,56 @@ class Recorder:
 
     @_costed
     def flush(self, *, timeout_s: float = 10.0) -> None:
-        """Push everything logged so far to the file (blocking): call at every checkpoint."""
-        self.stream.flush(timeout_sec=timeout_s)
+        """The end of a step: its rows to the journal (one ``write``; on disk from here on, a kill
+        notwithstanding), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
+        if self._restyled:  # a new entity's style: on disk before any row that needs it
+            self._restyled = False
+            self.stream.flush(timeout_sec=timeout_s)
+        if self._journal is not None and self._step_rows:
+            self._write(self._step_rows)
+        self._step_rows = []
         self.flushes += 1
+        self._since += 1
+        if self._since >= self.checkpoint_steps:
+            self.checkpoint(timeout_s=timeout_s)
+
+    def checkpoint(self, *, timeout_s: float = 10.0) -> None:
+        """The rows since the last checkpoint to rerun (one ``send_columns`` per entity), rerun's part
+        flushed (blocking), then the journal emptied: the part alone holds every step so far."""
+        for entity, rows in self._rows.items():
+            self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, sequence=[r[1] for r in rows])],
+                                     columns=columns(rows[0][2], [r[3] for r in rows]))
+        self._rows = {}
+        self._since = 0
+        self.stream.flush(timeout_sec=timeout_s)
+        if self._journal is not None:
+            self._journal.truncate(0)
+            self._journal.seek(0)
+            self._write([self._header])
+        self.checkpoints += 1
 
     def cost(self) -> dict:
         """Per flushed step: wall ms (waits for rerun's writer threads included) and CPU ms of this thread."""
         n = max(self.flushes, 1)
         return {"steps": self.flushes, "ms_per_step": 1000.0 * self.busy_s / n,
-                "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n}
+                "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n, "checkpoints": self.checkpoints}
 
     def close(self) -> None:
-        """Flush, write the footer and close the file sink (idempotent)."""
+        """The last checkpoint, the journal removed, the file sink closed (idempotent)."""
         if not self._closed:
             self._closed = True
-            self.stream.disconnect()
+            try:
+                if self._step_rows:
+                    self.flush()
+                wall, cpu = time.perf_counter(), time.thread_time()
+                self.checkpoint()
+                self.busy_s += time.perf_counter() - wall
+                self.busy_cpu_s += time.thread_time() - cpu
+            finally:
+                self.stream.disconnect()
+                if self._journal is not None:
+                    self._journal.close()
+                    journal_path(self.path).unlink(missing_ok=True)
 
     def __enter__(self) -> Recorder:
         return self
@@ -274,3 +368,75 @@ class Recorder:
     def __exit__(self, *exc) -> None:
         self.close()
 
+
+def columns(kind: str, values: list[list]) -> list:
+    """The rerun columns of one entity's rows of ``kind`` (the values :class:`Recorder` buffers)."""
+    n = len(values)
+    if kind == "image":  # levels, width, height, colour range
+        return rr.DepthImage.columns(buffer=[v[0] for v in values], format=[
+            rr.components.ImageFormat(width=v[1], height=v[2], channel_datatype="U8") for v in values],
+            depth_range=np.array([v[3] for v in values], dtype=np.float64))
+    if kind == "range":  # the colour bar's range
+        return rr.DepthImage.columns(depth_range=np.array(values, dtype=np.float64))
+    if kind == "scalar":
+        return rr.Scalars.columns(scalars=np.array([v[0] for v in values], dtype=np.float64))
+    if kind == "box":  # centre x, y, half width, height (coverage, argmax)
+        a = np.array(values, dtype=np.float32)
+        return rr.Boxes2D.columns(centers=a[:, :2], half_sizes=a[:, 2:])
+    if kind == "agent":  # a searcher's dot and its two rings (halo, colour)
+        xy = np.array(values, dtype=np.float32)
+        return [*rr.Points2D.columns(positions=xy),
+                *rr.Ellipses2D.columns(centers=np.repeat(xy, 2, axis=0)).partition([2] * n)]
+    if kind == "point":
+        return rr.Points2D.columns(positions=np.array(values, dtype=np.float32))
+    if kind == "label":  # a named point
+        return rr.Points2D.columns(positions=np.array([v[0] for v in values], dtype=np.float32),
+                                   labels=[v[1] for v in values])
+    if kind == "segment":  # from x0, y0 to x1, y1
+        return rr.LineStrips2D.columns(strips=np.array(values, dtype=np.float32).reshape(n, 2, 2))
+    if kind == "tensor":  # float32 square, its side
+        return [_tensor_column([v[0] for v in values], int(values[0][1]))]
+    if kind == "text":
+        return rr.TextLog.columns(text=[v[0] for v in values], level=[v[1] for v in values])
+    raise ValueError(f"unknown row kind {kind!r}")
+
+
+class _Arrow:
+    """A component batch that is an Arrow array already (what :class:`rr.ComponentColumn` needs of one)."""
+
+    def __init__(self, array, descriptor):
+        self.array, self.descriptor = array, descriptor
+
+    def as_arrow_array(self):
+        return self.array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+
+@functools.cache
+def _tensor_template(side: int):
+    """The ``Tensor:data`` column of one float32 square: its Arrow type and its component descriptor."""
+    (column,) = rr.Tensor.columns(data=np.zeros((side, side), dtype=np.float32))
+    return column.component_batch.as_arrow_array().type, column.descriptor
+
+
+def _tensor_column(squares: list[bytes], side: int):
+    """``Tensor:data`` with one (side x side) float32 square a row, built as Arrow in one go: rerun 0.41
+    builds no column of several tensors (``TensorDataBatch``: "Tensors do not support batches"), and a
+    ``log`` call per tensor costs about 0.5 ms."""
+    import pyarrow as pa
+
+    n, cells = len(squares), side * side
+    kind, descriptor = _tensor_template(side)
+    shape = pa.array([[side, side]] * n, type=kind.field("shape").type)
+    names = pa.array([["dr", "dc"]] * n, type=kind.field("names").type)
+    union = kind.field("buffer").type
+    f32 = union.type_codes[[f.name for f in union].index("F32")]
+    values = pa.array(np.frombuffer(b"".join(squares), dtype=np.float32))
+    children = [pa.ListArray.from_arrays(pa.array(np.arange(0, n * cells + 1, cells, dtype=np.int32)), values).cast(f.type)
+                if f.name == "F32" else pa.array([], type=f.type) for f in union]
+    buffer = pa.Array.from_buffers(union, n, [None, pa.py_buffer(np.full(n, f32, np.int8).tobytes()),
+                                              pa.py_buffer(np.arange(n, dtype=np.int32).tobytes())], children=children)
+    data = pa.StructArray.from_arrays([shape, names, buffer], fields=list(kind))
+    return rr.ComponentColumn(descriptor, _Arrow(data, descriptor))

@@ -124,13 +124,19 @@ def test_belief_levels_are_a_log_scale_from_1e_4_to_1():
     assert layout.dequantise_belief(np.arange(256)).tolist() == sorted(layout.dequantise_belief(np.arange(256)))
 
 
-def test_markers_never_hide_the_target_or_each_other():
-    """Co-located searchers are concentric rings (distinct radii, halos apart), the target's disc sits inside
-    the smallest, and the draw order puts the target over the rings and the rings over the argmax outline."""
-    radii = sorted(layout.searcher_ring(sid) for sid in range(4))
-    assert len(set(radii)) == 4 and radii[-1] + 0.05 < 0.5
-    assert min(b - a for a, b in zip(radii, radii[1:])) >= 2 * 0.03  # the coloured bands do not touch
-    assert radii[0] - 0.05 > layout.TARGET_RADIUS
+@pytest.mark.parametrize("team", [1, 3, 4, 5, 8, 32, 64])
+def test_markers_never_hide_the_target_or_each_other(team):
+    """Co-located searchers are concentric rings (distinct radii, bands and halos apart) at any team size, the
+    target's disc sits inside the smallest, and the draw order puts the target over the rings and the rings
+    over the argmax outline."""
+    rings = layout.searcher_rings(range(100, 100 + team))
+    assert sorted(rings) == list(range(100, 100 + team))
+    radii = sorted(r for r, _, _ in rings.values())
+    assert len(set(radii)) == team and radii[-1] + max(h for _, _, h in rings.values()) < 0.5
+    for (a, band_a, halo_a), (b, band_b, halo_b) in zip(sorted(rings.values()), sorted(rings.values())[1:]):
+        assert b - a >= band_a + band_b  # the coloured bands do not touch
+        assert b - a >= halo_a + halo_b - 1e-12  # nor do the halos cover a neighbour's band
+    assert radii[0] - max(h for _, _, h in rings.values()) > layout.TARGET_RADIUS
     assert layout.DRAW_TARGET > layout.DRAW_SEARCHER > layout.DRAW_ARGMAX > layout.DRAW_TRACK
 
 
