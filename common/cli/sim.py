@@ -41,7 +41,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     sim = Simulation(config, value)
     rec = None
     if record:
-        from common.recording.recorder import Recorder  # lazy: rerun is heavy, and needed only when recording
+        from common.recording.recorder import Recorder, recorded_steps  # lazy: rerun is heavy
 
         rec = Recorder(part_path(out, "sim"), recording_id=new_recording_id(), role="sim", config=config)
     try:
@@ -49,7 +49,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
             trace.write(header_record(config, mode="sim", target_table=value.config_hash,
                                       lookahead_expectation=expectation_rule(config)))
             start = time.perf_counter()
-            for step in _recorded(sim, rec):
+            for step in sim.records() if rec is None else recorded_steps(sim, rec):
                 if step["type"] == "end":
                     wall_s = time.perf_counter() - start
                     end = step
@@ -68,29 +68,6 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
     }
     write_json(out / "summary.json", summary)
     return summary
-
-
-def _recorded(sim: Simulation, rec):
-    """``sim.records()``, logging each step to ``rec`` (a :class:`common.recording.recorder.Recorder`, or None)
-    before it is yielded."""
-    if rec is None:
-        yield from sim.records()
-        return
-    from common.recording.recorder import move_values  # loaded with the recorder
-
-    # lookahead values are fresh for a step only if propose() computed a new array in its move
-    seen = {sid: s.last_values for sid, s in sim.searchers.items()}
-    prev = {sid: s.position for sid, s in sim.searchers.items()}
-    for step in sim.records():
-        if step["type"] == "step":
-            values = {}
-            for sid, s in sim.searchers.items():
-                fresh = s.last_values is not None and s.last_values is not seen[sid]
-                values[sid] = move_values(prev[sid], s.last_values, config=sim.config) if fresh else None
-                seen[sid], prev[sid] = s.last_values, s.position
-            rec.sim_step(step, values=values)
-            rec.flush()
-        yield step
 
 
 def main(args: argparse.Namespace) -> int:

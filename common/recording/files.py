@@ -109,10 +109,14 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
         raise RunError(f"recording parts not found: {', '.join(missing)}")
     journals = [p.with_name(p.name + JOURNAL_SUFFIX) for p in parts]
     rests = []
-    if any(j.exists() and j.stat().st_size > 0 for j in journals):  # a killed process's last steps
-        from common.recording.journal import recover  # lazy: it imports rerun's SDK
-
-        rests = [r for r in map(recover, parts) if r is not None]
+    left = [p for p, j in zip(parts, journals) if j.exists() and j.stat().st_size > 0]
+    if left:  # killed processes' last steps: recovered by a child, so that this process needs no rerun SDK
+        proc = subprocess.run([sys.executable, "-m", "common.recording.journal", *map(str, left)], env=rerun_env(),
+                              stdin=subprocess.DEVNULL, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RunError(f"recovering the journals of {len(left)} recording part(s) failed: "
+                           f"{_reason(proc.stderr or proc.stdout)}")
+        rests = [Path(line) for line in proc.stdout.splitlines() if line.strip()]
     nonempty = [p for p in [*parts, *rests] if p.stat().st_size > 0]
     if not nonempty:
         raise RunError(f"no recording data to merge: {len(parts)} part file(s), all empty")

@@ -10,6 +10,7 @@ the parts. A truncated last record (a kill inside a ``write``) is dropped.
 from __future__ import annotations
 
 import logging
+import sys
 import warnings
 from pathlib import Path
 
@@ -78,3 +79,10 @@ def recover(part: str | Path) -> Path | None:
         rec._add(entity, t, kind, values)
     rec.close()
     return rest
+
+
+if __name__ == "__main__":  # python -m common.recording.journal PART...: print each recovered file's path
+    for name in sys.argv[1:]:
+        recovered = recover(name)
+        if recovered is not None:
+            print(recovered, flush=True)

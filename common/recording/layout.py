@@ -12,7 +12,8 @@ Entity paths, all on the sequence timeline ``step`` (``world/legend/*`` static):
 | ``world/legend/key`` | sim, server | static ``Ellipses2D``, ``Points2D``, ``Boxes2D``: one of each marker |
 | ``world/legend/labels`` | sim, server | static ``Points2D`` with black labels: tick values, marker names |
 | ``metrics/entropy``, ``metrics/max_cell_entropy``, ``metrics/alpha`` | server | ``Scalars`` |
-| ``metrics/argmax_is_target`` | server | ``Scalars`` = the entropy where argmax == truth (markers on the curve) |
+| ``metrics/log10_entropy`` | server | ``Scalars``: log10 of the entropy in bits (the plotted curve: it falls by decades) |
+| ``metrics/argmax_is_target`` | server | ``Scalars`` = log10 entropy where argmax == truth (markers on the curve) |
 | ``events/detection`` | server | ``TextLog`` at the detection step |
 | ``world/searchers/<id>`` | searcher | ``Points2D`` (a dot, the id as hidden label) and ``Ellipses2D`` (ring and halo) |
 | ``world/searchers/<id>/track`` | searcher | ``LineStrips2D``: the segment from the previous cell, one per step |
@@ -144,7 +145,7 @@ def colour_range(levels: Iterable[np.ndarray]) -> list[float]:
 def blueprint(config: dict) -> rrb.Blueprint:
     """The default layout: posterior and prior heatmaps with the agents and the colour scale, plots below.
 
-    Sized for 1280x720 and up: the heatmap row takes two thirds of the height and the time panel is
+    Sized for 1280x720 and up: the heatmap row takes three fifths of the height and the time panel is
     collapsed to its one row of controls. Tracks show their last :data:`TRACK_STEPS` steps up to the cursor.
     """
     rows, cols = config["grid"]
@@ -170,20 +171,25 @@ def blueprint(config: dict) -> rrb.Blueprint:
                            world("prior b(t) and agents (log colour scale)", "posterior")),
             rrb.Horizontal(
                 rrb.TimeSeriesView(
-                    name="entropy (markers: argmax = target)", origin="/metrics",
-                    contents=["+ /metrics/entropy", "+ /metrics/argmax_is_target"], plot_legend=rrb.PlotLegend("RightTop"),
+                    name="log10 entropy in bits (markers: argmax = target)", origin="/metrics",
+                    contents=["+ /metrics/log10_entropy", "+ /metrics/argmax_is_target", "+ /metrics/entropy"],
+                    plot_legend=rrb.PlotLegend("RightTop"),
+                    # the entropy itself, on a linear axis, is in the view but hidden (the eye in its row shows it)
+                    overrides={"/metrics/entropy": rrb.EntityBehavior(visible=False)},
                 ),
                 rrb.TimeSeriesView(
                     name="max cell entropy vs alpha", origin="/metrics",
                     contents=["+ /metrics/max_cell_entropy", "+ /metrics/alpha"],
                 ),
                 rrb.Tabs(
-                    rrb.TimeSeriesView(name="searcher lookahead values", origin="/searchers",
-                                       plot_legend=rrb.PlotLegend("RightTop")),
+                    # no legend: it would cover the data and not fit 8 names; each series has its searcher's colour,
+                    # which the grid views' key names
+                    rrb.TimeSeriesView(name="searcher lookahead values (colours: the key)", origin="/searchers",
+                                       plot_legend=rrb.PlotLegend(visible=False)),
                     rrb.TextLogView(name="events", origin="/events"),
                 ),
             ),
-            row_shares=[2, 1],
+            row_shares=[3, 2],  # the plots tall enough for several y labels at 1280x720
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -74,7 +75,7 @@ from common.recording.sdk import rr
 
 APPLICATION_ID = "mts"
 # a checkpoint every this many steps: the buffered rows to rerun as columns, the part flushed, the journal emptied
-CHECKPOINT_STEPS = 32
+CHECKPOINT_STEPS = 64
 
 
 def move_values(previous: Sequence[int], values: np.ndarray | None, *, config: dict) -> dict | None:
@@ -107,6 +108,11 @@ def _costed(method):
     return timed
 
 
+def log10_entropy(entropy_bits: float) -> float:
+    """The plotted entropy: log10 of the entropy in bits, floored at 1e-12 bits."""
+    return math.log10(max(float(entropy_bits), 1e-12))
+
+
 def journal_path(part: str | Path) -> Path:
     """The journal beside a part: the rows of the steps flushed since the part's last checkpoint."""
     part = Path(part)
@@ -123,10 +129,10 @@ class Recorder:
     The step calls only append plain rows (entity, step, kind, values) to a buffer. :meth:`flush`
     appends the step's rows to the part's journal (:func:`journal_path`) with one ``write``: from then
     on the step survives a kill of the process. Every ``checkpoint_steps`` flushes (and at
-    :meth:`close`) the buffer goes to rerun as one ``send_columns`` per entity, rerun flushes the part
-    and the journal is emptied. So a part file holds every step up to its last checkpoint and its
-    journal every step flushed after it; :func:`common.recording.journal.recover` turns a journal a
-    killed process left into rerun data, skipping what the part already holds (each step once).
+    :meth:`close`) the buffer goes to rerun as one ``send_columns`` per entity, which rerun writes to
+    the part in the background. :meth:`close` waits for that, then removes the journal. A killed
+    process leaves its journal: :func:`common.recording.journal.recover` turns the rows the part
+    lacks into rerun data at the merge (each step once).
     ``skip`` (for that recovery): (entity, step) pairs not to log again, step None for static rows;
     ``statics=False`` leaves out the recording's own static data (properties, legend, layout).
     """
@@ -164,6 +170,8 @@ class Recorder:
             self.stream.send_property("config", rr.AnyValues(json=json.dumps(config, sort_keys=True)))
             self.stream.log("metrics/entropy", rr.SeriesLines(names=["entropy (bits)"], colors=[(255, 160, 0)]),
                             static=True)
+            self.stream.log("metrics/log10_entropy", rr.SeriesLines(names=["log10 entropy (bits)"],
+                                                                    colors=[(255, 160, 0)]), static=True)
             self.stream.log("metrics/argmax_is_target",
                             rr.SeriesPoints(names=["argmax = target"], colors=[TARGET_COLOR], markers=["diamond"],
                                             marker_sizes=[4.0]), static=True)
@@ -201,6 +209,9 @@ class Recorder:
     @_costed
     def server_step(self, record: dict) -> None:
         """The server's view of step ``t`` from its trace step record (docs/contracts.md, "Trace")."""
+        self._server(record)
+
+    def _server(self, record: dict) -> None:
         t = record["t"]
         rows, cols = self.shape
         levels = [quantise_belief(np.asarray(record[name])) for name in ("prior", "posterior")]
@@ -209,6 +220,8 @@ class Recorder:
             self._add(f"world/belief/{name}", t, "image", [level.tobytes(), cols, rows, span])
         self._add("world/legend/scale", t, "range", span)
         self._add("metrics/entropy", t, "scalar", [float(record["entropy"])])
+        log_entropy = log10_entropy(record["entropy"])
+        self._add("metrics/log10_entropy", t, "scalar", [log_entropy])
         self._add("metrics/max_cell_entropy", t, "scalar", [float(record["max_cell_entropy"])])
         self._add("metrics/alpha", t, "scalar", [self.alpha])
         argmax = record.get("argmax")
@@ -219,7 +232,7 @@ class Recorder:
             half = max(0.5 - ARGMAX_LINE * self.u, 0.25)  # its line's outer edge on the cell's border
             self._add("world/belief/argmax", t, "box", [*cell_xy(argmax), half, half])
             if record.get("target") is not None and list(argmax) == list(record["target"]):
-                self._add("metrics/argmax_is_target", t, "scalar", [float(record["entropy"])])
+                self._add("metrics/argmax_is_target", t, "scalar", [log_entropy])
         if record["detected"]:
             peak, truth = record["peak"], record.get("target")
             verdict = ("the true target cell is unknown here" if truth is None
@@ -239,6 +252,9 @@ class Recorder:
     def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
                       values: dict | None = None) -> None:
         """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
+        self._searcher(t, searcher_id, position, values)
+
+    def _searcher(self, t: int, searcher_id: int, position: Sequence[int], values: dict | None) -> None:
         color = searcher_color(searcher_id)
         base = f"world/searchers/{searcher_id}"
         xy = cell_xy(position)
@@ -275,6 +291,9 @@ class Recorder:
     @_costed
     def target_step(self, t: int, *, position: Sequence[int]) -> None:
         """The true target position at step ``t`` (a red disc, drawn over everything)."""
+        self._target(t, position)
+
+    def _target(self, t: int, position: Sequence[int]) -> None:
         xy = cell_xy(position)
         self._style("world/target", lambda: (rr.Points2D.from_fields(radii=TARGET_RADIUS * self.u, colors=[TARGET_COLOR],
                                                             labels=["target"], show_labels=False,
@@ -299,20 +318,21 @@ class Recorder:
 
     # -- sim: every role from one step record -----------------------------------------------------
 
+    @_costed
     def sim_step(self, record: dict, *, values: dict[int, dict | None] | None = None) -> None:
-        """All roles' parts of one step of ``mts sim`` (one process logs them all)."""
-        self.server_step(record)
+        """All roles' parts of one step of ``mts sim`` (one process logs them all; its cost counted once)."""
+        self._server(record)
+        values = values or {}
         for s in record["searchers"]:
-            self.searcher_step(record["t"], searcher_id=s["id"], position=s["pos"],
-                               values=(values or {}).get(s["id"]))
-        self.target_step(record["t"], position=record["target"])
+            self._searcher(record["t"], s["id"], s["pos"], values.get(s["id"]))
+        self._target(record["t"], record["target"])
 
     # -- lifecycle ----------------------------------------------------------------------------------
 
     @_costed
     def flush(self, *, timeout_s: float = 10.0) -> None:
-        """The end of a step: its rows to the journal (one ``write``; on disk from here on, a kill
-        notwithstanding), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
+        """The end of a step: its rows to the journal (one ``write``: on disk from here on, whatever kills
+        the process), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
         if self._restyled:  # a new entity's style: on disk before any row that needs it
             self._restyled = False
             self.stream.flush(timeout_sec=timeout_s)
@@ -322,21 +342,16 @@ class Recorder:
         self.flushes += 1
         self._since += 1
         if self._since >= self.checkpoint_steps:
-            self.checkpoint(timeout_s=timeout_s)
+            self.checkpoint()
 
-    def checkpoint(self, *, timeout_s: float = 10.0) -> None:
-        """The rows since the last checkpoint to rerun (one ``send_columns`` per entity), rerun's part
-        flushed (blocking), then the journal emptied: the part alone holds every step so far."""
+    def checkpoint(self) -> None:
+        """The rows since the last checkpoint to rerun, one ``send_columns`` per entity. It does not wait
+        for rerun to write them: the journal keeps them until :meth:`close` (or the merge's recovery)."""
         for entity, rows in self._rows.items():
             self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, sequence=[r[1] for r in rows])],
                                      columns=columns(rows[0][2], [r[3] for r in rows]))
         self._rows = {}
         self._since = 0
-        self.stream.flush(timeout_sec=timeout_s)
-        if self._journal is not None:
-            self._journal.truncate(0)
-            self._journal.seek(0)
-            self._write([self._header])
         self.checkpoints += 1
 
     def cost(self) -> dict:
@@ -346,20 +361,27 @@ class Recorder:
                 "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n, "checkpoints": self.checkpoints}
 
     def close(self) -> None:
-        """The last checkpoint, the journal removed, the file sink closed (idempotent)."""
-        if not self._closed:
-            self._closed = True
-            try:
-                if self._step_rows:
-                    self.flush()
-                wall, cpu = time.perf_counter(), time.thread_time()
-                self.checkpoint()
-                self.busy_s += time.perf_counter() - wall
-                self.busy_cpu_s += time.thread_time() - cpu
-            finally:
+        """The last checkpoint, the file sink closed (waiting for rerun to write it all), and only then the
+        journal removed (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        written = False
+        try:
+            if self._step_rows:
+                self.flush()
+            wall, cpu = time.perf_counter(), time.thread_time()
+            self.checkpoint()
+            self.stream.disconnect()
+            written = True
+            self.busy_s += time.perf_counter() - wall
+            self.busy_cpu_s += time.thread_time() - cpu
+        finally:
+            if not written:
                 self.stream.disconnect()
-                if self._journal is not None:
-                    self._journal.close()
+            if self._journal is not None:
+                self._journal.close()
+                if written:  # else the merge recovers the steps from it
                     journal_path(self.path).unlink(missing_ok=True)
 
     def __enter__(self) -> Recorder:
@@ -373,8 +395,7 @@ def columns(kind: str, values: list[list]) -> list:
     """The rerun columns of one entity's rows of ``kind`` (the values :class:`Recorder` buffers)."""
     n = len(values)
     if kind == "image":  # levels, width, height, colour range
-        return rr.DepthImage.columns(buffer=[v[0] for v in values], format=[
-            rr.components.ImageFormat(width=v[1], height=v[2], channel_datatype="U8") for v in values],
+        return rr.DepthImage.columns(buffer=[v[0] for v in values], format=[_image_format(values[0][1], values[0][2])] * n,
             depth_range=np.array([v[3] for v in values], dtype=np.float64))
     if kind == "range":  # the colour bar's range
         return rr.DepthImage.columns(depth_range=np.array(values, dtype=np.float64))
@@ -415,6 +436,11 @@ class _Arrow:
 
 
 @functools.cache
+def _image_format(width: int, height: int):
+    return rr.components.ImageFormat(width=width, height=height, channel_datatype="U8")
+
+
+@functools.cache
 def _tensor_template(side: int):
     """The ``Tensor:data`` column of one float32 square: its Arrow type and its component descriptor."""
     (column,) = rr.Tensor.columns(data=np.zeros((side, side), dtype=np.float32))
@@ -440,3 +466,21 @@ def _tensor_column(squares: list[bytes], side: int):
                                               pa.py_buffer(np.arange(n, dtype=np.int32).tobytes())], children=children)
     data = pa.StructArray.from_arrays([shape, names, buffer], fields=list(kind))
     return rr.ComponentColumn(descriptor, _Arrow(data, descriptor))
+
+
+def recorded_steps(sim, rec: Recorder):
+    """``sim.records()`` of a :class:`common.model.sim.Simulation`, each step logged to ``rec`` and flushed
+    before it is yielded (``mts sim`` and its bench rows)."""
+    # lookahead values are fresh for a step only if propose() computed a new array in its move
+    seen = {sid: s.last_values for sid, s in sim.searchers.items()}
+    prev = {sid: s.position for sid, s in sim.searchers.items()}
+    for step in sim.records():
+        if step["type"] == "step":
+            values = {}
+            for sid, s in sim.searchers.items():
+                fresh = s.last_values is not None and s.last_values is not seen[sid]
+                values[sid] = move_values(prev[sid], s.last_values, config=sim.config) if fresh else None
+                seen[sid], prev[sid] = s.last_values, s.position
+            rec.sim_step(step, values=values)
+            rec.flush()
+        yield step

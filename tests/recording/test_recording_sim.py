@@ -7,7 +7,7 @@ import pytest
 from rec_helpers import Recording, assert_beliefs_decode, config_json, mts
 
 from common.model.geometry import feasible_moves
-from common.recording import layout
+from common.recording import layout, recorder
 
 XY_TOL = 1e-6  # positions are stored as float32
 COLLAPSED = 2  # rerun.blueprint.components.PanelState.Collapsed, as stored
@@ -148,7 +148,9 @@ def test_argmax_marks_and_the_detection_event(greedy_run):
     marks = rec.temporal("/metrics/argmax_is_target", "Scalars:scalars")
     hits = [s for s in steps if s["argmax"] == s["target"]]
     assert sorted(marks) == [s["t"] for s in hits]
-    assert all(marks[s["t"]][0] == s["entropy"] for s in hits)  # drawn on the entropy curve
+    assert all(marks[s["t"]][0] == recorder.log10_entropy(s["entropy"]) for s in hits)  # on the plotted curve
+    plotted = rec.temporal("/metrics/log10_entropy", "Scalars:scalars")
+    assert [plotted[s["t"]][0] for s in steps] == [math.log10(s["entropy"]) for s in steps]
     centers = rec.temporal("/world/belief/argmax", "Boxes2D:centers")
     halves = rec.temporal("/world/belief/argmax", "Boxes2D:half_sizes")
     for s in steps:  # an outline around the argmax cell, just inside it (it hides nothing there)
