@@ -61,6 +61,30 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def display_reachable() -> bool:
+    """Whether the display named by WAYLAND_DISPLAY or DISPLAY is there: its socket exists (Wayland, local
+    X11 ``:N``) or its X11 port answers (``host:N``). The native viewer fails deep inside winit otherwise."""
+    wayland = os.environ.get("WAYLAND_DISPLAY")
+    if wayland:
+        socket_path = Path(wayland) if wayland.startswith("/") else Path(os.environ.get("XDG_RUNTIME_DIR", "/")) / wayland
+        if socket_path.exists():
+            return True
+    display = os.environ.get("DISPLAY", "")
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return False
+    if host in ("", "unix"):
+        return Path(f"/tmp/.X11-unix/X{number}").exists()
+    import socket
+
+    try:
+        with socket.create_connection((host, 6000 + int(number)), timeout=1.0):
+            return True
+    except OSError:
+        return False
+
+
 def web_url(*, port: int) -> str:
     """The URL of the web viewer served on ``port`` (the page opens the recording by itself)."""
     return f"http://127.0.0.1:{port}/"
@@ -134,6 +158,16 @@ def main(args: argparse.Namespace) -> int:
             f"  - copy {path} to a machine with a display and run: rerun {path.name}\n"
             f"    (pip install rerun-sdk==0.41.0 provides `rerun`), or\n"
             f"  - serve the web viewer from here, bound to 127.0.0.1: mts replay {args.dir} --web",
+            file=sys.stderr,
+        )
+        return 1
+    if not display_reachable():
+        shown = os.environ.get("WAYLAND_DISPLAY") or os.environ.get("DISPLAY")
+        print(
+            f"the display {shown!r} (from {'WAYLAND_DISPLAY' if os.environ.get('WAYLAND_DISPLAY') else 'DISPLAY'}) "
+            f"does not answer, so the native viewer cannot open there.\n"
+            f"  - serve the web viewer from here, bound to 127.0.0.1: mts replay {args.dir} --web, or\n"
+            f"  - copy {path} to a machine with a display and run: rerun {path.name}",
             file=sys.stderr,
         )
         return 1

@@ -440,6 +440,7 @@ def test_with_a_display_it_becomes_the_native_viewer_quietly(greedy_run, monkeyp
     out, *_ = greedy_run
     capture_exec(monkeypatch)
     monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(replay, "display_reachable", lambda: True)  # as if an X server listened on :0
     monkeypatch.setenv("MTS_CACHE_DIR", str(tmp_path))
     monkeypatch.delenv("CI", raising=False)
     monkeypatch.setenv("FORCE_RERUN_ANALYTICS", "1")
@@ -453,6 +454,18 @@ def test_with_a_display_it_becomes_the_native_viewer_quietly(greedy_run, monkeyp
     # its settings apart from the user's rerun, with the startup check for a newer release (api.github.com) off
     assert env["XDG_DATA_HOME"] == str(tmp_path / "viewer")
     assert (tmp_path / "viewer" / "rerun" / "app.ron").read_text() == replay.QUIET_SETTINGS
+
+
+@pytest.mark.integration
+def test_a_display_that_does_not_answer_points_to_the_web_viewer(greedy_run, monkeypatch, capsys):
+    out, *_ = greedy_run
+    capture_exec(monkeypatch)  # the viewer must not be started
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("DISPLAY", ":987")  # no X server has that number here
+    assert not replay.display_reachable()
+    assert replay.main(replay_args(out)) == 1
+    err = capsys.readouterr().err
+    assert "':987'" in err and "does not answer" in err and f"mts replay {out} --web" in err
 
 
 def test_native_viewer_settings_keep_the_update_check_off(tmp_path):
