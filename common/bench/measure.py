@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common.bench.rows import FLOOR_MODES, FLOOR_WORK, ROWS, overrides, sim_row_of
+from common.bench.rows import FLOOR_MODES, FLOOR_WORK, RECORDED, ROWS, overrides, sim_row_of
 from common.errors import ConfigError, MtsError, RunError
 
 
@@ -56,15 +56,33 @@ def _measure_sim(name: str, steps: int) -> dict:
         searcher.propose = timed
     trace_s = 0.0
     done = 0
+    recorded = {}
     with tempfile.TemporaryDirectory(prefix="mts-bench-") as tmp, TraceWriter(Path(tmp) / "trace.jsonl") as trace:
         trace.write(header_record(config, mode="sim", target_table=value.config_hash))
+        rec = None
+        if name in RECORDED:  # as mts sim records: every step logged and flushed, merged at the end
+            from common.recording.files import merge_recordings, part_path
+            from common.recording.recorder import Recorder, recorded_steps
+
+            rec = Recorder(part_path(tmp, "sim"), recording_id="bench", role="sim", config=config)
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        for record in sim.records():
+        for record in recorded_steps(sim, rec) if rec is not None else sim.records():
             t0 = time.perf_counter()
             trace.write(record)
             trace_s += time.perf_counter() - t0
             done += record["type"] == "step"
+        if rec is not None:
+            rec.close()
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        if rec is not None:
+            merge0 = time.perf_counter()
+            merged = merge_recordings([rec.path], Path(tmp) / "recording.rrd")
+            recorded = {"recorder_ms_per_step": rec.cost()["ms_per_step"],
+                        "recorder_cpu_ms_per_step": rec.cost()["cpu_ms_per_step"],
+                        # all roles' recording over the team: an upper bound on a searcher's share
+                        "recorder_ms_per_searcher_step": rec.cost()["ms_per_step"] / len(sim.searchers),
+                        "record_bytes_per_step": merged.stat().st_size / max(done, 1),
+                        "merge_s": time.perf_counter() - merge0}
     m = len(sim.searchers)
     return {
         "ms_per_step": 1e3 * wall / done,
@@ -75,6 +93,7 @@ def _measure_sim(name: str, steps: int) -> dict:
         "decision_ms_per_searcher": 1e3 * decide["s"] / (done * m),
         "steps": done,
         "peak_rss_mb": _peak_rss_mb(),
+        **recorded,
     }
 
 
@@ -102,7 +121,9 @@ def _measure_run(name: str, steps: int) -> dict:
     assignments = overrides(name, steps)
     with tempfile.TemporaryDirectory(prefix="mts-bench-run-") as tmp:
         out = Path(tmp) / "run"
-        command = [sys.executable, "-m", "common.cli", "run", "--no-record", "--quiet", "--out", str(out), "--seed", "0"]
+        command = [sys.executable, "-m", "common.cli", "run", "--quiet", "--out", str(out), "--seed", "0"]
+        if name not in RECORDED:
+            command.insert(4, "--no-record")
         for assignment in assignments:
             command += ["--set", assignment]
         proc = subprocess.run(command, capture_output=True, text=True, check=False)
@@ -121,6 +142,16 @@ def _measure_run(name: str, steps: int) -> dict:
             decision_s = sum(float(s["decision_s"]) for s in searchers)
             decision_cpu_s = sum(float(s["decision_cpu_s"]) for s in searchers)
             received = _per_searcher(roles, done)
+            recorded = {}
+            if name in RECORDED:  # the recorders' own cost (their step calls and flushes), and the file
+                costs = [r["recording"] for r in roles if r.get("recording")]
+                searcher_costs = [r["recording"] for r in searchers if r.get("recording")]
+                recorded = {
+                    "recorder_ms_per_step": sum(c["ms_per_step"] for c in costs),
+                    "recorder_ms_per_searcher_step": sum(c["ms_per_step"] for c in searcher_costs)
+                    / max(len(searcher_costs), 1),
+                    "record_bytes_per_step": (out / "recording.rrd").stat().st_size / done,
+                }
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise RunError(f"mts run left no usable summary.json or role stats in {out}: {exc}") from None
     m = max(len(searchers), 1)
@@ -140,6 +171,7 @@ def _measure_run(name: str, steps: int) -> dict:
         "steps": done,
         "processes": len(summary.get("processes", [])),
         "peak_rss_mb": usage.ru_maxrss / 1024.0,  # the largest process of the run
+        **recorded,
     }
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from common.bench.rows import FLOOR_MODES, ROWS, sim_row_of
+from common.bench.rows import FLOOR_MODES, RECORDED, ROWS, sim_row_of
 from common.contract.rundir import write_json
 
 
@@ -91,6 +91,17 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
                     f"machine ({row['ms_per_step']:.2f} ms per step for its {row['messages_per_step']:.1f} messages, "
                     f"the run's pattern with the searchers at their start, and the sim's work as busy loops)")
         notes.append(text)
+    for name, row in by_name.items():
+        plain = by_name.get(name.removesuffix("-rec")) if name in RECORDED else None
+        if plain is None:
+            continue
+        row["overhead_vs_unrecorded"] = ratio = row["ms_per_step"] / plain["ms_per_step"]
+        per_searcher = row.get("recorder_ms_per_searcher_step")
+        notes.append(
+            f"recorded / unrecorded ({ROWS[name][0]}, {_size(row)}, ms per step): {ratio:.2f}; the recorder's own "
+            f"{row.get('recorder_ms_per_step', 0.0):.3f} ms per step"
+            + ("" if per_searcher is None else f" ({per_searcher:.3f} ms per searcher-step in a searcher's process)")
+            + f", {row.get('record_bytes_per_step', 0.0) / 1e3:.2f} kB per step of recording.rrd")
     return notes
 
 

@@ -19,17 +19,22 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "run-10x10-m3": ("run", 10, 3, 300, 100, ()),
     "floor-10x10-m3": ("floor", 10, 3, 300, 100, ()),
     "checked-10x10-m3": ("checked", 10, 3, 300, 100, ()),
+    "sim-10x10-m3-rec": ("sim", 10, 3, 300, 100, ()),  # recorded (RECORDED), beside its unrecorded row
+    "run-10x10-m3-rec": ("run", 10, 3, 300, 100, ()),
     "sim-32x32-m8": ("sim", 32, 8, 100, 30, SHORT_PHASE1),
     "run-32x32-m8": ("run", 32, 8, 100, 30, (*SHORT_PHASE1, *SLOW_START)),
     "sim-64x64-m16": ("sim", 64, 16, 50, 15, SHORT_PHASE1),
     "run-64x64-m16": ("run", 64, 16, 50, 15, (*SHORT_PHASE1, *SLOW_START)),
     "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
     "run-128x128-m32": ("run", 128, 32, 30, 8, (*SHORT_PHASE1, *SLOW_START)),
+    "sim-128x128-m32-rec": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
+    "run-128x128-m32-rec": ("run", 128, 32, 30, 8, (*SHORT_PHASE1, *SLOW_START)),
     "floor-128x128-m32": ("floor", 128, 32, 30, 8, SHORT_PHASE1),
     "sim-256x256-m64": ("sim", 256, 64, 20, 5, SHORT_PHASE1),  # not in --quick (FULL_ONLY)
     "run-256x256-m64": ("run", 256, 64, 20, 5, (*SHORT_PHASE1, *SLOW_START)),
     "phase1-10x10": ("phase1", 10, 3, 0, 0, ()),
 }
+RECORDED = ("sim-10x10-m3-rec", "run-10x10-m3-rec", "sim-128x128-m32-rec", "run-128x128-m32-rec")
 FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
 FLOOR_MODES = ("floor", "checked")  # rows that spend their sim row's times (measured after it)
 FLOOR_WORK = ("model_ms_per_step", "decision_ms_per_step", "decision_ms_per_searcher", "trace_ms_per_step")
