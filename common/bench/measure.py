@@ -148,6 +148,9 @@ def _measure_run(name: str, steps: int) -> dict:
                 searcher_costs = [r["recording"] for r in searchers if r.get("recording")]
                 recorded = {
                     "recorder_ms_per_step": sum(c["ms_per_step"] for c in costs),
+                    "recorder_cpu_ms_per_step": sum(c["cpu_ms_per_step"] for c in costs),
+                    "recorder_cpu_ms_per_searcher_step": sum(c["cpu_ms_per_step"] for c in searcher_costs)
+                    / max(len(searcher_costs), 1),
                     "recorder_ms_per_searcher_step": sum(c["ms_per_step"] for c in searcher_costs)
                     / max(len(searcher_costs), 1),
                     "record_bytes_per_step": (out / "recording.rrd").stat().st_size / done,

@@ -182,7 +182,6 @@ class Recorder:
                 self.stream.log(f"world/belief/{name}", belief_style(), static=True)
             log_legend(self.stream, self.shape, sorted(s["id"] for s in config["searchers"]))
         self._styled: set[str] = {e for e, t in skip if t is None}  # entities whose style was logged, static
-        self._restyled = False
         self._journal = None
         if journal:
             self.stream.flush()  # the store and the static data are on disk before the first step
@@ -200,6 +199,8 @@ class Recorder:
     def _add(self, entity: str, t: int, kind: str, values: list) -> None:
         if (entity, t) in self.skip:
             return
+        if entity not in self._styled:
+            self._style(entity)
         row = [entity, int(t), kind, values]
         self._step_rows.append(row)
         self._rows.setdefault(entity, []).append(row)
@@ -227,8 +228,6 @@ class Recorder:
         argmax = record.get("argmax")
         if argmax is not None:
             # a one-cell outline just inside the cell, whatever the grid: it never hides what is in the cell
-            self._style("world/belief/argmax", lambda: (
-                rr.Boxes2D.from_fields(radii=ARGMAX_LINE * self.u, colors=[ARGMAX_COLOR], draw_order=DRAW_ARGMAX),))
             half = max(0.5 - ARGMAX_LINE * self.u, 0.25)  # its line's outer edge on the cell's border
             self._add("world/belief/argmax", t, "box", [*cell_xy(argmax), half, half])
             if record.get("target") is not None and list(argmax) == list(record["target"]):
@@ -240,8 +239,6 @@ class Recorder:
             text = f"detected at step {t}: cell ({peak[0]}, {peak[1]}), {verdict}"
             self._add("events/detection", t, "text", [text, "WARN" if verdict.startswith("NOT") else "INFO"])
             # and in the main view: the detected cell, named, from its step on
-            self._style("world/detection", lambda: (rr.Points2D.from_fields(
-                radii=0.001 * self.u, colors=[DETECTION_COLOR], show_labels=True, draw_order=DRAW_LABEL),))
             self._add("world/detection", t, "label",
                       [cell_xy(peak), f"DETECTED t={t}" + ("" if verdict == "the target cell" else " (wrong cell)"
                                                           if verdict.startswith("NOT") else "")])
@@ -255,24 +252,14 @@ class Recorder:
         self._searcher(t, searcher_id, position, values)
 
     def _searcher(self, t: int, searcher_id: int, position: Sequence[int], values: dict | None) -> None:
-        color = searcher_color(searcher_id)
         base = f"world/searchers/{searcher_id}"
         xy = cell_xy(position)
-        u = self.u
-        radius, band, halo = self.ring.get(searcher_id, (RING_OUTER, RING_BAND, RING_HALO))
-        ring = radius * u  # a dark halo under the coloured ring: visible on any belief colour
-        self._style(base, lambda: (rr.Points2D.from_fields(radii=0.05 * u, colors=[color], labels=[f"s{searcher_id}"],
-                                                  show_labels=False, draw_order=DRAW_SEARCHER),
-                    rr.Ellipses2D.from_fields(half_sizes=[(ring, ring)] * 2, line_radii=[halo * u, band * u],
-                                              colors=[HALO_COLOR, color], draw_order=DRAW_SEARCHER),))
         self._add(base, t, "agent", xy)
-        self._segment(base, t, xy, color=color, width=0.06 * u)
+        self._segment(base, t, xy)
         r, c = int(position[0]), int(position[1])
         rs, (rows, cols) = self.sensing_radius, self.shape
         lo = (max(c - rs, 0), max(r - rs, 0))
         hi = (min(c + rs + 1, cols), min(r + rs + 1, rows))
-        self._style(f"{base}/coverage", lambda: (
-            rr.Boxes2D.from_fields(radii=0.03 * u, colors=[(*color, 140)], draw_order=DRAW_COVERAGE),))
         self._add(f"{base}/coverage", t, "box",
                   [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2])
         if values:
@@ -281,9 +268,6 @@ class Recorder:
             for (dr, dc), v in values.items():
                 square[dr + m, dc + m] = v
             self._add(f"searchers/{searcher_id}/values", t, "tensor", [square.tobytes(), 2 * m + 1])
-            # the searcher's colour in the lookahead plot too
-            self._style(f"searchers/{searcher_id}/value", lambda: (
-                rr.SeriesLines(colors=[color], names=[f"s{searcher_id} lookahead value"]),))
             self._add(f"searchers/{searcher_id}/value", t, "scalar", [min(values.values())])
 
     # -- target -------------------------------------------------------------------------------------
@@ -295,26 +279,53 @@ class Recorder:
 
     def _target(self, t: int, position: Sequence[int]) -> None:
         xy = cell_xy(position)
-        self._style("world/target", lambda: (rr.Points2D.from_fields(radii=TARGET_RADIUS * self.u, colors=[TARGET_COLOR],
-                                                            labels=["target"], show_labels=False,
-                                                            draw_order=DRAW_TARGET),))
         self._add("world/target", t, "point", xy)
-        self._segment("world/target", t, xy, color=TARGET_COLOR, width=0.08 * self.u)
+        self._segment("world/target", t, xy)
 
-    def _segment(self, base: str, t: int, xy: list[float], *, color, width: float) -> None:
+    def _segment(self, base: str, t: int, xy: list[float]) -> None:
         prev = self._last.get(base)
         if prev is not None:
-            self._style(f"{base}/track", lambda: (rr.LineStrips2D.from_fields(radii=width / 2, colors=[(*color, 200)],
-                                                                     draw_order=DRAW_TRACK),))
             self._add(f"{base}/track", t, "segment", [*prev, *xy])
         self._last[base] = xy
 
-    def _style(self, entity: str, make) -> None:
-        """Log an entity's constant components (its style, the archetypes ``make()`` builds) once, static."""
-        if entity not in self._styled:
-            self._styled.add(entity)
-            self.stream.log(entity, *make(), static=True)
-            self._restyled = True  # flush() puts it on disk before the step's journal record
+    def _style(self, entity: str) -> None:
+        """Log an entity's constant components (its style, :meth:`_style_of`) once, static, before its first row."""
+        self._styled.add(entity)
+        archetypes = self._style_of(entity)
+        if archetypes:
+            self.stream.log(entity, *archetypes, static=True)
+
+    def _style_of(self, entity: str) -> tuple:
+        """An entity's style from its path and the config alone, so that a recovery (which has only the rows)
+        logs the very same: colours, radii, draw orders."""
+        u, parts = self.u, entity.split("/")
+        if entity == "world/belief/argmax":
+            return (rr.Boxes2D.from_fields(radii=ARGMAX_LINE * u, colors=[ARGMAX_COLOR], draw_order=DRAW_ARGMAX),)
+        if entity == "world/detection":
+            return (rr.Points2D.from_fields(radii=0.001 * u, colors=[DETECTION_COLOR], show_labels=True,
+                                            draw_order=DRAW_LABEL),)
+        if entity == "world/target":
+            return (rr.Points2D.from_fields(radii=TARGET_RADIUS * u, colors=[TARGET_COLOR], labels=["target"],
+                                            show_labels=False, draw_order=DRAW_TARGET),)
+        if entity == "world/target/track":
+            return (rr.LineStrips2D.from_fields(radii=0.04 * u, colors=[(*TARGET_COLOR, 200)], draw_order=DRAW_TRACK),)
+        if parts[:2] == ["world", "searchers"] or parts[0] == "searchers":
+            sid = int(parts[2] if parts[0] == "world" else parts[1])
+            color = searcher_color(sid)
+            if entity == f"world/searchers/{sid}":
+                radius, band, halo = self.ring.get(sid, (RING_OUTER, RING_BAND, RING_HALO))
+                ring = radius * u  # a dark halo under the coloured ring: visible on any belief colour
+                return (rr.Points2D.from_fields(radii=0.05 * u, colors=[color], labels=[f"s{sid}"], show_labels=False,
+                                                draw_order=DRAW_SEARCHER),
+                        rr.Ellipses2D.from_fields(half_sizes=[(ring, ring)] * 2, line_radii=[halo * u, band * u],
+                                                  colors=[HALO_COLOR, color], draw_order=DRAW_SEARCHER))
+            if parts[-1] == "track":
+                return (rr.LineStrips2D.from_fields(radii=0.03 * u, colors=[(*color, 200)], draw_order=DRAW_TRACK),)
+            if parts[-1] == "coverage":
+                return (rr.Boxes2D.from_fields(radii=0.03 * u, colors=[(*color, 140)], draw_order=DRAW_COVERAGE),)
+            if entity == f"searchers/{sid}/value":  # the searcher's colour in the lookahead plot too
+                return (rr.SeriesLines(colors=[color], names=[f"s{sid} lookahead value"]),)
+        return ()
 
     # -- sim: every role from one step record -----------------------------------------------------
 
@@ -333,9 +344,6 @@ class Recorder:
     def flush(self, *, timeout_s: float = 10.0) -> None:
         """The end of a step: its rows to the journal (one ``write``: on disk from here on, whatever kills
         the process), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
-        if self._restyled:  # a new entity's style: on disk before any row that needs it
-            self._restyled = False
-            self.stream.flush(timeout_sec=timeout_s)
         if self._journal is not None and self._step_rows:
             self._write(self._step_rows)
         self._step_rows = []
