@@ -135,9 +135,11 @@ def searcher_rings(searcher_ids: Iterable[int]) -> dict[int, tuple[float, float,
 def colour_range(levels: Iterable[np.ndarray]) -> list[float]:
     """The levels a step's heatmaps colour from bottom to top: its :data:`BELIEF_SPREAD` percentile to its
     largest level, at least :data:`BELIEF_MIN_SPAN` levels wide, so they keep their contrast all run long."""
-    flat = np.concatenate([np.asarray(x).ravel() for x in levels])
-    hi = float(flat.max())
-    lo = min(float(np.percentile(flat, BELIEF_SPREAD)), hi - BELIEF_MIN_SPAN)
+    counts = sum(np.bincount(np.asarray(x, dtype=np.uint8).ravel(), minlength=BELIEF_LEVELS + 1) for x in levels)
+    cumulative = np.cumsum(counts)
+    hi = float(np.flatnonzero(counts)[-1])
+    # the lowest level at or above which all but BELIEF_SPREAD % of the cells lie (a histogram: 256 levels)
+    lo = min(float(np.searchsorted(cumulative, cumulative[-1] * BELIEF_SPREAD / 100.0)), hi - BELIEF_MIN_SPAN)
     lo = max(lo, 0.0)
     return [lo, max(hi, lo + BELIEF_MIN_SPAN)]
 
