@@ -8,7 +8,9 @@ process knows into its own ``.rrd`` file (no whole-run buffer: memory stays
 bounded), under the run's shared recording id, so that the viewer, or
 :func:`~common.recording.files.merge_recordings`, makes all parts one recording.
 
-- :mod:`common.recording.recorder`: the :class:`Recorder`, one call and a flush per step;
+- :mod:`common.recording.recorder`: the :class:`Recorder`, one call and a flush per step (rows buffered,
+  a journal write per step, columns to rerun every 64 steps);
+- :mod:`common.recording.journal`: a killed process's journal turned into rerun data at the merge;
 - :mod:`common.recording.layout`: what is drawn where (entity paths, colours, the belief's
   log scale, the legend, the default blueprint);
 - :mod:`common.recording.files`: part files, their merge, and the rerun CLI;
