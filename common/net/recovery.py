@@ -67,7 +67,9 @@ def retry_gap_s(tries: int, *, recover_s: float) -> float:
     doubling, at most ``MAX_ASK_GAP_S``."""
     if tries < FAST_ASKS:
         return recover_s
-    return min(recover_s * 2.0 ** (tries - FAST_ASKS + 1), max(MAX_ASK_GAP_S, recover_s))
+    # the exponent capped: after about 1000 asks of one message (half a minute at the largest gap) 2.0 ** tries
+    # overflowed, and the asking role died of it (an OverflowError in a searcher of a recorded 128x128 run)
+    return min(recover_s * 2.0 ** min(tries - FAST_ASKS + 1, 64), max(MAX_ASK_GAP_S, recover_s))
 
 
 class Patience:

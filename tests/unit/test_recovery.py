@@ -27,6 +27,7 @@ from common.net.recovery import (
     LossMeter,
     Patience,
     copies_for,
+    retry_gap_s,
 )
 from searcher.main import Searcher
 from server.main import Server
@@ -53,6 +54,13 @@ def _noted(meter: LossMeter, pattern: str) -> LossMeter:
     for mark in pattern:  # "x": came only as the answer to an ask; ".": came as its publication
         meter.note(lost=mark == "x")
     return meter
+
+
+def test_the_gap_between_asks_stays_capped_however_long_a_message_is_missing():
+    """After about 1000 asks of one message 2.0 ** tries overflowed and the asking role died of it."""
+    assert retry_gap_s(0, recover_s=0.01) == 0.01
+    assert retry_gap_s(FAST_ASKS + 2, recover_s=0.01) == MAX_ASK_GAP_S
+    assert [retry_gap_s(tries, recover_s=0.01) for tries in (1100, 10**6)] == [MAX_ASK_GAP_S] * 2
 
 
 def test_a_receiver_that_loses_nothing_asks_for_one_copy():
