@@ -58,6 +58,13 @@ def _noted(meter: LossMeter, pattern: str) -> LossMeter:
     return meter
 
 
+def test_the_gap_between_asks_stays_capped_however_long_a_message_is_missing():
+    """After about 1000 asks of one message 2.0 ** tries overflowed and the asking role died of it."""
+    assert retry_gap_s(0, recover_s=0.01) == 0.01
+    assert retry_gap_s(FAST_ASKS + 2, recover_s=0.01) == MAX_ASK_GAP_S
+    assert [retry_gap_s(tries, recover_s=0.01) for tries in (1100, 10**6)] == [MAX_ASK_GAP_S] * 2
+
+
 def test_a_receiver_that_loses_nothing_asks_for_one_copy():
     meter = _noted(LossMeter(), "." * 100)
     assert meter.loss() == 0.0 and meter.copies == 1
@@ -543,8 +550,3 @@ def test_without_recovery_the_server_never_asks(value_for, tmp_path, tiny_config
     node, _, done = _server_missing_a_report(config, value_for(config), tmp_path)
     assert not done and node.recovery_asks == [] and node.counts["asked"] == 0  # its report missing at the deadline
 
-
-def test_the_gap_between_asks_stays_at_its_cap_however_many_asks_went_unanswered():
-    """A searcher whose sense query went unanswered for more than 1,030 tries (128x128, 32 searchers, on a
-    machine loaded 20 x over) crashed with OverflowError in 2.0 ** tries."""
-    assert retry_gap_s(2000, recover_s=0.001) == retry_gap_s(50, recover_s=0.001) == MAX_ASK_GAP_S
