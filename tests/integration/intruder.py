@@ -15,6 +15,7 @@ import time
 
 import msgpack
 import numpy as np
+import zenoh
 
 from common.contract.keys import Keys
 from common.contract.messages import Belief, Coverage, JoinRequest, Report, SenseQuery, TargetBelief, encode_array
@@ -58,7 +59,7 @@ def main() -> int:
     endpoint, run_id = sys.argv[1], sys.argv[2]
     shape = (int(sys.argv[3]), int(sys.argv[4]))
     keys = Keys(run_id)
-    state = {"t": 0, "stop": False}
+    state = {"t": 0, "stop": False, "pos0": None}
 
     def on_belief(sample):
         try:
@@ -68,8 +69,15 @@ def main() -> int:
         if b.prior.shape[0] <= shape[0]:  # the server's, not one of ours
             state["t"] = max(state["t"], b.t)
 
+    def on_report(sample):  # searcher 0's own reports (not ours: remote only): where it is
+        try:
+            state["pos0"] = Report.from_msgpack(sample.payload.to_bytes()).pos
+        except DecodeError:
+            return
+
     with open_session(mode="client", connect=[endpoint], retry_s=60.0) as session:
         session.declare_subscriber(keys.belief(0), on_belief)
+        session.declare_subscriber(keys.report(0), on_report, allowed_origin=zenoh.Locality.REMOTE)
         session.declare_subscriber(keys.stop, lambda s: state.update(stop=True))
         state["token"] = session.liveliness().declare_token(f"{keys.root}/alive/searcher/99")  # kept alive
         print("ready", flush=True)
@@ -78,8 +86,9 @@ def main() -> int:
             for key, payload in bad_messages(keys, state["t"], shape):
                 session.put(key, payload)
                 sent += 1
-            for cells in ([(0, 0)], [(0, 0), (0, 1), (1, 0), (1, 1), (9, 9)]):
-                q = SenseQuery(t=state["t"], id=0, pos=(0, 0), cells=tuple(cells))
+            # searcher 0's last reported position, reachable at this step: the cells are what is wrong
+            for cells in ([(0, 0)], [(0, 0), (0, 1), (1, 0), (1, 1), (9, 9)]) if state["pos0"] is not None else ():
+                q = SenseQuery(t=state["t"], id=0, pos=state["pos0"], cells=tuple(cells))
                 list(session.get(keys.sense(0), payload=q.to_msgpack(), timeout=2.0))
                 list(session.get(keys.sense(1), payload=q.to_msgpack(), timeout=2.0))  # key id 1, payload id 0
             list(session.get(keys.join("target"), payload=msgpack.packb({"v": 2, "kind": "join", "role": "king"}),

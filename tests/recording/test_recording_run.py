@@ -267,9 +267,10 @@ def test_ctrl_c_still_merges_the_steps_so_far(started, tmp_path):
     assert sorted(entropy) == list(range(len(entropy))) and len(steps) - 1 <= len(entropy) <= len(steps)
     assert [entropy[t][0] for t in sorted(entropy)] == [s["entropy"] for s in steps[:len(entropy)]]
     # the target logs a step after it has sent its truth for it (one step behind the server at most), and
-    # it moves for b(t + 1), which the server sends before its trace line of t (one step ahead at most)
+    # it moves for b(t + 1), which the server sends before its trace line of t: interrupted between that send
+    # and the line, the server's last line is t - 1 while the target has logged t + 1 (two lines ahead)
     target = rec.temporal("/world/target", "Points2D:positions")
-    assert sorted(target) == list(range(len(target))) and len(entropy) - 1 <= len(target) <= len(steps) + 1
+    assert sorted(target) == list(range(len(target))) and len(entropy) - 1 <= len(target) <= len(steps) + 2
     for t in target:
         if t < len(steps):
             np.testing.assert_allclose(target[t], [cell_xy(steps[t]["target"])], atol=XY_TOL)
