@@ -255,6 +255,13 @@ def _spread_tests(cells: dict, names: Sequence[str], seed: int) -> list[dict]:
             for i, (a, b) in enumerate(zip(names, names[1:]))]
 
 
+def _sooner_text(stats: dict, names, order, tests, limit: int) -> str:
+    """The evidence of a "sooner" claim: each group's KM median (in ``names`` order), then the paired test of
+    each neighbouring pair of ``order``."""
+    return ("KM medians " + ", ".join(f"{k} {_median_text(stats[k], limit)}" for k in names) + "; "
+            + "; ".join(_pair_text(a, b, t) for (a, b), t in zip(zip(order, order[1:]), tests)))
+
+
 def _e3_claims(e3: dict, add) -> None:
     """E3's three claims on its accuracy levels (``e3[level]``: :func:`group_stats`), each passed to ``add``."""
     levels = ("high", "moderate", "low")
@@ -263,9 +270,7 @@ def _e3_claims(e3: dict, add) -> None:
     add("E3.sooner", "E3", "higher accuracy yields shorter detection times",
         "over paired seeds, high detects sooner than moderate and moderate sooner than low (exact sign tests, "
         "two-sided 5 %; censored runs order when the other detected before the limit)",
-        "KM medians " + ", ".join(f"{k} {_median_text(e3[k], limit)}" for k in levels) + "; "
-        + "; ".join(_pair_text(a, b, t) for (a, b), t in zip(zip(levels, levels[1:]), tests)),
-        *_tested(tests))
+        _sooner_text(e3, levels, levels, tests, limit), *_tested(tests))
     spread = _spread_tests(e3, ("high", "moderate"), 3)
     add("E3.variance", "E3", "... and smaller variance",
         "over paired seeds, high's Kaplan-Meier IQR is smaller than moderate's (paired bootstrap 95 % interval of "
@@ -291,9 +296,7 @@ def _e4_claims(e4: dict, add) -> None:
     add("E4.sooner", "E4", "increasing the team size accelerates detection",
         "over paired seeds, m = 4 detects sooner than m = 3 and m = 3 sooner than m = 2 (exact sign tests, "
         "two-sided 5 %)",
-        "KM medians " + ", ".join(f"{k} {_median_text(e4[k], limit)}" for k in sizes) + "; "
-        + "; ".join(_pair_text(a, b, t) for (a, b), t in zip(zip(order, order[1:]), tests)),
-        *_tested(tests))
+        _sooner_text(e4, sizes, order, tests, limit), *_tested(tests))
     spread = _spread_tests(e4, order, 4)
     add("E4.variance", "E4", "... and reduces variability",
         "over paired seeds, Kaplan-Meier IQR m = 4 < m = 3 < m = 2 (paired bootstrap 95 % intervals of the "
