@@ -12,6 +12,7 @@ NO_DETECTION = "alpha=1e-6"
 SHORT_PHASE1 = ("training.episodes=2", "training.steps=4")
 # m + 2 processes start at once on the machine's cores: give the big runs' joins time (start-up only)
 SLOW_START = ("network.join_timeout_ms=180000",)
+CATEGORICAL = "belief_model=categorical"  # docs/modelling.md, "The categorical belief"
 
 # name -> (mode, grid side, searchers, steps, quick steps, extra overrides); a run row next to its sim row
 ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
@@ -20,10 +21,12 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "floor-10x10-m3": ("floor", 10, 3, 300, 100, ()),
     "checked-10x10-m3": ("checked", 10, 3, 300, 100, ()),
     "sim-10x10-m3-rec": ("sim", 10, 3, 300, 100, ()),  # recorded (RECORDED), beside its unrecorded row
+    "sim-10x10-m3-cat": ("sim", 10, 3, 300, 100, (CATEGORICAL,)),  # the categorical belief, beside the paper's
     "run-10x10-m3-rec": ("run", 10, 3, 300, 100, ()),
     "sim-32x32-m8": ("sim", 32, 8, 100, 30, SHORT_PHASE1),
     "run-32x32-m8": ("run", 32, 8, 100, 30, (*SHORT_PHASE1, *SLOW_START)),
     "sim-64x64-m16": ("sim", 64, 16, 50, 15, SHORT_PHASE1),
+    "sim-64x64-m16-cat": ("sim", 64, 16, 50, 15, (*SHORT_PHASE1, CATEGORICAL)),
     "run-64x64-m16": ("run", 64, 16, 50, 15, (*SHORT_PHASE1, *SLOW_START)),
     "sim-128x128-m32": ("sim", 128, 32, 30, 8, SHORT_PHASE1),
     "run-128x128-m32": ("run", 128, 32, 30, 8, (*SHORT_PHASE1, *SLOW_START)),

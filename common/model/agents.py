@@ -14,7 +14,8 @@ import numpy as np
 
 from common.errors import ModelError
 from common.model.belief import entropy, fuse_report_in_place, transition
-from common.model.config import TRUTH_STRATEGIES
+from common.model.categorical import fuse_step_in_place
+from common.model.config import TRUTH_STRATEGIES, belief_model
 from common.model.detection import argmax_cell, detection, peak_cell
 from common.model.geometry import Position, coverage_cells, feasible_moves, start_positions
 from common.model.policies import SEARCHER_CLASSES, TARGET_CLASSES, LearnedTarget, SearchGeometry, Team
@@ -34,10 +35,13 @@ def team_of(config: dict) -> Team:
 
 
 def initial_belief(config: dict) -> np.ndarray:
+    """``b(0)``: the configured grid; under the categorical belief normalised to one distribution (a scalar
+    ``initial_belief`` gives the uniform ``1 / C``; the config refuses a grid summing to 0)."""
     ib = config["initial_belief"]
-    if isinstance(ib, list):
-        return np.array(ib, dtype=np.float64)
-    return np.full(tuple(config["grid"]), float(ib))
+    b = np.array(ib, dtype=np.float64) if isinstance(ib, list) else np.full(tuple(config["grid"]), float(ib))
+    if belief_model(config) == "categorical":
+        b = b / float(b.sum())
+    return b
 
 
 def initial_positions(config: dict) -> dict[int, Position]:
@@ -222,6 +226,7 @@ class ServerModel:
         self.value = value
         self.sensors = {s["id"]: (s["pd"], s["pf"]) for s in config["searchers"]}
         self.prior = initial_belief(config)
+        self.categorical = belief_model(config) == "categorical"
         # b(0) is configured, not predicted: the broadcast for t = 0 carries the uniform walk.
         self.pi = uniform_strategy(config["target_mobility"])
         self.pi_name = "uniform"
@@ -233,17 +238,22 @@ class ServerModel:
         (missing evidence, never negative evidence).
         """
         post = np.array(self.prior, dtype=np.float64, copy=True)
-        entries = []
+        entries, step_reports = [], []
         for sid in sorted(reports):
             pos, bits = reports[sid]
             cells = coverage_cells(tuple(pos), self.geo.sensing_radius, self.geo.shape)
             if bits is not None:
                 pd, pf = self.sensors[sid]
-                fuse_report_in_place(post, cells, bits, pd=pd, pf=pf)
+                if self.categorical:
+                    step_reports.append((cells, bits, pd, pf))
+                else:
+                    fuse_report_in_place(post, cells, bits, pd=pd, pf=pf)
             entries.append({
                 "id": sid, "pos": [int(pos[0]), int(pos[1])],
                 "obs": None if bits is None else [[r, c, int(o)] for (r, c), o in zip(cells, bits)],
             })
+        if step_reports:
+            fuse_step_in_place(post, step_reports)  # Bayes over the target's cell, all reports at once
         cell_entropy = entropy(post)
         detected, _ = detection(post, self.config["alpha"], rule=self.config["detection_rule"],
                                 cell_entropy=cell_entropy)

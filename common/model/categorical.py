@@ -10,19 +10,29 @@ The prediction needs no code of its own: :func:`common.model.belief.transition` 
 kernel, and its cap at 1 never acts on a distribution (no cell can receive more than the total mass, 1), so it
 is exactly the categorical filter's prediction and keeps the sum at 1.
 
-Not wired into ``mts sim`` or ``mts run`` yet (no ``belief_model`` config key): this is the numpy reference
-the kernels and the server would be checked against.
+``belief_model = "categorical"`` runs it: :class:`common.model.agents.ServerModel` fuses a step's reports with
+:func:`fuse_step_in_place` (the likelihood-ratio form, in plain floats on the covered cells and one
+normalisation over the grid, as cheap as the Bernoulli fusion), checked against :func:`fuse_reports` (the
+reference, in logs).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
+SensorReport = tuple[Sequence[tuple[int, int]], Sequence[int], float, float]  # cells, bits, p_d, p_f
+
 
 def fuse_reports(q: np.ndarray, reports: Sequence[tuple[Sequence[tuple[int, int]], Sequence[int]]], *,
                  pd: float, pf: float) -> np.ndarray:
+    """:func:`fuse_sensor_reports` for one sensor model shared by every report."""
+    return fuse_sensor_reports(q, [(cells, bits, pd, pf) for cells, bits in reports])
+
+
+def fuse_sensor_reports(q: np.ndarray, reports: Sequence[SensorReport]) -> np.ndarray:
     """Bayes for one step's reports on a categorical belief ``q`` (rows x cols, summing to 1).
 
     ``reports``: per searcher, its covered cells and one bit per cell. With the target at ``x``, a report
@@ -41,7 +51,7 @@ def fuse_reports(q: np.ndarray, reports: Sequence[tuple[Sequence[tuple[int, int]
     zero_l1 = np.zeros(q.shape, dtype=np.int64)  # impossible reports on the cell if the target is there
     zero_l0_on = np.zeros(q.shape, dtype=np.int64)  # reports on the cell with L0 = 0
     total_log_l0, total_zero_l0 = 0.0, 0
-    for cells, bits in reports:
+    for cells, bits, pd, pf in reports:
         for (r, c), o in zip(cells, bits):
             l1, l0 = (pd, pf) if o else (1.0 - pd, 1.0 - pf)
             if l1 > 0.0:
@@ -61,3 +71,37 @@ def fuse_reports(q: np.ndarray, reports: Sequence[tuple[Sequence[tuple[int, int]
     w = np.exp(log_w - np.max(log_w))
     return w / w.sum()
 
+
+
+def fuse_step_in_place(q: np.ndarray, reports: Sequence[SensorReport]) -> None:
+    """One step's reports (each with its searcher's ``p_d``, ``p_f``) on ``q``, in place: the likelihood-ratio
+    form ``q~_x = q_x R_x / sum_y q_y R_y`` of docs/modelling.md, "The categorical belief".
+
+    ``R`` multiplies only the covered cells, in plain floats (a coverage square is a few cells), then one
+    normalisation over the grid. A positive report with ``L0 = 0`` (``p_f = 0``) puts the target in its cell;
+    two such cells, or weights that all vanish, are reports impossible under ``q``: ``q`` is left unchanged.
+    A weight too large for a float (``p_f`` near 0) falls back to :func:`fuse_sensor_reports`, in logs."""
+    prior = q.copy()
+    forced: set[tuple[int, int]] = set()
+    for cells, bits, pd, pf in reports:
+        for (r, c), o in zip(cells, bits):
+            l1, l0 = (pd, pf) if o else (1.0 - pd, 1.0 - pf)
+            if l0 > 0.0:
+                q[r, c] = float(q[r, c]) * (l1 / l0)
+            else:
+                q[r, c] = float(q[r, c]) * l1
+                forced.add((r, c))
+    if forced:
+        cell = next(iter(forced))
+        possible = len(forced) == 1 and q[cell] > 0.0
+        q[...] = 0.0 if possible else prior
+        if possible:
+            q[cell] = 1.0
+        return
+    total = float(q.sum())
+    if total > 0.0 and math.isfinite(total):
+        q /= total
+    elif total > 0.0:
+        q[...] = fuse_sensor_reports(prior, reports)
+    else:
+        q[...] = prior

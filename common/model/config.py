@@ -24,6 +24,10 @@ from common.model.strategies import strategy_family
 SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage", "random")  # or a plug-in: common.model.protocol
 TARGET_POLICIES = ("learned", "random", "max_distance")
 DETECTION_RULES = ("max_cell", "total", "non_peak")  # common.model.detection.detection
+# the server's belief: the paper's per-cell Bernoulli grid, or one normalised distribution over the target's cell
+# (docs/modelling.md, "The categorical belief"); the default is left out of the resolved config (see resolve)
+BELIEF_MODELS = ("bernoulli", "categorical")
+DEFAULT_BELIEF_MODEL = "bernoulli"
 # prediction: "learned" (Algorithm 1), "truth" (the target's own strategy: an oracle bound), or the name of one
 # strategy of the family (common.model.strategies.strategy_family), used every step
 PREDICTIONS = ("learned", "truth")
@@ -46,6 +50,7 @@ DEFAULTS: dict[str, Any] = {
     "negotiation_rounds": 0,
     "detection_rule": "max_cell",
     "prediction": "learned",
+    "belief_model": DEFAULT_BELIEF_MODEL,
     "searchers": {"count": 3, "pd": 0.8, "pf": 0.1},
     "lookahead": {"max_outcomes": 4096, "mc_samples": 512},
     "training": {
@@ -212,6 +217,12 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
     cfg["negotiation_rounds"] = _int("negotiation_rounds", cfg["negotiation_rounds"], 0)
     if cfg["detection_rule"] not in DETECTION_RULES:
         raise _fail("detection_rule", cfg["detection_rule"], f"must be one of {', '.join(DETECTION_RULES)}")
+    if cfg["belief_model"] not in BELIEF_MODELS:
+        raise _fail("belief_model", cfg["belief_model"], f"must be one of {', '.join(BELIEF_MODELS)}")
+    if cfg["belief_model"] == DEFAULT_BELIEF_MODEL:
+        # left out, so that a default run's trace header, a stored campaign's configs and their hashes are those
+        # of the code before the key existed; belief_model(config) reads it
+        del cfg["belief_model"]
     names = strategy_family(cfg["target_mobility"])[0]
     if cfg["prediction"] not in (*PREDICTIONS, *names):
         raise _fail("prediction", cfg["prediction"],
@@ -222,6 +233,10 @@ def resolve(raw: dict | None = None, *, overrides: tuple[str, ...] | list[str] =
                     "the max_distance target's on its cell and the searchers'")
 
     cfg["initial_belief"] = _initial_belief(cfg["initial_belief"], grid)
+    ib = cfg["initial_belief"]
+    if belief_model(cfg) == "categorical" and not (sum(map(sum, ib)) if isinstance(ib, list) else ib) > 0:
+        raise _fail("initial_belief", ib if not isinstance(ib, list) else "<list>",
+                    "must have a positive sum under belief_model = categorical (it is normalised to one distribution)")
     cfg["searchers"] = _resolve_searchers(raw.get("searchers", DEFAULTS["searchers"]))
     _check_tables(cfg)
     return cfg
@@ -260,6 +275,11 @@ def _check_tables(cfg: dict) -> None:
     if not isinstance(net["recover"], bool):
         raise _fail("network.recover", net["recover"], "must be true or false")
     _int("network.recover_ms", net["recover_ms"], 1, 10_000)
+
+
+def belief_model(config: dict) -> str:
+    """The resolved config's ``belief_model`` (absent means the default, ``bernoulli``)."""
+    return config.get("belief_model", DEFAULT_BELIEF_MODEL)
 
 
 def expectation_rule(config: dict) -> str:

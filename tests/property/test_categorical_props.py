@@ -9,7 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.model.belief import fuse_report, transition
-from common.model.categorical import fuse_reports
+from common.model.agents import ServerModel
+from common.model.categorical import fuse_reports, fuse_sensor_reports, fuse_step_in_place
+from common.model.config import resolve
 from common.model.strategies import strategy_family
 
 SHAPE = (4, 5)
@@ -79,3 +81,43 @@ def test_the_prediction_keeps_a_distribution_one(k, weights):
     q /= q.sum()
     out = transition(q, pis[k % len(pis)])  # the cap at 1 never acts on a distribution
     assert out.sum() == pytest.approx(1.0, abs=1e-12) and np.all(out >= 0.0)
+
+
+@settings(max_examples=200)
+@given(step(), st.lists(st.sampled_from([(0.9, 0.0), (0.8, 0.1), (1.0, 0.3), (0.6, 0.2)]), min_size=3, max_size=3))
+def test_the_fast_step_fusion_is_the_reference(case, sensors):
+    """What the server runs (ratios on the covered cells, one normalisation) is the reference in logs, with every
+    searcher's own sensor; the edges p_f = 0 and p_d = 1 exactly."""
+    q, reports, _, _ = case
+    with_sensors = [(cells, bits, *sensors[k]) for k, (cells, bits) in enumerate(reports)]
+    fast = q.copy()
+    fuse_step_in_place(fast, with_sensors)
+    np.testing.assert_allclose(fast, fuse_sensor_reports(q, with_sensors), rtol=1e-9, atol=1e-15)
+    assert fast.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_the_fast_step_fusion_at_its_edges():
+    q = np.full(SHAPE, 1 / 20)
+    two_certain = [([(0, 0)], [1], 0.9, 0.0), ([(3, 4)], [1], 0.9, 0.0)]  # impossible: the prior is kept
+    out = q.copy()
+    fuse_step_in_place(out, two_certain)
+    assert np.array_equal(out, q)
+    huge = [([(1, 1)], [1], 0.9, 1e-310)] * 3  # a ratio that overflows: the reference in logs
+    out = q.copy()
+    fuse_step_in_place(out, huge)
+    np.testing.assert_allclose(out, fuse_sensor_reports(q, huge), rtol=1e-9)
+    assert out[1, 1] == pytest.approx(1.0)
+
+
+def test_the_categorical_server_keeps_one_distribution():
+    """The server under belief_model = categorical: b(0) uniform, every posterior and prediction summing to 1."""
+    config = resolve(overrides=["grid=[5,5]", "belief_model=categorical", 'prediction="uniform"',
+                                "searchers.count=2"])
+    server = ServerModel(config=config, value=None)
+    assert np.array_equal(server.prior, np.full((5, 5), 1 / 25))
+    rng = np.random.default_rng(1)
+    for t in range(20):
+        reports = {0: ((1, 1), rng.integers(0, 2, 9).tolist()), 1: ((3, 3), None if t % 3 else [0] * 9)}
+        record = server.step(t=t, reports=reports, target=(2, 2))
+        assert np.sum(record["posterior"]) == pytest.approx(1.0, abs=1e-12)
+        assert server.prior.sum() == pytest.approx(1.0, abs=1e-12)

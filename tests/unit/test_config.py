@@ -7,7 +7,7 @@ import pytest
 from common.campaign.experiment import default_experiments_dir
 from common.contract.configfile import load
 from common.errors import ConfigError
-from common.model.config import DEFAULTS, resolve
+from common.model.config import DEFAULTS, belief_model, resolve
 
 # (overrides, key the one-line message must name)
 REFUSED = [
@@ -61,6 +61,10 @@ REFUSED = [
     (["searchers.each=[]"], "searchers.each"),
     (["searchers.each=[{id=0,pd=0.9,pf=0.1}]", "searchers.count=2"], "searchers.count"),
     (["searchers.each=[{id=0,pd=0.9,pf=0.1}]", "searchers.pd=0.9"], "searchers.pd"),
+    (["belief_model=normalised"], "belief_model"),
+    (["belief_model=1"], "belief_model"),
+    (["belief_model=categorical", "initial_belief=0"], "initial_belief"),
+    (["belief_model=categorical", "grid=[1,2]", "initial_belief=[[0.0,0.0]]"], "initial_belief"),
 ]
 
 BAD_SET = ["grid", "=5", "a..b=1", "training.=3"]
@@ -126,6 +130,15 @@ def test_defaults():
     assert cfg["grid"] == [10, 10] and cfg["alpha"] == 0.4 and cfg["initial_belief"] == 0.5
     assert cfg["searchers"] == [{"id": k, "pd": 0.8, "pf": 0.1} for k in range(3)]
     assert cfg["searcher_policy"] == "lookahead" and cfg["target_policy"] == "learned"
+
+
+def test_the_default_belief_model_is_left_out_of_the_resolved_config():
+    # a default run's header and a stored campaign's configs are those of the code before the key existed
+    assert "belief_model" not in resolve() and belief_model(resolve()) == "bernoulli"
+    assert "belief_model" not in resolve(overrides=["belief_model=bernoulli"])
+    cat = resolve(overrides=["belief_model=categorical"])
+    assert cat["belief_model"] == "categorical" and belief_model(cat) == "categorical"
+    assert resolve(cat) == cat  # a header's config fed back in
 
 
 def test_resolved_config_does_not_alias_the_defaults():
