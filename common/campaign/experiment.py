@@ -25,7 +25,7 @@ from common.errors import ConfigError
 from common.model import config as config_mod
 
 PAPER_IDS = ("E1", "E2", "E3", "E4")  # the paper's experiments: ``mts campaign all``
-EXPERIMENT_IDS = (*PAPER_IDS, "E5")  # and the sensitivity study beyond the paper (docs/experiments.md)
+EXPERIMENT_IDS = (*PAPER_IDS, "E5", "E6")  # and the studies beyond the paper (docs/experiments.md)
 
 _EXPERIMENT_KEYS = {"id", "title", "runs", "traces", "claim", "heatmap_steps", "readings"}
 

@@ -11,9 +11,10 @@ import time
 from pathlib import Path
 
 from common import __version__
-from common.campaign import sensitivity
+from common.campaign import belief_study, sensitivity
 from common.campaign.claims import e1_population, evaluate_claims
 from common.campaign.markdown import fmt as _fmt
+from common.campaign.markdown import median_cell, rate_cell, step_cell
 from common.campaign.markdown import table as _table
 from common.campaign.statistics import detection_times, entropy_shape, group_stats, reading_rows, theorem_check
 from common.contract.trace import read_trace
@@ -133,13 +134,17 @@ def write_outputs(store, *, wall_s: float) -> tuple[Path, list[Path]]:
         alpha = configs["experiments"]["E1"]["scenarios"]["single"]["config"]["alpha"]
         e1["population"] = e1_population(_e1_runs(selected["E1"]["single"], curves), alpha=alpha)
     claims = evaluate_claims(stats, e1=e1, reasons=REASONS)
-    e5_lines: list[str] = []
+    sections: list[str] = []  # E5's and E6's
     if "E5" in configs["experiments"] and any(selected["E5"].values()):
-        e5_lines, e5_pngs = sensitivity.section(configs["experiments"]["E5"], selected["E5"], curves, fig_dir=fig_dir,
+        sections, e5_pngs = sensitivity.section(configs["experiments"]["E5"], selected["E5"], curves, fig_dir=fig_dir,
                                                 reasons=REASONS)
         pngs += e5_pngs
+    if "E6" in configs["experiments"] and any(selected["E6"].values()):
+        e6_lines, e6_pngs = belief_study.section(configs["experiments"]["E6"], selected["E6"], fig_dir=fig_dir)
+        sections += ["", *e6_lines] if sections else e6_lines
+        pngs += e6_pngs
     text = render(configs=configs, stats=stats, selected=selected, e1=e1, claims=claims, pngs=pngs,
-                  out=store.out, wall_s=wall_s, notes=notes, curves=curves, sections=e5_lines)
+                  out=store.out, wall_s=wall_s, notes=notes, curves=curves, sections=sections)
     path = store.out / "report.md"
     tmp = path.with_suffix(".md.tmp")
     tmp.write_text(text, encoding="utf-8")
@@ -230,7 +235,7 @@ def _box_and_band_figures(configs: dict, stats: dict, selected: dict, curves: di
                 group_labels=[(j * 4 + 2, f"target: {SHORT[t]}") for j, t in enumerate(targets)]))
     for exp_id, exp in configs["experiments"].items():  # every scenario's time to detection, censored runs too
         names = [n for n in exp["scenarios"] if stats.get(exp_id, {}).get(n)]
-        if exp_id == "E5" or not names:
+        if exp_id in ("E5", "E6") or not names:  # their own sections draw theirs
             continue
         series = []
         for n in names:
@@ -364,27 +369,6 @@ def _header(*, configs, selected, out: Path, wall_s: float) -> list[str]:
     return L
 
 
-def _step(x, limit) -> str:
-    """A step from Kaplan-Meier: ``> limit`` when None (the curve does not get there within the limit)."""
-    return f"> {limit}" if x is None else _fmt(x)
-
-
-def _interval(lo, hi, *, limit) -> str:
-    """``[lo, hi]`` of a median's bootstrap interval; a bound beyond the step limit reads ``> limit``."""
-    return f"[{_step(lo, limit)}, {_step(hi, limit)}]"
-
-
-def rate_cell(count: int, n: int, lo: float, hi: float) -> str:
-    """``12/30 40 % [25, 58]``: a rate with its Wilson 95 % interval."""
-    return f"{count}/{n} {count / n:.0%} [{lo:.0%}, {hi:.0%}]" if n else "–"
-
-
-def median_cell(s: dict) -> str:
-    """The Kaplan-Meier median of the time to detection with its bootstrap 95 % interval."""
-    limit = s["max_steps"]
-    return f"{_step(s['censored_median'], limit)} {_interval(s['median_lo'], s['median_hi'], limit=limit)}"
-
-
 def _detection_table(configs, stats) -> list[str]:
     """Per table cell: runs, detection rate, the Kaplan-Meier median and quartiles, false detections."""
     L = ["## Detection statistics", "",
@@ -401,7 +385,7 @@ def _detection_table(configs, stats) -> list[str]:
             limit = s["max_steps"]
             rows.append([
                 exp_id, sc["label"], s["runs"], rate_cell(s["detected"], s["runs"], s["rate_lo"], s["rate_hi"]),
-                median_cell(s), f"{_step(s['km_q1'], limit)} – {_step(s['km_q3'], limit)}",
+                median_cell(s), f"{step_cell(s['km_q1'], limit)} – {step_cell(s['km_q3'], limit)}",
                 rate_cell(s["false_detections"], s["detected"], s["wrong_lo"], s["wrong_hi"]),
                 _fmt(s["mean_cpu_s"]),
             ])

@@ -216,7 +216,7 @@ def entropy_shape(entropy: Sequence[float], hits: Sequence[bool], *, early_steps
 
 
 def one_fusion_test(*, pd: float, pf: float, alpha: float, pi: np.ndarray, shape: tuple[int, int],
-                    sensors: int) -> dict:
+                    sensors: int, model: str = "bernoulli") -> dict:
     """Can one fusion lift a cell to ``1 - delta`` (``h(delta) = alpha``) under the prediction ``pi``?
 
     Per cell ``a``: ``lambda*_a`` = :func:`common.model.detection.sensors_to_detect` with the weight
@@ -227,14 +227,21 @@ def one_fusion_test(*, pd: float, pf: float, alpha: float, pi: np.ndarray, shape
     it is the test of the issue's analysis, not a theorem; E5 sets it beside the measured rates.
     ``prior_needed`` is the prior from which ``sensors`` positive reports reach ``1 - delta``
     (``odds = (1 - delta) / delta / (p_d / p_f)^sensors``), to set beside ``w_max``, the most the prediction
-    leaves on any cell: the gap is what the neglected inflow would have to supply.
+    leaves on any cell: the gap is what the neglected inflow would have to supply. ``model``: the belief
+    (:func:`common.model.detection.sensors_to_detect`; under ``categorical`` each report's best factor is
+    ``p_d (1 - p_f) / (p_f (1 - p_d))``).
     """
     weights = prediction_weights(pi, shape)
-    need = np.array([[sensors_to_detect(pd=pd, pf=pf, alpha=alpha, weight=float(w)) for w in row] for row in weights])
+    need = np.array([[sensors_to_detect(pd=pd, pf=pf, alpha=alpha, weight=float(w), model=model) for w in row]
+                     for row in weights])
     rows, cols = shape
     corner, edge, inside = float(need[0, 0]), float(need[0, cols // 2]), float(need[rows // 2, cols // 2])
     delta = delta_for_alpha(alpha)
-    odds = (1.0 - delta) / delta / ((pd / pf) ** sensors if pf > 0.0 else math.inf)
+    if pf == 0.0 or (model == "categorical" and pd == 1.0):
+        factor = math.inf
+    else:
+        factor = pd * (1.0 - pf) / (pf * (1.0 - pd)) if model == "categorical" else pd / pf
+    odds = (1.0 - delta) / delta / factor ** sensors
     return {"min": float(need.min()), "max": float(need.max()), "corner": corner, "edge": edge, "inside": inside,
             "sensors": sensors, "open": bool(sensors >= need.min()), "prior_needed": odds / (1.0 + odds),
             "w_max": float(weights.max())}
@@ -488,3 +495,23 @@ def combine_tests(tests: Sequence[dict], *, level: float = 0.05) -> dict:
                                            if "a_sooner" in t else None) for t in open_]
         needed = None if any(c is None for c in counts) else max(counts, default=None)
     return {"verdict": verdict, "runs_needed": needed}
+
+
+def rate_difference(k1: int, n1: int, k2: int, n2: int) -> dict:
+    """Is the rate ``k1 / n1`` below ``k2 / n2`` (two independent samples)? Newcombe's hybrid score interval for
+    ``p1 - p2`` from the two Wilson 95 % intervals: ``verdict`` "holds" when it lies below 0, "fails" above 0,
+    else "cannot tell" with ``runs_needed``, the size of each sample after which the normal test (two-sided 5 %,
+    80 % power) would tell at the observed rates (None when they are equal, or a sample is empty)."""
+    if n1 == 0 or n2 == 0:
+        return {"diff": math.nan, "lo": -1.0, "hi": 1.0, "verdict": "cannot tell", "runs_needed": None}
+    p1, p2 = k1 / n1, k2 / n2
+    l1, u1 = wilson_interval(k1, n1)
+    l2, u2 = wilson_interval(k2, n2)
+    diff = p1 - p2
+    lo = diff - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2)
+    hi = diff + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
+    verdict = "holds" if hi < 0.0 else "fails" if lo > 0.0 else "cannot tell"
+    needed = None
+    if verdict == "cannot tell" and p1 != p2:
+        needed = math.ceil((Z95 + Z80) ** 2 * (p1 * (1 - p1) + p2 * (1 - p2)) / diff**2)
+    return {"diff": diff, "lo": lo, "hi": hi, "verdict": verdict, "runs_needed": needed}

@@ -21,7 +21,8 @@ from common.errors import ConfigError
 from common.model.protocol import check_name
 from common.model.strategies import strategy_family
 
-SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage", "random")  # or a plug-in: common.model.protocol
+# or a plug-in: common.model.protocol
+SEARCHER_POLICIES = ("lookahead", "greedy", "max_coverage", "random", "expected_peak")
 TARGET_POLICIES = ("learned", "random", "max_distance")
 DETECTION_RULES = ("max_cell", "total", "non_peak")  # common.model.detection.detection
 # the server's belief: the paper's per-cell Bernoulli grid, or one normalised distribution over the target's cell

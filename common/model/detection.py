@@ -139,7 +139,7 @@ def prediction_weights(pi: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def sensors_to_detect(*, pd: float, pf: float, alpha: float, weight: float) -> float:
+def sensors_to_detect(*, pd: float, pf: float, alpha: float, weight: float, model: str = "bernoulli") -> float:
     """How many positive reports ``lambda*`` one fusion needs to lift a cell to ``1 - delta`` (``h(delta) = alpha``).
 
     After a prediction a cell keeps at most the share ``w`` of its own belief (:func:`prediction_weights`; the
@@ -154,6 +154,12 @@ def sensors_to_detect(*, pd: float, pf: float, alpha: float, weight: float) -> f
     that prediction, whatever it does (p_d = 0.8, p_f = 0.3, alpha = 0.4, the uniform walk: 3.6 in a corner,
     4.1 on an edge, 4.6 inside). ``inf`` when ``p_d <= p_f`` (reports carry no evidence for the target) or
     ``w = 0`` (a prediction that never stays, such as ``lazy0``, leaves the cell none of its own belief).
+
+    ``model = "categorical"`` (docs/modelling.md, "The categorical belief"): the cell's odds against the rest
+    move by its own reports and by the others' too, at best (all the rest of the mass on cells every sensor
+    reports negative) by ``(p_d (1 - p_f) / (p_f (1 - p_d)))^lambda``, so ``lambda*`` divides by that log instead
+    (1.6 in a corner, 2.0 inside at the values above: three sensors are not barred). A prediction of a
+    distribution leaves a cell at most ``w`` of the peak plus its share of the rest, which sums to 1 with it.
     """
     if not (0.0 <= weight <= 1.0 and 0.0 <= pf < 1.0 and 0.0 < pd <= 1.0):
         raise ModelError(f"sensors_to_detect needs 0 <= weight <= 1, 0 <= pf < 1, 0 < pd <= 1; got weight={weight}, "
@@ -168,6 +174,8 @@ def sensors_to_detect(*, pd: float, pf: float, alpha: float, weight: float) -> f
         return 1.0  # one positive report is proof (no false alarms)
     if pd <= pf:
         return math.inf
+    if model == "categorical":
+        return 1.0 if pd == 1.0 else math.log(need) / math.log(pd * (1.0 - pf) / (pf * (1.0 - pd)))
     return math.log(need) / math.log(pd / pf)
 
 

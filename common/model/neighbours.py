@@ -13,15 +13,15 @@ Another searcher at ``q`` enters only through its coverage ``C(q)``, the square 
 radius ``r_s`` around ``q``, which meets that region iff
 ``||q - v||_inf <= r_s + (r_s + 2 r_ms + r_mt) = 2 r_s + 2 r_ms + r_mt``.
 Beyond that distance it cannot change a single value, so it cannot change the
-decision (``tests/property/test_locality.py`` checks it). The ``greedy`` baseline
-reads no other searcher (radius -1: nobody); ``max_coverage`` reads the whole
+decision (``tests/property/test_locality.py`` checks it). The ``greedy`` and ``expected_peak`` baselines
+read no other searcher (radius -1: nobody); ``max_coverage`` reads the whole
 team's coverage history (``covered_so_far``), so it has no bound (None: everyone).
 With negotiation (``negotiation_rounds >= 1``) a searcher also reads the others'
 *intents* of this step, up to ``r_ms`` from their positions of the last step: the
 radius on those positions grows by ``r_ms``.
 
 **The belief radius.** The lookahead reads the prior within ``r_s + 2 r_ms + r_mt``
-of ``v``; ``greedy`` within ``r_s + r_ms``; ``max_coverage`` not at all (0).
+of ``v``; ``greedy`` and ``expected_peak`` within ``r_s + r_ms``; ``max_coverage`` not at all (0).
 
 **Neighbour sets from known positions.** The server knows each searcher's position
 ``q_j`` as of step ``t_j`` (its last report). At step ``h`` the searcher is within
@@ -44,8 +44,8 @@ def decision_radius(*, policy: str, sensing_radius: int, searcher_mobility: int,
                     negotiation_rounds: int) -> int | None:
     """Chebyshev distance (on the positions of the last step) beyond which another searcher cannot
     change this one's decision: ``2 r_s + 2 r_ms + r_mt`` for the lookahead (``+ r_ms`` with
-    negotiation); -1 for ``greedy`` and ``random`` (nobody); None for ``max_coverage`` (no bound)."""
-    if policy in ("greedy", "random"):
+    negotiation); -1 for ``greedy``, ``expected_peak`` and ``random`` (nobody); None for ``max_coverage``."""
+    if policy in ("greedy", "expected_peak", "random"):
         return -1
     if policy == "max_coverage":
         return None
@@ -57,12 +57,12 @@ def belief_radius(*, policy: str, sensing_radius: int, searcher_mobility: int, t
     """Chebyshev radius around a searcher's position of the prior its decision reads."""
     if policy == "lookahead":
         return sensing_radius + 2 * searcher_mobility + target_mobility
-    if policy == "greedy":
+    if policy in ("greedy", "expected_peak"):
         return sensing_radius + searcher_mobility
     return 0
 
 
-BUILT_IN = ("lookahead", "greedy", "max_coverage", "random")
+BUILT_IN = ("lookahead", "greedy", "max_coverage", "random", "expected_peak")
 
 
 def radii_of(config: dict) -> tuple[int | None, int]:

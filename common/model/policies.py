@@ -7,6 +7,8 @@ Searchers:
 - ``greedy``: largest prior ``b_a`` over the new coverage, ties by the sum of ``b``.
 - ``max_coverage``: most cells no other searcher covered at ``t-1``, ties toward
   the cells covered least often so far.
+- ``expected_peak``: largest expected peak ``E[max_a b~_a]`` one step ahead over its window, its own
+  reports only (greedy's second reading: greedy maximises ``max_a E[b~_a] = max_a b_a``).
 All remaining ties go to the first move in the fixed move order of
 :mod:`common.model.geometry`; lookahead values equal up to rounding count as tied
 (:func:`best_move`). The two baselines are the paper's plain heuristics: they
@@ -393,6 +395,49 @@ def max_coverage_choice(
     return best
 
 
+def expected_peak(window_prior: np.ndarray, covered: np.ndarray, *, pd: float, pf: float) -> float:
+    """``E[max_a b~_a]`` over ``window_prior`` when the cells of the boolean mask ``covered`` each get one report
+    (``eq_posterior``; under the per-cell Bernoulli belief the reports are independent, cell ``a`` positive with
+    ``P1 = p_d b_a + p_f (1 - b_a)``). Exact: the max's CDF is the product of the cells' two-point CDFs."""
+    fixed = window_prior[~covered]
+    floor = float(fixed.max()) if fixed.size else 0.0
+    cells = []  # per covered cell: (value if positive, its probability, value if negative)
+    for b in window_prior[covered].tolist():
+        p1 = pd * b + pf * (1.0 - b)
+        up = pd * b / p1 if p1 > 0.0 else b
+        down = (1.0 - pd) * b / (1.0 - p1) if p1 < 1.0 else b
+        cells.append((up, p1, down))
+    values = sorted({floor, *(v for up, _, down in cells for v in (up, down) if v >= floor)})
+    expected, below = 0.0, 0.0
+    for v in values:  # P(max <= v) = prod_a P(b~_a <= v), every fixed cell being <= floor <= v
+        cdf = 1.0
+        for up, p1, down in cells:
+            cdf *= (1.0 if up <= v else 1.0 - p1) if down <= v else (p1 if up <= v else 0.0)
+        expected += v * (cdf - below)
+        below = cdf
+    return expected
+
+
+def expected_peak_choice(*, prior: np.ndarray, position: Position, geo: SearchGeometry, pd: float, pf: float,
+                         origin: Position = (0, 0)) -> int:
+    """Baseline ``expected_peak``: the move whose own reports give the largest :func:`expected_peak` over the
+    cells any of its next coverages can reach (radius ``r_s + r_ms`` around ``position``, the belief radius, so a
+    window of ``prior`` whose first cell is ``origin`` decides as the grid does), ties by the sum of ``b`` over
+    the coverage, then move order."""
+    reach_rows, reach_cols = window(position, geo.sensing_radius + geo.searcher_mobility, geo.shape)
+    region = prior_region(prior, origin, reach_rows, reach_cols)
+    best, best_key = 0, None
+    for k, p in enumerate(feasible_moves(position, geo.searcher_mobility, geo.shape)):
+        rs, cs = window(p, geo.sensing_radius, geo.shape)
+        covered = np.zeros(region.shape, dtype=bool)
+        covered[rs.start - reach_rows.start:rs.stop - reach_rows.start,
+                cs.start - reach_cols.start:cs.stop - reach_cols.start] = True
+        key = (expected_peak(region, covered, pd=pd, pf=pf), float(region[covered].sum()))
+        if best_key is None or key > best_key:
+            best, best_key = k, key
+    return best
+
+
 def random_target_move(position: Position, mobility: int, shape, rng: np.random.Generator) -> Position:
     """Target baseline ``random``: a uniformly random feasible move."""
     moves = feasible_moves(position, mobility, shape)
@@ -460,6 +505,19 @@ class Greedy:
 
     def decide(self, view: SearcherView, rng: np.random.Generator) -> Position:
         return view.moves[greedy_choice(prior=view.prior, position=view.position, geo=self.geo, origin=view.origin)]
+
+
+class ExpectedPeak:
+    """``expected_peak``: :func:`expected_peak_choice` with its own sensor (no inertia, no exploration)."""
+
+    def __init__(self, *, config: dict, searcher_id: int):
+        self.geo = SearchGeometry.of(config)
+        entry = next(s for s in config["searchers"] if s["id"] == searcher_id)
+        self.pd, self.pf = entry["pd"], entry["pf"]
+
+    def decide(self, view: SearcherView, rng: np.random.Generator) -> Position:
+        return view.moves[expected_peak_choice(prior=view.prior, position=view.position, geo=self.geo, pd=self.pd,
+                                               pf=self.pf, origin=view.origin)]
 
 
 class MaxCoverage:
@@ -531,5 +589,6 @@ class MaxDistanceTarget:
         return max_distance_target_move(view.position, self.mobility, self.shape, list(view.searchers), rng)
 
 
-SEARCHER_CLASSES = {"lookahead": Lookahead, "greedy": Greedy, "max_coverage": MaxCoverage, "random": RandomWalk}
+SEARCHER_CLASSES = {"lookahead": Lookahead, "greedy": Greedy, "max_coverage": MaxCoverage, "random": RandomWalk,
+                    "expected_peak": ExpectedPeak}
 TARGET_CLASSES = {"learned": LearnedTarget, "random": RandomTarget, "max_distance": MaxDistanceTarget}

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.model.belief import fuse_report, transition
 from common.model.agents import ServerModel
+from common.model.belief import fuse_report, transition
 from common.model.categorical import fuse_reports, fuse_sensor_reports, fuse_step_in_place
 from common.model.config import resolve
 from common.model.strategies import strategy_family

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from common.errors import ModelError
 from common.model.geometry import chebyshev, window
 from common.model.neighbours import belief_radius, decision_radius, neighbour_sets, neighbour_sets_at
-from common.model.policies import SearchGeometry, Team, greedy_choice, lookahead_values
+from common.model.policies import SearchGeometry, Team, expected_peak_choice, greedy_choice, lookahead_values
 
 
 @st.composite
@@ -70,6 +70,9 @@ def test_the_belief_window_holds_everything_the_decision_reads(case):
     g_rows, g_cols = window(v, geo.sensing_radius + geo.searcher_mobility, geo.shape)
     assert greedy_choice(prior=prior[g_rows, g_cols], position=v, geo=geo, origin=(g_rows.start, g_cols.start)) == \
         greedy_choice(prior=prior, position=v, geo=geo)
+    assert expected_peak_choice(prior=prior[g_rows, g_cols], position=v, geo=geo, pd=0.8, pf=0.3,
+                                origin=(g_rows.start, g_cols.start)) == \
+        expected_peak_choice(prior=prior, position=v, geo=geo, pd=0.8, pf=0.3)
 
 
 def test_a_window_too_small_is_refused():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter
 
 import numpy as np
@@ -11,6 +12,8 @@ from common.model.geometry import displacements, feasible_moves
 from common.model.policies import (
     SearchGeometry,
     Team,
+    expected_peak,
+    expected_peak_choice,
     greedy_choice,
     inertia_mode,
     lookahead_values,
@@ -156,3 +159,34 @@ def test_lookahead_leaves_a_corner_on_a_flat_belief(xi, corner, inward):
         geo=GEO7, xi=xi, max_outcomes=4096, mc_samples=64, rng=np.random.default_rng(0),
     )
     assert feasible_moves(corner, 1, (7, 7))[int(np.argmin(values))] == inward
+
+
+def test_expected_peak_is_the_mean_of_the_max_over_every_joint_outcome():
+    """``E[max_a b~_a]`` by enumerating the 2^k outcomes of the covered cells' reports (independent under the
+    per-cell Bernoulli belief) equals the product-of-CDFs form, ties and an uncovered floor included."""
+    rng = np.random.default_rng(3)
+    for pd, pf in ((0.8, 0.3), (0.95, 0.02), (1.0, 0.0), (0.6, 0.2)):
+        prior = rng.random((4, 4))
+        prior[0, 0] = prior[0, 1]  # a tie
+        covered = np.zeros((4, 4), dtype=bool)
+        covered[1:4, 0:3] = True
+        cells = prior[covered].tolist()
+        want = 0.0
+        for outcome in itertools.product((0, 1), repeat=len(cells)):
+            prob, post = 1.0, prior.copy()
+            for (r, c), b, o in zip(np.argwhere(covered), cells, outcome):
+                p1 = pd * b + pf * (1 - b)
+                prob *= p1 if o else 1 - p1
+                post[r, c] = (pd * b / p1 if p1 > 0 else b) if o else ((1 - pd) * b / (1 - p1) if p1 < 1 else b)
+            want += prob * post.max()
+        assert expected_peak(prior, covered, pd=pd, pf=pf) == pytest.approx(want, rel=1e-12)
+
+
+def test_expected_peak_searcher_goes_where_a_report_can_raise_the_peak():
+    """Greedy reads the largest prior; the expected-peak searcher the largest expected posterior peak, which a
+    cell just below an uncovered peak can give (a positive report lifts it past the peak) and the peak cannot."""
+    geo = SearchGeometry(shape=(1, 7), sensing_radius=0, searcher_mobility=1, target_mobility=1)
+    prior = np.array([[0.0, 0.0, 0.6, 0.0, 0.55, 0.0, 0.0]])
+    moves = feasible_moves((0, 3), 1, (1, 7))
+    assert moves[greedy_choice(prior=prior, position=(0, 3), geo=geo)] == (0, 2)
+    assert moves[expected_peak_choice(prior=prior, position=(0, 3), geo=geo, pd=0.8, pf=0.1)] == (0, 4)
