@@ -19,6 +19,7 @@ from common.campaign.statistics import (
     km_quantile,
     paired_order,
     paired_signs,
+    rate_difference,
     rate_runs_needed,
     rate_verdict,
     sign_runs_needed,
@@ -158,3 +159,22 @@ def test_combine_verdicts():
     assert combine_verdicts(["holds", "cannot tell"]) == "cannot tell"
     assert combine_verdicts(["cannot tell", "fails"]) == "fails"
     assert combine_verdicts([]) == "cannot tell"
+
+
+# ------------------------------------------------------------------ Newcombe
+
+
+def test_rate_difference_is_newcombes_hybrid_score_interval():
+    """Newcombe (1998), Statistics in Medicine 17, Table II, method 10: 56/70 - 48/80 = 0.2 [0.0524, 0.3339];
+    9/10 - 3/10 = 0.6 [0.1705, 0.8090]."""
+    d = rate_difference(56, 70, 48, 80)
+    assert d["diff"] == pytest.approx(0.2) and d["lo"] == pytest.approx(0.0524, abs=1e-4)
+    assert d["hi"] == pytest.approx(0.3339, abs=1e-4) and d["verdict"] == "fails"  # the first is not below
+    d = rate_difference(9, 10, 3, 10)
+    assert (round(d["lo"], 4), round(d["hi"], 4)) == (0.1705, 0.809)
+    assert rate_difference(3, 10, 9, 10)["verdict"] == "holds"
+    same = rate_difference(0, 10, 0, 20)
+    assert same["verdict"] == "cannot tell" and same["runs_needed"] is None and same["lo"] < 0 < same["hi"]
+    close = rate_difference(10, 100, 15, 100)
+    assert close["verdict"] == "cannot tell" and close["runs_needed"] > 100
+    assert rate_difference(0, 0, 1, 2)["verdict"] == "cannot tell"
