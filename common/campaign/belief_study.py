@@ -14,7 +14,14 @@ import numpy as np
 
 from common.campaign.markdown import median_cell, rate_cell
 from common.campaign.markdown import table as _table
-from common.campaign.statistics import group_stats, one_fusion_test, paired_order, rate_difference
+from common.campaign.statistics import (
+    group_stats,
+    one_fusion_test,
+    paired_order,
+    rate_difference,
+    sign_runs_needed,
+    sign_test_p,
+)
 from common.model.config import belief_model
 from common.model.strategies import uniform_strategy
 
@@ -43,6 +50,20 @@ def _arrays(cells: Sequence[tuple[dict, dict]], which: int) -> tuple[np.ndarray,
     return np.array(times, dtype=np.float64), np.array(events, dtype=bool)
 
 
+def _both_detected(rows_b: Sequence[dict], rows_c: Sequence[dict]) -> tuple[int, int, int]:
+    """Over the seeds where both models detected: ``(only B wrong, only C wrong, both detected)``."""
+    by_c = {r["run"]: r for r in rows_c}
+    only_b = only_c = both = 0
+    for r in rows_b:
+        c = by_c.get(r["run"])
+        if c is None or r["detected_at"] is None or c["detected_at"] is None:
+            continue
+        both += 1
+        only_b += (not r["correct"]) and bool(c["correct"])
+        only_c += bool(r["correct"]) and not c["correct"]
+    return only_b, only_c, both
+
+
 def _pooled(cells: Sequence[tuple[dict, dict]]) -> dict:
     """Bernoulli (side 0) against categorical (side 1) over ``cells``: runs, detections and wrong cells per model;
     the wrong share of detections and the detection rate compared; the paired sign test (is Bernoulli sooner?)."""
@@ -55,6 +76,13 @@ def _pooled(cells: Sequence[tuple[dict, dict]]) -> dict:
     out["wrong_per_run"] = rate_difference(b["wrong"], b["runs"], c["wrong"], c["runs"])
     out["detection"] = rate_difference(b["detected"], b["runs"], c["detected"], c["runs"])
     out["sooner"] = paired_order(_arrays(cells, 0), _arrays(cells, 1)) if cells else None
+    only_b, only_c = sum(c[0]["only_b_wrong"] for c in cells), sum(c[0]["only_c_wrong"] for c in cells)
+    # McNemar's exact test: the sign test on the seeds where one model named a wrong cell and the other the right one
+    p = sign_test_p(only_b, only_b + only_c)
+    out["paired_wrong"] = {"only_b": only_b, "only_c": only_c, "both": sum(c[0]["both_detected"] for c in cells),
+                           "p": p, "verdict": "cannot tell" if p >= 0.05 else "holds" if only_b < only_c else "fails",
+                           "runs_needed": None if p < 0.05 else sign_runs_needed(
+                               only_c, only_b, sum(c[0]["both_detected"] for c in cells) - only_b - only_c)}
     return out
 
 
@@ -74,7 +102,7 @@ def e6_summary(scenarios: dict[str, dict], selected: dict[str, list[dict]]) -> d
     ``pooled[group]`` and ``pooled["all"]`` (:func:`_pooled`; ``all`` counts a config once: E5's team cell m = 3,
     p_f = 0.3 is E2's proposed / learned pair), and ``verdict`` (:func:`verdict`), in the file's order."""
     cells: dict[str, dict[str, dict]] = {}
-    group_of, labels, bounds, same = {}, {}, {}, {}
+    group_of, labels, bounds, same, rows_of = {}, {}, {}, {}, {}
     for name, sc in scenarios.items():
         cfg, rows = sc["config"], selected.get(name, [])
         group, base = _base(name, cfg)
@@ -83,7 +111,12 @@ def e6_summary(scenarios: dict[str, dict], selected: dict[str, list[dict]]) -> d
         labels[base] = sc["label"].split(" [", 1)[0] if group != "team" else base.removeprefix("team ")
         if rows:
             cells.setdefault(base, {})[belief_model(cfg)] = group_stats(rows)
+            rows_of.setdefault(base, {})[belief_model(cfg)] = rows
         bounds[base] = one_fusion_bounds(cfg)
+    for base, c in cells.items():
+        if set(MODELS) <= set(c):
+            c["bernoulli"]["only_b_wrong"], c["bernoulli"]["only_c_wrong"], c["bernoulli"]["both_detected"] = \
+                _both_detected(rows_of[base]["bernoulli"], rows_of[base]["categorical"])
     both = {base: (c["bernoulli"], c["categorical"]) for base, c in cells.items() if set(MODELS) <= set(c)}
     paired = {base: paired_order(_arrays([pair], 0), _arrays([pair], 1)) for base, pair in both.items()}
     pooled = {g: _pooled([p for base, p in both.items() if group_of[base] == g]) for g in GROUPS
@@ -102,10 +135,12 @@ def e6_summary(scenarios: dict[str, dict], selected: dict[str, list[dict]]) -> d
 
 def verdict(pooled: dict) -> dict:
     """Remark rmk_dis put to the test on the pooled runs: ``robust`` (Bernoulli names a wrong cell in a smaller
-    share of its detections: holds / fails / cannot tell) and ``cost`` (does Bernoulli detect in fewer runs?
-    Newcombe on the rates; is it later? the sign test over paired seeds)."""
-    ws, det, soon = pooled["wrong_share"], pooled["detection"], pooled["sooner"]
+    share of its detections: holds / fails / cannot tell), ``robust_paired`` (the same on the seeds where both
+    detected, which the mix of scenarios cannot bias: McNemar's exact test) and ``cost`` (does Bernoulli detect
+    in fewer runs? Newcombe on the rates; is it later? the sign test over paired seeds)."""
+    ws, det, soon, pw = pooled["wrong_share"], pooled["detection"], pooled["sooner"], pooled["paired_wrong"]
     return {"robust": ws["verdict"], "robust_runs_needed": ws["runs_needed"],
+            "robust_paired": pw["verdict"], "robust_paired_runs_needed": pw["runs_needed"],
             "fewer_detections": det["verdict"], "later": None if soon is None else soon["verdict"]}
 
 
@@ -187,9 +222,14 @@ def verdict_lines(summary: dict) -> list[str]:
     later = "–" if so is None else ("holds" if so["verdict"] == "fails" else "fails" if so["verdict"] == "holds"
                                     else _verdict_word("cannot tell", so["runs_needed"], f"{b['runs']} paired runs",
                                                        "paired runs"))
+    pw = pa["paired_wrong"]
+    paired = _verdict_word(v["robust_paired"], v["robust_paired_runs_needed"], f"{pw['both']} such seeds",
+                           "such seeds")
     return [
         f"- **Bernoulli names a wrong cell less often** (wrong share of detections, B - C = "
-        f"{_diff_text(pa['wrong_share'])}): **{robust}**.",
+        f"{_diff_text(pa['wrong_share'])}): **{robust}**. That pools unlike scenarios (each model's detections "
+        f"come from its own mix of them); on the {pw['both']} seeds where both detected, B alone named a wrong "
+        f"cell in {pw['only_b']}, C alone in {pw['only_c']} (McNemar's exact test, p = {pw['p']:.2g}): **{paired}**.",
         f"- **... at a cost: it detects in fewer runs** (B - C = {_diff_text(pa['detection'])}): **{fewer}**; "
         f"**and later** (sign test over paired seeds, C sooner in {0 if so is None else so['b_sooner']}, B sooner in "
         f"{0 if so is None else so['a_sooner']}): **{later}**.",
@@ -204,7 +244,8 @@ def _km_figures(summary: dict, selected: dict, experiment: dict, *, fig_dir: Pat
 
     pngs = []
     for group, title, pick in (("e3", "E6: E3's levels", lambda b: True),
-                               ("pairs", "E6: the pairs against the learned target", lambda b: b.endswith("-learned"))):
+                               ("pairs", "E6: the pairs against the learned target that detect",
+                                lambda b: b.endswith("-learned"))):
         series, limit = [], 0
         for name, sc in experiment["scenarios"].items():
             g, base = _base(name, sc["config"])
@@ -213,6 +254,8 @@ def _km_figures(summary: dict, selected: dict, experiment: dict, *, fig_dir: Pat
                 continue
             times, events = detection_times([r["detected_at"] for r in rows], [int(r["max_steps"]) for r in rows])
             limit = max(limit, int(sc["config"]["max_steps"]))
+            if group == "pairs" and not events.any():
+                continue  # a flat line at 100 %: the legend names only the cells that detect
             series.append({"label": f"{summary['labels'][base]} ({belief_model(sc['config'])[0].upper()})",
                            "times": times, "events": events})
         if series:

@@ -18,6 +18,7 @@ from common.campaign.markdown import median_cell, rate_cell, step_cell
 from common.campaign.markdown import table as _table
 from common.campaign.statistics import detection_times, entropy_shape, group_stats, reading_rows, theorem_check
 from common.contract.trace import read_trace
+from common.model.config import belief_model
 
 SHORT = {"lookahead": "proposed", "greedy": "greedy", "max_coverage": "max-coverage",
          "learned": "learned", "random": "random", "max_distance": "max-distance"}
@@ -409,8 +410,8 @@ def _theorem_table(configs, stats, selected) -> list[str]:
             chosen = selected[exp_id].get(name) or []
             cfg = sc["config"]
             pds, pfs = {s["pd"] for s in cfg["searchers"]}, {s["pf"] for s in cfg["searchers"]}
-            if not chosen or len(pds) != 1 or len(pfs) != 1:
-                continue
+            if not chosen or len(pds) != 1 or len(pfs) != 1 or belief_model(cfg) != "bernoulli":
+                continue  # the theorem is about the per-cell Bernoulli belief of a homogeneous team
             th = theorem_check(chosen, pd=pds.pop(), pf=pfs.pop(), alpha=cfg["alpha"])
             s = stats[exp_id][name]
             trows.append([exp_id, sc["label"], f"{th['rho']:.3f}", f"{th['mean_cells']:.1f}", f"{th['mean_lambda']:.2f}",

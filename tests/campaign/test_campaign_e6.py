@@ -88,6 +88,8 @@ def test_e6_summary_counts_wrong_cells_and_pairs_runs_by_seed():
     assert pooled["bernoulli"] == {"runs": 4, "detected": 1, "wrong": 0}
     assert pooled["categorical"] == {"runs": 4, "detected": 3, "wrong": 1}
     assert pooled["sooner"]["b_sooner"] == 3 and pooled["sooner"]["a_sooner"] == 0
+    # seed 0 is the only one both detected, both at the right cell: no discordant pair for McNemar
+    assert {k: pooled["paired_wrong"][k] for k in ("only_b", "only_c", "both")} == {"only_b": 0, "only_c": 0, "both": 1}
     assert s["labels"]["greedy-learned"] == "greedy / learned"
     assert s["verdict"]["robust"] == "cannot tell"  # 0/1 against 1/3: no count that small tells
     assert s["bounds"]["greedy-learned"]["bernoulli"]["open"] is False

@@ -178,3 +178,9 @@ def test_rate_difference_is_newcombes_hybrid_score_interval():
     close = rate_difference(10, 100, 15, 100)
     assert close["verdict"] == "cannot tell" and close["runs_needed"] > 100
     assert rate_difference(0, 0, 1, 2)["verdict"] == "cannot tell"
+
+
+def test_the_sign_test_takes_more_pairs_than_a_float_power_of_two_holds():
+    """Pooled over many cells a test can have thousands of untied pairs: 2.0 ** 1100 overflows a float."""
+    assert sign_test_p(0, 1100) == 0.0 and sign_test_p(550, 1100) == 1.0
+    assert 0.0 < sign_test_p(500, 1100) < 0.01
