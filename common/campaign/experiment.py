@@ -1,9 +1,9 @@
 """The campaign's experiments: experiment files, their scenarios' configs, and the seed of every run.
 
-- Experiments are TOML files ``common/campaign/experiments/E1.toml`` .. ``E5.toml`` (E1..E4 the paper's,
-  E5 the sensitivity study): an ``[experiment]`` table (id, title, runs, traces, claim, heatmap_steps,
-  readings), a ``[config]`` table of config keys shared by all scenarios, and ``[[scenario]]`` entries (name,
-  label and their own config keys). A scenario's config = ``[config]`` merged
+- Experiments are TOML files ``common/campaign/experiments/E1.toml`` .. ``E6.toml`` (E1..E4 the paper's,
+  E5 the sensitivity study, E6 the belief-model study): an ``[experiment]`` table (id, title, runs, traces, claim,
+  heatmap_steps, readings), a ``[config]`` table of config keys shared by all scenarios, and ``[[scenario]]``
+  entries (name, label and their own config keys). A scenario's config = ``[config]`` merged
   with the scenario's keys, then ``--config FILE``, then ``--set`` overrides,
   resolved and validated by :mod:`common.model.config`.
 - Seeds: run ``k`` of every scenario of experiment ``E`` uses seed

@@ -1,5 +1,5 @@
-"""``mts campaign E1|E2|E3|E4|E5|all --out DIR``: the paper's experiments (all: E1-E4), the sensitivity study E5,
-figures and a report.
+"""``mts campaign E1|E2|E3|E4|E5|E6|all --out DIR``: the paper's experiments (all: E1-E4), the sensitivity study
+E5, the belief-model study E6, figures and a report.
 
 Runs are resumable: rerunning into the same folder skips every finished run.
 """
@@ -26,7 +26,7 @@ def add_parser(subparsers) -> None:
                         help=f"{', '.join(EXPERIMENT_IDS)}, or all (the paper's: {', '.join(PAPER_IDS)})")
     parser.add_argument("--out", required=True, metavar="DIR", help="campaign folder (created; reused to resume)")
     parser.add_argument("--runs", type=int, default=None, metavar="N",
-                        help="runs per scenario, at most each scenario's own count (E1: 30, E5's sweep: 30, others: 100)")
+                        help="runs per scenario, at most each scenario's own count (E1, E5's and E6's team: 30, else 100)")
     parser.add_argument("--jobs", type=int, default=None, metavar="J",
                         help=f"worker processes (default: the core count, {os.cpu_count()})")
     parser.add_argument("--traces", action="store_true",
@@ -34,7 +34,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--dask", metavar="ADDRESS", default=None,
                         help="run on the Dask distributed scheduler at ADDRESS (needs the dask extra)")
     parser.add_argument("--experiments-dir", metavar="DIR", default=None,
-                        help="folder of E1.toml .. E5.toml, or your own (default: the ones shipped in the package, "
+                        help="folder of E1.toml .. E6.toml, or your own (default: the ones shipped in the package, "
                              "common/campaign/experiments/)")
     parser.add_argument("--no-figures", action="store_true", help="skip figures and report (runs only)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no messages")
