@@ -43,12 +43,16 @@ CASES = {
     "m8-32x32-greedy-random": ("grid=[32,32]", "searchers.count=8", "searcher_policy=\"greedy\"",
                                "target_policy=\"random\"", "max_steps=20", "alpha=1e-6"),
     # the categorical belief (docs/modelling.md, "The categorical belief"): the server's one distribution, the
-    # searchers' windows of it, a heterogeneous team; at scale with windows and a negotiation round
+    # searchers' windows of it, a heterogeneous team; at scale with windows and a negotiation round; the
+    # expected-peak baseline (docs/modelling.md, "Baselines") on it
     "m3-hetero-categorical-learned": ("grid=[6,6]", HETERO_3, "belief_model=\"categorical\"", "max_steps=25",
                                       "alpha=0.05"),
     "m6-24x24-categorical-K1-greedy": ("grid=[24,24]", HETERO_6, "belief_model=\"categorical\"",
                                        "negotiation_rounds=1", "searcher_policy=\"greedy\"", "max_steps=20",
                                        "alpha=1e-6"),
+    "m4-expected_peak-categorical-maxdist": ("grid=[8,8]", "searchers.count=4", "searcher_policy=\"expected_peak\"",
+                                             "belief_model=\"categorical\"", "target_policy=\"max_distance\"",
+                                             "max_steps=25", "alpha=0.05"),
 }
 
 
