@@ -35,9 +35,9 @@ def fuse_reports(q: np.ndarray, reports: Sequence[tuple[Sequence[tuple[int, int]
 def fuse_sensor_reports(q: np.ndarray, reports: Sequence[SensorReport]) -> np.ndarray:
     """Bayes for one step's reports on a categorical belief ``q`` (rows x cols, summing to 1).
 
-    ``reports``: per searcher, its covered cells and one bit per cell. With the target at ``x``, a report
-    ``o`` on cell ``a`` has likelihood ``L1(o) = p_d^o (1-p_d)^(1-o)`` if ``a = x``, else ``L0(o) = p_f^o
-    (1-p_f)^(1-o)``; reports are independent given ``x``. So
+    ``reports``: per searcher, its covered cells, one bit per cell and its ``p_d``, ``p_f``. With the target at
+    ``x``, a report ``o`` on cell ``a`` has likelihood ``L1(o) = p_d^o (1-p_d)^(1-o)`` if ``a = x``, else
+    ``L0(o) = p_f^o (1-p_f)^(1-o)``; reports are independent given ``x``. So
 
         q~_x  is proportional to  q_x  prod_{r: a_r = x} L1(o_r)  prod_{r: a_r != x} L0(o_r),
 
@@ -72,7 +72,6 @@ def fuse_sensor_reports(q: np.ndarray, reports: Sequence[SensorReport]) -> np.nd
     return w / w.sum()
 
 
-
 def fuse_step_in_place(q: np.ndarray, reports: Sequence[SensorReport]) -> None:
     """One step's reports (each with its searcher's ``p_d``, ``p_f``) on ``q``, in place: the likelihood-ratio
     form ``q~_x = q_x R_x / sum_y q_y R_y`` of docs/modelling.md, "The categorical belief".
@@ -101,7 +100,7 @@ def fuse_step_in_place(q: np.ndarray, reports: Sequence[SensorReport]) -> None:
     total = float(q.sum())
     if total > 0.0 and math.isfinite(total):
         q /= total
-    elif total > 0.0:
-        q[...] = fuse_sensor_reports(prior, reports)
-    else:
+    elif total == 0.0:
         q[...] = prior
+    else:  # inf (or inf * 0 = nan): a ratio beyond a float
+        q[...] = fuse_sensor_reports(prior, reports)
