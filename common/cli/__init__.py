@@ -16,7 +16,7 @@ from common.errors import MtsError
 from common.runtime import logs
 
 # subcommand module names, in the order ``mts --help`` lists them
-COMMANDS = ("sim", "run", "compose", "train_target", "detectability", "campaign", "replay", "bench",
+COMMANDS = ("sim", "run", "router", "compose", "train_target", "detectability", "campaign", "replay", "bench",
             "build_kernels", "security")
 
 

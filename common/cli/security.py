@@ -32,10 +32,14 @@ def add_parser(subparsers) -> None:
     init.add_argument("--host", action="append", default=[], metavar="NAME",
                       help="another name or address the server is reached at (repeatable; localhost, 127.0.0.1 "
                            "and server are always in)")
+    init.add_argument("--router", action="append", default=[], metavar="NAME",
+                      help="credentials for the router of host NAME too (mts router --name NAME; repeatable)")
     add = actions.add_parser("add", help="add searchers' credentials to DIR, signed by its own CA")
     add.add_argument("dir", metavar="DIR", help="a folder made by mts security init")
     add.add_argument("--searchers", type=int, metavar="N", required=True,
                      help="the folder then holds credentials for searchers 0 .. N-1")
+    add.add_argument("--router", action="append", default=[], metavar="NAME",
+                     help="credentials for the router of host NAME too (repeatable)")
     compose = actions.add_parser("compose", help="write a docker compose file of the secure swarm of DIR",
                                  description=compose_doc)
     compose.add_argument("dir", metavar="DIR", help="a folder made by mts security init")
@@ -58,11 +62,11 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid --searchers {args.searchers}: must be an integer >= 1")
     directory, ids = Path(args.dir), list(range(args.searchers))
     if args.action == "add":
-        written = security.add_searchers(directory, searcher_ids=ids)
+        written = security.add_searchers(directory, searcher_ids=ids, routers=args.router)
         print(f"wrote {len(written)} files to {directory}: it now holds credentials for searchers "
               f"0-{args.searchers - 1} (restart a running server to let new ones in)")
         return 0
-    written = security.init(directory, searcher_ids=ids, hosts=args.host)
+    written = security.init(directory, searcher_ids=ids, hosts=args.host, routers=args.router)
     print(f"wrote {len(written)} files to {directory} (CA, server, target, searchers 0-{args.searchers - 1}); "
           f"keep {directory / 'ca.key'} secret. Use: mts run --secure {directory}")
     return 0

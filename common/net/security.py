@@ -47,9 +47,19 @@ _ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "decla
 _ROOT = "mts/v2/*"
 
 
-def identity(role: str, node_id: int | None = None) -> str:
-    """A role's certificate common name: ``server``, ``target`` or ``searcher-<id>``."""
+def identity(role: str, node_id: int | None = None, *, name: str = "") -> str:
+    """A role's certificate common name: ``server``, ``target``, ``searcher-<id>`` or ``router-<name>`` (a host's
+    router, ``mts router --name NAME``)."""
+    if role == "router":
+        return f"router-{check_router_name(name)}"
     return f"searcher-{int(node_id)}" if role == "searcher" else role
+
+
+def check_router_name(name: str) -> str:
+    """``name`` if it can name a host's router (letters, digits, ``-`` and ``_``), else :class:`ConfigError`."""
+    if not name or len(name) > 63 or not all(c.isascii() and (c.isalnum() or c in "-_") for c in name):
+        raise ConfigError(f"invalid router name {name!r}: 1 to 63 letters, digits, - or _")
+    return name
 
 
 def _crypto():
@@ -137,14 +147,15 @@ class _Authority:
                 .sign(self.key, self.hashes.SHA256()))
         self._save(common_name, key, cert)
 
-    def write_manifest(self, searcher_ids: list[int], names: list) -> None:
+    def write_manifest(self, searcher_ids: list[int], names: list, routers: list[str] = ()) -> None:
         manifest = self.directory / MANIFEST
         manifest.write_text(json.dumps({"version": 1, "searchers": sorted(searcher_ids),
-                                        "hosts": [str(n.value) for n in names]}, indent=1) + "\n", encoding="utf-8")
+                                        "hosts": [str(n.value) for n in names], "routers": sorted(routers)},
+                                       indent=1) + "\n", encoding="utf-8")
         self.written.append(manifest)
 
 
-def init(directory: Path, *, searcher_ids: list[int], hosts: list[str]) -> list[Path]:
+def init(directory: Path, *, searcher_ids: list[int], hosts: list[str], routers: list[str] = ()) -> list[Path]:
     """Write the credentials folder (see the module docstring); the files written.
 
     Refuses a folder that already holds credentials: new keys would silently lock out
@@ -157,24 +168,28 @@ def init(directory: Path, *, searcher_ids: list[int], hosts: list[str]) -> list[
     directory.mkdir(parents=True, exist_ok=True)
     authority = _Authority(directory, create=True)
     names = authority.alt_names([*DEFAULT_HOSTS, *hosts])
-    for common_name in ["server", "target", *(identity("searcher", i) for i in sorted(searcher_ids))]:
+    routers = sorted({check_router_name(r) for r in routers})
+    for common_name in ["server", "target", *(identity("searcher", i) for i in sorted(searcher_ids)),
+                        *(identity("router", name=r) for r in routers)]:
         authority.issue(common_name, names)
-    authority.write_manifest(searcher_ids, names)
+    authority.write_manifest(searcher_ids, names, routers)
     return authority.written
 
 
-def add_searchers(directory: Path, *, searcher_ids: list[int]) -> list[Path]:
-    """Issue, with the folder's own CA, the credentials of those of ``searcher_ids`` it lacks (for the
-    hosts it was made for) and add them to its manifest; the files written. The server reads the
-    manifest when it starts: restart it to let the new searchers in."""
+def add_searchers(directory: Path, *, searcher_ids: list[int], routers: list[str] = ()) -> list[Path]:
+    """Issue, with the folder's own CA, the credentials of those of ``searcher_ids`` (and of the host
+    ``routers``) it lacks (for the hosts it was made for) and add them to its manifest; the files written.
+    The server and the routers read the manifest when they start: restart them to let the new ones in."""
     _check_ids(searcher_ids)
     manifest = _manifest(directory)
-    known = manifest["searchers"]
+    known, known_routers = manifest["searchers"], manifest["routers"]
     authority = _Authority(directory, create=False)
     names = authority.alt_names(manifest["hosts"])
     for sid in sorted(set(searcher_ids) - set(known)):
         authority.issue(identity("searcher", sid), names)
-    authority.write_manifest(sorted(set(known) | set(searcher_ids)), names)
+    for router in sorted({check_router_name(r) for r in routers} - set(known_routers)):
+        authority.issue(identity("router", name=router), names)
+    authority.write_manifest(sorted(set(known) | set(searcher_ids)), names, sorted(set(known_routers) | set(routers)))
     return authority.written
 
 
@@ -191,11 +206,12 @@ def _manifest(directory: Path, label: str = "") -> dict:
         manifest = json.loads(path.read_text(encoding="utf-8"))
         ids = [int(i) for i in manifest["searchers"]]
         hosts = [str(h) for h in manifest.get("hosts", DEFAULT_HOSTS)]
+        routers = [check_router_name(str(r)) for r in manifest.get("routers", [])]
     except FileNotFoundError:
         raise ConfigError(f"{label}: no {MANIFEST} (make the folder with mts security init)") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, ConfigError) as exc:
         raise ConfigError(f"{label}: unreadable {MANIFEST}: {exc}") from None
-    return {"searchers": ids, "hosts": hosts}
+    return {"searchers": ids, "hosts": hosts, "routers": routers}
 
 
 def _allow(rule_id: str, messages: list[str], *keys: str, flow: str = "ingress") -> dict:
@@ -204,9 +220,12 @@ def _allow(rule_id: str, messages: list[str], *keys: str, flow: str = "ingress")
             "key_exprs": [f"{_ROOT}/{key}" for key in keys]}
 
 
-def access_control(searcher_ids: list[int]) -> dict:
-    """The router's zenoh ``access_control`` config: deny by default, each identity its own keys."""
+def access_control(searcher_ids: list[int], routers: list[str] = ()) -> dict:
+    """A router's zenoh ``access_control`` config: deny by default, each identity its own keys; the server and
+    the host ``routers`` of a mesh pass everything (each router enforces the rules on the clients linked to it,
+    so what reaches it from another router was let in there: docs/secure-mode.md, "Many hosts")."""
     rules = [
+        _allow("mesh", _ALL_MESSAGES, "**"),
         _allow("deliver", _ALL_MESSAGES, "**", flow="egress"),  # the router forwards what it let in
         _allow("member", ["declare_subscriber"], "control/stop"),
         _allow("watch_alive", ["declare_liveliness_subscriber", "liveliness_query"], "alive/**"),
@@ -218,10 +237,13 @@ def access_control(searcher_ids: list[int]) -> dict:
         _allow("target_alive", ["liveliness_token"], "alive/target/0"),
     ]
     common = ["deliver", "member", "watch_alive"]
-    subjects = [{"id": "target", "cert_common_names": [identity("target")]}]
+    mesh = [identity("server"), *(identity("router", name=r) for r in routers)]
+    subjects = [{"id": "target", "cert_common_names": [identity("target")]},
+                {"id": "mesh", "cert_common_names": mesh}]
     policies = [{"rules": [*common, "target_join", "target_put", "target_belief", "target_asks", "target_answer",
                            "target_alive"],
-                 "subjects": ["target"]}]
+                 "subjects": ["target"]},
+                {"rules": ["deliver", "mesh"], "subjects": ["mesh"]}]
     for sid in searcher_ids:
         name = identity("searcher", sid)
         # its own join key and its own sense key: no certificate may ask as another identity
@@ -242,8 +264,9 @@ def access_control(searcher_ids: list[int]) -> dict:
             "policies": policies}
 
 
-def zenoh_options(directory: str | Path, *, role: str, node_id: int | None = None) -> dict[str, Any]:
-    """The zenoh config entries of ``role`` in secure mode (key -> value, for ``insert_json5``).
+def zenoh_options(directory: str | Path, *, role: str, node_id: int | None = None, name: str = "") -> dict[str, Any]:
+    """The zenoh config entries of ``role`` in secure mode (key -> value, for ``insert_json5``); a router
+    (the server, or a host's ``router`` of ``name``) listens and connects with its certificate and holds the rules.
 
     :class:`ConfigError` naming the file when the folder lacks this role's credentials.
     """
@@ -253,20 +276,20 @@ def zenoh_options(directory: str | Path, *, role: str, node_id: int | None = Non
     if role == "searcher" and node_id is None:
         raise ConfigError("--secure needs the searcher's --id: its certificate is that id's")
     manifest = _manifest(directory, f"--secure {directory}")
-    name = identity(role, node_id)
+    name = identity(role, node_id, name=name)
     for path in (directory / "ca.pem", directory / f"{name}.pem", directory / f"{name}.key"):
         if not path.is_file():
             raise ConfigError(f"--secure {directory}: no credentials for {name} ({path.name} is missing; "
-                              f"mts security init makes them for searchers {manifest['searchers']})")
+                              f"mts security init makes them for searchers {manifest['searchers']} and "
+                              f"routers {manifest['routers']})")
     tls = "transport/link/tls/"
     options: dict[str, Any] = {f"{tls}root_ca_certificate": str(directory / "ca.pem"), f"{tls}enable_mtls": True}
-    if role == "server":
+    options[f"{tls}connect_certificate"] = str(directory / f"{name}.pem")
+    options[f"{tls}connect_private_key"] = str(directory / f"{name}.key")
+    if role in ("server", "router"):
         options[f"{tls}listen_certificate"] = str(directory / f"{name}.pem")
         options[f"{tls}listen_private_key"] = str(directory / f"{name}.key")
-        options["access_control"] = access_control(manifest["searchers"])
-    else:
-        options[f"{tls}connect_certificate"] = str(directory / f"{name}.pem")
-        options[f"{tls}connect_private_key"] = str(directory / f"{name}.key")
+        options["access_control"] = access_control(manifest["searchers"], manifest["routers"])
     return options
 
 
