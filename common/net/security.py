@@ -280,8 +280,9 @@ def zenoh_options(directory: str | Path, *, role: str, node_id: int | None = Non
     for path in (directory / "ca.pem", directory / f"{name}.pem", directory / f"{name}.key"):
         if not path.is_file():
             raise ConfigError(f"--secure {directory}: no credentials for {name} ({path.name} is missing; "
-                              f"mts security init makes them for searchers {manifest['searchers']} and "
-                              f"routers {manifest['routers']})")
+                              + (f"mts security init --router NAME makes them for routers {manifest['routers']})"
+                                 if role == "router" else
+                                 f"mts security init makes them for searchers {manifest['searchers']})"))
     tls = "transport/link/tls/"
     options: dict[str, Any] = {f"{tls}root_ca_certificate": str(directory / "ca.pem"), f"{tls}enable_mtls": True}
     options[f"{tls}connect_certificate"] = str(directory / f"{name}.pem")
