@@ -22,6 +22,7 @@ import signal
 import socket
 import threading
 
+from common.contract.hostsfile import check_host_name
 from common.net import security
 from common.net.session import DEFAULT_ENDPOINT, close_session, listen_locators, open_session
 from common.runtime import logs
@@ -56,7 +57,7 @@ def add_parser(subparsers) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    name = security.check_router_name(args.name or socket.gethostname().split(".")[0])
+    name = check_host_name(args.name or socket.gethostname().split(".")[0])
     listen, connect = args.listen or [DEFAULT_ENDPOINT], list(args.connect)
     options = dict(MESH_OPTIONS)
     if args.secure:

@@ -9,6 +9,9 @@ Recording (unless ``--no-record``): every role logs what it knows to its own par
 ``DIR/recording/<role>[-<id>].rrd`` under one recording id made here, flushed every
 step; once every role has ended (also after a failure, a killed role or Ctrl-C)
 the parts are merged into ``DIR/recording.rrd`` for ``mts replay DIR``.
+
+``--hosts FILE.toml`` spreads the roles over hosts, each with its own router
+(docs/hosts.md, "mts run --hosts").
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ from pathlib import Path
 
 from common.contract import configfile
 from common.contract.faultsfile import read_run_faults
+from common.contract.hostsfile import read_hosts
 from common.contract.rundir import PARTS_DIR, RECORDING_FILE, new_recording_id, new_run_dir, write_json
 from common.contract.trace import read_trace
-from common.errors import DecodeError, RunError
+from common.errors import ConfigError, DecodeError, RunError
 from common.kernels import compiled
 from common.net import security
 from common.net.node import COUNTERS
@@ -54,6 +58,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--secure", metavar="DIR",
                         help="secure mode: TLS, a certificate per role and access control, with the credentials "
                              "of mts security init DIR (the roles then all go through the server's router)")
+    parser.add_argument("--hosts", metavar="FILE.toml",
+                        help="run the roles on these hosts ([[host]]: its command prefix, its router's endpoint, "
+                             "its roles), an mts router on each host but the server's (docs/hosts.md)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     add_log_level_arg(parser)
     parser.add_argument("--no-record", dest="record", action="store_false",
@@ -180,10 +187,15 @@ def main(args: argparse.Namespace) -> int:
     ids = [s["id"] for s in config["searchers"]]
     process_faults = read_run_faults(args.faults, searcher_ids=ids).processes if args.faults else ()
     listen, secure = args.listen, None
+    hosts = read_hosts(args.hosts, searcher_ids=ids) if args.hosts else None
+    if hosts is not None and listen != DEFAULT_LISTEN:
+        raise ConfigError("--listen and --hosts: the server listens on its host's endpoint in the hosts file")
     if args.secure:  # every role's credentials are there, checked before any process starts
         secure = str(Path(args.secure).resolve())
         for role, node_id in [("server", None), ("target", None), *(("searcher", i) for i in ids)]:
             security.zenoh_options(secure, role=role, node_id=node_id)
+        for host in hosts.routers if hosts is not None else ():
+            security.zenoh_options(secure, role="router", name=host.name)
         listen = security.secure_endpoint(listen)
     out = new_run_dir(args.out)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once: no role trains
@@ -197,7 +209,7 @@ def main(args: argparse.Namespace) -> int:
         searcher_ids=ids, listen=listen, faults=args.faults and str(Path(args.faults).resolve()), secure=secure,
         join_timeout_s=config["network"]["join_timeout_ms"] / 1000.0,
         process_faults=process_faults, recording_id=new_recording_id() if args.record else None,
-        log_level=args.log_level,
+        log_level=args.log_level, hosts=hosts,
     )
     status = StatusLine(launcher, config["max_steps"], enabled=not args.quiet and sys.stderr.isatty())
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}

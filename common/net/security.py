@@ -37,6 +37,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from common.contract.hostsfile import check_host_name
 from common.errors import ConfigError
 
 MANIFEST = "security.json"
@@ -51,15 +52,8 @@ def identity(role: str, node_id: int | None = None, *, name: str = "") -> str:
     """A role's certificate common name: ``server``, ``target``, ``searcher-<id>`` or ``router-<name>`` (a host's
     router, ``mts router --name NAME``)."""
     if role == "router":
-        return f"router-{check_router_name(name)}"
+        return f"router-{check_host_name(name)}"
     return f"searcher-{int(node_id)}" if role == "searcher" else role
-
-
-def check_router_name(name: str) -> str:
-    """``name`` if it can name a host's router (letters, digits, ``-`` and ``_``), else :class:`ConfigError`."""
-    if not name or len(name) > 63 or not all(c.isascii() and (c.isalnum() or c in "-_") for c in name):
-        raise ConfigError(f"invalid router name {name!r}: 1 to 63 letters, digits, - or _")
-    return name
 
 
 def _crypto():
@@ -168,7 +162,7 @@ def init(directory: Path, *, searcher_ids: list[int], hosts: list[str], routers:
     directory.mkdir(parents=True, exist_ok=True)
     authority = _Authority(directory, create=True)
     names = authority.alt_names([*DEFAULT_HOSTS, *hosts])
-    routers = sorted({check_router_name(r) for r in routers})
+    routers = sorted({check_host_name(r) for r in routers})
     for common_name in ["server", "target", *(identity("searcher", i) for i in sorted(searcher_ids)),
                         *(identity("router", name=r) for r in routers)]:
         authority.issue(common_name, names)
@@ -187,7 +181,7 @@ def add_searchers(directory: Path, *, searcher_ids: list[int], routers: list[str
     names = authority.alt_names(manifest["hosts"])
     for sid in sorted(set(searcher_ids) - set(known)):
         authority.issue(identity("searcher", sid), names)
-    for router in sorted({check_router_name(r) for r in routers} - set(known_routers)):
+    for router in sorted({check_host_name(r) for r in routers} - set(known_routers)):
         authority.issue(identity("router", name=router), names)
     authority.write_manifest(sorted(set(known) | set(searcher_ids)), names, sorted(set(known_routers) | set(routers)))
     return authority.written
@@ -206,7 +200,7 @@ def _manifest(directory: Path, label: str = "") -> dict:
         manifest = json.loads(path.read_text(encoding="utf-8"))
         ids = [int(i) for i in manifest["searchers"]]
         hosts = [str(h) for h in manifest.get("hosts", DEFAULT_HOSTS)]
-        routers = [check_router_name(str(r)) for r in manifest.get("routers", [])]
+        routers = [check_host_name(str(r)) for r in manifest.get("routers", [])]
     except FileNotFoundError:
         raise ConfigError(f"{label}: no {MANIFEST} (make the folder with mts security init)") from None
     except (OSError, ValueError, KeyError, TypeError, ConfigError) as exc:

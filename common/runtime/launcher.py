@@ -7,6 +7,11 @@ executes the schedule of the ``[[process]]`` faults of ``--faults``
 (:mod:`common.runtime.schedule`) when the server reports their step: SIGKILL, SIGSTOP /
 SIGCONT, SIGUSR1 / SIGUSR2 (a partition), and a restart from the role's checkpoint
 (docs/restarts.md, "Restarts").
+
+With ``hosts`` (``mts run --hosts FILE``: :mod:`common.contract.hostsfile`), each role runs on
+its host (the host's command prefix before its command), every host but the server's runs an
+``mts router`` linked to the server's and to the routers before it, and each role is a
+client of its own host's router (docs/hosts.md, "mts run --hosts").
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.contract.faultsfile import ProcessFault
+from common.contract.hostsfile import Host, Hosts
 from common.contract.rundir import RECORDING_ID_ENV
 from common.errors import RunError
 from common.runtime import lineproto
@@ -84,9 +90,12 @@ class Role:
     # running (joining, catching up) when the server had ended; either way the fault was survived
     restart_overtaken: bool = False
     killed_for_good: bool = False  # a searcher the faults file kills with no restart: the run goes on without it
+    host: str | None = None  # a router's host (mts run --hosts)
 
     @property
     def label(self) -> str:
+        if self.role == "router":
+            return f"router {self.host}"
         return self.role if self.id is None else f"{self.role} {self.id}"
 
 
@@ -150,7 +159,7 @@ class Launcher:
     def __init__(self, *, out: Path, run_id: str, config_argv: list[str], searcher_ids: list[int],
                  listen: str, faults: str | None, join_timeout_s: float,
                  process_faults: tuple[ProcessFault, ...] = (), recording_id: str | None = None,
-                 secure: str | None = None, log_level: str = DEFAULT_LEVEL):
+                 secure: str | None = None, log_level: str = DEFAULT_LEVEL, hosts: Hosts | None = None):
         self.out = out
         self.log_level = log_level  # every role gets --log-level
         self.run_id = run_id
@@ -159,6 +168,7 @@ class Launcher:
         self.searcher_ids = searcher_ids
         self.listen = listen
         self.secure = secure  # the credentials folder of secure mode: every role gets --secure DIR
+        self.hosts = hosts  # where each role runs (mts run --hosts); None: every role on this machine
         self.faults = faults
         self.join_timeout_s = join_timeout_s
         self.server_out = ServerOutput()
@@ -172,10 +182,11 @@ class Launcher:
         self._stopping = False
         (out / "logs").mkdir(parents=True, exist_ok=True)
 
-    def _role(self, role: str, node_id: int | None, module: str, extra: list[str]) -> Role:
+    def _role(self, role: str, node_id: int | None, module: str, extra: list[str], *,
+              prefix: tuple[str, ...] = ()) -> Role:
         stem = role if node_id is None else f"{role}-{node_id}"
         stats = self.out / "logs" / f"{stem}.stats.json"
-        argv = [sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats),
+        argv = [*prefix, sys.executable, "-m", module, "--run-id", self.run_id, "--stats", str(stats),
                 "--log-level", self.log_level, *extra]
         if self.faults:
             argv += ["--faults", self.faults]
@@ -232,6 +243,9 @@ class Launcher:
         clients can be told it up front; if another process takes that port first, the
         server fails to listen and the whole start is retried with a new port.
         """
+        if self.hosts is not None:
+            self._start_hosts(self.hosts)
+            return
         for attempt in range(3):
             endpoint = _with_free_port(self.listen)
             self.server_out = ServerOutput()
@@ -250,6 +264,37 @@ class Launcher:
                 raise RunError(f"the server did not start listening on {endpoint} ({self.tail(server)})")
             self.stop(grace_s=2.0)  # the port was taken meanwhile: try another
             self.roles, self._stopping = [], False
+
+    def _start_hosts(self, hosts: Hosts) -> None:
+        """Every role on its host at once: the server (its host's router), one ``mts router`` per other host
+        linked to the server's and to the routers before it, each member a client of its host's router."""
+        home = hosts.server
+        server = self._role("server", None, "server", ["--out", str(self.out), "--listen", home.listen, "--status",
+                                                       *self.config_argv], prefix=home.exec)
+        self._spawn(server, stdout=subprocess.PIPE)
+        self._read(server)
+        for k, host in enumerate(hosts.routers):
+            self._spawn(self._router(host, [home.listen, *(h.listen for h in hosts.routers[:k])]))
+
+        def member(role: str, node_id: int | None, host: Host) -> None:
+            connect = ["--connect", _connectable(host.listen), "--link", "client"]
+            self._spawn(self._role(role, node_id, role, [*connect, *([] if node_id is None else ["--id", str(node_id)])],
+                                   prefix=host.exec))
+
+        member("target", None, hosts.target)
+        for sid in self.searcher_ids:
+            member("searcher", sid, hosts.of_searcher(sid))
+        if not (self.server_out.started.wait(self.join_timeout_s) and self.server_out.endpoint is not None):
+            raise RunError(f"the server did not start listening on {home.listen} ({self.tail(server)})")
+
+    def _router(self, host: Host, connect: list[str]) -> Role:
+        """The ``mts router`` of ``host``, linked to the routers at ``connect``."""
+        argv = [*host.exec, sys.executable, "-m", "common.cli", "router", "--name", host.name, "--listen", host.listen,
+                *(item for c in connect for item in ("--connect", c)), "--log-level", self.log_level]
+        if self.secure is not None:
+            argv += ["--secure", self.secure]
+        return Role("router", None, argv, self.out / "logs" / f"router-{host.name}.log",
+                    self.out / "logs" / f"router-{host.name}.stats.json", host=host.name)
 
     def _read(self, server: Role) -> None:
         threading.Thread(target=_read_server, args=(server.proc.stdout, self.server_out, self._on_step),
@@ -349,6 +394,8 @@ class Launcher:
         for role in self.roles[1:]:
             if role.earlier and role.role == "searcher" and role.id not in members and server.proc.poll() == 0:
                 continue  # restarted and not back in the run when it ended: no Stop reaches it (stop() ends it)
+            if role.role == "router":
+                continue  # a host's router runs until stopped (stop() ends it, after the members)
             try:
                 role.proc.wait(timeout=max(0.1, give_up - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -386,6 +433,7 @@ class Launcher:
         """One entry per process started (a restarted role's killed incarnations name their successor)."""
         return [{"role": r.role, "id": r.id, **entry} for r in self.roles
                 for entry in [*r.earlier, {"pid": r.proc.pid, "exit_code": r.proc.poll(),
+                                           **({"host": r.host} if r.host else {}),
                                            **({"restart_overtaken": True} if r.restart_overtaken else {}),
                                            **({"killed_for_good": True} if r.killed_for_good else {})}]]
 
