@@ -190,6 +190,10 @@ def main(args: argparse.Namespace) -> int:
     hosts = read_hosts(args.hosts, searcher_ids=ids) if args.hosts else None
     if hosts is not None and listen != DEFAULT_LISTEN:
         raise ConfigError("--listen and --hosts: the server listens on its host's endpoint in the hosts file")
+    routers = [h.name for h in hosts.routers] if hosts is not None else []
+    for fault in process_faults:
+        if fault.role == "router" and fault.host not in routers:
+            raise ConfigError(f"invalid faults: no router on host {fault.host!r} (the routers of --hosts: {routers})")
     if args.secure:  # every role's credentials are there, checked before any process starts
         secure = str(Path(args.secure).resolve())
         for role, node_id in [("server", None), ("target", None), *(("searcher", i) for i in ids)]:

@@ -22,7 +22,7 @@ from common.errors import ConfigError
 TABLES = ("messages", "process", "container")
 CHANNELS = ("belief", "coverage", "report", "sense")
 MESSAGE_KEYS = ("drop", "delay_ms", "jitter_ms", "duplicate", "reorder")
-PROCESS_KEYS = ("role", "id", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s",
+PROCESS_KEYS = ("role", "id", "host", "kill_at_step", "pause_at_step", "pause_steps", "restart_after_s",
                 "stall_ms", "stall_from_step", "partition_at_step", "partition_ms")
 CONTAINER_KEYS = ("service", "kill_at_step", "restart_after_s", "pause_at_step", "pause_steps",
                   "disconnect_at_step", "disconnect_steps")
@@ -51,6 +51,7 @@ class ProcessFault:
 
     role: str
     id: int | None = None  # a searcher's; None for the server and the target
+    host: str | None = None  # a router's (role "router": the host's mts router under mts run --hosts)
     kill_at_step: int | None = None
     restart_after_s: float | None = None  # start the killed role again from its checkpoint
     pause_at_step: int | None = None
@@ -62,7 +63,7 @@ class ProcessFault:
 
     def names(self, role: str, node_id: int | None) -> bool:
         """Whether this entry is about ``role`` (searcher ``node_id``)."""
-        return self.role == role and (role != "searcher" or self.id == node_id)
+        return self.role == role and (role != "searcher" or self.id == node_id) and role != "router"
 
 
 @dataclass(frozen=True)
@@ -147,8 +148,15 @@ def _process_fault(path, n: int, entry) -> ProcessFault:
     where = f"process[{n}]"
     entry = _table(path, where, entry, PROCESS_KEYS)
     role = entry.get("role")
-    if role not in ROLES:
-        raise _bad(where, "role", role, f"must be one of {', '.join(ROLES)}")
+    if role not in (*ROLES, "router"):
+        raise _bad(where, "role", role, f"must be one of {', '.join(ROLES)}, router")
+    host = entry.get("host") if role == "router" else None
+    if role == "router":  # a host's router (mts run --hosts): killed (and restarted) or paused, nothing else
+        if not isinstance(host, str):
+            raise _bad(where, "host", host, "a router entry needs the name of its host (mts run --hosts)")
+        other = sorted(set(entry) & {"stall_ms", "stall_from_step", "partition_at_step", "partition_ms"})
+        if other:
+            raise ConfigError(f"invalid faults: {where}.{other[0]}: a router is killed or paused, no more")
     node_id = entry.get("id") if role == "searcher" else None
     if role == "searcher" and not isinstance(node_id, int):
         raise _bad(where, "id", node_id, "a searcher entry needs its integer id")
@@ -176,7 +184,7 @@ def _process_fault(path, n: int, entry) -> ProcessFault:
     partition_ms = entry.get("partition_ms")
     if partition_ms is not None and (not _number(partition_ms) or not 0 < partition_ms <= MAX_PARTITION_MS):
         raise _bad(where, "partition_ms", partition_ms, f"must be milliseconds in (0, {MAX_PARTITION_MS}]")
-    return ProcessFault(role=role, id=node_id, restart_after_s=restart_after_s, stall_ms=stall_ms,
+    return ProcessFault(role=role, id=node_id, host=host, restart_after_s=restart_after_s, stall_ms=stall_ms,
                         stall_from_step=stall_from_step or 0, partition_at_step=partition_at_step,
                         partition_ms=partition_ms, **steps)
 

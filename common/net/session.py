@@ -96,7 +96,9 @@ def open_member_session(*, connect: list[str], listen: list[str], retry_s: float
     local = None if member_mode(connect=connect, listen=listen, secure=bool(secure), link=link) == "client" \
         else _loopback_listen(connect)
     if local is None:
-        return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s, options=secure)
+        # a client re-links to its router every 50 ms at first, too: back within a second of a restarted router
+        return open_session(mode="client", connect=connect, listen=listen, retry_s=retry_s, options=secure,
+                            peer_retry=True)
     return open_session(mode="peer", connect=connect, listen=[local], peer_retry=True)
 
 

@@ -210,14 +210,14 @@ class Launcher:
         return next((f.restart_after_s for f in self.process_faults
                      if f.names(role, node_id) and f.restart_after_s is not None), None)
 
-    def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL, resume: bool = False) -> None:
+    def _spawn(self, role: Role, *, stdout=subprocess.DEVNULL, resume: bool = False, again: bool = False) -> None:
         env = {**os.environ, PARENT_ENV: str(os.getpid()), "PYTHONUNBUFFERED": "1"}
         if self.recording_id is not None:
             env[RECORDING_ID_ENV] = self.recording_id
-        with open(role.log_path, "ab" if resume else "wb") as log:
+        with open(role.log_path, "ab" if resume or again else "wb") as log:
             role.proc = subprocess.Popen([*role.argv, *(["--resume"] if resume else [])], stdin=subprocess.DEVNULL,
                                          stdout=stdout, stderr=log, env=env, text=stdout is subprocess.PIPE)
-        if not resume:
+        if not (resume or again):
             self.roles.append(role)
 
     def _restart(self, role: Role, after_s: float) -> None:
@@ -230,11 +230,14 @@ class Launcher:
             if role.role == "server":  # the launcher reads its endpoint, readiness and status lines
                 self._spawn(role, resume=True, stdout=subprocess.PIPE)
                 self._read(role)
+            elif role.role == "router":  # a host's router keeps no state: it starts again as it started
+                self._spawn(role, again=True)
             else:
                 self._spawn(role, resume=True)
             role.restart_pending = False
             role.earlier.append({"pid": killed.pid, "exit_code": killed.returncode, "replaced_by": role.proc.pid})
-            self._fault_log(f"{after_s:g} s later: restarted {role.label} from its checkpoint")
+            self._fault_log(f"{after_s:g} s later: restarted {role.label}"
+                            + ("" if role.role == "router" else " from its checkpoint"))
 
     def start(self) -> None:
         """Start every role at once (their imports overlap the server's); clients retry until it listens.

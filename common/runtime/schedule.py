@@ -99,7 +99,7 @@ def process_schedule(entries: Sequence[ProcessFault]) -> FaultSchedule:
     """``mts run``'s schedule of ``[[process]]`` entries: per entry its kill, stall, pause and partition."""
     faults = []
     for e in entries:
-        label = e.role if e.id is None else f"{e.role} {e.id}"
+        label = f"router {e.host}" if e.role == "router" else e.role if e.id is None else f"{e.role} {e.id}"
         if e.kill_at_step is not None:
             faults.append((label, "kill", e.kill_at_step, None, e.restart_after_s))
         if e.stall_ms is not None:

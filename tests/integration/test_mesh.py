@@ -19,6 +19,7 @@ import subprocess
 import time
 
 import pytest
+from model_variants import back_from_its_own_state, sim_with_a_dead_searcher
 
 from common.bench.fabric import Fabric, FabricUnavailable
 from common.cli.sim import run_sim
@@ -122,3 +123,92 @@ def test_24_searchers_on_three_hosts_match_sim_and_keep_coverage_local(fabric, t
     assert local["b_c"] < spread["b_c"] / 3
     # what crosses host A's link (beliefs, reports, sense) does not depend on the placement
     assert 0.8 < local["a"] / spread["a"] < 1.25
+
+
+# ------------------------------------------------------------------ a host's faults
+# weak sensors and greedy searchers: no detection, many short steps, so the host is back long before the end
+FAULT_SCENE = ("grid=[8,8]", "searchers.count=4", "searchers.pd=0.55", "searchers.pf=0.45", "alpha=0.01",
+               "max_steps=300", 'searcher_policy="greedy"')
+FAULT_PLACEMENT = {"a": [0], "b": [1], "c": [2, 3]}  # host b's one searcher is lost with it
+
+
+def fault_run(fabric: Fabric, tmp_path, *, faults: str = "", at_step: int | None = None, action=None,
+              placement: dict[str, list[int]] = FAULT_PLACEMENT):
+    """``mts run --hosts`` of FAULT_SCENE with the faults file ``faults``; ``action()`` once step ``at_step`` is in
+    the trace. The run's summary and its trace's step records."""
+    out, extra = tmp_path / "run", []
+    if faults:
+        (tmp_path / "faults.toml").write_text(faults)
+        extra = ["--faults", str(tmp_path / "faults.toml")]
+    argv = mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "2", "--hosts",
+               hosts_file(tmp_path / "hosts.toml", fabric, placement), *extra, *set_args(*FAULT_SCENE))
+    run = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    give_up = time.monotonic() + RUN_TIMEOUT_S
+    while action is not None and run.poll() is None and time.monotonic() < give_up:
+        if count_steps(out / "trace.jsonl") >= at_step:
+            action()
+            break
+        time.sleep(0.01)
+    _, stderr = run.communicate(timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, stderr
+    _, steps, end = read_trace(out / "trace.jsonl")
+    assert end is not None and len(steps) == 300
+    return json.loads((out / "summary.json").read_text()), steps, step_lines(out / "trace.jsonl")
+
+
+def assert_back_from_its_own_state(steps, lines, sid: int) -> tuple[int, int]:
+    """Searcher ``sid`` was away for a while and came back from the state it had: the trace is the model's for
+    that (tests/model_variants.py), and not the model's had it stayed out or come back from a fresh state."""
+    missing = [next(s for s in step["searchers"] if s["id"] == sid)["obs"] is None for step in steps]
+    gone = missing.index(True)
+    back = next((k for k in range(gone, len(steps)) if not missing[k]), None)
+    assert back is not None, f"searcher {sid} was not back before the run ended"
+    assert not any(missing[back:])
+    config = configfile.load(None, overrides=[*FAST_TRAINING, *FAULT_SCENE], seed=2)
+    assert any(lines == sim_with_a_dead_searcher(config, sid, gone, **v) for v in back_from_its_own_state(gone, back))
+    assert not any(lines == sim_with_a_dead_searcher(config, sid, gone, peer_at_gone=p, back=b)
+                   for p in (True, False) for b in (None, back))
+    return gone, back
+
+
+def test_a_hosts_router_killed_and_restarted_loses_its_searchers_then_has_them_back(fabric, tmp_path):
+    """[[process]] role = "router": host b's router is SIGKILLed at step 5 and started again 0.5 s later. Its
+    searcher loses the server (and the server it), keeps its state, links to the new router and is a member
+    again; every process but the killed router exits 0."""
+    summary, steps, lines = fault_run(fabric, tmp_path, faults='[[process]]\nrole = "router"\nhost = "b"\n'
+                                                              'kill_at_step = 5\nrestart_after_s = 0.5\n')
+    assert summary["process_faults"] == ["step 5: SIGKILL router b", "0.5 s later: restarted router b"]
+    routers = [p["exit_code"] for p in summary["processes"] if p["role"] == "router"]
+    assert routers == [-9, 0, 0]  # router b's killed incarnation, its successor, router c
+    assert all(p["exit_code"] == 0 for p in summary["processes"] if p["role"] != "router")
+    gone, back = assert_back_from_its_own_state(steps, lines, 1)
+    assert gone >= 5
+    print(f"searcher 1 away for steps {gone}..{back - 1}")
+
+
+def test_a_host_cut_off_for_2_s_has_its_searchers_back(fabric, tmp_path):
+    """Host b's link down for 2 s from step 5 (past the 1 s lease: its router's links to a and c close), then up:
+    its router links again and its searcher is back from its own state."""
+    host_b = fabric.hosts[1]
+
+    def cut() -> None:
+        fabric.cut(host_b, off=True)
+        time.sleep(2.0)
+        fabric.cut(host_b, off=False)
+
+    summary, steps, lines = fault_run(fabric, tmp_path, at_step=5, action=cut)
+    assert all(p["exit_code"] == 0 for p in summary["processes"])
+    gone, back = assert_back_from_its_own_state(steps, lines, 1)
+    print(f"searcher 1 away for steps {gone}..{back - 1}")
+
+
+def test_latency_between_hosts_changes_nothing(fabric, tmp_path):
+    """Every message delayed 5 ms (+ up to 5 ms of jitter) where it is sent: with the server and the target on host
+    a and every searcher elsewhere, each belief, report and sense message crosses hosts late. (The kernel here has
+    no netem qdisc, so the delay is the faults layer's, not the links'.) The trace is the sim's."""
+    delays = "".join(f"[messages.{c}]\ndelay_ms = 5\njitter_ms = 5\n" for c in ("belief", "coverage", "report", "sense"))
+    summary, steps, lines = fault_run(fabric, tmp_path, faults=delays, placement={"b": [0, 1], "c": [2, 3]})
+    sim = tmp_path / "sim"
+    sim.mkdir()
+    run_sim(configfile.load(None, overrides=[*FAST_TRAINING, *FAULT_SCENE], seed=2), sim)
+    assert lines == step_lines(sim / "trace.jsonl")
