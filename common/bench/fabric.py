@@ -15,8 +15,11 @@ import shutil
 import subprocess
 import uuid
 from dataclasses import dataclass
+from pathlib import Path
 
 from common.errors import RunError
+
+PORT = 7447  # every host is a network namespace of its own: the same port on each
 
 
 class FabricUnavailable(RunError):
@@ -97,6 +100,17 @@ class Fabric:
                 out[ports[link["ifname"]]] = {"bytes": stats["rx"]["bytes"] + stats["tx"]["bytes"],
                                               "packets": stats["rx"]["packets"] + stats["tx"]["packets"]}
         return out
+
+    def hosts_file(self, path: Path, placement: dict[str, list[int]], *, port: int = PORT) -> str:
+        """Write the ``mts run --hosts`` file of these hosts to ``path`` (``placement``: host name -> searcher ids;
+        the server and the target on the first host); its path."""
+        text = ""
+        for k, host in enumerate(self.hosts):
+            text += (f'[[host]]\nname = "{host.name}"\nexec = {json.dumps(list(host.exec))}\n'
+                     f'listen = "tcp/{host.address}:{port}"\nserver = {str(k == 0).lower()}\n'
+                     f"searchers = {list(placement.get(host.name, []))}\n")
+        path.write_text(text, encoding="utf-8")
+        return str(path)
 
     def cut(self, host: FabricHost, *, off: bool) -> None:
         """Cut ``host`` off from the others (its link down) or let it back (up)."""

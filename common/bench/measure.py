@@ -179,6 +179,73 @@ def _measure_run(name: str, steps: int) -> dict:
     }
 
 
+def _measure_hosts(name: str, steps: int) -> dict:
+    """``mts run --hosts`` over three hosts of :mod:`common.bench.fabric`: the server and the target on ``a``, the
+    team in three runs of ids (by start position) on ``a``, ``b`` and ``c``. Each host's link is read at the
+    first and the last step: the bytes and packets crossing between hosts a step (zenoh's wheel keeps no
+    per-router message counts, so the links' packets stand for them)."""
+    from common.bench.fabric import Fabric, FabricUnavailable
+
+    _, _, team, _, _, _ = ROWS[name]
+    third = -(-team // 3)
+    placement = {h: list(range(k * third, min(team, (k + 1) * third))) for k, h in enumerate("abc")}
+    try:
+        fabric = Fabric(list(placement))
+        fabric.__enter__()
+    except FabricUnavailable as exc:
+        raise RunError(f"the hosts rows need network namespaces (root and iproute2): {exc}") from None
+    try:
+        with tempfile.TemporaryDirectory(prefix="mts-bench-hosts-") as tmp:
+            out = Path(tmp) / "run"
+            command = [sys.executable, "-m", "common.cli", "run", "--quiet", "--no-record", "--out", str(out),
+                       "--seed", "0", "--hosts", fabric.hosts_file(Path(tmp) / "hosts.toml", placement)]
+            for assignment in overrides(name, steps):
+                command += ["--set", assignment]
+            proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            marks: dict[int, dict] = {}
+            while proc.poll() is None and len(marks) < 2:
+                done = _steps_in(out / "trace.jsonl")
+                for mark in (1, steps):
+                    if done >= mark and mark not in marks:
+                        marks[mark] = fabric.counters()
+                time.sleep(0.02)
+            _, stderr = proc.communicate()
+            if proc.returncode != 0 or len(marks) < 2:
+                last = (stderr.strip().splitlines() or ["(no output)"])[-1]
+                raise RunError(f"mts run --hosts exited with {proc.returncode}: {last}")
+            summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+            step_cpu_s = sum(float(json.loads(path.read_text(encoding="utf-8"))["step_cpu_s"] or 0.0)
+                             for path in (out / "logs").glob("*.stats.json"))
+    finally:
+        fabric.__exit__()
+    done = int(summary["steps"])
+    per = {h: {k: (marks[steps][h][k] - marks[1][h][k]) / (steps - 1) for k in ("bytes", "packets")}
+           for h in placement}
+    return {
+        "ms_per_step": 1e3 * float(summary["wall_s"]) / done,
+        "cpu_ms_per_step": 1e3 * step_cpu_s / done,  # the roles' (not the routers')
+        "messages_per_step": summary["messages"]["sent"] / done,
+        "bytes_per_step": summary["messages"]["bytes_sent"] / done,
+        # a byte from one host to another passes two ports of the switch: the sum over the hosts halved
+        "cross_bytes_per_step": sum(v["bytes"] for v in per.values()) / 2,
+        "cross_packets_per_step": sum(v["packets"] for v in per.values()) / 2,
+        "host_bytes_per_step": {h: v["bytes"] for h, v in per.items()},
+        "host_packets_per_step": {h: v["packets"] for h, v in per.items()},
+        "startup_s": summary.get("startup_s"),
+        "steps": done,
+        "processes": len(summary.get("processes", [])),
+        "peak_rss_mb": _peak_rss_mb(resource.RUSAGE_CHILDREN),
+    }
+
+
+def _steps_in(trace: Path) -> int:
+    try:
+        with open(trace, encoding="utf-8") as handle:
+            return sum(1 for line in handle if line.startswith('{"type":"step"'))
+    except FileNotFoundError:
+        return 0
+
+
 def _measure_floor(name: str, steps: int, work: dict | None, *, checked: bool = False) -> dict:
     from common.bench import floor
     from common.contract import configfile
@@ -208,11 +275,13 @@ def measure_row(name: str, *, quick: bool, steps: int | None = None, work: dict 
         result = testbed.measure_env(name, n)
     elif mode == "protocol":
         result = testbed.measure_protocol(name, n)
+    elif mode == "hosts":
+        result = _measure_hosts(name, n)
     else:
         result = _measure_run(name, n)
     # the JSON contract (docs/contracts.md, "Command line") knows two modes: in process (sim) or as
     # processes over zenoh (run, floor)
-    return {"name": name, "mode": "run" if mode in ("run", *FLOOR_MODES) else "sim", "grid": [side, side],
+    return {"name": name, "mode": "run" if mode in ("run", "hosts", *FLOOR_MODES) else "sim", "grid": [side, side],
             "searchers": searchers, **result}
 
 

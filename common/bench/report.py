@@ -27,7 +27,7 @@ def table(rows: list[dict]) -> str:
             r["name"], r["mode"], "x".join(map(str, r["grid"])), str(r["searchers"]), str(r["steps"]),
             f"{r['ms_per_step']:.2f}" + (f" ({r['ms_per_step_runs'][0]:.2f}-{r['ms_per_step_runs'][-1]:.2f})"
                                          if "ms_per_step_runs" in r else ""),
-            _num(r, "overhead_vs_sim", ".2f"), f"{r['cpu_ms_per_step']:.2f}", decide,
+            _num(r, "overhead_vs_sim", ".2f"), _num(r, "cpu_ms_per_step", ".2f"), decide,
             _num(r, "messages_per_step", ".1f"), _num(r, "bytes_per_step", ".2f", 1e-3),
             _num(r, "received_per_searcher_per_step", ".2f"), _num(r, "kb_received_per_searcher_per_step", ".2f"),
             _num(r, "startup_s", ".1f"), f"{r['peak_rss_mb']:.0f}",
@@ -51,6 +51,17 @@ def _over(row: dict, by_name: dict[str, dict], mode: str, key: str) -> float | N
     return row["ms_per_step"] - other["ms_per_step"]
 
 
+def _hosts_note(row: dict, by_name: dict[str, dict]) -> str:
+    """The note of a hosts row: the bytes between hosts, and its ms per step over its one-router run row's."""
+    hosts = ", ".join(f"{h} {v / 1e3:.1f}" for h, v in row["host_bytes_per_step"].items())
+    text = (f"3 hosts ({_size(row)}): {row['cross_bytes_per_step'] / 1e3:.1f} kB and "
+            f"{row['cross_packets_per_step']:.0f} packets a step crossing between hosts (each host's link, kB a "
+            f"step: {hosts})")
+    if _over(row, by_name, "run", "overhead_vs_run") is not None:
+        text += f"; 3 hosts / one router, ms per step: {row['overhead_vs_run']:.2f}"
+    return text
+
+
 def ratio_notes(by_name: dict[str, dict]) -> list[str]:
     """Set ``overhead_vs_sim`` on every run and floor row whose sim row (:func:`sim_row_of`) was measured,
     ``overhead_vs_floor`` on every run and checked row whose floor row was, and ``overhead_vs_checked`` on every
@@ -63,6 +74,8 @@ def ratio_notes(by_name: dict[str, dict]) -> list[str]:
         if mode == "protocol":
             notes.append(f"policy protocol ({name}): {row['protocol_ms_per_decision']:.4f} ms per decision over the "
                          f"trivial plug-in's own decide ({row['decide_alone_ms']:.4f} ms)")
+        if mode == "hosts":
+            notes.append(_hosts_note(row, by_name))
         if sim is None:
             continue
         row["overhead_vs_sim"] = ratio = row["ms_per_step"] / sim["ms_per_step"]

@@ -36,9 +36,17 @@ ROWS: dict[str, tuple[str, int, int, int, int, tuple[str, ...]]] = {
     "env-10x10-m3": ("env", 10, 3, 300, 100, ()),  # common.bench.testbed
     "env-64x64-m16": ("env", 64, 16, 50, 15, SHORT_PHASE1),
     "protocol-10x10-m3": ("protocol", 10, 3, 20000, 5000, ()),
+    # three hosts (network namespaces, a router each: common.bench.fabric) beside one router, same grid and team
+    "sim-64x64-m24": ("sim", 64, 24, 30, 10, SHORT_PHASE1),
+    "run-64x64-m24": ("run", 64, 24, 30, 10, (*SHORT_PHASE1, *SLOW_START)),
+    "hosts-64x64-m24": ("hosts", 64, 24, 30, 10, (*SHORT_PHASE1, *SLOW_START)),
+    "sim-128x128-m48": ("sim", 128, 48, 20, 6, SHORT_PHASE1),
+    "run-128x128-m48": ("run", 128, 48, 20, 6, (*SHORT_PHASE1, *SLOW_START)),
+    "hosts-128x128-m48": ("hosts", 128, 48, 20, 6, (*SHORT_PHASE1, *SLOW_START)),
 }
 RECORDED = ("sim-10x10-m3-rec", "run-10x10-m3-rec", "sim-128x128-m32-rec", "run-128x128-m32-rec")
-FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64")  # skipped with --quick (66 processes for the run row)
+FULL_ONLY = ("sim-256x256-m64", "run-256x256-m64",  # skipped with --quick (66 processes for the run row)
+             "sim-128x128-m48", "run-128x128-m48", "hosts-128x128-m48")
 FLOOR_MODES = ("floor", "checked")  # rows that spend their sim row's times (measured after it)
 FLOOR_WORK = ("model_ms_per_step", "decision_ms_per_step", "decision_ms_per_searcher", "trace_ms_per_step")
 

@@ -32,6 +32,11 @@ Rows, each measured in its own child process (``python -m common.bench.measure
   whose processes decode and validate every message they take in exactly as the roles do. Its ratio
   over the floor row is what the protocol's strict validation costs here; it is a lower bound for
   ``mts run`` as well.
+- ``hosts-RxC-mM``: ``mts run --hosts`` over three hosts made of network namespaces
+  (:mod:`common.bench.fabric`: a router each, the team in three runs of ids), beside ``run-RxC-mM``
+  (one router) of the same grid and team: ms per step, and the bytes and packets crossing between
+  hosts per step, read off each host's link (zenoh's wheel keeps no per-router message counts). It
+  needs root and iproute2; elsewhere it fails with a note that says so.
 
 Every run and floor row gets ``overhead_vs_sim`` (its ms per step over its sim row's), a run or
 checked row ``overhead_vs_floor`` where its floor row was measured too, and a run row

@@ -34,7 +34,6 @@ pytestmark = pytest.mark.integration
 TEAM, STEPS = 24, 12
 SCENE = ("grid=[64,64]", f"searchers.count={TEAM}", f"max_steps={STEPS}", "alpha=0.001",
          "network.join_timeout_ms=60000")  # 27 processes starting at once on a loaded machine
-PORT = 7447  # every host is its own network namespace: the same port on each
 
 
 @pytest.fixture
@@ -51,13 +50,7 @@ def fabric():
 
 def hosts_file(path, fabric: Fabric, placement: dict[str, list[int]]) -> str:
     """A hosts file for ``placement`` (host name -> searcher ids); the server and the target on host a."""
-    text = ""
-    for host in fabric.hosts:
-        text += (f'[[host]]\nname = "{host.name}"\nexec = {json.dumps(list(host.exec))}\n'
-                 f'listen = "tcp/{host.address}:{PORT}"\nserver = {str(host.name == "a").lower()}\n'
-                 f"searchers = {placement.get(host.name, [])}\n")
-    path.write_text(text)
-    return str(path)
+    return fabric.hosts_file(path, placement)
 
 
 def run_on_hosts(fabric: Fabric, tmp_path, name: str, placement: dict[str, list[int]], *extra: str):
