@@ -107,7 +107,11 @@ def _file(tmp_path, text: str) -> str:
     ('[[container]]\nservice = "server"\nkill_at_step = 1\n',
      "[[container]] faults act on docker containers: they need mts compose (mts run takes [[process]] entries)"),
     ('[[process]]\nrole = "robot"\n', "invalid faults: process[0].role = 'robot': must be one of server, searcher, "
-                                       "target"),
+                                       "target, router"),
+    ('[[process]]\nrole = "router"\nkill_at_step = 1\n',
+     "invalid faults: process[0].host = None: a router entry needs the name of its host (mts run --hosts)"),
+    ('[[process]]\nrole = "router"\nhost = "b"\npartition_at_step = 1\npartition_ms = 5\n',
+     "invalid faults: process[0].partition_at_step: a router is killed or paused, no more"),
 ])
 def test_mts_runs_faults_are_refused_in_one_line(tmp_path, text, message):
     path = _file(tmp_path, text)
