@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import time
 
 import pytest
 
 from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import step_lines
+from common.net import security
+from common.net.session import close_session, open_session
 from common.runtime import lineproto
 
 from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, free_port, mts, role, set_args
@@ -83,3 +86,49 @@ def test_router_refuses_a_bad_name_or_missing_credentials(tmp_path):
                              capture_output=True, text=True, timeout=60)
     assert missing.returncode == 2 and "no credentials for router-hostc" in missing.stderr
     assert len(missing.stderr.strip().splitlines()) == 1
+
+
+def test_each_router_enforces_the_rules_on_its_own_clients(procs, tmp_path):
+    """Two secure routers, a and b, linked. A client with the server's certificate on a publishes searcher 0's and
+    searcher 1's beliefs and subscribes to every report; a client with searcher 0's certificate on b subscribes to
+    both beliefs and puts its own report and a forged one of searcher 1. Router b lets in only what searcher 0 may
+    do: its own belief reaches it across the mesh, searcher 1's does not, and only its own report reaches a."""
+    creds = tmp_path / "creds"
+    made = subprocess.run(mts("security", "init", str(creds), "--searchers", "2", "--router", "a", "--router", "b"),
+                          capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    port_a = free_port()
+    router_a = procs.start(mts("router", "--name", "a", "--listen", f"tcp/127.0.0.1:{port_a}", "--secure", str(creds)),
+                           name="router-a", stdout=subprocess.PIPE)
+    (at_a,) = read_line(router_a, "listening").locators
+    router_b = procs.start(mts("router", "--name", "b", "--listen", "tcp/127.0.0.1:0", "--connect",
+                               f"tcp/127.0.0.1:{port_a}", "--secure", str(creds)), name="router-b",
+                           stdout=subprocess.PIPE)
+    (at_b,) = read_line(router_b, "listening").locators
+    read_line(router_b, "ready")
+    root = "mts/v2/acl"
+    server = open_session(mode="client", connect=[at_a], retry_s=30,
+                          options=security.zenoh_options(creds, role="server"))
+    member = open_session(mode="client", connect=[at_b], retry_s=30,
+                          options=security.zenoh_options(creds, role="searcher", node_id=0))
+    got_beliefs, got_reports = [], []
+    try:
+        for sid in (0, 1):
+            member.declare_subscriber(f"{root}/server/belief/searcher/{sid}",
+                                      lambda s: got_beliefs.append(str(s.key_expr)))
+        server.declare_subscriber(f"{root}/searcher/*/report", lambda s: got_reports.append(str(s.key_expr)))
+        give_up = time.monotonic() + 60
+        while (not got_beliefs or not got_reports) and time.monotonic() < give_up:  # until the routes are there
+            for sid in (0, 1):
+                server.put(f"{root}/server/belief/searcher/{sid}", b"b")
+                member.put(f"{root}/searcher/{sid}/report", b"r")
+            time.sleep(0.1)
+        time.sleep(0.5)  # what else is on its way
+    finally:
+        close_session(member)
+        close_session(server)
+    assert set(got_beliefs) == {f"{root}/server/belief/searcher/0"}
+    assert set(got_reports) == {f"{root}/searcher/0/report"}
+    for router in (router_a, router_b):
+        router.send_signal(signal.SIGTERM)
+        assert router.wait(timeout=30) == 0
