@@ -230,6 +230,9 @@ def _measure_hosts(name: str, steps: int) -> dict:
         "cross_bytes_per_step": sum(v["bytes"] for v in per.values()) / 2,
         "cross_packets_per_step": sum(v["packets"] for v in per.values()) / 2,
         "host_bytes_per_step": {h: v["bytes"] for h, v in per.items()},
+        # between two hosts, from the three ports (each host's port carries its traffic with both others)
+        "between_bytes_per_step": {f"{x}-{y}": (per[x]["bytes"] + per[y]["bytes"] - per[z]["bytes"]) / 2
+                                   for x, y, z in (("a", "b", "c"), ("a", "c", "b"), ("b", "c", "a"))},
         "host_packets_per_step": {h: v["packets"] for h, v in per.items()},
         "startup_s": summary.get("startup_s"),
         "steps": done,

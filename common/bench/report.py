@@ -53,10 +53,10 @@ def _over(row: dict, by_name: dict[str, dict], mode: str, key: str) -> float | N
 
 def _hosts_note(row: dict, by_name: dict[str, dict]) -> str:
     """The note of a hosts row: the bytes between hosts, and its ms per step over its one-router run row's."""
-    hosts = ", ".join(f"{h} {v / 1e3:.1f}" for h, v in row["host_bytes_per_step"].items())
+    hosts = ", ".join(f"{h} {v / 1e3:.1f}" for h, v in row["between_bytes_per_step"].items())
     text = (f"3 hosts ({_size(row)}): {row['cross_bytes_per_step'] / 1e3:.1f} kB and "
-            f"{row['cross_packets_per_step']:.0f} packets a step crossing between hosts (each host's link, kB a "
-            f"step: {hosts})")
+            f"{row['cross_packets_per_step']:.0f} packets a step crossing between hosts (kB a step between two "
+            f"hosts: {hosts}; the server is on a)")
     if _over(row, by_name, "run", "overhead_vs_run") is not None:
         text += f"; 3 hosts / one router, ms per step: {row['overhead_vs_run']:.2f}"
     return text
