@@ -205,3 +205,24 @@ def test_latency_between_hosts_changes_nothing(fabric, tmp_path):
     sim.mkdir()
     run_sim(configfile.load(None, overrides=[*FAST_TRAINING, *FAULT_SCENE], seed=2), sim)
     assert lines == step_lines(sim / "trace.jsonl")
+
+
+def test_secure_mode_through_the_mesh_matches_sim(fabric, tmp_path):
+    """``mts run --hosts --secure``: every router holds its own certificate (for the hosts' addresses) and the
+    rules; every role is a client of its host's router over TLS; the trace is the sim's."""
+    creds = tmp_path / "creds"
+    made = subprocess.run(mts("security", "init", str(creds), "--searchers", "4", "--router", "b", "--router", "c",
+                              *(item for h in fabric.hosts for item in ("--host", h.address))),
+                          capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    out = tmp_path / "run"
+    scene = (*FAULT_SCENE[:-2], "max_steps=40", FAULT_SCENE[-1])
+    run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "2", "--secure", str(creds),
+                             "--hosts", hosts_file(tmp_path / "hosts.toml", fabric, FAULT_PLACEMENT),
+                             *set_args(*scene)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr
+    assert "tls/" in (out / "logs" / "router-c.log").read_text()
+    sim = tmp_path / "sim"
+    sim.mkdir()
+    run_sim(configfile.load(None, overrides=[*FAST_TRAINING, *scene], seed=2), sim)
+    assert step_lines(out / "trace.jsonl") == step_lines(sim / "trace.jsonl")
