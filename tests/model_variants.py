@@ -30,22 +30,34 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
     state at the end of step ``checkpoint_at`` (a fresh model from the seed with None): at ``back`` everyone,
     itself included, takes the others' positions from the broadcast (their last reports), as the processes do.
     """
+    return sim_with_dead_searchers(config, {dead_id: dict(
+        gone=gone, peer_at_gone=peer_at_gone, back=back, checkpoint_at=checkpoint_at, moved_at_gone=moved_at_gone,
+        sensed_at_gone=sensed_at_gone)})
+
+
+def sim_with_dead_searchers(config: dict, dead: dict[int, dict]) -> list[str]:
+    """:func:`sim_with_a_dead_searcher` with several searchers away (a host's searchers, lost with its router):
+    ``dead`` maps each one's id to its keywords there (``gone`` and ``peer_at_gone`` required)."""
     sim = Simulation(config, target_value(config, quiet=True))
     team = dict(sim.searchers)
     known = {sid: s.position for sid, s in team.items()}  # the server's last known (reported) positions
-    saved = None
+    plan = {d: {"back": None, "checkpoint_at": None, "moved_at_gone": False, "sensed_at_gone": True, **kw}
+            for d, kw in dead.items()}
+    for kw in plan.values():
+        kw["first_away"] = kw["gone"] + 1 if kw["moved_at_gone"] else kw["gone"]
+    saved: dict[int, dict] = {}
     lines = []
-    first_away = gone + 1 if moved_at_gone else gone
     for t in range(config["max_steps"]):
-        away = t >= first_away and (back is None or t < back)
-        if t == back:
-            rngs = streams(config["seed"], sorted(team))
-            team[dead_id] = SearcherModel(config=config, searcher_id=dead_id, sensor_rng=rngs.searcher_sensor[dead_id],
-                                          policy_rng=rngs.searcher_policy[dead_id])
-            if checkpoint_at is not None:
-                team[dead_id].restore(saved)
-        movers = {sid: s for sid, s in team.items() if not (sid == dead_id and away)}
-        members = sorted(set(movers) | ({dead_id} if t == first_away and peer_at_gone else set()))
+        away = {d for d, kw in plan.items() if t >= kw["first_away"] and (kw["back"] is None or t < kw["back"])}
+        for d, kw in plan.items():
+            if t == kw["back"]:
+                rngs = streams(config["seed"], sorted(team))
+                team[d] = SearcherModel(config=config, searcher_id=d, sensor_rng=rngs.searcher_sensor[d],
+                                        policy_rng=rngs.searcher_policy[d])
+                if kw["checkpoint_at"] is not None:
+                    team[d].restore(saved[d])
+        movers = {sid: s for sid, s in team.items() if sid not in away}
+        members = sorted(set(movers) | {d for d, kw in plan.items() if t == kw["first_away"] and kw["peer_at_gone"]})
         if t > 0:
             prior, pi = sim.server.prior, sim.server.pi
             for sid, s in movers.items():
@@ -57,8 +69,9 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
         reports = {}
         for sid, s in team.items():
             if sid in movers:
-                if sid == dead_id and t == gone and moved_at_gone:  # its report never left the process
-                    if sensed_at_gone:
+                kw = plan.get(sid)
+                if kw is not None and t == kw["gone"] and kw["moved_at_gone"]:  # its report never left the process
+                    if kw["sensed_at_gone"]:
                         s.sense(sim.target.presence(s.coverage()))
                     reports[sid] = (known[sid], None)
                     continue
@@ -67,8 +80,9 @@ def sim_with_a_dead_searcher(config: dict, dead_id: int, gone: int, *, peer_at_g
                 known[sid] = s.position
             else:
                 reports[sid] = (known[sid], None)
-        if t == checkpoint_at:
-            saved = json.loads(json.dumps(team[dead_id].state()))
+        for d, kw in plan.items():
+            if t == kw["checkpoint_at"]:
+                saved[d] = json.loads(json.dumps(team[d].state()))
         record = sim.server.step(t=t, reports=reports, target=sim.target.position)
         lines.append(dumps(record) + "\n")
         if record["detected"]:

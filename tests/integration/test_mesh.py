@@ -13,13 +13,14 @@ crosses. Skipped only where network namespaces cannot be made, and never where
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
 import time
 
 import pytest
-from model_variants import back_from_its_own_state, sim_with_a_dead_searcher
+from model_variants import back_from_its_own_state, sim_with_dead_searchers
 
 from common.bench.fabric import Fabric, FabricUnavailable
 from common.cli.sim import run_sim
@@ -122,7 +123,7 @@ def test_24_searchers_on_three_hosts_match_sim_and_keep_coverage_local(fabric, t
 # weak sensors and greedy searchers: no detection, many short steps, so the host is back long before the end
 FAULT_SCENE = ("grid=[8,8]", "searchers.count=4", "searchers.pd=0.55", "searchers.pf=0.45", "alpha=0.01",
                "max_steps=300", 'searcher_policy="greedy"')
-FAULT_PLACEMENT = {"a": [0], "b": [1], "c": [2, 3]}  # host b's one searcher is lost with it
+FAULT_PLACEMENT = {"a": [0], "b": [1, 2], "c": [3]}  # host b's searchers are lost with it
 
 
 def fault_run(fabric: Fabric, tmp_path, *, faults: str = "", at_step: int | None = None, action=None,
@@ -149,19 +150,27 @@ def fault_run(fabric: Fabric, tmp_path, *, faults: str = "", at_step: int | None
     return json.loads((out / "summary.json").read_text()), steps, step_lines(out / "trace.jsonl")
 
 
-def assert_back_from_its_own_state(steps, lines, sid: int) -> tuple[int, int]:
-    """Searcher ``sid`` was away for a while and came back from the state it had: the trace is the model's for
-    that (tests/model_variants.py), and not the model's had it stayed out or come back from a fresh state."""
-    missing = [next(s for s in step["searchers"] if s["id"] == sid)["obs"] is None for step in steps]
-    gone = missing.index(True)
-    back = next((k for k in range(gone, len(steps)) if not missing[k]), None)
-    assert back is not None, f"searcher {sid} was not back before the run ended"
-    assert not any(missing[back:])
+def assert_back_from_their_own_state(steps, lines, ids: list[int]) -> dict[int, tuple[int, int]]:
+    """Searchers ``ids`` were away for a while and came back from the state they had: the trace is the model's for
+    that (tests/model_variants.py), each with its own step lost and back, and not the model's had they stayed out
+    or come back from a fresh state. Their ``(gone, back)`` steps."""
     config = configfile.load(None, overrides=[*FAST_TRAINING, *FAULT_SCENE], seed=2)
-    assert any(lines == sim_with_a_dead_searcher(config, sid, gone, **v) for v in back_from_its_own_state(gone, back))
-    assert not any(lines == sim_with_a_dead_searcher(config, sid, gone, peer_at_gone=p, back=b)
-                   for p in (True, False) for b in (None, back))
-    return gone, back
+    spans = {}
+    for sid in ids:
+        missing = [next(s for s in step["searchers"] if s["id"] == sid)["obs"] is None for step in steps]
+        gone = missing.index(True)
+        back = next((k for k in range(gone, len(steps)) if not missing[k]), None)
+        assert back is not None, f"searcher {sid} was not back before the run ended"
+        assert not any(missing[back:])
+        spans[sid] = (gone, back)
+    choices = [[(sid, dict(gone=spans[sid][0], **v)) for v in back_from_its_own_state(*spans[sid])] for sid in ids]
+    assert any(lines == sim_with_dead_searchers(config, dict(combo)) for combo in itertools.product(*choices))
+    for fresh in (False, True):  # the control: had they stayed out, or come back from a fresh state
+        for p in (True, False):
+            assert lines != sim_with_dead_searchers(
+                config, {sid: dict(gone=spans[sid][0], peer_at_gone=p, back=spans[sid][1] if fresh else None)
+                         for sid in ids})
+    return spans
 
 
 def test_a_hosts_router_killed_and_restarted_loses_its_searchers_then_has_them_back(fabric, tmp_path):
@@ -174,9 +183,9 @@ def test_a_hosts_router_killed_and_restarted_loses_its_searchers_then_has_them_b
     routers = [p["exit_code"] for p in summary["processes"] if p["role"] == "router"]
     assert routers == [-9, 0, 0]  # router b's killed incarnation, its successor, router c
     assert all(p["exit_code"] == 0 for p in summary["processes"] if p["role"] != "router")
-    gone, back = assert_back_from_its_own_state(steps, lines, 1)
-    assert gone >= 5
-    print(f"searcher 1 away for steps {gone}..{back - 1}")
+    spans = assert_back_from_their_own_state(steps, lines, [1, 2])
+    assert all(gone >= 5 for gone, _ in spans.values())
+    print(f"away (gone, back): {spans}")
 
 
 def test_a_host_cut_off_for_2_s_has_its_searchers_back(fabric, tmp_path):
@@ -191,8 +200,8 @@ def test_a_host_cut_off_for_2_s_has_its_searchers_back(fabric, tmp_path):
 
     summary, steps, lines = fault_run(fabric, tmp_path, at_step=5, action=cut)
     assert all(p["exit_code"] == 0 for p in summary["processes"])
-    gone, back = assert_back_from_its_own_state(steps, lines, 1)
-    print(f"searcher 1 away for steps {gone}..{back - 1}")
+    spans = assert_back_from_their_own_state(steps, lines, [1, 2])
+    print(f"away (gone, back): {spans}")
 
 
 def test_latency_between_hosts_changes_nothing(fabric, tmp_path):
