@@ -17,16 +17,25 @@ The scenarios marked ``no-recovery`` turn it off and run with ``network.deadline
 5 s would make them slow, not different), and a lost message is missing evidence.
 The column ``= clean`` counts the runs whose step lines are byte-identical to the
 ``none`` run of the same seed (run first whenever any scenario is asked for).
+
+The ``host-`` scenarios run on three hosts made of network namespaces
+(``common/bench/fabric.py``, ``mts run --hosts``: the server, the target and searcher 0
+on ``a``, searcher 1 on ``b``, the others on ``c``): ``b``'s router killed and restarted,
+``b`` cut off for 2 s (its link down), and every message late. They need root and
+iproute2; elsewhere each of their runs fails with a note saying so.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -62,13 +71,48 @@ SCENARIOS: dict[str, tuple[str, tuple[str, ...]]] = {
     "target-restart": ('[[process]]\nrole = "target"\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
     "searcher-partition-300ms": ('[[process]]\nrole = "searcher"\nid = 1\npartition_at_step = 10\npartition_ms = 300\n', ()),
     "server-partition-300ms": ('[[process]]\nrole = "server"\npartition_at_step = 10\npartition_ms = 300\n', ()),
+    # on three hosts (HOST_SCENARIOS): a router per host, host b holding searcher 1
+    "host-router-restart": ('[[process]]\nrole = "router"\nhost = "b"\nkill_at_step = 10\nrestart_after_s = 0.5\n', ()),
+    "host-cut-2s": ("", ()),  # host b's link down for HOST_CUT_S at step 10
+    "host-latency-5ms": (_every_channel(delay_ms=5, jitter_ms=5), ()),
 }
 
 
-def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path) -> dict:
+HOST_SCENARIOS = ("host-router-restart", "host-cut-2s", "host-latency-5ms")
+HOST_CUT_S, HOST_CUT_AT = 2.0, 10
+
+
+def _on_hosts(fabric, argv: list[str], workdir: Path, config: dict, scenario: str, out: Path):
+    """``argv`` with ``--hosts`` on ``fabric``, and the cut of ``host-cut-2s`` (a thread that waits for its step)."""
+    ids = [s["id"] for s in config["searchers"]]
+    placement = {"a": ids[:1], "b": ids[1:2], "c": ids[2:]}
+    argv = [*argv, "--hosts", fabric.hosts_file(workdir / "hosts.toml", placement)]
+    if scenario != "host-cut-2s":
+        return argv, None
+
+    def cut() -> None:
+        trace = out / "trace.jsonl"
+        while not stop.is_set():
+            if trace.exists() and trace.read_text(encoding="utf-8").count('{"type":"step"') >= HOST_CUT_AT:
+                fabric.cut(fabric.hosts[1], off=True)
+                time.sleep(HOST_CUT_S)
+                fabric.cut(fabric.hosts[1], off=False)
+                return
+            time.sleep(0.01)
+
+    stop = threading.Event()
+    thread = threading.Thread(target=cut, daemon=True)
+    thread.start()
+    return argv, stop
+
+
+def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path, fabric=None, config=None) -> dict:
     """``mts run`` of one scenario and seed; its row (the run's end, missing reports, counters)."""
     faults_text, extra = SCENARIOS[scenario]
     out = workdir / f"{scenario}-{seed}"
+    if scenario in HOST_SCENARIOS and not hasattr(fabric, "hosts"):
+        tqdm.write(f"faults.py: {scenario} seed {seed}: the run failed: {fabric}")
+        return {"scenario": scenario, "seed": seed, "exit_code": None, "failed": str(fabric)}
     argv = [sys.executable, "-m", "common.cli", "run", "--quiet", "--no-record", "--out", str(out),
             "--seed", str(seed)]
     for item in [*overrides, *extra]:
@@ -77,7 +121,14 @@ def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path) -> di
         faults = workdir / f"{scenario}.toml"
         faults.write_text(faults_text, encoding="utf-8")
         argv += ["--faults", str(faults)]
-    proc = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    stop = None
+    if scenario in HOST_SCENARIOS:
+        argv, stop = _on_hosts(fabric, argv, workdir, config, scenario, out)
+    try:
+        proc = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    finally:
+        if stop is not None:
+            stop.set()
     try:
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
         header, steps, end = read_trace(out / "trace.jsonl")
@@ -130,8 +181,17 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="mts-faults-") as tmp:
         scenarios = ["none", *[s for s in args.scenarios if s != "none"]]  # the clean runs to compare with
         jobs = [(s, seed) for s in scenarios for seed in range(args.seeds)]
-        for scenario, seed in tqdm(jobs, desc="mts run", unit="run"):
-            rows.append(one_run(scenario, seed, args.overrides, Path(tmp)))
+        with contextlib.ExitStack() as stack:
+            fabric = None
+            if any(s in HOST_SCENARIOS for s in scenarios):
+                from common.bench.fabric import Fabric, FabricUnavailable
+
+                try:
+                    fabric = stack.enter_context(Fabric(["a", "b", "c"]))
+                except FabricUnavailable as exc:
+                    fabric = f"the host- scenarios need network namespaces (root and iproute2): {exc}"
+            for scenario, seed in tqdm(jobs, desc="mts run", unit="run"):
+                rows.append(one_run(scenario, seed, args.overrides, Path(tmp), fabric, config))
     table = {}
     clean = {r["seed"]: r["steps_sha256"] for r in rows if r["scenario"] == "none" and "failed" not in r}
     for scenario in scenarios:
