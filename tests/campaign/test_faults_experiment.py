@@ -72,4 +72,4 @@ def test_an_unknown_scenario_is_one_line_and_exit_code_2():
             ["none", "latency-10ms", "report-drop-30%-no-recovery", "report-drop-30%", "all-drop-30%-no-recovery",
              "all-drop-30%", "all-drop-50%", "all-drop-30%+dup+reorder", "slow-target-50ms", "searcher-crash",
              "searcher-restart", "server-restart", "target-restart", "searcher-partition-300ms",
-             "server-partition-300ms"])]
+             "server-partition-300ms", "host-router-restart", "host-cut-2s", "host-latency-5ms"])]
