@@ -50,6 +50,7 @@ def measure(config: dict, steps: list[tuple[dict, dict]], *, flush_every: int) -
     with tempfile.TemporaryDirectory(prefix="mts-recbench-") as tmp:
         path = Path(tmp) / "sim.rrd"
         rec = Recorder(path, recording_id="bench", role="sim", config=config)
+        rec.open()  # rerun imported and the static data sent before the steps, as mts sim does
         calls = {"n": 0}
         for name in ("log", "send_columns"):
             original = getattr(rec.stream, name)

@@ -344,6 +344,7 @@ def _serve(args: argparse.Namespace) -> int:
         recorder = shell.ready(config)
         server = Server(node, config, value, out, lines=lines, recorder=recorder, checkpoint=args.checkpoint,
                         resume=resume, wait_target_s=args.wait_target_s)
+        shell.mark("serving")  # it answers joins from here on
         try:
             result = server.run()
         except BaseException:

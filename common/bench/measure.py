@@ -66,6 +66,7 @@ def _measure_sim(name: str, steps: int) -> dict:
             from common.recording.recorder import Recorder, recorded_steps
 
             rec = Recorder(part_path(tmp, "sim"), recording_id="bench", role="sim", config=config)
+            rec.open()  # rerun imported and the static data sent before the steps, as mts sim does
         wall0, cpu0 = time.perf_counter(), time.process_time()
         for record in recorded_steps(sim, rec) if rec is not None else sim.records():
             t0 = time.perf_counter()

@@ -44,6 +44,7 @@ def run_sim(config: dict, out, *, quiet: bool = True, record: bool = False) -> d
         from common.recording.recorder import Recorder, recorded_steps  # lazy: rerun is heavy
 
         rec = Recorder(part_path(out, "sim"), recording_id=new_recording_id(), role="sim", config=config)
+        rec.open()  # rerun imported and the static data sent before the first step
     try:
         with TraceWriter(out / "trace.jsonl") as trace:
             trace.write(header_record(config, mode="sim", target_table=value.config_hash,

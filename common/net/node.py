@@ -393,6 +393,11 @@ class Endpoint(ABC):
         if self._cpu_at_steps is None:
             self._cpu_at_steps = time.process_time()
 
+    @property
+    def cpu_at_steps(self) -> float | None:
+        """This process's CPU time (every thread) when its steps began (None before)."""
+        return self._cpu_at_steps
+
     def step_cpu_s(self) -> float | None:
         """This process's CPU time (every thread) since :meth:`steps_begin` (None before it)."""
         return None if self._cpu_at_steps is None else time.process_time() - self._cpu_at_steps

@@ -117,7 +117,7 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
             raise RunError(f"recovering the journals of {len(left)} recording part(s) failed: "
                            f"{_reason(proc.stderr or proc.stdout)}")
         rests = [Path(line) for line in proc.stdout.splitlines() if line.strip()]
-    nonempty = [p for p in [*parts, *rests] if p.stat().st_size > 0]
+    nonempty = list(dict.fromkeys(p for p in [*parts, *rests] if p.stat().st_size > 0))
     if not nonempty:
         raise RunError(f"no recording data to merge: {len(parts)} part file(s), all empty")
     out = Path(out)
@@ -134,7 +134,8 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
                        f"{_reason(proc.stderr or proc.stdout)}")
     os.replace(tmp, out)
     for r in rests:
-        r.unlink()
+        if r not in parts:  # a part converted in place stays
+            r.unlink()
     if remove_parts:
         for p in parts:
             p.unlink()

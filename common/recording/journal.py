@@ -1,10 +1,12 @@
-"""A part's journal after a kill: the steps flushed since its last checkpoint, turned into rerun data.
+"""A part's journal turned into rerun data at the merge: a member's whole part, or a killed process's last steps.
 
 A :class:`~common.recording.recorder.Recorder` appends each step's rows to ``<part>.journal`` when the
-step ends and empties it at every checkpoint, when those rows are in the part. A process killed
-between two checkpoints leaves a journal: :func:`recover` writes its rows that the part does not
-hold yet (by entity and step: each step once) into ``<part>.rest.rrd``, which the merge takes with
-the parts. A truncated last record (a kill inside a ``write``) is dropped.
+step ends. A member of ``mts run`` writes nothing else (its part stays empty): :func:`recover` writes
+the journal's rows into the part. A checkpointing recorder (the server's, ``mts sim``'s) keeps in
+its journal only what its part may still lack (the steps since its last checkpoint but one) and
+removes it at its close; a process killed before leaves one: :func:`recover` writes its rows that
+the part does not hold yet (by entity and step: each step once) into ``<part>.rest.rrd``, which the
+merge takes with the parts. A truncated last record (a kill inside a ``write``) is dropped.
 """
 
 from __future__ import annotations
@@ -71,13 +73,18 @@ def recover(part: str | Path) -> Path | None:
     rows = [r for r in rows if (r[0], r[1]) not in have]
     if not rows:
         return None
-    rest = part.with_name(part.name.removesuffix(".rrd") + ".rest.rrd")
+    # a part that was a journal only (a member's, or one killed before its first checkpoint): the rows into it;
+    # else the rows it lacks into a file beside it
+    inside = part.stat().st_size == 0 if part.exists() else False
+    rest = part if inside else part.with_name(part.name.removesuffix(".rrd") + ".rest.rrd")
     rec = Recorder(rest, recording_id=header["recording_id"], application_id=header["application_id"],
                    role=header["role"], role_id=header["role_id"], config=header["config"], journal=False,
-                   statics=False)
+                   statics=not any(t is None for _, t in have))  # a part killed before its first checkpoint has none
     for entity, t, kind, values in rows:
         rec._add(entity, t, kind, values)
     rec.close()
+    if inside:  # the part holds it all now
+        journal.unlink()
     return rest
 
 

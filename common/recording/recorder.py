@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -138,7 +139,7 @@ class Recorder:
     """
 
     def __init__(self, path: str | Path, *, recording_id: str, application_id: str = APPLICATION_ID,
-                 role: str, role_id: int | None = None, config: dict, checkpoint_steps: int = CHECKPOINT_STEPS,
+                 role: str, role_id: int | None = None, config: dict, checkpoint_steps: int | None = CHECKPOINT_STEPS,
                  journal: bool = True, statics: bool = True, skip: frozenset = frozenset()):
         if role not in ROLES:
             raise ValueError(f"unknown role {role!r}; expected one of {ROLES}")
@@ -150,7 +151,8 @@ class Recorder:
         self.alpha = float(config["alpha"])
         self.u = marker_scale(self.shape)  # marker sizes in cells
         self.ring = searcher_rings(sorted(s["id"] for s in config["searchers"]))
-        self.checkpoint_steps = max(int(checkpoint_steps), 1)
+        # None: the journal only (a member of mts run: never rerun in the process; the merge converts it)
+        self.checkpoint_steps = None if checkpoint_steps is None else max(int(checkpoint_steps), 1)
         self.skip = skip
         self._last: dict[str, list[float]] = {}  # entity -> last logged cell centre (for track segments)
         self._closed = False
@@ -160,8 +162,29 @@ class Recorder:
         self._step_rows: list[list] = []  # rows since the last flush (the next journal record)
         self._rows: dict[str, list[list]] = {}  # entity -> its rows since the last checkpoint
         self._since = 0  # flushes since the last checkpoint
-        self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
-        primary = role in ("sim", "server") and statics
+        self.stream = None  # rerun's, opened at the first checkpoint (:meth:`open`)
+        self._identity = (application_id, recording_id)
+        self._primary = role in ("sim", "server") and statics
+        self._config = config
+        self._styled: set[str] = {e for e, t in skip if t is None}  # entities whose style was logged, static
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        open(self.path, "ab").close()  # the part's name is taken from here on (a restart picks the next one)
+        self._journal = None
+        self._pending: list[bytes] = []  # the journal records since the last checkpoint (not in the part yet)
+        if journal:
+            self._header = {"recording_id": recording_id, "application_id": application_id, "role": role,
+                            "role_id": role_id, "config": config}
+            self._header_bytes = _framed([self._header])
+            self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
+            self._journal.write(self._header_bytes)
+
+    def open(self) -> None:
+        """rerun's stream to the part, and the recording's static data (idempotent; the first checkpoint
+        calls it): rerun is imported and its threads started only here, not when a role starts."""
+        if self.stream is not None:
+            return
+        config, primary = self._config, self._primary
+        self.stream = rr.RecordingStream(self._identity[0], recording_id=self._identity[1])
         # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
         # with the run (the merged file gets one from merge_recordings)
         self.stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
@@ -181,29 +204,16 @@ class Recorder:
             for name in ("prior", "posterior"):
                 self.stream.log(f"world/belief/{name}", belief_style(), static=True)
             log_legend(self.stream, self.shape, sorted(s["id"] for s in config["searchers"]))
-        self._styled: set[str] = {e for e, t in skip if t is None}  # entities whose style was logged, static
-        self._journal = None
-        if journal:
-            self.stream.flush()  # the store and the static data are on disk before the first step
-            self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
-            self._header = {"recording_id": recording_id, "application_id": application_id, "role": role,
-                            "role_id": role_id, "config": config}
-            self._write([self._header])
-
-    def _write(self, record) -> None:
-        data = msgpack.packb(record, use_bin_type=True)
-        self._journal.write(len(data).to_bytes(4, "little") + data)
 
     # -- rows -------------------------------------------------------------------------------------
 
     def _add(self, entity: str, t: int, kind: str, values: list) -> None:
         if (entity, t) in self.skip:
             return
-        if entity not in self._styled:
-            self._style(entity)
         row = [entity, int(t), kind, values]
         self._step_rows.append(row)
-        self._rows.setdefault(entity, []).append(row)
+        if self.checkpoint_steps is not None:
+            self._rows.setdefault(entity, []).append(row)
 
     # -- server -------------------------------------------------------------------------------------
 
@@ -345,22 +355,46 @@ class Recorder:
         """The end of a step: its rows to the journal (one ``write``: on disk from here on, whatever kills
         the process), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
         if self._journal is not None and self._step_rows:
-            self._write(self._step_rows)
+            record = _framed(self._step_rows)
+            self._journal.write(record)
+            if self.checkpoint_steps is not None:
+                self._pending.append(record)
         self._step_rows = []
         self.flushes += 1
         self._since += 1
-        if self._since >= self.checkpoint_steps:
+        if self.checkpoint_steps is not None and self._since >= self.checkpoint_steps:
             self.checkpoint()
 
     def checkpoint(self) -> None:
-        """The rows since the last checkpoint to rerun, one ``send_columns`` per entity. It does not wait
-        for rerun to write them: the journal keeps them until :meth:`close` (or the merge's recovery)."""
+        """The rows since the last checkpoint to rerun, one ``send_columns`` per entity (each entity's style
+        first, once). It does not wait for rerun to write them; it waits for the previous checkpoint's
+        (long written by then), and then the journal keeps only what the part may still lack: its header
+        and the records since the previous checkpoint (a new file, renamed over the old one)."""
+        if self.stream is None:
+            self.open()
+        elif self._journal is not None:
+            self.stream.flush()  # the previous checkpoint's columns are in the part now
+            self._rotate()
+        self._pending = []
         for entity, rows in self._rows.items():
+            if entity not in self._styled:
+                self._style(entity)
             self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, sequence=[r[1] for r in rows])],
                                      columns=columns(rows[0][2], [r[3] for r in rows]))
         self._rows = {}
         self._since = 0
         self.checkpoints += 1
+
+    def _rotate(self) -> None:
+        """The journal from here on: its header and :attr:`_pending` (the rows not sent to rerun yet), written
+        beside it and renamed over it, so that at every moment one whole journal is there."""
+        path = journal_path(self.path)
+        fresh = path.with_name(path.name + ".new")
+        with open(fresh, "wb", buffering=0) as handle:
+            handle.write(self._header_bytes + b"".join(self._pending))
+        self._journal.close()
+        os.replace(fresh, path)
+        self._journal = open(path, "ab", buffering=0)  # noqa: SIM115 (closed in close)
 
     def cost(self) -> dict:
         """Per flushed step: wall ms (waits for rerun's writer threads included) and CPU ms of this thread."""
@@ -370,10 +404,16 @@ class Recorder:
 
     def close(self) -> None:
         """The last checkpoint, the file sink closed (waiting for rerun to write it all), and only then the
-        journal removed (idempotent)."""
+        journal removed (idempotent). Journal only (``checkpoint_steps=None``): the journal closed and
+        kept, for the merge to convert."""
         if self._closed:
             return
         self._closed = True
+        if self.checkpoint_steps is None and self._journal is not None:
+            if self._step_rows:
+                self.flush()
+            self._journal.close()
+            return
         written = False
         try:
             if self._step_rows:
@@ -385,7 +425,7 @@ class Recorder:
             self.busy_s += time.perf_counter() - wall
             self.busy_cpu_s += time.thread_time() - cpu
         finally:
-            if not written:
+            if not written and self.stream is not None:
                 self.stream.disconnect()
             if self._journal is not None:
                 self._journal.close()
@@ -397,6 +437,12 @@ class Recorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _framed(record) -> bytes:
+    """One journal record: its msgpack bytes after their length (4 bytes, little-endian)."""
+    data = msgpack.packb(record, use_bin_type=True)
+    return len(data).to_bytes(4, "little") + data
 
 
 def columns(kind: str, values: list[list]) -> list:

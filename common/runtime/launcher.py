@@ -240,7 +240,10 @@ class Launcher:
             ])
             self._spawn(server, stdout=subprocess.PIPE)
             self._read(server)
-            connect = ["--connect", _connectable(endpoint), "--link", member_link(len(self.searcher_ids))]
+            # the members wait for the server's join answer as long as the server waits for them (the config's
+            # network.join_timeout_ms, not their argument's default: m + 2 processes start at once)
+            connect = ["--connect", _connectable(endpoint), "--link", member_link(len(self.searcher_ids)),
+                       "--join-timeout-ms", f"{round(self.join_timeout_s * 1000)}"]
             self._spawn(self._role("target", None, "target", connect))
             for sid in self.searcher_ids:
                 self._spawn(self._role("searcher", sid, "searcher", [*connect, "--id", str(sid)]))

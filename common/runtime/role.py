@@ -26,7 +26,7 @@ The server opens the run's router instead (:meth:`RoleProcess.open_router`) and 
   shared (0 done, 1 the run failed, 2 bad input, 128 + n killed by signal n), and
   a role started by ``mts run`` dies with its launcher.
 - :class:`RoleProcess`: the checkpoint check and read (``--resume``), the kernels
-  and rerun loaded on a thread while the session opens (:func:`preload`), the
+  (and the server's rerun) loaded on a thread while the session opens (:func:`preload`), the
   session and its :class:`~common.net.node.Node`, the recorder, and at the end,
   whatever happened, the recorder closed, the stats written, the session closed.
 
@@ -43,6 +43,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from functools import partial
 
@@ -114,40 +115,60 @@ def role_main(name: str, body: Callable[[], int], *, log_level: str = logs.DEFAU
         return 2
 
 
-def preload(kernels: Callable[[], None], *, record: bool) -> threading.Thread:
-    """Load the role's compiled ``kernels`` and, with ``record``, rerun on a thread, started first
-    thing in a role: that work then overlaps the role's session opening and join (and
-    the other roles' start-up) instead of following them on the way to the first step.
-    ``join()`` the thread before building the role's model; the recorder is opened as
-    before (its import waits for this one).
+def process_age_s() -> float | None:
+    """Seconds since this process was started (Linux ``/proc``; None elsewhere)."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as handle:
+            fields = handle.read().rsplit(")", 1)[1].split()
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
+def preload(kernels: Callable[[], None], *, rerun: bool) -> threading.Event:
+    """Load the role's compiled ``kernels`` and then, with ``rerun`` (the recording server), rerun on
+    a thread, started first thing in a role: that work then overlaps the role's session opening and
+    join instead of following them. Returns an event set once the kernels are loaded: wait for it
+    before building the role's model. Nothing waits for rerun: the server's recorder needs it only
+    at its first checkpoint (its import then waits for this one if it is not done), so the server
+    answers the joins without it; the members never import it (their recorders write a journal
+    only). Importing rerun costs about 0.5 s of CPU, in every one of the m + 2 processes that
+    start at once (docs/performance.md, "Recording").
     """
+    loaded = threading.Event()
 
     def load() -> None:
-        kernels()
-        if record:
-            import common.recording.recorder  # noqa: F401 (imported for its cost, off the main thread: rerun is heavy)
+        try:
+            kernels()
+        finally:
+            loaded.set()
+        if rerun:
+            from common.recording.sdk import load as load_rerun
 
-    thread = threading.Thread(target=load, name="preload", daemon=True)  # a role that ends early need not wait for it
-    thread.start()
-    return thread
+            load_rerun()  # for its cost, off the main thread
+
+    threading.Thread(target=load, name="preload", daemon=True).start()  # a role that ends early need not wait for it
+    return loaded
 
 
 def open_recorder(args, *, role: str, role_id: int | None, config: dict):
     """This role's :class:`common.recording.Recorder` for ``--record DIR``, or None without it.
 
-    rerun is imported only here (a lazy import for its cost), so a role that does not
-    record never loads it. The id is ``--recording-id``, else ``$MTS_RECORDING_ID``
+    Only the server's recorder uses rerun (from its first checkpoint on; :func:`preload` imports
+    it before); a member's writes its journal only, which the merge turns into rerun data. The id is ``--recording-id``, else ``$MTS_RECORDING_ID``
     (set by ``mts run``), else :func:`common.contract.rundir.recording_id_for` of the run id.
     """
     if not getattr(args, "record", None):
         return None
     from common.recording.files import part_path
-    from common.recording.recorder import Recorder  # lazy: rerun is heavy (see above)
+    from common.recording.recorder import Recorder
 
     rid = args.recording_id or os.environ.get(RECORDING_ID_ENV) or recording_id_for(args.run_id)
     try:
         path = part_path(args.record, role, role_id)
-        return Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config)
+        # a member writes its journal only (no rerun in its process): the merge converts it
+        return Recorder(path, recording_id=rid, role=role, role_id=role_id, config=config,
+                        **({} if role == "server" else {"checkpoint_steps": None}))
     except OSError as exc:  # the folder
         raise RunError(f"cannot write the recording in {args.record}: {exc.strerror or exc}") from None
     except RuntimeError as exc:  # rerun's file sink ("Failed to create file: ...")
@@ -159,8 +180,8 @@ class RoleProcess:
 
     On entry: ``--resume`` needs ``--checkpoint FILE``, whose checkpoint (of this
     role, id and run: a ``checkpoint``, parsed) becomes :attr:`resume`; the
-    kernels (with ``lookahead``, the searchers' too) and, when recording, rerun
-    start loading on a thread. On exit, whatever happened: the recorder closed,
+    kernels (with ``lookahead``, the searchers' too) and, for the recording
+    server, rerun start loading on a thread. On exit, whatever happened: the recorder closed,
     the stats (``--stats FILE``: the counters and :attr:`stats`) written, the
     session closed.
     """
@@ -173,12 +194,19 @@ class RoleProcess:
         self.keys = Keys(args.run_id)
         self.node: Node | None = None
         self.recorder = None
-        self.stats: dict = {"role": role, "id": node_id}
+        self.stats: dict = {"role": role, "id": node_id, "start": {}}
         self._stack = contextlib.ExitStack()
         check_resume_args(args)
         self.resume: Checkpoint | None = load_checkpoint(
             args.checkpoint, checkpoint, node_id=node_id, run_id=args.run_id) if args.resume else None
-        self._loading = preload(partial(warm_up, lookahead=lookahead), record=bool(args.record))
+        self._loading = preload(partial(warm_up, lookahead=lookahead), rerun=bool(args.record) and role == "server")
+
+    def mark(self, stage: str) -> None:
+        """Note in the stats' ``start`` how long this process took to reach ``stage`` (``joined``, ``ready``,
+        ``serving``): seconds since it was started and its CPU seconds (every thread) by then."""
+        age = process_age_s()
+        self.stats["start"][stage] = {"s": None if age is None else round(age, 3),
+                                      "cpu_s": round(time.process_time(), 3)}
 
     @property
     def name(self) -> str:
@@ -196,6 +224,8 @@ class RoleProcess:
                 self.stats["recording"] = self.recorder.cost()
                 self.recorder.close()
             if self.node is not None:
+                if self.node.cpu_at_steps is not None:  # the CPU of the whole start-up, to the first step
+                    self.stats["start"]["steps"] = {"cpu_s": round(self.node.cpu_at_steps, 3)}
                 self.node.write_stats(self.args.stats, **self.stats)
 
     # -------------------------------------------------------------- sessions
@@ -230,11 +260,13 @@ class RoleProcess:
             logs.setup(label=self.name, level=args.log_level)  # its lines name its id from here on
         self.node.name = self.name
         self.node.faults = load_faults(args.faults, seed=reply.config["seed"], name=self.name)
+        self.mark("joined")
         return reply
 
     def ready(self, config: dict):
         """Open the recorder (``--record DIR``; None without it) and wait for the kernels: the role's
         model can be built now."""
         self.recorder = open_recorder(self.args, role=self.role, role_id=self.node_id, config=config)
-        self._loading.join()
+        self._loading.wait()
+        self.mark("ready")
         return self.recorder

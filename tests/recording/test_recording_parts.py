@@ -58,8 +58,11 @@ def test_parts_share_one_id_and_merge_even_after_sigkill(tmp_path, procs):
 
     parts = sorted((tmp_path / "recording").glob("*.rrd"))
     assert [p.name for p in parts] == ["searcher-1.rrd", "server.rrd", "target.rrd"]
+    # the killed searcher's steps are in its journal (its part is empty until its first checkpoint)
+    assert (tmp_path / "recording" / "searcher-1.rrd.journal").stat().st_size > 0
     for part in parts:
-        assert [(s.application_id, s.recording_id) for s in Recording(part).recordings()] == [("mts", RID)]
+        if part.stat().st_size > 0:
+            assert [(s.application_id, s.recording_id) for s in Recording(part).recordings()] == [("mts", RID)]
 
     merged = files.merge_recordings(parts, tmp_path / "recording.rrd")
     rec = Recording(merged)

@@ -25,6 +25,7 @@ from rec_helpers import Recording, assert_beliefs_decode, config_json, mts_env
 from common.cli.replay import recording_of
 from common.contract import rundir
 from common.contract.trace import read_trace
+from common.recording import journal, recorder
 
 pytestmark = pytest.mark.integration
 
@@ -311,8 +312,11 @@ def test_roles_started_by_hand_record_with_a_shared_id(started, tmp_path):
     parts = sorted((out / "recording").glob("*.rrd"))
     assert [p.name for p in parts] == ["searcher-0.rrd", "searcher-1.rrd", "server.rrd", "target.rrd"]
     expected = rundir.recording_id_for(rid)
-    for part in parts:
-        assert [s.recording_id for s in Recording(part).recordings()] == [expected], part
+    assert [s.recording_id for s in Recording(out / "recording" / "server.rrd").recordings()] == [expected]
+    for part in parts:  # a member's part is its journal until the merge (its header names the recording)
+        if part.name != "server.rrd":
+            assert part.stat().st_size == 0
+            assert journal.records(recorder.journal_path(part))[0][0]["recording_id"] == expected, part
     merged = Recording(recording_of(out))
     _, steps, _ = read_trace(out / "trace.jsonl")
     assert [s.recording_id for s in merged.recordings()] == [expected]
