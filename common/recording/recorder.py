@@ -380,7 +380,7 @@ class Recorder:
             if entity not in self._styled:
                 self._style(entity)
             self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, sequence=[r[1] for r in rows])],
-                                     columns=columns(rows[0][2], [r[3] for r in rows]))
+                                     columns=fast_columns(rows[0][2], [r[3] for r in rows]))
         self._rows = {}
         self._since = 0
         self.checkpoints += 1
@@ -474,6 +474,74 @@ def columns(kind: str, values: list[list]) -> list:
     if kind == "text":
         return rr.TextLog.columns(text=[v[0] for v in values], level=[v[1] for v in values])
     raise ValueError(f"unknown row kind {kind!r}")
+
+
+def fast_columns(kind: str, values: list[list]) -> list:
+    """:func:`columns`, with each component's Arrow array built from numpy in one go (tested equal): rerun's
+    own ``.columns()`` convert value by value in Python, about 0.7 ms an entity and checkpoint at E1
+    (docs/performance.md, "Recording")."""
+    import pyarrow as pa
+
+    n = len(values)
+    if kind == "tensor":
+        return columns(kind, values)
+    key = (kind, values[0][1], values[0][2]) if kind == "image" else (kind,)
+    template = _templates(*key)
+
+    def pairs(a) -> pa.Array:  # (k, 2) numbers -> fixed-size lists of 2 of the template's item type
+        a = np.asarray(a)
+        return pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), 2)
+
+    if kind == "scalar":
+        arrays = [pa.array(np.fromiter((v[0] for v in values), np.float64, n))]
+    elif kind == "range":
+        arrays = [pairs(np.array(values, dtype=np.float64))]
+    elif kind == "image":
+        levels = pa.array(np.frombuffer(b"".join(v[0] for v in values), dtype=np.uint8))
+        sizes = np.fromiter((len(v[0]) for v in values), np.int32, n)
+        offsets = pa.array(np.concatenate(([0], np.cumsum(sizes, dtype=np.int32))).astype(np.int32))
+        fmt = template[1][1]
+        arrays = [pa.ListArray.from_arrays(offsets, levels), fmt.take(pa.array(np.zeros(n, np.int32))),
+                  pairs(np.array([v[3] for v in values], dtype=np.float64))]
+    elif kind == "box":  # the template's order: half sizes, centres
+        a = np.array(values, dtype=np.float32)
+        arrays = [pairs(a[:, 2:]), pairs(a[:, :2])]
+    elif kind == "agent":
+        xy = np.array(values, dtype=np.float32)
+        arrays = [pairs(xy), pairs(np.repeat(xy, 2, axis=0))]
+    elif kind == "point":
+        arrays = [pairs(np.array(values, dtype=np.float32))]
+    elif kind == "label":
+        arrays = [pairs(np.array([v[0] for v in values], dtype=np.float32)), pa.array([v[1] for v in values], pa.utf8())]
+    elif kind == "segment":
+        points = pairs(np.array(values, dtype=np.float32))
+        arrays = [pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * n + 1, 2, dtype=np.int32)), points)]
+    elif kind == "text":
+        arrays = [pa.array([v[0] for v in values], pa.utf8()), pa.array([v[1] for v in values], pa.utf8())]
+    else:
+        raise ValueError(f"unknown row kind {kind!r}")
+    out = []
+    for (descriptor, sample, per_row), array in zip(template, arrays):
+        if array.type != sample.type:
+            array = array.cast(sample.type)
+        out.append(rr.ComponentColumn(descriptor, _Arrow(array, descriptor),
+                                      offsets=np.arange(0, per_row * n + 1, per_row, dtype=np.int32)))
+    return out
+
+
+_SAMPLES = {"range": [0.0, 255.0], "scalar": [1.0], "box": [1.0, 2.0, 0.5, 0.5], "agent": [1.5, 2.5],
+            "point": [1.5, 2.5], "label": [[1.5, 2.5], "x"], "segment": [0.0, 0.0, 1.0, 1.0], "text": ["x", "INFO"]}
+
+
+@functools.cache
+def _templates(kind: str, width: int = 0, height: int = 0) -> list:
+    """Per component of ``kind`` (rerun's order): its descriptor, its values' Arrow array for one row (by
+    rerun's own :func:`columns`) and its instances per row."""
+    sample = [bytes(width * height), width, height, [0.0, 255.0]] if kind == "image" else _SAMPLES[kind]
+    out = []
+    for column in columns(kind, [sample]):
+        out.append((column.descriptor, column.component_batch.as_arrow_array(), int(column._offsets[1])))
+    return out
 
 
 class _Arrow:

@@ -13,7 +13,7 @@ from role_proc import belief, position
 
 from common.contract import rundir
 from common.errors import RunError
-from common.recording import files, recorder
+from common.recording import files, journal, recorder
 
 RID = "run-parts-test-0001"
 
@@ -152,3 +152,46 @@ def test_importing_the_recorder_leaves_no_rust_log_and_prints_no_footer_warning(
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     assert sorted(Recording(tmp_path / "p.rrd").temporal("/world/target", "Points2D:positions")) == [0]
+
+
+@pytest.mark.integration
+def test_a_checkpoint_bounds_the_journal_and_a_kill_keeps_every_step_once(tmp_path):
+    """Checkpoints every 2 steps: after step 6 the journal holds the steps since the checkpoint before the
+    last (4, 5, 6), not all of them; the process killed there (no close) merges to every step once."""
+    part = tmp_path / "recording" / "target.rrd"
+    code = (
+        "import os; from common.recording import recorder\n"
+        "cfg = {'grid': [3, 3], 'sensing_radius': 1, 'searcher_mobility': 1, 'alpha': 0.4, 'seed': 0,"
+        " 'searchers': [{'id': 0, 'pd': 0.8, 'pf': 0.1}]}\n"
+        f"rec = recorder.Recorder({str(part)!r}, recording_id='x', role='target', config=cfg, checkpoint_steps=2)\n"
+        "for t in range(7):\n"
+        "    rec.target_step(t, position=(t % 3, 1)); rec.flush()\n"
+        "os._exit(0)\n"  # killed: no close, no footer, the journal left
+    )
+    proc = subprocess.run([sys.executable, "-c", code], env=mts_env(), capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    found = journal.records(recorder.journal_path(part))
+    assert found[0][0]["role"] == "target"
+    assert sorted({row[1] for record in found[1:] for row in record}) == [4, 5, 6]
+    out = files.merge_recordings([part], tmp_path / "recording.rrd", remove_parts=True)
+    rec = Recording(out)
+    assert sorted(rec.temporal("/world/target", "Points2D:positions")) == list(range(7))
+    assert sorted(rec.temporal("/world/target/track", "LineStrips2D:strips")) == list(range(1, 7))
+
+
+def test_the_columns_built_from_numpy_equal_reruns_own():
+    """:func:`recorder.fast_columns` gives the very Arrow data of rerun's ``.columns()`` for every row kind."""
+    rng = np.random.default_rng(0)
+    n = 5
+    rows = {"image": [[rng.integers(0, 255, 6, dtype=np.uint8).tobytes(), 3, 2, [float(i), 200.0 + i]] for i in range(n)],
+            "range": [[float(i), 100.0 + i] for i in range(n)], "scalar": [[i * 0.5] for i in range(n)],
+            "box": [[1.0 + i, 2.0, 0.5, 0.25 * i] for i in range(n)], "agent": [[1.5 + i, 2.5] for i in range(n)],
+            "point": [[1.5, 2.5 + i] for i in range(n)], "label": [[[1.5, 2.5 + i], f"x{i}"] for i in range(n)],
+            "segment": [[0, i, 1, 1 + i] for i in range(n)],
+            "text": [[f"t{i}", "INFO" if i % 2 else "WARN"] for i in range(n)],
+            "tensor": [[np.arange(9, dtype=np.float32).tobytes(), 3] for _ in range(n)]}
+    for kind, values in rows.items():
+        slow, fast = list(recorder.columns(kind, values)), recorder.fast_columns(kind, values)
+        assert [c.component_descriptor() for c in slow] == [c.component_descriptor() for c in fast], kind
+        for a, b in zip(slow, fast):
+            assert a.as_arrow_array().equals(b.as_arrow_array()), (kind, a.component_descriptor())
