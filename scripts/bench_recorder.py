@@ -1,9 +1,15 @@
-"""The recorder alone: ms per step and per rerun call of :class:`common.recording.recorder.Recorder`.
+"""The recorder alone: CPU ms per step of :class:`common.recording.recorder.Recorder`, by part, and its floors.
 
-``python scripts/bench_recorder.py --set grid=[10,10] --set searchers.count=3 --steps 128`` runs
+``python scripts/bench_recorder.py --set grid=[10,10] --set searchers.count=3 --steps 300`` runs
 ``mts sim``'s model once without recording, keeps its step records and lookahead values, then logs them
-``--repeat`` times through a fresh Recorder into a temporary file and prints, per step: the wall ms of
-the step calls, of the flushes, the rerun calls made, the µs per call and the bytes of the file.
+``--repeat`` times through a fresh Recorder into a temporary file and prints one JSON line a repeat, in
+CPU ms of the logging thread per step (the machine may be shared: CPU, not wall): the step calls
+(``step_ms``), the journal writes (``journal_ms``), the checkpoints (``checkpoint_ms``: columns to
+rerun every 64 steps, the journal's rotation), the close, their sum (``cost``: the recorder's own
+counters, as ``mts sim`` reports them), the rerun calls per step, the bytes of the file per step;
+and two floors: ``write_floor_ms``, a bare ``os.write`` of each step's journal record to a file, and
+``searcher_ms`` / ``searcher_write_floor_ms``, searcher 0's part as a member of ``mts run`` records it
+(journal only) against a bare ``os.write`` of its records.
 """
 
 from __future__ import annotations
@@ -44,13 +50,27 @@ def records(config: dict) -> list[tuple[dict, dict]]:
     return out
 
 
-def measure(config: dict, steps: list[tuple[dict, dict]], *, flush_every: int) -> dict:
+def _write_floor(tmp: Path, chunks: list[bytes]) -> float:
+    """CPU ms per chunk of a bare ``os.write`` of each chunk to a fresh file (what a journal write cannot go below)."""
+    fd = os.open(tmp / "floor", os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    try:
+        cpu = time.thread_time()
+        for chunk in chunks:
+            os.write(fd, chunk)
+        return 1e3 * (time.thread_time() - cpu) / max(len(chunks), 1)
+    finally:
+        os.close(fd)
+
+
+def measure(config: dict, steps: list[tuple[dict, dict]]) -> dict:
+    from common.recording import recorder
     from common.recording.recorder import Recorder
 
     with tempfile.TemporaryDirectory(prefix="mts-recbench-") as tmp:
-        path = Path(tmp) / "sim.rrd"
+        tmp = Path(tmp)
+        path = tmp / "sim.rrd"
         rec = Recorder(path, recording_id="bench", role="sim", config=config)
-        rec.open()  # rerun imported and the static data sent before the steps, as mts sim does
+        rec.open()  # rerun imported and the static data sent before the first step, as mts sim does
         calls = {"n": 0}
         for name in ("log", "send_columns"):
             original = getattr(rec.stream, name)
@@ -60,22 +80,59 @@ def measure(config: dict, steps: list[tuple[dict, dict]], *, flush_every: int) -
                 return _f(*a, **k)
             setattr(rec.stream, name, counted)
         calls["n"] = 0
-        step_s = flush_s = 0.0
-        for i, (step, values) in enumerate(steps):
-            t0 = time.perf_counter()
-            rec.sim_step(step, values=values)
-            t1 = time.perf_counter()
-            if (i + 1) % flush_every == 0:
+        spent = {"step": 0.0, "flush": 0.0, "checkpoint": 0.0}
+        checkpoint = rec.checkpoint
+
+        def timed_checkpoint():
+            cpu = time.thread_time()
+            checkpoint()
+            spent["checkpoint"] += time.thread_time() - cpu
+        rec.checkpoint = timed_checkpoint
+        journal = []
+        framed = recorder._framed
+
+        def keep(record, _f=framed):
+            data = _f(record)
+            journal.append(data)
+            return data
+        recorder._framed = keep
+        try:
+            for step, values in steps:
+                cpu = time.thread_time()
+                rec.sim_step(step, values=values)
+                mid = time.thread_time()
                 rec.flush()
-            step_s += t1 - t0
-            flush_s += time.perf_counter() - t1
-        t0 = time.perf_counter()
-        rec.close()
-        close_s = time.perf_counter() - t0
+                spent["step"] += mid - cpu
+                spent["flush"] += time.thread_time() - mid
+            in_flushes = spent["checkpoint"]
+            cpu = time.thread_time()
+            rec.close()
+            close_s = time.thread_time() - cpu
+        finally:
+            recorder._framed = framed
         n = len(steps)
-        return {"step_ms": 1e3 * step_s / n, "flush_ms": 1e3 * flush_s / n, "close_ms": 1e3 * close_s,
-                "calls_per_step": calls["n"] / n, "us_per_call": 1e6 * step_s / max(calls["n"], 1),
-                "kb_per_step": os.path.getsize(path) / n / 1e3, "recorder_cost": rec.cost()}
+        out = {"step_ms": 1e3 * spent["step"] / n, "journal_ms": 1e3 * (spent["flush"] - in_flushes) / n,
+               "checkpoint_ms": 1e3 * in_flushes / n, "close_ms": 1e3 * close_s,
+               "cost_cpu_ms_per_step": rec.cost()["cpu_ms_per_step"], "calls_per_step": calls["n"] / n,
+               "kb_per_step": os.path.getsize(path) / n / 1e3,
+               "write_floor_ms": _write_floor(tmp, journal)}
+        # searcher 0 as a member of mts run records it: its step call and journal write, no rerun
+        sid = steps[0][0]["searchers"][0]["id"]
+        member = Recorder(tmp / "searcher.rrd", recording_id="bench", role="searcher", role_id=sid, config=config,
+                          checkpoint_steps=None)
+        journal.clear()
+        recorder._framed = keep
+        try:
+            for step, values in steps:
+                pos = next(s["pos"] for s in step["searchers"] if s["id"] == sid)
+                member.searcher_step(step["t"], searcher_id=sid, position=pos, values=values.get(sid))
+                member.flush()
+        finally:
+            recorder._framed = framed
+        member.close()
+        out["searcher_ms"] = member.cost()["cpu_ms_per_step"]
+        out["searcher_write_floor_ms"] = _write_floor(tmp, journal)
+        return out
 
 
 def main() -> int:
@@ -83,14 +140,14 @@ def main() -> int:
     parser.add_argument("--set", action="append", default=[], dest="sets")
     parser.add_argument("--steps", type=int, default=128)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--flush-every", type=int, default=1)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     config = configfile.load(None, overrides=[*args.sets, f"max_steps={args.steps}", "alpha=1e-6"])
     warm_up()
     steps = records(config)
     for _ in range(args.repeat):
-        print(json.dumps(measure(config, steps, flush_every=args.flush_every)), flush=True)
+        print(json.dumps({k: round(v, 4) if isinstance(v, float) else v
+                          for k, v in measure(config, steps).items()}), flush=True)
     return 0
 
 

@@ -168,6 +168,9 @@ def _measure_run(name: str, steps: int) -> dict:
         "decision_ms_per_searcher": 1e3 * decision_s / (done * m),
         "decision_cpu_ms_per_searcher": 1e3 * decision_cpu_s / (done * m),
         "messages_per_step": messages["sent"] / done,  # a publication counts once, however many receive it
+        # the recovery's asks again and the late messages of all roles (a clean run's few: docs/recovery.md)
+        "asked_per_step": messages.get("asked", 0) / done,
+        "late_per_step": messages.get("late", 0) / done,
         "bytes_per_step": messages["bytes_sent"] / done,
         **received,
         # the mean send_to at the start positions (the goal of the messages a searcher takes: 3 + this)

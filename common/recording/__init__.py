@@ -9,7 +9,7 @@ bounded), under the run's shared recording id, so that the viewer, or
 :func:`~common.recording.files.merge_recordings`, makes all parts one recording.
 
 - :mod:`common.recording.recorder`: the :class:`Recorder`, one call and a flush per step (rows buffered,
-  a journal write per step, columns to rerun every 64 steps);
+  a journal write per step, columns to rerun every 128 steps; a member of `mts run`: the journal only);
 - :mod:`common.recording.journal`: a killed process's journal turned into rerun data at the merge;
 - :mod:`common.recording.layout`: what is drawn where (entity paths, colours, the belief's
   log scale, the legend, the default blueprint);

@@ -76,7 +76,7 @@ from common.recording.sdk import rr
 
 APPLICATION_ID = "mts"
 # a checkpoint every this many steps: the buffered rows to rerun as columns, the part flushed, the journal emptied
-CHECKPOINT_STEPS = 64
+CHECKPOINT_STEPS = 128
 
 
 def move_values(previous: Sequence[int], values: np.ndarray | None, *, config: dict) -> dict | None:
@@ -208,7 +208,7 @@ class Recorder:
     # -- rows -------------------------------------------------------------------------------------
 
     def _add(self, entity: str, t: int, kind: str, values: list) -> None:
-        if (entity, t) in self.skip:
+        if self.skip and (entity, t) in self.skip:
             return
         row = [entity, int(t), kind, values]
         self._step_rows.append(row)
@@ -488,9 +488,9 @@ def fast_columns(kind: str, values: list[list]) -> list:
     key = (kind, values[0][1], values[0][2]) if kind == "image" else (kind,)
     template = _templates(*key)
 
-    def pairs(a) -> pa.Array:  # (k, 2) numbers -> fixed-size lists of 2 of the template's item type
-        a = np.asarray(a)
-        return pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), 2)
+    def pairs(a, i: int = 0) -> pa.Array:  # (k, 2) numbers -> the fixed-size lists of template component i
+        kind = template[i][1].type
+        return pa.FixedSizeListArray.from_arrays(pa.array(np.asarray(a).reshape(-1)), type=kind)
 
     if kind == "scalar":
         arrays = [pa.array(np.fromiter((v[0] for v in values), np.float64, n))]
@@ -502,19 +502,20 @@ def fast_columns(kind: str, values: list[list]) -> list:
         offsets = pa.array(np.concatenate(([0], np.cumsum(sizes, dtype=np.int32))).astype(np.int32))
         fmt = template[1][1]
         arrays = [pa.ListArray.from_arrays(offsets, levels), fmt.take(pa.array(np.zeros(n, np.int32))),
-                  pairs(np.array([v[3] for v in values], dtype=np.float64))]
+                  pairs(np.array([v[3] for v in values], dtype=np.float64), 2)]
     elif kind == "box":  # the template's order: half sizes, centres
         a = np.array(values, dtype=np.float32)
-        arrays = [pairs(a[:, 2:]), pairs(a[:, :2])]
+        arrays = [pairs(a[:, 2:]), pairs(a[:, :2], 1)]
     elif kind == "agent":
         xy = np.array(values, dtype=np.float32)
-        arrays = [pairs(xy), pairs(np.repeat(xy, 2, axis=0))]
+        arrays = [pairs(xy), pairs(np.repeat(xy, 2, axis=0), 1)]
     elif kind == "point":
         arrays = [pairs(np.array(values, dtype=np.float32))]
     elif kind == "label":
         arrays = [pairs(np.array([v[0] for v in values], dtype=np.float32)), pa.array([v[1] for v in values], pa.utf8())]
     elif kind == "segment":
-        points = pairs(np.array(values, dtype=np.float32))
+        kind = template[0][1].type.value_type
+        points = pa.FixedSizeListArray.from_arrays(pa.array(np.array(values, dtype=np.float32).reshape(-1)), type=kind)
         arrays = [pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * n + 1, 2, dtype=np.int32)), points)]
     elif kind == "text":
         arrays = [pa.array([v[0] for v in values], pa.utf8()), pa.array([v[1] for v in values], pa.utf8())]
@@ -569,6 +570,16 @@ def _tensor_template(side: int):
     return column.component_batch.as_arrow_array().type, column.descriptor
 
 
+@functools.lru_cache(maxsize=64)
+def _tensor_labels(side: int, n: int):
+    """The ``shape`` and ``names`` children of ``n`` squares' ``Tensor:data`` (the same every checkpoint)."""
+    import pyarrow as pa
+
+    kind, _ = _tensor_template(side)
+    return (pa.array([[side, side]] * n, type=kind.field("shape").type),
+            pa.array([["dr", "dc"]] * n, type=kind.field("names").type))
+
+
 def _tensor_column(squares: list[bytes], side: int):
     """``Tensor:data`` with one (side x side) float32 square a row, built as Arrow in one go: rerun 0.41
     builds no column of several tensors (``TensorDataBatch``: "Tensors do not support batches"), and a
@@ -577,8 +588,7 @@ def _tensor_column(squares: list[bytes], side: int):
 
     n, cells = len(squares), side * side
     kind, descriptor = _tensor_template(side)
-    shape = pa.array([[side, side]] * n, type=kind.field("shape").type)
-    names = pa.array([["dr", "dc"]] * n, type=kind.field("names").type)
+    shape, names = _tensor_labels(side, n)
     union = kind.field("buffer").type
     f32 = union.type_codes[[f.name for f in union].index("F32")]
     values = pa.array(np.frombuffer(b"".join(squares), dtype=np.float32))
