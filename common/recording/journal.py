@@ -18,7 +18,7 @@ from pathlib import Path
 
 import msgpack
 
-from common.recording.recorder import Recorder, journal_path
+from common.recording.recorder import Recorder, journal_path, replay
 
 log = logging.getLogger(__name__)
 
@@ -79,9 +79,10 @@ def recover(part: str | Path) -> Path | None:
     rest = part if inside else part.with_name(part.name.removesuffix(".rrd") + ".rest.rrd")
     rec = Recorder(rest, recording_id=header["recording_id"], application_id=header["application_id"],
                    role=header["role"], role_id=header["role_id"], config=header["config"], journal=False,
-                   statics=not any(t is None for _, t in have))  # a part killed before its first checkpoint has none
-    for entity, t, kind, values in rows:
-        rec._add(entity, t, kind, values)
+                   statics=not any(t is None for _, t in have),  # a part killed before its first checkpoint has none
+                   skip=frozenset(have))
+    for row in rows:
+        replay(rec, row)
     rec.close()
     if inside:  # the part holds it all now
         journal.unlink()

@@ -259,6 +259,10 @@ class Recorder:
     def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
                       values: dict | None = None) -> None:
         """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
+        if self.checkpoint_steps is None:  # journal only: the call is the row (:func:`replay` expands it at the merge)
+            self._step_rows.append(["", "searcher", int(t), int(searcher_id), [int(position[0]), int(position[1])],
+                                    [[*move, v] for move, v in values.items()] if values else None])
+            return
         self._searcher(t, searcher_id, position, values)
 
     def _searcher(self, t: int, searcher_id: int, position: Sequence[int], values: dict | None) -> None:
@@ -285,6 +289,9 @@ class Recorder:
     @_costed
     def target_step(self, t: int, *, position: Sequence[int]) -> None:
         """The true target position at step ``t`` (a red disc, drawn over everything)."""
+        if self.checkpoint_steps is None:  # journal only, as in searcher_step
+            self._step_rows.append(["", "target", int(t), [int(position[0]), int(position[1])]])
+            return
         self._target(t, position)
 
     def _target(self, t: int, position: Sequence[int]) -> None:
@@ -437,6 +444,20 @@ class Recorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def replay(rec: Recorder, row: list) -> None:
+    """One journal row into ``rec``: a row as buffered (entity, step, kind, values), or a member's step call
+    (entity ``""``: ``searcher_step``'s or ``target_step``'s arguments), expanded into its rows."""
+    if row[0] != "":
+        rec._add(*row)
+    elif row[1] == "searcher":
+        _, _, t, sid, position, values = row
+        rec._searcher(t, sid, position, None if values is None else {(dr, dc): v for dr, dc, v in values})
+    elif row[1] == "target":
+        rec._target(row[2], row[3])
+    else:
+        raise ValueError(f"unknown journal call {row[1]!r}")
 
 
 def _framed(record) -> bytes:
