@@ -11,19 +11,21 @@ main loop thread, never in a zenoh callback::
                    role="server", config=config)
     rec.server_step(record)          # server: the step record it writes to the trace
     rec = Recorder(files.part_path(run_dir, "searcher", sid), recording_id=rid,
-                   role="searcher", role_id=sid, config=config)
+                   role="searcher", role_id=sid, config=config,
+                   checkpoint_steps=None)  # a member: its journal only, no rerun in its process
     prev, before = model.position, model.last_values   # searcher, before the move of step t
     ...                              # begin_step / propose / commit (t = 0: no move), sense, report
     fresh = model.last_values if model.last_values is not before else None  # None: inertia/explore
     rec.searcher_step(t, searcher_id=sid, position=model.position,
                       values=move_values(prev, fresh, config=config))
     rec = Recorder(files.part_path(run_dir, "target"), recording_id=rid,
-                   role="target", config=config)
+                   role="target", config=config, checkpoint_steps=None)
     rec.target_step(t, position=model.position)       # target, after its move for t
     rec.flush()                      # every role, every step
     rec.close()                      # at the end (also safe after an error)
     files.merge_recordings(parts, run_dir / "recording.rrd", remove_parts=True)
-                                     # launcher, after all roles ended (this run's parts only)
+                                     # launcher, after all roles ended (this run's parts only; the
+                                     # members' journals become their parts here)
 
 Only the ``sim`` and ``server`` roles embed the default blueprint and send
 the recording name and config property (one copy per merged recording).
@@ -36,6 +38,7 @@ import functools
 import json
 import math
 import os
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -131,9 +134,13 @@ class Recorder:
     appends the step's rows to the part's journal (:func:`journal_path`) with one ``write``: from then
     on the step survives a kill of the process. Every ``checkpoint_steps`` flushes (and at
     :meth:`close`) the buffer goes to rerun as one ``send_columns`` per entity, which rerun writes to
-    the part in the background. :meth:`close` waits for that, then removes the journal. A killed
-    process leaves its journal: :func:`common.recording.journal.recover` turns the rows the part
-    lacks into rerun data at the merge (each step once).
+    the part in the background (rerun is imported and the stream opened at the first checkpoint, or
+    :meth:`open`); a checkpoint also cuts the journal down to what the part may still lack (the
+    records since the previous checkpoint). :meth:`close` waits for rerun, then removes the journal.
+    A killed process leaves its journal: :func:`common.recording.journal.recover` turns the rows the
+    part lacks into rerun data at the merge (each step once). ``checkpoint_steps=None`` (a member of
+    ``mts run``): the journal only, never rerun; the step calls journal their arguments (:func:`replay`
+    expands them) and :meth:`close` keeps the journal for the merge to turn into the part.
     ``skip`` (for that recovery): (entity, step) pairs not to log again, step None for static rows;
     ``statics=False`` leaves out the recording's own static data (properties, legend, layout).
     """
@@ -163,6 +170,7 @@ class Recorder:
         self._rows: dict[str, list[list]] = {}  # entity -> its rows since the last checkpoint
         self._since = 0  # flushes since the last checkpoint
         self.stream = None  # rerun's, opened at the first checkpoint (:meth:`open`)
+        self._opening = threading.Lock()
         self._identity = (application_id, recording_id)
         self._primary = role in ("sim", "server") and statics
         self._config = config
@@ -180,30 +188,35 @@ class Recorder:
 
     def open(self) -> None:
         """rerun's stream to the part, and the recording's static data (idempotent; the first checkpoint
-        calls it): rerun is imported and its threads started only here, not when a role starts."""
-        if self.stream is not None:
-            return
+        calls it): rerun is imported and its threads started only here, not when a role starts. It may
+        run on another thread (the server's start-up thread does): the stream is set once complete."""
+        with self._opening:
+            if self.stream is None:
+                self.stream = self._open_stream()
+
+    def _open_stream(self):
         config, primary = self._config, self._primary
-        self.stream = rr.RecordingStream(self._identity[0], recording_id=self._identity[1])
+        stream = rr.RecordingStream(self._identity[0], recording_id=self._identity[1])
         # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
         # with the run (the merged file gets one from merge_recordings)
-        self.stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
+        stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
         if primary:
-            self.stream.send_recording_name(f"mts seed {config['seed']} grid {self.shape[0]}x{self.shape[1]}")
-            self.stream.send_property("config", rr.AnyValues(json=json.dumps(config, sort_keys=True)))
-            self.stream.log("metrics/entropy", rr.SeriesLines(names=["entropy (bits)"], colors=[(255, 160, 0)]),
-                            static=True)
-            self.stream.log("metrics/log10_entropy", rr.SeriesLines(names=["log10 entropy (bits)"],
-                                                                    colors=[(255, 160, 0)]), static=True)
-            self.stream.log("metrics/argmax_is_target",
-                            rr.SeriesPoints(names=["argmax = target"], colors=[TARGET_COLOR], markers=["diamond"],
-                                            marker_sizes=[4.0]), static=True)
-            self.stream.log("metrics/max_cell_entropy",
-                            rr.SeriesLines(names=["max cell entropy"], colors=[(0, 200, 255)]), static=True)
-            self.stream.log("metrics/alpha", rr.SeriesLines(names=["alpha"], colors=[(150, 150, 150)]), static=True)
+            stream.send_recording_name(f"mts seed {config['seed']} grid {self.shape[0]}x{self.shape[1]}")
+            stream.send_property("config", rr.AnyValues(json=json.dumps(config, sort_keys=True)))
+            stream.log("metrics/entropy", rr.SeriesLines(names=["entropy (bits)"], colors=[(255, 160, 0)]),
+                       static=True)
+            stream.log("metrics/log10_entropy", rr.SeriesLines(names=["log10 entropy (bits)"],
+                                                               colors=[(255, 160, 0)]), static=True)
+            stream.log("metrics/argmax_is_target",
+                       rr.SeriesPoints(names=["argmax = target"], colors=[TARGET_COLOR], markers=["diamond"],
+                                       marker_sizes=[4.0]), static=True)
+            stream.log("metrics/max_cell_entropy",
+                       rr.SeriesLines(names=["max cell entropy"], colors=[(0, 200, 255)]), static=True)
+            stream.log("metrics/alpha", rr.SeriesLines(names=["alpha"], colors=[(150, 150, 150)]), static=True)
             for name in ("prior", "posterior"):
-                self.stream.log(f"world/belief/{name}", belief_style(), static=True)
-            log_legend(self.stream, self.shape, sorted(s["id"] for s in config["searchers"]))
+                stream.log(f"world/belief/{name}", belief_style(), static=True)
+            log_legend(stream, self.shape, sorted(s["id"] for s in config["searchers"]))
+        return stream
 
     # -- rows -------------------------------------------------------------------------------------
 

@@ -267,6 +267,9 @@ class RoleProcess:
         """Open the recorder (``--record DIR``; None without it) and wait for the kernels: the role's
         model can be built now."""
         self.recorder = open_recorder(self.args, role=self.role, role_id=self.node_id, config=config)
+        if self.recorder is not None and self.recorder.checkpoint_steps is not None:
+            # its stream and static data (tens of ms) while the members join, not in a step
+            threading.Thread(target=self.recorder.open, name="recorder-open", daemon=True).start()
         self._loading.wait()
         self.mark("ready")
         return self.recorder
