@@ -98,8 +98,9 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
     (measured on E1: 3.95 MB -> 0.29 MB). The part of a killed process, which
     can end in a partly written message, merges with everything before that
     (tested on truncations at arbitrary bytes); a file that is not an RRD
-    stream fails the merge with rerun's reason. Empty parts (a process killed
-    before its first flush) are skipped. ``out`` is written under a temporary
+    stream fails the merge with rerun's reason. The journals beside the parts are
+    converted first (:mod:`common.recording.journal`: a member's into its empty part, a
+    killed process's last steps into one more part); parts still empty are skipped. ``out`` is written under a temporary
     name and renamed, so it is never half-written. With ``remove_parts``, the
     parts (and their folder, if then empty) are deleted after a successful merge.
     """
@@ -110,7 +111,7 @@ def merge_recordings(parts: Iterable[str | Path], out: str | Path, *, remove_par
     journals = [p.with_name(p.name + JOURNAL_SUFFIX) for p in parts]
     rests = []
     left = [p for p, j in zip(parts, journals) if j.exists() and j.stat().st_size > 0]
-    if left:  # killed processes' last steps: recovered by a child, so that this process needs no rerun SDK
+    if left:  # members' parts, killed processes' last steps: converted by a child, so this process needs no rerun SDK
         proc = subprocess.run([sys.executable, "-m", "common.recording.journal", *map(str, left)], env=rerun_env(),
                               stdin=subprocess.DEVNULL, capture_output=True, text=True)
         if proc.returncode != 0:
