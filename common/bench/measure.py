@@ -66,6 +66,7 @@ def _measure_sim(name: str, steps: int) -> dict:
             from common.recording.recorder import Recorder, recorded_steps
 
             rec = Recorder(part_path(tmp, "sim"), recording_id="bench", role="sim", config=config)
+            rec.open()  # rerun imported and the static data sent before the steps, as mts sim does
         wall0, cpu0 = time.perf_counter(), time.process_time()
         for record in recorded_steps(sim, rec) if rec is not None else sim.records():
             t0 = time.perf_counter()
@@ -167,6 +168,9 @@ def _measure_run(name: str, steps: int) -> dict:
         "decision_ms_per_searcher": 1e3 * decision_s / (done * m),
         "decision_cpu_ms_per_searcher": 1e3 * decision_cpu_s / (done * m),
         "messages_per_step": messages["sent"] / done,  # a publication counts once, however many receive it
+        # the recovery's asks again and the late messages of all roles (a clean run's few: docs/recovery.md)
+        "asked_per_step": messages.get("asked", 0) / done,
+        "late_per_step": messages.get("late", 0) / done,
         "bytes_per_step": messages["bytes_sent"] / done,
         **received,
         # the mean send_to at the start positions (the goal of the messages a searcher takes: 3 + this)

@@ -11,19 +11,21 @@ main loop thread, never in a zenoh callback::
                    role="server", config=config)
     rec.server_step(record)          # server: the step record it writes to the trace
     rec = Recorder(files.part_path(run_dir, "searcher", sid), recording_id=rid,
-                   role="searcher", role_id=sid, config=config)
+                   role="searcher", role_id=sid, config=config,
+                   checkpoint_steps=None)  # a member: its journal only, no rerun in its process
     prev, before = model.position, model.last_values   # searcher, before the move of step t
     ...                              # begin_step / propose / commit (t = 0: no move), sense, report
     fresh = model.last_values if model.last_values is not before else None  # None: inertia/explore
     rec.searcher_step(t, searcher_id=sid, position=model.position,
                       values=move_values(prev, fresh, config=config))
     rec = Recorder(files.part_path(run_dir, "target"), recording_id=rid,
-                   role="target", config=config)
+                   role="target", config=config, checkpoint_steps=None)
     rec.target_step(t, position=model.position)       # target, after its move for t
     rec.flush()                      # every role, every step
     rec.close()                      # at the end (also safe after an error)
     files.merge_recordings(parts, run_dir / "recording.rrd", remove_parts=True)
-                                     # launcher, after all roles ended (this run's parts only)
+                                     # launcher, after all roles ended (this run's parts only; the
+                                     # members' journals become their parts here)
 
 Only the ``sim`` and ``server`` roles embed the default blueprint and send
 the recording name and config property (one copy per merged recording).
@@ -35,6 +37,8 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -75,7 +79,7 @@ from common.recording.sdk import rr
 
 APPLICATION_ID = "mts"
 # a checkpoint every this many steps: the buffered rows to rerun as columns, the part flushed, the journal emptied
-CHECKPOINT_STEPS = 64
+CHECKPOINT_STEPS = 128
 
 
 def move_values(previous: Sequence[int], values: np.ndarray | None, *, config: dict) -> dict | None:
@@ -130,15 +134,19 @@ class Recorder:
     appends the step's rows to the part's journal (:func:`journal_path`) with one ``write``: from then
     on the step survives a kill of the process. Every ``checkpoint_steps`` flushes (and at
     :meth:`close`) the buffer goes to rerun as one ``send_columns`` per entity, which rerun writes to
-    the part in the background. :meth:`close` waits for that, then removes the journal. A killed
-    process leaves its journal: :func:`common.recording.journal.recover` turns the rows the part
-    lacks into rerun data at the merge (each step once).
+    the part in the background (rerun is imported and the stream opened at the first checkpoint, or
+    :meth:`open`); a checkpoint also cuts the journal down to what the part may still lack (the
+    records since the previous checkpoint). :meth:`close` waits for rerun, then removes the journal.
+    A killed process leaves its journal: :func:`common.recording.journal.recover` turns the rows the
+    part lacks into rerun data at the merge (each step once). ``checkpoint_steps=None`` (a member of
+    ``mts run``): the journal only, never rerun; the step calls journal their arguments (:func:`replay`
+    expands them) and :meth:`close` keeps the journal for the merge to turn into the part.
     ``skip`` (for that recovery): (entity, step) pairs not to log again, step None for static rows;
     ``statics=False`` leaves out the recording's own static data (properties, legend, layout).
     """
 
     def __init__(self, path: str | Path, *, recording_id: str, application_id: str = APPLICATION_ID,
-                 role: str, role_id: int | None = None, config: dict, checkpoint_steps: int = CHECKPOINT_STEPS,
+                 role: str, role_id: int | None = None, config: dict, checkpoint_steps: int | None = CHECKPOINT_STEPS,
                  journal: bool = True, statics: bool = True, skip: frozenset = frozenset()):
         if role not in ROLES:
             raise ValueError(f"unknown role {role!r}; expected one of {ROLES}")
@@ -150,7 +158,8 @@ class Recorder:
         self.alpha = float(config["alpha"])
         self.u = marker_scale(self.shape)  # marker sizes in cells
         self.ring = searcher_rings(sorted(s["id"] for s in config["searchers"]))
-        self.checkpoint_steps = max(int(checkpoint_steps), 1)
+        # None: the journal only (a member of mts run: never rerun in the process; the merge converts it)
+        self.checkpoint_steps = None if checkpoint_steps is None else max(int(checkpoint_steps), 1)
         self.skip = skip
         self._last: dict[str, list[float]] = {}  # entity -> last logged cell centre (for track segments)
         self._closed = False
@@ -160,50 +169,64 @@ class Recorder:
         self._step_rows: list[list] = []  # rows since the last flush (the next journal record)
         self._rows: dict[str, list[list]] = {}  # entity -> its rows since the last checkpoint
         self._since = 0  # flushes since the last checkpoint
-        self.stream = rr.RecordingStream(application_id, recording_id=recording_id)
-        primary = role in ("sim", "server") and statics
-        # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
-        # with the run (the merged file gets one from merge_recordings)
-        self.stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
-        if primary:
-            self.stream.send_recording_name(f"mts seed {config['seed']} grid {self.shape[0]}x{self.shape[1]}")
-            self.stream.send_property("config", rr.AnyValues(json=json.dumps(config, sort_keys=True)))
-            self.stream.log("metrics/entropy", rr.SeriesLines(names=["entropy (bits)"], colors=[(255, 160, 0)]),
-                            static=True)
-            self.stream.log("metrics/log10_entropy", rr.SeriesLines(names=["log10 entropy (bits)"],
-                                                                    colors=[(255, 160, 0)]), static=True)
-            self.stream.log("metrics/argmax_is_target",
-                            rr.SeriesPoints(names=["argmax = target"], colors=[TARGET_COLOR], markers=["diamond"],
-                                            marker_sizes=[4.0]), static=True)
-            self.stream.log("metrics/max_cell_entropy",
-                            rr.SeriesLines(names=["max cell entropy"], colors=[(0, 200, 255)]), static=True)
-            self.stream.log("metrics/alpha", rr.SeriesLines(names=["alpha"], colors=[(150, 150, 150)]), static=True)
-            for name in ("prior", "posterior"):
-                self.stream.log(f"world/belief/{name}", belief_style(), static=True)
-            log_legend(self.stream, self.shape, sorted(s["id"] for s in config["searchers"]))
+        self.stream = None  # rerun's, opened at the first checkpoint (:meth:`open`)
+        self._opening = threading.Lock()
+        self._identity = (application_id, recording_id)
+        self._primary = role in ("sim", "server") and statics
+        self._config = config
         self._styled: set[str] = {e for e, t in skip if t is None}  # entities whose style was logged, static
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        open(self.path, "ab").close()  # the part's name is taken from here on (a restart picks the next one)
         self._journal = None
+        self._pending: list[bytes] = []  # the journal records since the last checkpoint (not in the part yet)
         if journal:
-            self.stream.flush()  # the store and the static data are on disk before the first step
-            self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
             self._header = {"recording_id": recording_id, "application_id": application_id, "role": role,
                             "role_id": role_id, "config": config}
-            self._write([self._header])
+            self._header_bytes = _framed([self._header])
+            self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
+            self._journal.write(self._header_bytes)
 
-    def _write(self, record) -> None:
-        data = msgpack.packb(record, use_bin_type=True)
-        self._journal.write(len(data).to_bytes(4, "little") + data)
+    def open(self) -> None:
+        """rerun's stream to the part, and the recording's static data (idempotent; the first checkpoint
+        calls it): rerun is imported and its threads started only here, not when a role starts. It may
+        run on another thread (the server's start-up thread does): the stream is set once complete."""
+        with self._opening:
+            if self.stream is None:
+                self.stream = self._open_stream()
+
+    def _open_stream(self):
+        config, primary = self._config, self._primary
+        stream = rr.RecordingStream(self._identity[0], recording_id=self._identity[1])
+        # the sink before any log call, so nothing is buffered in RAM; no footer, so nothing grows
+        # with the run (the merged file gets one from merge_recordings)
+        stream.save(self.path, default_blueprint=blueprint(config) if primary else None, write_footer=False)
+        if primary:
+            stream.send_recording_name(f"mts seed {config['seed']} grid {self.shape[0]}x{self.shape[1]}")
+            stream.send_property("config", rr.AnyValues(json=json.dumps(config, sort_keys=True)))
+            stream.log("metrics/entropy", rr.SeriesLines(names=["entropy (bits)"], colors=[(255, 160, 0)]),
+                       static=True)
+            stream.log("metrics/log10_entropy", rr.SeriesLines(names=["log10 entropy (bits)"],
+                                                               colors=[(255, 160, 0)]), static=True)
+            stream.log("metrics/argmax_is_target",
+                       rr.SeriesPoints(names=["argmax = target"], colors=[TARGET_COLOR], markers=["diamond"],
+                                       marker_sizes=[4.0]), static=True)
+            stream.log("metrics/max_cell_entropy",
+                       rr.SeriesLines(names=["max cell entropy"], colors=[(0, 200, 255)]), static=True)
+            stream.log("metrics/alpha", rr.SeriesLines(names=["alpha"], colors=[(150, 150, 150)]), static=True)
+            for name in ("prior", "posterior"):
+                stream.log(f"world/belief/{name}", belief_style(), static=True)
+            log_legend(stream, self.shape, sorted(s["id"] for s in config["searchers"]))
+        return stream
 
     # -- rows -------------------------------------------------------------------------------------
 
     def _add(self, entity: str, t: int, kind: str, values: list) -> None:
-        if (entity, t) in self.skip:
+        if self.skip and (entity, t) in self.skip:
             return
-        if entity not in self._styled:
-            self._style(entity)
         row = [entity, int(t), kind, values]
         self._step_rows.append(row)
-        self._rows.setdefault(entity, []).append(row)
+        if self.checkpoint_steps is not None:
+            self._rows.setdefault(entity, []).append(row)
 
     # -- server -------------------------------------------------------------------------------------
 
@@ -249,6 +272,10 @@ class Recorder:
     def searcher_step(self, t: int, *, searcher_id: int, position: Sequence[int],
                       values: dict | None = None) -> None:
         """Searcher ``searcher_id`` at ``position`` for step ``t``; ``values`` from :func:`move_values`."""
+        if self.checkpoint_steps is None:  # journal only: the call is the row (:func:`replay` expands it at the merge)
+            self._step_rows.append(["", "searcher", int(t), int(searcher_id), [int(position[0]), int(position[1])],
+                                    [[*move, v] for move, v in values.items()] if values else None])
+            return
         self._searcher(t, searcher_id, position, values)
 
     def _searcher(self, t: int, searcher_id: int, position: Sequence[int], values: dict | None) -> None:
@@ -275,6 +302,9 @@ class Recorder:
     @_costed
     def target_step(self, t: int, *, position: Sequence[int]) -> None:
         """The true target position at step ``t`` (a red disc, drawn over everything)."""
+        if self.checkpoint_steps is None:  # journal only, as in searcher_step
+            self._step_rows.append(["", "target", int(t), [int(position[0]), int(position[1])]])
+            return
         self._target(t, position)
 
     def _target(self, t: int, position: Sequence[int]) -> None:
@@ -345,22 +375,46 @@ class Recorder:
         """The end of a step: its rows to the journal (one ``write``: on disk from here on, whatever kills
         the process), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
         if self._journal is not None and self._step_rows:
-            self._write(self._step_rows)
+            record = _framed(self._step_rows)
+            self._journal.write(record)
+            if self.checkpoint_steps is not None:
+                self._pending.append(record)
         self._step_rows = []
         self.flushes += 1
         self._since += 1
-        if self._since >= self.checkpoint_steps:
+        if self.checkpoint_steps is not None and self._since >= self.checkpoint_steps:
             self.checkpoint()
 
     def checkpoint(self) -> None:
-        """The rows since the last checkpoint to rerun, one ``send_columns`` per entity. It does not wait
-        for rerun to write them: the journal keeps them until :meth:`close` (or the merge's recovery)."""
+        """The rows since the last checkpoint to rerun, one ``send_columns`` per entity (each entity's style
+        first, once). It does not wait for rerun to write them; it waits for the previous checkpoint's
+        (long written by then), and then the journal keeps only what the part may still lack: its header
+        and the records since the previous checkpoint (a new file, renamed over the old one)."""
+        if self.stream is None:
+            self.open()
+        elif self._journal is not None:
+            self.stream.flush()  # the previous checkpoint's columns are in the part now
+            self._rotate()
+        self._pending = []
         for entity, rows in self._rows.items():
+            if entity not in self._styled:
+                self._style(entity)
             self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, sequence=[r[1] for r in rows])],
-                                     columns=columns(rows[0][2], [r[3] for r in rows]))
+                                     columns=fast_columns(rows[0][2], [r[3] for r in rows]))
         self._rows = {}
         self._since = 0
         self.checkpoints += 1
+
+    def _rotate(self) -> None:
+        """The journal from here on: its header and :attr:`_pending` (the rows not sent to rerun yet), written
+        beside it and renamed over it, so that at every moment one whole journal is there."""
+        path = journal_path(self.path)
+        fresh = path.with_name(path.name + ".new")
+        with open(fresh, "wb", buffering=0) as handle:
+            handle.write(self._header_bytes + b"".join(self._pending))
+        self._journal.close()
+        os.replace(fresh, path)
+        self._journal = open(path, "ab", buffering=0)  # noqa: SIM115 (closed in close)
 
     def cost(self) -> dict:
         """Per flushed step: wall ms (waits for rerun's writer threads included) and CPU ms of this thread."""
@@ -370,10 +424,16 @@ class Recorder:
 
     def close(self) -> None:
         """The last checkpoint, the file sink closed (waiting for rerun to write it all), and only then the
-        journal removed (idempotent)."""
+        journal removed (idempotent). Journal only (``checkpoint_steps=None``): the journal closed and
+        kept, for the merge to convert."""
         if self._closed:
             return
         self._closed = True
+        if self.checkpoint_steps is None and self._journal is not None:
+            if self._step_rows:
+                self.flush()
+            self._journal.close()
+            return
         written = False
         try:
             if self._step_rows:
@@ -385,7 +445,7 @@ class Recorder:
             self.busy_s += time.perf_counter() - wall
             self.busy_cpu_s += time.thread_time() - cpu
         finally:
-            if not written:
+            if not written and self.stream is not None:
                 self.stream.disconnect()
             if self._journal is not None:
                 self._journal.close()
@@ -397,6 +457,26 @@ class Recorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def replay(rec: Recorder, row: list) -> None:
+    """One journal row into ``rec``: a row as buffered (entity, step, kind, values), or a member's step call
+    (entity ``""``: ``searcher_step``'s or ``target_step``'s arguments), expanded into its rows."""
+    if row[0] != "":
+        rec._add(*row)
+    elif row[1] == "searcher":
+        _, _, t, sid, position, values = row
+        rec._searcher(t, sid, position, None if values is None else {(dr, dc): v for dr, dc, v in values})
+    elif row[1] == "target":
+        rec._target(row[2], row[3])
+    else:
+        raise ValueError(f"unknown journal call {row[1]!r}")
+
+
+def _framed(record) -> bytes:
+    """One journal record: its msgpack bytes after their length (4 bytes, little-endian)."""
+    data = msgpack.packb(record, use_bin_type=True)
+    return len(data).to_bytes(4, "little") + data
 
 
 def columns(kind: str, values: list[list]) -> list:
@@ -430,6 +510,75 @@ def columns(kind: str, values: list[list]) -> list:
     raise ValueError(f"unknown row kind {kind!r}")
 
 
+def fast_columns(kind: str, values: list[list]) -> list:
+    """:func:`columns`, with each component's Arrow array built from numpy in one go (tested equal): rerun's
+    own ``.columns()`` convert value by value in Python, about 0.7 ms an entity and checkpoint at E1
+    (docs/performance.md, "Recording")."""
+    import pyarrow as pa
+
+    n = len(values)
+    if kind == "tensor":
+        return columns(kind, values)
+    key = (kind, values[0][1], values[0][2]) if kind == "image" else (kind,)
+    template = _templates(*key)
+
+    def pairs(a, i: int = 0) -> pa.Array:  # (k, 2) numbers -> the fixed-size lists of template component i
+        kind = template[i][1].type
+        return pa.FixedSizeListArray.from_arrays(pa.array(np.asarray(a).reshape(-1)), type=kind)
+
+    if kind == "scalar":
+        arrays = [pa.array(np.fromiter((v[0] for v in values), np.float64, n))]
+    elif kind == "range":
+        arrays = [pairs(np.array(values, dtype=np.float64))]
+    elif kind == "image":
+        levels = pa.array(np.frombuffer(b"".join(v[0] for v in values), dtype=np.uint8))
+        sizes = np.fromiter((len(v[0]) for v in values), np.int32, n)
+        offsets = pa.array(np.concatenate(([0], np.cumsum(sizes, dtype=np.int32))).astype(np.int32))
+        fmt = template[1][1]
+        arrays = [pa.ListArray.from_arrays(offsets, levels), fmt.take(pa.array(np.zeros(n, np.int32))),
+                  pairs(np.array([v[3] for v in values], dtype=np.float64), 2)]
+    elif kind == "box":  # the template's order: half sizes, centres
+        a = np.array(values, dtype=np.float32)
+        arrays = [pairs(a[:, 2:]), pairs(a[:, :2], 1)]
+    elif kind == "agent":
+        xy = np.array(values, dtype=np.float32)
+        arrays = [pairs(xy), pairs(np.repeat(xy, 2, axis=0), 1)]
+    elif kind == "point":
+        arrays = [pairs(np.array(values, dtype=np.float32))]
+    elif kind == "label":
+        arrays = [pairs(np.array([v[0] for v in values], dtype=np.float32)), pa.array([v[1] for v in values], pa.utf8())]
+    elif kind == "segment":
+        kind = template[0][1].type.value_type
+        points = pa.FixedSizeListArray.from_arrays(pa.array(np.array(values, dtype=np.float32).reshape(-1)), type=kind)
+        arrays = [pa.ListArray.from_arrays(pa.array(np.arange(0, 2 * n + 1, 2, dtype=np.int32)), points)]
+    elif kind == "text":
+        arrays = [pa.array([v[0] for v in values], pa.utf8()), pa.array([v[1] for v in values], pa.utf8())]
+    else:
+        raise ValueError(f"unknown row kind {kind!r}")
+    out = []
+    for (descriptor, sample, per_row), array in zip(template, arrays):
+        if array.type != sample.type:
+            array = array.cast(sample.type)
+        out.append(rr.ComponentColumn(descriptor, _Arrow(array, descriptor),
+                                      offsets=np.arange(0, per_row * n + 1, per_row, dtype=np.int32)))
+    return out
+
+
+_SAMPLES = {"range": [0.0, 255.0], "scalar": [1.0], "box": [1.0, 2.0, 0.5, 0.5], "agent": [1.5, 2.5],
+            "point": [1.5, 2.5], "label": [[1.5, 2.5], "x"], "segment": [0.0, 0.0, 1.0, 1.0], "text": ["x", "INFO"]}
+
+
+@functools.cache
+def _templates(kind: str, width: int = 0, height: int = 0) -> list:
+    """Per component of ``kind`` (rerun's order): its descriptor, its values' Arrow array for one row (by
+    rerun's own :func:`columns`) and its instances per row."""
+    sample = [bytes(width * height), width, height, [0.0, 255.0]] if kind == "image" else _SAMPLES[kind]
+    out = []
+    for column in columns(kind, [sample]):
+        out.append((column.descriptor, column.component_batch.as_arrow_array(), int(column._offsets[1])))
+    return out
+
+
 class _Arrow:
     """A component batch that is an Arrow array already (what :class:`rr.ComponentColumn` needs of one)."""
 
@@ -455,6 +604,16 @@ def _tensor_template(side: int):
     return column.component_batch.as_arrow_array().type, column.descriptor
 
 
+@functools.lru_cache(maxsize=64)
+def _tensor_labels(side: int, n: int):
+    """The ``shape`` and ``names`` children of ``n`` squares' ``Tensor:data`` (the same every checkpoint)."""
+    import pyarrow as pa
+
+    kind, _ = _tensor_template(side)
+    return (pa.array([[side, side]] * n, type=kind.field("shape").type),
+            pa.array([["dr", "dc"]] * n, type=kind.field("names").type))
+
+
 def _tensor_column(squares: list[bytes], side: int):
     """``Tensor:data`` with one (side x side) float32 square a row, built as Arrow in one go: rerun 0.41
     builds no column of several tensors (``TensorDataBatch``: "Tensors do not support batches"), and a
@@ -463,8 +622,7 @@ def _tensor_column(squares: list[bytes], side: int):
 
     n, cells = len(squares), side * side
     kind, descriptor = _tensor_template(side)
-    shape = pa.array([[side, side]] * n, type=kind.field("shape").type)
-    names = pa.array([["dr", "dc"]] * n, type=kind.field("names").type)
+    shape, names = _tensor_labels(side, n)
     union = kind.field("buffer").type
     f32 = union.type_codes[[f.name for f in union].index("F32")]
     values = pa.array(np.frombuffer(b"".join(squares), dtype=np.float32))
