@@ -1,13 +1,29 @@
-# One image for every role (server, searcher, target). Built offline: the wheels in
+# One image for every role (server, searcher, target), built in two stages and offline: the wheels in
 # docker/wheels/ are downloaded on the host by docker/build.sh, so the build needs no network.
+# - builder (BUILD_BASE, with a C compiler): the venv from the wheels and the kernels compiled ahead of time for
+#   any x86-64 CPU (mts build-kernels --portable, common/kernels/compiled.py); then what no role runs is deleted:
+#   numba and llvmlite (they only compile), rerun's viewer binary rerun_cli (a role writes its recording part
+#   with rerun-sdk's Python part; the host merges and views), pip's caches, the libraries' symbol tables.
+# - run (BASE): Python, and the builder's /opt/mts. The wheels stay in the builder's layers.
+# Sizes and start-up: docs/performance.md, "Image and container start".
 ARG BASE=python:3.11-slim
-FROM ${BASE}
+ARG BUILD_BASE=python:3.11
+FROM ${BUILD_BASE} AS builder
 COPY wheels /tmp/wheels
 RUN python3 -m venv /opt/mts \
- && /opt/mts/bin/pip install --no-index --find-links /tmp/wheels mts \
- && rm -rf /tmp/wheels \
- && /opt/mts/bin/python -c "from common.runtime.warmup import warm_up; warm_up()"
+ && /opt/mts/bin/pip install --no-cache-dir --no-index --find-links /tmp/wheels mts \
+ && MTS_KERNEL_DIR=/opt/mts/kernels /opt/mts/bin/mts build-kernels --portable --quiet \
+ && /opt/mts/bin/pip uninstall --no-cache-dir -y -q numba llvmlite \
+ && cd /opt/mts/lib/python3*/site-packages \
+ && rm -rf rerun_cli pyarrow/tests pyarrow/include /opt/mts/kernels/.build.lock \
+ && find /opt/mts -name '*.so*' -type f -exec strip --strip-unneeded {} + \
+ && MTS_KERNEL_DIR=/opt/mts/kernels /opt/mts/bin/python -c \
+    "from common.kernels import compiled; import sys; assert compiled.KIND == 'aot' and 'numba' not in sys.modules"
+
+FROM ${BASE}
+COPY --from=builder /opt/mts /opt/mts
 ENV PATH=/opt/mts/bin:$PATH \
     PYTHONUNBUFFERED=1 \
-    MTS_CACHE_DIR=/cache
+    MTS_CACHE_DIR=/cache \
+    MTS_KERNEL_DIR=/opt/mts/kernels
 WORKDIR /work

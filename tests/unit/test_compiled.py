@@ -1,5 +1,6 @@
-"""The ahead-of-time kernels (common/kernels/compiled.py): built by ``mts build-kernels``, loaded without numba,
-bit-identical to numba's just-in-time kernels, and never loaded when they are not this machine's build."""
+"""The ahead-of-time kernels (common/kernels/compiled.py): built by ``mts build-kernels`` (``--portable``: the docker
+image's), loaded without numba, bit-identical to numba's just-in-time kernels, and never loaded when they are not
+this machine's build (or, where numba is not installed, the portable one)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,19 @@ def aot():
     return module
 
 
+@pytest.fixture(scope="module")
+def portable():
+    """The portable builds (the image's), made here if not yet in the tests' kernel folder, loaded as modules."""
+    proc = _mts("build-kernels", "--portable")
+    assert proc.returncode == 0, proc.stderr
+    modules = {}
+    for cpu in compiled.PORTABLE_CPUS:
+        assert str(compiled.build_path(cpu=cpu)) in proc.stdout
+        modules[cpu] = compiled._load_built(cpu=cpu)
+    assert len({module.__name__ for module in modules.values()} | {compiled._load_built().__name__}) == 3
+    return modules
+
+
 @pytest.mark.integration
 def test_the_build_loads_without_importing_numba(aot):
     probe = ("import sys; from common.kernels import compiled; from common.model import policies, belief, target_learning; "
@@ -66,7 +80,7 @@ class _Recording:
 
 
 @pytest.mark.integration
-def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
+def test_every_kernel_call_of_a_run_is_bit_identical(aot, portable, monkeypatch):
     recording = _Recording()
     for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels"),
                               (warmup, "kernel")):
@@ -93,6 +107,8 @@ def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
     for name, args in recording.calls:
         expected = getattr(_JIT, name)(*args)
         assert np.array_equal(getattr(aot, name)(*args), expected), name
+        for module in portable.values():  # x86-64-v3's and v2's code, this CPU's values
+            assert np.array_equal(getattr(module, name)(*args), expected), name
 
 
 @pytest.mark.integration
