@@ -11,6 +11,11 @@ tears the project down (``down -v``). Every role records its part of the run's R
 ``DIR/recording.rrd`` for ``mts replay DIR`` once the project is down, as ``mts run`` does (``--no-record``:
 none). Exit code 0 if the server and every container's last incarnation exited 0 (and the recording merged),
 1 if not, 2 for bad input. The image is ``bash docker/build.sh``'s (``--image``).
+
+``mts compose --hosts FILE.toml --out DIR`` runs nothing: it writes ``DIR/<host>.yaml`` for each host of
+the hosts file (:mod:`common.contract.hostsfile`), a router per host and its roles beside it, to be brought
+up on those machines (docs/hosts.md, "Compose across hosts"); the Phase 1 tables are trained here, on the
+server's host.
 """
 
 from __future__ import annotations
@@ -21,16 +26,18 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from common.cli.run import Signalled, merge_parts, on_signal, overrides_of, recording_parts, server_summary
 from common.contract import configfile
 from common.contract.faultsfile import Faults, messages_toml, read_compose_faults
+from common.contract.hostsfile import read_hosts
 from common.contract.rundir import PARTS_DIR, RECORDING_FILE, recording_id_for, write_json
 from common.errors import ConfigError
 from common.runtime import compose_faults as cf
 from common.runtime.args import add_config_args
-from common.runtime.compose import Swarm
+from common.runtime.compose import Swarm, hosts_texts
 from common.runtime.logs import add_log_level_arg, logger
 from common.runtime.tables import cache_dir, target_value
 
@@ -57,6 +64,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--plugin", action="append", default=[], metavar="PATH",
                         help="a package of plug-in policies (a wheel, or its folder: built into a wheel here) that "
                              "every container installs before its role starts (repeatable; docs/policies.md)")
+    parser.add_argument("--hosts", metavar="FILE.toml",
+                        help="write a compose file per host of FILE ([[host]] name, address, searchers; the "
+                             "server's first) into --out, a router per host, and run nothing")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     add_log_level_arg(parser)
     parser.set_defaults(handler=main)
@@ -127,6 +137,8 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(f"invalid searchers.count = {len(ids)}: mts compose runs at most {cf.MAX_SEARCHERS} "
                           "searchers (one address each in the project's /24 network)")
     out = _out_dir(args.out)
+    if args.hosts:
+        return _write_hosts(args, config, out)
     compose = cf.check_docker(args.image)
     out.mkdir(parents=True, exist_ok=True)
     target_value(config, quiet=args.quiet)  # Phase 1 here, once, into the tables the containers mount
@@ -189,6 +201,22 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         _report(summary, out, merged=merged)
     return 1 if failed or unmerged is not None else 0
+
+
+def _write_hosts(args: argparse.Namespace, config: dict, out: Path) -> int:
+    """``--hosts``: a compose file per host in ``out`` (and the Phase 1 tables here); nothing is run."""
+    if args.faults or args.plugin:
+        raise ConfigError("--hosts writes the compose files only: --faults and --plugin are for a run on this host")
+    hosts = read_hosts(args.hosts, searcher_ids=[s["id"] for s in config["searchers"]])
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    target_value(config, quiet=args.quiet)
+    swarm = replace(_swarm(args, config, Faults(), out), hosts=hosts,
+                    wait_server_s=config["network"]["join_timeout_ms"] / 1000.0 + cf.CONTAINER_START_S)
+    for name, text in hosts_texts(swarm).items():
+        (out / f"{name}.yaml").write_text(text, encoding="utf-8")
+        if not args.quiet:
+            print(f"on {name}: docker-compose -p {swarm.project}-{name} -f {out / name}.yaml up")
+    return 0
 
 
 def _summary(run: cf.ComposeRun, out: Path, *, interrupted: bool, elapsed_s: float) -> dict:

@@ -28,20 +28,23 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common.contract.faultsfile import service_names
+from common.contract.hostsfile import Host
 from common.net import security
 
 PORT = 7447
 
 
 # ---------------------------------------------------------------- the generator
-def service(*, image: str, volumes: list[str], command: str, after_server: bool, container_name: str | None = None,
-            restart: str | None = None, environment: dict | None = None, networks: dict | None = None) -> dict:
-    """One service of a swarm: a role's container from ``image``, running ``sh -c command``."""
+def service(*, image: str, volumes: list[str], command: str, after: str | None, container_name: str | None = None,
+            restart: str | None = None, environment: dict | None = None, networks: dict | None = None,
+            ports: list[str] | None = None) -> dict:
+    """One service of a swarm: a role's container from ``image``, running ``sh -c command``, started after the
+    service ``after`` (the server, or a host's router)."""
     doc = {"image": image, "container_name": container_name, "restart": restart,
            "environment": {"MTS_CACHE_DIR": "/cache", **(environment or {})}, "volumes": volumes,
-           "networks": networks, "depends_on": ["server"] if after_server else None,
+           "networks": networks, "ports": ports, "depends_on": [after] if after else None,
            "command": ["sh", "-c", command]}
-    return {key: value for key, value in doc.items() if value is not None}
+    return {key: value for key, value in doc.items() if value is not None and value != []}
 
 
 def _scalar(value, *, interpolate: bool) -> str:
@@ -96,7 +99,7 @@ def compose_text(directory: Path) -> str:
                  for file in ("ca.pem", security.MANIFEST, f"{identity}.pem", f"{identity}.key")]
         return service(image="${MTS_IMAGE:-mts:local}", volumes=["mts-cache:/cache", "${MTS_OUT:-./runs/compose}:/out",
                                                                   *files],
-                       command=command, after_server=after_server)
+                       command=command, after="server" if after_server else None)
 
     services = {
         "server": secure("server", f"exec mts-server --run-id {run_id} --listen tls/0.0.0.0:{PORT} --out /out "
@@ -136,6 +139,7 @@ class Swarm:
     plugins: tuple[Path, ...] = ()  # wheels of policy packages each container installs before its role
     log_level: str = "info"  # every role's --log-level
     subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
+    hosts: tuple[Host, ...] = ()  # across hosts (hosts_texts): the hosts, the server's first
 
     @property
     def network(self) -> str:
@@ -165,15 +169,17 @@ def plugin_install(wheels: tuple[Path, ...]) -> str:
     return f"pip install --quiet --no-deps --no-index {' '.join(shlex.quote(f'/plugins/{w.name}') for w in wheels)} && "
 
 
-def role_argvs(swarm: Swarm) -> dict[str, list[str]]:
-    """Each service's role command line (without ``--resume``)."""
+def role_argvs(swarm: Swarm, *, router: str = "server") -> dict[str, list[str]]:
+    """Each service's role command line (without ``--resume``). Across hosts (``router`` is then a host's
+    ``router`` service) the members are clients of their host's router (docs/hosts.md, "The mesh")."""
     faults = ["--faults", "/faults.toml"] if swarm.messages_file is not None else []
 
     def common(stem: str) -> list[str]:
         return ["--run-id", swarm.run_id, "--log-level", swarm.log_level, "--checkpoint", f"/state/{stem}.json",
                 "--stats", f"/out/logs/{stem}.stats.json", *faults, *(["--record", "/out"] if swarm.record else [])]
 
-    member = ["--connect", f"tcp/server:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}"]
+    member = ["--connect", f"tcp/{router}:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}",
+              *(["--link", "client"] if swarm.hosts else [])]
     argvs = {
         "server": ["mts-server", *common("server"), "--listen", f"tcp/0.0.0.0:{PORT}", "--out", "/out", "--status",
                    "--wait-target-s", f"{swarm.wait_target_s:g}", *swarm.server_args],
@@ -197,7 +203,7 @@ def swarm_text(swarm: Swarm) -> str:
                       environment={"PYTHONUNBUFFERED": "1"}, volumes=mounts,
                       networks={"mts": {"ipv4_address": swarm.address(name)}},
                       command=plugin_install(swarm.plugins) + role_command(argv, f"/state/{name}.json"),
-                      after_server=name != "server")
+                      after=None if name == "server" else "server")
         for name, argv in role_argvs(swarm).items()
     }
     doc = {"version": "3.7", "services": services,
@@ -206,3 +212,43 @@ def swarm_text(swarm: Swarm) -> str:
     comments = ["The swarm under docker compose for container faults, written by `mts compose` (one service per",
                 "searcher, checkpoints on the volume `state`, a start command that resumes from them)."]
     return yaml_text(doc, comments=comments, interpolate=False)
+
+
+# ---------------------------------------------------------------- across hosts
+def hosts_texts(swarm: Swarm) -> dict[str, str]:
+    """The compose file (YAML text) of each of ``swarm.hosts``, by host name (docs/hosts.md, "Compose across
+    hosts"). The first host runs the server, whose session is that host's router, the target and its searchers;
+    every other host runs ``mts router``, linked to the server and to the routers of the hosts before it, and
+    its searchers, clients of that router. Each file publishes its router's port at the host's address, so the
+    files run on real machines as they are; only the addresses in the hosts file name the machines."""
+    first, *others = swarm.hosts
+    mounts = [f"{swarm.out}:/out", "state:/state"]
+    texts = {}
+    for host in swarm.hosts:
+        router = "server" if host is first else "router"
+        argvs = role_argvs(swarm, router=router)
+        names = ["server", "target"] if host is first else []
+        names += [f"searcher-{i}" for i in host.searchers]
+
+        def role(name: str, argv: list[str], *, host: Host = host, router: str = router) -> dict:
+            volumes = mounts + ([f"{swarm.tables}:/cache/targets"] if name in ("server", "target") else [])
+            return service(image=swarm.image, container_name=f"{swarm.project}-{host.name}-{name}", restart="no",
+                           environment={"PYTHONUNBUFFERED": "1"}, volumes=volumes,
+                           ports=[f"{host.port}:{PORT}"] if name == "server" else None,
+                           command=role_command(argv, f"/state/{name}.json"), after=None if name == router else router)
+
+        services = {}
+        if host is not first:
+            peers = [first, *others[:others.index(host)]]
+            argv = ["mts", "router", "--name", host.name, "--listen", f"tcp/0.0.0.0:{PORT}", "--log-level",
+                    swarm.log_level, *(item for peer in peers for item in ("--connect", peer.endpoint))]
+            services["router"] = service(image=swarm.image, container_name=f"{swarm.project}-{host.name}-router",
+                                         restart="no", volumes=[], ports=[f"{host.port}:{PORT}"],
+                                         command="exec " + " ".join(shlex.quote(a) for a in argv), after=None)
+        services.update({name: role(name, argvs[name]) for name in names})
+        comments = [f"Host {host.name} of the swarm across hosts, written by `mts compose --hosts` (run id "
+                    f"{swarm.run_id}).",
+                    f"On {host.host}: docker-compose -p {swarm.project}-{host.name} -f THIS_FILE up"]
+        texts[host.name] = yaml_text({"version": "3.7", "services": services, "volumes": {"state": None}},
+                                     comments=comments, interpolate=False)
+    return texts
