@@ -52,8 +52,12 @@ def sim_step_lines(out: Path, *, seed: int, settings: list[str]) -> list[str]:
 
 @pytest.fixture(scope="session")
 def image():
-    """The mts image of this tree, built once for the session's docker tests (and removed after them)."""
+    """The mts image of this tree, built once for the session's docker tests (and removed after them);
+    ``MTS_TEST_IMAGE=TAG``: that image instead, as it is (built from this tree by hand, for a quicker rerun)."""
     require_engine()
+    if os.environ.get("MTS_TEST_IMAGE"):
+        yield os.environ["MTS_TEST_IMAGE"]
+        return
     env = {**os.environ, "MTS_IMAGE": IMAGE, "PYTHON": sys.executable}
     build = subprocess.run(["bash", str(REPO / "docker" / "build.sh")], env=env, capture_output=True, text=True,
                            timeout=1500)

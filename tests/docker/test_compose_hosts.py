@@ -7,6 +7,7 @@ file's), and each host's roles are clients of their own router. The trace must e
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
 import socket
@@ -31,9 +32,16 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+def _docker_host() -> str:
+    """The docker host's address on its default bridge: its gateway (the subnet's first address if not named)."""
+    config = subprocess.run(["docker", "network", "inspect", "bridge", "-f", "{{json .IPAM.Config}}"],
+                            capture_output=True, text=True, check=True, timeout=60).stdout
+    first = json.loads(config)[0]
+    return first.get("Gateway") or str(ipaddress.ip_network(first["Subnet"]).network_address + 1)
+
+
 def test_two_hosts_under_compose_equal_sim(image, tmp_path):
-    gateway = subprocess.run(["docker", "network", "inspect", "bridge", "-f", "{{(index .IPAM.Config 0).Gateway}}"],
-                             capture_output=True, text=True, check=True, timeout=60).stdout.strip()
+    gateway = _docker_host()
     hosts = tmp_path / "hosts.toml"
     hosts.write_text(f'[[host]]\nname = "a"\naddress = "{gateway}:{_free_port()}"\nsearchers = [0]\n'
                      f'[[host]]\nname = "b"\naddress = "{gateway}:{_free_port()}"\nsearchers = [1, 2]\n')
