@@ -9,7 +9,8 @@ Times, with the image (``--image``, default mts:local), ``--repeat`` times each,
    this tree on the host (``--status``): its first status line comes as soon as the searcher has joined
    (the target, on the host, joined before), so 4 is the start to the join plus one 5x5 step.
 
-Prints one JSON object (medians, and the minima as ``*_min_s``). Timings on a shared machine are noisy: compare rows of one run only.
+Prints one JSON object (medians, and the minima as ``*_min_s``). Timings on a shared machine are noisy:
+compare rows of one run only.
 """
 
 from __future__ import annotations
