@@ -149,3 +149,15 @@ def test_an_unwritable_cache_is_one_line_and_exit_code_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1
     assert "mts build-kernels: cannot write the ahead-of-time kernels to" in proc.stderr
+
+
+@pytest.mark.integration
+def test_without_numba_the_portable_build_of_this_cpus_level_loads(portable, monkeypatch, tmp_path):
+    """As in the docker image's run stage: numba not installed, so only a portable build can be loaded."""
+    monkeypatch.setattr(compiled, "numba_installed", lambda: False)
+    level = compiled.portable_cpu()
+    assert level in compiled.PORTABLE_CPUS  # this machine has one of them (x86-64 with SSE4.2 at least)
+    assert compiled._load_built().__name__ == portable[level].__name__
+    monkeypatch.setenv("MTS_KERNEL_DIR", str(tmp_path / "kernels"))  # none there: no kernels, and why, in one line
+    with pytest.raises(compiled.KernelBuildError, match="numba is not installed and there is no portable build"):
+        compiled._select()
