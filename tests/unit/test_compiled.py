@@ -23,9 +23,9 @@ ROOT = Path(__file__).parents[2]
 _JIT = compiled.jit_kernels()
 
 
-def _mts(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+def _mts(*args: str, env: dict | None = None, timeout_s: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          env=env, check=False, timeout=300)
+                          env=env, check=False, timeout=timeout_s)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def aot():
 @pytest.fixture(scope="module")
 def portable():
     """The portable builds (the image's), made here if not yet in the tests' kernel folder, loaded as modules."""
-    proc = _mts("build-kernels", "--portable")
+    proc = _mts("build-kernels", "--portable", timeout_s=1200)  # two builds, once per machine and kernel source
     assert proc.returncode == 0, proc.stderr
     modules = {}
     for cpu in compiled.PORTABLE_CPUS:
