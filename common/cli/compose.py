@@ -13,9 +13,9 @@ none). Exit code 0 if the server and every container's last incarnation exited 0
 1 if not, 2 for bad input. The image is ``bash docker/build.sh``'s (``--image``).
 
 ``mts compose --hosts FILE.toml --out DIR`` runs nothing: it writes ``DIR/<host>.yaml`` for each host of
-the hosts file (:mod:`common.contract.hostsfile`), a router per host and its roles beside it, to be brought
-up on those machines (docs/hosts.md, "Compose across hosts"); the Phase 1 tables are trained here, on the
-server's host.
+``mts run --hosts``'s hosts file (:mod:`common.contract.hostsfile`), a router per host and its roles beside
+it, to be brought up on those machines (docs/hosts.md, "Compose across hosts"); the Phase 1 tables are
+trained here.
 """
 
 from __future__ import annotations
@@ -65,8 +65,8 @@ def add_parser(subparsers) -> None:
                         help="a package of plug-in policies (a wheel, or its folder: built into a wheel here) that "
                              "every container installs before its role starts (repeatable; docs/policies.md)")
     parser.add_argument("--hosts", metavar="FILE.toml",
-                        help="write a compose file per host of FILE ([[host]] name, address, searchers; the "
-                             "server's first) into --out, a router per host, and run nothing")
+                        help="write a compose file per host of FILE (mts run --hosts's hosts file) into --out, a "
+                             "router per host, and run nothing")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     add_log_level_arg(parser)
     parser.set_defaults(handler=main)
@@ -208,6 +208,10 @@ def _write_hosts(args: argparse.Namespace, config: dict, out: Path) -> int:
     if args.faults or args.plugin:
         raise ConfigError("--hosts writes the compose files only: --faults and --plugin are for a run on this host")
     hosts = read_hosts(args.hosts, searcher_ids=[s["id"] for s in config["searchers"]])
+    secure = [h.name for h in hosts.hosts if not h.listen.startswith("tcp/")]
+    if secure:
+        raise ConfigError(f"invalid --hosts {args.hosts}: mts compose writes plain tcp/ routers; host {secure[0]} "
+                          "listens on another (secure mode across hosts is mts run --hosts --secure's)")
     (out / "logs").mkdir(parents=True, exist_ok=True)
     target_value(config, quiet=args.quiet)
     swarm = replace(_swarm(args, config, Faults(), out), hosts=hosts,

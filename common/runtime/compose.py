@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common.contract.faultsfile import service_names
-from common.contract.hostsfile import Host
+from common.contract.hostsfile import Hosts
 from common.net import security
 
 PORT = 7447
@@ -139,7 +139,7 @@ class Swarm:
     plugins: tuple[Path, ...] = ()  # wheels of policy packages each container installs before its role
     log_level: str = "info"  # every role's --log-level
     subnet: str = "10.200.0.0/24"  # the project network's: every container has a fixed address in it (up() picks it)
-    hosts: tuple[Host, ...] = ()  # across hosts (hosts_texts): the hosts, the server's first
+    hosts: Hosts | None = None  # across hosts (hosts_texts): mts run --hosts's hosts file
 
     @property
     def network(self) -> str:
@@ -179,7 +179,7 @@ def role_argvs(swarm: Swarm, *, router: str = "server") -> dict[str, list[str]]:
                 "--stats", f"/out/logs/{stem}.stats.json", *faults, *(["--record", "/out"] if swarm.record else [])]
 
     member = ["--connect", f"tcp/{router}:{PORT}", "--wait-server-s", f"{swarm.wait_server_s:g}",
-              *(["--link", "client"] if swarm.hosts else [])]
+              *(["--link", "client"] if swarm.hosts is not None else [])]
     argvs = {
         "server": ["mts-server", *common("server"), "--listen", f"tcp/0.0.0.0:{PORT}", "--out", "/out", "--status",
                    "--wait-target-s", f"{swarm.wait_target_s:g}", *swarm.server_args],
@@ -216,39 +216,42 @@ def swarm_text(swarm: Swarm) -> str:
 
 # ---------------------------------------------------------------- across hosts
 def hosts_texts(swarm: Swarm) -> dict[str, str]:
-    """The compose file (YAML text) of each of ``swarm.hosts``, by host name (docs/hosts.md, "Compose across
-    hosts"). The first host runs the server, whose session is that host's router, the target and its searchers;
-    every other host runs ``mts router``, linked to the server and to the routers of the hosts before it, and
-    its searchers, clients of that router. Each file publishes its router's port at the host's address, so the
-    files run on real machines as they are; only the addresses in the hosts file name the machines."""
-    first, *others = swarm.hosts
+    """The compose file (YAML text) of each host of ``swarm.hosts`` (the hosts file of ``mts run --hosts``), by host
+    name (docs/hosts.md, "Compose across hosts"). The server's host runs the server, whose session is that host's
+    router; every other host runs ``mts router``, linked to the server and to the routers of the hosts before it.
+    Each host's roles are clients of its router. Each file publishes its router's port, that of the host's
+    ``listen`` endpoint, so the files run on real machines as they are: only those endpoints name the machines."""
+    hosts = swarm.hosts
+    if hosts is None:
+        raise ValueError("hosts_texts needs a swarm with hosts")
     mounts = [f"{swarm.out}:/out", "state:/state"]
     texts = {}
-    for host in swarm.hosts:
-        router = "server" if host is first else "router"
+    for host in hosts.hosts:
+        router = "server" if host.server else "router"
         argvs = role_argvs(swarm, router=router)
-        names = ["server", "target"] if host is first else []
-        names += [f"searcher-{i}" for i in host.searchers]
+        names = [*(["server"] if host.server else []), *(["target"] if host.target else []),
+                 *(f"searcher-{i}" for i in host.searchers)]
+        port = [f"{host.listen.rpartition(':')[2]}:{PORT}"]
 
-        def role(name: str, argv: list[str], *, host: Host = host, router: str = router) -> dict:
+        def role(name: str, argv: list[str], *, host=host, router: str = router, port=port) -> dict:
             volumes = mounts + ([f"{swarm.tables}:/cache/targets"] if name in ("server", "target") else [])
             return service(image=swarm.image, container_name=f"{swarm.project}-{host.name}-{name}", restart="no",
                            environment={"PYTHONUNBUFFERED": "1"}, volumes=volumes,
-                           ports=[f"{host.port}:{PORT}"] if name == "server" else None,
+                           ports=port if name == "server" else None,
                            command=role_command(argv, f"/state/{name}.json"), after=None if name == router else router)
 
         services = {}
-        if host is not first:
-            peers = [first, *others[:others.index(host)]]
+        if not host.server:
+            peers = [hosts.server, *hosts.routers[:hosts.routers.index(host)]]
             argv = ["mts", "router", "--name", host.name, "--listen", f"tcp/0.0.0.0:{PORT}", "--log-level",
-                    swarm.log_level, *(item for peer in peers for item in ("--connect", peer.endpoint))]
+                    swarm.log_level, *(item for peer in peers for item in ("--connect", peer.listen))]
             services["router"] = service(image=swarm.image, container_name=f"{swarm.project}-{host.name}-router",
-                                         restart="no", volumes=[], ports=[f"{host.port}:{PORT}"],
+                                         restart="no", volumes=[], ports=port,
                                          command="exec " + " ".join(shlex.quote(a) for a in argv), after=None)
         services.update({name: role(name, argvs[name]) for name in names})
         comments = [f"Host {host.name} of the swarm across hosts, written by `mts compose --hosts` (run id "
                     f"{swarm.run_id}).",
-                    f"On {host.host}: docker-compose -p {swarm.project}-{host.name} -f THIS_FILE up"]
+                    f"On that machine: docker-compose -p {swarm.project}-{host.name} -f THIS_FILE up"]
         texts[host.name] = yaml_text({"version": "3.7", "services": services, "volumes": {"state": None}},
                                      comments=comments, interpolate=False)
     return texts

@@ -43,8 +43,8 @@ def _docker_host() -> str:
 def test_two_hosts_under_compose_equal_sim(image, tmp_path):
     gateway = _docker_host()
     hosts = tmp_path / "hosts.toml"
-    hosts.write_text(f'[[host]]\nname = "a"\naddress = "{gateway}:{_free_port()}"\nsearchers = [0]\n'
-                     f'[[host]]\nname = "b"\naddress = "{gateway}:{_free_port()}"\nsearchers = [1, 2]\n')
+    hosts.write_text(f'[[host]]\nname = "a"\nlisten = "tcp/{gateway}:{_free_port()}"\nserver = true\nsearchers = [0]\n'
+                     f'[[host]]\nname = "b"\nlisten = "tcp/{gateway}:{_free_port()}"\nsearchers = [1, 2]\n')
     out = tmp_path / "run"
     wrote = subprocess.run([sys.executable, "-m", "common.cli", "compose", "--hosts", str(hosts), "--out", str(out),
                             "--image", image, "--no-record", "--seed", "4", *SETTINGS],
