@@ -1,7 +1,7 @@
 # One image for every role (server, searcher, target), built in two stages and offline: the wheels in
 # docker/wheels/ are downloaded on the host by docker/build.sh, so the build needs no network.
-# - builder (BUILD_BASE, with a C compiler): the venv from the wheels and the kernels compiled ahead of time for
-#   any x86-64 CPU (mts build-kernels --portable, common/kernels/compiled.py); then what no role runs is deleted:
+# - builder (BUILD_BASE, with C and C++ compilers): the venv from the wheels and the kernels compiled ahead of time
+#   for x86-64-v3 and v2 (mts build-kernels --portable, common/kernels/compiled.py); then what no role runs goes:
 #   numba and llvmlite (they only compile), rerun's viewer binary rerun_cli (a role writes its recording part
 #   with rerun-sdk's Python part; the host merges and views), pip's caches, the symbol tables of the largest
 #   libraries (not of the wheels' *.libs: auditwheel's patched files break when stripped).
