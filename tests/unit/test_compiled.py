@@ -1,5 +1,6 @@
-"""The ahead-of-time kernels (common/kernels/compiled.py): built by ``mts build-kernels``, loaded without numba,
-bit-identical to numba's just-in-time kernels, and never loaded when they are not this machine's build."""
+"""The ahead-of-time kernels (common/kernels/compiled.py): built by ``mts build-kernels`` (``--portable``: the docker
+image's), loaded without numba, bit-identical to numba's just-in-time kernels, and never loaded when they are not
+this machine's build (or, where numba is not installed, the portable one)."""
 
 from __future__ import annotations
 
@@ -22,9 +23,9 @@ ROOT = Path(__file__).parents[2]
 _JIT = compiled.jit_kernels()
 
 
-def _mts(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+def _mts(*args: str, env: dict | None = None, timeout_s: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "common.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          env=env, check=False, timeout=300)
+                          env=env, check=False, timeout=timeout_s)
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +37,19 @@ def aot():
     module = compiled._load_built()
     assert module is not None
     return module
+
+
+@pytest.fixture(scope="module")
+def portable():
+    """The portable builds (the image's), made here if not yet in the tests' kernel folder, loaded as modules."""
+    proc = _mts("build-kernels", "--portable", timeout_s=1200)  # two builds, once per machine and kernel source
+    assert proc.returncode == 0, proc.stderr
+    modules = {}
+    for cpu in compiled.PORTABLE_CPUS:
+        assert str(compiled.build_path(cpu=cpu)) in proc.stdout
+        modules[cpu] = compiled._load_built(cpu=cpu)
+    assert len({module.__name__ for module in modules.values()} | {compiled._load_built().__name__}) == 3
+    return modules
 
 
 @pytest.mark.integration
@@ -66,7 +80,7 @@ class _Recording:
 
 
 @pytest.mark.integration
-def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
+def test_every_kernel_call_of_a_run_is_bit_identical(aot, portable, monkeypatch):
     recording = _Recording()
     for module, attribute in ((policies, "kernel"), (belief, "kernels"), (target_learning, "kernels"),
                               (warmup, "kernel")):
@@ -93,6 +107,8 @@ def test_every_kernel_call_of_a_run_is_bit_identical(aot, monkeypatch):
     for name, args in recording.calls:
         expected = getattr(_JIT, name)(*args)
         assert np.array_equal(getattr(aot, name)(*args), expected), name
+        for module in portable.values():  # x86-64-v3's and v2's code, this CPU's values
+            assert np.array_equal(getattr(module, name)(*args), expected), name
 
 
 @pytest.mark.integration
@@ -133,3 +149,15 @@ def test_an_unwritable_cache_is_one_line_and_exit_code_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1
     assert "mts build-kernels: cannot write the ahead-of-time kernels to" in proc.stderr
+
+
+@pytest.mark.integration
+def test_without_numba_the_portable_build_of_this_cpus_level_loads(portable, monkeypatch, tmp_path):
+    """As in the docker image's run stage: numba not installed, so only a portable build can be loaded."""
+    monkeypatch.setattr(compiled, "numba_installed", lambda: False)
+    level = compiled.portable_cpu()
+    assert level in compiled.PORTABLE_CPUS  # this machine has one of them (x86-64 with SSE4.2 at least)
+    assert compiled._load_built().__name__ == portable[level].__name__
+    monkeypatch.setenv("MTS_KERNEL_DIR", str(tmp_path / "kernels"))  # none there: no kernels, and why, in one line
+    with pytest.raises(compiled.KernelBuildError, match="numba is not installed and there is no portable build"):
+        compiled._select()
