@@ -10,7 +10,8 @@ bounded), under the run's shared recording id, so that the viewer, or
 
 - :mod:`common.recording.recorder`: the :class:`Recorder`, one call and a flush per step (rows buffered,
   a journal write per step, columns to rerun every 128 steps; a member of `mts run`: the journal only);
-- :mod:`common.recording.journal`: journals turned into rerun data at the merge (a member's whole part, a killed process's last steps);
+- :mod:`common.recording.journal`: journals turned into rerun data at the merge (a member's whole
+  part, a killed process's last steps);
 - :mod:`common.recording.layout`: what is drawn where (entity paths, colours, the belief's
   log scale, the legend, the default blueprint);
 - :mod:`common.recording.files`: part files, their merge, and the rerun CLI;

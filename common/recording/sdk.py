@@ -36,7 +36,7 @@ def load():
             os.environ["RUST_LOG"] = "warn,re_log_encoding::rrd::file_sink=error"
         try:
             import rerun
-            import rerun.blueprint  # noqa: F401
+            import rerun.blueprint
         finally:
             if user_rust_log is None:
                 os.environ.pop("RUST_LOG", None)

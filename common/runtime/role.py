@@ -155,8 +155,9 @@ def open_recorder(args, *, role: str, role_id: int | None, config: dict):
     """This role's :class:`common.recording.Recorder` for ``--record DIR``, or None without it.
 
     Only the server's recorder uses rerun (from its first checkpoint on; :func:`preload` imports
-    it before); a member's writes its journal only, which the merge turns into rerun data. The id is ``--recording-id``, else ``$MTS_RECORDING_ID``
-    (set by ``mts run``), else :func:`common.contract.rundir.recording_id_for` of the run id.
+    it before); a member's writes its journal only, which the merge turns into rerun data. The id is
+    ``--recording-id``, else ``$MTS_RECORDING_ID`` (set by ``mts run``), else
+    :func:`common.contract.rundir.recording_id_for` of the run id.
     """
     if not getattr(args, "record", None):
         return None
