@@ -80,17 +80,21 @@ def _pair_figures(summary: dict, predictions: list[str], *, fig_dir: Path) -> li
         ylabels += [f"{pred}: {SHORT[p.split('-')[0]]} / {SHORT[p.split('-')[1]]}" for p in pairs]
         if k < len(predictions) - 1:
             groups.append(len(ylabels) - 1)
-    for name, key, what in (("E5_detection_rate.png", "detection_rate", "detection rate"),
-                            ("E5_wrong_cell_rate.png", "false_detection_rate", "wrong-cell rate (of detections)")):
-        panels = []
+    for name, key, what, lo, hi in (
+            ("E5_detection_rate.png", "detection_rate", "detection rate", "rate_lo", "rate_hi"),
+            ("E5_wrong_cell_rate.png", "false_detection_rate", "wrong-cell rate (of detections)", "wrong_lo", "wrong_hi")):
+        panels, widest = [], 0.0
         for rule in RULES:
             values, marks = [], []
             for pred in predictions:
                 for pair in pairs:
                     row, mrow = [], []
                     for alpha in alphas:
-                        row.append(_rate(summary["pairs"][pred].get((rule, alpha), {}).get(pair), key))
+                        cell = summary["pairs"][pred].get((rule, alpha), {}).get(pair)
+                        row.append(_rate(cell, key))
                         mrow.append(_barred(summary, pred, rule, alpha))
+                        if not np.isnan(row[-1]):
+                            widest = max(widest, _rate(cell, hi, 0.0) - _rate(cell, lo, 0.0))
                     values.append(row)
                     marks.append(mrow)
             panels.append({"title": f"rule {rule}", "values": values, "marks": marks, "groups": groups,
@@ -99,7 +103,8 @@ def _pair_figures(summary: dict, predictions: list[str], *, fig_dir: Path) -> li
             fig_dir / name, panels=panels, xlabel="alpha", ylabel="prediction: searcher / target",
             colorbar=what,
             title=f"E5: {what} of E2's pairs (5x5, m = 3, p_d 0.8, p_f 0.3, 400 steps)\n"
-                  "hatched: the one-fusion test says it cannot detect"))
+                  "hatched: the one-fusion test says it cannot detect; "
+                  f"the widest Wilson 95 % interval of a cell spans {100 * widest:.0f} points (report.md: each)"))
     return pngs
 
 
@@ -146,7 +151,7 @@ def _verdict_lines(summary: dict, predictions: list[str], pngs: list[Path]) -> l
             where = [f"{pred} {rule} {alpha:g}" for pred, (rule, alpha), found in scored
                      if any(c["id"] == cid and c["verdict"] == "holds" for c in found)]
             untold = sum(any(c["id"] == cid and c["verdict"] == "cannot tell" for c in found) for *_, found in scored)
-            L.append(f"- {letter} ({cid}) holds in {len(where)}" + (f" ({', '.join(where)})" if len(where) <= 8 else "")
+            L.append(f"- {letter} ({cid}) holds in {len(where)}" + (f" ({', '.join(where)})" if 0 < len(where) <= 8 else "")
                      + f"; cannot tell in {untold}.")
     pooled = []
     for rule in RULES:
