@@ -124,6 +124,9 @@ def test_24_searchers_on_three_hosts_match_sim_and_keep_coverage_local(fabric, t
 FAULT_SCENE = ("grid=[8,8]", "searchers.count=4", "searchers.pd=0.55", "searchers.pf=0.45", "alpha=0.01",
                "max_steps=300", 'searcher_policy="greedy"')
 FAULT_PLACEMENT = {"a": [0], "b": [1, 2], "c": [3]}  # host b's searchers are lost with it
+# every belief 20 ms late: a step takes at least that, so the 300 steps outlast a host's return (about 4 s) on a
+# quiet machine too (unpaced, a step there can take 5 ms, and the run ended before the host was back)
+PACE = "[messages.belief]\ndelay_ms = 20\n"
 
 
 def fault_run(fabric: Fabric, tmp_path, *, faults: str = "", at_step: int | None = None, action=None,
@@ -177,8 +180,8 @@ def test_a_hosts_router_killed_and_restarted_loses_its_searchers_then_has_them_b
     """[[process]] role = "router": host b's router is SIGKILLed at step 5 and started again 0.5 s later. Its
     searcher loses the server (and the server it), keeps its state, links to the new router and is a member
     again; every process but the killed router exits 0."""
-    summary, steps, lines = fault_run(fabric, tmp_path, faults='[[process]]\nrole = "router"\nhost = "b"\n'
-                                                              'kill_at_step = 5\nrestart_after_s = 0.5\n')
+    summary, steps, lines = fault_run(fabric, tmp_path, faults=PACE + '[[process]]\nrole = "router"\nhost = "b"\n'
+                                                                     'kill_at_step = 5\nrestart_after_s = 0.5\n')
     assert summary["process_faults"] == ["step 5: SIGKILL router b", "0.5 s later: restarted router b"]
     routers = [p["exit_code"] for p in summary["processes"] if p["role"] == "router"]
     assert routers == [-9, 0, 0]  # router b's killed incarnation, its successor, router c
@@ -198,7 +201,7 @@ def test_a_host_cut_off_for_2_s_has_its_searchers_back(fabric, tmp_path):
         time.sleep(2.0)
         fabric.cut(host_b, off=False)
 
-    summary, steps, lines = fault_run(fabric, tmp_path, at_step=5, action=cut)
+    summary, steps, lines = fault_run(fabric, tmp_path, faults=PACE, at_step=5, action=cut)
     assert all(p["exit_code"] == 0 for p in summary["processes"])
     spans = assert_back_from_their_own_state(steps, lines, [1, 2])
     print(f"away (gone, back): {spans}")
