@@ -9,6 +9,22 @@ import pytest
 
 # A few steps per run and a small Phase 1 (its own cache key), so the whole folder stays fast.
 TINY = ["max_steps=8", "training.episodes=2", "training.steps=4"]
+# 12 steps: long enough for E5's lenient readings and E6's categorical belief to detect sometimes, short enough
+# for their dozens of scenarios in seconds
+SHORT = ["max_steps=12", "training.episodes=2", "training.steps=4"]
+
+
+def _short_campaign(tmp_path_factory, experiment: str, *, runs: int):
+    """``(out, result)``: ``experiment`` run end to end at :data:`SHORT`, ``runs`` runs a scenario, 2 jobs."""
+    from common.campaign.runner import run_campaign
+
+    out = tmp_path_factory.mktemp(experiment.lower())
+    return out, run_campaign([experiment], out=out, runs=runs, jobs=2, progress=False, overrides=list(SHORT))
+
+
+@pytest.fixture(scope="session")
+def short_campaign() -> callable:
+    return _short_campaign
 
 
 def png_size(path: Path) -> tuple[int, int]:

@@ -9,16 +9,11 @@ import re
 import pytest
 
 from common.campaign.experiment import load_experiment
-from common.campaign.runner import run_campaign
 
 
 @pytest.fixture(scope="module")
-def e5(tmp_path_factory, cache_dir):
-    out = tmp_path_factory.mktemp("e5")
-    # 12 steps: long enough for the lenient readings to detect sometimes, short enough for 39 scenarios in seconds
-    result = run_campaign(["E5"], out=out, runs=1, jobs=2, progress=False,
-                          overrides=["max_steps=12", "training.episodes=2", "training.steps=4"])
-    return out, result
+def e5(tmp_path_factory, cache_dir, short_campaign):
+    return short_campaign(tmp_path_factory, "E5", runs=1)
 
 
 def test_e5_is_e2s_pairs_under_three_predictions_and_the_team_sweep():

@@ -9,17 +9,12 @@ import pytest
 
 from common.campaign.belief_study import e6_summary
 from common.campaign.experiment import load_experiment
-from common.campaign.runner import run_campaign
 from common.model.config import belief_model
 
 
 @pytest.fixture(scope="module")
-def e6(tmp_path_factory, cache_dir):
-    out = tmp_path_factory.mktemp("e6")
-    # 2 runs of at most 12 steps: the categorical belief detects in some of them on E2's 5x5 grid
-    result = run_campaign(["E6"], out=out, runs=2, jobs=2, progress=False,
-                          overrides=["max_steps=12", "training.episodes=2", "training.steps=4"])
-    return out, result
+def e6(tmp_path_factory, cache_dir, short_campaign):
+    return short_campaign(tmp_path_factory, "E6", runs=2)  # the categorical belief detects in some on E2's 5x5
 
 
 def test_e6_runs_every_scenario_under_both_models():

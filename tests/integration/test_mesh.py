@@ -39,14 +39,18 @@ SCENE = ("grid=[64,64]", f"searchers.count={TEAM}", f"max_steps={STEPS}", "alpha
 
 @pytest.fixture
 def fabric():
+    # only making the hosts may skip: a FabricUnavailable from the test's own cut() or counters() fails it
     required = os.environ.get("MTS_REQUIRE_NETNS") == "1"
     try:
-        with Fabric(["a", "b", "c"]) as made:
-            yield made
+        made = Fabric(["a", "b", "c"]).__enter__()
     except FabricUnavailable as exc:
         if required:
             pytest.fail(f"MTS_REQUIRE_NETNS=1 but {exc}")
         pytest.skip(str(exc))
+    try:
+        yield made
+    finally:
+        made.__exit__()
 
 
 def hosts_file(path, fabric: Fabric, placement: dict[str, list[int]]) -> str:
