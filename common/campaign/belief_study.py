@@ -260,5 +260,5 @@ def _km_figures(summary: dict, selected: dict, experiment: dict, *, fig_dir: Pat
                            "times": times, "events": events})
         if series:
             pngs.append(figures.kaplan_meier(fig_dir / f"E6_km_{group}.png", series=series, limit=limit,
-                                             title=f"{title}: time to detection (Kaplan-Meier, censored at {limit})"))
+                                             title=f"{title}:\ntime to detection (Kaplan-Meier, censored at {limit})"))
     return pngs
