@@ -33,7 +33,8 @@ from common.runtime.role import die_with_parent
 # whose host was cut off, is back in the mesh within a second of being able to be
 MESH_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
 MESH_OPTIONS = {"scouting/gossip/enabled": False, "connect/retry": MESH_RETRY}
-POLL_S = 0.25  # how often it looks at its links to other routers (for the log and ``ready``)
+POLL_S = 0.05  # how often it looks at its links to other routers (for the log and ``ready``; a mesh link up
+# for a short run only must still be seen and logged: a 25-step run on a quiet machine was over within 0.25 s)
 
 log = logs.logger("router")
 

@@ -22,7 +22,8 @@ from .conftest import REPO, compose_cmd, sim_step_lines
 
 pytestmark = pytest.mark.docker
 
-SETTINGS = ["--set", "grid=[5,5]", "--set", "max_steps=25", "--set", "searcher_policy=greedy",
+# alpha 1e-6: no detection, so the run lasts its 100 steps (its mesh link must be up long enough to be logged)
+SETTINGS = ["--set", "grid=[5,5]", "--set", "max_steps=100", "--set", "alpha=1e-6", "--set", "searcher_policy=greedy",
             "--set", "searchers.count=3"]
 
 
