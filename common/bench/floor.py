@@ -327,13 +327,22 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
             node.received()
             coverage.add(reader.coverage(me, sample.key, sample.payload))
 
-        steps = 0
+        steps, last_t = 0, -1
         while True:
             event = node.next_event(None)
             if not isinstance(event, Sample):
                 continue
             if event.topic == "stop":
                 node.received()
+                # the last step's coverage may come after the stop: take it in too, so the count is the exchange's
+                if last_t >= 0:
+                    due = [j for j in plan.ids if me in plan.send_to(j, last_t)]
+                    while any((last_t, j) not in coverage for j in due):
+                        more = node.next_event(QUERY_TIMEOUT_S)
+                        if more is None:
+                            raise RunError(f"floor: searcher {me} missed coverage of step {last_t}")
+                        if isinstance(more, Sample) and more.topic == "coverage":
+                            take_coverage(more)
                 break
             if event.topic == "coverage":
                 take_coverage(event)
@@ -341,7 +350,7 @@ def _searcher(args, keys: Keys, plan: Plan, work: dict) -> dict:
             if event.topic != "belief":
                 continue
             node.received()
-            t = reader.belief(me, event.payload)
+            t = last_t = reader.belief(me, event.payload)
             node.steps_begin()
             steps += 1
             waited = plan.waits_for(me, t)
