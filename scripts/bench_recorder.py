@@ -5,8 +5,9 @@
 ``--repeat`` times through a fresh Recorder into a temporary file and prints one JSON line a repeat, in
 CPU ms of the logging thread per step (the machine may be shared: CPU, not wall): the step calls
 (``step_ms``), the journal writes (``journal_ms``), the checkpoints (``checkpoint_ms``: columns to
-rerun every 64 steps, the journal's rotation), the close, their sum (``cost``: the recorder's own
-counters, as ``mts sim`` reports them), the rerun calls per step, the bytes of the file per step;
+rerun every 128 steps, the journal's rotation), the close, their sum (``cost``: the recorder's own
+counters, as ``mts sim`` reports them), the process's CPU over the same calls (``process_cpu_ms_per_step``:
+rerun's own threads too), the rerun calls per step, the bytes of the file per step;
 and two floors: ``write_floor_ms``, a bare ``os.write`` of each step's journal record to a file, and
 ``searcher_ms`` / ``searcher_write_floor_ms``, searcher 0's part as a member of ``mts run`` records it
 (journal only) against a bare ``os.write`` of its records.
@@ -96,6 +97,7 @@ def measure(config: dict, steps: list[tuple[dict, dict]]) -> dict:
             journal.append(data)
             return data
         recorder._framed = keep
+        process0 = time.process_time()
         try:
             for step, values in steps:
                 cpu = time.thread_time()
@@ -108,12 +110,15 @@ def measure(config: dict, steps: list[tuple[dict, dict]]) -> dict:
             cpu = time.thread_time()
             rec.close()
             close_s = time.thread_time() - cpu
+            process_s = time.process_time() - process0
         finally:
             recorder._framed = framed
         n = len(steps)
         out = {"step_ms": 1e3 * spent["step"] / n, "journal_ms": 1e3 * (spent["flush"] - in_flushes) / n,
                "checkpoint_ms": 1e3 * in_flushes / n, "close_ms": 1e3 * close_s,
-               "cost_cpu_ms_per_step": rec.cost()["cpu_ms_per_step"], "calls_per_step": calls["n"] / n,
+               "cost_cpu_ms_per_step": rec.cost()["cpu_ms_per_step"],
+               # the whole process: rerun's own threads (encoding, writing) besides the logging thread
+               "process_cpu_ms_per_step": 1e3 * process_s / n, "calls_per_step": calls["n"] / n,
                "kb_per_step": os.path.getsize(path) / n / 1e3,
                "write_floor_ms": _write_floor(tmp, journal)}
         # searcher 0 as a member of mts run records it: its step call and journal write, no rerun

@@ -130,13 +130,15 @@ class Recorder:
     ``searcher`` or ``target``. Log from one thread; :meth:`flush` at every
     step; :meth:`close` at the end.
 
-    The step calls only append plain rows (entity, step, kind, values) to a buffer. :meth:`flush`
-    appends the step's rows to the part's journal (:func:`journal_path`) with one ``write``: from then
-    on the step survives a kill of the process. Every ``checkpoint_steps`` flushes (and at
-    :meth:`close`) the buffer goes to rerun as one ``send_columns`` per entity, which rerun writes to
-    the part in the background (rerun is imported and the stream opened at the first checkpoint, or
-    :meth:`open`); a checkpoint also cuts the journal down to what the part may still lack (the
-    records since the previous checkpoint). :meth:`close` waits for rerun, then removes the journal.
+    The step calls only append plain rows (entity, step, kind, values) to the step's list. :meth:`flush`
+    packs them into one record (msgpack bytes), appends it to the part's journal (:func:`journal_path`)
+    with one ``write`` (from then on the step survives a kill of the process) and keeps it: rows held
+    as bytes until the checkpoint cost the garbage collector nothing. Every ``checkpoint_steps``
+    flushes (and at :meth:`close`) the kept records go to rerun as one ``send_columns`` per entity,
+    which rerun writes to the part in the background (rerun is imported, the stream opened and the
+    styles logged at the first checkpoint, or at :meth:`open`); a checkpoint also cuts the journal
+    down to what the part may still lack (the records since the previous checkpoint). :meth:`close`
+    waits for rerun, then removes the journal.
     A killed process leaves its journal: :func:`common.recording.journal.recover` turns the rows the
     part lacks into rerun data at the merge (each step once). ``checkpoint_steps=None`` (a member of
     ``mts run``): the journal only, never rerun; the step calls journal their arguments (:func:`replay`
@@ -167,7 +169,6 @@ class Recorder:
         self.busy_s = self.busy_cpu_s = 0.0
         self.flushes = self.checkpoints = 0
         self._step_rows: list[list] = []  # rows since the last flush (the next journal record)
-        self._rows: dict[str, list[list]] = {}  # entity -> its rows since the last checkpoint
         self._since = 0  # flushes since the last checkpoint
         self.stream = None  # rerun's, opened at the first checkpoint (:meth:`open`)
         self._opening = threading.Lock()
@@ -178,7 +179,9 @@ class Recorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         open(self.path, "ab").close()  # the part's name is taken from here on (a restart picks the next one)
         self._journal = None
-        self._pending: list[bytes] = []  # the journal records since the last checkpoint (not in the part yet)
+        # the step records (journal bytes) since the last checkpoint: what the next one sends to rerun, and what the
+        # part may lack; bytes, so the rows held for up to a checkpoint's steps cost the garbage collector nothing
+        self._pending: list[bytes] = []
         if journal:
             self._header = {"recording_id": recording_id, "application_id": application_id, "role": role,
                             "role_id": role_id, "config": config}
@@ -216,17 +219,34 @@ class Recorder:
             for name in ("prior", "posterior"):
                 stream.log(f"world/belief/{name}", belief_style(), static=True)
             log_legend(stream, self.shape, sorted(s["id"] for s in config["searchers"]))
+            # the styles of the entities this process logs, and the column templates, now and not in a step:
+            # the server opens its stream on its start-up thread, mts sim before its first step
+            for entity in self._entities():
+                if entity not in self._styled:
+                    self._style(entity, stream)
+            import pyarrow.compute  # noqa: F401 (a column's first cast imports it: 0.26 s of CPU, not in a step)
+
+            for kind in _SAMPLES:
+                _templates(kind)
+            _templates("image", self.shape[1], self.shape[0])
         return stream
+
+    def _entities(self) -> list[str]:
+        """The styled entities this role logs rows for (the server's; the sim's: every role's), but for the
+        lookahead plots: only a lookahead policy logs those (their styles come at their first checkpoint)."""
+        out = ["world/belief/argmax", "world/detection"]
+        if self.role == "sim":
+            for sid in sorted(self.ring):
+                out += [f"world/searchers/{sid}", f"world/searchers/{sid}/track", f"world/searchers/{sid}/coverage"]
+            out += ["world/target", "world/target/track"]
+        return out
 
     # -- rows -------------------------------------------------------------------------------------
 
     def _add(self, entity: str, t: int, kind: str, values: list) -> None:
         if self.skip and (entity, t) in self.skip:
             return
-        row = [entity, int(t), kind, values]
-        self._step_rows.append(row)
-        if self.checkpoint_steps is not None:
-            self._rows.setdefault(entity, []).append(row)
+        self._step_rows.append([entity, int(t), kind, values])
 
     # -- server -------------------------------------------------------------------------------------
 
@@ -318,12 +338,12 @@ class Recorder:
             self._add(f"{base}/track", t, "segment", [*prev, *xy])
         self._last[base] = xy
 
-    def _style(self, entity: str) -> None:
+    def _style(self, entity: str, stream=None) -> None:
         """Log an entity's constant components (its style, :meth:`_style_of`) once, static, before its first row."""
         self._styled.add(entity)
         archetypes = self._style_of(entity)
         if archetypes:
-            self.stream.log(entity, *archetypes, static=True)
+            (stream or self.stream).log(entity, *archetypes, static=True)
 
     def _style_of(self, entity: str) -> tuple:
         """An entity's style from its path and the config alone, so that a recovery (which has only the rows)
@@ -374,9 +394,10 @@ class Recorder:
     def flush(self, *, timeout_s: float = 10.0) -> None:
         """The end of a step: its rows to the journal (one ``write``: on disk from here on, whatever kills
         the process), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
-        if self._journal is not None and self._step_rows:
+        if self._step_rows and (self._journal is not None or self.checkpoint_steps is not None):
             record = _framed(self._step_rows)
-            self._journal.write(record)
+            if self._journal is not None:
+                self._journal.write(record)
             if self.checkpoint_steps is not None:
                 self._pending.append(record)
         self._step_rows = []
@@ -395,13 +416,16 @@ class Recorder:
         elif self._journal is not None:
             self.stream.flush()  # the previous checkpoint's columns are in the part now
             self._rotate()
+        by_entity: dict[str, list[list]] = {}
+        for record in self._pending:
+            for row in msgpack.unpackb(memoryview(record)[4:], raw=False, use_list=False):
+                by_entity.setdefault(row[0], []).append(row)
         self._pending = []
-        for entity, rows in self._rows.items():
+        for entity, rows in by_entity.items():
             if entity not in self._styled:
                 self._style(entity)
             self.stream.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, sequence=[r[1] for r in rows])],
                                      columns=fast_columns(rows[0][2], [r[3] for r in rows]))
-        self._rows = {}
         self._since = 0
         self.checkpoints += 1
 
