@@ -99,8 +99,12 @@ def quantise_belief(belief: np.ndarray) -> np.ndarray:
     :func:`dequantise_belief` inverts it within a relative error of
     :data:`BELIEF_REL_TOL` (1.8 %) for b >= :data:`BELIEF_FLOOR`; smaller beliefs are level 0.
     """
-    b = np.clip(np.asarray(belief, dtype=np.float64), BELIEF_FLOOR, 1.0)
-    return np.rint((np.log10(b) + BELIEF_DECADES) * (BELIEF_LEVELS / BELIEF_DECADES)).astype(np.uint8)
+    b = np.array(belief, dtype=np.float64)  # a copy (0-d stays an array): the rest works in it
+    np.clip(b, BELIEF_FLOOR, 1.0, out=b)
+    np.log10(b, out=b)
+    b += BELIEF_DECADES
+    b *= BELIEF_LEVELS / BELIEF_DECADES
+    return np.rint(b, out=b).astype(np.uint8)
 
 
 def dequantise_belief(levels: np.ndarray) -> np.ndarray:
@@ -132,10 +136,13 @@ def searcher_rings(searcher_ids: Iterable[int]) -> dict[int, tuple[float, float,
     return {sid: (RING_OUTER - k * gap, band, halo) for k, sid in enumerate(ids)}
 
 
-def colour_range(levels: Iterable[np.ndarray]) -> list[float]:
+def colour_range(levels: Iterable[np.ndarray] | np.ndarray) -> list[float]:
     """The levels a step's heatmaps colour from bottom to top: its :data:`BELIEF_SPREAD` percentile to its
     largest level, at least :data:`BELIEF_MIN_SPAN` levels wide, so they keep their contrast all run long."""
-    counts = sum(np.bincount(np.asarray(x, dtype=np.uint8).ravel(), minlength=BELIEF_LEVELS + 1) for x in levels)
+    if isinstance(levels, np.ndarray):  # the step's heatmaps in one array
+        counts = np.bincount(levels.ravel(), minlength=BELIEF_LEVELS + 1)
+    else:
+        counts = sum(np.bincount(np.asarray(x, dtype=np.uint8).ravel(), minlength=BELIEF_LEVELS + 1) for x in levels)
     cumulative = np.cumsum(counts)
     hi = float(np.flatnonzero(counts)[-1])
     # the lowest level at or above which all but BELIEF_SPREAD % of the cells lie (a histogram: 256 levels)

@@ -258,7 +258,7 @@ class Recorder:
     def _server(self, record: dict) -> None:
         t = record["t"]
         rows, cols = self.shape
-        levels = [quantise_belief(np.asarray(record[name])) for name in ("prior", "posterior")]
+        levels = quantise_belief(np.array((record["prior"], record["posterior"]), dtype=np.float64))
         span = colour_range(levels)  # both heatmaps and the colour bar colour this step's levels alike
         for name, level in zip(("prior", "posterior"), levels):
             self._add(f"world/belief/{name}", t, "image", [level.tobytes(), cols, rows, span])
