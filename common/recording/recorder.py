@@ -224,7 +224,7 @@ class Recorder:
             for entity in self._entities():
                 if entity not in self._styled:
                     self._style(entity, stream)
-            import pyarrow.compute  # noqa: F401 (a column's first cast imports it: 0.26 s of CPU, not in a step)
+            import pyarrow.compute  # noqa: F401 (a column's first cast imports it: about 20 ms of CPU, not in a step)
 
             for kind in _SAMPLES:
                 _templates(kind)

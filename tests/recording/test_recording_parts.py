@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 
+import msgpack
 import numpy as np
 import pytest
 from proc_groups import stop_groups
@@ -195,3 +196,37 @@ def test_the_columns_built_from_numpy_equal_reruns_own():
         assert [c.component_descriptor() for c in slow] == [c.component_descriptor() for c in fast], kind
         for a, b in zip(slow, fast):
             assert a.as_arrow_array().equals(b.as_arrow_array()), (kind, a.component_descriptor())
+
+
+def test_the_columns_equal_reruns_own_from_a_journal_records_tuples_too():
+    """A checkpoint builds its columns from the step records unpacked as tuples (:meth:`Recorder.checkpoint`)."""
+    values = [[np.arange(6, dtype=np.uint8).tobytes(), 3, 2, [1.0, 200.0]], [bytes(6), 3, 2, [0.0, 16.0]]]
+    unpacked = msgpack.unpackb(msgpack.packb(values, use_bin_type=True), raw=False, use_list=False)
+    for kind, rows in {"image": values, "box": [[1.0, 2.0, 0.5, 0.5], [2, 3, 1, 1]], "label": [[[1.5, 2.5], "x"]]}.items():
+        tuples = msgpack.unpackb(msgpack.packb(rows, use_bin_type=True), raw=False, use_list=False)
+        for a, b in zip(recorder.columns(kind, rows), recorder.fast_columns(kind, tuples)):
+            assert a.as_arrow_array().equals(b.as_arrow_array()), kind
+    assert isinstance(unpacked[0], tuple)
+
+
+def test_the_streams_opening_logs_the_styles_so_no_step_does(tmp_path):
+    """After :meth:`Recorder.open` of ``mts sim``'s recorder, its steps and checkpoints log no style (the lookahead
+    plots aside): what is logged once is logged before the first step."""
+    cfg = {"grid": [4, 4], "sensing_radius": 1, "searcher_mobility": 1, "alpha": 0.4, "seed": 0,
+           "searchers": [{"id": 0, "pd": 0.8, "pf": 0.1}, {"id": 1, "pd": 0.8, "pf": 0.1}]}
+    rec = recorder.Recorder(tmp_path / "sim.rrd", recording_id="x", role="sim", config=cfg, checkpoint_steps=2)
+    rec.open()
+    logged = []
+    log = rec.stream.log
+    rec.stream.log = lambda entity, *a, **k: (logged.append(entity), log(entity, *a, **k))
+    prior = np.full((4, 4), 1 / 16).tolist()
+    for t in range(5):
+        rec.sim_step({"t": t, "prior": prior, "posterior": prior, "entropy": 3.0, "max_cell_entropy": 0.3,
+                      "argmax": [1, 1], "target": [2, t % 4], "detected": False, "peak": [1, 1],
+                      "searchers": [{"id": 0, "pos": [0, t % 4]}, {"id": 1, "pos": [3, t % 4]}]})
+        rec.flush()
+    rec.close()
+    assert rec.checkpoints == 3 and logged == []
+    out = Recording(files.merge_recordings([rec.path], tmp_path / "recording.rrd"))
+    assert sorted(out.temporal("/world/searchers/1/track", "LineStrips2D:strips")) == [1, 2, 3, 4]
+    assert "Ellipses2D:colors" in out.components("/world/searchers/1")  # its rings' style, static
