@@ -30,6 +30,24 @@ def _cache_dir(tmp_path_factory):
     yield
 
 
+def fabric_for(names: list[str]):
+    """A :class:`common.bench.fabric.Fabric` of hosts ``names``, for a fixture to yield: only making the hosts may
+    skip (a ``FabricUnavailable`` from a test's own ``cut()`` or ``counters()`` fails it), and never where
+    ``MTS_REQUIRE_NETNS=1`` (``.ci/run`` sets it as root with iproute2): there a machine that cannot make them fails."""
+    from common.bench.fabric import Fabric, FabricUnavailable
+
+    try:
+        made = Fabric(names).__enter__()
+    except FabricUnavailable as exc:
+        if os.environ.get("MTS_REQUIRE_NETNS") == "1":
+            pytest.fail(f"MTS_REQUIRE_NETNS=1 but {exc}")
+        pytest.skip(str(exc))
+    try:
+        yield made
+    finally:
+        made.__exit__()
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -1,19 +1,16 @@
 """Across hosts, for real: the server on one network host, the target and searchers on another.
 
-Two Linux network namespaces joined by a veth pair (their own interfaces, addresses,
-routes and loopbacks: two hosts as far as zenoh can tell). Skipped only where
-network namespaces cannot be made (no root, no iproute2), and like the docker tests
-never where ``MTS_REQUIRE_NETNS=1`` (``.ci/run`` sets it as root with iproute2):
+Two Linux network namespaces joined by a switch (``common/bench/fabric.py``: their own
+interfaces, addresses, routes and loopbacks: two hosts as far as zenoh can tell). Skipped
+only where network namespaces cannot be made (no root, no iproute2), and like the docker
+tests never where ``MTS_REQUIRE_NETNS=1`` (``.ci/run`` sets it as root with iproute2):
 there a machine that cannot make them fails the test.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 import sys
-import uuid
 
 import pytest
 
@@ -21,53 +18,19 @@ from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import step_lines
 
-from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, role, set_args, wait_for
+from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, fabric_for, role, set_args, wait_for
 
 pytestmark = pytest.mark.integration
 
 ASSIGNMENTS = ("grid=[6,6]", "searchers.count=2", "max_steps=30", "alpha=0.01")
 
 
-def _ip(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30)
-
-
 @pytest.fixture
 def two_hosts():
     """``(exec_a, exec_b, address_a)``: command prefixes that run in host A or B, and A's address."""
-    required = os.environ.get("MTS_REQUIRE_NETNS") == "1"
-    if shutil.which("ip") is None or os.geteuid() != 0:
-        if required:
-            pytest.fail("MTS_REQUIRE_NETNS=1 but this is not root with iproute2")
-        pytest.skip("network namespaces need root and iproute2")
-    tag = uuid.uuid4().hex[:6]
-    host_a, host_b = f"mtsA{tag}", f"mtsB{tag}"
-    made = _ip("netns", "add", host_a)
-    if made.returncode != 0:
-        if required:
-            pytest.fail(f"MTS_REQUIRE_NETNS=1 but ip netns add failed: {made.stderr.strip()}")
-        pytest.skip(f"this machine cannot make network namespaces: {made.stderr.strip()}")
-    try:
-        octet = int(tag[:2], 16) % 200 + 20
-        steps = [
-            ("netns", "add", host_b),
-            ("link", "add", f"va{tag}", "type", "veth", "peer", "name", f"vb{tag}"),
-            ("link", "set", f"va{tag}", "netns", host_a),
-            ("link", "set", f"vb{tag}", "netns", host_b),
-            ("-n", host_a, "addr", "add", f"10.{octet}.7.1/24", "dev", f"va{tag}"),
-            ("-n", host_b, "addr", "add", f"10.{octet}.7.2/24", "dev", f"vb{tag}"),
-            ("-n", host_a, "link", "set", f"va{tag}", "up"),
-            ("-n", host_b, "link", "set", f"vb{tag}", "up"),
-            ("-n", host_a, "link", "set", "lo", "up"),
-            ("-n", host_b, "link", "set", "lo", "up"),
-        ]
-        for step in steps:
-            done = _ip(*step)
-            assert done.returncode == 0, f"ip {' '.join(step)}: {done.stderr.strip()}"
-        yield ["ip", "netns", "exec", host_a], ["ip", "netns", "exec", host_b], f"10.{octet}.7.1"
-    finally:
-        for host in (host_a, host_b):
-            _ip("netns", "del", host)
+    for fabric in fabric_for(["a", "b"]):
+        a, b = fabric.hosts
+        yield list(a.exec), list(b.exec), a.address
 
 
 PROBE = """

@@ -15,20 +15,19 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import subprocess
 import time
 
 import pytest
 from model_variants import back_from_its_own_state, sim_with_dead_searchers
 
-from common.bench.fabric import Fabric, FabricUnavailable
+from common.bench.fabric import Fabric
 from common.cli.sim import run_sim
 from common.contract import configfile
 from common.contract.trace import read_trace, step_lines
 from common.model.neighbours import neighbour_sets, radii_of
 
-from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, count_steps, mts, set_args
+from .conftest import FAST_TRAINING, RUN_TIMEOUT_S, count_steps, fabric_for, mts, set_args
 
 pytestmark = pytest.mark.integration
 
@@ -39,18 +38,7 @@ SCENE = ("grid=[64,64]", f"searchers.count={TEAM}", f"max_steps={STEPS}", "alpha
 
 @pytest.fixture
 def fabric():
-    # only making the hosts may skip: a FabricUnavailable from the test's own cut() or counters() fails it
-    required = os.environ.get("MTS_REQUIRE_NETNS") == "1"
-    try:
-        made = Fabric(["a", "b", "c"]).__enter__()
-    except FabricUnavailable as exc:
-        if required:
-            pytest.fail(f"MTS_REQUIRE_NETNS=1 but {exc}")
-        pytest.skip(str(exc))
-    try:
-        yield made
-    finally:
-        made.__exit__()
+    yield from fabric_for(["a", "b", "c"])
 
 
 def hosts_file(path, fabric: Fabric, placement: dict[str, list[int]]) -> str:
