@@ -72,7 +72,8 @@ def main() -> int:
         order = (args.a, args.b) if i % 2 == 0 else (args.b, args.a)
         got = {name: run_row(name, args.steps) for name in order}
         for name in order:
-            print(json.dumps({"pair": i, **{k: got[name].get(k) for k in ("name", *FIELDS)}}), flush=True)
+            print(json.dumps({"pair": i, **{k: got[name].get(k) for k in ("name", *FIELDS, "recorder_close_cpu_s")}}),
+                  flush=True)
         pairs.append((got[args.a], got[args.b]))
     print(json.dumps({"a": args.a, "b": args.b, **summary(pairs)}), flush=True)
     return 0

@@ -156,6 +156,8 @@ def _measure_run(name: str, steps: int) -> dict:
                     "recorder_ms_per_searcher_step": sum(c["ms_per_step"] for c in searcher_costs)
                     / max(len(searcher_costs), 1),
                     "record_bytes_per_step": (out / "recording.rrd").stat().st_size / done,
+                    # after the steps, not in cpu_ms_per_step: the server's last checkpoint and rerun writing it
+                    "recorder_close_cpu_s": sum(float(c.get("close_cpu_s", 0.0)) for c in costs),
                 }
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise RunError(f"mts run left no usable summary.json or role stats in {out}: {exc}") from None

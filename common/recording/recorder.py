@@ -171,6 +171,7 @@ class Recorder:
         self._step_rows: list[list] = []  # rows since the last flush (the next journal record)
         self._since = 0  # flushes since the last checkpoint
         self.stream = None  # rerun's, opened at the first checkpoint (:meth:`open`)
+        self.opened: dict | None = None  # when :meth:`open` finished, and its thread's CPU
         self._opening = threading.Lock()
         self._identity = (application_id, recording_id)
         self._primary = role in ("sim", "server") and statics
@@ -195,7 +196,10 @@ class Recorder:
         run on another thread (the server's start-up thread does): the stream is set once complete."""
         with self._opening:
             if self.stream is None:
+                cpu = time.thread_time()
                 self.stream = self._open_stream()
+                # when and at what CPU of its thread the stream was ready (the role's stats: is it before the steps?)
+                self.opened = {"at": round(time.time(), 3), "cpu_s": round(time.thread_time() - cpu, 4)}
 
     def _open_stream(self):
         config, primary = self._config, self._primary
@@ -444,7 +448,8 @@ class Recorder:
         """Per flushed step: wall ms (waits for rerun's writer threads included) and CPU ms of this thread."""
         n = max(self.flushes, 1)
         return {"steps": self.flushes, "ms_per_step": 1000.0 * self.busy_s / n,
-                "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n, "checkpoints": self.checkpoints}
+                "cpu_ms_per_step": 1000.0 * self.busy_cpu_s / n, "checkpoints": self.checkpoints,
+                "opened": self.opened}
 
     def close(self) -> None:
         """The last checkpoint, the file sink closed (waiting for rerun to write it all), and only then the

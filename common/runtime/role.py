@@ -221,13 +221,19 @@ class RoleProcess:
 
     def __exit__(self, *exc_info) -> None:
         with self._stack:  # the session closes last
+            steps_cpu = {}
             if self.recorder is not None:
                 self.stats["recording"] = self.recorder.cost()
+                if self.node is not None:  # the steps' CPU ends here: the close is the recording's, counted apart
+                    steps_cpu = {"step_cpu_s": self.node.step_cpu_s()}
+                cpu = time.process_time()
                 self.recorder.close()
+                # the last checkpoint and rerun writing it out, every thread of the process
+                self.stats["recording"]["close_cpu_s"] = round(time.process_time() - cpu, 4)
             if self.node is not None:
                 if self.node.cpu_at_steps is not None:  # the CPU of the whole start-up, to the first step
                     self.stats["start"]["steps"] = {"cpu_s": round(self.node.cpu_at_steps, 3)}
-                self.node.write_stats(self.args.stats, **self.stats)
+                self.node.write_stats(self.args.stats, **self.stats, **steps_cpu)
 
     # -------------------------------------------------------------- sessions
     def open_router(self, *, config: dict, endpoints: Endpoints, secure: dict | None, retry_s: float = 0.0) -> Node:
