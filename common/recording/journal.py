@@ -29,7 +29,7 @@ def records(path: Path) -> list:
     out, i = [], 0
     while i + 4 <= len(data):
         n = int.from_bytes(data[i:i + 4], "little")
-        if i + 4 + n > len(data):
+        if n == 0 or i + 4 + n > len(data):  # 0: the zeros after a member's last record (recorder.MappedJournal)
             break
         out.append(msgpack.unpackb(data[i + 4:i + 4 + n], raw=False))
         i += 4 + n

@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import mmap
 import os
 import threading
 import time
@@ -187,7 +188,10 @@ class Recorder:
             self._header = {"recording_id": recording_id, "application_id": application_id, "role": role,
                             "role_id": role_id, "config": config}
             self._header_bytes = _framed([self._header])
-            self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
+            if self.checkpoint_steps is None:  # a member: its whole part, one record a step, through a memory map
+                self._journal = MappedJournal(journal_path(self.path))
+            else:  # rotated at every checkpoint (_rotate)
+                self._journal = open(journal_path(self.path), "wb", buffering=0)  # noqa: SIM115 (closed in close)
             self._journal.write(self._header_bytes)
 
     def open(self) -> None:
@@ -500,6 +504,51 @@ def replay(rec: Recorder, row: list) -> None:
         rec._target(row[2], row[3])
     else:
         raise ValueError(f"unknown journal call {row[1]!r}")
+
+
+class MappedJournal:
+    """A member's journal written through a shared memory map of its file: a step's record is a copy into the
+    file's pages, not a ``write`` call. At 128x128, m = 32, the members' 33 ``write`` calls a step cost about 5 ms
+    of CPU on this project's machines (each one updates its file's times; docs/performance.md, "Recording").
+
+    The map is the file's page cache, so what is copied in survives a kill of the process, as a ``write`` does.
+    The file grows in chunks of zeros; :func:`common.recording.journal.records` stops at a length of 0. A record's
+    bytes go in before its 4-byte length, so a kill between the two leaves no half record. :meth:`close` cuts the
+    file down to its records.
+    """
+
+    CHUNK_BYTES = 1 << 16
+
+    def __init__(self, path: str | Path):
+        self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._map: mmap.mmap | None = None
+        self._size = self._used = 0
+        self._grow(self.CHUNK_BYTES)
+
+    def _grow(self, need: int) -> None:
+        size = max(2 * self._size, self.CHUNK_BYTES)
+        while size < need:
+            size *= 2
+        if self._map is not None:
+            self._map.close()
+        os.ftruncate(self._fd, size)
+        self._map, self._size = mmap.mmap(self._fd, size), size
+
+    def write(self, record: bytes) -> None:
+        end = self._used + len(record)
+        if end > self._size:
+            self._grow(end)
+        self._map[self._used + 4:end] = record[4:]
+        self._map[self._used:self._used + 4] = record[:4]
+        self._used = end
+
+    def close(self) -> None:
+        if self._map is None:
+            return
+        self._map.close()
+        self._map = None
+        os.ftruncate(self._fd, self._used)
+        os.close(self._fd)
 
 
 def _framed(record) -> bytes:

@@ -230,3 +230,34 @@ def test_the_streams_opening_logs_the_styles_so_no_step_does(tmp_path):
     out = Recording(files.merge_recordings([rec.path], tmp_path / "recording.rrd"))
     assert sorted(out.temporal("/world/searchers/1/track", "LineStrips2D:strips")) == [1, 2, 3, 4]
     assert "Ellipses2D:colors" in out.components("/world/searchers/1")  # its rings' style, static
+
+
+def test_a_members_mapped_journal_survives_a_kill_and_is_cut_to_its_records_at_close(tmp_path):
+    """A member's journal goes through a memory map (:class:`recorder.MappedJournal`): killed with no close, the file
+    holds every flushed step and then zeros, which the reader stops at; the merge has every step once. Closed, the
+    file is its records and nothing after."""
+    part = tmp_path / "recording" / "searcher-0.rrd"
+    code = (
+        "import os, sys; from common.recording import recorder\n"
+        "cfg = {'grid': [3, 3], 'sensing_radius': 1, 'searcher_mobility': 1, 'alpha': 0.4, 'seed': 0,"
+        " 'searchers': [{'id': 0, 'pd': 0.8, 'pf': 0.1}]}\n"
+        f"rec = recorder.Recorder({str(part)!r}, recording_id='x', role='searcher', role_id=0, config=cfg,"
+        " checkpoint_steps=None)\n"
+        "for t in range(2000):\n"  # about 90 kB: past the first 64 kB chunk, so the map grows
+        "    rec.searcher_step(t, searcher_id=0, position=(t % 3, 1), values={(0, 0): 1.0 * t, (1, 0): 2.5}); rec.flush()\n"
+        "if sys.argv[1] == 'kill':\n"
+        "    os._exit(0)\n"
+        "rec.close()\n"
+    )
+    for how in ("kill", "close"):
+        proc = subprocess.run([sys.executable, "-c", code, how], env=mts_env(), capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        path = recorder.journal_path(part)
+        found = journal.records(path)
+        assert found[0][0]["role"] == "searcher" and [record[0][2] for record in found[1:]] == list(range(2000)), how
+        used = sum(4 + len(msgpack.packb(r, use_bin_type=True)) for r in found)
+        size = path.stat().st_size
+        assert (size > used and path.read_bytes()[used:] == bytes(size - used)) if how == "kill" else size == used
+    out = Recording(files.merge_recordings([part], tmp_path / "recording.rrd", remove_parts=True))
+    assert sorted(out.temporal("/world/searchers/0", "Points2D:positions")) == list(range(2000))
+    assert sorted(out.temporal("/searchers/0/value", "Scalars:scalars")) == list(range(2000))
