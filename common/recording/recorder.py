@@ -142,8 +142,9 @@ class Recorder:
     waits for rerun, then removes the journal.
     A killed process leaves its journal: :func:`common.recording.journal.recover` turns the rows the
     part lacks into rerun data at the merge (each step once). ``checkpoint_steps=None`` (a member of
-    ``mts run``): the journal only, never rerun; the step calls journal their arguments (:func:`replay`
-    expands them) and :meth:`close` keeps the journal for the merge to turn into the part.
+    ``mts run``): the journal only (through a memory map, :class:`MappedJournal`), never rerun; the step
+    calls journal their arguments (:func:`replay` expands them) and :meth:`close` keeps the journal for
+    the merge to turn into the part.
     ``skip`` (for that recovery): (entity, step) pairs not to log again, step None for static rows;
     ``statics=False`` leaves out the recording's own static data (properties, legend, layout).
     """
