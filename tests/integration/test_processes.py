@@ -253,7 +253,10 @@ def test_a_killed_searcher_restarts_from_its_checkpoint(tmp_path):
     assert gone >= 3 and back is not None, "searcher 1 was not back before the run ended"
     assert all(e["obs"] is None and e["pos"] == entries[gone - 1]["pos"] for e in entries[gone:back])
     assert all(e["obs"] is not None for e in entries[back:])  # a member again, to the end
-    assert max(abs(a - b) for a, b in zip(entries[back]["pos"], entries[gone - 1]["pos"])) <= 1
+    # back one move from its checkpoint's position, which is at most one move from that of gone - 1: its checkpoint
+    # is of gone - 1, of gone - 2 (killed before writing it) or of gone (killed after it, before its report of gone
+    # went out); the variants below say which
+    assert max(abs(a - b) for a, b in zip(entries[back]["pos"], entries[gone - 1]["pos"])) <= 2
     assert "searcher 1 joined again" in (out / "logs" / "server.log").read_text()
     # The whole run is the in-process model's with searcher 1 away from gone to back, then restarted from its
     # checkpoint: that of the end of step gone - 1, or of gone - 2 if it was killed between sending its report
