@@ -5,8 +5,9 @@ after the other (``python -m common.bench.measure --row NAME``, a fresh process 
 pairs and B first in odd ones, so a drift of the machine's load falls on both. It prints one JSON line
 a run, then per field (wall ms a step, the processes' CPU ms a step, asks again and late messages a
 step): the medians of A and B, the mean of B - A over the pairs with its 95 % t interval, and the
-geometric mean of B / A with its interval (a row that counts 0 on either side is left out of the ratio).
-An interval that holds 0 (or 1 for the ratio) means the pairs cannot tell the rows apart.
+geometric mean of B / A with its interval (a row that counts 0 on either side is left out of the ratio), and
+in how many untied pairs B was above A with the exact sign test's p. An interval that holds 0 (or 1 for the
+ratio) means the pairs cannot tell the rows apart.
 """
 
 from __future__ import annotations
@@ -20,6 +21,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from common.campaign.statistics import sign_test_p  # noqa: E402
+
 FIELDS = ("ms_per_step", "cpu_ms_per_step", "asked_per_step", "late_per_step", "recorder_cpu_ms_per_step")
 # Student's t, two-sided 95 %, by degrees of freedom (1 to 30); beyond, the normal's 1.96
 T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
@@ -53,8 +58,12 @@ def summary(pairs: list[tuple[dict, dict]]) -> dict:
         diff = t_interval([b - a for a, b in both])
         logs = [math.log(b / a) for a, b in both if a > 0 and b > 0]
         ratio = t_interval(logs)
+        more = sum(b > a for a, b in both)
+        untied = more + sum(b < a for a, b in both)
         out[field] = {"pairs": len(both), "median_a": statistics.median(a for a, _ in both),
                       "median_b": statistics.median(b for _, b in both),
+                      # is B above A? the exact sign test over the untied pairs
+                      "b_above_in": [more, untied], "sign_test_p": round(sign_test_p(more, untied), 4),
                       "difference": None if diff is None else [round(x, 4) for x in diff],
                       "ratio": None if ratio is None else [round(math.exp(x), 4) for x in ratio]}
     return out

@@ -248,7 +248,7 @@ class Server:
             else:  # the members of the step to do again; any other is (or stays) lost
                 self.wait_for_members(set(resume.members))
                 self.node.log(f"resumed from the checkpoint of step {resume.t}; broadcasting b({self.t}) again")
-            if self.sink.recorder is not None and self.sink.recorder.checkpoint_steps is not None:
+            if self.sink.recorder is not None:
                 # its stream open (rerun imported, styles sent) before the first step: when the members join faster
                 # than rerun imports, the import's GIL would slow the first steps (docs/performance.md, "Recording")
                 self.sink.recorder.open()

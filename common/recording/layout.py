@@ -136,13 +136,11 @@ def searcher_rings(searcher_ids: Iterable[int]) -> dict[int, tuple[float, float,
     return {sid: (RING_OUTER - k * gap, band, halo) for k, sid in enumerate(ids)}
 
 
-def colour_range(levels: Iterable[np.ndarray] | np.ndarray) -> list[float]:
-    """The levels a step's heatmaps colour from bottom to top: its :data:`BELIEF_SPREAD` percentile to its
-    largest level, at least :data:`BELIEF_MIN_SPAN` levels wide, so they keep their contrast all run long."""
-    if isinstance(levels, np.ndarray):  # the step's heatmaps in one array
-        counts = np.bincount(levels.ravel(), minlength=BELIEF_LEVELS + 1)
-    else:
-        counts = sum(np.bincount(np.asarray(x, dtype=np.uint8).ravel(), minlength=BELIEF_LEVELS + 1) for x in levels)
+def colour_range(levels: np.ndarray) -> list[float]:
+    """The levels a step's heatmaps (``levels``: all of them, in one array) colour from bottom to top: its
+    :data:`BELIEF_SPREAD` percentile to its largest level, at least :data:`BELIEF_MIN_SPAN` levels wide, so they
+    keep their contrast all run long."""
+    counts = np.bincount(np.asarray(levels, dtype=np.uint8).ravel(), minlength=BELIEF_LEVELS + 1)
     cumulative = np.cumsum(counts)
     hi = float(np.flatnonzero(counts)[-1])
     # the lowest level at or above which all but BELIEF_SPREAD % of the cells lie (a histogram: 256 levels)

@@ -132,8 +132,8 @@ class Recorder:
     step; :meth:`close` at the end.
 
     The step calls only append plain rows (entity, step, kind, values) to the step's list. :meth:`flush`
-    packs them into one record (msgpack bytes), appends it to the part's journal (:func:`journal_path`)
-    with one ``write`` (from then on the step survives a kill of the process) and keeps it: rows held
+    packs them into one record (msgpack bytes), appends it to the part's journal (:func:`journal_path`;
+    from then on the step survives a kill of the process) and keeps it: rows held
     as bytes until the checkpoint cost the garbage collector nothing. Every ``checkpoint_steps``
     flushes (and at :meth:`close`) the kept records go to rerun as one ``send_columns`` per entity,
     which rerun writes to the part in the background (rerun is imported, the stream opened and the
@@ -199,6 +199,8 @@ class Recorder:
         """rerun's stream to the part, and the recording's static data (idempotent; the first checkpoint
         calls it): rerun is imported and its threads started only here, not when a role starts. It may
         run on another thread (the server's start-up thread does): the stream is set once complete."""
+        if self.checkpoint_steps is None:  # journal only: rerun is never opened in this process
+            return
         with self._opening:
             if self.stream is None:
                 cpu = time.thread_time()
@@ -400,9 +402,10 @@ class Recorder:
     # -- lifecycle ----------------------------------------------------------------------------------
 
     @_costed
-    def flush(self, *, timeout_s: float = 10.0) -> None:
-        """The end of a step: its rows to the journal (one ``write``: on disk from here on, whatever kills
-        the process), and every ``checkpoint_steps`` steps a checkpoint (:meth:`checkpoint`)."""
+    def flush(self) -> None:
+        """The end of a step: its rows to the journal (one ``write``, or for a member one copy into its mapped
+        file: on disk from here on, whatever kills the process), and every ``checkpoint_steps`` steps a
+        checkpoint (:meth:`checkpoint`)."""
         if self._step_rows and (self._journal is not None or self.checkpoint_steps is not None):
             record = _framed(self._step_rows)
             if self._journal is not None:
