@@ -35,7 +35,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -83,7 +82,9 @@ HOST_CUT_S, HOST_CUT_AT = 2.0, 10
 
 
 def _on_hosts(fabric, argv: list[str], workdir: Path, config: dict, scenario: str, out: Path):
-    """``argv`` with ``--hosts`` on ``fabric``, and the cut of ``host-cut-2s`` (a thread that waits for its step)."""
+    """``argv`` with ``--hosts`` on ``fabric``, and for ``host-cut-2s`` the end of its cut (a thread that waits for
+    its step, cuts host b off for ``HOST_CUT_S`` and lets it back): a function that stops the thread, the link up
+    again, before the next run (None for the other scenarios)."""
     ids = [s["id"] for s in config["searchers"]]
     placement = {"a": ids[:1], "b": ids[1:2], "c": ids[2:]}
     argv = [*argv, "--hosts", fabric.hosts_file(workdir / "hosts.toml", placement)]
@@ -95,15 +96,22 @@ def _on_hosts(fabric, argv: list[str], workdir: Path, config: dict, scenario: st
         while not stop.is_set():
             if trace.exists() and trace.read_text(encoding="utf-8").count('{"type":"step"') >= HOST_CUT_AT:
                 fabric.cut(fabric.hosts[1], off=True)
-                time.sleep(HOST_CUT_S)
-                fabric.cut(fabric.hosts[1], off=False)
+                try:
+                    stop.wait(HOST_CUT_S)  # a run over sooner ends the cut with it
+                finally:
+                    fabric.cut(fabric.hosts[1], off=False)
                 return
-            time.sleep(0.01)
+            stop.wait(0.01)
 
     stop = threading.Event()
     thread = threading.Thread(target=cut, daemon=True)
     thread.start()
-    return argv, stop
+
+    def end() -> None:
+        stop.set()
+        thread.join()
+
+    return argv, end
 
 
 def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path, fabric=None, config=None) -> dict:
@@ -121,14 +129,14 @@ def one_run(scenario: str, seed: int, overrides: list[str], workdir: Path, fabri
         faults = workdir / f"{scenario}.toml"
         faults.write_text(faults_text, encoding="utf-8")
         argv += ["--faults", str(faults)]
-    stop = None
+    end = None
     if scenario in HOST_SCENARIOS:
-        argv, stop = _on_hosts(fabric, argv, workdir, config, scenario, out)
+        argv, end = _on_hosts(fabric, argv, workdir, config, scenario, out)
     try:
         proc = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
     finally:
-        if stop is not None:
-            stop.set()
+        if end is not None:
+            end()  # host b's link is up again before the next run
     try:
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
         header, steps, end = read_trace(out / "trace.jsonl")

@@ -51,7 +51,7 @@ class Fabric:
         if shutil.which("ip") is None or os.geteuid() != 0:
             raise FabricUnavailable("network namespaces need root and iproute2")
         tag = uuid.uuid4().hex[:6]
-        self.tag, self.switch = tag, f"mtsS{tag}"
+        self.switch = f"mtsS{tag}"
         octet = int(tag[:2], 16) % 200 + 20
         self.hosts = tuple(FabricHost(name, f"mts{k}{tag}", f"10.{octet}.9.{k + 1}") for k, name in enumerate(names))
         self._made: list[str] = []

@@ -29,10 +29,9 @@ from common.runtime import logs
 from common.runtime.lineproto import LineWriter
 from common.runtime.role import die_with_parent
 
-# a mesh link re-tried every 50 ms at first, at most every second: a restarted router, or one
-# whose host was cut off, is back in the mesh within a second of being able to be
-MESH_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
-MESH_OPTIONS = {"scouting/gossip/enabled": False, "connect/retry": MESH_RETRY}
+# no gossip; and a mesh link re-tried as a peer's is (session.PEER_RETRY: every 50 ms at first, at most every
+# second), so a restarted router, or one whose host was cut off, is back in the mesh within a second of being able
+MESH_OPTIONS = {"scouting/gossip/enabled": False}
 POLL_S = 0.05  # how often it looks at its links to other routers (for the log and ``ready``; a mesh link up
 # for a short run only must still be seen and logged: a 25-step run on a quiet machine was over within 0.25 s)
 
@@ -69,7 +68,8 @@ def main(args: argparse.Namespace) -> int:
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     die_with_parent()
-    session = open_session(mode="router", listen=listen, connect=connect, adminspace=True, options=options)
+    session = open_session(mode="router", listen=listen, connect=connect, adminspace=True, peer_retry=True,
+                           options=options)
     try:
         lines = LineWriter(with_status=False)
         locators = listen_locators(session)

@@ -63,7 +63,7 @@ class ProcessFault:
 
     def names(self, role: str, node_id: int | None) -> bool:
         """Whether this entry is about ``role`` (searcher ``node_id``)."""
-        return self.role == role and (role != "searcher" or self.id == node_id) and role != "router"
+        return self.role == role and (role != "searcher" or self.id == node_id)
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ A bad file is one :class:`~common.errors.ConfigError` naming the entry and the k
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -131,7 +132,7 @@ def read_hosts(path: str, *, searcher_ids: Sequence[int]) -> Hosts:
     if len(targets) > 1:
         raise ConfigError(f"{path}: the target is on one host (target = true on {', '.join(targets)})")
     if not targets:
-        hosts = [Host(**{**h.__dict__, "target": h.server}) for h in hosts]
+        hosts = [dataclasses.replace(h, target=h.server) for h in hosts]
     placed = [i for h in hosts for i in h.searchers]
     ids = list(searcher_ids)
     for sid in sorted(set(placed)):

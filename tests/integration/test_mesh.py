@@ -41,16 +41,11 @@ def fabric():
     yield from fabric_for(["a", "b", "c"])
 
 
-def hosts_file(path, fabric: Fabric, placement: dict[str, list[int]]) -> str:
-    """A hosts file for ``placement`` (host name -> searcher ids); the server and the target on host a."""
-    return fabric.hosts_file(path, placement)
-
-
 def run_on_hosts(fabric: Fabric, tmp_path, name: str, placement: dict[str, list[int]], *extra: str):
     """``mts run --hosts``; the trace's step lines and each host's link counters at the first and last step."""
     out = tmp_path / name
     argv = mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "4", "--hosts",
-               hosts_file(tmp_path / f"{name}.toml", fabric, placement), *extra, *set_args(*SCENE))
+               fabric.hosts_file(tmp_path / f"{name}.toml", placement), *extra, *set_args(*SCENE))
     run = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     marks, give_up = {}, time.monotonic() + RUN_TIMEOUT_S
     while run.poll() is None and len(marks) < 2 and time.monotonic() < give_up:
@@ -61,6 +56,7 @@ def run_on_hosts(fabric: Fabric, tmp_path, name: str, placement: dict[str, list[
         time.sleep(0.02)
     stdout, stderr = run.communicate(timeout=RUN_TIMEOUT_S)
     assert run.returncode == 0, stderr
+    assert set(marks) == {1, STEPS}, f"the links' counters were read at steps {sorted(marks)} only"
     return out, marks
 
 
@@ -93,6 +89,11 @@ def test_24_searchers_on_three_hosts_match_sim_and_keep_coverage_local(fabric, t
     # the searchers start along one edge, in id order: the first half's neighbours are the first half's
     by_position = {"b": list(range(TEAM // 2)), "c": list(range(TEAM // 2, TEAM))}
     alternate = {"b": list(range(0, TEAM, 2)), "c": list(range(1, TEAM, 2))}
+    # the placements are what the test means (from the model's trace): few neighbour pairs cross B-C by position,
+    # many alternately; the runs below must show that in the bytes on the links
+    cross = {name: cross_pairs(sim / "trace.jsonl", p, config) / (STEPS - 2)
+             for name, p in (("local", by_position), ("alternate", alternate))}
+    assert cross["local"] < cross["alternate"] / 5, cross
     results = {}
     for name, placement in (("local", by_position), ("alternate", alternate)):
         out, marks = run_on_hosts(fabric, tmp_path, name, placement)
@@ -100,11 +101,9 @@ def test_24_searchers_on_three_hosts_match_sim_and_keep_coverage_local(fabric, t
         summary = json.loads((out / "summary.json").read_text())
         assert [p["role"] for p in summary["processes"]].count("router") == 2
         a, b, c = (per_step(marks, h) for h in "abc")
-        results[name] = {"a": a, "b": b, "c": c, "b_c": (b + c - a) / 2,
-                         "cross": cross_pairs(sim / "trace.jsonl", placement, config) / (STEPS - 2)}
+        results[name] = {"a": a, "b": b, "c": c, "b_c": (b + c - a) / 2, "cross": cross[name]}
     print(json.dumps(results, indent=1))  # bytes a step on each host's link; cross: coverage messages a step
     local, spread = results["local"], results["alternate"]
-    assert local["cross"] < spread["cross"] / 5, results
     # coverage between two searchers of one host stays there: B and C exchange only the few boundary messages
     assert local["b_c"] < spread["b_c"] / 3, results
     # (what crosses host A's link, the beliefs, reports and sense messages, is the same work in both placements,
@@ -130,7 +129,7 @@ def fault_run(fabric: Fabric, tmp_path, *, faults: str = "", at_step: int | None
         (tmp_path / "faults.toml").write_text(faults)
         extra = ["--faults", str(tmp_path / "faults.toml")]
     argv = mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "2", "--hosts",
-               hosts_file(tmp_path / "hosts.toml", fabric, placement), *extra, *set_args(*FAULT_SCENE))
+               fabric.hosts_file(tmp_path / "hosts.toml", placement), *extra, *set_args(*FAULT_SCENE))
     run = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     give_up = time.monotonic() + RUN_TIMEOUT_S
     while action is not None and run.poll() is None and time.monotonic() < give_up:
@@ -222,7 +221,7 @@ def test_secure_mode_through_the_mesh_matches_sim(fabric, tmp_path):
     out = tmp_path / "run"
     scene = (*FAULT_SCENE[:-2], "max_steps=40", FAULT_SCENE[-1])
     run = subprocess.run(mts("run", "--quiet", "--no-record", "--out", str(out), "--seed", "2", "--secure", str(creds),
-                             "--hosts", hosts_file(tmp_path / "hosts.toml", fabric, FAULT_PLACEMENT),
+                             "--hosts", fabric.hosts_file(tmp_path / "hosts.toml", FAULT_PLACEMENT),
                              *set_args(*scene)), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert run.returncode == 0, run.stderr
     assert "tls/" in (out / "logs" / "router-c.log").read_text()

@@ -8,6 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from common.model.belief import bayes_update
 from common.model.geometry import displacements, feasible_moves
 from common.model.policies import (
     SearchGeometry,
@@ -177,7 +178,7 @@ def test_expected_peak_is_the_mean_of_the_max_over_every_joint_outcome():
             for (r, c), b, o in zip(np.argwhere(covered), cells, outcome):
                 p1 = pd * b + pf * (1 - b)
                 prob *= p1 if o else 1 - p1
-                post[r, c] = (pd * b / p1 if p1 > 0 else b) if o else ((1 - pd) * b / (1 - p1) if p1 < 1 else b)
+                post[r, c] = bayes_update(b, o, pd=pd, pf=pf)  # the model's own eq_posterior, not a copy of it
             want += prob * post.max()
         assert expected_peak(prior, covered, pd=pd, pf=pf) == pytest.approx(want, rel=1e-12)
 
